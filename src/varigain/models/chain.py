@@ -1,0 +1,285 @@
+"""Serial-chain robots as data, and the Python face of the compiled kernels."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from varigain.errors import ConfigError, SingularityError, UnreachableError
+from varigain.models import kernels
+
+
+def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ConfigError(f"{name} must have shape {shape}; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite; got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class Drives:
+    """DC drives per joint (``paper-scenario.md`` section 5).
+
+    Attributes:
+        torque_constant: Km [N m/A] (equal to the back-EMF constant Kb [V s/rad] in SI).
+        resistance: armature resistance R [ohm].
+        current_limit: |i| limit [A].
+        voltage_limit: |V| limit [V].
+    """
+
+    torque_constant: np.ndarray
+    resistance: np.ndarray
+    current_limit: np.ndarray
+    voltage_limit: np.ndarray
+
+    def __post_init__(self) -> None:
+        """Validate: every value positive and finite, one per joint."""
+        n = np.size(self.torque_constant)
+        for name in ("torque_constant", "resistance", "current_limit", "voltage_limit"):
+            arr = _array(name, getattr(self, name), (n,))
+            if np.any(arr <= 0):
+                raise ConfigError(f"{name} must be positive; got {arr.tolist()}")
+            object.__setattr__(self, name, arr)
+
+    def as_array(self) -> np.ndarray:
+        """Rows (Km, R, i_max, V_max), shape (4, n), as the kernels take them."""
+        return np.vstack(
+            [self.torque_constant, self.resistance, self.current_limit, self.voltage_limit]
+        )
+
+
+@dataclass(frozen=True)
+class SerialChain:
+    """A serial arm of revolute joints described by standard DH and inertial data.
+
+    Attributes:
+        name: registry name.
+        dh: (n, 4) rows ``(theta_offset [rad], d [m], a [m], alpha [rad])``.
+        mass: (n,) link masses [kg].
+        com: (n, 3) centres of mass in link frames [m].
+        link_inertia: (n, 3, 3) inertia tensors about the COM, link-frame axes [kg m^2].
+        motor_inertia: (n,) rotor inertia Jm, motor side [kg m^2].
+        gear: (n,) gear ratio G = motor speed / joint speed (sign kept) [-].
+        viscous: (n,) viscous friction B, motor side [N m s/rad].
+        coulomb: (n, 2) Coulomb friction (Tc+, Tc-), motor side, for positive and negative
+            motor speed [N m] (Corke's convention: Tc- is negative).
+        joint_limits: (n, 2) lower and upper joint limits [rad].
+        gravity_vector: (3,) gravitational acceleration in the base frame [m/s^2].
+        tool: (3,) end-effector point in the last link frame [m].
+        task_axes: which base-frame coordinates (0 = x, 1 = y, 2 = z) form the task space;
+            as many as joints, so that the task Jacobian is square.
+        drives: the DC drives, or ``None`` for a robot driven by ideal torque sources.
+        ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
+        description: one line for listings.
+    """
+
+    name: str
+    dh: np.ndarray
+    mass: np.ndarray
+    com: np.ndarray
+    link_inertia: np.ndarray
+    motor_inertia: np.ndarray
+    gear: np.ndarray
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    joint_limits: np.ndarray
+    gravity_vector: np.ndarray
+    tool: np.ndarray
+    task_axes: tuple[int, ...]
+    drives: Drives | None = None
+    ik: Callable[..., np.ndarray] | None = field(default=None, compare=False)
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        """Validate shapes and physics (positive masses, SPD inertias, square task)."""
+        n = np.shape(self.dh)[0] if np.ndim(self.dh) == 2 else -1
+        if n < 1:
+            raise ConfigError(f"dh must have shape (n, 4) with n >= 1; got {np.shape(self.dh)}")
+        shapes = {
+            "dh": (n, 4),
+            "mass": (n,),
+            "com": (n, 3),
+            "link_inertia": (n, 3, 3),
+            "motor_inertia": (n,),
+            "gear": (n,),
+            "viscous": (n,),
+            "coulomb": (n, 2),
+            "joint_limits": (n, 2),
+            "gravity_vector": (3,),
+            "tool": (3,),
+        }
+        for name, shape in shapes.items():
+            object.__setattr__(self, name, _array(name, getattr(self, name), shape))
+        if np.any(self.mass < 0):
+            raise ConfigError(f"mass must be >= 0 kg; got {self.mass.tolist()}")
+        for k in range(n):
+            tensor = self.link_inertia[k]
+            if not np.allclose(tensor, tensor.T, atol=1e-12):
+                raise ConfigError(f"link_inertia[{k}] must be symmetric; got {tensor.tolist()}")
+            if np.linalg.eigvalsh(tensor).min() < -1e-12:
+                raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
+        axes = tuple(int(a) for a in self.task_axes)
+        if len(axes) != n or len(set(axes)) != n or not all(0 <= a <= 2 for a in axes):
+            raise ConfigError(
+                f"task_axes must be {n} distinct values among 0, 1, 2 (x, y, z); got {axes}"
+            )
+        object.__setattr__(self, "task_axes", axes)
+        if np.any(self.joint_limits[:, 0] >= self.joint_limits[:, 1]):
+            raise ConfigError(
+                f"joint_limits rows must be (lower, upper) with lower < upper; "
+                f"got {self.joint_limits.tolist()}"
+            )
+
+    # -- derived data handed to the kernels -------------------------------------------------
+    @property
+    def dof(self) -> int:
+        """Number of joints."""
+        return int(self.dh.shape[0])
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Reflected rotor inertia ``G^2 Jm`` [kg m^2] added to the diagonal of M."""
+        return self.gear**2 * self.motor_inertia
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Task axes as an int array for the kernels."""
+        return np.array(self.task_axes, dtype=np.int64)
+
+    def kernel_args(self) -> tuple[np.ndarray, ...]:
+        """The chain data in the order :func:`kernels.evaluate` takes them."""
+        return (
+            self.dh,
+            self.mass,
+            self.com,
+            self.link_inertia,
+            self.armature,
+            self.gravity_vector,
+            self.tool,
+            self.rows,
+        )
+
+    # -- the public API -------------------------------------------------------------------
+    def terms(self, q: object, qd: object | None = None) -> DynamicsTerms:
+        """Every kinematic and dynamic term at one state, from one kernel call."""
+        n = self.dof
+        qv = self._vector("q", q)
+        qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
+        wv, wm = kernels.workspace(n)
+        M = np.zeros((n, n))
+        c = np.zeros(n)
+        g = np.zeros(n)
+        p = np.zeros(n)
+        J = np.zeros((n, n))
+        jdqd = np.zeros(n)
+        kernels.evaluate(*self.kernel_args(), qv, qdv, wv, wm, M, c, g, p, J, jdqd)
+        return DynamicsTerms(M, c, g, p, J, jdqd)
+
+    def inertia(self, q: object) -> np.ndarray:
+        """Joint-space inertia M(q) [kg m^2], shape (n, n), armature included."""
+        return self.terms(q).M
+
+    def coriolis(self, q: object, qd: object) -> np.ndarray:
+        """Coriolis and centrifugal torque ``C(q, qd) qd`` [N m], shape (n,)."""
+        return self.terms(q, qd).c
+
+    def coriolis_matrix(self, q: object, qd: object) -> np.ndarray:
+        """Christoffel Coriolis matrix C(q, qd) [N m s/rad], shape (n, n)."""
+        qv, qdv = self._vector("q", q), self._vector("qd", qd)
+        return kernels.coriolis_matrix(self.dh, self.mass, self.com, self.link_inertia, qv, qdv)
+
+    def gravity(self, q: object) -> np.ndarray:
+        """Gravity holding torque g(q) [N m], shape (n,)."""
+        return self.terms(q).g
+
+    def position(self, q: object) -> np.ndarray:
+        """End-effector position in task coordinates [m], shape (n,)."""
+        return self.terms(q).p
+
+    def jacobian(self, q: object) -> np.ndarray:
+        """Task (linear) Jacobian [m/rad], shape (n, n)."""
+        return self.terms(q).J
+
+    def jacobian_dot_qd(self, q: object, qd: object) -> np.ndarray:
+        """``Jdot(q, qd) qd`` [m/s^2], shape (n,)."""
+        return self.terms(q, qd).jdqd
+
+    def forward_dynamics(self, q: object, qd: object, tau: object) -> np.ndarray:
+        """Joint acceleration [rad/s^2] of the rigid arm under ``tau`` [N m], no friction."""
+        t = self.terms(q, qd)
+        rhs = self._vector("tau", tau) - t.c - t.g
+        return np.linalg.solve(t.M, rhs)
+
+    def operational_space(
+        self, q: object, qd: object, max_condition: float = 1e6
+    ) -> OperationalSpaceTerms:
+        """The terms of eq. (2): ``f_a = H* xdd + C* xd + g* (+ friction + f_m)``.
+
+        ``H* = J^-T M J^-1`` [kg], ``C* xd = J^-T (C qd - M J^-1 Jdot qd)`` [N] and
+        ``g* = J^-T g`` [N].
+
+        Raises:
+            SingularityError: if the condition number of J exceeds ``max_condition``.
+        """
+        t = self.terms(q, qd)
+        cond = float(np.linalg.cond(t.J))
+        if not np.isfinite(cond) or cond > max_condition:
+            qv = np.round(np.asarray(q, dtype=float), 6).tolist()
+            raise SingularityError(
+                f"task Jacobian is near-singular at q = {qv} rad: "
+                f"condition number {cond:.3g} exceeds the threshold {max_condition:.3g}"
+            )
+        Jinv = np.linalg.inv(t.J)
+        H = Jinv.T @ t.M @ Jinv
+        mu = Jinv.T @ (t.c - t.M @ Jinv @ t.jdqd)
+        return OperationalSpaceTerms(H=0.5 * (H + H.T), coriolis=mu, gravity=Jinv.T @ t.g)
+
+    def inverse_kinematics(self, x: object, arm: str = "right", elbow: str = "up") -> np.ndarray:
+        """Joint angles [rad] that put the end effector at the task position ``x`` [m]."""
+        xv = self._vector("x", x)
+        if self.ik is None:
+            raise ConfigError(f"robot {self.name!r} has no closed-form inverse kinematics")
+        return self.ik(self, xv, arm, elbow)
+
+    def reach(self) -> float:
+        """Upper bound on the distance from joint 1's axis origin to the end effector [m]."""
+        return float(np.sum(np.abs(self.dh[:, 1:3]).sum(axis=1)) + np.linalg.norm(self.tool))
+
+    def _vector(self, name: str, value: object) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self.dof,):
+            raise ConfigError(f"{name} must have shape ({self.dof},); got shape {arr.shape}")
+        return arr
+
+    def unreachable(self, x: np.ndarray, why: str) -> UnreachableError:
+        """The error for a point outside the workspace, naming the point and the reach."""
+        return UnreachableError(
+            f"point {np.round(x, 6).tolist()} m is out of reach of {self.name}: {why} "
+            f"(reach about {self.reach():.4f} m)"
+        )
+
+
+@dataclass(frozen=True)
+class DynamicsTerms:
+    """Kinematic and dynamic terms at one state (see :func:`kernels.evaluate`)."""
+
+    M: np.ndarray
+    c: np.ndarray
+    g: np.ndarray
+    p: np.ndarray
+    J: np.ndarray
+    jdqd: np.ndarray
+
+
+@dataclass(frozen=True)
+class OperationalSpaceTerms:
+    """Eq. (2) terms: ``H*`` [kg], ``C* xd`` [N], ``g*`` [N]."""
+
+    H: np.ndarray
+    coriolis: np.ndarray
+    gravity: np.ndarray

@@ -1,0 +1,53 @@
+"""DC drives with current and voltage limits (``paper-scenario.md`` section 5).
+
+Per joint, with the armature inductance neglected (electrical time constant of about 1 ms,
+well below the mechanical ones):
+
+    i_cmd = tau_cmd / (G Km)        current the controller asks for [A]
+    i_1 = clip(i_cmd, +-i_max)      the amplifier's current limit
+    V = R i_1 + Km G qd             armature voltage with back-EMF (Kb = Km in SI) [V]
+    V_s = clip(V, +-V_max)          the supply
+    i = clip((V_s - Km G qd) / R, +-i_max)
+    tau = G Km i                    the torque actually delivered [N m]
+
+A joint is saturated when either clip was active.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(cache=True)
+def drive_output(drives, gear, limits_on, tau_cmd, qd, tau, volts, amps, saturated):
+    """Turn commanded joint torques into delivered ones; fills ``tau``, ``volts``, ``amps``.
+
+    Args:
+        drives: (4, n) rows Km [N m/A], R [ohm], i_max [A], V_max [V].
+        gear: (n,) gear ratios.
+        limits_on: if False the drive is ideal (``tau = tau_cmd``), V and i are still reported.
+        tau_cmd, qd: commanded torque [N m] and joint speed [rad/s].
+        tau, volts, amps, saturated: outputs, (n,).
+    """
+    for j in range(tau_cmd.shape[0]):
+        km = drives[0, j]
+        res = drives[1, j]
+        imax = drives[2, j]
+        vmax = drives[3, j]
+        G = gear[j]
+        emf = km * G * qd[j]
+        i_cmd = tau_cmd[j] / (G * km)
+        if not limits_on:
+            amps[j] = i_cmd
+            volts[j] = res * i_cmd + emf
+            tau[j] = tau_cmd[j]
+            saturated[j] = False
+            continue
+        i1 = min(max(i_cmd, -imax), imax)
+        v = res * i1 + emf
+        vs = min(max(v, -vmax), vmax)
+        i = min(max((vs - emf) / res, -imax), imax)
+        amps[j] = i
+        volts[j] = res * i + emf
+        tau[j] = G * km * i
+        saturated[j] = i1 != i_cmd or vs != v

@@ -1,0 +1,41 @@
+"""Imports point down the layers and never back up; only plots imports matplotlib."""
+
+import ast
+import pathlib
+
+SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
+# lower layers may not import the higher ones
+FORBIDDEN = {
+    "models": {"control", "plant", "simulate", "metrics", "plots", "report", "scenario", "cli"},
+    "control": {"plant", "simulate", "metrics", "plots", "report", "scenario", "cli"},
+    "plant": {"control", "simulate", "metrics", "plots", "report", "scenario", "cli"},
+    "trajectories": {"simulate", "metrics", "plots", "report", "scenario", "cli"},
+    "simulate": {"metrics", "plots", "report", "scenario", "cli"},
+    "metrics": {"plots", "report", "scenario", "cli"},
+    "plots": {"report", "scenario", "cli"},
+    "report": {"cli"},
+    "scenario": {"cli"},
+}
+
+
+def _imports(path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+
+
+def test_layers_and_matplotlib():
+    files = list(SRC.rglob("*.py"))
+    assert len(files) > 5
+    for path in files:
+        rel = path.relative_to(SRC)
+        layer = rel.parts[0].removesuffix(".py")
+        for name in _imports(path):
+            if name.startswith("matplotlib"):
+                assert layer == "plots", f"{rel} imports matplotlib"
+            if name.startswith("varigain."):
+                target = name.split(".")[1]
+                assert target not in FORBIDDEN.get(layer, set()), f"{rel} imports {name}"
