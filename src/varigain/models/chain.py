@@ -224,10 +224,11 @@ class SerialChain:
         ``g* = J^-T g`` [N].
 
         Raises:
-            SingularityError: if the condition number of J exceeds ``max_condition``.
+            SingularityError: if the Frobenius condition number of J exceeds
+                ``max_condition`` (the simulation loop uses the same measure).
         """
         t = self.terms(q, qd)
-        cond = float(np.linalg.cond(t.J))
+        cond = float(np.linalg.cond(t.J, "fro"))
         if not np.isfinite(cond) or cond > max_condition:
             qv = np.round(np.asarray(q, dtype=float), 6).tolist()
             raise SingularityError(

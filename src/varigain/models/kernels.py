@@ -318,19 +318,19 @@ def cholesky_solve(A, b, L, x):
 
 
 @njit(cache=True)
-def lu_solve(A, b, W, x):
-    """Solve the square system ``A x = b`` by Gaussian elimination with partial pivoting.
+def invert(A, W, out):
+    """Inverse of the square matrix ``A`` by Gauss-Jordan elimination with partial pivoting.
 
-    ``W`` is (n, n+1) scratch. Returns the ratio of the smallest to the largest pivot
-    magnitude (0 for an exactly singular matrix), a cheap conditioning indicator.
+    ``W`` is (n, 2n) scratch. Returns the Frobenius condition number ``|A|_F |A^-1|_F``
+    (infinite when ``A`` is exactly singular, in which case ``out`` is left unspecified).
     """
-    n = b.shape[0]
+    n = A.shape[0]
+    norm_a = 0.0
     for i in range(n):
         for j in range(n):
             W[i, j] = A[i, j]
-        W[i, n] = b[i]
-    pmax = 0.0
-    pmin = np.inf
+            W[i, n + j] = 1.0 if i == j else 0.0
+            norm_a += A[i, j] * A[i, j]
     for col in range(n):
         piv = col
         best = abs(W[col, col])
@@ -338,22 +338,25 @@ def lu_solve(A, b, W, x):
             if abs(W[r, col]) > best:
                 best = abs(W[r, col])
                 piv = r
+        if best == 0.0:
+            return np.inf
         if piv != col:
-            for j in range(n + 1):
+            for j in range(2 * n):
                 tmp = W[col, j]
                 W[col, j] = W[piv, j]
                 W[piv, j] = tmp
-        pmax = max(pmax, best)
-        pmin = min(pmin, best)
-        if best == 0.0:
-            return 0.0
-        for r in range(col + 1, n):
-            f = W[r, col] / W[col, col]
-            for j in range(col, n + 1):
-                W[r, j] -= f * W[col, j]
-    for i in range(n - 1, -1, -1):
-        s = W[i, n]
-        for j in range(i + 1, n):
-            s -= W[i, j] * x[j]
-        x[i] = s / W[i, i]
-    return pmin / pmax
+        d = 1.0 / W[col, col]
+        for j in range(2 * n):
+            W[col, j] *= d
+        for r in range(n):
+            if r != col:
+                f = W[r, col]
+                if f != 0.0:
+                    for j in range(2 * n):
+                        W[r, j] -= f * W[col, j]
+    norm_i = 0.0
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = W[i, n + j]
+            norm_i += out[i, j] * out[i, j]
+    return np.sqrt(norm_a * norm_i)

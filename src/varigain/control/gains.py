@@ -1,0 +1,193 @@
+"""PD gains: constant (Table 1 of the paper) and saturating, eqs. (7)-(11).
+
+Saturating gains per Cartesian axis i, with r_i = k_p,i / k_max,i and a shape function sigma
+(Remark 1: continuous, odd, increasing, bounded by 1, unit slope at 0; tanh by default):
+
+    P_i(e)       = sigma(r_i e) / (r_i e),     P_i(0) = 1
+    K_p,i(e)     = k_p,i P_i(e)                so K_p,i e = k_max,i sigma(r_i e), |.| < k_max,i
+    K_v,i(e, ed) = 2 sqrt(k_p,i P_i(e)) * sigma(ed / v_0) / (ed / v_0)
+
+The last line is ``paper-scenario.md`` section 2's reading of eq. (10). As printed, eq. (10)
+has tanh(ed/e)/ed: dimensionally inconsistent, singular at e = 0, and it does not give the
+stated K_v,i(0, 0) = 2 sqrt(k_p,i). This reading gives exactly that value, is positive for
+every state (so the Lyapunov argument of eqs. (15)-(21) holds), bounds K_v,i ed by
+2 sqrt(k_p,i) v_0, and equals the constant-gain PD (k_p, 2 sqrt(k_p)) for small errors.
+The velocity scale v_0 [m/s] of the inner function is a parameter (default 1 m/s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from varigain.errors import ConfigError
+
+CONSTANT, SATURATING = 0, 1
+#: Shape functions of Remark 1, by name; the codes are what the kernels read.
+SHAPES = {"tanh": 0, "algebraic": 1, "atan": 2}
+_SHAPE_FORMULAS = {
+    "tanh": "tanh(u)",
+    "algebraic": "u / sqrt(1 + u^2)",
+    "atan": "(2/pi) atan(pi u / 2)",
+}
+
+
+@njit(cache=True)
+def shape_ratio(shape, u):
+    """sigma(u) / u, continuous at u = 0 where it is 1."""
+    au = abs(u)
+    if shape == 0:
+        if au < 1e-4:
+            return 1.0 - u * u / 3.0
+        return np.tanh(u) / u
+    if shape == 1:
+        return 1.0 / np.sqrt(1.0 + u * u)
+    h = 0.5 * np.pi * u
+    if au < 1e-4:
+        return 1.0 - h * h / 3.0
+    return np.arctan(h) / h
+
+
+@njit(cache=True)
+def shape_integral(shape, u):
+    """The antiderivative S(u) = int_0^u sigma(s) ds (>= 0, even)."""
+    au = abs(u)
+    if shape == 0:
+        # log cosh, written to avoid overflow
+        return au + np.log1p(np.exp(-2.0 * au)) - np.log(2.0)
+    if shape == 1:
+        return np.sqrt(1.0 + u * u) - 1.0
+    h = 0.5 * np.pi * au
+    return (2.0 / np.pi) * (au * np.arctan(h) - np.log1p(h * h) / np.pi)
+
+
+@njit(cache=True)
+def evaluate(kind, shape, params, e, ed, kp_out, kv_out):
+    """Fill the diagonal gains K_p(e) [1/s^2] and K_v(e, ed) [1/s] for each axis.
+
+    Args:
+        kind: CONSTANT or SATURATING.
+        shape: shape code (SHAPES).
+        params: (3, m): rows (k_p, k_v, unused) for CONSTANT, (k_p, k_max, v_0) for SATURATING.
+        e, ed: position error [m] and its rate [m/s].
+        kp_out, kv_out: outputs, (m,).
+    """
+    for i in range(e.shape[0]):
+        if kind == CONSTANT:
+            kp_out[i] = params[0, i]
+            kv_out[i] = params[1, i]
+        else:
+            kp = params[0, i]
+            r = kp / params[1, i]
+            p = shape_ratio(shape, r * e[i])
+            kp_out[i] = kp * p
+            kv_out[i] = 2.0 * np.sqrt(kp * p) * shape_ratio(shape, ed[i] / params[2, i])
+
+
+@njit(cache=True)
+def potential(kind, shape, params, e):
+    """int_0^e mu^T K_p(mu) dmu, the second term of eq. (15) [m^2/s^2].
+
+    For saturating gains mu K_p,i(mu) = k_max,i sigma(r_i mu), whose integral is
+    (k_max,i / r_i) S(r_i e_i). (Eq. 18 as printed carries an extra factor mu inside the
+    integral; eq. 17 and the definition of K_p give this.)
+    """
+    total = 0.0
+    for i in range(e.shape[0]):
+        if kind == CONSTANT:
+            total += 0.5 * params[0, i] * e[i] * e[i]
+        else:
+            kmax = params[1, i]
+            r = params[0, i] / kmax
+            total += kmax / r * shape_integral(shape, r * e[i])
+    return total
+
+
+def _positive(name: str, value: object, m: int | None = None) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0 and m is not None:
+        arr = np.full(m, float(arr))
+    if arr.ndim != 1 or arr.size == 0 or (m is not None and arr.shape[0] != m):
+        raise ConfigError(f"{name} must be a vector of {m or 'm'} numbers; got {value!r}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ConfigError(f"{name} must be finite and > 0 on every axis; got {arr.tolist()}")
+    return arr
+
+
+def kmax_from_eq11(a_max: object, xdd0: object) -> np.ndarray:
+    """Eq. (11): the positive root of k_max + 2 sqrt(k_max) - (a_max - xdd_0) = 0.
+
+    k_max = (sqrt(1 + a_max - xdd_0) - 1)^2 [m/s^2] per axis; there is no positive root when
+    a_max <= xdd_0, which is an input error naming the axis and both numbers.
+    """
+    a = _positive("a_max", a_max)
+    x0 = np.array(xdd0, dtype=float)
+    if x0.shape != a.shape:
+        raise ConfigError(f"xdd_0 must have shape {a.shape}; got shape {x0.shape}")
+    for i, (ai, xi) in enumerate(zip(a, x0, strict=True)):
+        if ai <= xi:
+            raise ConfigError(
+                f"eq. (11) has no positive root on axis {'xyz'[i] if i < 3 else i}: a_max = "
+                f"{ai:.6g} m/s^2 must exceed the trajectory's peak acceleration xdd_0 = "
+                f"{xi:.6g} m/s^2"
+            )
+    return (np.sqrt(1.0 + a - x0) - 1.0) ** 2
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal PD gains in the form the kernels read.
+
+    Attributes:
+        kind: CONSTANT or SATURATING.
+        shape: shape name (SHAPES); only used by SATURATING.
+        params: (3, m) parameter rows (see :func:`evaluate`).
+        label: for reports.
+    """
+
+    kind: int
+    shape: str
+    params: np.ndarray
+    label: str
+
+    @property
+    def shape_code(self) -> int:
+        """The kernel's code for :attr:`shape`."""
+        return SHAPES[self.shape]
+
+    def at(self, e: object, ed: object) -> tuple[np.ndarray, np.ndarray]:
+        """K_p(e) and K_v(e, ed) diagonals at one state."""
+        ev = np.asarray(e, dtype=float)
+        edv = np.asarray(ed, dtype=float)
+        kp, kv = np.zeros_like(ev), np.zeros_like(ev)
+        evaluate(self.kind, self.shape_code, self.params, ev, edv, kp, kv)
+        return kp, kv
+
+    def potential(self, e: object) -> float:
+        """Second term of the Lyapunov function eq. (15) at error ``e`` [m^2/s^2]."""
+        return float(potential(self.kind, self.shape_code, self.params, np.asarray(e, float)))
+
+
+def constant_gains(kp: object, kv: object | None = None) -> Gains:
+    """Constant diagonal PD: K_p [1/s^2] and K_v [1/s] (default K_v = 2 sqrt(K_p))."""
+    kpv = _positive("kp", kp)
+    kvv = 2.0 * np.sqrt(kpv) if kv is None else _positive("kv", kv, kpv.shape[0])
+    params = np.vstack([kpv, kvv, np.zeros_like(kpv)])
+    return Gains(CONSTANT, "tanh", params, "constant-gain PD")
+
+
+def saturating_gains(
+    kp: object, kmax: object, shape: str = "tanh", velocity_scale: object = 1.0
+) -> Gains:
+    """Saturating gains of eqs. (7)-(10) with k_p [1/s^2], k_max [m/s^2], v_0 [m/s]."""
+    kpv = _positive("kp", kp)
+    m = kpv.shape[0]
+    kmaxv = _positive("kmax", kmax, m)
+    v0 = _positive("velocity_scale", velocity_scale, m)
+    if shape not in SHAPES:
+        known = ", ".join(f"{k} = {v}" for k, v in _SHAPE_FORMULAS.items())
+        raise ConfigError(f"unknown gain shape {shape!r}; expected one of: {known}")
+    params = np.vstack([kpv, kmaxv, v0])
+    return Gains(SATURATING, shape, params, f"variable-gain PD ({shape})")

@@ -1,0 +1,84 @@
+"""The control law of Fig. 1: impedance outer loop, eq. (6) acceleration, eq. (4) inner loop.
+
+Per control sample, from the measured joint state (q, qd) and contact force f_m:
+
+    x = FK(q), xd = J qd                                      (task position, velocity)
+    x_a, xd_a, xdd_a from the impedance filter, eq. (5)
+    x_o = x_d - x_a  (and its derivatives)                    (modified reference)
+    e = x_o - x, ed = xd_o - xd                               (x tilde and its rate)
+    a = xdd_o + K_v(e, ed) ed + K_p(e) e                      eq. (6)
+    tau = M J^-1 (a - Jdot qd) + C qd + g + J^T f_m           eq. (4) in joint form
+
+The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. The controller has no
+friction term: friction is the paper's unmodelled dynamics.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from varigain.control import gains as gains_kernels
+from varigain.control.impedance import impedance_output
+from varigain.models import kernels
+
+#: Rows of the Cartesian record filled by :func:`control_sample`.
+X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC = range(13)
+CART_ROWS = 13
+
+
+@njit(cache=True)
+def control_sample(
+    gkind, shape, gparams, ainv, imp_b, imp_k, imp_state, force_feedforward, qd, f, xdes,
+    xddes, xdddes, M, c, g, p, J, jdqd, lu, Jinv, y, cart, tau,
+):  # fmt: skip
+    """One evaluation of the control law; fills ``cart`` (CART_ROWS, m) and ``tau`` (n,).
+
+    Args:
+        gkind, shape, gparams: gains (see :func:`varigain.control.gains.evaluate`).
+        ainv, imp_b, imp_k, imp_state: impedance filter (A^-1, B, K) and its state (x_a, xd_a).
+        force_feedforward: add J^T f_m (eq. 4) if True.
+        qd: measured joint velocity [rad/s].
+        f: measured contact force f_m [N].
+        xdes, xddes, xdddes: desired trajectory x_d [m], xd_d [m/s], xdd_d [m/s^2].
+        M, c, g, p, J, jdqd: model terms at the measured state (:func:`kernels.evaluate`).
+        lu, Jinv, y: scratch (elimination, J^-1, joint acceleration).
+        cart: out, rows X .. ACC of the task-space quantities.
+        tau: out, commanded joint torque [N m].
+
+    Returns:
+        The Frobenius condition number of J (infinite when J is singular).
+    """
+    n = qd.shape[0]
+    m = p.shape[0]
+    for i in range(m):
+        cart[X, i] = p[i]
+    impedance_output(ainv, imp_b, imp_k, imp_state, f, cart[XA], cart[XDA], cart[XDDA])
+    for i in range(m):
+        v = 0.0
+        for j in range(n):
+            v += J[i, j] * qd[j]
+        cart[XDOT, i] = v
+        cart[XO, i] = xdes[i] - cart[XA, i]
+        cart[XDO, i] = xddes[i] - cart[XDA, i]
+        cart[XDDO, i] = xdddes[i] - cart[XDDA, i]
+        cart[E, i] = cart[XO, i] - cart[X, i]
+        cart[ED, i] = cart[XDO, i] - v
+    gains_kernels.evaluate(gkind, shape, gparams, cart[E], cart[ED], cart[KP], cart[KV])
+    for i in range(m):
+        cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
+    cond = kernels.invert(J, lu, Jinv)
+    for j in range(n):
+        # the joint acceleration the law asks for: J^-1 (a - Jdot qd)
+        v = 0.0
+        for r in range(m):
+            v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
+        y[j] = v
+    for i in range(n):
+        acc = c[i] + g[i]
+        for j in range(n):
+            acc += M[i, j] * y[j]
+        if force_feedforward:
+            for r in range(m):
+                acc += J[r, i] * f[r]
+        tau[i] = acc
+    return cond

@@ -1,0 +1,168 @@
+"""Figures: Result in, matplotlib Figure out. The only module that imports matplotlib."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from varigain.result import Result
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+AXES = ("x", "y", "z")
+COLOURS = ("tab:blue", "tab:orange", "tab:green")
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _stacked(rows: int, title: str) -> tuple[Figure, Any]:
+    plt = _plt()
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 2.1 * rows + 0.8), squeeze=False)
+    fig.suptitle(title)
+    return fig, axes[:, 0]
+
+
+def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figure:
+    """Position errors x tilde per axis [mm] against time (the paper's Figs. 3, 4).
+
+    Left: the whole run, opening transient included. Right: the steady window, where the
+    error band of the two controllers differs by an order of magnitude.
+    """
+    plt = _plt()
+    rows = result.error.shape[1]
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.1 * rows + 0.8), squeeze=False,
+                             gridspec_kw={"width_ratios": [1, 1.4]})  # fmt: skip
+    fig.suptitle(title)
+    steady = result.t >= steady_start
+    for i in range(rows):
+        full, zoom = axes[i]
+        for ax, mask in ((full, slice(None)), (zoom, steady)):
+            ax.plot(result.t[mask], 1e3 * result.error[mask, i], color=COLOURS[i % 3], lw=1.0)
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.grid(alpha=0.3)
+        full.set_ylabel(f"error {AXES[i]} [mm]")
+        if i == 0:
+            full.set_title("whole run", fontsize=9)
+            zoom.set_title(f"steady window t ≥ {steady_start:g} s", fontsize=9)
+    for ax in axes[-1]:
+        ax.set_xlabel("time t [s]")
+    fig.tight_layout()
+    return fig
+
+
+def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, title: str) -> Figure:
+    """A per-joint signal (voltage or current) with its +- limit lines (Figs. 5, 6)."""
+    data = getattr(result, field)
+    fig, axes = _stacked(data.shape[1], title)
+    for j, ax in enumerate(axes):
+        ax.plot(result.t, data[:, j], color=COLOURS[j % 3], lw=1.0)
+        for s in (1, -1):
+            ax.axhline(s * limit[j], color="r", ls="--", lw=1.0,
+                       label="limit" if s == 1 else None)  # fmt: skip
+        sat = result.saturated[:, j]
+        if sat.any():
+            ax.plot(result.t[sat], data[sat, j], "r.", ms=2, label="saturated")
+        ax.set_ylabel(f"joint {j + 1} {ylabel}")
+        ax.set_ylim(-1.15 * limit[j], 1.15 * limit[j])
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    fig.tight_layout()
+    return fig
+
+
+def gains_figure(result: Result, kp_nominal: Sequence[float], title: str) -> Figure:
+    """K_p per axis [1/s^2] against time, with the small-error value k_p (Fig. 7)."""
+    fig, axes = _stacked(result.kp.shape[1], title)
+    for i, ax in enumerate(axes):
+        ax.plot(result.t, result.kp[:, i], color=COLOURS[i % 3], lw=1.0)
+        ax.axhline(kp_nominal[i], color="k", ls=":", lw=1.0, label=f"k_p = {kp_nominal[i]:g}")
+        ax.set_ylabel(f"K_p,{AXES[i]} [1/s²]")
+        ax.set_ylim(0.0, 1.1 * kp_nominal[i])
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    fig.tight_layout()
+    return fig
+
+
+def path_figure(results: Sequence[Result], title: str) -> Figure:
+    """The x-y path of each run against the desired one."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    ax.plot(results[0].x_des[:, 0], results[0].x_des[:, 1], "k-", lw=3, alpha=0.3,
+            label="desired x_d")  # fmt: skip
+    for r, colour in zip(results, COLOURS, strict=False):
+        ax.plot(r.x[:, 0], r.x[:, 1], color=colour, lw=1.0, label=r.controller)
+        ax.plot(r.x[0, 0], r.x[0, 1], "o", color=colour)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def force_figure(results: Sequence[Result], title: str) -> Figure:
+    """The normal contact force magnitude |f_m| [N] of each run."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for r, colour in zip(results, COLOURS, strict=False):
+        ax.plot(r.t, np.linalg.norm(r.force, axis=1), color=colour, lw=1.0, label=r.controller)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("contact force |f_m| [N]")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def sweep_figure(
+    scales: Sequence[float], rows: dict[str, dict[str, list[Any]]], title: str
+) -> Figure:
+    """Steady RMS error per axis and saturated fraction against the Coulomb scale."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6.5))
+    styles = ("-", "--", ":")
+    for (name, row), colour in zip(rows.items(), COLOURS, strict=False):
+        rms = np.array(row["steady_rms_error_m"], dtype=float)
+        for i in range(rms.shape[1]):
+            ax1.plot(scales, 1e3 * rms[:, i], styles[i % 3], marker="o", ms=3, color=colour,
+                     label=f"{name}, {AXES[i]}")  # fmt: skip
+        ax2.plot(scales, row["saturated_fraction"], marker="o", color=colour, label=name)
+        for s, failed in zip(scales, row.get("failed", []), strict=False):
+            if failed:
+                ax2.annotate("run failed", (s, 0.0), color=colour, fontsize=7, rotation=90,
+                             xytext=(0, 5), textcoords="offset points")  # fmt: skip
+    ax1.set_yscale("log")
+    ax1.set_ylabel("steady RMS error [mm]")
+    ax1.grid(alpha=0.3, which="both")
+    ax1.legend(fontsize=7, ncol=2)
+    ax2.set_ylabel("saturated fraction [-]")
+    ax2.set_xlabel("coulomb_scale [-] (factor on the data sheet's Coulomb friction)")
+    ax2.set_xscale("symlog", linthresh=0.01)
+    ax2.set_xlim(0.0, 1.1 * max(scales))
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig: Figure, path: Any) -> None:
+    """Write a PNG and release the figure."""
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)

@@ -1,0 +1,182 @@
+"""The Result of a simulation: plain arrays, one row per control sample, SI units."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain.control import law
+
+#: Array fields, their units, and their meaning (the npz and CSV use these names).
+ARRAYS: dict[str, tuple[str, str]] = {
+    "t": ("s", "sample time"),
+    "q": ("rad", "joint positions"),
+    "qd": ("rad/s", "joint velocities"),
+    "x": ("m", "end-effector position"),
+    "xdot": ("m/s", "end-effector velocity J qd"),
+    "x_des": ("m", "desired trajectory x_d"),
+    "xd_des": ("m/s", "desired velocity"),
+    "xdd_des": ("m/s^2", "desired acceleration"),
+    "x_ref": ("m", "modified reference x_o = x_d - x_a"),
+    "xd_ref": ("m/s", "modified reference velocity"),
+    "xdd_ref": ("m/s^2", "modified reference acceleration"),
+    "x_adj": ("m", "impedance adjustment x_a, eq. (5)"),
+    "error": ("m", "x tilde = x_o - x"),
+    "error_dot": ("m/s", "rate of x tilde"),
+    "accel_cmd": ("m/s^2", "commanded acceleration a, eq. (6)"),
+    "kp": ("1/s^2", "proportional gains K_p (diagonal)"),
+    "kv": ("1/s", "derivative gains K_v (diagonal)"),
+    "force": ("N", "measured contact force f_m"),
+    "tau_cmd": ("N m", "commanded joint torque"),
+    "tau": ("N m", "delivered joint torque"),
+    "voltage": ("V", "armature voltage"),
+    "current": ("A", "armature current"),
+    "saturated": ("-", "drive saturated (current or voltage clipped)"),
+    "lyapunov": ("m^2/s^2", "Lyapunov function V of eq. (15)"),
+}
+_CART = {
+    "x": law.X,
+    "xdot": law.XDOT,
+    "x_ref": law.XO,
+    "xd_ref": law.XDO,
+    "xdd_ref": law.XDDO,
+    "x_adj": law.XA,
+    "error": law.E,
+    "error_dot": law.ED,
+    "accel_cmd": law.ACC,
+    "kp": law.KP,
+    "kv": law.KV,
+}
+
+
+@dataclass(frozen=True)
+class Result:
+    """One run. Arrays have one row per control sample (see :data:`ARRAYS` for units).
+
+    Attributes:
+        controller: the controller's name.
+        wall_time: seconds the compiled loop ran.
+        complete: False if the run stopped before its horizon.
+        message: why it stopped early ("" when complete).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    x_des: np.ndarray
+    xd_des: np.ndarray
+    xdd_des: np.ndarray
+    x_ref: np.ndarray
+    xd_ref: np.ndarray
+    xdd_ref: np.ndarray
+    x_adj: np.ndarray
+    error: np.ndarray
+    error_dot: np.ndarray
+    accel_cmd: np.ndarray
+    kp: np.ndarray
+    kv: np.ndarray
+    force: np.ndarray
+    tau_cmd: np.ndarray
+    tau: np.ndarray
+    voltage: np.ndarray
+    current: np.ndarray
+    saturated: np.ndarray
+    lyapunov: np.ndarray
+    controller: str
+    wall_time: float
+    complete: bool = True
+    message: str = ""
+
+    @classmethod
+    def from_loop(
+        cls,
+        out: dict[str, np.ndarray],
+        count: int,
+        controller: str,
+        wall_time: float,
+        complete: bool,
+        message: str,
+    ) -> Result:
+        """Assemble from the loop's buffers, keeping the first ``count`` samples."""
+        arrays: dict[str, Any] = {
+            name: out["cart"][:count, row].copy() for name, row in _CART.items()
+        }
+        for i, name in enumerate(("x_des", "xd_des", "xdd_des")):
+            arrays[name] = out["des"][:count, i].copy()
+        for name in ("t", "q", "qd", "force", "tau_cmd", "tau", "voltage", "current"):
+            arrays[name] = out[name][:count].copy()
+        arrays["saturated"] = out["saturated"][:count].copy()
+        arrays["lyapunov"] = out["lyapunov"][:count].copy()
+        return cls(
+            **arrays,
+            controller=controller,
+            wall_time=wall_time,
+            complete=complete,
+            message=message,
+        )
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]."""
+        return float(self.t[-1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.duration / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def save(self, path: str | Path) -> None:
+        """Write every array and the metadata to one ``.npz`` file."""
+        meta = {
+            "controller": self.controller,
+            "wall_time": self.wall_time,
+            "complete": self.complete,
+            "message": self.message,
+            "units": {k: v[0] for k, v in ARRAYS.items()},
+        }
+        arrays = {name: getattr(self, name) for name in ARRAYS}
+        with open(path, "wb") as fh:
+            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Result:
+        """Read a file written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {name: data[name] for name in ARRAYS}
+        return cls(
+            **arrays,
+            controller=meta["controller"],
+            wall_time=float(meta["wall_time"]),
+            complete=bool(meta["complete"]),
+            message=meta["message"],
+        )
+
+    def to_csv(self, path: str | Path) -> None:
+        """One row per sample, one column per component, units in the header."""
+        columns, header = [], []
+        for name, (unit, _) in ARRAYS.items():
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.ndim == 1:
+                columns.append(arr)
+                header.append(f"{name} [{unit}]")
+            else:
+                for j in range(arr.shape[1]):
+                    columns.append(arr[:, j])
+                    header.append(f"{name}_{j + 1} [{unit}]")
+        np.savetxt(path, np.column_stack(columns), delimiter=",", header=",".join(header),
+                   comments="", fmt="%.10g")  # fmt: skip
+
+    def equal(self, other: Result) -> bool:
+        """Same arrays, bit for bit (the wall time may differ)."""
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name))
+            for f in fields(self)
+            if f.name in ARRAYS
+        )

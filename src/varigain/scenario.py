@@ -1,0 +1,561 @@
+"""Scenarios as TOML documents: schema, validation, ``--set`` overrides and embedded files.
+
+A scenario names the robot, the trajectory, the environment, the impedance, the plant's
+friction and drives, one or more controllers, the simulation settings, the metric windows and
+the friction sweep. Everything is validated before any simulation; every message names the key
+path, what was expected and what came.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain.control.gains import SHAPES, Gains, constant_gains, kmax_from_eq11, saturating_gains
+from varigain.control.impedance import Impedance
+from varigain.errors import ConfigError, UnreachableError
+from varigain.models import SerialChain
+from varigain.models.registry import MODELS, model
+from varigain.plant import Friction, PlaneContact
+from varigain.simulate import Controller, Plant, Settings
+from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk
+
+# -- the schema --------------------------------------------------------------------------------
+# A leaf is (kind, constraint, help): kind in str, float, int, bool, vector, matrix, choice;
+# "vector" is one finite number per task axis (a scalar is broadcast); "matrix" is (m, m) or
+# its diagonal. Keys marked optional may be absent.
+_POS, _NONNEG, _ANY = "> 0", ">= 0", ""
+
+TRAJECTORY_KINDS = ("enveloped_sine", "hold", "min_jerk", "circle")
+GAIN_KINDS = ("constant", "saturating")
+
+SCHEMA: dict[str, Any] = {
+    "name": ("str", _ANY, "scenario name"),
+    "description": ("str", _ANY, "one line"),
+    "robot": {
+        "model": ("choice", tuple(MODELS), "registered robot"),
+        "start": ("vector", _ANY, "start position [m]"),
+        "arm": ("choice", ("right", "left"), "IK branch"),
+        "elbow": ("choice", ("up", "down"), "IK branch"),
+    },
+    "trajectory": {
+        "kind": ("choice", TRAJECTORY_KINDS, "trajectory kind"),
+        "centre": ("vector", _ANY, "centre [m]"),
+        "amplitude": ("vector", _ANY, "amplitude [m]"),
+        "rate": ("float", _POS, "envelope rate"),
+        "power": ("float", _POS, "envelope power"),
+        "frequency": ("float", _ANY, "angular frequency [rad/s]"),
+        "point": ("vector", _ANY, "hold point [m]"),
+        "goal": ("vector", _ANY, "goal [m]"),
+        "duration": ("float", _POS, "move duration [s]"),
+        "t0": ("float", _NONNEG, "move start [s]"),
+        "radius": ("float", _POS, "radius [m]"),
+        "u": ("vector", _ANY, "first in-plane unit vector"),
+        "v": ("vector", _ANY, "second in-plane unit vector"),
+        "phase": ("float", _ANY, "phase [rad]"),
+    },
+    "environment": {
+        "enabled": ("bool", _ANY, "contact on"),
+        "normal": ("vector", _ANY, "outward normal"),
+        "height": ("float", _ANY, "plane offset along the normal [m]"),
+        "stiffness": ("float", _NONNEG, "K_m [N/m]"),
+        "damping": ("float", _NONNEG, "D_m [N s/m]"),
+        "friction": ("float", _NONNEG, "tangential friction coefficient"),
+    },
+    "impedance": {
+        "inertia": ("matrix", _POS, "A [kg]"),
+        "damping": ("matrix", _POS, "B [N s/m]"),
+        "stiffness": ("matrix", _POS, "K [N/m]"),
+    },
+    "plant": {
+        "friction": {
+            "coulomb_scale": ("float", _NONNEG, "Coulomb friction factor"),
+            "viscous_scale": ("float", _NONNEG, "viscous friction factor"),
+            "velocity_scale": ("float", _POS, "smooth-sign velocity scale [rad/s]"),
+        },
+        "drives": {
+            "limits": ("bool", _ANY, "clip current and voltage"),
+            "voltage_limit": ("jvector", _POS, "supply limit per joint [V]"),
+            "current_limit": ("jvector", _POS, "current limit per joint [A]"),
+            "resistance": ("jvector", _POS, "armature resistance per joint [ohm]"),
+        },
+    },
+    "simulation": {
+        "horizon": ("float", _POS, "simulated time [s]"),
+        "control_period": ("float", _POS, "control sample time [s]"),
+        "plant_substeps": ("int", _POS, "Runge-Kutta steps per control period"),
+        "max_condition": ("float", _POS, "condition-number guard"),
+        "joint_limit_guard": ("bool", _ANY, "stop at joint limits"),
+    },
+    "metrics": {
+        "steady_start": ("float", _NONNEG, "start of the steady window [s]"),
+        "settling_band": ("float", _POS, "settling band [m]"),
+    },
+    "sweep": {"coulomb_scales": ("list", _NONNEG, "Coulomb scales of the sweep")},
+}
+CONTROLLER_SCHEMA: dict[str, Any] = {
+    "gains": ("choice", GAIN_KINDS, "gain law"),
+    "kp": ("vector", _POS, "k_p [1/s^2]"),
+    "kv": ("vector", _POS, "K_v [1/s] (constant gains; default 2 sqrt(k_p))"),
+    "a_max": ("vector", _POS, "a_max [m/s^2] of eq. (11)"),
+    "kmax": ("vector", _POS, "k_max [m/s^2] given directly instead of eq. (11)"),
+    "shape": ("choice", tuple(SHAPES), "shape function of Remark 1"),
+    "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s]"),
+    "force_feedforward": ("bool", _ANY, "add J^T f_m"),
+}
+REQUIRED = {
+    "robot": ("model", "start"),
+    "trajectory": ("kind",),
+    "simulation": ("horizon", "control_period"),
+}
+TRAJECTORY_KEYS = {
+    "enveloped_sine": ("centre", "amplitude"),
+    "hold": ("point",),
+    "min_jerk": ("start", "goal", "duration"),
+    "circle": ("centre", "radius", "frequency"),
+}
+
+
+def embedded_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    folder = resources.files("varigain") / "scenarios"
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
+
+
+def embedded_text(name: str) -> str:
+    """The TOML text of an embedded scenario."""
+    if name not in embedded_names():
+        raise ConfigError(
+            f"unknown scenario {name!r}; expected a file path or one of: "
+            f"{', '.join(embedded_names())}"
+        )
+    return (resources.files("varigain") / "scenarios" / f"{name}.toml").read_text()
+
+
+def load_document(source: str) -> tuple[dict[str, Any], str]:
+    """Parse an embedded scenario name or a TOML file path; returns (document, its text)."""
+    path = Path(source)
+    if source in embedded_names() and not path.exists():
+        text = embedded_text(source)
+    elif path.is_file():
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"cannot read scenario file {source}: {exc}") from None
+    else:
+        raise ConfigError(
+            f"scenario {source!r} is neither a file nor an embedded scenario "
+            f"(embedded: {', '.join(embedded_names())})"
+        )
+    return parse(text, source), text
+
+
+def parse(text: str, source: str = "<scenario>") -> dict[str, Any]:
+    """TOML text to a document, with TOML syntax errors as ConfigError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source} is not valid TOML: {exc}") from None
+
+
+# -- overrides ---------------------------------------------------------------------------------
+def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``."""
+    import copy
+
+    out = copy.deepcopy(doc)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set expects KEY=VALUE; got {item!r}")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        parts = key.split(".")
+        if not key or any(not p for p in parts):
+            raise ConfigError(
+                f"--set key must be a dotted path like simulation.horizon; got {key!r}"
+            )
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # a bare word, e.g. shape=atan
+        _schema_leaf(parts, key)
+        node = out
+        for p in parts[:-1]:
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {p!r} is a value, not a table")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def _schema_leaf(parts: list[str], key: str) -> Any:
+    node: Any = SCHEMA
+    for i, p in enumerate(parts):
+        if node is SCHEMA and p == "controllers":
+            if len(parts) != 3:
+                raise ConfigError(f"--set {key}: expected controllers.NAME.KEY")
+            return _lookup(CONTROLLER_SCHEMA, parts[2], f"controllers.{parts[1]}")
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
+        node = _lookup(node, p, ".".join(parts[:i]))
+    if isinstance(node, dict):
+        raise ConfigError(f"--set {key}: that is a table; set one of its keys")
+    return node
+
+
+def _lookup(table: dict[str, Any], name: str, where: str) -> Any:
+    if name in table:
+        return table[name]
+    path = f"{where}.{name}" if where else name
+    close = difflib.get_close_matches(name, list(table), n=1)
+    hint = f"; did you mean '{f'{where}.' if where else ''}{close[0]}'?" if close else ""
+    raise ConfigError(f"unknown key '{path}'{hint}")
+
+
+# -- validation --------------------------------------------------------------------------------
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: int) -> Any:
+    kind, constraint, help_ = spec
+
+    def fail(expected: str) -> ConfigError:
+        return ConfigError(f"{path}: expected {expected} ({help_}); got {_describe(value)}")
+
+    def bound(x: float) -> bool:
+        return (constraint != _POS or x > 0) and (constraint != _NONNEG or x >= 0)
+
+    word = (
+        {_POS: " > 0", _NONNEG: " >= 0"}.get(constraint, "") if isinstance(constraint, str) else ""
+    )
+    if kind == "str":
+        if not isinstance(value, str):
+            raise fail("a string")
+        return value
+    if kind == "choice":
+        if not isinstance(value, str) or value not in constraint:
+            raise fail("one of " + ", ".join(repr(c) for c in constraint))
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise fail("true or false")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int) or not bound(value):
+            raise fail(f"an integer{word}")
+        return value
+    if kind == "float":
+        if not _finite(value) or not bound(float(value)):
+            raise fail(f"a finite number{word}")
+        return float(value)
+    if kind in ("vector", "jvector"):
+        size = m if kind == "vector" else n
+        if _finite(value):
+            value = [value] * size
+        if (
+            not isinstance(value, list)
+            or len(value) != size
+            or not all(_finite(v) and bound(float(v)) for v in value)
+        ):
+            raise fail(f"a list of {size} finite numbers{word} (or one number for all)")
+        return [float(v) for v in value]
+    if kind == "list":
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(_finite(v) and bound(v) for v in value)
+        ):
+            raise fail(f"a non-empty list of finite numbers{word}")
+        return [float(v) for v in value]
+    # matrix: (m, m) or its diagonal; definiteness is checked when it is built
+    if _finite(value):
+        value = [value] * m
+    if isinstance(value, list) and len(value) == m and all(_finite(v) for v in value):
+        return [float(v) for v in value]
+    if (
+        isinstance(value, list)
+        and len(value) == m
+        and all(isinstance(r, list) and len(r) == m and all(_finite(v) for v in r) for r in value)
+    ):
+        return [[float(v) for v in r] for r in value]
+    raise fail(f"a {m}x{m} matrix of finite numbers or its diagonal of {m}")
+
+
+def _check_table(schema: dict[str, Any], doc: Any, path: str, m: int, n: int) -> dict[str, Any]:
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path or 'scenario'}: expected a table; got {_describe(doc)}")
+    out: dict[str, Any] = {}
+    for key, value in doc.items():
+        where = f"{path}.{key}" if path else key
+        if not path and key == "controllers":
+            continue
+        spec = _lookup(schema, key, path)
+        if isinstance(spec, dict):
+            out[key] = _check_table(spec, value, where, m, n)
+        else:
+            out[key] = _check_leaf(spec, value, where, m, n)
+    for key in REQUIRED.get(path, ()):
+        if key not in out:
+            raise ConfigError(f"{path}.{key} is required ({schema[key][2]}); it is missing")
+    return out
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated scenario, built into the objects the simulation takes."""
+
+    name: str
+    description: str
+    document: dict[str, Any]
+    robot: SerialChain
+    q0: np.ndarray
+    trajectory: Trajectory
+    plant: Plant
+    controllers: tuple[Controller, ...]
+    settings: Settings
+    steady_start: float
+    settling_band: float
+    sweep_scales: tuple[float, ...]
+    kmax: dict[str, list[float]]
+
+
+def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
+    """Validate a scenario document and build its objects (nothing is simulated).
+
+    Args:
+        doc: the parsed TOML document (after overrides).
+        only: controller names to keep (``--controller``); all when None.
+    """
+    robot_doc = doc.get("robot", {})
+    if not isinstance(robot_doc, dict):
+        raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
+    name = robot_doc.get("model", "puma560")
+    if name not in MODELS:
+        raise ConfigError(
+            f"robot.model: expected one of {', '.join(repr(k) for k in MODELS)} "
+            f"(registered robot); got {_describe(name)}"
+        )
+    robot = model(name)
+    n = m = robot.dof
+    checked = _check_table(SCHEMA, doc, "", m, n)
+    for section in REQUIRED:
+        if section not in checked:
+            raise ConfigError(f"[{section}] is required; it is missing")
+    controllers_doc = doc.get("controllers")
+    if not isinstance(controllers_doc, dict) or not controllers_doc:
+        raise ConfigError(
+            "[controllers] must define at least one controller, e.g. [controllers.pd]"
+        )
+    ctrl_checked = {}
+    for cname, cdoc in controllers_doc.items():
+        ctrl_checked[cname] = _check_table(CONTROLLER_SCHEMA, cdoc, f"controllers.{cname}", m, n)
+    if only:
+        for o in only:
+            if o not in ctrl_checked:
+                raise ConfigError(
+                    f"--controller {o!r} is not in the scenario; expected one of: "
+                    f"{', '.join(ctrl_checked)}"
+                )
+        ctrl_checked = {k: v for k, v in ctrl_checked.items() if k in only}
+
+    sim = checked["simulation"]
+    settings = Settings(
+        horizon=sim["horizon"],
+        control_period=sim["control_period"],
+        plant_substeps=sim.get("plant_substeps", 1),
+        max_condition=sim.get("max_condition", 1e6),
+        joint_limit_guard=sim.get("joint_limit_guard", True),
+    )
+    trajectory = _trajectory(checked["trajectory"])
+    plant = _plant(robot, checked)
+    imp = checked.get("impedance", {})
+    impedance = _wrap(
+        "impedance",
+        lambda: Impedance(
+            imp.get("inertia", [1.0] * m),
+            imp.get("damping", [10.0] * m),
+            imp.get("stiffness", [25.0] * m),
+        ),
+    )
+    kmax: dict[str, list[float]] = {}
+    controllers = []
+    for cname, c in ctrl_checked.items():
+        gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
+        controllers.append(Controller(cname, gains, impedance, c.get("force_feedforward", True)))
+    start = robot_doc["start"]
+    q0 = _start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
+    metrics = checked.get("metrics", {})
+    sweep = checked.get("sweep", {})
+    return Experiment(
+        name=checked.get("name", "scenario"),
+        description=checked.get("description", ""),
+        document=doc,
+        robot=robot,
+        q0=q0,
+        trajectory=trajectory,
+        plant=plant,
+        controllers=tuple(controllers),
+        settings=settings,
+        steady_start=metrics.get("steady_start", 5.0),
+        settling_band=metrics.get("settling_band", 1e-3),
+        sweep_scales=tuple(sweep.get("coulomb_scales", ())),
+        kmax=kmax,
+    )
+
+
+def _wrap(path: str, make: Any) -> Any:
+    try:
+        return make()
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def _trajectory(t: dict[str, Any]) -> Trajectory:
+    kind = t["kind"]
+    for key in TRAJECTORY_KEYS[kind]:
+        if key not in t:
+            raise ConfigError(f"trajectory.{key} is required for kind {kind!r}; it is missing")
+    if kind == "enveloped_sine":
+        return _wrap(
+            "trajectory",
+            lambda: enveloped_sine(
+                t["centre"],
+                t["amplitude"],
+                t.get("rate", 2.0),
+                t.get("power", 4.0),
+                t.get("frequency", 1.0),
+            ),  # fmt: skip
+        )
+    if kind == "hold":
+        return hold(t["point"])
+    if kind == "min_jerk":
+        return _wrap(
+            "trajectory", lambda: min_jerk(t["start"], t["goal"], t["duration"], t.get("t0", 0.0))
+        )
+    return _wrap(
+        "trajectory",
+        lambda: circle(
+            t["centre"],
+            t["radius"],
+            t["frequency"],
+            t.get("u", [1.0, 0.0, 0.0]),
+            t.get("v", [0.0, 1.0, 0.0]),
+            t.get("phase", 0.0),
+        ),  # fmt: skip
+    )
+
+
+def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
+    plant_doc = checked.get("plant", {})
+    fr = plant_doc.get("friction", {})
+    friction = Friction(
+        coulomb_scale=fr.get("coulomb_scale", 0.03),
+        viscous_scale=fr.get("viscous_scale", 0.0),
+        velocity_scale=fr.get("velocity_scale", 0.01),
+    )
+    env = checked.get("environment", {})
+    contact = _wrap(
+        "environment",
+        lambda: PlaneContact(
+            normal=np.array(env.get("normal", [0.0, 0.0, 1.0][: robot.dof])),
+            height=env.get("height", 0.56),
+            stiffness=env.get("stiffness", 1e4),
+            damping=env.get("damping", 0.0),
+            friction=env.get("friction", 0.0),
+            enabled=env.get("enabled", False),
+        ),
+    )
+    drives_doc = plant_doc.get("drives", {})
+    if robot.drives is None:
+        raise ConfigError(f"robot.model {robot.name!r} has no drive data")
+    from dataclasses import replace
+
+    drives = replace(
+        robot.drives,
+        **{k: np.array(drives_doc[k]) for k in ("voltage_limit", "current_limit", "resistance")
+           if k in drives_doc},
+    )  # fmt: skip
+    return Plant(replace(robot, drives=drives), friction, contact, drives_doc.get("limits", True))
+
+
+def _gains(
+    name: str,
+    c: dict[str, Any],
+    trajectory: Trajectory,
+    horizon: float,
+    m: int,
+    kmax_out: dict[str, list[float]],
+) -> Gains:
+    path = f"controllers.{name}"
+    if "gains" not in c:
+        raise ConfigError(f"{path}.gains is required ('constant' or 'saturating'); it is missing")
+    if "kp" not in c:
+        raise ConfigError(f"{path}.kp is required (k_p [1/s^2]); it is missing")
+    if c["gains"] == "constant":
+        for key in ("a_max", "kmax", "shape", "velocity_scale"):
+            if key in c:
+                raise ConfigError(f"{path}.{key} applies to saturating gains only; remove it")
+        return constant_gains(c["kp"], c.get("kv"))
+    if "kv" in c:
+        raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
+    if ("a_max" in c) == ("kmax" in c):
+        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
+    if "kmax" in c:
+        kmax = np.array(c["kmax"])
+    else:
+        xdd0 = trajectory.peak_acceleration(horizon)
+        kmax = _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0))
+    kmax_out[name] = [float(v) for v in kmax]
+    return saturating_gains(c["kp"], kmax, c.get("shape", "tanh"), c.get("velocity_scale", 1.0))
+
+
+def _start_and_path(
+    robot: SerialChain, r: dict[str, Any], traj: Trajectory, horizon: float, start: Any
+) -> np.ndarray:
+    """IK of the start and of the path every 10 ms, checked against limits and singularity."""
+    arm, elbow = r.get("arm", "right"), r.get("elbow", "up")
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+
+    def solve(x: np.ndarray, what: str) -> np.ndarray:
+        try:
+            q = robot.inverse_kinematics(x, arm, elbow)
+        except UnreachableError as exc:
+            raise ConfigError(f"{what}: {exc}") from None
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size:
+            j = int(bad[0])
+            raise ConfigError(
+                f"{what}: x = {np.round(x, 6).tolist()} m needs joint {j + 1} at "
+                f"{np.degrees(q[j]):.2f} deg, outside its limits [{np.degrees(lo[j]):.1f}, "
+                f"{np.degrees(hi[j]):.1f}] deg ({arm} arm, elbow {elbow})"
+            )
+        cond = np.linalg.cond(robot.jacobian(q), "fro")
+        if cond > 1e4:
+            raise ConfigError(
+                f"{what}: x = {np.round(x, 6).tolist()} m is too close to a singularity "
+                f"(condition number of J {cond:.3g} > 1e4)"
+            )
+        return q
+
+    q0 = solve(np.array(start, dtype=float), "robot.start")
+    times = np.arange(0.0, horizon + 1e-12, 0.01)
+    positions = traj.sample(times)[0]
+    for t, x in zip(times, positions, strict=True):
+        solve(x, f"trajectory at t = {t:.2f} s")
+    return q0

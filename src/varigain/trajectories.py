@@ -1,0 +1,185 @@
+"""Reference trajectories with analytic position, velocity and acceleration.
+
+One small interface: a frozen parameter holder with a ``kind`` code and a flat parameter array
+that the compiled :func:`evaluate` reads, so the Python API and the simulation loop share the
+one implementation of each formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from varigain.errors import ConfigError
+
+HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def evaluate(kind, params, m, t, x, xd, xdd):
+    """Fill desired position [m], velocity [m/s] and acceleration [m/s^2] at time ``t`` [s]."""
+    if kind == HOLD:
+        for i in range(m):
+            x[i] = params[i]
+            xd[i] = 0.0
+            xdd[i] = 0.0
+    elif kind == ENVELOPED_SINE:
+        # x = c + A (1 - exp(-a t^p)) sin(w t)   (eq. 22: a = 2, p = 4, w = 1 rad/s)
+        a = params[2 * m]
+        p = params[2 * m + 1]
+        w = params[2 * m + 2]
+        ex = np.exp(-a * t**p) if t > 0.0 else 1.0
+        env = 1.0 - ex
+        tp1 = t ** (p - 1.0) if t > 0.0 else 0.0
+        tp2 = t ** (p - 2.0) if t > 0.0 else (1.0 if p == 2.0 else 0.0)
+        d_env = a * p * tp1 * ex
+        dd_env = a * p * ex * ((p - 1.0) * tp2 - a * p * tp1 * tp1)
+        s = np.sin(w * t)
+        c = np.cos(w * t)
+        f = env * s
+        fd = d_env * s + env * w * c
+        fdd = dd_env * s + 2.0 * d_env * w * c - env * w * w * s
+        for i in range(m):
+            x[i] = params[i] + params[m + i] * f
+            xd[i] = params[m + i] * fd
+            xdd[i] = params[m + i] * fdd
+    elif kind == MIN_JERK:
+        # quintic from x0 to x1 between t0 and t0 + T, at rest at both ends
+        t0 = params[2 * m]
+        T = params[2 * m + 1]
+        tau = min(max((t - t0) / T, 0.0), 1.0)
+        inside = 1.0 if 0.0 < (t - t0) < T else 0.0
+        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        sd = inside * 30.0 * tau * tau * (1.0 - tau) ** 2 / T
+        sdd = inside * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+        for i in range(m):
+            dx = params[m + i] - params[i]
+            x[i] = params[i] + dx * s
+            xd[i] = dx * sd
+            xdd[i] = dx * sdd
+    else:
+        # circle: c + r (cos(w t + phi) u + sin(w t + phi) v)
+        r = params[3 * m]
+        w = params[3 * m + 1]
+        phi = params[3 * m + 2]
+        ct = np.cos(w * t + phi)
+        st = np.sin(w * t + phi)
+        for i in range(m):
+            u = params[m + i]
+            v = params[2 * m + i]
+            x[i] = params[i] + r * (ct * u + st * v)
+            xd[i] = r * w * (-st * u + ct * v)
+            xdd[i] = -r * w * w * (ct * u + st * v)
+
+
+def _vec(name: str, value: object, m: int | None = None) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    if arr.ndim != 1 or (m is not None and arr.shape[0] != m):
+        want = f"({m},)" if m is not None else "(m,)"
+        raise ConfigError(f"{name} must be a vector of shape {want}; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite; got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A reference trajectory: ``kind`` code, flat ``params`` and task dimension ``m``."""
+
+    kind: int
+    params: np.ndarray
+    dim: int
+    label: str = field(default="")
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired (x [m], xd [m/s], xdd [m/s^2]) at time ``t`` [s]."""
+        x, xd, xdd = np.zeros(self.dim), np.zeros(self.dim), np.zeros(self.dim)
+        evaluate(self.kind, self.params, self.dim, float(t), x, xd, xdd)
+        return x, xd, xdd
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, acceleration at each of ``times``, shape (len(times), m) each."""
+        out = np.zeros((3, len(times), self.dim))
+        for k, t in enumerate(times):
+            out[0, k], out[1, k], out[2, k] = self.evaluate(t)
+        return out[0], out[1], out[2]
+
+    def peak_acceleration(self, horizon: float, step: float = 1e-3) -> np.ndarray:
+        """Peak |xdd_i| over [0, horizon], sampled every ``step`` [s]: the xdd_0 of eq. (11)."""
+        times = np.linspace(0.0, horizon, int(round(horizon / step)) + 1)
+        return np.abs(self.sample(times)[2]).max(axis=0)
+
+
+def hold(point: object) -> Trajectory:
+    """Stay at ``point`` [m]."""
+    p = _vec("point", point)
+    return Trajectory(HOLD, p, p.shape[0], "hold")
+
+
+def enveloped_sine(
+    centre: object,
+    amplitude: object,
+    rate: float = 2.0,
+    power: float = 4.0,
+    frequency: float = 1.0,
+) -> Trajectory:
+    """``x = c + A (1 - exp(-rate t^power)) sin(frequency t)``; eq. (22) with the defaults.
+
+    Args:
+        centre: c [m].
+        amplitude: A [m] per axis (eq. 22: (0.05, -0.05, 0)).
+        rate: envelope rate [s^-power] (eq. 22: 2).
+        power: envelope power [-] (eq. 22: 4), at least 2 so that xdd(0) is finite.
+        frequency: angular frequency [rad/s] (eq. 22: 1).
+    """
+    c = _vec("centre", centre)
+    a = _vec("amplitude", amplitude, c.shape[0])
+    if not (np.isfinite(rate) and rate > 0):
+        raise ConfigError(f"rate must be a finite number > 0; got {rate!r}")
+    if not (np.isfinite(power) and power >= 2):
+        raise ConfigError(f"power must be a finite number >= 2; got {power!r}")
+    if not np.isfinite(frequency):
+        raise ConfigError(f"frequency must be finite; got {frequency!r}")
+    params = np.concatenate([c, a, [rate, power, frequency]])
+    return Trajectory(ENVELOPED_SINE, params, c.shape[0], "enveloped sine (eq. 22)")
+
+
+def paper_eq22(z0: float = 0.56) -> Trajectory:
+    """Eq. (22) exactly as printed: both coordinates use sin t (a straight segment)."""
+    return enveloped_sine([0.3, 0.2, z0], [0.05, -0.05, 0.0], 2.0, 4.0, 1.0)
+
+
+def min_jerk(start: object, goal: object, duration: float, t0: float = 0.0) -> Trajectory:
+    """Minimum-jerk (quintic) point-to-point move of ``duration`` [s] starting at ``t0`` [s]."""
+    s = _vec("start", start)
+    g = _vec("goal", goal, s.shape[0])
+    if not (np.isfinite(duration) and duration > 0):
+        raise ConfigError(f"duration must be a finite number > 0 s; got {duration!r}")
+    params = np.concatenate([s, g, [t0, duration]])
+    return Trajectory(MIN_JERK, params, s.shape[0], "minimum jerk")
+
+
+def circle(
+    centre: object,
+    radius: float,
+    frequency: float,
+    u: object = (1.0, 0.0, 0.0),
+    v: object = (0.0, 1.0, 0.0),
+    phase: float = 0.0,
+) -> Trajectory:
+    """Circle of ``radius`` [m] in the plane spanned by unit vectors ``u``, ``v``; [rad/s]."""
+    c = _vec("centre", centre)
+    uu = _vec("u", u, c.shape[0])
+    vv = _vec("v", v, c.shape[0])
+    if (
+        abs(np.linalg.norm(uu) - 1) > 1e-9
+        or abs(np.linalg.norm(vv) - 1) > 1e-9
+        or abs(uu @ vv) > 1e-9
+    ):
+        raise ConfigError(f"u and v must be orthonormal; got u = {uu.tolist()}, v = {vv.tolist()}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise ConfigError(f"radius must be a finite number > 0 m; got {radius!r}")
+    params = np.concatenate([c, uu, vv, [radius, frequency, phase]])
+    return Trajectory(CIRCLE, params, c.shape[0], "circle")
