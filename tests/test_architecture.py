@@ -5,16 +5,26 @@ import pathlib
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
+ORDER = [
+    "errors",
+    "models",
+    "control",
+    "plant",
+    "trajectories",
+    "result",
+    "simulate",
+    "metrics",
+    "plots",
+    "scenario",
+    "report",
+    "runner",
+    "cli",
+]
+# a module may import only those before it in ORDER (control and plant are siblings)
+SIBLINGS = {("control", "plant"), ("plant", "control")}
 FORBIDDEN = {
-    "models": {"control", "plant", "simulate", "metrics", "plots", "report", "scenario", "cli"},
-    "control": {"plant", "simulate", "metrics", "plots", "report", "scenario", "cli"},
-    "plant": {"control", "simulate", "metrics", "plots", "report", "scenario", "cli"},
-    "trajectories": {"simulate", "metrics", "plots", "report", "scenario", "cli"},
-    "simulate": {"metrics", "plots", "report", "scenario", "cli"},
-    "metrics": {"plots", "report", "scenario", "cli"},
-    "plots": {"report", "scenario", "cli"},
-    "report": {"cli"},
-    "scenario": {"cli"},
+    layer: set(ORDER[i + 1 :]) | {b for a, b in SIBLINGS if a == layer}
+    for i, layer in enumerate(ORDER)
 }
 
 
@@ -33,6 +43,8 @@ def test_layers_and_matplotlib():
     for path in files:
         rel = path.relative_to(SRC)
         layer = rel.parts[0].removesuffix(".py")
+        if layer == "__init__":
+            continue
         for name in _imports(path):
             if name.startswith("matplotlib"):
                 assert layer == "plots", f"{rel} imports matplotlib"

@@ -197,6 +197,14 @@ def run_loop(
             f_out[k, r] = f[r]
             ed2 += cart[law.ED, r] ** 2
         lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
+        # guards on the sample just recorded, so the offending state is the last one kept
+        for i in range(n):
+            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
+                return NON_FINITE, k + 1
+        if guard:
+            for i in range(n):
+                if q[i] < qlim[i, 0] or q[i] > qlim[i, 1]:
+                    return JOINT_LIMIT, k + 1
         if not cond <= max_cond:
             return SINGULAR, k + 1
         if k == steps:
@@ -227,13 +235,8 @@ def run_loop(
                 k4q[i] = vs[i]
                 q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
                 qd[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
-            if not ok:
+            if not ok:  # M not positive definite: only with a non-finite state
                 return NON_FINITE, k + 1
-        for i in range(n):
-            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
-                return NON_FINITE, k + 1
-            if guard and (q[i] < qlim[i, 0] or q[i] > qlim[i, 1]):
-                return JOINT_LIMIT, k + 1
     return OK, steps + 1
 
 

@@ -1,0 +1,29 @@
+"""Shared fixtures: the paper scenario, simulated once per test session."""
+
+from dataclasses import replace
+
+import pytest
+
+from varigain import scenario
+from varigain.simulate import simulate
+
+
+@pytest.fixture(scope="session")
+def paper():
+    doc, _ = scenario.load_document("paper")
+    return scenario.build(doc)
+
+
+@pytest.fixture(scope="session")
+def paper_runs(paper):
+    return {
+        c.name: simulate(paper.plant, c, paper.trajectory, paper.q0, paper.settings)
+        for c in paper.controllers
+    }
+
+
+@pytest.fixture(scope="session")
+def exact_plant(paper):
+    """The model exact: no friction, ideal drives (Proposition 1's setting)."""
+    friction = replace(paper.plant.friction, coulomb_scale=0.0, viscous_scale=0.0)
+    return replace(paper.plant, friction=friction, drive_limits=False)

@@ -1,0 +1,99 @@
+"""The command line: the paper job, outputs, exit codes and messages."""
+
+import json
+
+import pytest
+
+from varigain.cli import main
+
+FAST = ["--set", "sweep.coulomb_scales=[0.0, 0.03]", "--no-checks"]
+
+
+def test_paper_writes_the_results_folder(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), *FAST]) == 0
+    printed = capsys.readouterr().out
+    assert f"results in {out}" in printed and "simulating variable" in printed
+    names = {p.name for p in out.iterdir()}
+    for f in ("report.md", "metrics.json", "constant.npz", "variable.npz", "errors_variable.png",
+              "errors_constant.png", "voltages_constant.png", "voltages_variable.png",
+              "kp_variable.png", "currents_constant.png", "path_xy.png", "contact_force.png",
+              "coulomb_sweep.png"):  # fmt: skip
+        assert f in names
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "paper" and set(m["controllers"]) == {"constant", "variable"}
+    keys = {"steady_rms_error_m", "steady_max_error_m", "iae_m_s", "ise_m2_s", "itae_m_s2",
+            "peak_voltage_V", "peak_current_A", "saturated_fraction", "settling_time_s",
+            "contact_force_mean_N", "simulation_wall_s", "real_time_factor"}  # fmt: skip
+    assert keys <= set(m["controllers"]["variable"])
+    assert len(m["controllers"]["variable"]["steady_rms_error_m"]) == 3
+    report = (out / "report.md").read_text()
+    assert "sweep.coulomb_scales=[0.0, 0.03]" in report  # the override is stated
+    assert "| `plant.friction.coulomb_scale` | `0.03` |" in report
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+def test_existing_folder_is_not_overwritten_without_force(tmp_path, capsys):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep me")
+    assert main(["paper", "--out", str(out), *FAST]) == 2
+    assert "exists; choose another --out or pass --force" in capsys.readouterr().err
+    assert (out / "mine.txt").read_text() == "keep me"
+
+
+def test_unknown_set_key_suggests_the_nearest(tmp_path, capsys):
+    code = main(
+        ["paper", "--out", str(tmp_path / "x"), "--set", "plant.friction.coulomb_scal=0.1"]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert (
+        "unknown key 'plant.friction.coulomb_scal'; did you mean 'plant.friction.coulomb_scale'?"
+        in err
+    )
+    assert "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_failed_simulation_exits_3_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "fail"
+    code = main(["paper", "--out", str(out), "--set", "plant.friction.coulomb_scale=1.0",
+                 "--controller", "variable", *FAST])  # fmt: skip
+    assert code == 3
+    assert "a joint left its limits" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_models_lists_the_robots(capsys):
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    assert "puma560" in out and "planar2" in out
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [
+        (
+            ["paper", "--set", "simulation.horizon=-1"],
+            "simulation.horizon: expected a finite number > 0",
+        ),
+        (
+            ["paper", "--set", "controllers.variable.shape=sigmoid"],
+            "controllers.variable.shape: expected one of 'tanh'",
+        ),
+        (
+            ["paper", "--controller", "pid"],
+            "--controller 'pid' is not in the scenario; expected one of: constant, variable",
+        ),
+        (
+            ["paper", "--set", "controllers.variable.a_max=[0.1, 10, 10]"],
+            "has no positive root on axis x",
+        ),
+        (["run", "nosuch"], "scenario 'nosuch' is neither a file nor an embedded scenario"),
+    ],
+)
+def test_bad_input_exits_2_with_a_message(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

@@ -1,0 +1,88 @@
+"""The claims of the paper (paper-scenario.md section 7), each computed from a simulation."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from varigain.metrics import lyapunov_increase, summary
+from varigain.simulate import simulate
+
+
+def test_variable_gain_run_never_saturates(paper_runs):
+    res = paper_runs["variable"]
+    assert res.complete
+    assert not res.saturated.any()
+    assert np.abs(res.current).max() < 3.95 and np.abs(res.voltage).max() < 40.0
+
+
+def test_constant_gain_run_saturates_in_the_initial_transient(paper_runs):
+    res = paper_runs["constant"]
+    sat = res.saturated.any(axis=1)
+    assert sat.any()
+    assert res.t[sat].max() < 1.0  # only during the opening 0.3 m transient
+    # the saturating joint is the waist, at its current limit
+    assert np.isclose(np.abs(res.current[:, 0]).max(), 0.9 / 0.228)
+
+
+def test_variable_gain_steady_error_is_at_most_a_third_of_the_constant_one(paper, paper_runs):
+    const = summary(paper_runs["constant"], paper.steady_start)["steady_rms_error_m"]
+    var = summary(paper_runs["variable"], paper.steady_start)["steady_rms_error_m"]
+    assert np.all(np.array(var) <= np.array(const) / 3), (var, const)
+    # and the constant-gain error is a band, not a decay: the last 5 s are as large as 5..10 s
+    e = np.abs(paper_runs["constant"].error[:, 0])
+    t = paper_runs["constant"].t
+    assert e[t >= 15].max() > 0.5 * e[(t >= 5) & (t < 10)].max()
+
+
+def test_kp_starts_low_and_ends_at_kp(paper_runs):
+    res = paper_runs["variable"]
+    kp = 180.0
+    # the 0.3 m opening error on x: K_p,x is far below k_p
+    assert res.kp[0, 0] < 0.01 * kp
+    # once the error is small K_p returns to k_p on every axis
+    last = res.t >= res.t[-1] - 2.0
+    assert res.kp[last, 0].min() > 0.9 * kp
+    assert res.kp[last, 1:].min() > 0.99 * kp
+    assert np.all(res.kp <= kp)
+
+
+@pytest.mark.parametrize("name,dt", [("variable", 1e-3), ("constant", 1e-4)])
+def test_exact_model_tracks_to_below_a_micrometre(paper, exact_plant, name, dt):
+    """With friction and limits off, x tilde -> 0.
+
+    The zero-order hold leaves a residual of order dt (about 4e-6 m for the constant gains at
+    1 kHz, 5e-7 m for the variable ones): the constant-gain case is shown at 10 kHz.
+    """
+    c = next(c for c in paper.controllers if c.name == name)
+    res = simulate(
+        exact_plant, c, paper.trajectory, paper.q0, replace(paper.settings, control_period=dt)
+    )
+    last = res.t >= res.t[-1] - 1.0
+    assert np.abs(res.error[last]).max() < 1e-6
+    assert np.abs(res.error[0]).max() > 0.1  # from the 0.3 m opening error
+
+
+@pytest.mark.parametrize("name", ["constant", "variable"])
+def test_lyapunov_function_never_increases_beyond_integration_tolerance(paper, exact_plant, name):
+    """V of eq. (15) along the sampled loop, model exact.
+
+    In continuous time dV/dt = -ed^T K_v ed <= 0. Sampling lets V rise between samples by
+    amounts that shrink at least as dt^2 (measured: about dt^3). Tolerance at 10 kHz:
+    1e-12 V(0), three orders above the rises measured there and far below the decrease of V.
+    """
+    c = next(c for c in paper.controllers if c.name == name)
+    rises = []
+    for dt in (1e-3, 1e-4):
+        res = simulate(
+            exact_plant,
+            c,
+            paper.trajectory,
+            paper.q0,
+            replace(paper.settings, control_period=dt, horizon=5.0),
+        )
+        rises.append(lyapunov_increase(res))
+    v0 = res.lyapunov[0]
+    assert rises[1] <= 1e-12 * v0
+    assert rises[1] <= rises[0] / 100  # shrinks at least as dt^2
+    assert res.lyapunov[-1] < 1e-6 * v0  # and V really decays
