@@ -110,23 +110,13 @@ class Settings:
         return int(round(self.horizon / self.control_period))
 
 
-@njit(cache=True)
-def _plant_accel(
-    chain, gear, viscous, coulomb, fparams, env, q, qd, tau, wv, wm, M, c, g, p, J, jdqd,
-    xdot, fenv, fric, rhs, L, qdd,
-):  # fmt: skip
-    dh, mass, com, inertia, armature, gravity, tool, rows = chain
-    kernels.evaluate(
-        dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, wv, wm, M, c, g, p, J, jdqd
-    )
-    n = q.shape[0]
-    m = rows.shape[0]
-    for r in range(m):
-        v = 0.0
-        for j in range(n):
-            v += J[r, j] * qd[j]
-        xdot[r] = v
-    plane_force(env, p, xdot, fenv)
+@njit(cache=True, inline="always")
+def _accel_from_terms(
+    gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, fenv, fric, rhs, L, qdd
+):
+    """Qdd of eq. (1) from the model terms and the contact force at one state."""
+    n = qd.shape[0]
+    m = J.shape[0]
     friction_torque(gear, viscous, coulomb, fparams, qd, fric)
     for i in range(n):
         v = tau[i] - c[i] - g[i] - fric[i]
@@ -134,6 +124,30 @@ def _plant_accel(
             v -= J[r, i] * fenv[r]
         rhs[i] = v
     return kernels.cholesky_solve(M, rhs, L, qdd)
+
+
+@njit(cache=True, inline="always")
+def _task_velocity(J, qd, out):
+    for r in range(J.shape[0]):
+        v = 0.0
+        for j in range(qd.shape[0]):
+            v += J[r, j] * qd[j]
+        out[r] = v
+
+
+@njit(cache=True, inline="always")
+def _plant_accel(
+    chain, gear, viscous, coulomb, fparams, env, q, qd, tau, ws, M, c, g, p, J, jdqd, xdot,
+    fenv, fric, rhs, L, qdd,
+):  # fmt: skip
+    dh, mass, com, inertia, armature, gravity, tool, rows = chain
+    kernels.evaluate(
+        dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
+    )
+    _task_velocity(J, qd, xdot)
+    plane_force(env, p, xdot, fenv)
+    return _accel_from_terms(gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, fenv, fric,
+                             rhs, L, qdd)  # fmt: skip
 
 
 @njit(cache=True)
@@ -148,7 +162,7 @@ def run_loop(
     n = q0.shape[0]
     m = rows.shape[0]
     steps = t_out.shape[0] - 1
-    wv, wm = np.zeros((6 * n + 12, 3)), np.zeros((2 * n + 1, 3, 3))
+    ws = kernels.workspace(n)
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     J, jdqd, p = np.zeros((m, n)), np.zeros(m), np.zeros(m)
     lu, Jinv, y = np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n)
@@ -168,14 +182,10 @@ def run_loop(
         t = k * dt
         # sensors: joint state and the force of the environment at the tool
         kernels.evaluate(
-            dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, wv, wm, M, c, g, p,
-            J, jdqd,
+            dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J,
+            jdqd,
         )  # fmt: skip
-        for r in range(m):
-            v = 0.0
-            for j in range(n):
-                v += J[r, j] * qd[j]
-            xdot[r] = v
+        _task_velocity(J, qd, xdot)
         plane_force(env, p, xdot, f)
         trajectory_evaluate(
             traj_kind, traj_params, m, t, des_out[k, 0], des_out[k, 1], des_out[k, 2]
@@ -210,27 +220,32 @@ def run_loop(
         if k == steps:
             break
         impedance_update(phi, gamma, state, f, scratch)
-        for _ in range(nsub):
-            ok = _plant_accel(chain, gear, viscous, coulomb, fparams, env, q, qd, tau, wv, wm,
-                              M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k1v)  # fmt: skip
+        for sub in range(nsub):
+            if sub == 0:
+                # the first stage is at the sampled state: reuse the sensor's model terms
+                ok = _accel_from_terms(gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, f,
+                                       fric, rhs, L, k1v)  # fmt: skip
+            else:
+                ok = _plant_accel(chain, gear, viscous, coulomb, fparams, env, q, qd, tau, ws,
+                                  M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k1v)  # fmt: skip
             for i in range(n):
                 k1q[i] = qd[i]
                 qs[i] = q[i] + 0.5 * h * k1q[i]
                 vs[i] = qd[i] + 0.5 * h * k1v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, wv, wm,
-                               M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k2v)  # fmt: skip
+            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
+                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k2v)  # fmt: skip
             for i in range(n):
                 k2q[i] = vs[i]
                 qs[i] = q[i] + 0.5 * h * k2q[i]
                 vs[i] = qd[i] + 0.5 * h * k2v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, wv, wm,
-                               M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k3v)  # fmt: skip
+            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
+                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k3v)  # fmt: skip
             for i in range(n):
                 k3q[i] = vs[i]
                 qs[i] = q[i] + h * k3q[i]
                 vs[i] = qd[i] + h * k3v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, wv, wm,
-                               M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k4v)  # fmt: skip
+            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
+                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k4v)  # fmt: skip
             for i in range(n):
                 k4q[i] = vs[i]
                 q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])

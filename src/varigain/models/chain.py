@@ -154,7 +154,7 @@ class SerialChain:
     def kernel_args(self) -> tuple[np.ndarray, ...]:
         """The chain data in the order :func:`kernels.evaluate` takes them."""
         return (
-            self.dh,
+            kernels.kernel_dh(self.dh),
             self.mass,
             self.com,
             self.link_inertia,
@@ -170,14 +170,14 @@ class SerialChain:
         n = self.dof
         qv = self._vector("q", q)
         qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
-        wv, wm = kernels.workspace(n)
+        ws = kernels.workspace(n)
         M = np.zeros((n, n))
         c = np.zeros(n)
         g = np.zeros(n)
         p = np.zeros(n)
         J = np.zeros((n, n))
         jdqd = np.zeros(n)
-        kernels.evaluate(*self.kernel_args(), qv, qdv, wv, wm, M, c, g, p, J, jdqd)
+        kernels.evaluate(*self.kernel_args(), qv, qdv, ws, M, c, g, p, J, jdqd)
         return DynamicsTerms(M, c, g, p, J, jdqd)
 
     def inertia(self, q: object) -> np.ndarray:
@@ -191,7 +191,8 @@ class SerialChain:
     def coriolis_matrix(self, q: object, qd: object) -> np.ndarray:
         """Christoffel Coriolis matrix C(q, qd) [N m s/rad], shape (n, n)."""
         qv, qdv = self._vector("q", q), self._vector("qd", qd)
-        return kernels.coriolis_matrix(self.dh, self.mass, self.com, self.link_inertia, qv, qdv)
+        dh = kernels.kernel_dh(self.dh)
+        return kernels.coriolis_matrix(dh, self.mass, self.com, self.link_inertia, qv, qdv)
 
     def gravity(self, q: object) -> np.ndarray:
         """Gravity holding torque g(q) [N m], shape (n,)."""

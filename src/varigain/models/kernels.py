@@ -44,14 +44,27 @@ def _matvec(A, v, out):
         out[r] = A[r, 0] * v[0] + A[r, 1] * v[1] + A[r, 2] * v[2]
 
 
-def workspace(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Scratch arrays for :func:`evaluate` on an ``n``-joint chain (vectors, matrices)."""
-    return np.zeros((6 * n + 12, 3)), np.zeros((2 * n + 1, 3, 3))
+#: Workspace floats per link used by :func:`evaluate`.
+STRIDE = 24
+
+
+@njit(cache=True)
+def workspace(n):
+    """Scratch array for :func:`evaluate` on an ``n``-joint chain."""
+    return np.zeros(STRIDE * n)
+
+
+def kernel_dh(dh: np.ndarray) -> np.ndarray:
+    """DH rows extended with cos(alpha), sin(alpha): shape (n, 6), what the kernels read."""
+    return np.ascontiguousarray(np.column_stack([dh, np.cos(dh[:, 3]), np.sin(dh[:, 3])]))
 
 
 @njit(cache=True)
 def frames(dh, q, R, o):
-    """Fill rotations ``R[i]`` and origins ``o[i]`` of frames 0..n in the base frame."""
+    """Fill rotations ``R[i]`` and origins ``o[i]`` of frames 0..n in the base frame.
+
+    ``dh`` is the (n, 6) array of :func:`kernel_dh`.
+    """
     n = q.shape[0]
     for r in range(3):
         o[0, r] = 0.0
@@ -61,36 +74,88 @@ def frames(dh, q, R, o):
         th = q[i] + dh[i, 0]
         d = dh[i, 1]
         a = dh[i, 2]
-        al = dh[i, 3]
+        ca = dh[i, 4]
+        sa = dh[i, 5]
         ct = np.cos(th)
         st = np.sin(th)
-        ca = np.cos(al)
-        sa = np.sin(al)
-        # local rotation columns of Rz(th) Rx(al) and translation (a ct, a st, d)
+        # local rotation Rz(th) Rx(al) and translation (a ct, a st, d)
         l00, l01, l02 = ct, -st * ca, st * sa
         l10, l11, l12 = st, ct * ca, -ct * sa
-        l20, l21, l22 = 0.0, sa, ca
-        t0, t1, t2 = a * ct, a * st, d
+        l21, l22 = sa, ca
+        t0, t1 = a * ct, a * st
         for r in range(3):
             p0 = R[i, r, 0]
             p1 = R[i, r, 1]
             p2 = R[i, r, 2]
-            R[i + 1, r, 0] = p0 * l00 + p1 * l10 + p2 * l20
+            R[i + 1, r, 0] = p0 * l00 + p1 * l10
             R[i + 1, r, 1] = p0 * l01 + p1 * l11 + p2 * l21
             R[i + 1, r, 2] = p0 * l02 + p1 * l12 + p2 * l22
-            o[i + 1, r] = o[i, r] + p0 * t0 + p1 * t1 + p2 * t2
+            o[i + 1, r] = o[i, r] + p0 * t0 + p1 * t1 + p2 * d
+
+
+@njit(cache=True, inline="always")
+def _cr(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def _dt(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True, inline="always")
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(cache=True, inline="always")
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True, inline="always")
+def _sc(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit(cache=True, inline="always")
+def _rv(R, v):
+    return (
+        R[0] * v[0] + R[1] * v[1] + R[2] * v[2],
+        R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
+        R[6] * v[0] + R[7] * v[1] + R[8] * v[2],
+    )
+
+
+@njit(cache=True, inline="always")
+def _sv(S6, v):
+    """Symmetric matrix stored as (xx, yy, zz, xy, yz, xz) times v."""
+    return (
+        S6[0] * v[0] + S6[3] * v[1] + S6[5] * v[2],
+        S6[3] * v[0] + S6[1] * v[1] + S6[4] * v[2],
+        S6[5] * v[0] + S6[4] * v[1] + S6[2] * v[2],
+    )
 
 
 @njit(cache=True)
 def evaluate(
-    dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, wv, wm, M, c, g, p, J, jdqd
+    dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
 ):
     """All terms the controller and the plant need, from one pass over the chain.
 
+    A forward pass carries the frame, the angular velocity and the accelerations (with
+    qdd = 0) of each link in registers and stores per link what the backward pass needs: joint
+    axis z_i and origin o_i, COM c_i, inertial force F_i, moment N_i and world inertia I_i.
+    The backward pass accumulates moments about each joint axis (Coriolis and gravity torques
+    in O(n)) and composite bodies for the inertia matrix: with C_j the links j..n (mass m_j,
+    COM c_j, inertia I_j about c_j), ``M_ij = z_i^T I_j z_j + m_j (z_i x (c_j - o_i)).(z_j x
+    (c_j - o_j))`` for i <= j, in O(n^2).
+
     Args:
-        dh, mass, com, inertia, armature, gravity, tool, rows: the chain data (module doc).
+        dh, mass, com, inertia, armature, gravity, tool, rows: the chain data (module doc;
+            ``dh`` as extended by :func:`kernel_dh`).
         q, qd: joint positions [rad] and velocities [rad/s], shape (n,).
-        wv, wm: scratch from :func:`workspace`.
+        ws: scratch from :func:`workspace`.
         M: out, (n, n) joint inertia [kg m^2], armature included.
         c: out, (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m].
         g: out, (n,) gravity holding torque [N m].
@@ -99,113 +164,149 @@ def evaluate(
         jdqd: out, (m,) ``Jdot qd`` [m/s^2].
     """
     n = q.shape[0]
-    R = wm[0 : n + 1]
-    Iw = wm[n + 1 : 2 * n + 1]
-    o = wv[0 : n + 1]
-    cw = wv[n + 1 : 2 * n + 1]  # COM of link k+1 in base frame
-    w = wv[2 * n + 1 : 3 * n + 2]  # angular velocity of link i (row i, i = 0..n)
-    al = wv[3 * n + 2 : 4 * n + 3]  # angular acceleration with qdd = 0
-    ao = wv[4 * n + 3 : 5 * n + 4]  # acceleration of origin o_i with qdd = 0
-    F = wv[5 * n + 4 : 6 * n + 4]  # inertial force m a_c of link k+1, qdd = 0
-    t1 = wv[6 * n + 4]
-    t2 = wv[6 * n + 5]
-    t3 = wv[6 * n + 6]
-    pe = wv[6 * n + 7]
-    N = wv[6 * n + 8]
-    frames(dh, q, R, o)
-    for r in range(3):
-        w[0, r] = 0.0
-        al[0, r] = 0.0
-        ao[0, r] = 0.0
+    R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    zero = (0.0, 0.0, 0.0)
+    o = zero
+    w = zero
+    al = zero
+    ao = zero
     for i in range(n):
-        z = R[i, :, 2]
-        for r in range(3):
-            w[i + 1, r] = w[i, r] + qd[i] * z[r]
-            t1[r] = qd[i] * z[r]
-        _cross(w[i], t1, t2)
-        for r in range(3):
-            al[i + 1, r] = al[i, r] + t2[r]
-            t1[r] = o[i + 1, r] - o[i, r]
-        _cross(al[i + 1], t1, t2)
-        _cross(w[i + 1], t1, t3)
-        _cross(w[i + 1], t3, t1)
-        for r in range(3):
-            ao[i + 1, r] = ao[i, r] + t2[r] + t1[r]
-    # link COM positions, world inertias, inertial forces with qdd = 0
-    for k in range(n):
-        _matvec(R[k + 1], com[k], t1)
-        for r in range(3):
-            cw[k, r] = o[k + 1, r] + t1[r]
-        for r in range(3):
-            for s in range(3):
-                acc = 0.0
-                for u in range(3):
-                    for v in range(3):
-                        acc += R[k + 1, r, u] * inertia[k, u, v] * R[k + 1, s, v]
-                Iw[k, r, s] = acc
-        _cross(al[k + 1], t1, t2)
-        _cross(w[k + 1], t1, t3)
-        _cross(w[k + 1], t3, t1)
-        for r in range(3):
-            F[k, r] = mass[k] * (ao[k + 1, r] + t2[r] + t1[r])
-    # c_i and g_i: z_{i-1} . sum_{k>=i} [N_k + (c_k - o_{i-1}) x F_k]
-    for i in range(n):
-        z = R[i, :, 2]
-        ci = 0.0
-        gi = 0.0
-        for k in range(i, n):
-            _matvec(Iw[k], al[k + 1], t1)
-            _matvec(Iw[k], w[k + 1], t2)
-            _cross(w[k + 1], t2, t3)
-            for r in range(3):
-                N[r] = t1[r] + t3[r]
-                t1[r] = cw[k, r] - o[i, r]
-            _cross(t1, F[k], t2)
-            ci += _dot(z, N) + _dot(z, t2)
-            # holding torque against gravity: force -m g at the COM
-            for r in range(3):
-                t3[r] = -mass[k] * gravity[r]
-            _cross(t1, t3, t2)
-            gi += _dot(z, t2)
-        c[i] = ci
-        g[i] = gi
-    # M_ij = sum_{k >= max(i,j)} m_k Jv_k[:, i].Jv_k[:, j] + z_i^T I_k z_j
-    for i in range(n):
-        for j in range(i, n):
-            zi = R[i, :, 2]
-            zj = R[j, :, 2]
-            acc = 0.0
-            for k in range(j, n):
-                for r in range(3):
-                    t1[r] = cw[k, r] - o[i, r]
-                    t2[r] = cw[k, r] - o[j, r]
-                _cross(zi, t1, t3)
-                _cross(zj, t2, t1)
-                acc += mass[k] * _dot(t3, t1)
-                _matvec(Iw[k], zj, t2)
-                acc += _dot(zi, t2)
-            if i == j:
-                acc += armature[i]
-            M[i, j] = acc
-            M[j, i] = acc
-    # end-effector point, Jacobian, Jdot qd
-    _matvec(R[n], tool, t1)
-    for r in range(3):
-        pe[r] = o[n, r] + t1[r]
-    _cross(al[n], t1, t2)
-    _cross(w[n], t1, t3)
-    _cross(w[n], t3, N)
+        b = i * STRIDE
+        z = (R[2], R[5], R[8])
+        ws[b] = z[0]
+        ws[b + 1] = z[1]
+        ws[b + 2] = z[2]
+        ws[b + 3] = o[0]
+        ws[b + 4] = o[1]
+        ws[b + 5] = o[2]
+        qz = _sc(qd[i], z)
+        al = _add(al, _cr(w, qz))
+        w = _add(w, qz)
+        th = q[i] + dh[i, 0]
+        ct = np.cos(th)
+        st = np.sin(th)
+        d = dh[i, 1]
+        a = dh[i, 2]
+        ca = dh[i, 4]
+        sa = dh[i, 5]
+        l00, l01, l02 = ct, -st * ca, st * sa
+        l10, l11, l12 = st, ct * ca, -ct * sa
+        l21, l22 = sa, ca
+        Rn = (
+            R[0] * l00 + R[1] * l10,
+            R[0] * l01 + R[1] * l11 + R[2] * l21,
+            R[0] * l02 + R[1] * l12 + R[2] * l22,
+            R[3] * l00 + R[4] * l10,
+            R[3] * l01 + R[4] * l11 + R[5] * l21,
+            R[3] * l02 + R[4] * l12 + R[5] * l22,
+            R[6] * l00 + R[7] * l10,
+            R[6] * l01 + R[7] * l11 + R[8] * l21,
+            R[6] * l02 + R[7] * l12 + R[8] * l22,
+        )
+        r = _rv(R, (a * ct, a * st, d))
+        o = _add(o, r)
+        R = Rn
+        ao = _add(ao, _add(_cr(al, r), _cr(w, _cr(w, r))))
+        # link i
+        rc = _rv(R, (com[i, 0], com[i, 1], com[i, 2]))
+        ci = _add(o, rc)
+        # world inertia R I R^T (symmetric)
+        I00, I01, I02 = inertia[i, 0, 0], inertia[i, 0, 1], inertia[i, 0, 2]
+        I11, I12, I22 = inertia[i, 1, 1], inertia[i, 1, 2], inertia[i, 2, 2]
+        a00 = R[0] * I00 + R[1] * I01 + R[2] * I02
+        a01 = R[0] * I01 + R[1] * I11 + R[2] * I12
+        a02 = R[0] * I02 + R[1] * I12 + R[2] * I22
+        a10 = R[3] * I00 + R[4] * I01 + R[5] * I02
+        a11 = R[3] * I01 + R[4] * I11 + R[5] * I12
+        a12 = R[3] * I02 + R[4] * I12 + R[5] * I22
+        a20 = R[6] * I00 + R[7] * I01 + R[8] * I02
+        a21 = R[6] * I01 + R[7] * I11 + R[8] * I12
+        a22 = R[6] * I02 + R[7] * I12 + R[8] * I22
+        Iw = (
+            a00 * R[0] + a01 * R[1] + a02 * R[2],
+            a10 * R[3] + a11 * R[4] + a12 * R[5],
+            a20 * R[6] + a21 * R[7] + a22 * R[8],
+            a00 * R[3] + a01 * R[4] + a02 * R[5],
+            a10 * R[6] + a11 * R[7] + a12 * R[8],
+            a00 * R[6] + a01 * R[7] + a02 * R[8],
+        )
+        ac = _add(ao, _add(_cr(al, rc), _cr(w, _cr(w, rc))))
+        mk = mass[i]
+        F = _sc(mk, ac)
+        N = _add(_sv(Iw, al), _cr(w, _sv(Iw, w)))
+        ws[b + 6] = ci[0]
+        ws[b + 7] = ci[1]
+        ws[b + 8] = ci[2]
+        ws[b + 9] = F[0]
+        ws[b + 10] = F[1]
+        ws[b + 11] = F[2]
+        ws[b + 12] = N[0]
+        ws[b + 13] = N[1]
+        ws[b + 14] = N[2]
+        for s_ in range(6):
+            ws[b + 15 + s_] = Iw[s_]
+    # end effector
+    rt = _rv(R, (tool[0], tool[1], tool[2]))
+    pe = _add(o, rt)
+    ae = _add(ao, _add(_cr(al, rt), _cr(w, _cr(w, rt))))
     for a_ in range(rows.shape[0]):
-        r = rows[a_]
-        p[a_] = pe[r]
-        jdqd[a_] = ao[n, r] + t2[r] + N[r]
-    for i in range(n):
-        z = R[i, :, 2]
-        for r in range(3):
-            t1[r] = pe[r] - o[i, r]
-        _cross(z, t1, t3)
+        r_ = rows[a_]
+        p[a_] = pe[r_]
+        jdqd[a_] = ae[r_]
+    # backward
+    Nc = zero
+    Fc = zero
+    Gm = zero
+    Gf = zero
+    hc = zero
+    mc = 0.0
+    C0 = 0.0
+    C1 = 0.0
+    C2 = 0.0
+    C3 = 0.0
+    C4 = 0.0
+    C5 = 0.0  # composite inertia about origin
+    gv = (gravity[0], gravity[1], gravity[2])
+    for j in range(n - 1, -1, -1):
+        b = j * STRIDE
+        z = (ws[b], ws[b + 1], ws[b + 2])
+        oj = (ws[b + 3], ws[b + 4], ws[b + 5])
+        cj = (ws[b + 6], ws[b + 7], ws[b + 8])
+        Fj = (ws[b + 9], ws[b + 10], ws[b + 11])
+        Nj = (ws[b + 12], ws[b + 13], ws[b + 14])
+        mk = mass[j]
+        Nc = _add(Nc, _add(Nj, _cr(cj, Fj)))
+        Fc = _add(Fc, Fj)
+        hold = _sc(-mk, gv)
+        Gm = _add(Gm, _cr(cj, hold))
+        Gf = _add(Gf, hold)
+        c[j] = _dt(z, _sub(Nc, _cr(oj, Fc)))
+        g[j] = _dt(z, _sub(Gm, _cr(oj, Gf)))
+        mc += mk
+        hc = _add(hc, _sc(mk, cj))
+        c2 = _dt(cj, cj)
+        C0 += ws[b + 15] + mk * (c2 - cj[0] * cj[0])
+        C1 += ws[b + 16] + mk * (c2 - cj[1] * cj[1])
+        C2 += ws[b + 17] + mk * (c2 - cj[2] * cj[2])
+        C3 += ws[b + 18] - mk * cj[0] * cj[1]
+        C4 += ws[b + 19] - mk * cj[1] * cj[2]
+        C5 += ws[b + 20] - mk * cj[0] * cj[2]
+        cc = _sc(1.0 / mc, hc) if mc > 0.0 else zero
+        t = _sv((C0, C1, C2, C3, C4, C5), z)
+        t = _sub(t, _sc(mc, _sub(_sc(_dt(cc, cc), z), _sc(_dt(cc, z), cc))))
+        arm = _cr(z, _sub(cc, oj))
+        for i in range(j + 1):
+            bi = i * STRIDE
+            zi = (ws[bi], ws[bi + 1], ws[bi + 2])
+            oi = (ws[bi + 3], ws[bi + 4], ws[bi + 5])
+            val = _dt(zi, t) + mc * _dt(_cr(zi, _sub(cc, oi)), arm)
+            if i == j:
+                val += armature[j]
+            M[i, j] = val
+            M[j, i] = val
+        col = _cr(z, _sub(pe, oj))
         for a_ in range(rows.shape[0]):
-            J[a_, i] = t3[rows[a_]]
+            J[a_, j] = col[rows[a_]]
 
 
 @njit(cache=True)
