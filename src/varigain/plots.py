@@ -25,10 +25,18 @@ def _plt() -> Any:
     return plt
 
 
+def _margins(fig: Figure, height: float) -> None:
+    # fixed margins in inches: tight_layout would draw every figure twice
+    fig.subplots_adjust(left=0.11, right=0.97, top=1 - 0.55 / height, bottom=0.55 / height,
+                        hspace=0.3, wspace=0.22)  # fmt: skip
+
+
 def _stacked(rows: int, title: str) -> tuple[Figure, Any]:
     plt = _plt()
-    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 2.1 * rows + 0.8), squeeze=False)
+    height = 2.1 * rows + 0.8
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, height), squeeze=False)
     fig.suptitle(title)
+    _margins(fig, height)
     return fig, axes[:, 0]
 
 
@@ -40,9 +48,11 @@ def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figu
     """
     plt = _plt()
     rows = result.error.shape[1]
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 2.1 * rows + 0.8), squeeze=False,
+    height = 2.1 * rows + 0.8
+    fig, axes = plt.subplots(rows, 2, figsize=(11, height), squeeze=False,
                              gridspec_kw={"width_ratios": [1, 1.4]})  # fmt: skip
     fig.suptitle(title)
+    _margins(fig, height)
     steady = result.t >= steady_start
     for i in range(rows):
         full, zoom = axes[i]
@@ -56,7 +66,6 @@ def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figu
             zoom.set_title(f"steady window t ≥ {steady_start:g} s", fontsize=9)
     for ax in axes[-1]:
         ax.set_xlabel("time t [s]")
-    fig.tight_layout()
     return fig
 
 
@@ -77,7 +86,6 @@ def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, tit
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time t [s]")
-    fig.tight_layout()
     return fig
 
 
@@ -92,7 +100,6 @@ def gains_figure(result: Result, kp_nominal: Sequence[float], title: str) -> Fig
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
     axes[-1].set_xlabel("time t [s]")
-    fig.tight_layout()
     return fig
 
 
@@ -111,7 +118,7 @@ def path_figure(results: Sequence[Result], title: str) -> Figure:
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.14, right=0.96, top=0.92, bottom=0.11)
     return fig
 
 
@@ -126,7 +133,7 @@ def force_figure(results: Sequence[Result], title: str) -> Figure:
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.14, right=0.96, top=0.92, bottom=0.11)
     return fig
 
 
@@ -158,7 +165,7 @@ def sweep_figure(
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
+    _margins(fig, 6.5)
     return fig
 
 

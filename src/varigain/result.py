@@ -142,7 +142,7 @@ class Result:
         }
         arrays = {name: getattr(self, name) for name in ARRAYS}
         with open(path, "wb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> Result:

@@ -8,11 +8,14 @@ results folder, and an existing folder is replaced only with ``force``.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +29,22 @@ from varigain.scenario import Experiment
 from varigain.simulate import simulate
 
 Progress = Callable[[str], None]
+
+
+def _parallel(jobs: list[partial[Result]]) -> list[Result | SimulationError]:
+    """Run independent simulations on every core (the compiled loop releases the GIL).
+
+    Each job's exception is returned in its place, so one failed run does not hide the rest.
+    """
+
+    def guarded(job: partial[Result]) -> Result | SimulationError:
+        try:
+            return job()
+        except SimulationError as exc:
+            return exc
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        return list(pool.map(guarded, jobs))
 
 
 @dataclass(frozen=True)
@@ -51,44 +70,58 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
         c.name: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []}
         for c in exp.controllers
     }
+    jobs = []
     for scale in exp.sweep_scales:
         plant = replace(exp.plant, friction=replace(exp.plant.friction, coulomb_scale=scale))
         for c in exp.controllers:
-            try:
-                res = simulate(plant, c, exp.trajectory, exp.q0, exp.settings)
+            jobs.append(partial(simulate, plant, c, exp.trajectory, exp.q0, exp.settings))
+    outcomes = iter(_parallel(jobs))
+    m = len(exp.robot.task_axes)
+    for _ in exp.sweep_scales:
+        for c in exp.controllers:
+            res = next(outcomes)
+            row = rows[c.name]
+            if isinstance(res, SimulationError):
+                row["steady_rms_error_m"].append([float("nan")] * m)
+                row["saturated_fraction"].append(float("nan"))
+                row["failed"].append(str(res))
+            else:
                 s = _steady(res, exp)
-                rows[c.name]["steady_rms_error_m"].append(s["steady_rms_error_m"])
-                rows[c.name]["saturated_fraction"].append(s["saturated_fraction"])
-                rows[c.name]["failed"].append("")
-            except SimulationError as exc:
-                m = len(exp.robot.task_axes)
-                rows[c.name]["steady_rms_error_m"].append([float("nan")] * m)
-                rows[c.name]["saturated_fraction"].append(float("nan"))
-                rows[c.name]["failed"].append(str(exc))
-        progress(f"  sweep coulomb_scale = {scale:g} done")
+                row["steady_rms_error_m"].append(s["steady_rms_error_m"])
+                row["saturated_fraction"].append(s["saturated_fraction"])
+                row["failed"].append("")
+    progress(f"  sweep of coulomb_scale over {len(exp.sweep_scales)} values done")
     return {"coulomb_scales": list(exp.sweep_scales), "controllers": rows}
 
 
 def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     """Proposition 1 with the model exact (no friction, no drive limits).
 
-    Runs each controller at the scenario's control period and at 1/10 and 1/100 of it: the
-    residual error of the zero-order hold shrinks with dt, and the Lyapunov function of
-    eq. (15) rises between samples by amounts that shrink with dt too.
+    Runs each controller at the scenario's control period and at a tenth of it: the residual
+    error of the zero-order hold shrinks with dt (the order is fitted from the two), and the
+    Lyapunov function of eq. (15) rises between samples by amounts that shrink with dt too.
     """
     plant = replace(
         exp.plant,
         friction=replace(exp.plant.friction, coulomb_scale=0.0, viscous_scale=0.0),
         drive_limits=False,
     )
-    out: dict[str, Any] = {}
     base = exp.settings.control_period
-    periods = [base, base / 10.0, base / 100.0]
+    periods = [base, base / 10.0]
+    jobs = [
+        partial(simulate, plant, c, exp.trajectory, exp.q0,
+                replace(exp.settings, control_period=dt))
+        for c in exp.controllers
+        for dt in periods
+    ]  # fmt: skip
+    outcomes = iter(_parallel(jobs))
+    out: dict[str, Any] = {}
     for c in exp.controllers:
         rows = []
         for dt in periods:
-            settings = replace(exp.settings, control_period=dt)
-            res = simulate(plant, c, exp.trajectory, exp.q0, settings)
+            res = next(outcomes)
+            if isinstance(res, SimulationError):
+                raise res
             tail = res.t >= res.t[-1] - 1.0
             rows.append(
                 {
@@ -102,7 +135,7 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
         e = [r["final_error_m"] for r in rows]
         order = float(np.polyfit(np.log(periods), np.log(e), 1)[0]) if min(e) > 0 else float("inf")
         out[c.name] = {"runs": rows, "error_order_in_dt": order}
-        progress(f"  exact-model check of {c.name} done")
+    progress("  exact-model check done")
     return out
 
 
@@ -113,21 +146,21 @@ def pressing_check(exp: Experiment, progress: Progress, offset: float = 0.003) -
     contact = replace(exp.plant.contact, height=exp.plant.contact.height + offset)
     plant = replace(exp.plant, contact=contact)
     out: dict[str, Any] = {"offset_m": offset}
-    for c in exp.controllers:
-        try:
-            res = simulate(plant, c, exp.trajectory, exp.q0, exp.settings)
-            s = _steady(res, exp)
-            sat = res.saturated.any(axis=1)
-            first = float(res.t[sat][0]) if sat.any() else None
-            out[c.name] = {
-                "saturated_fraction": s["saturated_fraction"],
-                "first_saturation_s": first,
-                "peak_force_N": float(np.linalg.norm(res.force, axis=1).max()),
-                "steady_force_mean_N": s["contact_force_mean_N"],
-                "peak_xdd_adj_m_s2": float(np.abs(res.xdd_ref - res.xdd_des).max()),
-            }
-        except SimulationError as exc:
-            out[c.name] = {"failed": str(exc)}
+    jobs = [partial(simulate, plant, c, exp.trajectory, exp.q0, exp.settings)
+            for c in exp.controllers]  # fmt: skip
+    for c, res in zip(exp.controllers, _parallel(jobs), strict=True):
+        if isinstance(res, SimulationError):
+            out[c.name] = {"failed": str(res)}
+            continue
+        s = _steady(res, exp)
+        sat = res.saturated.any(axis=1)
+        out[c.name] = {
+            "saturated_fraction": s["saturated_fraction"],
+            "first_saturation_s": float(res.t[sat][0]) if sat.any() else None,
+            "peak_force_N": float(np.linalg.norm(res.force, axis=1).max()),
+            "steady_force_mean_N": s["contact_force_mean_N"],
+            "peak_xdd_adj_m_s2": float(np.abs(res.xdd_ref - res.xdd_des).max()),
+        }
     progress("  plane-above-path check done")
     return out
 
@@ -151,10 +184,14 @@ def run(
     progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
              f"{exp.settings.horizon:g} s at {1 / exp.settings.control_period:g} Hz")  # fmt: skip
     results: dict[str, Result] = {}
-    for c in exp.controllers:
-        progress(f"  simulating {c.name} ...")
-        results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-        progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
+    progress(f"  simulating {', '.join(c.name for c in exp.controllers)} ...")
+    jobs = [partial(simulate, exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+            for c in exp.controllers]  # fmt: skip
+    for c, res in zip(exp.controllers, _parallel(jobs), strict=True):
+        if isinstance(res, SimulationError):
+            raise res
+        results[c.name] = res
+        progress(f"  {c.name}: {res.real_time_factor:,.0f}x real time")
     summary = {
         "scenario": exp.name,
         "controllers": {name: _steady(r, exp) for name, r in results.items()},
@@ -191,35 +228,66 @@ def run(
     return Outcome(results, summary, sweep, exact, pressing, out, wall)
 
 
+# figure jobs of the current run; forked workers inherit them instead of unpickling results
+_FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []
+
+
+def _render(index: int) -> None:
+    from varigain import plots
+
+    path, make = _FIGURE_JOBS[index]
+    plots.save(make(), path)
+
+
 def _figures(
     exp: Experiment, results: dict[str, Result], sweep: dict[str, Any], folder: Path
 ) -> dict[str, str]:
+    """Draw every figure; on a POSIX machine two forked workers share the drawing."""
+    import multiprocessing
+
     from varigain import plots
 
     drives = exp.plant.robot.drives
     assert drives is not None
     figs: dict[str, str] = {}
+    jobs: list[tuple[str, Callable[[], Any]]] = []
 
-    def keep(key: str, fig: Any, filename: str) -> None:
-        plots.save(fig, folder / filename)
+    def keep(key: str, filename: str, make: Callable[[], Any]) -> None:
+        jobs.append((str(folder / filename), make))
         figs[key] = filename
 
     for name, res in results.items():
         c = next(c for c in exp.controllers if c.name == name)
         label = c.gains.label
-        keep(f"errors/{name}", plots.errors_figure(res, f"Position errors, {label}",
-             exp.steady_start), f"errors_{name}.png")  # fmt: skip
-        keep(f"voltages/{name}", plots.joint_figure(res, "voltage", drives.voltage_limit,
-             "V [V]", f"Armature voltages, {label}"), f"voltages_{name}.png")  # fmt: skip
-        keep(f"currents/{name}", plots.joint_figure(res, "current", drives.current_limit,
-             "i [A]", f"Armature currents, {label}"), f"currents_{name}.png")  # fmt: skip
+        keep(f"errors/{name}", f"errors_{name}.png", partial(
+            plots.errors_figure, res, f"Position errors, {label}", exp.steady_start))  # fmt: skip
+        keep(f"voltages/{name}", f"voltages_{name}.png", partial(
+            plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",
+            f"Armature voltages, {label}"))  # fmt: skip
+        keep(f"currents/{name}", f"currents_{name}.png", partial(
+            plots.joint_figure, res, "current", drives.current_limit, "i [A]",
+            f"Armature currents, {label}"))  # fmt: skip
         if c.gains.kind == SATURATING:
-            keep(f"kp/{name}", plots.gains_figure(res, list(c.gains.params[0]),
-                 f"Proportional gains K_p, {label}"), f"kp_{name}.png")  # fmt: skip
+            keep(f"kp/{name}", f"kp_{name}.png", partial(
+                plots.gains_figure, res, list(c.gains.params[0]),
+                f"Proportional gains K_p, {label}"))  # fmt: skip
     listed = list(results.values())
-    keep("path", plots.path_figure(listed, "End-effector path in the x-y plane"), "path_xy.png")
-    keep("force", plots.force_figure(listed, "Contact force"), "contact_force.png")
+    keep("path", "path_xy.png",
+         partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip
+    keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force"))
     if sweep:
-        keep("sweep", plots.sweep_figure(sweep["coulomb_scales"], sweep["controllers"],
-             "Coulomb friction sweep"), "coulomb_sweep.png")  # fmt: skip
+        keep("sweep", "coulomb_sweep.png", partial(
+            plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],
+            "Coulomb friction sweep"))  # fmt: skip
+    _FIGURE_JOBS[:] = jobs
+    try:
+        workers = min(os.cpu_count() or 1, len(jobs))
+        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                pool.map(_render, range(len(jobs)))
+        else:
+            for i in range(len(jobs)):
+                _render(i)
+    finally:
+        _FIGURE_JOBS.clear()
     return figs

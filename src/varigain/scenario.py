@@ -34,6 +34,8 @@ from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_
 _POS, _NONNEG, _ANY = "> 0", ">= 0", ""
 
 TRAJECTORY_KINDS = ("enveloped_sine", "hold", "min_jerk", "circle")
+#: The path is checked by IK every this many seconds before a run [s].
+PATH_CHECK_STEP = 0.02
 GAIN_KINDS = ("constant", "saturating")
 
 SCHEMA: dict[str, Any] = {
@@ -528,7 +530,7 @@ def _gains(
 def _start_and_path(
     robot: SerialChain, r: dict[str, Any], traj: Trajectory, horizon: float, start: Any
 ) -> np.ndarray:
-    """IK of the start and of the path every 10 ms, checked against limits and singularity."""
+    """IK of the start and of the path every PATH_CHECK_STEP, against limits and singularity."""
     arm, elbow = r.get("arm", "right"), r.get("elbow", "up")
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
 
@@ -554,7 +556,7 @@ def _start_and_path(
         return q
 
     q0 = solve(np.array(start, dtype=float), "robot.start")
-    times = np.arange(0.0, horizon + 1e-12, 0.01)
+    times = np.arange(0.0, horizon + 1e-12, PATH_CHECK_STEP)
     positions = traj.sample(times)[0]
     for t, x in zip(times, positions, strict=True):
         solve(x, f"trajectory at t = {t:.2f} s")

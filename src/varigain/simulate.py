@@ -150,7 +150,7 @@ def _plant_accel(
                              rhs, L, qdd)  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_loop(
     chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
     gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,

@@ -1,0 +1,336 @@
+"""The paper's closed loop written as a user would with each peer library, in Python.
+
+One NumPy implementation of the controller, friction, drives and contact (what a user writes
+around a dynamics library), fed by each peer's own model terms and forward dynamics:
+
+* Pinocchio: ``crba``, ``nonLinearEffects``, frame Jacobian and classical acceleration for the
+  controller; ``aba`` for the plant, RK4 with the same stages as varigain;
+* Robotics Toolbox for Python: ``inertia``, ``coriolis``, ``gravload``, ``jacob0``,
+  ``jacob0_dot`` for the controller; ``accel`` for the plant, RK4;
+* MuJoCo: ``mj_fullM``, ``qfrc_bias``, ``mj_jacSite``, ``mj_jacDot`` for the controller;
+  ``mj_step`` with its RK4 integrator for the plant, friction and contact applied as joint
+  forces held over the step (MuJoCo cannot re-evaluate them inside its stages).
+
+All of them build the robot from varigain's own chain data, so they compute the same loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from varigain.scenario import Experiment
+
+
+class NumpyLoop:
+    """Controller, friction, drives and contact in NumPy (the paper scenario's choices)."""
+
+    def __init__(self, exp: Experiment, controller_index: int) -> None:
+        self.exp = exp
+        self.ctrl = exp.controllers[controller_index]
+        robot = exp.plant.robot
+        self.robot = robot
+        self.dt = exp.settings.control_period
+        disc = self.ctrl.impedance.discretise(self.dt)
+        self.phi, self.gamma = disc.phi, disc.gamma
+        self.ainv, self.B, self.K = disc.ainv, disc.damping, disc.stiffness
+        self.m = len(robot.task_axes)
+        self.state = np.zeros(2 * self.m)
+        g = self.ctrl.gains
+        self.kind, self.gp = g.kind, g.params
+        fr = exp.plant.friction
+        self.cs, self.vs, self.v0 = fr.coulomb_scale, fr.viscous_scale, fr.velocity_scale
+        d = robot.drives
+        assert d is not None
+        self.km, self.res = d.torque_constant, d.resistance
+        self.imax, self.vmax = d.current_limit, d.voltage_limit
+        self.limits = exp.plant.drive_limits
+        c = exp.plant.contact
+        self.n_, self.h, self.km_env = c.normal, c.height, c.stiffness
+        self.contact_on = c.enabled
+
+    def contact(self, x, xd):
+        delta = self.n_ @ x - self.h
+        if not self.contact_on or delta >= 0:
+            return np.zeros(self.m)
+        return self.km_env * delta * self.n_
+
+    def friction(self, qd):
+        r = self.robot
+        sigma = np.tanh(qd / self.v0) * np.sign(r.gear)
+        fc = r.coulomb[:, 0] * np.maximum(sigma, 0) - r.coulomb[:, 1] * np.minimum(sigma, 0)
+        return r.gear * (self.vs * r.viscous * r.gear * qd + self.cs * fc)
+
+    def gains(self, e, ed):
+        if self.kind == 0:
+            return self.gp[0], self.gp[1]
+        kp, kmax, v0 = self.gp
+        u = kp / kmax * e
+        P = np.where(np.abs(u) < 1e-4, 1 - u * u / 3, np.tanh(u) / np.where(u == 0, 1, u))
+        w = ed / v0
+        Q = np.where(np.abs(w) < 1e-4, 1 - w * w / 3, np.tanh(w) / np.where(w == 0, 1, w))
+        return kp * P, 2 * np.sqrt(kp * P) * Q
+
+    def control(self, t, M, c, g, x, J, jdqd, qd, f):
+        m = self.m
+        xa, xda = self.state[:m], self.state[m:]
+        xdda = self.ainv @ (f - self.B @ xda - self.K @ xa)
+        xd_, xdd_, xddd_ = self.exp.trajectory.evaluate(t)
+        xo, xdo, xddo = xd_ - xa, xdd_ - xda, xddd_ - xdda
+        xdot = J @ qd
+        e, ed = xo - x, xdo - xdot
+        kp, kv = self.gains(e, ed)
+        a = xddo + kv * ed + kp * e
+        tau = M @ np.linalg.solve(J, a - jdqd) + c + g + J.T @ f
+        self.state = self.phi @ self.state + self.gamma @ f
+        return tau, e
+
+    def drive(self, tau_cmd, qd):
+        if not self.limits:
+            return tau_cmd
+        G = self.robot.gear
+        emf = self.km * G * qd
+        i_cmd = tau_cmd / (G * self.km)
+        i1 = np.clip(i_cmd, -self.imax, self.imax)
+        v = np.clip(self.res * i1 + emf, -self.vmax, self.vmax)
+        i = np.clip((v - emf) / self.res, -self.imax, self.imax)
+        return G * self.km * i
+
+    def run_rk4(self, terms, plant_terms, accel, horizon):
+        """Closed loop with RK4 plant stages; returns the task errors, (samples, m)."""
+        q, qd = self.exp.q0.copy(), np.zeros(self.robot.dof)
+        steps = int(round(horizon / self.dt))
+        errors = np.zeros((steps + 1, self.m))
+        h = self.dt
+
+        def f(qs, vs, tau):
+            p, J = plant_terms(qs)
+            fe = self.contact(p, J @ vs)
+            return accel(qs, vs, tau - self.friction(vs) - J.T @ fe)
+
+        for k in range(steps + 1):
+            M, c, g, x, J, jdqd = terms(q, qd)
+            force = self.contact(x, J @ qd)
+            tau_cmd, errors[k] = self.control(k * h, M, c, g, x, J, jdqd, qd, force)
+            if k == steps:
+                break
+            tau = self.drive(tau_cmd, qd)
+            a1 = accel(q, qd, tau - self.friction(qd) - J.T @ force)
+            v1 = qd
+            v2 = qd + h / 2 * a1
+            a2 = f(q + h / 2 * v1, v2, tau)
+            v3 = qd + h / 2 * a2
+            a3 = f(q + h / 2 * v2, v3, tau)
+            v4 = qd + h * a3
+            a4 = f(q + h * v3, v4, tau)
+            q = q + h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
+            qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        return errors
+
+
+def pinocchio_loop(exp: Experiment, controller_index: int, horizon: float) -> np.ndarray:
+    """The loop over Pinocchio."""
+    import pinocchio as pin
+    from reference import pinocchio_arm
+
+    arm = pinocchio_arm(exp.plant.robot)
+    model, data, fid = arm.model, arm.data, arm.tool
+    rows = list(exp.plant.robot.task_axes)
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def terms(q, qd):
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        g = pin.computeGeneralizedGravity(model, data, q).copy()
+        c = pin.nonLinearEffects(model, data, q, qd) - g
+        pin.forwardKinematics(model, data, q, qd, np.zeros_like(q))
+        pin.updateFramePlacements(model, data)
+        x = data.oMf[fid].translation[rows].copy()
+        J = pin.computeFrameJacobian(model, data, q, fid, frame)[:3][rows]
+        jd = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear[rows]
+        return M, c, g, x, J, jd
+
+    def plant_terms(q):
+        J = pin.computeFrameJacobian(model, data, q, fid, frame)[:3][rows]
+        return data.oMf[fid].translation[rows].copy(), J
+
+    def accel(q, qd, tau):
+        return pin.aba(model, data, q, qd, tau).copy()
+
+    return NumpyLoop(exp, controller_index).run_rk4(terms, plant_terms, accel, horizon)
+
+
+def rtb_robot(exp: Experiment):
+    """A roboticstoolbox DHRobot from varigain's chain data (no RTB friction: ours is added)."""
+    import roboticstoolbox as rtb
+    from spatialmath import SE3
+
+    chain = exp.plant.robot
+    links = []
+    for i in range(chain.dof):
+        th, d, a, al = chain.dh[i]
+        links.append(
+            rtb.RevoluteDH(
+                d=d,
+                a=a,
+                alpha=al,
+                offset=th,
+                m=chain.mass[i],
+                r=chain.com[i],
+                I=chain.link_inertia[i],
+                Jm=chain.motor_inertia[i],
+                G=chain.gear[i],
+                B=0.0,
+                Tc=[0.0, 0.0],
+            )  # fmt: skip
+        )
+    robot = rtb.DHRobot(links, name="varigain-" + chain.name, tool=SE3(*chain.tool))
+    robot.gravity = chain.gravity_vector
+    return robot
+
+
+def rtb_loop(exp: Experiment, controller_index: int, horizon: float) -> np.ndarray:
+    """The loop over roboticstoolbox-python."""
+    robot = rtb_robot(exp)
+    rows = list(exp.plant.robot.task_axes)
+
+    def terms(q, qd):
+        M = robot.inertia(q)
+        c = robot.coriolis(q, qd) @ qd
+        g = robot.gravload(q)
+        x = robot.fkine(q).t[rows]
+        J = robot.jacob0(q)[:3][rows]
+        jd = (robot.jacob0_dot(q, qd)[:3] @ qd)[rows]
+        return M, c, g, x, J, jd
+
+    def plant_terms(q):
+        return robot.fkine(q).t[rows], robot.jacob0(q)[:3][rows]
+
+    def accel(q, qd, tau):
+        return np.asarray(robot.accel(q, qd, tau)).reshape(-1)
+
+    return NumpyLoop(exp, controller_index).run_rk4(terms, plant_terms, accel, horizon)
+
+
+def mujoco_compatible(exp: Experiment) -> Experiment:
+    """The experiment on a robot whose inertias MuJoCo accepts.
+
+    The data sheet's link-3 inertia (0.066, 0.086, 0.0125) kg m^2 breaks the triangle
+    inequality of principal moments (0.066 + 0.0125 < 0.086), and so does the lumped link;
+    MuJoCo refuses such bodies. Each offending principal moment is raised just enough; the first
+    link, which only turns about its joint axis, gets the padding about its other axes. The
+    bench then compares MuJoCo with varigain on this same robot.
+    """
+    from dataclasses import replace
+
+    chain = exp.plant.robot
+    tensors = []
+    for k, inertia in enumerate(chain.link_inertia):
+        vals, vecs = np.linalg.eigh(inertia)
+        for _ in range(3):
+            for a in range(3):
+                others = vals.sum() - vals[a]
+                if vals[a] > others:
+                    vals[(a + 1) % 3] += (vals[a] - others) / 2 + 1e-9
+                    vals[(a + 2) % 3] += (vals[a] - others) / 2 + 1e-9
+        tensors.append(vecs @ np.diag(vals) @ vecs.T if k else inertia)
+    robot = replace(chain, link_inertia=np.array(tensors))
+    return replace(exp, robot=robot, plant=replace(exp.plant, robot=robot))
+
+
+def mujoco_model(exp: Experiment):
+    """An MJCF model of the chain: hinge joints on the DH axes, armature, RK4 at the period."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    chain = exp.plant.robot
+
+    def fixed(row):
+        th, d, a, al = row
+        Rz = Rotation.from_euler("z", th).as_matrix()
+        Rx = Rotation.from_euler("x", al).as_matrix()
+        return Rz @ Rx, Rz @ np.array([a, 0.0, d])
+
+    def quat(R):
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
+        return f"{w:.17g} {x:.17g} {y:.17g} {z:.17g}"
+
+    body = ""
+    closing = ""
+    R_prev, t_prev = np.eye(3), np.zeros(3)
+    for i in range(chain.dof):
+        R_x, t_x = fixed(chain.dh[i])
+        com = R_x @ chain.com[i] + t_x
+        inertia = R_x @ chain.link_inertia[i] @ R_x.T
+        if i == 0:
+            # the first link only turns about its joint axis (z here): its other moments never
+            # enter the dynamics, so pad them until MuJoCo's triangle inequality holds
+            pad = max(0.0, inertia[2, 2] - inertia[0, 0] - inertia[1, 1]) / 2 + 1e-6
+            inertia = inertia + np.diag([pad, pad, 0.0])
+        moments = (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+                   inertia[1, 2])  # fmt: skip
+        full = " ".join(f"{v:.17g}" for v in moments)
+        mass = max(chain.mass[i], 1e-9)
+        pos = " ".join(f"{v:.17g}" for v in t_prev)
+        cpos = " ".join(f"{v:.17g}" for v in com)
+        body += (f'<body name="l{i}" pos="{pos}" quat="{quat(R_prev)}"><joint name="j{i}" '
+                 f'type="hinge" axis="0 0 1" armature="{chain.armature[i]:.17g}"/>'
+                 f'<inertial pos="{cpos}" mass="{mass:.17g}" fullinertia="{full}"/>')  # fmt: skip
+        closing += "</body>"
+        R_prev, t_prev = R_x, t_x
+    tool = R_prev @ chain.tool + t_prev
+    body += f'<site name="tool" pos="{tool[0]:.17g} {tool[1]:.17g} {tool[2]:.17g}"/>'
+    g = chain.gravity_vector
+    xml = (f'<mujoco><option timestep="{exp.settings.control_period}" integrator="RK4" '
+           f'gravity="{g[0]} {g[1]} {g[2]}"><flag contact="disable"/></option>'
+           f"<worldbody>{body}{closing}</worldbody></mujoco>")  # fmt: skip
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+def mujoco_loop(exp: Experiment, controller_index: int, horizon: float) -> np.ndarray:
+    """MuJoCo as the plant (and the source of the controller's model terms)."""
+    import mujoco
+
+    model = mujoco_model(exp)
+    data = mujoco.MjData(model)
+    loop = NumpyLoop(exp, controller_index)
+    rows = list(exp.plant.robot.task_axes)
+    sid = model.site("tool").id
+    n = model.nv
+    M = np.zeros((n, n))
+    jacp = np.zeros((3, n))
+    jdot = np.zeros((3, n))
+    data.qpos[:] = exp.q0
+    data.qvel[:] = 0.0
+    steps = int(round(horizon / exp.settings.control_period))
+    errors = np.zeros((steps + 1, loop.m))
+    for k in range(steps + 1):
+        mujoco.mj_forward(model, data)
+        qd = data.qvel.copy()
+        mujoco.mj_fullM(model, data, M)
+        bias = data.qfrc_bias.copy()  # C qd + g
+        mujoco.mj_jacSite(model, data, jacp, None, sid)
+        mujoco.mj_jacDot(model, data, jdot, None, data.site_xpos[sid], model.site_bodyid[sid])
+        x = data.site_xpos[sid][rows].copy()
+        J = jacp[rows].copy()
+        jd = (jdot @ qd)[rows]
+        force = loop.contact(x, J @ qd)
+        # qM includes the armature; qfrc_bias is C qd + g, so g is folded into c here
+        tau_cmd, errors[k] = loop.control(k * loop.dt, M, bias, np.zeros(n), x, J, jd, qd,
+                                          force)  # fmt: skip
+        if k == steps:
+            break
+        tau = loop.drive(tau_cmd, qd)
+        data.qfrc_applied[:] = tau - loop.friction(qd) - J.T @ force
+        mujoco.mj_step(model, data)
+    return errors
+
+
+def mujoco_floor(exp: Experiment, horizon: float) -> None:
+    """MuJoCo stepping the same model with zero input: the floor of any MuJoCo loop."""
+    import mujoco
+
+    model = mujoco_model(exp)
+    data = mujoco.MjData(model)
+    data.qpos[:] = exp.q0
+    for _ in range(int(round(horizon / exp.settings.control_period))):
+        mujoco.mj_step(model, data)

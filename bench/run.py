@@ -1,0 +1,182 @@
+"""Speed of the paper's closed loop: varigain against the peers, in one run on one machine.
+
+    python bench/run.py            # full run, writes bench/results.json
+    python bench/run.py --smoke    # short horizons, only installed peers (CI keeps it working)
+
+Every peer computes the same closed loop (bench/peers.py); its tracking errors are compared
+with varigain's over the same horizon before its speed is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tests"))  # the Pinocchio model builder of the tests
+sys.path.insert(0, str(HERE))
+
+from varigain import scenario  # noqa: E402
+from varigain.simulate import simulate  # noqa: E402
+from varigain.step import ControllerStep  # noqa: E402
+
+# agreement of each peer's task errors with varigain's, max over the horizon [m]
+TOLERANCE = {"pinocchio": 1e-9, "rtb": 1e-9, "mujoco": 1e-5}
+
+
+def paper_experiment(horizon: float | None = None):
+    doc, _ = scenario.load_document("paper")
+    exp = scenario.build(doc)
+    if horizon is not None:
+        exp = replace(exp, settings=replace(exp.settings, horizon=horizon))
+    return exp
+
+
+def median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def cli_time(cache_dir: str | None, out: Path) -> float:
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "varigain.cli", "paper", "--out", str(out), "--force"],
+                   check=True, env=env, stdout=subprocess.DEVNULL)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def step_latency(exp, repeats: int) -> float:
+    c = exp.controllers[1]
+    res = simulate(exp.plant, c, exp.trajectory, exp.q0, replace(exp.settings, horizon=1.0))
+    st = ControllerStep(exp.robot, c, exp.trajectory, exp.settings.control_period)
+    q, qd, f = res.q[500].copy(), res.qd[500].copy(), res.force[500].copy()
+    st.step(0.5, q, qd, f)
+    batches = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(2000):
+            st.step(0.5, q, qd, f)
+        batches.append((time.perf_counter() - t0) / 2000)
+    return float(np.median(batches))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--smoke", action="store_true", help="short horizons, fewer repeats")
+    ap.add_argument("--out", default=str(HERE / "results.json"))
+    args = ap.parse_args()
+    smoke = args.smoke
+    repeats = 2 if smoke else 5
+    horizon = 1.0 if smoke else 20.0
+    peer_h = {"pinocchio": 0.2 if smoke else 2.0, "rtb": 0.05 if smoke else 0.5,
+              "mujoco": 0.2 if smoke else 2.0}  # fmt: skip
+
+    exp = paper_experiment(horizon)
+    out: dict = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                             "cpus": os.cpu_count(), "python": platform.python_version()},
+                 "smoke": smoke, "varigain": {}, "peers": {}}  # fmt: skip
+    print(f"machine: {out['machine']}")
+    # 1. varigain's compiled loop, per controller (warm: the kernels are compiled and cached)
+    for c in exp.controllers:
+        simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)  # warm-up
+        walls = [simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings).wall_time
+                 for _ in range(repeats)]  # fmt: skip
+        wall = float(np.median(walls))
+        out["varigain"][c.name] = {"horizon_s": horizon, "wall_s": wall,
+                                   "real_time_factor": horizon / wall}  # fmt: skip
+    out["varigain"]["step_latency_us"] = 1e6 * step_latency(exp, 7 if smoke else 25)
+    # 2. the whole `varigain paper` job: warm, and cold with an empty compile cache
+    if not smoke:
+        with tempfile.TemporaryDirectory() as tmp:
+            cli_time(None, Path(tmp) / "warmup")
+            out["varigain"]["paper_cli_warm_s"] = float(np.median(
+                [cli_time(None, Path(tmp) / "warm") for _ in range(3)]))  # fmt: skip
+            out["varigain"]["paper_cli_cold_s"] = cli_time(tmp + "/cache", Path(tmp) / "cold")
+    # 3. peers, each on its own horizon, checked against varigain on the same horizon
+    import peers
+
+    runners = {"pinocchio": peers.pinocchio_loop, "rtb": peers.rtb_loop,
+               "mujoco": peers.mujoco_loop}  # fmt: skip
+    for name, fn in runners.items():
+        h = peer_h[name]
+        short = replace(exp, settings=replace(exp.settings, horizon=h))
+        if name == "mujoco":
+            short = peers.mujoco_compatible(short)
+        try:
+            fn(replace(short, settings=replace(short.settings, horizon=0.01)), 0, 0.01)  # warm-up
+            for i, c in enumerate(short.controllers):
+                ref = simulate(short.plant, c, short.trajectory, short.q0, short.settings)
+                t0 = time.perf_counter()
+                errors = fn(short, i, h)
+                wall = time.perf_counter() - t0
+                diff = float(np.abs(errors - ref.error).max())
+                ok = diff <= TOLERANCE[name]
+                ours = out["varigain"][c.name]["real_time_factor"]
+                out["peers"].setdefault(name, {})[c.name] = {
+                    "horizon_s": h, "wall_s": wall, "real_time_factor": h / wall,
+                    "max_error_difference_m": diff, "tolerance_m": TOLERANCE[name],
+                    "agrees": ok, "varigain_speedup": ours / (h / wall) if ok else None,
+                }  # fmt: skip
+        except ImportError as exc:
+            out["peers"][name] = {"skipped": f"not installed ({exc.name}); pip install '.[bench]'"}
+    try:
+        h = peer_h["mujoco"]
+        mj = peers.mujoco_compatible(exp)
+        wall = median_time(lambda: peers.mujoco_floor(mj, h), repeats)
+        out["peers"]["mujoco_floor"] = {"horizon_s": h, "wall_s": wall,
+                                        "real_time_factor": h / wall}  # fmt: skip
+    except ImportError:
+        pass
+    Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+    print_table(out)
+    print(f"written {args.out}")
+    bad = [n for n, r in out["peers"].items() for c in r.values()
+           if isinstance(c, dict) and c.get("agrees") is False]  # fmt: skip
+    if bad:
+        print(f"peers that do not compute the same loop: {sorted(set(bad))}")
+        return 1
+    return 0
+
+
+def print_table(out: dict) -> None:
+    print(f"\n{'loop':<28} {'controller':<10} {'real-time x':>12} {'varigain faster':>16} "
+          f"{'max |de| [m]':>13}")  # fmt: skip
+    for name, r in out["varigain"].items():
+        if isinstance(r, dict):
+            print(f"{'varigain (compiled)':<28} {name:<10} {r['real_time_factor']:>12.0f}")
+    for peer, rows in out["peers"].items():
+        if "skipped" in rows:
+            print(f"{peer:<28} skipped: {rows['skipped']}")
+            continue
+        if "real_time_factor" in rows:
+            print(f"{peer:<28} {'-':<10} {rows['real_time_factor']:>12.1f}")
+            continue
+        for c, r in rows.items():
+            sp = f"{r['varigain_speedup']:.0f}x" if r["varigain_speedup"] else "n/a"
+            print(f"{peer:<28} {c:<10} {r['real_time_factor']:>12.1f} {sp:>16} "
+                  f"{r['max_error_difference_m']:>13.2e}")  # fmt: skip
+    v = out["varigain"]
+    print(f"\nsingle step (Python call): {v['step_latency_us']:.2f} us median")
+    if "paper_cli_warm_s" in v:
+        print(f"varigain paper end to end: warm {v['paper_cli_warm_s']:.1f} s, "
+              f"cold {v['paper_cli_cold_s']:.1f} s")  # fmt: skip
+
+
+if __name__ == "__main__":
+    sys.exit(main())

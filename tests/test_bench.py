@@ -1,0 +1,20 @@
+"""The benchmark keeps working (smoke mode: short horizons; no timing is asserted)."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_bench_smoke_runs_and_the_pinocchio_peer_computes_the_same_loop(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / "run.py"), "--smoke", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    data = json.loads(out.read_text())
+    assert set(data["varigain"]) >= {"constant", "variable", "step_latency_us"}
+    for c in ("constant", "variable"):
+        row = data["peers"]["pinocchio"][c]
+        assert row["agrees"] and row["max_error_difference_m"] <= row["tolerance_m"]
