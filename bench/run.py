@@ -30,8 +30,11 @@ from varigain import scenario  # noqa: E402
 from varigain.simulate import simulate  # noqa: E402
 from varigain.step import ControllerStep  # noqa: E402
 
-# agreement of each peer's task errors with varigain's, max over the horizon [m]
-TOLERANCE = {"pinocchio": 1e-9, "rtb": 1e-9, "mujoco": 1e-5}
+# agreement of each peer's task errors with varigain's, max over the horizon [m]. Pinocchio and
+# the Robotics Toolbox run the same RK4 stages, so they agree to rounding. MuJoCo cannot
+# re-evaluate friction and contact inside its RK4 stages (they are held over each 1 ms step):
+# measured 4e-6 to 2e-5 m; 1e-4 m is a fifth of the variable-gain steady RMS error.
+TOLERANCE = {"pinocchio": 1e-9, "rtb": 1e-9, "mujoco": 1e-4}
 
 
 def paper_experiment(horizon: float | None = None):

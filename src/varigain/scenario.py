@@ -93,6 +93,7 @@ SCHEMA: dict[str, Any] = {
         "horizon": ("float", _POS, "simulated time [s]"),
         "control_period": ("float", _POS, "control sample time [s]"),
         "plant_substeps": ("int", _POS, "Runge-Kutta steps per control period"),
+        "plant_step": ("float", _POS, "Runge-Kutta step [s], instead of plant_substeps"),
         "max_condition": ("float", _POS, "condition-number guard"),
         "joint_limit_guard": ("bool", _ANY, "stop at joint limits"),
     },
@@ -377,23 +378,23 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         ctrl_checked = {k: v for k, v in ctrl_checked.items() if k in only}
 
     sim = checked["simulation"]
-    settings = Settings(
-        horizon=sim["horizon"],
-        control_period=sim["control_period"],
-        plant_substeps=sim.get("plant_substeps", 1),
-        max_condition=sim.get("max_condition", 1e6),
-        joint_limit_guard=sim.get("joint_limit_guard", True),
+    settings = _wrap(
+        "simulation",
+        lambda: Settings(
+            horizon=sim["horizon"],
+            control_period=sim["control_period"],
+            plant_substeps=_substeps(sim),
+            max_condition=sim.get("max_condition", 1e6),
+            joint_limit_guard=sim.get("joint_limit_guard", True),
+        ),
     )
     trajectory = _trajectory(checked["trajectory"])
     plant = _plant(robot, checked)
     imp = checked.get("impedance", {})
-    impedance = _wrap(
-        "impedance",
-        lambda: Impedance(
-            imp.get("inertia", [1.0] * m),
-            imp.get("damping", [10.0] * m),
-            imp.get("stiffness", [25.0] * m),
-        ),
+    impedance = Impedance(  # its messages name the matrix: "impedance stiffness K ..."
+        imp.get("inertia", [1.0] * m),
+        imp.get("damping", [10.0] * m),
+        imp.get("stiffness", [25.0] * m),
     )
     kmax: dict[str, list[float]] = {}
     controllers = []
@@ -419,6 +420,20 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         sweep_scales=tuple(sweep.get("coulomb_scales", ())),
         kmax=kmax,
     )
+
+
+def _substeps(sim: dict[str, Any]) -> int:
+    if "plant_step" not in sim:
+        return int(sim.get("plant_substeps", 1))
+    if "plant_substeps" in sim:
+        raise ConfigError("give plant_step or plant_substeps, not both")
+    ratio = sim["control_period"] / sim["plant_step"]
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ConfigError(
+            f"simulation.plant_step: expected a step that divides the control period "
+            f"{sim['control_period']!r} s into a whole number of steps; got {sim['plant_step']!r} s"
+        )
+    return int(round(ratio))
 
 
 def _wrap(path: str, make: Any) -> Any:

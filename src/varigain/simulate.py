@@ -33,6 +33,9 @@ from varigain.trajectories import Trajectory
 from varigain.trajectories import evaluate as trajectory_evaluate
 
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT = 0, 1, 2, 3
+#: Bounds that keep a run's memory (about 1 kB per sample) and time finite.
+MAX_SAMPLES = 50_000_000
+MAX_SUBSTEPS = 10_000
 
 
 @dataclass(frozen=True)
@@ -93,11 +96,20 @@ class Settings:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be a finite number > 0; got {value!r}")
-        if int(self.plant_substeps) != self.plant_substeps or self.plant_substeps < 1:
+        if (
+            int(self.plant_substeps) != self.plant_substeps
+            or not 1 <= self.plant_substeps <= MAX_SUBSTEPS
+        ):
             raise ConfigError(
-                f"plant_substeps must be an integer >= 1; got {self.plant_substeps!r}"
+                f"plant_substeps must be an integer from 1 to {MAX_SUBSTEPS}; "
+                f"got {self.plant_substeps!r}"
             )
         steps = self.horizon / self.control_period
+        if steps > MAX_SAMPLES:
+            raise ConfigError(
+                f"horizon / control_period must be at most {MAX_SAMPLES:.0e} samples; got "
+                f"{self.horizon!r} s / {self.control_period!r} s = {steps:.3g}"
+            )
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
             raise ConfigError(
                 f"horizon must be a whole number of control periods; got horizon = "

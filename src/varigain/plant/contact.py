@@ -47,7 +47,9 @@ class PlaneContact:
         """Validate and normalise the normal."""
         n = np.array(self.normal, dtype=float)
         if n.ndim != 1 or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
-            raise ConfigError(f"normal must be a finite non-zero vector; got {self.normal!r}")
+            raise ConfigError(
+                f"normal must be a finite non-zero vector; got {np.asarray(self.normal).tolist()}"
+            )
         n = n / np.linalg.norm(n)
         n.setflags(write=False)
         object.__setattr__(self, "normal", n)
