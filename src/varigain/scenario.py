@@ -427,11 +427,12 @@ def _substeps(sim: dict[str, Any]) -> int:
         return int(sim.get("plant_substeps", 1))
     if "plant_substeps" in sim:
         raise ConfigError("give plant_step or plant_substeps, not both")
-    ratio = sim["control_period"] / sim["plant_step"]
+    period, step = sim["control_period"], sim["plant_step"]
+    ratio = period / step
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ConfigError(
             f"simulation.plant_step: expected a step that divides the control period "
-            f"{sim['control_period']!r} s into a whole number of steps; got {sim['plant_step']!r} s"
+            f"{period!r} s into a whole number of steps; got {step!r} s"
         )
     return int(round(ratio))
 
