@@ -1,6 +1,7 @@
 """Scenario files: every validation and guard with its exact message and exit code."""
 
 import copy
+import os
 import math
 
 import pytest
@@ -257,7 +258,11 @@ junk = st.one_of(
 )  # fmt: skip
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=int(os.environ.get("VARIGAIN_FUZZ_EXAMPLES", "120")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 @given(
     edits=st.lists(st.tuples(st.sampled_from(PATHS), st.one_of(junk, st.just(None))), max_size=4),
     extra=st.one_of(st.none(), st.tuples(st.sampled_from(PATHS), st.text(min_size=1, max_size=6))),

@@ -349,7 +349,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     if not isinstance(robot_doc, dict):
         raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
     name = robot_doc.get("model", "puma560")
-    if name not in MODELS:
+    if not isinstance(name, str) or name not in MODELS:
         raise ConfigError(
             f"robot.model: expected one of {', '.join(repr(k) for k in MODELS)} "
             f"(registered robot); got {_describe(name)}"
