@@ -1,8 +1,8 @@
 """Scenario files: every validation and guard with its exact message and exit code."""
 
 import copy
-import os
 import math
+import os
 
 import pytest
 from hypothesis import HealthCheck, given, settings
