@@ -184,10 +184,7 @@ def run_loop(
     scratch = np.zeros(2 * m)
     q, qd = q0.copy(), qd0.copy()
     tau = np.zeros(n)
-    k1q, k1v = np.zeros(n), np.zeros(n)
-    k2q, k2v = np.zeros(n), np.zeros(n)
-    k3q, k3v = np.zeros(n), np.zeros(n)
-    k4q, k4v = np.zeros(n), np.zeros(n)
+    kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
     h = dt / nsub
     for k in range(steps + 1):
@@ -233,43 +230,32 @@ def run_loop(
             break
         impedance_update(phi, gamma, state, f, scratch)
         for sub in range(nsub):
+            # classical RK4; stage s starts from q + a_s h kq[s-1], qd + a_s h kv[s-1]
             if sub == 0:
                 # the first stage is at the sampled state: reuse the sensor's model terms
                 ok = _accel_from_terms(gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, f,
-                                       fric, rhs, L, k1v)  # fmt: skip
+                                       fric, rhs, L, kv[0])  # fmt: skip
             else:
-                ok = _plant_accel(chain, gear, viscous, coulomb, fparams, env, q, qd, tau, ws,
-                                  M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k1v)  # fmt: skip
+                ok = _plant_accel(chain, gear, viscous, coulomb, fparams, env, q, qd, tau,
+                                  ws, M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L,
+                                  kv[0])  # fmt: skip
             for i in range(n):
-                k1q[i] = qd[i]
-                qs[i] = q[i] + 0.5 * h * k1q[i]
-                vs[i] = qd[i] + 0.5 * h * k1v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
-                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k2v)  # fmt: skip
+                kq[0, i] = qd[i]
+            for st in range(1, 4):
+                a = 0.5 * h if st < 3 else h
+                for i in range(n):
+                    qs[i] = q[i] + a * kq[st - 1, i]
+                    vs[i] = qd[i] + a * kv[st - 1, i]
+                    kq[st, i] = vs[i]
+                ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau,
+                                   ws, M, c, g, p, J, jdqd, xdot, fenv, fric, rhs, L,
+                                   kv[st])  # fmt: skip
             for i in range(n):
-                k2q[i] = vs[i]
-                qs[i] = q[i] + 0.5 * h * k2q[i]
-                vs[i] = qd[i] + 0.5 * h * k2v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
-                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k3v)  # fmt: skip
-            for i in range(n):
-                k3q[i] = vs[i]
-                qs[i] = q[i] + h * k3q[i]
-                vs[i] = qd[i] + h * k3v[i]
-            ok &= _plant_accel(chain, gear, viscous, coulomb, fparams, env, qs, vs, tau, ws, M,
-                               c, g, p, J, jdqd, xdot, fenv, fric, rhs, L, k4v)  # fmt: skip
-            for i in range(n):
-                k4q[i] = vs[i]
-                q[i] += h / 6.0 * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
-                qd[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+                q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
+                qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
             if not ok:  # M not positive definite: only with a non-finite state
                 return NON_FINITE, k + 1
     return OK, steps + 1
-
-
-def initial_state(robot: SerialChain, start: object, arm: str, elbow: str) -> np.ndarray:
-    """Joint angles [rad] of a Cartesian start point [m] by the robot's closed-form IK."""
-    return robot.inverse_kinematics(start, arm=arm, elbow=elbow)
 
 
 def simulate(
