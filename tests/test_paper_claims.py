@@ -86,3 +86,23 @@ def test_lyapunov_function_never_increases_beyond_integration_tolerance(paper, e
     assert rises[1] <= 1e-12 * v0
     assert rises[1] <= rises[0] / 100  # shrinks at least as dt^2
     assert res.lyapunov[-1] < 1e-6 * v0  # and V really decays
+
+
+def test_speed_work_left_the_paper_metrics_unchanged(paper, paper_runs):
+    """Regression against the metrics of the first paper version (provenance in the file)."""
+    import json
+    import pathlib
+
+    from varigain.metrics import summary as metrics_summary
+
+    golden = json.loads(
+        (pathlib.Path(__file__).parent / "data" / "paper_metrics_494c9b0.json").read_text()
+    )
+    for name, expected in golden["controllers"].items():
+        now = metrics_summary(paper_runs[name], paper.steady_start, paper.settling_band)
+        for key, value in expected.items():
+            a = np.array([np.nan if v is None else v for v in np.atleast_1d(value)], float)
+            b = np.array([np.nan if v is None else v for v in np.atleast_1d(now[key])], float)
+            assert np.array_equal(np.isnan(a), np.isnan(b)), key
+            ok = ~np.isnan(a)
+            assert np.allclose(b[ok], a[ok], rtol=1e-9, atol=1e-15), (name, key, a, b)
