@@ -106,3 +106,17 @@ def test_speed_work_left_the_paper_metrics_unchanged(paper, paper_runs):
             assert np.array_equal(np.isnan(a), np.isnan(b)), key
             ok = ~np.isnan(a)
             assert np.allclose(b[ok], a[ok], rtol=1e-9, atol=1e-15), (name, key, a, b)
+
+
+def test_raising_the_constant_gains_saturates_the_actuators(paper, paper_runs):
+    """Claim 1, second half: the constant-gain PD cannot just raise its gains (Fig. 5)."""
+    from varigain.control.gains import constant_gains
+    from varigain.simulate import Controller
+
+    base = paper_runs["constant"].saturated.any(axis=1).mean()
+    raised = Controller(
+        "constant kp 180", constant_gains([180.0] * 3), paper.controllers[0].impedance
+    )
+    res = simulate(paper.plant, raised, paper.trajectory, paper.q0, paper.settings)
+    assert res.saturated.any(axis=1).mean() > 3 * base
+    assert not paper_runs["variable"].saturated.any()  # the variable law, same k_p, does not

@@ -36,7 +36,9 @@ def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     return rows
 
 
-def _claims(exp: Experiment, summary: dict[str, Any], exact: dict[str, Any]) -> list[str]:
+def _claims(
+    exp: Experiment, summary: dict[str, Any], exact: dict[str, Any], raised: dict[str, Any]
+) -> list[str]:
     ms = summary["controllers"]
     const = [c for c in exp.controllers if c.gains.kind == CONSTANT]
     var = [c for c in exp.controllers if c.gains.kind == SATURATING]
@@ -49,6 +51,15 @@ def _claims(exp: Experiment, summary: dict[str, Any], exact: dict[str, Any]) -> 
             f"{100 * m['saturated_fraction']:.2f} % of the samples "
             f"({'the claim holds' if m['saturated_fraction'] > 0 else 'no saturation seen'})."
         )
+        r = raised.get(c.name)
+        if r and "failed" not in r:
+            lines.append(
+                f"  - with its gains raised to k_p = ({_vec(r['kp'])}) s⁻²: saturated in "
+                f"{100 * r['saturated_fraction']:.2f} % of the samples, steady RMS error "
+                f"({_vec(r['steady_rms_error_m'], 1e3)}) mm."
+            )
+        elif r:
+            lines.append(f"  - with its gains raised to k_p = ({_vec(r['kp'])}): {r['failed']}")
     for v in var:
         m = ms[v.name]
         verdict = (
@@ -67,6 +78,21 @@ def _claims(exp: Experiment, summary: dict[str, Any], exact: dict[str, Any]) -> 
                 f"  - against {c.name}: RMS ratio ({_vec(list(ratio), 1, 2)}) on (x, y, z); "
                 f"at most 1/3 on every axis: **{'yes' if ok else 'no'}**."
             )
+            r = raised.get(c.name)
+            if r and "failed" not in r:
+                rr = np.array(ms[v.name]["steady_rms_error_m"]) / np.array(r["steady_rms_error_m"])
+                if np.all((rr > 2 / 3) & (rr < 3 / 2)):
+                    verdict = "at equal small-error stiffness the tracking is alike"
+                elif np.all(rr <= 2 / 3):
+                    verdict = "the variable gains track better even at equal stiffness"
+                else:
+                    verdict = "the comparison differs between axes"
+                lines.append(
+                    f"  - against {c.name} with raised gains: RMS ratio ({_vec(list(rr), 1, 2)})"
+                    f": {verdict}; saturated samples: {100 * r['saturated_fraction']:.2f} % "
+                    f"with the raised constant gains, {100 * m['saturated_fraction']:.2f} % with "
+                    "the variable ones."
+                )
     for name, e in exact.items():
         runs = e["runs"]
         lines.append(
@@ -87,6 +113,7 @@ def render(
     sweep: dict[str, Any],
     exact: dict[str, Any],
     pressing: dict[str, Any],
+    raised: dict[str, Any],
     figures: dict[str, str],
     command: str,
 ) -> str:
@@ -98,7 +125,7 @@ def render(
     if command:
         out += [f"Produced by `{command}`.", ""]
     out += ["## The paper's claims, computed from these runs", ""]
-    out += _claims(exp, summary, exact) + [""]
+    out += _claims(exp, summary, exact, raised) + [""]
 
     out += ["## Metrics", "", "Errors per axis (x, y, z); voltages and currents per joint "
             f"(1, 2, 3). Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip

@@ -139,6 +139,39 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     return out
 
 
+def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
+    """Each constant-gain controller with its k_p raised to the variable law's k_p.
+
+    The paper's claim 1: a constant-gain PD cannot simply raise its gains, because higher
+    gains saturate the actuators.
+    """
+    from varigain.control.gains import CONSTANT, constant_gains
+
+    target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
+    out: dict[str, Any] = {}
+    jobs, names = [], []
+    for c in exp.controllers:
+        if c.gains.kind != CONSTANT:
+            continue
+        kp = target if target is not None else 4.0 * c.gains.params[0]
+        raised = replace(c, gains=constant_gains(kp), name=f"{c.name} (k_p raised)")
+        jobs.append(partial(simulate, exp.plant, raised, exp.trajectory, exp.q0, exp.settings))
+        names.append((c.name, kp))
+    for (name, kp), res in zip(names, _parallel(jobs), strict=True):
+        if isinstance(res, SimulationError):
+            out[name] = {"kp": list(map(float, kp)), "failed": str(res)}
+            continue
+        s = _steady(res, exp)
+        out[name] = {
+            "kp": list(map(float, kp)),
+            "saturated_fraction": s["saturated_fraction"],
+            "steady_rms_error_m": s["steady_rms_error_m"],
+        }
+    if out:
+        progress("  raised-gains check done")
+    return out
+
+
 def pressing_check(exp: Experiment, progress: Progress, offset: float = 0.003) -> dict[str, Any]:
     """The plane ``offset`` [m] above the path: the tool presses into it from t = 0."""
     if not exp.plant.contact.enabled:
@@ -199,6 +232,7 @@ def run(
     sweep = coulomb_sweep(exp, progress) if exp.sweep_scales else {}
     exact = exact_model_check(exp, progress) if checks else {}
     pressing = pressing_check(exp, progress) if checks else {}
+    raised = raised_gains_check(exp, progress) if checks else {}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
@@ -215,7 +249,7 @@ def run(
             )
             + "\n"  # fmt: skip
         )
-        text = report.render(exp, summary, sweep, exact, pressing, figures, command)
+        text = report.render(exp, summary, sweep, exact, pressing, raised, figures, command)
         (tmp / "report.md").write_text(text)
         if out.exists():
             shutil.rmtree(out)
