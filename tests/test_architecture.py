@@ -13,6 +13,7 @@ ORDER = [
     "trajectories",
     "result",
     "simulate",
+    "step",
     "metrics",
     "plots",
     "scenario",

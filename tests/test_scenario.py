@@ -151,6 +151,11 @@ CASES = [
         2,
         "simulation: horizon / control_period must be at most 5e+07 samples",
     ),
+    (
+        ["simulation.horizon=4"],
+        2,
+        "metrics.steady_start: expected a time before the end of the run (simulation.horizon = 4 s); got 5 s",
+    ),
     # guards during the run: exit 3, when, where and why
     (
         ["simulation.max_condition=2"],
@@ -238,7 +243,7 @@ def test_hand_written_scenario_from_show(tmp_path, capsys):
 
 
 BASE = scenario.apply_overrides(scenario.parse(scenario.embedded_text("paper")),
-                                ["simulation.horizon=1.0"])  # fmt: skip
+                                ["simulation.horizon=1.0", "metrics.steady_start=0.5"])  # fmt: skip
 
 
 def _paths(doc, prefix=()):

@@ -8,10 +8,11 @@ path, what was expected and what came.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -173,8 +174,6 @@ def parse(text: str, source: str = "<scenario>") -> dict[str, Any]:
 # -- overrides ---------------------------------------------------------------------------------
 def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``."""
-    import copy
-
     out = copy.deepcopy(doc)
     for item in overrides:
         if "=" not in item:
@@ -404,6 +403,12 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     start = robot_doc["start"]
     q0 = _start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
+    steady_start = metrics.get("steady_start", 5.0)
+    if steady_start >= settings.horizon:
+        raise ConfigError(
+            f"metrics.steady_start: expected a time before the end of the run "
+            f"(simulation.horizon = {settings.horizon:g} s); got {steady_start:g} s"
+        )
     sweep = checked.get("sweep", {})
     return Experiment(
         name=checked.get("name", "scenario"),
@@ -415,7 +420,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         plant=plant,
         controllers=tuple(controllers),
         settings=settings,
-        steady_start=metrics.get("steady_start", 5.0),
+        steady_start=steady_start,
         settling_band=metrics.get("settling_band", 1e-3),
         sweep_scales=tuple(sweep.get("coulomb_scales", ())),
         kmax=kmax,
@@ -502,8 +507,6 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     drives_doc = plant_doc.get("drives", {})
     if robot.drives is None:
         raise ConfigError(f"robot.model {robot.name!r} has no drive data")
-    from dataclasses import replace
-
     drives = replace(
         robot.drives,
         **{k: np.array(drives_doc[k]) for k in ("voltage_limit", "current_limit", "resistance")

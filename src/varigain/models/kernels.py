@@ -22,28 +22,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def _cross(a, b, out):
-    x = a[1] * b[2] - a[2] * b[1]
-    y = a[2] * b[0] - a[0] * b[2]
-    z = a[0] * b[1] - a[1] * b[0]
-    out[0] = x
-    out[1] = y
-    out[2] = z
-
-
-@njit(cache=True)
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-@njit(cache=True)
-def _matvec(A, v, out):
-    for r in range(3):
-        out[r] = A[r, 0] * v[0] + A[r, 1] * v[1] + A[r, 2] * v[2]
-
-
 #: Workspace floats per link used by :func:`evaluate`.
 STRIDE = 24
 
@@ -332,38 +310,28 @@ def inertia_derivatives(dh, mass, com, inertia, q):
     Jv = np.zeros((n, 3))  # row i: column i of the COM Jacobian of link k
     dJv = np.zeros((n, 3))
     dz = np.zeros((n, 3))
-    a1 = np.zeros(3)
-    a2 = np.zeros(3)
-    b = np.zeros(3)
     for l_ in range(n):
         zl = z[l_]
         S = np.array([[0.0, -zl[2], zl[1]], [zl[2], 0.0, -zl[0]], [-zl[1], zl[0], 0.0]])
         for i in range(n):
-            if l_ < i:
-                _cross(zl, z[i], dz[i])
-            else:
-                dz[i] = 0.0
+            dz[i] = np.cross(zl, z[i]) if l_ < i else np.zeros(3)
         for k in range(n):
             Jv[:] = 0.0
             dJv[:] = 0.0
             for i in range(k + 1):
                 rk = cw[k] - o[i]
-                _cross(z[i], rk, Jv[i])
+                Jv[i] = np.cross(z[i], rk)
                 if l_ < i:
                     # both z_i and (c_k - o_i) turn with joint l
-                    _cross(dz[i], rk, a1)
-                    _cross(zl, rk, b)
-                    _cross(z[i], b, a2)
-                    dJv[i] = a1 + a2
+                    dJv[i] = np.cross(dz[i], rk) + np.cross(z[i], np.cross(zl, rk))
                 elif l_ <= k:
-                    _cross(zl, cw[k] - o[l_], b)
-                    _cross(z[i], b, dJv[i])
+                    dJv[i] = np.cross(z[i], np.cross(zl, cw[k] - o[l_]))
             dI = S @ Iw[k] - Iw[k] @ S if l_ <= k else np.zeros((3, 3))
             for i in range(k + 1):
                 for j in range(k + 1):
-                    val = mass[k] * (_dot(dJv[i], Jv[j]) + _dot(Jv[i], dJv[j]))
-                    val += _dot(dz[i], Iw[k] @ z[j]) + _dot(z[i], Iw[k] @ dz[j])
-                    val += _dot(z[i], dI @ z[j])
+                    val = mass[k] * (_dt(dJv[i], Jv[j]) + _dt(Jv[i], dJv[j]))
+                    val += _dt(dz[i], Iw[k] @ z[j]) + _dt(z[i], Iw[k] @ dz[j])
+                    val += _dt(z[i], dI @ z[j])
                     dM[l_, i, j] += val
     return dM
 
