@@ -20,30 +20,43 @@ from varigain.trajectories import Trajectory
 from varigain.trajectories import evaluate as trajectory_evaluate
 
 _HEADER = 8  # n, m, gains kind, shape, trajectory kind, feedforward, len(traj params), spare
+# slots of the matrix stack: constants first, then the per-sample scratch the law fills
+DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = range(14)
+
+
+def _shapes(n: int, m: int) -> list[tuple[int, int]]:
+    return [(n, 6), (n, 3), (3, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
+            (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
 def _pack(
     robot: SerialChain, controller: Controller, trajectory: Trajectory, dt: float
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
+    """The flat constants (header, vectors, inertias) and the stack of matrices.
+
+    Matrices live in one 3-D array, each in the top-left corner of its slot, so that the
+    kernel takes them as slices (free) rather than reshapes of a flat buffer.
+    """
     n, m = robot.dof, len(robot.task_axes)
     disc = controller.impedance.discretise(dt)
     g = controller.gains
+    dh, mass, com, inertia, armature, gravity, tool, _ = robot.kernel_args()
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
             trajectory.params.size, 0.0]  # fmt: skip
-    parts = [np.array(head, dtype=float)]
-    parts += [np.ravel(a).astype(float) for a in robot.kernel_args()[:-1]]  # rows go apart
-    parts += [np.ravel(a) for a in (g.params, disc.ainv, disc.damping, disc.stiffness, disc.phi,
-                                    disc.gamma, trajectory.params)]  # fmt: skip
-    return np.ascontiguousarray(np.concatenate(parts))
+    flat = np.concatenate([np.array(head, dtype=float), mass, np.ravel(inertia), armature,
+                           gravity, tool, trajectory.params])  # fmt: skip
+    shapes = _shapes(n, m)
+    mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
+    for slot, value in enumerate((dh, com, g.params, disc.ainv, disc.damping, disc.stiffness,
+                                  disc.phi, disc.gamma)):  # fmt: skip
+        mats[slot, : value.shape[0], : value.shape[1]] = value
+    return np.ascontiguousarray(flat), mats
 
 
 def _state_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
-    """(start, size) of each buffer in the state array, in the order :func:`_step` reads."""
-    sizes = [
-        ("imp", 2 * m), ("scratch", 2 * m), ("ws", kernels.STRIDE * n), ("M", n * n), ("c", n),
-        ("g", n), ("p", m), ("J", m * n), ("jdqd", m), ("lu", 2 * n * n), ("Jinv", n * m),
-        ("y", n), ("cart", law.CART_ROWS * m), ("tau", n), ("des", 3 * m),
-    ]  # fmt: skip
+    """(start, size) of each vector in the state array, in the order :func:`_step` reads."""
+    sizes = [("imp", 2 * m), ("scratch", 2 * m), ("ws", kernels.STRIDE * n), ("c", n),
+             ("g", n), ("p", m), ("jdqd", m), ("y", n), ("tau", n)]  # fmt: skip
     out, start = {}, 0
     for name, size in sizes:
         out[name] = (start, size)
@@ -52,7 +65,7 @@ def _state_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
 
 
 @njit(cache=True)
-def _step(cfg, rows, state, t, q, qd, f):
+def _step(cfg, mats, rows, state, t, q, qd, f):
     n = int(cfg[0])
     m = int(cfg[1])
     gkind = int(cfg[2])
@@ -61,12 +74,8 @@ def _step(cfg, rows, state, t, q, qd, f):
     ff = cfg[5] != 0.0
     ntp = int(cfg[6])
     o = _HEADER
-    dh = cfg[o : o + 6 * n].reshape((n, 6))
-    o += 6 * n
     mass = cfg[o : o + n]
     o += n
-    com = cfg[o : o + 3 * n].reshape((n, 3))
-    o += 3 * n
     inertia = cfg[o : o + 9 * n].reshape((n, 3, 3))
     o += 9 * n
     armature = cfg[o : o + n]
@@ -74,18 +83,6 @@ def _step(cfg, rows, state, t, q, qd, f):
     gravity = cfg[o : o + 3]
     tool = cfg[o + 3 : o + 6]
     o += 6
-    gparams = cfg[o : o + 3 * m].reshape((3, m))
-    o += 3 * m
-    ainv = cfg[o : o + m * m].reshape((m, m))
-    o += m * m
-    imp_b = cfg[o : o + m * m].reshape((m, m))
-    o += m * m
-    imp_k = cfg[o : o + m * m].reshape((m, m))
-    o += m * m
-    phi = cfg[o : o + 4 * m * m].reshape((2 * m, 2 * m))
-    o += 4 * m * m
-    gamma = cfg[o : o + 2 * m * m].reshape((2 * m, m))
-    o += 2 * m * m
     tparams = cfg[o : o + ntp]
     s = 0
     imp = state[s : s + 2 * m]
@@ -94,36 +91,30 @@ def _step(cfg, rows, state, t, q, qd, f):
     s += 2 * m
     ws = state[s : s + kernels.STRIDE * n]
     s += kernels.STRIDE * n
-    M = state[s : s + n * n].reshape((n, n))
-    s += n * n
     c = state[s : s + n]
     s += n
     g = state[s : s + n]
     s += n
     p = state[s : s + m]
     s += m
-    J = state[s : s + m * n].reshape((m, n))
-    s += m * n
     jdqd = state[s : s + m]
     s += m
-    lu = state[s : s + 2 * n * n].reshape((n, 2 * n))
-    s += 2 * n * n
-    Jinv = state[s : s + n * m].reshape((n, m))
-    s += n * m
     y = state[s : s + n]
     s += n
-    cart = state[s : s + law.CART_ROWS * m].reshape((law.CART_ROWS, m))
-    s += law.CART_ROWS * m
     tau = state[s : s + n]
-    s += n
-    des = state[s : s + 3 * m].reshape((3, m))
-    kernels.evaluate(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p,
-                     J, jdqd)  # fmt: skip
+    dh = mats[DH, :n, :6]
+    M = mats[M_, :n, :n]
+    J = mats[J_, :m, :n]
+    des = mats[DES, :3, :m]
+    kernels.evaluate(dh, mass, mats[COM, :n, :3], inertia, armature, gravity, tool, rows, q, qd,
+                     ws, M, c, g, p, J, jdqd)  # fmt: skip
     trajectory_evaluate(tkind, tparams, m, t, des[0], des[1], des[2])
-    cond = law.control_sample(gkind, shape, gparams, ainv, imp_b, imp_k, imp, ff, qd, f,
-                              des[0], des[1], des[2], M, c, g, p, J, jdqd, lu, Jinv, y, cart,
-                              tau)  # fmt: skip
-    impedance_update(phi, gamma, imp, f, scratch)
+    cart = mats[CART, : law.CART_ROWS, :m]
+    cond = law.control_sample(gkind, shape, mats[GAINS, :3, :m], mats[AINV, :m, :m],
+                              mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], imp, ff, qd, f, des[0],
+                              des[1], des[2], M, c, g, p, J, jdqd, mats[LU, :n, : 2 * n],
+                              mats[JINV, :n, :m], y, cart, tau)  # fmt: skip
+    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f, scratch)
     return cond
 
 
@@ -155,19 +146,18 @@ class ControllerStep:
         self.robot = robot
         self.n, self.m = robot.dof, len(robot.task_axes)
         self.max_condition = float(max_condition)
-        self._cfg = _pack(robot, controller, trajectory, control_period)
+        self._cfg, self._mats = _pack(robot, controller, trajectory, control_period)
         self._rows = robot.rows
         layout = _state_layout(self.n, self.m)
         self._state = np.zeros(sum(size for _, size in layout.values()))
         t0, nt = layout["tau"]
-        c0, nc = layout["cart"]
         self.tau = self._state[t0 : t0 + nt]
-        self.cart = self._state[c0 : c0 + nc].reshape(law.CART_ROWS, self.m)
-        self.last_condition = 1.0
+        self.cart = self._mats[CART, : law.CART_ROWS, : self.m]
 
     def reset(self) -> None:
         """Forget the impedance filter's state (x_a = xd_a = 0)."""
         self._state[:] = 0.0
+        self._mats[M_:] = 0.0
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Commanded joint torque [N m] at time ``t`` [s] from the measured state and force.
@@ -176,12 +166,14 @@ class ControllerStep:
         (n,) and (m,). The returned array is a buffer of this object, overwritten by the next
         call: copy it to keep it. Task-space quantities of the sample are in :attr:`cart`
         (rows as in :mod:`varigain.control.law`).
+
+        Raises:
+            SingularityError: cond_F(J) exceeds ``max_condition`` (or J is singular).
         """
-        cond = _step(self._cfg, self._rows, self._state, t, q, qd, force)
-        if not cond <= self.max_condition:
-            raise SingularityError(
-                f"task Jacobian is near-singular at t = {t} s: condition number {cond:.3g} "
-                f"exceeds the threshold {self.max_condition:.3g}"
-            )
-        self.last_condition = cond
-        return self.tau
+        cond = _step(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+        if cond <= self.max_condition:
+            return self.tau
+        raise SingularityError(
+            f"task Jacobian is near-singular at t = {t} s: condition number {cond:.3g} "
+            f"exceeds the threshold {self.max_condition:.3g}"
+        )
