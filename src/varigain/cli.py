@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from varigain import __version__
 from varigain.errors import ConfigError, SimulationError, VarigainError
 from varigain.models.registry import MODELS
 
@@ -73,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Inverse-dynamics control with saturating PD gains: simulate and compare.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks of failures")
+    parser.add_argument("--version", action="version", version=f"varigain {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("paper", help="reproduce the paper's Section III (= run paper)")
     _add_run_options(p)
