@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -276,7 +277,7 @@ def _render(index: int) -> None:
 def _figures(
     exp: Experiment, results: dict[str, Result], sweep: dict[str, Any], folder: Path
 ) -> dict[str, str]:
-    """Draw every figure; on a POSIX machine two forked workers share the drawing."""
+    """Draw every figure; on Linux forked workers (one per core) share the drawing."""
     import multiprocessing
 
     from varigain import plots
@@ -316,7 +317,8 @@ def _figures(
     _FIGURE_JOBS[:] = jobs
     try:
         workers = min(os.cpu_count() or 1, len(jobs))
-        if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+        # fork shares the results with the workers for free; only Linux forks safely here
+        if workers > 1 and sys.platform.startswith("linux"):
             with multiprocessing.get_context("fork").Pool(workers) as pool:
                 pool.map(_render, range(len(jobs)))
         else:
