@@ -13,7 +13,7 @@ def test_paper_writes_the_results_folder(tmp_path, capsys):
     out = tmp_path / "paper"
     assert main(["paper", "--out", str(out), *FAST]) == 0
     printed = capsys.readouterr().out
-    assert f"results in {out}" in printed and "simulating constant, variable" in printed
+    assert f"results in {out}" in printed and "simulating variable" in printed
     names = {p.name for p in out.iterdir()}
     for f in ("report.md", "metrics.json", "constant.npz", "variable.npz", "errors_variable.png",
               "errors_constant.png", "voltages_constant.png", "voltages_variable.png",

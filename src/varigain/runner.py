@@ -218,14 +218,11 @@ def run(
     progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
              f"{exp.settings.horizon:g} s at {1 / exp.settings.control_period:g} Hz")  # fmt: skip
     results: dict[str, Result] = {}
-    progress(f"  simulating {', '.join(c.name for c in exp.controllers)} ...")
-    jobs = [partial(simulate, exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-            for c in exp.controllers]  # fmt: skip
-    for c, res in zip(exp.controllers, _parallel(jobs), strict=True):
-        if isinstance(res, SimulationError):
-            raise res
-        results[c.name] = res
-        progress(f"  {c.name}: {res.real_time_factor:,.0f}x real time")
+    for c in exp.controllers:
+        # one at a time, so that the real-time factor of metrics.json is not shared cores
+        progress(f"  simulating {c.name} ...")
+        results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+        progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
     summary = {
         "scenario": exp.name,
         "controllers": {name: _steady(r, exp) for name, r in results.items()},
