@@ -199,7 +199,7 @@ def _sweep_section(sweep: dict[str, Any]) -> list[str]:
         for s, failed in zip(sweep["coulomb_scales"], sweep["controllers"][n]["failed"],
                              strict=True):  # fmt: skip
             if failed:
-                out.append(f"- coulomb_scale = {s:g}, {n}: {failed}.")
+                out.append(f"- coulomb_scale = {s:g}: {failed}.")  # the message names the run
     out.append("")
     return out
 
