@@ -97,3 +97,19 @@ def test_bad_input_exits_2_with_a_message(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_the_planar_scenario_runs_another_robot_end_to_end(tmp_path, capsys):
+    """A scenario is data: the two-link arm with the same controller, plant and report."""
+    out = tmp_path / "planar"
+    assert main(["run", "planar", "--out", str(out), "--no-checks"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    var, const = m["controllers"]["variable"], m["controllers"]["constant"]
+    assert len(var["steady_rms_error_m"]) == 2 and len(var["peak_voltage_V"]) == 2
+    assert var["saturated_fraction"] == 0.0
+    assert all(
+        v < c for v, c in zip(var["steady_rms_error_m"], const["steady_rms_error_m"], strict=True)
+    )
+    report = (out / "report.md").read_text()
+    assert "Errors per axis (x, y); voltages and currents per joint (1, 2)." in report
+    assert "coulomb_sweep.png" not in {p.name for p in out.iterdir()}  # empty sweep: none drawn

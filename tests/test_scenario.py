@@ -193,7 +193,7 @@ def test_unknown_controller_and_scenario(capsys):
     )
     assert main(["run", "nosuch.toml"]) == 2
     assert (
-        "scenario 'nosuch.toml' is neither a file nor an embedded scenario (embedded: paper)"
+        "scenario 'nosuch.toml' is neither a file nor an embedded scenario (embedded: paper, planar)"
         in capsys.readouterr().err
     )
 

@@ -13,6 +13,15 @@ from varigain.scenario import Experiment
 AXES = ("x", "y", "z")
 
 
+def _axes(exp: Experiment) -> str:
+    """'(x, y, z)' for the task axes of the experiment's robot."""
+    return "(" + ", ".join(AXES[a] for a in exp.robot.task_axes) + ")"
+
+
+def _joints(exp: Experiment) -> str:
+    return "(" + ", ".join(str(j + 1) for j in range(exp.robot.dof)) + ")"
+
+
 def _fmt(v: Any, unit_scale: float = 1.0, digits: int = 3) -> str:
     if v is None:
         return "never"
@@ -46,10 +55,9 @@ def _claims(
     for c in const:
         m = ms[c.name]
         lines.append(
-            f"- **{c.name}** (constant gains) stays in an error band: steady RMS error "
-            f"({_vec(m['steady_rms_error_m'], 1e3)}) mm on (x, y, z); drives saturated in "
-            f"{100 * m['saturated_fraction']:.2f} % of the samples "
-            f"({'the claim holds' if m['saturated_fraction'] > 0 else 'no saturation seen'})."
+            f"- **{c.name}** (constant gains): steady RMS error "
+            f"({_vec(m['steady_rms_error_m'], 1e3)}) mm on {_axes(exp)}; drives saturated in "
+            f"{100 * m['saturated_fraction']:.2f} % of the samples."
         )
         r = raised.get(c.name)
         if r and "failed" not in r:
@@ -75,7 +83,7 @@ def _claims(
             )
             ok = bool(np.all(ratio <= 1 / 3))
             lines.append(
-                f"  - against {c.name}: RMS ratio ({_vec(list(ratio), 1, 2)}) on (x, y, z); "
+                f"  - against {c.name}: RMS ratio ({_vec(list(ratio), 1, 2)}) on {_axes(exp)}; "
                 f"at most 1/3 on every axis: **{'yes' if ok else 'no'}**."
             )
             r = raised.get(c.name)
@@ -127,8 +135,8 @@ def render(
     out += ["## The paper's claims, computed from these runs", ""]
     out += _claims(exp, summary, exact, raised) + [""]
 
-    out += ["## Metrics", "", "Errors per axis (x, y, z); voltages and currents per joint "
-            f"(1, 2, 3). Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip
+    out += ["## Metrics", "", f"Errors per axis {_axes(exp)}; voltages and currents per joint "
+            f"{_joints(exp)}. Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip
     names = list(ms)
     out.append("| metric | " + " | ".join(names) + " |")
     out.append("|---|" + "---|" * len(names))
@@ -172,18 +180,19 @@ def render(
         out += [f"**{caption}{', ' + who if who else ''}**{tag}", "", f"![{key}]({filename})", ""]
 
     if sweep:
-        out += _sweep_section(sweep)
+        out += _sweep_section(exp, sweep)
     if pressing:
         out += _pressing_section(pressing)
     out += _choices(exp)
     return "\n".join(out) + "\n"
 
 
-def _sweep_section(sweep: dict[str, Any]) -> list[str]:
+def _sweep_section(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
+    peak = np.abs(exp.robot.gear[:, None] * exp.robot.coulomb).max()
     out = ["## How the result depends on the unmodelled friction", "",
-           "The paper gives no friction numbers; `plant.friction.coulomb_scale` scales the data "
-           "sheet's Coulomb friction (1 = the full Robotics Toolbox values, about 25 N m at the "
-           "waist). Steady RMS error (x, y, z) [mm] and saturated fraction:", ""]  # fmt: skip
+           "The paper gives no friction numbers; `plant.friction.coulomb_scale` scales the "
+           f"robot's Coulomb friction data (1 = the data as given, up to {peak:.3g} N m at a "
+           f"joint). Steady RMS error {_axes(exp)} [mm] and saturated fraction:", ""]  # fmt: skip
     names = list(sweep["controllers"])
     out.append("| coulomb_scale | " + " | ".join(f"{n} RMS [mm] | {n} sat." for n in names) + " |")
     out.append("|---|" + "---|---|" * len(names))
@@ -243,9 +252,9 @@ def _choices(exp: Experiment) -> list[str]:
         "",
         "Fixed by the model (`shared/design/paper-scenario.md`):",
         "",
-        f"- Robot: {exp.robot.description}; base frame on the shoulder axis, gravity "
-        f"{exp.robot.gravity_vector.tolist()} m/s²; motor armature G²·Jm in M.",
-        f"- Start q0 = ({q0[0]:.2f}, {q0[1]:.2f}, {q0[2]:.2f}) deg (closed-form IK), at rest.",
+        f"- Robot: {exp.robot.description}; gravity {exp.robot.gravity_vector.tolist()} m/s²; "
+        "motor armature G²·Jm in M.",
+        f"- Start q0 = ({_vec(list(q0), 1, 5)}) deg (closed-form IK), at rest.",
         "- Eq. (10) read as K_v,i = 2·sqrt(k_p,i·P_i(x̃_i))·σ(ẋ̃_i/v_0)/(ẋ̃_i/v_0): as printed it "
         "is dimensionally inconsistent and singular at x̃_i = 0.",
         "- Controller: eq. (4) in joint form τ = M J⁻¹(a − J̇q̇) + C q̇ + g + Jᵀ f_m; no friction "

@@ -278,12 +278,8 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
             raise fail(f"a list of {size} finite numbers{word} (or one number for all)")
         return [float(v) for v in value]
     if kind == "list":
-        if (
-            not isinstance(value, list)
-            or not value
-            or not all(_finite(v) and bound(v) for v in value)
-        ):
-            raise fail(f"a non-empty list of finite numbers{word}")
+        if not isinstance(value, list) or not all(_finite(v) and bound(v) for v in value):
+            raise fail(f"a list of finite numbers{word} (empty: no sweep)")
         return [float(v) for v in value]
     # matrix: (m, m) or its diagonal; definiteness is checked when it is built
     if _finite(value):
@@ -477,8 +473,8 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
             t["centre"],
             t["radius"],
             t["frequency"],
-            t.get("u", [1.0, 0.0, 0.0]),
-            t.get("v", [0.0, 1.0, 0.0]),
+            t.get("u", list(np.eye(len(t["centre"]))[0])),
+            t.get("v", list(np.eye(len(t["centre"]))[1])),
             t.get("phase", 0.0),
         ),  # fmt: skip
     )
@@ -496,7 +492,8 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     contact = _wrap(
         "environment",
         lambda: PlaneContact(
-            normal=np.array(env.get("normal", [0.0, 0.0, 1.0][: robot.dof])),
+            # default: the plane faces along the last task axis (z for the PUMA)
+            normal=np.array(env.get("normal", list(np.eye(robot.dof)[-1]))),
             height=env.get("height", 0.56),
             stiffness=env.get("stiffness", 1e4),
             damping=env.get("damping", 0.0),

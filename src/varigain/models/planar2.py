@@ -4,6 +4,10 @@ Point-mass-free links: each link is a uniform slender rod (mass m_i, length l_i)
 of mass at l_i / 2 and inertia m_i l_i^2 / 12 about the COM (Spong, Hutchinson & Vidyasagar,
 "Robot Modeling and Control", 2006, section 7.4.1, example 7.4.1 with l_ci = l_i / 2).
 The plane is x-y of the base frame and gravity points along -y.
+
+The arm is direct-drive (G = 1) with illustrative DC motors, so that scenarios can simulate it
+like any other robot: Km = 1 N m/A, R = 1 ohm, 60 A and 200 V. These numbers are not from a
+data sheet; they only make the drives' limits far from the loads of a textbook arm.
 """
 
 from __future__ import annotations
@@ -11,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.models.chain import SerialChain
+from varigain.models.chain import Drives, SerialChain
 
 
 def planar2(
@@ -45,6 +49,12 @@ def planar2(
         gravity_vector=np.array([0.0, -g0, 0.0]),
         tool=np.zeros(3),
         task_axes=(0, 1),
+        drives=Drives(
+            torque_constant=np.ones(2),
+            resistance=np.ones(2),
+            current_limit=np.full(2, 60.0),
+            voltage_limit=np.full(2, 200.0),
+        ),
         ik=_planar_ik,
         description="two-link planar arm in a vertical plane (textbook reference)",
     )

@@ -182,5 +182,6 @@ def puma560() -> SerialChain:
             voltage_limit=np.full(3, VOLTAGE_LIMIT),
         ),
         ik=wrist_centre_ik,
-        description="PUMA 560, waist/shoulder/elbow, wrist locked and lumped into link 3",
+        description="PUMA 560, waist/shoulder/elbow, wrist locked and lumped into link 3, "
+        "base frame on the shoulder axis",
     )
