@@ -13,6 +13,10 @@ motor turns forward or backward. The sign function is replaced by ``tanh(qd / v_
 99.9 % at 0.04 rad/s, far below the task's joint speeds (0.07 to 0.36 rad/s), while the slope
 ``|G| Tc / v_s`` stays small enough for the fixed-step integrator at the default step (see the
 integrator's convergence test). Stiction (break-away above Coulomb) is not modelled.
+
+The direction follows the motor (sign(G qd)), as the motor-side data mean. The Robotics Toolbox
+for Python (``Link.friction``) scales Tc by |G| and picks Tc+ or Tc- by the sign of qd instead,
+which swaps the two values on joints with a negative gear ratio (PUMA joints 1 and 3).
 """
 
 from __future__ import annotations
