@@ -37,40 +37,6 @@ def kernel_dh(dh: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([dh, np.cos(dh[:, 3]), np.sin(dh[:, 3])]))
 
 
-@njit(cache=True)
-def frames(dh, q, R, o):
-    """Fill rotations ``R[i]`` and origins ``o[i]`` of frames 0..n in the base frame.
-
-    ``dh`` is the (n, 6) array of :func:`kernel_dh`.
-    """
-    n = q.shape[0]
-    for r in range(3):
-        o[0, r] = 0.0
-        for c in range(3):
-            R[0, r, c] = 1.0 if r == c else 0.0
-    for i in range(n):
-        th = q[i] + dh[i, 0]
-        d = dh[i, 1]
-        a = dh[i, 2]
-        ca = dh[i, 4]
-        sa = dh[i, 5]
-        ct = np.cos(th)
-        st = np.sin(th)
-        # local rotation Rz(th) Rx(al) and translation (a ct, a st, d)
-        l00, l01, l02 = ct, -st * ca, st * sa
-        l10, l11, l12 = st, ct * ca, -ct * sa
-        l21, l22 = sa, ca
-        t0, t1 = a * ct, a * st
-        for r in range(3):
-            p0 = R[i, r, 0]
-            p1 = R[i, r, 1]
-            p2 = R[i, r, 2]
-            R[i + 1, r, 0] = p0 * l00 + p1 * l10
-            R[i + 1, r, 1] = p0 * l01 + p1 * l11 + p2 * l21
-            R[i + 1, r, 2] = p0 * l02 + p1 * l12 + p2 * l22
-            o[i + 1, r] = o[i, r] + p0 * t0 + p1 * t1 + p2 * d
-
-
 @njit(cache=True, inline="always")
 def _cr(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
@@ -113,6 +79,54 @@ def _sv(S6, v):
         S6[3] * v[0] + S6[1] * v[1] + S6[4] * v[2],
         S6[5] * v[0] + S6[4] * v[1] + S6[2] * v[2],
     )
+
+
+@njit(cache=True, inline="always")
+def _dh_step(dh, i, qi, R):
+    """Frame i+1 from frame i: (rotation as a row-major 9-tuple, offset o_{i+1} - o_i).
+
+    ``A_i = Rz(q_i + theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` with R the rotation of frame i.
+    """
+    th = qi + dh[i, 0]
+    ct = np.cos(th)
+    st = np.sin(th)
+    d = dh[i, 1]
+    a = dh[i, 2]
+    ca = dh[i, 4]
+    sa = dh[i, 5]
+    l00, l01, l02 = ct, -st * ca, st * sa
+    l10, l11, l12 = st, ct * ca, -ct * sa
+    l21, l22 = sa, ca
+    Rn = (
+        R[0] * l00 + R[1] * l10,
+        R[0] * l01 + R[1] * l11 + R[2] * l21,
+        R[0] * l02 + R[1] * l12 + R[2] * l22,
+        R[3] * l00 + R[4] * l10,
+        R[3] * l01 + R[4] * l11 + R[5] * l21,
+        R[3] * l02 + R[4] * l12 + R[5] * l22,
+        R[6] * l00 + R[7] * l10,
+        R[6] * l01 + R[7] * l11 + R[8] * l21,
+        R[6] * l02 + R[7] * l12 + R[8] * l22,
+    )
+    return Rn, _rv(R, (a * ct, a * st, d))
+
+
+@njit(cache=True)
+def frames(dh, q, R, o):
+    """Fill rotations ``R[i]`` and origins ``o[i]`` of frames 0..n in the base frame.
+
+    ``dh`` is the (n, 6) array of :func:`kernel_dh`.
+    """
+    Rt = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    ot = (0.0, 0.0, 0.0)
+    for i in range(q.shape[0] + 1):
+        for r in range(3):
+            o[i, r] = ot[r]
+            for c in range(3):
+                R[i, r, c] = Rt[3 * r + c]
+        if i < q.shape[0]:
+            Rt, step = _dh_step(dh, i, q[i], Rt)
+            ot = _add(ot, step)
 
 
 @njit(cache=True)
@@ -160,30 +174,8 @@ def evaluate(
         qz = _sc(qd[i], z)
         al = _add(al, _cr(w, qz))
         w = _add(w, qz)
-        th = q[i] + dh[i, 0]
-        ct = np.cos(th)
-        st = np.sin(th)
-        d = dh[i, 1]
-        a = dh[i, 2]
-        ca = dh[i, 4]
-        sa = dh[i, 5]
-        l00, l01, l02 = ct, -st * ca, st * sa
-        l10, l11, l12 = st, ct * ca, -ct * sa
-        l21, l22 = sa, ca
-        Rn = (
-            R[0] * l00 + R[1] * l10,
-            R[0] * l01 + R[1] * l11 + R[2] * l21,
-            R[0] * l02 + R[1] * l12 + R[2] * l22,
-            R[3] * l00 + R[4] * l10,
-            R[3] * l01 + R[4] * l11 + R[5] * l21,
-            R[3] * l02 + R[4] * l12 + R[5] * l22,
-            R[6] * l00 + R[7] * l10,
-            R[6] * l01 + R[7] * l11 + R[8] * l21,
-            R[6] * l02 + R[7] * l12 + R[8] * l22,
-        )
-        r = _rv(R, (a * ct, a * st, d))
+        R, r = _dh_step(dh, i, q[i], R)
         o = _add(o, r)
-        R = Rn
         ao = _add(ao, _add(_cr(al, r), _cr(w, _cr(w, r))))
         # link i
         rc = _rv(R, (com[i, 0], com[i, 1], com[i, 2]))
