@@ -148,16 +148,22 @@ def _task_velocity(J, qd, out):
 
 
 @njit(cache=True, inline="always")
-def _plant_accel(
-    chain, gear, viscous, coulomb, fparams, env, q, qd, tau, ws, M, c, g, p, J, jdqd, xdot,
-    fenv, fric, rhs, L, qdd,
-):  # fmt: skip
+def _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, force):
+    """Model terms at (q, qd) and the environment's force at the tool, into the arrays."""
     dh, mass, com, inertia, armature, gravity, tool, rows = chain
     kernels.evaluate(
         dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
     )
     _task_velocity(J, qd, xdot)
-    plane_force(env, p, xdot, fenv)
+    plane_force(env, p, xdot, force)
+
+
+@njit(cache=True, inline="always")
+def _plant_accel(
+    chain, gear, viscous, coulomb, fparams, env, q, qd, tau, ws, M, c, g, p, J, jdqd, xdot,
+    fenv, fric, rhs, L, qdd,
+):  # fmt: skip
+    _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, fenv)
     return _accel_from_terms(gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, fenv, fric,
                              rhs, L, qdd)  # fmt: skip
 
@@ -170,9 +176,8 @@ def run_loop(
     volt_out, amp_out, sat_out, lyap_out,
 ):  # fmt: skip
     """Run every sample; returns (status, number of samples recorded)."""
-    dh, mass, com, inertia, armature, gravity, tool, rows = chain
     n = q0.shape[0]
-    m = rows.shape[0]
+    m = chain[-1].shape[0]  # the task rows
     steps = t_out.shape[0] - 1
     ws = kernels.workspace(n)
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
@@ -190,12 +195,7 @@ def run_loop(
     for k in range(steps + 1):
         t = k * dt
         # sensors: joint state and the force of the environment at the tool
-        kernels.evaluate(
-            dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J,
-            jdqd,
-        )  # fmt: skip
-        _task_velocity(J, qd, xdot)
-        plane_force(env, p, xdot, f)
+        _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, f)
         trajectory_evaluate(
             traj_kind, traj_params, m, t, des_out[k, 0], des_out[k, 1], des_out[k, 2]
         )
