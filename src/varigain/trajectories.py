@@ -30,10 +30,11 @@ def evaluate(kind, params, m, t, x, xd, xdd):
         a = params[2 * m]
         p = params[2 * m + 1]
         w = params[2 * m + 2]
-        ex = np.exp(-a * t**p) if t > 0.0 else 1.0
-        env = 1.0 - ex
-        tp1 = t ** (p - 1.0) if t > 0.0 else 0.0
+        # one pow per sample (p >= 2 is validated): t^(p-2), then t^(p-1) and t^p from it
         tp2 = t ** (p - 2.0) if t > 0.0 else (1.0 if p == 2.0 else 0.0)
+        tp1 = tp2 * t
+        ex = np.exp(-a * (tp1 * t))
+        env = 1.0 - ex
         d_env = a * p * tp1 * ex
         dd_env = a * p * ex * ((p - 1.0) * tp2 - a * p * tp1 * tp1)
         s = np.sin(w * t)

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from varigain.errors import ConfigError
+from varigain.numerics import tanh
 
 CONSTANT, SATURATING = 0, 1
 #: Shape functions of Remark 1, by name; the codes are what the kernels read.
@@ -41,7 +42,7 @@ def shape_ratio(shape, u):
     if shape == 0:
         if au < 1e-4:
             return 1.0 - u * u / 3.0
-        return np.tanh(u) / u
+        return tanh(u) / u
     if shape == 1:
         return 1.0 / np.sqrt(1.0 + u * u)
     h = 0.5 * np.pi * u

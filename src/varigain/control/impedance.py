@@ -104,13 +104,15 @@ def impedance_output(ainv, damping, stiffness, state, f, xa, xda, xdda):
     for i in range(m):
         xa[i] = state[i]
         xda[i] = state[m + i]
+    for j in range(m):  # the force left after damping and stiffness, f - B xd_a - K x_a
+        xdda[j] = f[j] - sum_row(damping, j, xda) - sum_row(stiffness, j, xa)
     for i in range(m):
-        acc = 0.0
+        xa[i] = 0.0  # scratch for A^-1 (f - B xd_a - K x_a); x_a is restored below
         for j in range(m):
-            acc += ainv[i, j] * (
-                f[j] - sum_row(damping, j, state[m:]) - sum_row(stiffness, j, state[:m])
-            )
-        xdda[i] = acc
+            xa[i] += ainv[i, j] * xdda[j]
+    for i in range(m):
+        xdda[i] = xa[i]
+        xa[i] = state[i]
 
 
 @njit(cache=True)

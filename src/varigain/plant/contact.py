@@ -77,7 +77,7 @@ class PlaneContact:
         return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plane_force(env, x, xd, out):
     """Contact force [N] of the plane described by ``env`` (:meth:`PlaneContact.as_array`)."""
     m = x.shape[0]

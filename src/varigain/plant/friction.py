@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from varigain.errors import ConfigError
+from varigain.numerics import tanh
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ class Friction:
         return np.array([self.coulomb_scale, self.viscous_scale, self.velocity_scale])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def friction_torque(gear, viscous, coulomb, params, qd, out):
     """Friction torque ``theta(qd)`` [N m] opposing the motion, written into ``out`` (n,).
 
@@ -70,7 +71,7 @@ def friction_torque(gear, viscous, coulomb, params, qd, out):
     v0 = params[2]
     for i in range(qd.shape[0]):
         G = gear[i]
-        sigma = np.tanh(qd[i] / v0)
+        sigma = tanh(qd[i] / v0)
         if G < 0:
             sigma = -sigma
         fc = coulomb[i, 0] * max(sigma, 0.0) - coulomb[i, 1] * min(sigma, 0.0)
