@@ -33,8 +33,16 @@ def workspace(n):
 
 
 def kernel_dh(dh: np.ndarray) -> np.ndarray:
-    """DH rows extended with cos(alpha), sin(alpha): shape (n, 6), what the kernels read."""
-    return np.ascontiguousarray(np.column_stack([dh, np.cos(dh[:, 3]), np.sin(dh[:, 3])]))
+    """DH rows extended with cos(alpha), sin(alpha): shape (n, 6), what the kernels read.
+
+    Values within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double, and
+    cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
+    alive in the generated kernels (:mod:`varigain.models.codegen`).
+    """
+    trig = np.column_stack([np.cos(dh[:, 3]), np.sin(dh[:, 3])])
+    for exact in (0.0, 1.0, -1.0):
+        trig[np.abs(trig - exact) <= 4 * np.finfo(float).eps] = exact
+    return np.ascontiguousarray(np.column_stack([dh, trig]))
 
 
 @njit(cache=True, inline="always")
@@ -347,34 +355,41 @@ def coriolis_matrix(dh, mass, com, inertia, q, qd):
     return C
 
 
-@njit(cache=True)
-def cholesky_solve(A, b, L, x):
-    """Solve ``A x = b`` for symmetric positive definite ``A`` (n small); ``L`` is scratch.
+@njit(cache=True, inline="always")
+def ldl_solve(A, b, L, x):
+    """Solve ``A x = b`` for symmetric positive definite ``A`` (n small) by ``A = L D L^T``.
 
-    Returns False if ``A`` is not numerically positive definite.
+    ``L`` is (n, n) scratch holding the unit lower factor below the diagonal, ``L_ij d_j``
+    above it and ``1 / d_j`` on it. The plant solves this once per Runge-Kutta stage, on the
+    critical path of the loop, where latency counts: n divisions and no square roots
+    (Cholesky needs n of each). Returns False if a pivot d_j is not positive (``A`` not
+    numerically positive definite, or not finite).
     """
     n = b.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            s = A[i, j]
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[k, j]
+        if not d > 0.0:
+            return False
+        r = 1.0 / d
+        L[j, j] = r
+        for i in range(j + 1, n):
+            u = A[i, j]
             for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if s <= 0.0:
-                    return False
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
+                u -= L[i, k] * L[k, j]
+            L[j, i] = u
+            L[i, j] = u * r
     for i in range(n):
-        s = b[i]
+        z = b[i]
         for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
+            z -= L[i, k] * x[k]
+        x[i] = z
     for i in range(n - 1, -1, -1):
-        s = x[i]
+        v = x[i] * L[i, i]
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+            v -= L[k, i] * x[k]
+        x[i] = v
     return True
 
 
