@@ -7,11 +7,13 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
+    "numerics",
     "models",
     "control",
     "plant",
     "trajectories",
     "result",
+    "loop",
     "simulate",
     "step",
     "metrics",

@@ -1,0 +1,165 @@
+"""The compiled closed loop of Fig. 1: every sample of a run in one kernel, no Python between.
+
+Per control sample k (t_k = k dt): the sensors read q, qd and the contact force; the control
+law (:mod:`varigain.control.law`) computes the commanded torque; the drives turn it into the
+torque they can deliver, which is held (zero-order hold) while the plant
+
+    M(q) qdd + C(q, qd) qd + g(q) + theta(qd) + J^T f_m(x, xd) = tau_delivered     eq. (1)
+
+is integrated to t_{k+1} by classical fixed-step Runge-Kutta 4 with ``plant_substeps`` steps.
+The contact force inside the plant is evaluated at every Runge-Kutta stage; the sensor reads it
+once per sample.
+
+This module is also the template of the loop compiled per robot (:mod:`varigain.simulate`):
+its source followed by a generated ``model_terms`` for that robot
+(:mod:`varigain.models.codegen`), which then replaces the generic one below. So it imports
+only absolute names and keeps every robot-dependent call behind ``model_terms``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from varigain.control import law
+from varigain.control.gains import potential as gains_potential
+from varigain.control.impedance import impedance_update
+from varigain.models import kernels
+from varigain.plant.contact import plane_force
+from varigain.plant.drives import drive_output
+from varigain.plant.friction import friction_torque
+from varigain.trajectories import evaluate as trajectory_evaluate
+
+OK, NON_FINITE, SINGULAR, JOINT_LIMIT = 0, 1, 2, 3
+
+
+@njit(cache=True, inline="always")
+def model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
+    """The model terms of :func:`kernels.evaluate` at (q, qd), from the chain's data arrays."""
+    dh, mass, com, inertia, armature, gravity, tool, rows = chain
+    kernels.evaluate(
+        dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
+    )
+
+
+@njit(cache=True, inline="always")
+def _accel_from_terms(
+    gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, fenv, fric, rhs, L, qdd
+):
+    """Qdd of eq. (1) from the model terms and the contact force at one state.
+
+    M is positive definite at every finite state; when the solve fails (a non-finite state or
+    torque reached it) qdd is NaN, so that the state becomes non-finite and the next sample's
+    guard reports it there, with the state that carries it.
+    """
+    n = qd.shape[0]
+    m = J.shape[0]
+    friction_torque(gear, viscous, coulomb, fparams, qd, fric)
+    for i in range(n):
+        v = tau[i] - c[i] - g[i] - fric[i]
+        for r in range(m):
+            v -= J[r, i] * fenv[r]
+        rhs[i] = v
+    if not kernels.ldl_solve(M, rhs, L, qdd):
+        for i in range(n):
+            qdd[i] = np.nan
+
+
+@njit(cache=True, inline="always")
+def _task_velocity(J, qd, out):
+    for r in range(J.shape[0]):
+        v = 0.0
+        for j in range(qd.shape[0]):
+            v += J[r, j] * qd[j]
+        out[r] = v
+
+
+@njit(cache=True, inline="always")
+def _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, force):
+    """Model terms at (q, qd) and the environment's force at the tool, into the arrays."""
+    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+    _task_velocity(J, qd, xdot)
+    plane_force(env, p, xdot, force)
+
+
+@njit(cache=True, nogil=True)
+def run_loop(
+    chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
+    gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
+    max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out,
+    volt_out, amp_out, sat_out, lyap_out,
+):  # fmt: skip
+    """Run every sample; returns (status, number of samples recorded)."""
+    n = q0.shape[0]
+    m = chain[-1].shape[0]  # the task rows
+    steps = t_out.shape[0] - 1
+    ws = kernels.workspace(n)
+    M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+    J, jdqd, p = np.zeros((m, n)), np.zeros(m), np.zeros(m)
+    lu, Jinv, y = np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n)
+    xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
+    f = np.zeros(m)
+    state = np.zeros(2 * m)
+    scratch = np.zeros(2 * m)
+    q, qd = q0.copy(), qd0.copy()
+    tau = np.zeros(n)
+    kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
+    qs, vs = np.zeros(n), np.zeros(n)
+    h = dt / nsub
+    for k in range(steps + 1):
+        t = k * dt
+        # sensors: joint state and the force of the environment at the tool
+        _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, f)
+        trajectory_evaluate(
+            traj_kind, traj_params, m, t, des_out[k, 0], des_out[k, 1], des_out[k, 2]
+        )
+        cart = cart_out[k]
+        cond = law.control_sample(
+            gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, des_out[k, 0],
+            des_out[k, 1], des_out[k, 2], M, c, g, p, J, jdqd, lu, Jinv, y, cart, taucmd_out[k],
+        )  # fmt: skip
+        drive_output(drives, gear, limits_on, taucmd_out[k], qd, tau, volt_out[k], amp_out[k],
+                     sat_out[k])  # fmt: skip
+        t_out[k] = t
+        for i in range(n):
+            q_out[k, i] = q[i]
+            qd_out[k, i] = qd[i]
+            tau_out[k, i] = tau[i]
+        ed2 = 0.0
+        for r in range(m):
+            f_out[k, r] = f[r]
+            ed2 += cart[law.ED, r] ** 2
+        lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
+        # guards on the sample just recorded, so the offending state is the last one kept
+        for i in range(n):
+            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
+                return NON_FINITE, k + 1
+        if guard:
+            for i in range(n):
+                if q[i] < qlim[i, 0] or q[i] > qlim[i, 1]:
+                    return JOINT_LIMIT, k + 1
+        if not cond <= max_cond:
+            return SINGULAR, k + 1
+        if k == steps:
+            break
+        impedance_update(phi, gamma, state, f, scratch)
+        for sub in range(nsub):
+            # classical RK4; stage s starts from q + a_s h kq[s-1], qd + a_s h kv[s-1]. One
+            # call site per kernel: they are inlined, and each copy costs compile time.
+            for st in range(4):
+                a = 0.0 if st == 0 else (0.5 * h if st < 3 else h)
+                for i in range(n):
+                    qs[i] = q[i] + a * kq[st - 1, i] if st > 0 else q[i]
+                    vs[i] = qd[i] + a * kv[st - 1, i] if st > 0 else qd[i]
+                    kq[st, i] = vs[i]
+                if sub > 0 or st > 0:
+                    _sense(chain, env, qs, vs, ws, M, c, g, p, J, jdqd, xdot, fenv)
+                else:  # the first stage is at the sampled state: reuse the sensor's terms
+                    for r in range(m):
+                        fenv[r] = f[r]
+                _accel_from_terms(gear, viscous, coulomb, fparams, vs, tau, M, c, g, J, fenv,
+                                  fric, rhs, L, kv[st])  # fmt: skip
+            for i in range(n):
+                q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
+                qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
+    return OK, steps + 1
