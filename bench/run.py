@@ -95,14 +95,20 @@ def main() -> int:
                              "cpus": os.cpu_count(), "python": platform.python_version()},
                  "smoke": smoke, "varigain": {}, "peers": {}}  # fmt: skip
     print(f"machine: {out['machine']}")
-    # 1. varigain's compiled loop, per controller (warm: the kernels are compiled and cached)
+    # 1. varigain's compiled loop, per controller (warm: the kernels are compiled and cached).
+    # The wall time is that of the whole simulate() call: arrays, loop and Result.
     for c in exp.controllers:
-        simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)  # warm-up
-        walls = [simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings).wall_time
-                 for _ in range(repeats)]  # fmt: skip
-        wall = float(np.median(walls))
-        out["varigain"][c.name] = {"horizon_s": horizon, "wall_s": wall,
-                                   "real_time_factor": horizon / wall}  # fmt: skip
+        for specialised in (True, False):
+
+            def run(c=c, specialised=specialised):
+                return simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings,
+                                specialised=specialised)  # fmt: skip
+
+            run()  # warm-up
+            wall = median_time(run, repeats)
+            key = c.name if specialised else f"{c.name} (generic loop)"
+            out["varigain"][key] = {"horizon_s": horizon, "wall_s": wall,
+                                    "real_time_factor": horizon / wall}  # fmt: skip
     out["varigain"]["step_latency_us"] = 1e6 * step_latency(exp, 7 if smoke else 25)
     # 2. the whole `varigain paper` job: warm, and cold with an empty compile cache
     if not smoke:
@@ -162,7 +168,9 @@ def print_table(out: dict) -> None:
           f"{'max |de| [m]':>13}")  # fmt: skip
     for name, r in out["varigain"].items():
         if isinstance(r, dict):
-            print(f"{'varigain (compiled)':<28} {name:<10} {r['real_time_factor']:>12.0f}")
+            generic = name.endswith("(generic loop)")
+            label = "varigain, generic loop" if generic else "varigain, loop for the robot"
+            print(f"{label:<28} {name.split()[0]:<10} {r['real_time_factor']:>12.0f}")
     for peer, rows in out["peers"].items():
         if "skipped" in rows:
             print(f"{peer:<28} skipped: {rows['skipped']}")

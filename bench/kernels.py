@@ -1,0 +1,91 @@
+"""Latency of the kernels on the loop's critical path: each call waits for the previous one.
+
+    python bench/kernels.py
+
+The closed loop is one long chain of dependent operations (state -> model -> solve -> next
+Runge-Kutta stage), so what counts is how long one call takes when its input is the previous
+call's output, not how many independent calls fit in a second. Prints ns per call.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numba import njit
+
+from varigain.models import kernels, puma560
+from varigain.numerics import tanh
+from varigain.simulate import compiled_loop
+
+
+@njit(cache=True)
+def _chain_np_tanh(u, count):
+    for _ in range(count):
+        u = 0.05 + 1e-3 * np.tanh(40.0 * u)  # argument near 2: neither end of the range
+    return u
+
+
+@njit(cache=True)
+def _chain_fast_tanh(u, count):
+    for _ in range(count):
+        u = 0.05 + 1e-3 * tanh(40.0 * u)
+    return u
+
+
+@njit(cache=True)
+def _chain_generic(args, q, qd, count):
+    dh, mass, com, inertia, armature, gravity, tool, rows = args
+    n = q.shape[0]
+    ws = kernels.workspace(n)
+    M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+    p, J, jd = np.zeros(3), np.zeros((3, n)), np.zeros(3)
+    for _ in range(count):
+        kernels.evaluate(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c,
+                         g, p, J, jd)  # fmt: skip
+        q[0] = 0.3 + 1e-6 * M[0, 0]
+    return q[0]
+
+
+def _chain_generated(model):
+    @njit
+    def run(args, q, qd, count):
+        n = q.shape[0]
+        ws = np.zeros(1)
+        M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        p, J, jd = np.zeros(3), np.zeros((3, n)), np.zeros(3)
+        for _ in range(count):
+            model(args, q, qd, ws, M, c, g, p, J, jd)
+            q[0] = 0.3 + 1e-6 * M[0, 0]
+        return q[0]
+
+    return run
+
+
+def _ns(fn, *args, count=200_000, repeats=7):
+    fn(*args, 10)
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(*args, count)
+        best = min(best, time.perf_counter() - t0)
+    return 1e9 * best / count
+
+
+def main() -> None:
+    robot = puma560()
+    args = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
+    q, qd = np.array([0.3, 0.5, -0.2]), np.array([0.1, 0.2, -0.3])
+    generated = _chain_generated(compiled_loop(robot).model_terms)
+    rows = [
+        ("np.tanh (glibc)", _ns(_chain_np_tanh, 0.05, count=2_000_000)),
+        ("varigain.numerics.tanh", _ns(_chain_fast_tanh, 0.05, count=2_000_000)),
+        ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd)),
+        ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd)),
+    ]
+    for name, ns in rows:
+        print(f"{name:38s} {ns:8.1f} ns per dependent call")
+
+
+if __name__ == "__main__":
+    main()
