@@ -43,18 +43,21 @@ def model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
 
 
 @njit(cache=True, inline="always")
-def _accel_from_terms(
-    gear, viscous, coulomb, fparams, qd, tau, M, c, g, J, fenv, fric, rhs, L, qdd
-):
-    """Qdd of eq. (1) from the model terms and the contact force at one state.
+def plant_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
+    """The terms the plant needs (all but Jdot qd); the generated version skips Jdot qd."""
+    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+
+
+@njit(cache=True, inline="always")
+def _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, qdd):
+    """Qdd of eq. (1) from the model terms, the friction and the contact force at one state.
 
     M is positive definite at every finite state; when the solve fails (a non-finite state or
     torque reached it) qdd is NaN, so that the state becomes non-finite and the next sample's
     guard reports it there, with the state that carries it.
     """
-    n = qd.shape[0]
+    n = tau.shape[0]
     m = J.shape[0]
-    friction_torque(gear, viscous, coulomb, fparams, qd, fric)
     for i in range(n):
         v = tau[i] - c[i] - g[i] - fric[i]
         for r in range(m):
@@ -75,9 +78,8 @@ def _task_velocity(J, qd, out):
 
 
 @njit(cache=True, inline="always")
-def _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, force):
-    """Model terms at (q, qd) and the environment's force at the tool, into the arrays."""
-    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+def _contact(env, p, J, qd, xdot, force):
+    """The environment's force at the tool (position p, velocity J qd, into xdot)."""
     _task_velocity(J, qd, xdot)
     plane_force(env, p, xdot, force)
 
@@ -89,7 +91,40 @@ def run_loop(
     max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out,
     volt_out, amp_out, sat_out, lyap_out,
 ):  # fmt: skip
-    """Run every sample; returns (status, number of samples recorded)."""
+    """Run every sample, then the Lyapunov function; returns (status, samples recorded)."""
+    status, count = _samples(
+        chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
+        gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
+        max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out,
+        tau_out, volt_out, amp_out, sat_out,
+    )  # fmt: skip
+    _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count)
+    return status, count
+
+
+@njit(cache=True)
+def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
+    """V of eq. (15) per recorded sample: 1/2 |ed|^2 + int_0^e mu^T K_p(mu) dmu.
+
+    After the loop rather than in it: V feeds nothing back, and its exp and log calls would
+    otherwise sit on the loop's critical path.
+    """
+    for k in range(count):
+        cart = cart_out[k]
+        ed2 = 0.0
+        for r in range(cart.shape[1]):
+            ed2 += cart[law.ED, r] ** 2
+        lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
+
+
+@njit(cache=True)
+def _samples(
+    chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
+    gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
+    max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out,
+    volt_out, amp_out, sat_out,
+):  # fmt: skip
+    """Every sample of the loop; returns (status, number of samples recorded)."""
     n = q0.shape[0]
     m = chain[-1].shape[0]  # the task rows
     steps = t_out.shape[0] - 1
@@ -108,11 +143,13 @@ def run_loop(
     h = dt / nsub
     for k in range(steps + 1):
         t = k * dt
-        # sensors: joint state and the force of the environment at the tool
-        _sense(chain, env, q, qd, ws, M, c, g, p, J, jdqd, xdot, f)
+        # the reference first: it needs only t, so the CPU overlaps it with the model
         trajectory_evaluate(
             traj_kind, traj_params, m, t, des_out[k, 0], des_out[k, 1], des_out[k, 2]
         )
+        # sensors: joint state and the force of the environment at the tool
+        model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+        _contact(env, p, J, qd, xdot, f)
         cart = cart_out[k]
         cond = law.control_sample(
             gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, des_out[k, 0],
@@ -125,11 +162,8 @@ def run_loop(
             q_out[k, i] = q[i]
             qd_out[k, i] = qd[i]
             tau_out[k, i] = tau[i]
-        ed2 = 0.0
         for r in range(m):
             f_out[k, r] = f[r]
-            ed2 += cart[law.ED, r] ** 2
-        lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
         # guards on the sample just recorded, so the offending state is the last one kept
         for i in range(n):
             if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
@@ -152,13 +186,15 @@ def run_loop(
                     qs[i] = q[i] + a * kq[st - 1, i] if st > 0 else q[i]
                     vs[i] = qd[i] + a * kv[st - 1, i] if st > 0 else qd[i]
                     kq[st, i] = vs[i]
+                # friction first: it needs only vs, so the CPU overlaps it with the model
+                friction_torque(gear, viscous, coulomb, fparams, vs, fric)
                 if sub > 0 or st > 0:
-                    _sense(chain, env, qs, vs, ws, M, c, g, p, J, jdqd, xdot, fenv)
+                    plant_terms(chain, qs, vs, ws, M, c, g, p, J, jdqd)
+                    _contact(env, p, J, vs, xdot, fenv)
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(gear, viscous, coulomb, fparams, vs, tau, M, c, g, J, fenv,
-                                  fric, rhs, L, kv[st])  # fmt: skip
+                _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, kv[st])
             for i in range(n):
                 q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
                 qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])

@@ -35,7 +35,7 @@ _SHAPE_FORMULAS = {
 }
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def shape_ratio(shape, u):
     """sigma(u) / u, continuous at u = 0 where it is 1."""
     au = abs(u)
@@ -64,7 +64,7 @@ def shape_integral(shape, u):
     return (2.0 / np.pi) * (au * np.arctan(h) - np.log1p(h * h) / np.pi)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def evaluate(kind, shape, params, e, ed, kp_out, kv_out):
     """Fill the diagonal gains K_p(e) [1/s^2] and K_v(e, ed) [1/s] for each axis.
 

@@ -97,7 +97,7 @@ class DiscreteImpedance:
     stiffness: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def impedance_output(ainv, damping, stiffness, state, f, xa, xda, xdda):
     """Current x_a [m], xd_a [m/s], xdd_a [m/s^2] from the state and the measured force [N]."""
     m = f.shape[0]
@@ -115,7 +115,7 @@ def impedance_output(ainv, damping, stiffness, state, f, xa, xda, xdda):
         xa[i] = state[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sum_row(A, j, v):
     """(A v)_j."""
     s = 0.0

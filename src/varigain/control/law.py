@@ -26,7 +26,7 @@ X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC = range(13)
 CART_ROWS = 13
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def control_sample(
     gkind, shape, gparams, ainv, imp_b, imp_k, imp_state, force_feedforward, qd, f, xdes,
     xddes, xdddes, M, c, g, p, J, jdqd, lu, Jinv, y, cart, tau,

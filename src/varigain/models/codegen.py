@@ -131,11 +131,14 @@ def _python_twin(module: types.ModuleType) -> dict[str, object]:
     return env
 
 
-def model_source(kernel_args: tuple[np.ndarray, ...], name: str = "model_terms") -> str:
+def model_source(
+    kernel_args: tuple[np.ndarray, ...], name: str = "model_terms", skip: tuple[str, ...] = ()
+) -> str:
     """Source of ``name(chain, q, qd, ws, M, c, g, p, J, jdqd)`` for one chain's data.
 
     ``kernel_args`` is :meth:`SerialChain.kernel_args`; the generated function fills the same
-    outputs as :func:`kernels.evaluate` and ignores ``chain`` and ``ws``.
+    outputs as :func:`kernels.evaluate` and ignores ``chain`` and ``ws``. Outputs named in
+    ``skip`` (of M, c, g, p, J, jdqd) are left untouched, and what only they need is dropped.
     """
     dh, mass, com, inertia, armature, gravity, tool, rows = kernel_args
     n, m = dh.shape[0], rows.shape[0]
@@ -156,6 +159,7 @@ def model_source(kernel_args: tuple[np.ndarray, ...], name: str = "model_terms")
     stores = [
         (f"{key}[{', '.join(map(str, idx))}]", arr[idx])
         for key, arr in outs.items()
+        if key not in skip
         for idx in np.ndindex(arr.shape)
     ]
     # keep only what an output needs

@@ -393,14 +393,50 @@ def ldl_solve(A, b, L, x):
     return True
 
 
+@njit(cache=True, inline="always")
+def _invert3(A, out):
+    """Inverse of a 3x3 matrix by cofactors; False when its determinant is 0."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    if det == 0.0:
+        return False
+    r = 1.0 / det
+    out[0, 0] = c00 * r
+    out[1, 0] = c01 * r
+    out[2, 0] = c02 * r
+    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * r
+    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * r
+    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * r
+    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * r
+    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * r
+    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * r
+    return True
+
+
 @njit(cache=True)
 def invert(A, W, out):
-    """Inverse of the square matrix ``A`` by Gauss-Jordan elimination with partial pivoting.
+    """Inverse of the square matrix ``A``; returns the Frobenius condition ``|A|_F |A^-1|_F``.
 
-    ``W`` is (n, 2n) scratch. Returns the Frobenius condition number ``|A|_F |A^-1|_F``
-    (infinite when ``A`` is exactly singular, in which case ``out`` is left unspecified).
+    3x3 matrices (the task Jacobian of a 3-dof arm, inverted every control sample) by
+    cofactors, as Eigen's fixed-size ``inverse()`` does: a short dependency chain, with an
+    error of order cond(A) eps like elimination, and the loop stops long before cond_F
+    grows large (``Settings.max_condition``). Other sizes by Gauss-Jordan elimination with
+    partial pivoting, ``W`` being (n, 2n) scratch. The condition is infinite when ``A`` is
+    exactly singular, in which case ``out`` is left unspecified.
     """
     n = A.shape[0]
+    if n == 3:
+        if not _invert3(A, out):
+            return np.inf
+        norm_a = 0.0
+        norm_i = 0.0
+        for i in range(3):
+            for j in range(3):
+                norm_a += A[i, j] * A[i, j]
+                norm_i += out[i, j] * out[i, j]
+        return np.sqrt(norm_a * norm_i)
     norm_a = 0.0
     for i in range(n):
         for j in range(n):

@@ -96,9 +96,13 @@ def plane_force(env, x, xd, out):
     fn = env[2] * delta + env[3] * ddelta
     if fn >= 0.0:
         return
+    for r in range(m):
+        out[r] = fn * n[r]
+    if env[4] == 0.0:  # frictionless: skip the square root, on the loop's critical path
+        return
     vt2 = 0.0
     for r in range(m):
         vt2 += (xd[r] - ddelta * n[r]) ** 2
     scale = env[4] * abs(fn) / np.sqrt(vt2 + env[5] ** 2)
     for r in range(m):
-        out[r] = fn * n[r] + scale * (xd[r] - ddelta * n[r])
+        out[r] += scale * (xd[r] - ddelta * n[r])
