@@ -25,6 +25,11 @@ def _plt() -> Any:
     return plt
 
 
+def preload() -> None:
+    """Import matplotlib and its pyplot now (about 0.5 s), e.g. before forking workers."""
+    _plt()
+
+
 def _margins(fig: Figure, height: float) -> None:
     # fixed margins in inches: tight_layout would draw every figure twice
     fig.subplots_adjust(left=0.11, right=0.97, top=1 - 0.55 / height, bottom=0.55 / height,

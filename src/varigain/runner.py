@@ -312,6 +312,7 @@ def _figures(
             plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],
             "Coulomb friction sweep"))  # fmt: skip
     _FIGURE_JOBS[:] = jobs
+    plots.preload()  # once, before forking: each worker would otherwise import matplotlib
     try:
         workers = min(os.cpu_count() or 1, len(jobs))
         # fork shares the results with the workers for free; only Linux forks safely here

@@ -176,19 +176,22 @@ def simulate(
         "lyapunov": np.zeros(N),
     }
     chain = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
-    wall = time.perf_counter()
     run_loop = compiled_loop(robot).run_loop if specialised else loop.run_loop
-    status, count = run_loop(
+    inputs = (
         chain, robot.gear, robot.viscous, robot.coulomb, plant.friction.as_array(),
         robot.drives.as_array(), plant.drive_limits, plant.contact.as_array(), trajectory.kind,
         trajectory.params, controller.gains.kind, controller.gains.shape_code,
         controller.gains.params, disc.phi, disc.gamma, disc.ainv, disc.damping, disc.stiffness,
         controller.force_feedforward, q_init, qd_init, settings.control_period,
         int(settings.plant_substeps), settings.max_condition, robot.joint_limits,
-        settings.joint_limit_guard, out["t"], out["q"], out["qd"], out["cart"], out["des"],
-        out["force"], out["tau_cmd"], out["tau"], out["voltage"], out["current"],
-        out["saturated"], out["lyapunov"],
+        settings.joint_limit_guard,
     )  # fmt: skip
+    if not run_loop.signatures:
+        # first run in this process: load the compiled loop from numba's cache (or compile
+        # it) on a one-sample run, so that wall_time is the run's alone
+        run_loop(*inputs, *(a[:1] for a in out.values()))
+    wall = time.perf_counter()
+    status, count = run_loop(*inputs, *out.values())
     wall = time.perf_counter() - wall
     result = Result.from_loop(
         out, count, controller.name, wall, complete=status == OK, message=_message(status)

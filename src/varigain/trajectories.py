@@ -75,6 +75,13 @@ def evaluate(kind, params, m, t, x, xd, xdd):
             xdd[i] = -r * w * w * (ct * u + st * v)
 
 
+@njit(cache=True)
+def _sample(kind, params, m, times, out):
+    """:func:`evaluate` at each of ``times`` into ``out`` (3, len(times), m)."""
+    for k in range(times.shape[0]):
+        evaluate(kind, params, m, times[k], out[0, k], out[1, k], out[2, k])
+
+
 def _vec(name: str, value: object, m: int | None = None) -> np.ndarray:
     arr = np.array(value, dtype=float)
     if arr.ndim != 1 or (m is not None and arr.shape[0] != m):
@@ -102,9 +109,9 @@ class Trajectory:
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration at each of ``times``, shape (len(times), m) each."""
-        out = np.zeros((3, len(times), self.dim))
-        for k, t in enumerate(times):
-            out[0, k], out[1, k], out[2, k] = self.evaluate(t)
+        ts = np.ascontiguousarray(times, dtype=float).reshape(-1)
+        out = np.zeros((3, ts.shape[0], self.dim))
+        _sample(self.kind, self.params, self.dim, ts, out)
         return out[0], out[1], out[2]
 
     def peak_acceleration(self, horizon: float, step: float = 1e-3) -> np.ndarray:
