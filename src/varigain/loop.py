@@ -31,6 +31,11 @@ from varigain.plant.friction import friction_torque
 from varigain.trajectories import evaluate as trajectory_evaluate
 
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT = 0, 1, 2, 3
+#: Header of the single-step configuration: n, m, gains kind, shape, trajectory kind,
+#: feedforward, number of trajectory parameters, spare.
+STEP_HEADER = 8
+#: Slots of the single step's matrix stack: constants first, then the scratch the law fills.
+DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = range(14)
 
 
 @njit(cache=True, inline="always")
@@ -199,3 +204,63 @@ def _samples(
                 q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
                 qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
     return OK, steps + 1
+
+
+@njit(cache=True)
+def controller_step(cfg, mats, rows, state, t, q, qd, f):
+    """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
+
+    ``cfg`` holds the header (``STEP_HEADER``) and the chain's vectors, ``mats`` the matrix
+    slots (DH .. DES), ``state`` the filter state and the scratch; :mod:`varigain.step` packs
+    them. Here, not in :mod:`varigain.step`, so that it is compiled with the robot's model.
+    """
+    n = int(cfg[0])
+    m = int(cfg[1])
+    gkind = int(cfg[2])
+    shape = int(cfg[3])
+    tkind = int(cfg[4])
+    ff = cfg[5] != 0.0
+    ntp = int(cfg[6])
+    o = STEP_HEADER
+    mass = cfg[o : o + n]
+    o += n
+    inertia = cfg[o : o + 9 * n].reshape((n, 3, 3))
+    o += 9 * n
+    armature = cfg[o : o + n]
+    o += n
+    gravity = cfg[o : o + 3]
+    tool = cfg[o + 3 : o + 6]
+    o += 6
+    tparams = cfg[o : o + ntp]
+    s = 0
+    imp = state[s : s + 2 * m]
+    s += 2 * m
+    scratch = state[s : s + 2 * m]
+    s += 2 * m
+    ws = state[s : s + kernels.STRIDE * n]
+    s += kernels.STRIDE * n
+    c = state[s : s + n]
+    s += n
+    g = state[s : s + n]
+    s += n
+    p = state[s : s + m]
+    s += m
+    jdqd = state[s : s + m]
+    s += m
+    y = state[s : s + n]
+    s += n
+    tau = state[s : s + n]
+    dh = mats[DH, :n, :6]
+    M = mats[M_, :n, :n]
+    J = mats[J_, :m, :n]
+    des = mats[DES, :3, :m]
+    trajectory_evaluate(tkind, tparams, m, t, des[0], des[1], des[2])
+    chain = (dh, mass, mats[COM, :n, :3], inertia, armature, gravity, tool, rows)
+    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+    cart = mats[CART, : law.CART_ROWS, :m]
+    cond = law.control_sample(gkind, shape, mats[GAINS, :3, :m], mats[AINV, :m, :m],
+                              mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], imp, ff, qd, f, des[0],
+                              des[1], des[2], M, c, g, p, J, jdqd, mats[LU, :n, : 2 * n],
+                              mats[JINV, :n, :m], y, cart, tau)  # fmt: skip
+    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f, scratch)
+    return cond

@@ -9,19 +9,13 @@ functions the simulation loop runs) and advances the impedance filter, without a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from varigain.control import law
-from varigain.control.impedance import impedance_update
 from varigain.errors import ConfigError, SingularityError
+from varigain.loop import CART, M_
 from varigain.models import SerialChain, kernels
-from varigain.simulate import Controller
+from varigain.simulate import Controller, compiled_loop
 from varigain.trajectories import Trajectory
-from varigain.trajectories import evaluate as trajectory_evaluate
-
-_HEADER = 8  # n, m, gains kind, shape, trajectory kind, feedforward, len(traj params), spare
-# slots of the matrix stack: constants first, then the per-sample scratch the law fills
-DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = range(14)
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
@@ -64,60 +58,6 @@ def _state_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
     return out
 
 
-@njit(cache=True)
-def _step(cfg, mats, rows, state, t, q, qd, f):
-    n = int(cfg[0])
-    m = int(cfg[1])
-    gkind = int(cfg[2])
-    shape = int(cfg[3])
-    tkind = int(cfg[4])
-    ff = cfg[5] != 0.0
-    ntp = int(cfg[6])
-    o = _HEADER
-    mass = cfg[o : o + n]
-    o += n
-    inertia = cfg[o : o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    armature = cfg[o : o + n]
-    o += n
-    gravity = cfg[o : o + 3]
-    tool = cfg[o + 3 : o + 6]
-    o += 6
-    tparams = cfg[o : o + ntp]
-    s = 0
-    imp = state[s : s + 2 * m]
-    s += 2 * m
-    scratch = state[s : s + 2 * m]
-    s += 2 * m
-    ws = state[s : s + kernels.STRIDE * n]
-    s += kernels.STRIDE * n
-    c = state[s : s + n]
-    s += n
-    g = state[s : s + n]
-    s += n
-    p = state[s : s + m]
-    s += m
-    jdqd = state[s : s + m]
-    s += m
-    y = state[s : s + n]
-    s += n
-    tau = state[s : s + n]
-    dh = mats[DH, :n, :6]
-    M = mats[M_, :n, :n]
-    J = mats[J_, :m, :n]
-    des = mats[DES, :3, :m]
-    kernels.evaluate(dh, mass, mats[COM, :n, :3], inertia, armature, gravity, tool, rows, q, qd,
-                     ws, M, c, g, p, J, jdqd)  # fmt: skip
-    trajectory_evaluate(tkind, tparams, m, t, des[0], des[1], des[2])
-    cart = mats[CART, : law.CART_ROWS, :m]
-    cond = law.control_sample(gkind, shape, mats[GAINS, :3, :m], mats[AINV, :m, :m],
-                              mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], imp, ff, qd, f, des[0],
-                              des[1], des[2], M, c, g, p, J, jdqd, mats[LU, :n, : 2 * n],
-                              mats[JINV, :n, :m], y, cart, tau)  # fmt: skip
-    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f, scratch)
-    return cond
-
-
 class ControllerStep:
     """The paper's controller as a sampled-data block: ``tau = step(t, q, qd, f_m)``.
 
@@ -148,6 +88,7 @@ class ControllerStep:
         self.max_condition = float(max_condition)
         self._cfg, self._mats = _pack(robot, controller, trajectory, control_period)
         self._rows = robot.rows
+        self._kernel = compiled_loop(robot).controller_step
         layout = _state_layout(self.n, self.m)
         self._state = np.zeros(sum(size for _, size in layout.values()))
         t0, nt = layout["tau"]
@@ -170,7 +111,7 @@ class ControllerStep:
         Raises:
             SingularityError: cond_F(J) exceeds ``max_condition`` (or J is singular).
         """
-        cond = _step(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+        cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
         if cond <= self.max_condition:
             return self.tau
         raise SingularityError(
