@@ -10,10 +10,16 @@ is integrated to t_{k+1} by classical fixed-step Runge-Kutta 4 with ``plant_subs
 The contact force inside the plant is evaluated at every Runge-Kutta stage; the sensor reads it
 once per sample.
 
-This module is also the template of the loop compiled per robot (:mod:`varigain.simulate`):
-its source followed by a generated ``model_terms`` for that robot
-(:mod:`varigain.models.codegen`), which then replaces the generic one below. So it imports
-only absolute names and keeps every robot-dependent call behind ``model_terms``.
+This module is also the template of the kernels compiled per robot (:mod:`varigain.simulate`):
+its source followed by the robot's generated ``model_terms`` and ``plant_terms``
+(:mod:`varigain.models.codegen`), which then replace the generic ones below. So it imports
+only absolute names and keeps every robot-dependent call behind those two. The single-step
+controller's kernel lives here for the same reason.
+
+Per sample the loop is one chain of dependent operations (state, model, solve, next stage),
+so its cost is latency: work that does not depend on the chain is started early (the
+reference before the sensor's model, the friction before the stage's model) so that the CPU
+overlaps it, and work that feeds nothing back (the Lyapunov function) runs after the samples.
 """
 
 from __future__ import annotations
