@@ -25,6 +25,30 @@ def _plt() -> Any:
     return plt
 
 
+#: Time series longer than this are drawn as their per-bucket min/max envelope (below).
+MAX_POINTS = 4000
+
+
+def _envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The series reduced to the minimum and maximum of each of MAX_POINTS/2 buckets.
+
+    Figures are 880 to 1210 pixels wide, so 20,000 samples draw several per pixel column:
+    keeping each bucket's extremes, in time order, draws the same picture (peaks and
+    saturation spikes included) at a fraction of the rendering time.
+    """
+    n = t.shape[0]
+    if n <= MAX_POINTS:
+        return t, y
+    width = -(-n // (MAX_POINTS // 2))  # samples per bucket, rounded up
+    rows = -(-n // width)
+    padded = np.concatenate([y, np.full(rows * width - n, y[-1])]).reshape(rows, width)
+    start = np.arange(rows) * width
+    lo = start + np.argmin(padded, axis=1)
+    hi = start + np.argmax(padded, axis=1)
+    index = np.minimum(np.stack([np.minimum(lo, hi), np.maximum(lo, hi)], axis=1).ravel(), n - 1)
+    return t[index], y[index]
+
+
 def preload() -> None:
     """Import matplotlib and its pyplot now (about 0.5 s), e.g. before forking workers."""
     _plt()
@@ -62,7 +86,8 @@ def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figu
     for i in range(rows):
         full, zoom = axes[i]
         for ax, mask in ((full, slice(None)), (zoom, steady)):
-            ax.plot(result.t[mask], 1e3 * result.error[mask, i], color=COLOURS[i % 3], lw=1.0)
+            ax.plot(*_envelope(result.t[mask], 1e3 * result.error[mask, i]),
+                    color=COLOURS[i % 3], lw=1.0)  # fmt: skip
             ax.axhline(0.0, color="k", lw=0.5)
             ax.grid(alpha=0.3)
         full.set_ylabel(f"error {AXES[i]} [mm]")
@@ -79,7 +104,7 @@ def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, tit
     data = getattr(result, field)
     fig, axes = _stacked(data.shape[1], title)
     for j, ax in enumerate(axes):
-        ax.plot(result.t, data[:, j], color=COLOURS[j % 3], lw=1.0)
+        ax.plot(*_envelope(result.t, data[:, j]), color=COLOURS[j % 3], lw=1.0)
         for s in (1, -1):
             ax.axhline(s * limit[j], color="r", ls="--", lw=1.0,
                        label="limit" if s == 1 else None)  # fmt: skip
@@ -98,7 +123,7 @@ def gains_figure(result: Result, kp_nominal: Sequence[float], title: str) -> Fig
     """K_p per axis [1/s^2] against time, with the small-error value k_p (Fig. 7)."""
     fig, axes = _stacked(result.kp.shape[1], title)
     for i, ax in enumerate(axes):
-        ax.plot(result.t, result.kp[:, i], color=COLOURS[i % 3], lw=1.0)
+        ax.plot(*_envelope(result.t, result.kp[:, i]), color=COLOURS[i % 3], lw=1.0)
         ax.axhline(kp_nominal[i], color="k", ls=":", lw=1.0, label=f"k_p = {kp_nominal[i]:g}")
         ax.set_ylabel(f"K_p,{AXES[i]} [1/s²]")
         ax.set_ylim(0.0, 1.1 * kp_nominal[i])
@@ -132,7 +157,8 @@ def force_figure(results: Sequence[Result], title: str) -> Figure:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for r, colour in zip(results, COLOURS, strict=False):
-        ax.plot(r.t, np.linalg.norm(r.force, axis=1), color=colour, lw=1.0, label=r.controller)
+        ax.plot(*_envelope(r.t, np.linalg.norm(r.force, axis=1)), color=colour, lw=1.0,
+                label=r.controller)  # fmt: skip
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("contact force |f_m| [N]")
     ax.grid(alpha=0.3)
