@@ -31,16 +31,15 @@ def test_generated_model_equals_the_generic_kernel(name):
     robot = ROBOTS[name]
     generated = compiled_loop(robot).model_terms
     rng = np.random.default_rng(7)
-    worst = 0.0
     for _ in range(300):
         q = rng.uniform(-np.pi, np.pi, robot.dof)
         qd = rng.uniform(-3.0, 3.0, robot.dof)
         a = _terms(generated, robot, q, qd, generic=False)
         b = _terms(kernels.evaluate, robot, q, qd, generic=True)
+        # the same operations in the same order: for these robots even the folded constant
+        # products round alike
         for x, y in zip(a, b, strict=True):
-            worst = max(worst, float(np.max(np.abs(x - y)) / (1.0 + np.max(np.abs(y)))))
-    # same operations in the same order; only folded constant products may round apart
-    assert worst <= 1e-14, worst
+            assert np.array_equal(x, y), (q, qd)
 
 
 def test_generated_source_is_straight_line_on_constants():

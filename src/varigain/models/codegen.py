@@ -15,8 +15,9 @@ same order, without loops or array reads of the robot's data:
     * identical expressions are computed once, and operations no output needs are dropped.
 
 So the generated kernel returns the generic kernel's values up to the rounding of the few
-folded constant products (measured: equal to a few ulp; the tests hold it to 1e-13). There is
-one algorithm to read and test (:func:`kernels.evaluate`); this module only specialises it.
+folded constant products; for the PUMA 560 and the planar arm they are bit for bit the same
+(tested over random states). There is one algorithm to read and test
+(:func:`kernels.evaluate`); this module only specialises it.
 """
 
 from __future__ import annotations
