@@ -56,7 +56,7 @@ def test_the_specialised_loop_equals_the_generic_loop(paper, name):
     a = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_)
     b = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_, specialised=False)
     for key in ("q", "qd", "x", "error", "kp", "kv", "force", "tau_cmd", "tau", "lyapunov"):
-        assert np.max(np.abs(getattr(a, key) - getattr(b, key))) <= 1e-12, key
+        assert np.array_equal(getattr(a, key), getattr(b, key)), key
 
 
 def test_generated_modules_are_keyed_by_source_and_written_once(tmp_path, monkeypatch):
