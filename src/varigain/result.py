@@ -103,16 +103,18 @@ class Result:
         complete: bool,
         message: str,
     ) -> Result:
-        """Assemble from the loop's buffers, keeping the first ``count`` samples."""
-        arrays: dict[str, Any] = {
-            name: out["cart"][:count, row].copy() for name, row in _CART.items()
-        }
+        """Assemble from the loop's buffers, keeping the first ``count`` samples.
+
+        The fields are views of the buffers, not copies: copying 11 MB per 20 s run cost a
+        quarter of the loop's own time. The Cartesian rows are strided views of one array.
+        """
+        arrays: dict[str, Any] = {name: out["cart"][:count, row] for name, row in _CART.items()}
         for i, name in enumerate(("x_des", "xd_des", "xdd_des")):
-            arrays[name] = out["des"][:count, i].copy()
+            arrays[name] = out["des"][:count, i]
         for name in ("t", "q", "qd", "force", "tau_cmd", "tau", "voltage", "current"):
-            arrays[name] = out[name][:count].copy()
-        arrays["saturated"] = out["saturated"][:count].copy()
-        arrays["lyapunov"] = out["lyapunov"][:count].copy()
+            arrays[name] = out[name][:count]
+        arrays["saturated"] = out["saturated"][:count]
+        arrays["lyapunov"] = out["lyapunov"][:count]
         return cls(
             **arrays,
             controller=controller,
