@@ -48,7 +48,10 @@ def _pack(
 
 
 def _state_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
-    """(start, size) of each vector in the state array, in the order :func:`_step` reads."""
+    """(start, size) of each vector in the state array.
+
+    In the order :func:`varigain.loop.controller_step` reads them.
+    """
     sizes = [("imp", 2 * m), ("scratch", 2 * m), ("ws", kernels.STRIDE * n), ("c", n),
              ("g", n), ("p", m), ("jdqd", m), ("y", n), ("tau", n)]  # fmt: skip
     out, start = {}, 0
