@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from varigain.models import codegen, kernels, planar2, puma560
+from varigain.models import codegen, kernels, planar2, polynomial, puma560
 from varigain.numerics import tanh
 from varigain.simulate import compiled_loop, simulate
 
@@ -31,15 +31,39 @@ def test_generated_model_equals_the_generic_kernel(name):
     robot = ROBOTS[name]
     generated = compiled_loop(robot).model_terms
     rng = np.random.default_rng(7)
-    for _ in range(300):
-        q = rng.uniform(-np.pi, np.pi, robot.dof)
-        qd = rng.uniform(-3.0, 3.0, robot.dof)
-        a = _terms(generated, robot, q, qd, generic=False)
-        b = _terms(kernels.evaluate, robot, q, qd, generic=True)
-        # the same operations in the same order: for these robots even the folded constant
-        # products round alike
-        for x, y in zip(a, b, strict=True):
-            assert np.array_equal(x, y), (q, qd)
+    states = [(rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof))
+              for _ in range(300)]  # fmt: skip
+    a = [_terms(generated, robot, q, qd, generic=False) for q, qd in states]
+    b = [_terms(kernels.evaluate, robot, q, qd, generic=True) for q, qd in states]
+    # the expanded polynomials round differently from the kernel's operations, and terms
+    # that vanish for the robot's data were dropped: the two agree to a few ulp of each
+    # output's range (measured: at most 3 ulp over 2000 states)
+    for k, name_ in enumerate(("M", "c", "g", "p", "J", "jdqd")):
+        x = np.array([t[k] for t in a])
+        y = np.array([t[k] for t in b])
+        scale = np.abs(y).max()
+        assert scale > 0 and np.abs(x - y).max() <= 16 * np.finfo(float).eps * scale, name_
+
+
+def test_polynomials_cancel_what_vanishes_and_drop_rounding_residue():
+    space, q, qd = polynomial.variables(2)
+    c, s = q[0].cos(), q[0].sin()
+    one = (0,) * 6
+    assert (c * c + s * s).cleaned() == {one: 1.0}
+    # 0.1 * 3 is 0.30000000000000004: the c^2 terms cancel up to that rounding
+    assert ((0.1 * 3) * c * c - 0.3 * c * c + 2.0 * qd[1]).cleaned() == {(0, 0, 0, 0, 0, 1): 2.0}
+    angle = q[1] + 0.5  # a DH offset stays inside the variable: cq1 = cos(q[1] + 0.5)
+    assert angle.cos().cleaned() == {(0, 1, 0, 0, 0, 0): 1.0} and space.offsets[1] == 0.5
+
+
+def test_a_kernel_outside_the_polynomial_form_is_refused():
+    _, q, qd = polynomial.variables(1)
+    with pytest.raises(polynomial.NotPolynomial):
+        q[0] + qd[0]
+    with pytest.raises(TypeError):  # what numpy raises for a missing ufunc method: caught too
+        np.exp(q[0])
+    with pytest.raises(polynomial.NotPolynomial):
+        qd[0] / qd[0]
 
 
 def test_generated_source_is_straight_line_on_constants():
@@ -47,6 +71,7 @@ def test_generated_source_is_straight_line_on_constants():
     body = src.split("\n", 2)[2]
     assert "for " not in body and "dh[" not in body and "mass[" not in body
     assert body.count("np.cos(") == 3 and body.count("np.sin(") == 3  # one pair per joint
+    assert "cq0 = np.cos(q[0])" in body  # the polynomial form, shorter than the traced one
 
 
 @pytest.mark.parametrize("name", ["constant", "variable"])
@@ -55,8 +80,12 @@ def test_the_specialised_loop_equals_the_generic_loop(paper, name):
     settings_ = replace(paper.settings, horizon=0.5)
     a = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_)
     b = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_, specialised=False)
+    # the generated model rounds differently (test above); the closed loop does not amplify
+    # that (measured over 20 s: 4e-15 m in x, 7e-11 N m in tau, 8e-12 N in the force, which
+    # is the plane's stiffness times the rounding of the tool's position)
     for key in ("q", "qd", "x", "error", "kp", "kv", "force", "tau_cmd", "tau", "lyapunov"):
-        assert np.array_equal(getattr(a, key), getattr(b, key)), key
+        x, y = getattr(a, key), getattr(b, key)
+        assert np.abs(x - y).max() <= 1e-10 * max(np.abs(y).max(), 1e-9), key
 
 
 def test_generated_modules_are_keyed_by_source_and_written_once(tmp_path, monkeypatch):
