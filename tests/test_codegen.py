@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from varigain.models import codegen, kernels, planar2, polynomial, puma560
-from varigain.numerics import tanh
+from varigain.numerics import tanh, tanh_ratio
 from varigain.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -110,13 +110,27 @@ def test_an_unwritable_cache_folder_falls_back_to_the_temporary_folder(tmp_path,
     assert module.VALUE == 3 and not str(module.__file__).startswith(str(blocked))
 
 
+def _tanh_arguments():
+    u = np.concatenate([np.linspace(-30, 30, 400_001), np.geomspace(1e-300, 25, 100_000)])
+    edges = [0.625, np.nextafter(0.625, 0), 19.1, np.nextafter(19.1, 30)]
+    return np.concatenate([u, -u, edges, np.negative(edges)])
+
+
 def test_fast_tanh_is_within_two_ulp_of_numpy():
-    u = np.concatenate([np.linspace(-30, 30, 400_001), np.geomspace(1e-12, 25, 100_000)])
-    u = np.concatenate([u, -u, [0.0, 0.55, -0.55, 19.1, -19.1, np.inf, -np.inf]])
+    u = np.concatenate([_tanh_arguments(), [0.0, np.inf, -np.inf]])
     got = np.array([tanh(x) for x in u])
     ref = np.tanh(u)
     ulp = np.abs(got - ref) / np.spacing(np.abs(ref))
     assert ulp.max() <= 2.0, u[np.argmax(ulp)]
+
+
+def test_tanh_ratio_is_within_three_ulp_of_tanh_over_u():
+    u = _tanh_arguments()
+    got = np.array([tanh_ratio(x) for x in u])
+    ref = np.tanh(u) / u
+    ulp = np.abs(got - ref) / np.spacing(np.abs(ref))
+    assert ulp.max() <= 3.0, u[np.argmax(ulp)]  # tanh's 2 ulp and the division's rounding
+    assert tanh_ratio(0.0) == 1.0
 
 
 @settings(max_examples=200, deadline=None)

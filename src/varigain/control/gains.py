@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from varigain.errors import ConfigError
-from varigain.numerics import tanh
+from varigain.numerics import tanh_ratio
 
 CONSTANT, SATURATING = 0, 1
 #: Shape functions of Remark 1, by name; the codes are what the kernels read.
@@ -40,9 +40,7 @@ def shape_ratio(shape, u):
     """sigma(u) / u, continuous at u = 0 where it is 1."""
     au = abs(u)
     if shape == 0:
-        if au < 1e-4:
-            return 1.0 - u * u / 3.0
-        return tanh(u) / u
+        return tanh_ratio(u)
     if shape == 1:
         return 1.0 / np.sqrt(1.0 + u * u)
     h = 0.5 * np.pi * u
