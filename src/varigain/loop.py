@@ -74,7 +74,7 @@ def _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, qdd):
         for r in range(m):
             v -= J[r, i] * fenv[r]
         rhs[i] = v
-    if not kernels.ldl_solve(M, rhs, L, qdd):
+    if not kernels.spd_solve(M, rhs, L, qdd):
         for i in range(n):
             qdd[i] = np.nan
 

@@ -394,6 +394,37 @@ def ldl_solve(A, b, L, x):
 
 
 @njit(cache=True, inline="always")
+def spd_solve(A, b, L, x):
+    """Solve ``A x = b`` for symmetric positive definite ``A``; False if it is not (or not finite).
+
+    3x3 systems (the plant's joint accelerations of a 3-dof arm, four times per sample on the
+    loop's critical path) by cofactors: one division after a few independent products, where
+    the LDL^T factorisation chains three. Like :func:`invert` its error is of order cond(A)
+    eps. Other sizes by :func:`ldl_solve` (``L`` its scratch).
+    """
+    if b.shape[0] != 3:
+        return ldl_solve(A, b, L, x)
+    a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+    a11, a12, a22 = A[1, 1], A[1, 2], A[2, 2]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    # Sylvester's criterion on the leading minors; NaN fails every comparison
+    if not (a00 > 0.0 and c22 > 0.0 and det > 0.0):
+        return False
+    r = 1.0 / det
+    b0, b1, b2 = b[0], b[1], b[2]
+    x[0] = (c00 * b0 + c01 * b1 + c02 * b2) * r
+    x[1] = (c01 * b0 + c11 * b1 + c12 * b2) * r
+    x[2] = (c02 * b0 + c12 * b1 + c22 * b2) * r
+    return True
+
+
+@njit(cache=True, inline="always")
 def _invert3(A, out):
     """Inverse of a 3x3 matrix by cofactors; False when its determinant is 0."""
     c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
