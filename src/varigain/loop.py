@@ -12,8 +12,9 @@ once per sample.
 
 This module is also the template of the kernels compiled per robot (:mod:`varigain.simulate`):
 its source followed by the robot's generated ``model_terms`` and ``plant_terms``
-(:mod:`varigain.models.codegen`), which then replace the generic ones below. So it imports
-only absolute names and keeps every robot-dependent call behind those two. The single-step
+(:mod:`varigain.models.codegen`) and its ``dimensions``, which then replace the generic ones
+below. So it imports only absolute names and keeps every robot-dependent call behind those
+three. The single-step
 controller's kernel lives here for the same reason.
 
 Per sample the loop is one chain of dependent operations (state, model, solve, next stage),
@@ -57,6 +58,16 @@ def model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
 def plant_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
     """The terms the plant needs (all but Jdot qd); the generated version skips Jdot qd."""
     model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+
+
+@njit(cache=True, inline="always")
+def dimensions(q0, chain):
+    """(n, m): the joints and the task rows of a run.
+
+    The loop compiled per robot replaces this with the robot's constants, so that every loop
+    over joints or task rows has a fixed trip count and is unrolled.
+    """
+    return q0.shape[0], chain[-1].shape[0]
 
 
 @njit(cache=True, inline="always")
@@ -136,8 +147,7 @@ def _samples(
     volt_out, amp_out, sat_out,
 ):  # fmt: skip
     """Every sample of the loop; returns (status, number of samples recorded)."""
-    n = q0.shape[0]
-    m = chain[-1].shape[0]  # the task rows
+    n, m = dimensions(q0, chain)
     steps = t_out.shape[0] - 1
     ws = kernels.workspace(n)
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
