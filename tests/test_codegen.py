@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from varigain.models import codegen, kernels, planar2, polynomial, puma560
-from varigain.numerics import tanh, tanh_ratio
+from varigain.numerics import sincos, tanh, tanh_ratio
 from varigain.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -45,15 +45,35 @@ def test_generated_model_equals_the_generic_kernel(name):
         assert scale > 0 and np.abs(x - y).max() <= 16 * np.finfo(float).eps * scale, name_
 
 
+@pytest.mark.parametrize("name", ROBOTS)
+def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_path):
+    robot = ROBOTS[name]
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(polynomial, "MAX_TERMS", 0)  # as for a chain too long to expand
+    src = codegen.model_source(robot.kernel_args())
+    assert "kernels.sincos(" in src and "cq0" not in src
+    header = "import numpy as np\nfrom numba import njit\nfrom varigain.models import kernels\n"
+    traced = codegen.load_generated(header + src, "traced_test").model_terms
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof)
+        a = _terms(traced, robot, q, qd, generic=False)
+        b = _terms(kernels.evaluate, robot, q, qd, generic=True)
+        # the kernel's own operations in its order; folded constant products may round
+        # differently, so not bit for bit in general
+        for x, y in zip(a, b, strict=True):
+            assert np.allclose(x, y, rtol=1e-13, atol=1e-13 * max(np.abs(y).max(), 1.0))
+
+
 def test_polynomials_cancel_what_vanishes_and_drop_rounding_residue():
     space, q, qd = polynomial.variables(2)
-    c, s = q[0].cos(), q[0].sin()
+    s, c = q[0].sincos()
     one = (0,) * 6
     assert (c * c + s * s).cleaned() == {one: 1.0}
     # 0.1 * 3 is 0.30000000000000004: the c^2 terms cancel up to that rounding
     assert ((0.1 * 3) * c * c - 0.3 * c * c + 2.0 * qd[1]).cleaned() == {(0, 0, 0, 0, 0, 1): 2.0}
     angle = q[1] + 0.5  # a DH offset stays inside the variable: cq1 = cos(q[1] + 0.5)
-    assert angle.cos().cleaned() == {(0, 1, 0, 0, 0, 0): 1.0} and space.offsets[1] == 0.5
+    assert angle.sincos()[1].cleaned() == {(0, 1, 0, 0, 0, 0): 1.0} and space.offsets[1] == 0.5
 
 
 def test_a_kernel_outside_the_polynomial_form_is_refused():
@@ -70,8 +90,8 @@ def test_generated_source_is_straight_line_on_constants():
     src = codegen.model_source(puma560().kernel_args())
     body = src.split("\n", 2)[2]
     assert "for " not in body and "dh[" not in body and "mass[" not in body
-    assert body.count("np.cos(") == 3 and body.count("np.sin(") == 3  # one pair per joint
-    assert "cq0 = np.cos(q[0])" in body  # the polynomial form, shorter than the traced one
+    assert body.count("kernels.sincos(") == 3  # one per joint
+    assert "sq0, cq0 = kernels.sincos(q[0])" in body  # the polynomial form, shorter than traced
 
 
 @pytest.mark.parametrize("name", ["constant", "variable"])
@@ -122,6 +142,18 @@ def test_fast_tanh_is_within_two_ulp_of_numpy():
     ref = np.tanh(u)
     ulp = np.abs(got - ref) / np.spacing(np.abs(ref))
     assert ulp.max() <= 2.0, u[np.argmax(ulp)]
+
+
+def test_sincos_is_within_one_ulp_of_numpy():
+    x = np.concatenate([np.linspace(-50, 50, 200_001), np.geomspace(1e-300, 2e5, 20_000)])
+    quarter_turns = np.arange(-40, 41) * np.pi / 2  # where the reduction cancels most
+    x = np.concatenate([x, quarter_turns, quarter_turns + 1e-9])
+    x = np.concatenate([x, -x])
+    got = np.array([sincos(v) for v in x])
+    for k, ref in enumerate((np.sin(x), np.cos(x))):
+        ulp = np.abs(got[:, k] - ref) / np.spacing(np.abs(ref))
+        assert ulp.max() <= 1.0, x[np.argmax(ulp)]
+    assert np.isnan(sincos(np.nan)).all() and np.isnan(sincos(np.inf)).all()
 
 
 def test_tanh_ratio_is_within_three_ulp_of_tanh_over_u():

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from numba.core.dispatcher import Dispatcher
 
+from varigain import numerics
 from varigain.models import kernels, polynomial
 
 #: Arguments of every generated model function, as the loop calls it.
@@ -119,20 +120,32 @@ class _Sym:
     def __neg__(self) -> _Sym:
         return self._neg(self)
 
-    def cos(self) -> _Sym:  # numpy's ufuncs call these on object operands
-        return self.tape.emit(f"np.cos({self.name})", (self,))
+    def sincos(self) -> tuple[_Sym, _Sym]:
+        pair = self.tape.emit(f"kernels.sincos({self.name})", (self,))
+        return pair.tape.emit(f"{pair.name}[0]", (pair,)), pair.tape.emit(
+            f"{pair.name}[1]", (pair,)
+        )
 
-    def sin(self) -> _Sym:
-        return self.tape.emit(f"np.sin({self.name})", (self,))
+
+def _traced_sincos(x: object) -> tuple[object, object]:
+    """:func:`varigain.numerics.sincos` as the tracers see it: one primitive, two values."""
+    if isinstance(x, (int, float)):
+        return numerics.sincos.py_func(x)
+    return x.sincos()  # type: ignore[attr-defined]
 
 
 def _python_twin(module: types.ModuleType) -> dict[str, object]:
-    """The module's globals with every compiled function replaced by its Python original."""
+    """The module's globals with every compiled function replaced by its Python original.
+
+    ``sincos`` stays a primitive: the symbolic values record it (or, as polynomials, turn it
+    into their variables) instead of running its argument reduction.
+    """
     env = dict(vars(module))
     for key, obj in list(env.items()):
         if isinstance(obj, Dispatcher):
             f = obj.py_func
             env[key] = types.FunctionType(f.__code__, env, key, f.__defaults__, f.__closure__)
+    env["sincos"] = _traced_sincos
     return env
 
 

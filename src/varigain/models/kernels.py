@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from varigain.numerics import sincos
+
 #: Workspace floats per link used by :func:`evaluate`.
 STRIDE = 24
 
@@ -96,8 +98,7 @@ def _dh_step(dh, i, qi, R):
     ``A_i = Rz(q_i + theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` with R the rotation of frame i.
     """
     th = qi + dh[i, 0]
-    ct = np.cos(th)
-    st = np.sin(th)
+    st, ct = sincos(th)
     d = dh[i, 1]
     a = dh[i, 2]
     ca = dh[i, 4]

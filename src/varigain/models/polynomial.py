@@ -54,11 +54,8 @@ class _Angle:
     def _trig(self, which: int) -> _Poly:
         return self.space.trig(self.joint, self.offset, which)
 
-    def cos(self) -> _Poly:
-        return self._trig(0)
-
-    def sin(self) -> _Poly:
-        return self._trig(1)
+    def sincos(self) -> tuple[_Poly, _Poly]:
+        return self._trig(1), self._trig(0)
 
 
 class _Space:
@@ -256,16 +253,15 @@ class Emitter:
         return self.memo[key]
 
     def trig_lines(self) -> list[str]:
-        """The cos/sin the code uses, first: cq_i = cos(q_i + offset_i), sq_i likewise."""
+        """The sines and cosines the code uses, first: sq_i, cq_i = sincos(q_i + offset_i)."""
         n = self.space.n
         lines = []
         for i in range(n):
             angle = f"q[{i}]" + (
                 f" + ({self.space.offsets[i]!r})" if self.space.offsets.get(i, 0.0) else ""
             )
-            for which, fn in ((0, "cos"), (1, "sin")):
-                if i + which * n in self.used_trig:
-                    lines.append(f"{'cs'[which]}q{i} = np.{fn}({angle})")
+            if i in self.used_trig or i + n in self.used_trig:
+                lines.append(f"sq{i}, cq{i} = kernels.sincos({angle})")
         return lines
 
 
