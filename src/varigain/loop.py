@@ -161,30 +161,43 @@ def _samples(
     tau = np.zeros(n)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
+    xr, xdr, xddr = np.zeros(m), np.zeros(m), np.zeros(m)  # the reference at t
+    cart = np.zeros((law.CART_ROWS, m))
+    tcmd, volt, amp = np.zeros(n), np.zeros(n), np.zeros(n)
+    sat = np.zeros(n, dtype=np.bool_)
+    acc = np.zeros(n)  # a stage's accelerations
     h = dt / nsub
     for k in range(steps + 1):
         t = k * dt
         # the reference first: it needs only t, so the CPU overlaps it with the model
-        trajectory_evaluate(
-            traj_kind, traj_params, m, t, des_out[k, 0], des_out[k, 1], des_out[k, 2]
-        )
+        trajectory_evaluate(traj_kind, traj_params, m, t, xr, xdr, xddr)
         # sensors: joint state and the force of the environment at the tool
         model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
         _contact(env, p, J, qd, xdot, f)
-        cart = cart_out[k]
         cond = law.control_sample(
-            gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, des_out[k, 0],
-            des_out[k, 1], des_out[k, 2], M, c, g, p, J, jdqd, lu, Jinv, y, cart, taucmd_out[k],
+            gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, xr, xdr, xddr,
+            M, c, g, p, J, jdqd, lu, Jinv, y, cart, tcmd,
         )  # fmt: skip
-        drive_output(drives, gear, limits_on, taucmd_out[k], qd, tau, volt_out[k], amp_out[k],
-                     sat_out[k])  # fmt: skip
+        drive_output(drives, gear, limits_on, tcmd, qd, tau, volt, amp, sat)
+        # records, element by element: the kernels work on arrays of their own, because a view
+        # of a record's row costs two atomic reference-count updates each time it is made
+        # (measured: 10 % of the loop)
         t_out[k] = t
         for i in range(n):
             q_out[k, i] = q[i]
             qd_out[k, i] = qd[i]
             tau_out[k, i] = tau[i]
+            taucmd_out[k, i] = tcmd[i]
+            volt_out[k, i] = volt[i]
+            amp_out[k, i] = amp[i]
+            sat_out[k, i] = sat[i]
         for r in range(m):
             f_out[k, r] = f[r]
+            des_out[k, 0, r] = xr[r]
+            des_out[k, 1, r] = xdr[r]
+            des_out[k, 2, r] = xddr[r]
+            for row in range(law.CART_ROWS):
+                cart_out[k, row, r] = cart[row, r]
         # guards on the sample just recorded, so the offending state is the last one kept
         for i in range(n):
             if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
@@ -215,7 +228,9 @@ def _samples(
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, kv[st])
+                _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, acc)
+                for i in range(n):
+                    kv[st, i] = acc[i]
             for i in range(n):
                 q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
                 qd[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])

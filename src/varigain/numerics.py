@@ -85,8 +85,9 @@ def sincos(x):
     r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_2T
     z = r * r
     w = z * z
-    s = r + z * r * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
-    cr = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    w2 = w * w
+    s = r + z * r * ((_S1 + z * _S2) + w * (_S3 + z * _S4) + w2 * (_S5 + z * _S6))
+    cr = z * ((_C1 + z * _C2) + w * (_C3 + z * _C4) + w2 * (_C5 + z * _C6))
     hz = 0.5 * z
     v = 1.0 - hz
     c = v + (((1.0 - v) - hz) + z * cr)

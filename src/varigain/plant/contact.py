@@ -85,24 +85,24 @@ def plane_force(env, x, xd, out):
         out[r] = 0.0
     if env[0] == 0.0:
         return
-    n = env[6 : 6 + m]
+    # the normal is env[6:6 + m], read in place: a slice would cost the loop reference counting
     delta = -env[1]
     ddelta = 0.0
     for r in range(m):
-        delta += n[r] * x[r]
-        ddelta += n[r] * xd[r]
+        delta += env[6 + r] * x[r]
+        ddelta += env[6 + r] * xd[r]
     if delta >= 0.0:
         return
     fn = env[2] * delta + env[3] * ddelta
     if fn >= 0.0:
         return
     for r in range(m):
-        out[r] = fn * n[r]
+        out[r] = fn * env[6 + r]
     if env[4] == 0.0:  # frictionless: skip the square root, on the loop's critical path
         return
     vt2 = 0.0
     for r in range(m):
-        vt2 += (xd[r] - ddelta * n[r]) ** 2
+        vt2 += (xd[r] - ddelta * env[6 + r]) ** 2
     scale = env[4] * abs(fn) / np.sqrt(vt2 + env[5] ** 2)
     for r in range(m):
-        out[r] += scale * (xd[r] - ddelta * n[r])
+        out[r] += scale * (xd[r] - ddelta * env[6 + r])
