@@ -18,9 +18,9 @@ three. The single-step
 controller's kernel lives here for the same reason.
 
 Per sample the loop is one chain of dependent operations (state, model, solve, next stage),
-so its cost is latency: work that does not depend on the chain is started early (the
-reference before the sensor's model, the friction before the stage's model) so that the CPU
-overlaps it, and work that feeds nothing back (the Lyapunov function) runs after the samples.
+so its cost is latency: work that does not depend on the chain is started early (the friction
+before the stage's model) so that the CPU overlaps it, work that needs only t (the reference)
+runs before the samples, and work that feeds nothing back (the Lyapunov function) after them.
 """
 
 from __future__ import annotations
@@ -167,10 +167,20 @@ def _samples(
     sat = np.zeros(n, dtype=np.bool_)
     acc = np.zeros(n)  # a stage's accelerations
     h = dt / nsub
+    # the reference needs only t: computed for all samples first, where its libm calls do not
+    # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
+    for k in range(steps + 1):
+        trajectory_evaluate(traj_kind, traj_params, m, k * dt, xr, xdr, xddr)
+        for r in range(m):
+            des_out[k, 0, r] = xr[r]
+            des_out[k, 1, r] = xdr[r]
+            des_out[k, 2, r] = xddr[r]
     for k in range(steps + 1):
         t = k * dt
-        # the reference first: it needs only t, so the CPU overlaps it with the model
-        trajectory_evaluate(traj_kind, traj_params, m, t, xr, xdr, xddr)
+        for r in range(m):
+            xr[r] = des_out[k, 0, r]
+            xdr[r] = des_out[k, 1, r]
+            xddr[r] = des_out[k, 2, r]
         # sensors: joint state and the force of the environment at the tool
         model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
         _contact(env, p, J, qd, xdot, f)
@@ -193,9 +203,6 @@ def _samples(
             sat_out[k, i] = sat[i]
         for r in range(m):
             f_out[k, r] = f[r]
-            des_out[k, 0, r] = xr[r]
-            des_out[k, 1, r] = xdr[r]
-            des_out[k, 2, r] = xddr[r]
             for row in range(law.CART_ROWS):
                 cart_out[k, row, r] = cart[row, r]
         # guards on the sample just recorded, so the offending state is the last one kept
