@@ -38,6 +38,12 @@ from varigain.plant.friction import friction_torque
 from varigain.trajectories import evaluate as trajectory_evaluate
 
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT = 0, 1, 2, 3
+#: LLVM's floating-point freedoms for the loop and the single step: fused multiply-adds and
+#: division as multiplication by the reciprocal (measured: 9 % faster). Not the flags that
+#: assume finite values (the guards look for non-finite states) nor reassociation (the
+#: compensated sums of :mod:`varigain.numerics` would fold away). Both entry points use the
+#: same flags, so the single step reproduces the loop bit for bit.
+FASTMATH = {"contract", "arcp"}
 #: Header of the single-step configuration: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, spare.
 STEP_HEADER = 8
@@ -139,7 +145,7 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
         lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def _samples(
     chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
     gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
@@ -244,7 +250,7 @@ def _samples(
     return OK, steps + 1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def controller_step(cfg, mats, rows, state, t, q, qd, f):
     """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
 
