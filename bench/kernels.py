@@ -4,7 +4,9 @@
 
 The closed loop is one long chain of dependent operations (state -> model -> solve -> next
 Runge-Kutta stage), so what counts is how long one call takes when its input is the previous
-call's output, not how many independent calls fit in a second. Prints ns per call.
+call's output, not how many independent calls fit in a second; the sine and cosine are also
+timed as independent calls, which is how the model's three pairs meet the CPU. Prints ns per
+call.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from varigain.models import kernels, puma560
-from varigain.numerics import tanh
+from varigain.numerics import sincos, tanh
 from varigain.simulate import compiled_loop
 
 
@@ -31,6 +33,52 @@ def _chain_fast_tanh(u, count):
     for _ in range(count):
         u = 0.05 + 1e-3 * tanh(40.0 * u)
     return u
+
+
+@njit(cache=True)
+def _chain_np_tanh_small(u, count):
+    for _ in range(count):
+        u = 0.005 + 1e-3 * np.tanh(40.0 * u)  # argument near 0.2: the rational branch
+    return u
+
+
+@njit(cache=True)
+def _chain_fast_tanh_small(u, count):
+    for _ in range(count):
+        u = 0.005 + 1e-3 * tanh(40.0 * u)
+    return u
+
+
+@njit(cache=True)
+def _chain_np_sincos(x, count):
+    for _ in range(count):
+        x = 0.7 + 1e-3 * (np.sin(x) + np.cos(x))
+    return x
+
+
+@njit(cache=True)
+def _chain_fast_sincos(x, count):
+    for _ in range(count):
+        s, c = sincos(x)
+        x = 0.7 + 1e-3 * (s + c)
+    return x
+
+
+@njit(cache=True)
+def _many_np_sincos(x, count):
+    acc = 0.0
+    for k in range(count):  # independent calls: what they cost where the CPU overlaps them
+        acc += np.sin(x + 1e-7 * k) * np.cos(x + 1e-7 * k)
+    return acc
+
+
+@njit(cache=True)
+def _many_fast_sincos(x, count):
+    acc = 0.0
+    for k in range(count):
+        s, c = sincos(x + 1e-7 * k)
+        acc += s * c
+    return acc
 
 
 @njit(cache=True)
@@ -77,14 +125,21 @@ def main() -> None:
     args = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
     q, qd = np.array([0.3, 0.5, -0.2]), np.array([0.1, 0.2, -0.3])
     generated = _chain_generated(compiled_loop(robot).model_terms)
+    n = 2_000_000
     rows = [
-        ("np.tanh (glibc)", _ns(_chain_np_tanh, 0.05, count=2_000_000)),
-        ("varigain.numerics.tanh", _ns(_chain_fast_tanh, 0.05, count=2_000_000)),
+        ("np.tanh (glibc)", _ns(_chain_np_tanh, 0.05, count=n)),
+        ("varigain.numerics.tanh", _ns(_chain_fast_tanh, 0.05, count=n)),
+        ("np.tanh, |u| < 0.625", _ns(_chain_np_tanh_small, 0.005, count=n)),
+        ("numerics.tanh, |u| < 0.625", _ns(_chain_fast_tanh_small, 0.005, count=n)),
+        ("np.sin + np.cos (glibc)", _ns(_chain_np_sincos, 0.7, count=n)),
+        ("varigain.numerics.sincos", _ns(_chain_fast_sincos, 0.7, count=n)),
+        ("np.sin + np.cos, independent calls", _ns(_many_np_sincos, 0.7, count=n)),
+        ("numerics.sincos, independent calls", _ns(_many_fast_sincos, 0.7, count=n)),
         ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd)),
         ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd)),
     ]
     for name, ns in rows:
-        print(f"{name:38s} {ns:8.1f} ns per dependent call")
+        print(f"{name:38s} {ns:8.1f} ns per call")
 
 
 if __name__ == "__main__":

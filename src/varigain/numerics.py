@@ -75,9 +75,11 @@ _SINCOS_RANGE = 1.0e5
 def sincos(x):
     """(sin x, cos x) from one argument reduction, without a libm call for |x| < 1e5.
 
-    The model evaluates both for every joint angle four times per sample. Measured on the
-    benchmark machine, a pair costs 6.8 ns where libm's sin and cos cost 17.4 ns (throughput;
-    20.7 against 27.6 ns dependent). Agrees with libm to 1 ulp (tested).
+    The model evaluates both for every joint angle four times per sample. With
+    ``bench/kernels.py`` on the benchmark machine a pair costs 9.4 ns as independent calls
+    where glibc's sin and cos cost 10.8 ns, and about the same (18 against 17 ns) as a
+    dependent chain; being inline code rather than two calls, it made the whole loop 4 %
+    faster (interleaved A/B). Agrees with libm to 1 ulp (tested).
     """
     if not abs(x) < _SINCOS_RANGE:  # also NaN and infinities
         return np.sin(x), np.cos(x)

@@ -3,8 +3,8 @@
 The loop itself is :mod:`varigain.loop`. :func:`simulate` runs it compiled for the robot at
 hand: the loop's source with the robot's generated model kernel (:mod:`varigain.models.codegen`),
 imported once per process and compiled once per machine (numba's cache). ``specialised=False``
-runs the generic loop, which reads the robot's data from arrays; both give the same Result
-(bit for bit for the two built-in robots, tested).
+runs the generic loop, which reads the robot's data from arrays; both give the same Result up
+to rounding (4e-15 m over the paper's 20 s, tested).
 """
 
 from __future__ import annotations
