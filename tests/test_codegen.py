@@ -165,46 +165,27 @@ def test_tanh_ratio_is_within_three_ulp_of_tanh_over_u():
     assert tanh_ratio(0.0) == 1.0
 
 
-@settings(max_examples=200, deadline=None)
-@given(
-    n=st.integers(1, 6),
-    seed=st.integers(0, 2**32 - 1),
-)
-def test_ldl_solve_matches_numpy_on_spd_matrices(n, seed):
-    rng = np.random.default_rng(seed)
-    B = rng.normal(size=(n, n))
-    A = B @ B.T + 0.1 * np.eye(n)
-    b = rng.normal(size=n)
-    x = np.zeros(n)
-    assert kernels.ldl_solve(A, b, np.zeros((n, n)), x)
-    ref = np.linalg.solve(A, b)
-    assert np.allclose(x, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
-
-
+@pytest.mark.parametrize("solver", ["ldl_solve", "spd_solve"])  # spd_solve: cofactors at n = 3
 @settings(max_examples=200, deadline=None)
 @given(n=st.integers(1, 6), seed=st.integers(0, 2**32 - 1))
-def test_spd_solve_matches_numpy_on_spd_matrices(n, seed):
+def test_spd_solvers_match_numpy(solver, n, seed):
     rng = np.random.default_rng(seed)
     B = rng.normal(size=(n, n))
     A = B @ B.T + 0.1 * np.eye(n)
     b = rng.normal(size=n)
     x = np.zeros(n)
-    assert kernels.spd_solve(A, b, np.zeros((n, n)), x)  # cofactors for n = 3, else LDL^T
+    assert getattr(kernels, solver)(A, b, np.zeros((n, n)), x)
     ref = np.linalg.solve(A, b)
     assert np.allclose(x, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
 
 
+@pytest.mark.parametrize("solver", ["ldl_solve", "spd_solve"])
 @pytest.mark.parametrize("n", [2, 3])
-def test_spd_solve_refuses_what_is_not_positive_definite(n):
+def test_spd_solvers_refuse_what_is_not_positive_definite(solver, n):
+    solve = getattr(kernels, solver)
     x = np.zeros(n)
     scratch = np.zeros((n, n))
     indefinite = np.diag([1.0] * (n - 1) + [-1.0])
-    assert not kernels.spd_solve(indefinite, np.ones(n), scratch, x)
-    assert not kernels.spd_solve(-np.eye(n), np.ones(n), scratch, x)
-    assert not kernels.spd_solve(np.full((n, n), np.nan), np.ones(n), scratch, x)
-
-
-def test_ldl_solve_refuses_what_is_not_positive_definite():
-    x = np.zeros(2)
-    assert not kernels.ldl_solve(np.diag([1.0, -1.0]), np.ones(2), np.zeros((2, 2)), x)
-    assert not kernels.ldl_solve(np.full((2, 2), np.nan), np.ones(2), np.zeros((2, 2)), x)
+    assert not solve(indefinite, np.ones(n), scratch, x)
+    assert not solve(-np.eye(n), np.ones(n), scratch, x)
+    assert not solve(np.full((n, n), np.nan), np.ones(n), scratch, x)
