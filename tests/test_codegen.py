@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from varigain.models import codegen, kernels, planar2, polynomial, puma560
-from varigain.numerics import sincos, tanh, tanh_ratio
+from varigain.numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -163,6 +163,22 @@ def test_tanh_ratio_is_within_three_ulp_of_tanh_over_u():
     ulp = np.abs(got - ref) / np.spacing(np.abs(ref))
     assert ulp.max() <= 3.0, u[np.argmax(ulp)]  # tanh's 2 ulp and the division's rounding
     assert tanh_ratio(0.0) == 1.0
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18, reason="needs extended precision")
+def test_log_cosh_is_within_four_ulp():
+    u = np.concatenate([np.geomspace(1e-8, 40.0, 100_000), [0.1, np.nextafter(0.1, 0), 19.1]])
+    wide = u.astype(np.longdouble)
+    # the reference in extended precision, log1p(cosh u - 1) with cosh u - 1 from expm1,
+    # and its series where even that rounds
+    e = np.expm1(wide)
+    series = wide**2 / 2 - wide**4 / 12 + wide**6 / 45
+    ref = np.where(u < 1e-3, series, np.log1p(e * e / (2 * (1 + e)))).astype(float)
+    got = np.array([log_cosh(x) for x in u])
+    ulp = np.abs(got - ref) / np.spacing(ref)
+    assert ulp.max() <= 4.0, u[np.argmax(ulp)]
+    assert log_cosh(0.0) == 0.0 and log_cosh(-0.3) == log_cosh(0.3)
+    assert log_cosh(800.0) == 800.0 - np.log(2.0)  # no overflow
 
 
 @pytest.mark.parametrize("solver", ["ldl_solve", "spd_solve"])  # spd_solve: cofactors at n = 3

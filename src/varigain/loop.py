@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from varigain.control import law
-from varigain.control.gains import potential as gains_potential
+from varigain.control.gains import axis_potential
 from varigain.control.impedance import impedance_update
 from varigain.models import kernels
 from varigain.plant.contact import plane_force
@@ -137,12 +137,12 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
     After the loop rather than in it: V feeds nothing back, and its exp and log calls would
     otherwise sit on the loop's critical path.
     """
-    for k in range(count):
-        cart = cart_out[k]
-        ed2 = 0.0
-        for r in range(cart.shape[1]):
-            ed2 += cart[law.ED, r] ** 2
-        lyap_out[k] = 0.5 * ed2 + gains_potential(gkind, shape, gparams, cart[law.E])
+    for k in range(count):  # scalar reads: views of the record's rows would cost refcounting
+        v = 0.0
+        for r in range(cart_out.shape[2]):
+            v += 0.5 * cart_out[k, law.ED, r] ** 2
+            v += axis_potential(gkind, shape, gparams, r, cart_out[k, law.E, r])
+        lyap_out[k] = v
 
 
 @njit(cache=True, fastmath=FASTMATH)

@@ -12,6 +12,8 @@ over the whole range).
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 from numba import njit
 
@@ -100,3 +102,29 @@ def sincos(x):
     a = c if odd else s
     b = s if odd else c
     return a * float(1 - (quadrant & 2)), b * float(1 - ((quadrant + 1) & 2))
+
+
+# log cosh u = int_0^u tanh: the Maclaurin coefficients of tanh (Abramowitz & Stegun 4.5.64)
+# integrated term by term; seven terms reach double precision for |u| < 0.1.
+_TANH_SERIES = [Fraction(1), Fraction(-1, 3), Fraction(2, 15), Fraction(-17, 315),
+                Fraction(62, 2835), Fraction(-1382, 155925), Fraction(21844, 6081075)]  # fmt: skip
+_L1, _L2, _L3, _L4, _L5, _L6, _L7 = (float(c / (2 * k + 2)) for k, c in enumerate(_TANH_SERIES))
+_LOG_COSH_SERIES = 0.1
+_LOG2 = 0.6931471805599453
+
+
+@njit(cache=True, inline="always")
+def log_cosh(u):
+    """log(cosh u) without overflow, to 4 ulp; libm only for 0.1 <= |u| <= 19.1.
+
+    The Lyapunov function of the saturating gains needs it for every axis and sample: the
+    series for small errors (most samples) spares its two libm calls there.
+    """
+    a = abs(u)
+    if a < _LOG_COSH_SERIES:
+        z = a * a
+        return z * (_L1 + z * (_L2 + z * (_L3 + z * (_L4 + z * (_L5 + z * (_L6 + z * _L7))))))
+    if a > _TANH_ONE:  # log1p(exp(-2a)) is below half an ulp of a - log 2
+        return a - _LOG2
+    e = np.expm1(a)  # cosh a - 1 = (e^a - 1)^2 / (2 e^a): no cancellation
+    return np.log1p(e * e / (2.0 * (1.0 + e)))

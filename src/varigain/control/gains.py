@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from varigain.errors import ConfigError
-from varigain.numerics import tanh_ratio
+from varigain.numerics import log_cosh, tanh_ratio
 
 CONSTANT, SATURATING = 0, 1
 #: Shape functions of Remark 1, by name; the codes are what the kernels read.
@@ -52,12 +52,11 @@ def shape_ratio(shape, u):
 @njit(cache=True)
 def shape_integral(shape, u):
     """The antiderivative S(u) = int_0^u sigma(s) ds (>= 0, even)."""
-    au = abs(u)
     if shape == 0:
-        # log cosh, written to avoid overflow
-        return au + np.log1p(np.exp(-2.0 * au)) - np.log(2.0)
+        return log_cosh(u)
     if shape == 1:
         return np.sqrt(1.0 + u * u) - 1.0
+    au = abs(u)
     h = 0.5 * np.pi * au
     return (2.0 / np.pi) * (au * np.arctan(h) - np.log1p(h * h) / np.pi)
 
@@ -95,13 +94,18 @@ def potential(kind, shape, params, e):
     """
     total = 0.0
     for i in range(e.shape[0]):
-        if kind == CONSTANT:
-            total += 0.5 * params[0, i] * e[i] * e[i]
-        else:
-            kmax = params[1, i]
-            r = params[0, i] / kmax
-            total += kmax / r * shape_integral(shape, r * e[i])
+        total += axis_potential(kind, shape, params, i, e[i])
     return total
+
+
+@njit(cache=True, inline="always")
+def axis_potential(kind, shape, params, i, e):
+    """Axis i's term of :func:`potential` at its error e [m]; scalars, for the loop."""
+    if kind == CONSTANT:
+        return 0.5 * params[0, i] * e * e
+    kmax = params[1, i]
+    r = params[0, i] / kmax
+    return kmax / r * shape_integral(shape, r * e)
 
 
 def _positive(name: str, value: object, m: int | None = None) -> np.ndarray:
