@@ -161,20 +161,22 @@ def simulate(
         raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
     N = settings.steps + 1
     disc = controller.impedance.discretise(settings.control_period)
-    out = {
-        "t": np.zeros(N),
-        "q": np.zeros((N, n)),
-        "qd": np.zeros((N, n)),
-        "cart": np.zeros((N, law.CART_ROWS, m)),
-        "des": np.zeros((N, 3, m)),
-        "force": np.zeros((N, m)),
-        "tau_cmd": np.zeros((N, n)),
-        "tau": np.zeros((N, n)),
-        "voltage": np.zeros((N, n)),
-        "current": np.zeros((N, n)),
-        "saturated": np.zeros((N, n), dtype=np.bool_),
-        "lyapunov": np.zeros(N),
-    }
+    out = _records(
+        {
+            "t": (N,),
+            "q": (N, n),
+            "qd": (N, n),
+            "cart": (N, law.CART_ROWS, m),
+            "des": (N, 3, m),
+            "force": (N, m),
+            "tau_cmd": (N, n),
+            "tau": (N, n),
+            "voltage": (N, n),
+            "current": (N, n),
+            "saturated": (N, n),
+            "lyapunov": (N,),
+        }
+    )
     chain = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
     run_loop = compiled_loop(robot).run_loop if specialised else loop.run_loop
     inputs = (
@@ -206,6 +208,32 @@ def simulate(
             f"{controller.name}: {_message(status)} {where} (sample {k})", result
         )
     return result
+
+
+def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
+    """The loop's output arrays, zeroed: the float ones as views of one block.
+
+    The block (about 0.6 kB per sample) starts on a 2 MB boundary and is large enough for
+    numpy to ask the kernel for huge pages, so that the loop's first writes fault a few pages
+    in, not thousands: measured, separate arrays cost up to 1700 page faults per 20 s run.
+    """
+    sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in shapes.items()}  # 64-byte multiples
+    total = sum(size for key, size in sizes.items() if key != "saturated")
+    raw = np.zeros(total + _HUGE_PAGE // 8)
+    shift = (-raw.ctypes.data % _HUGE_PAGE) // 8
+    block = raw[shift : shift + total]
+    out: dict[str, np.ndarray] = {}
+    start = 0
+    for key, shape in shapes.items():
+        if key == "saturated":
+            out[key] = np.zeros(shape, dtype=np.bool_)
+        else:
+            out[key] = block[start : start + int(np.prod(shape))].reshape(shape)
+            start += sizes[key]
+    return out
+
+
+_HUGE_PAGE = 2**21  # bytes, x86-64 Linux
 
 
 def _message(status: int) -> str:
