@@ -9,9 +9,9 @@ shorter result:
     * as polynomials in cos and sin of the joint angles and in the joint velocities
       (:mod:`varigain.models.polynomial`): expanded, with s_i^2 = 1 - c_i^2, the terms that
       vanish for the robot's data cancel, and the rest is written as nested Horner forms.
-      For the PUMA 560 that is 306 operations for the plant's terms where the kernel's own
-      operations number 681. The values differ from the generic kernel's by rounding (at most
-      3 ulp of each output's range, tested).
+      For the PUMA 560 that is 272 operations and three sine-cosine pairs for the plant's
+      terms, where the kernel's own operations on the state number 681. The values differ
+      from the generic kernel's by rounding (at most 3 ulp of each output's range, tested).
     * as the kernel's own operations on the state, recorded in order (the fallback for a
       kernel or a chain whose expansion is too large): constant sub-expressions are evaluated
       once at generation time (in IEEE double, as the kernel would); only exact identities are

@@ -10,9 +10,9 @@ dropped when it is below ``RESIDUE`` times the magnitude of what was summed into
 bound on its rounding error. For the PUMA 560, M, c, g, p and J keep 185 terms.
 
 :func:`emit` writes the polynomials as nested Horner forms, factoring out at each level the
-variable that most terms share, and computes every repeated sub-polynomial once: 306
-operations for those terms of the PUMA 560, where the generic kernel's own operations on the
-state number 681.
+variable that most terms share, and computes every repeated sub-polynomial once: 272
+operations and three sine-cosine pairs for those terms of the PUMA 560, where the generic
+kernel's own operations on the state number 681.
 """
 
 from __future__ import annotations
