@@ -21,64 +21,49 @@ from varigain.numerics import sincos, tanh
 from varigain.simulate import compiled_loop
 
 
-@njit(cache=True)
-def _chain_np_tanh(u, count):
-    for _ in range(count):
-        u = 0.05 + 1e-3 * np.tanh(40.0 * u)  # argument near 2: neither end of the range
-    return u
+@njit(inline="always")
+def _np_tanh(u):
+    return np.tanh(u)
 
 
-@njit(cache=True)
-def _chain_fast_tanh(u, count):
-    for _ in range(count):
-        u = 0.05 + 1e-3 * tanh(40.0 * u)
-    return u
+@njit(inline="always")
+def _np_sincos(x):
+    return np.sin(x), np.cos(x)
 
 
-@njit(cache=True)
-def _chain_np_tanh_small(u, count):
-    for _ in range(count):
-        u = 0.005 + 1e-3 * np.tanh(40.0 * u)  # argument near 0.2: the rational branch
-    return u
+def _tanh_chain(fn, offset):
+    """Dependent calls of ``fn`` at about 40 * offset: 2 (the exp branch), 0.2 (the rational)."""
+
+    @njit
+    def run(u, count):
+        for _ in range(count):
+            u = offset + 1e-3 * fn(40.0 * u)
+        return u
+
+    return run
 
 
-@njit(cache=True)
-def _chain_fast_tanh_small(u, count):
-    for _ in range(count):
-        u = 0.005 + 1e-3 * tanh(40.0 * u)
-    return u
+def _sincos_chain(fn):
+    @njit
+    def run(x, count):
+        for _ in range(count):
+            s, c = fn(x)
+            x = 0.7 + 1e-3 * (s + c)
+        return x
+
+    return run
 
 
-@njit(cache=True)
-def _chain_np_sincos(x, count):
-    for _ in range(count):
-        x = 0.7 + 1e-3 * (np.sin(x) + np.cos(x))
-    return x
+def _sincos_many(fn):
+    @njit
+    def run(x, count):
+        acc = 0.0
+        for k in range(count):  # independent calls: what they cost where the CPU overlaps them
+            s, c = fn(x + 1e-7 * k)
+            acc += s * c
+        return acc
 
-
-@njit(cache=True)
-def _chain_fast_sincos(x, count):
-    for _ in range(count):
-        s, c = sincos(x)
-        x = 0.7 + 1e-3 * (s + c)
-    return x
-
-
-@njit(cache=True)
-def _many_np_sincos(x, count):
-    acc = 0.0
-    for k in range(count):  # independent calls: what they cost where the CPU overlaps them
-        acc += np.sin(x + 1e-7 * k) * np.cos(x + 1e-7 * k)
-    return acc
-
-
-@njit(cache=True)
-def _many_fast_sincos(x, count):
-    acc = 0.0
-    for k in range(count):
-        s, c = sincos(x + 1e-7 * k)
-        acc += s * c
-    return acc
+    return run
 
 
 @njit(cache=True)
@@ -127,14 +112,14 @@ def main() -> None:
     generated = _chain_generated(compiled_loop(robot).model_terms)
     n = 2_000_000
     rows = [
-        ("np.tanh (glibc)", _ns(_chain_np_tanh, 0.05, count=n)),
-        ("varigain.numerics.tanh", _ns(_chain_fast_tanh, 0.05, count=n)),
-        ("np.tanh, |u| < 0.625", _ns(_chain_np_tanh_small, 0.005, count=n)),
-        ("numerics.tanh, |u| < 0.625", _ns(_chain_fast_tanh_small, 0.005, count=n)),
-        ("np.sin + np.cos (glibc)", _ns(_chain_np_sincos, 0.7, count=n)),
-        ("varigain.numerics.sincos", _ns(_chain_fast_sincos, 0.7, count=n)),
-        ("np.sin + np.cos, independent calls", _ns(_many_np_sincos, 0.7, count=n)),
-        ("numerics.sincos, independent calls", _ns(_many_fast_sincos, 0.7, count=n)),
+        ("np.tanh (glibc)", _ns(_tanh_chain(_np_tanh, 0.05), 0.05, count=n)),
+        ("varigain.numerics.tanh", _ns(_tanh_chain(tanh, 0.05), 0.05, count=n)),
+        ("np.tanh, |u| < 0.625", _ns(_tanh_chain(_np_tanh, 0.005), 0.005, count=n)),
+        ("numerics.tanh, |u| < 0.625", _ns(_tanh_chain(tanh, 0.005), 0.005, count=n)),
+        ("np.sin + np.cos (glibc)", _ns(_sincos_chain(_np_sincos), 0.7, count=n)),
+        ("varigain.numerics.sincos", _ns(_sincos_chain(sincos), 0.7, count=n)),
+        ("np.sin + np.cos, independent calls", _ns(_sincos_many(_np_sincos), 0.7, count=n)),
+        ("numerics.sincos, independent calls", _ns(_sincos_many(sincos), 0.7, count=n)),
         ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd)),
         ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd)),
     ]

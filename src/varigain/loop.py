@@ -14,8 +14,7 @@ This module is also the template of the kernels compiled per robot (:mod:`variga
 its source followed by the robot's generated ``model_terms`` and ``plant_terms``
 (:mod:`varigain.models.codegen`) and its ``dimensions``, which then replace the generic ones
 below. So it imports only absolute names and keeps every robot-dependent call behind those
-three. The single-step
-controller's kernel lives here for the same reason.
+three. The single-step controller's kernel lives here for the same reason.
 
 Per sample the loop is one chain of dependent operations (state, model, solve, next stage),
 so its cost is latency: work that does not depend on the chain is started early (the friction

@@ -217,8 +217,9 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     numpy to ask the kernel for huge pages, so that the loop's first writes fault a few pages
     in, not thousands: measured, separate arrays cost up to 1700 page faults per 20 s run.
     """
-    sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in shapes.items()}  # 64-byte multiples
-    total = sum(size for key, size in sizes.items() if key != "saturated")
+    floats = {k: v for k, v in shapes.items() if k != "saturated"}
+    sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in floats.items()}  # 64-byte multiples
+    total = sum(sizes.values())
     raw = np.zeros(total + _HUGE_PAGE // 8)
     shift = (-raw.ctypes.data % _HUGE_PAGE) // 8
     block = raw[shift : shift + total]

@@ -38,7 +38,6 @@ from pathlib import Path
 import numpy as np
 from numba.core.dispatcher import Dispatcher
 
-from varigain import numerics
 from varigain.models import kernels, polynomial
 
 #: Arguments of every generated model function, as the loop calls it.
@@ -129,9 +128,7 @@ class _Sym:
 
 def _traced_sincos(x: object) -> tuple[object, object]:
     """:func:`varigain.numerics.sincos` as the tracers see it: one primitive, two values."""
-    if isinstance(x, (int, float)):
-        return numerics.sincos.py_func(x)
-    return x.sincos()  # type: ignore[attr-defined]
+    return x.sincos()  # type: ignore[attr-defined]  # joint angles are always symbolic here
 
 
 def _python_twin(module: types.ModuleType) -> dict[str, object]:
