@@ -36,7 +36,10 @@ from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.trajectories import evaluate as trajectory_evaluate
 
-OK, NON_FINITE, SINGULAR, JOINT_LIMIT = 0, 1, 2, 3
+#: Stop reasons of a run (:mod:`varigain.simulate` words them). DIVERGED is a finite state
+#: whose joint speed passed the run's bound: an explosion, which must not be reported as the
+#: joint limit it crosses on the way.
+OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = 0, 1, 2, 3, 4
 #: LLVM's floating-point freedoms for the loop and the single step: fused multiply-adds and
 #: division as multiplication by the reciprocal (measured: 9 % faster). Not the flags that
 #: assume finite values (the guards look for non-finite states) nor reassociation (the
@@ -115,15 +118,15 @@ def _contact(env, p, J, qd, xdot, force):
 def run_loop(
     chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
     gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-    max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out,
-    volt_out, amp_out, sat_out, lyap_out,
+    max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
+    taucmd_out, tau_out, volt_out, amp_out, sat_out, lyap_out,
 ):  # fmt: skip
     """Run every sample, then the Lyapunov function; returns (status, samples recorded)."""
     status, count = _samples(
         chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
         gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-        max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out,
-        tau_out, volt_out, amp_out, sat_out,
+        max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
+        taucmd_out, tau_out, volt_out, amp_out, sat_out,
     )  # fmt: skip
     _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count)
     return status, count
@@ -148,8 +151,8 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
 def _samples(
     chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
     gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-    max_cond, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out,
-    volt_out, amp_out, sat_out,
+    max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
+    taucmd_out, tau_out, volt_out, amp_out, sat_out,
 ):  # fmt: skip
     """Every sample of the loop; returns (status, number of samples recorded)."""
     n, m = dimensions(q0, chain)
@@ -214,6 +217,9 @@ def _samples(
         for i in range(n):
             if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
                 return NON_FINITE, k + 1
+        for i in range(n):
+            if abs(qd[i]) > max_speed:
+                return DIVERGED, k + 1
         if guard:
             for i in range(n):
                 if q[i] < qlim[i, 0] or q[i] > qlim[i, 1]:
@@ -249,6 +255,11 @@ def _samples(
     return OK, steps + 1
 
 
+#: What :func:`controller_step` returns, instead of cond_F(J) >= 0, for inputs it refused
+#: before touching any state.
+BAD_SHAPE, NOT_FINITE = -1.0, -2.0
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def controller_step(cfg, mats, rows, state, t, q, qd, f):
     """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
@@ -256,9 +267,20 @@ def controller_step(cfg, mats, rows, state, t, q, qd, f):
     ``cfg`` holds the header (``STEP_HEADER``) and the chain's vectors, ``mats`` the matrix
     slots (DH .. DES), ``state`` the filter state and the scratch; :mod:`varigain.step` packs
     them. Here, not in :mod:`varigain.step`, so that it is compiled with the robot's model.
+    Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
+    anything is read out of bounds or any state changes.
     """
     n = int(cfg[0])
     m = int(cfg[1])
+    if q.shape[0] != n or qd.shape[0] != n or f.shape[0] != m:
+        return BAD_SHAPE
+    ok = np.isfinite(t)
+    for i in range(n):
+        ok = ok and np.isfinite(q[i]) and np.isfinite(qd[i])
+    for r in range(m):
+        ok = ok and np.isfinite(f[r])
+    if not ok:
+        return NOT_FINITE
     gkind = int(cfg[2])
     shape = int(cfg[3])
     tkind = int(cfg[4])

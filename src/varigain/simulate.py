@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import os
 import re
 import threading
 import time
@@ -24,16 +25,60 @@ from varigain.control import law
 from varigain.control.gains import Gains
 from varigain.control.impedance import Impedance
 from varigain.errors import ConfigError, SimulationError
-from varigain.loop import JOINT_LIMIT, NON_FINITE, OK, SINGULAR
+from varigain.loop import DIVERGED, JOINT_LIMIT, NON_FINITE, OK, SINGULAR
 from varigain.models import SerialChain, codegen
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
 from varigain.result import Result
 from varigain.trajectories import Trajectory
 
-#: Bounds that keep a run's memory (about 1 kB per sample) and time finite.
-MAX_SAMPLES = 50_000_000
+#: Bound on Runge-Kutta steps per control period, which keeps a run's time finite.
 MAX_SUBSTEPS = 10_000
+#: A joint speed above this [rad/s] is taken as divergence (about 10,000 rpm at the link; no
+#: arm comes near it), so an exploding state is reported as such, not as the joint limit it
+#: crosses on the way. ``Settings.max_joint_speed`` changes it.
+MAX_JOINT_SPEED = 1e3
+#: Default memory budget of a run: this fraction of the machine's physical memory.
+MEMORY_FRACTION = 0.5
+_HUGE_PAGE = 2**21  # bytes, x86-64 Linux: the records' alignment (see _records)
+
+
+def physical_memory() -> int:
+    """The machine's physical memory [bytes] (8 GiB when the system does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, OSError, ValueError):
+        return 8 * 2**30
+
+
+def record_shapes(samples: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the loop's output records for ``samples`` samples, n joints, m task rows.
+
+    The one description of a run's records: :func:`simulate` allocates them from it and the
+    memory estimates (:func:`record_bytes`) count them from it.
+    """
+    return {
+        "t": (samples,),
+        "q": (samples, n),
+        "qd": (samples, n),
+        "cart": (samples, law.CART_ROWS, m),
+        "des": (samples, 3, m),
+        "force": (samples, m),
+        "tau_cmd": (samples, n),
+        "tau": (samples, n),
+        "voltage": (samples, n),
+        "current": (samples, n),
+        "saturated": (samples, n),
+        "lyapunov": (samples,),
+    }
+
+
+def record_bytes(samples: int, n: int, m: int) -> int:
+    """Bytes of the records of one run (:func:`record_shapes`), about 0.6 kB per sample."""
+    total = 0
+    for key, shape in record_shapes(samples, n, m).items():
+        total += int(np.prod(shape)) * (1 if key == "saturated" else 8)
+    return total + _HUGE_PAGE
 
 
 @dataclass(frozen=True)
@@ -80,6 +125,8 @@ class Settings:
         plant_substeps: Runge-Kutta 4 steps per control period [-].
         max_condition: stop when the Frobenius condition number of J exceeds this [-].
         joint_limit_guard: stop when a joint leaves its limits.
+        max_joint_speed: stop, as diverged, when a joint's speed exceeds this [rad/s].
+        max_memory_gb: memory budget of a run [GB]; None: half the physical memory.
     """
 
     horizon: float = 20.0
@@ -87,13 +134,21 @@ class Settings:
     plant_substeps: int = 1
     max_condition: float = 1e6
     joint_limit_guard: bool = True
+    max_joint_speed: float = MAX_JOINT_SPEED
+    max_memory_gb: float | None = None
 
     def __post_init__(self) -> None:
         """Validate: positive finite times, a whole number of samples, substeps >= 1."""
-        for name in ("horizon", "control_period", "max_condition"):
+        for name in ("horizon", "control_period", "max_condition", "max_joint_speed"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be a finite number > 0; got {value!r}")
+        if self.max_memory_gb is not None and not (
+            np.isfinite(self.max_memory_gb) and self.max_memory_gb > 0
+        ):
+            raise ConfigError(
+                f"max_memory_gb must be a finite number > 0; got {self.max_memory_gb!r}"
+            )
         if (
             int(self.plant_substeps) != self.plant_substeps
             or not 1 <= self.plant_substeps <= MAX_SUBSTEPS
@@ -103,16 +158,23 @@ class Settings:
                 f"got {self.plant_substeps!r}"
             )
         steps = self.horizon / self.control_period
-        if steps > MAX_SAMPLES:
+        if not steps < 1e15:  # beyond any memory; also keeps round() and int() exact
             raise ConfigError(
-                f"horizon / control_period must be at most {MAX_SAMPLES:.0e} samples; got "
-                f"{self.horizon!r} s / {self.control_period!r} s = {steps:.3g}"
+                f"horizon / control_period must be a number of samples that fits in memory; "
+                f"got {self.horizon!r} s / {self.control_period!r} s = {steps:.3g}"
             )
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
             raise ConfigError(
                 f"horizon must be a whole number of control periods; got horizon = "
                 f"{self.horizon!r} s and control_period = {self.control_period!r} s"
             )
+
+    @property
+    def memory_budget(self) -> int:
+        """Bytes a run may use: ``max_memory_gb``, else half the physical memory."""
+        if self.max_memory_gb is not None:
+            return int(self.max_memory_gb * 1e9)
+        return int(MEMORY_FRACTION * physical_memory())
 
     @property
     def steps(self) -> int:
@@ -160,23 +222,15 @@ def simulate(
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
     N = settings.steps + 1
+    need = record_bytes(N, n, m)
+    if need > settings.memory_budget:
+        raise ConfigError(
+            f"a run of {N} samples needs {need / 1e9:.3g} GB for its records, more than the "
+            f"memory budget of {settings.memory_budget / 1e9:.3g} GB (max_memory_gb); "
+            "shorten the horizon, lengthen the control period or raise the budget"
+        )
     disc = controller.impedance.discretise(settings.control_period)
-    out = _records(
-        {
-            "t": (N,),
-            "q": (N, n),
-            "qd": (N, n),
-            "cart": (N, law.CART_ROWS, m),
-            "des": (N, 3, m),
-            "force": (N, m),
-            "tau_cmd": (N, n),
-            "tau": (N, n),
-            "voltage": (N, n),
-            "current": (N, n),
-            "saturated": (N, n),
-            "lyapunov": (N,),
-        }
-    )
+    out = _records(record_shapes(N, n, m))
     chain = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
     run_loop = compiled_loop(robot).run_loop if specialised else loop.run_loop
     inputs = (
@@ -185,7 +239,8 @@ def simulate(
         trajectory.params, controller.gains.kind, controller.gains.shape_code,
         controller.gains.params, disc.phi, disc.gamma, disc.ainv, disc.damping, disc.stiffness,
         controller.force_feedforward, q_init, qd_init, settings.control_period,
-        int(settings.plant_substeps), settings.max_condition, robot.joint_limits,
+        int(settings.plant_substeps), settings.max_condition, settings.max_joint_speed,
+        robot.joint_limits,
         settings.joint_limit_guard,
     )  # fmt: skip
     if not run_loop.signatures:
@@ -195,8 +250,9 @@ def simulate(
     wall = time.perf_counter()
     status, count = run_loop(*inputs, *out.values())
     wall = time.perf_counter() - wall
+    message = _message(status, out, count, settings)
     result = Result.from_loop(
-        out, count, controller.name, wall, complete=status == OK, message=_message(status)
+        out, count, controller.name, wall, complete=status == OK, message=message
     )
     if status != OK:
         k = count - 1
@@ -204,9 +260,7 @@ def simulate(
             f"at t = {result.t[-1]:.4f} s, q = {np.round(result.q[-1], 6).tolist()} rad, "
             f"x = {np.round(result.x[-1], 6).tolist()} m"
         )
-        raise SimulationError(
-            f"{controller.name}: {_message(status)} {where} (sample {k})", result
-        )
+        raise SimulationError(f"{controller.name}: {message} {where} (sample {k})", result)
     return result
 
 
@@ -234,13 +288,18 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     return out
 
 
-_HUGE_PAGE = 2**21  # bytes, x86-64 Linux
-
-
-def _message(status: int) -> str:
+def _message(status: int, out: dict[str, np.ndarray], count: int, settings: Settings) -> str:
+    """Why the loop stopped, in words, from its status and the last recorded state."""
+    if status == DIVERGED:
+        qd = out["qd"][count - 1]
+        j = int(np.argmax(np.abs(qd)))
+        return (
+            f"the state diverged (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds max_joint_speed "
+            f"= {settings.max_joint_speed:g} rad/s)"
+        )
     return {
         OK: "",
-        NON_FINITE: "the state became non-finite",
+        NON_FINITE: "the state diverged (it became non-finite)",
         SINGULAR: "the task Jacobian became near-singular",
         JOINT_LIMIT: "a joint left its limits",
     }[status]
