@@ -149,7 +149,8 @@ CASES = [
     (
         ["simulation.horizon=1e9"],
         2,
-        "simulation: horizon / control_period must be at most 5e+07 samples",
+        "simulation.horizon: a run of 1000000000001 samples needs 5.71e+05 GB for its records, "
+        "more than the memory budget of",
     ),
     (
         ["simulation.horizon=4"],
@@ -165,9 +166,53 @@ CASES = [
     ),
     (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.8730 s"),
     (
+        ["simulation.plant_step=1e-320"],
+        2,
+        "simulation.plant_step: expected a finite number > 0 of normal size (this one is subnormal) "
+        "(Runge-Kutta step [s], instead of plant_substeps); got 1e-320",
+    ),
+    (
+        ["simulation.plant_step=1e-300"],
+        2,
+        "simulation.plant_step: expected a step of at least control_period / 10000 = 1e-07 s; got 1e-300 s",
+    ),
+    (
+        ["simulation.horizon=1e308"],
+        2,
+        "simulation: horizon / control_period must be a number of samples that fits in memory",
+    ),
+    (
+        ["simulation.max_memory_gb=0.001"],
+        2,
+        "simulation.horizon: a run of 20001 samples needs 0.0135 GB for its records, more than the "
+        "memory budget of 0.001 GB",
+    ),
+    (
+        ["trajectory.frequency=4000"],
+        2,
+        "trajectory: its fastest rate 4004.76 rad/s must lie below the Nyquist rate of the control "
+        "period, pi / 0.001 s = 3141.59 rad/s",
+    ),
+    (
+        ["name=../../evil"],
+        2,
+        "name: expected a name usable as a file name (1 to 100 characters, no path separators, no "
+        "'..', no control characters); got '../../evil': it contains a path separator",
+    ),
+    (["name=''"], 2, "name: expected a name usable as a file name"),
+    (["name='a\u0007b'"], 2, "it contains the control character '\\x07'"),
+    (["name='" + "x" * 101 + "'"], 2, "it has 101 characters"),
+    (["name='..'"], 2, "it contains '..'"),
+    # an explosion is divergence, not the joint limit it crosses on the way
+    (
+        ["environment.stiffness=1e12", "environment.height=0.561"],
+        3,
+        "constant: the state diverged (joint",
+    ),
+    (
         ["controllers.constant.kp=1e305", "plant.drives.limits=false"],
         3,
-        "constant: the state became non-finite at t = 0.0010 s",
+        "constant: the state diverged (it became non-finite) at t = 0.0010 s",
     ),
 ]
 
@@ -193,8 +238,7 @@ def test_unknown_controller_and_scenario(capsys):
     )
     assert main(["run", "nosuch.toml"]) == 2
     assert (
-        "scenario 'nosuch.toml' is neither a file nor an embedded scenario (embedded: paper, planar)"
-        in capsys.readouterr().err
+        "scenario file nosuch.toml does not exist; expected a TOML file" in capsys.readouterr().err
     )
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import os
+import sys
 import tomllib
 from dataclasses import dataclass, replace
 from importlib import resources
@@ -25,7 +27,14 @@ from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
 from varigain.plant import Friction, PlaneContact
-from varigain.simulate import Controller, Plant, Settings
+from varigain.simulate import (
+    MAX_JOINT_SPEED,
+    MAX_SUBSTEPS,
+    Controller,
+    Plant,
+    Settings,
+    record_bytes,
+)
 from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk
 
 # -- the schema --------------------------------------------------------------------------------
@@ -35,8 +44,14 @@ from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_
 _POS, _NONNEG, _ANY = "> 0", ">= 0", ""
 
 TRAJECTORY_KINDS = ("enveloped_sine", "hold", "min_jerk", "circle")
-#: The path is checked by IK every this many seconds before a run [s].
+#: The path is checked by IK at least every this many seconds before a run [s], and at least
+#: PATH_CHECK_PER_PERIOD times per period of the trajectory's fastest rate.
 PATH_CHECK_STEP = 0.02
+PATH_CHECK_PER_PERIOD = 50
+#: More IK solves than this for the path check is a trajectory too fast to check (or track).
+PATH_CHECK_MAX_POINTS = 2_000_000
+#: Names become file names: at most this many characters, and no path syntax.
+MAX_NAME = 100
 GAIN_KINDS = ("constant", "saturating")
 
 SCHEMA: dict[str, Any] = {
@@ -56,6 +71,7 @@ SCHEMA: dict[str, Any] = {
         "power": ("float", _POS, "envelope power"),
         "frequency": ("float", _ANY, "angular frequency [rad/s]"),
         "point": ("vector", _ANY, "hold point [m]"),
+        "start": ("vector", _ANY, "start of the move [m]"),
         "goal": ("vector", _ANY, "goal [m]"),
         "duration": ("float", _POS, "move duration [s]"),
         "t0": ("float", _NONNEG, "move start [s]"),
@@ -97,6 +113,8 @@ SCHEMA: dict[str, Any] = {
         "plant_step": ("float", _POS, "Runge-Kutta step [s], instead of plant_substeps"),
         "max_condition": ("float", _POS, "condition-number guard"),
         "joint_limit_guard": ("bool", _ANY, "stop at joint limits"),
+        "max_joint_speed": ("float", _POS, "divergence guard on joint speeds [rad/s]"),
+        "max_memory_gb": ("float", _POS, "memory budget of the run [GB]"),
     },
     "metrics": {
         "steady_start": ("float", _NONNEG, "start of the steady window [s]"),
@@ -145,21 +163,39 @@ def embedded_text(name: str) -> str:
     return (resources.files("varigain") / "scenarios" / f"{name}.toml").read_text()
 
 
+def is_path(source: str) -> bool:
+    """True when ``source`` names a file: it ends in .toml or contains a path separator."""
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    return source.endswith(".toml") or any(sep in source for sep in seps)
+
+
+def describe_source(source: str) -> str:
+    """'the embedded scenario NAME' or 'the file PATH': what :func:`load_document` read."""
+    return f"the file {source}" if is_path(source) else f"the embedded scenario {source!r}"
+
+
 def load_document(source: str) -> tuple[dict[str, Any], str]:
-    """Parse an embedded scenario name or a TOML file path; returns (document, its text)."""
+    """Parse an embedded scenario name or a TOML file path; returns (document, its text).
+
+    A source is a file only when it is clearly a path (:func:`is_path`); otherwise it is an
+    embedded scenario's name, so a file or folder called ``paper`` in the current folder
+    never shadows the embedded ``paper``.
+    """
+    if not is_path(source):
+        if source not in embedded_names():
+            raise ConfigError(
+                f"unknown scenario {source!r}; expected an embedded scenario "
+                f"({', '.join(embedded_names())}) or a file path ending in .toml or containing /"
+            )
+        return parse(embedded_text(source), source), embedded_text(source)
     path = Path(source)
-    if source in embedded_names() and not path.exists():
-        text = embedded_text(source)
-    elif path.is_file():
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"cannot read scenario file {source}: {exc}") from None
-    else:
-        raise ConfigError(
-            f"scenario {source!r} is neither a file nor an embedded scenario "
-            f"(embedded: {', '.join(embedded_names())})"
-        )
+    if not path.is_file():
+        why = "is a folder" if path.is_dir() else "does not exist"
+        raise ConfigError(f"scenario file {source} {why}; expected a TOML file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read scenario file {source}: {exc}") from None
     return parse(text, source), text
 
 
@@ -265,6 +301,8 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
     if kind == "float":
         if not _finite(value) or not bound(float(value)):
             raise fail(f"a finite number{word}")
+        if 0 < abs(value) < sys.float_info.min:
+            raise fail(f"a finite number{word} of normal size (this one is subnormal)")
         return float(value)
     if kind in ("vector", "jvector"):
         size = m if kind == "vector" else n
@@ -361,7 +399,9 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             "[controllers] must define at least one controller, e.g. [controllers.pd]"
         )
     ctrl_checked = {}
+    _check_name(checked.get("name", "scenario"), "name")
     for cname, cdoc in controllers_doc.items():
+        _check_name(cname, f"controllers.{cname}")
         ctrl_checked[cname] = _check_table(CONTROLLER_SCHEMA, cdoc, f"controllers.{cname}", m, n)
     if only:
         for o in only:
@@ -381,9 +421,26 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             plant_substeps=_substeps(sim),
             max_condition=sim.get("max_condition", 1e6),
             joint_limit_guard=sim.get("joint_limit_guard", True),
+            max_joint_speed=sim.get("max_joint_speed", MAX_JOINT_SPEED),
+            max_memory_gb=sim.get("max_memory_gb"),
         ),
     )
+    need = record_bytes(settings.steps + 1, n, m)
+    if need > settings.memory_budget:
+        raise ConfigError(
+            f"simulation.horizon: a run of {settings.steps + 1} samples needs "
+            f"{need / 1e9:.3g} GB for its records, more than the memory budget of "
+            f"{settings.memory_budget / 1e9:.3g} GB (simulation.max_memory_gb); shorten the "
+            "horizon, lengthen the control period or raise the budget"
+        )
     trajectory = _trajectory(checked["trajectory"])
+    nyquist = np.pi / settings.control_period
+    if trajectory.bandwidth() >= nyquist:
+        raise ConfigError(
+            f"trajectory: its fastest rate {trajectory.bandwidth():.6g} rad/s must lie below the "
+            f"Nyquist rate of the control period, pi / {settings.control_period:g} s = "
+            f"{nyquist:.6g} rad/s"
+        )
     plant = _plant(robot, checked)
     imp = checked.get("impedance", {})
     impedance = Impedance(  # its messages name the matrix: "impedance stiffness K ..."
@@ -423,6 +480,25 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     )
 
 
+def _check_name(name: str, key: str) -> None:
+    """Names become file and folder names: refuse anything that is not one plain name."""
+    bad = next((c for c in name if ord(c) < 32 or ord(c) == 127), None)
+    why = (
+        "it is empty" if not name
+        else f"it has {len(name)} characters" if len(name) > MAX_NAME
+        else "it contains a path separator" if "/" in name or "\\" in name
+        else "it contains '..'" if ".." in name
+        else f"it contains the control character {bad!r}" if bad is not None
+        else "it is '.'" if name == "."
+        else ""
+    )  # fmt: skip
+    if why:
+        raise ConfigError(
+            f"{key}: expected a name usable as a file name (1 to {MAX_NAME} characters, no "
+            f"path separators, no '..', no control characters); got {_describe(name)}: {why}"
+        )
+
+
 def _substeps(sim: dict[str, Any]) -> int:
     if "plant_step" not in sim:
         return int(sim.get("plant_substeps", 1))
@@ -430,6 +506,11 @@ def _substeps(sim: dict[str, Any]) -> int:
         raise ConfigError("give plant_step or plant_substeps, not both")
     period, step = sim["control_period"], sim["plant_step"]
     ratio = period / step
+    if not ratio <= MAX_SUBSTEPS:
+        raise ConfigError(
+            f"simulation.plant_step: expected a step of at least control_period / {MAX_SUBSTEPS} "
+            f"= {period / MAX_SUBSTEPS:.3g} s; got {step!r} s"
+        )
     if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ConfigError(
             f"simulation.plant_step: expected a step that divides the control period "
@@ -546,7 +627,11 @@ def _gains(
 def _start_and_path(
     robot: SerialChain, r: dict[str, Any], traj: Trajectory, horizon: float, start: Any
 ) -> np.ndarray:
-    """IK of the start and of the path every PATH_CHECK_STEP, against limits and singularity."""
+    """IK of the start and of the path, against limits and singularity.
+
+    The path is sampled densely enough for its own rate (module constants), so that it cannot
+    leave the workspace between two checked points unnoticed.
+    """
     arm, elbow = r.get("arm", "right"), r.get("elbow", "up")
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
 
@@ -572,7 +657,16 @@ def _start_and_path(
         return q
 
     q0 = solve(np.array(start, dtype=float), "robot.start")
-    times = np.arange(0.0, horizon + 1e-12, PATH_CHECK_STEP)
+    rate = traj.bandwidth()
+    step = PATH_CHECK_STEP if rate == 0 else min(
+        PATH_CHECK_STEP, 2 * np.pi / rate / PATH_CHECK_PER_PERIOD)  # fmt: skip
+    if horizon / step > PATH_CHECK_MAX_POINTS:
+        raise ConfigError(
+            f"trajectory: checking the path every {step:.3g} s ({PATH_CHECK_PER_PERIOD} points "
+            f"per period of its fastest rate, {rate:.6g} rad/s) over {horizon:g} s needs more "
+            f"than {PATH_CHECK_MAX_POINTS} points; slow the trajectory or shorten the horizon"
+        )
+    times = np.arange(0.0, horizon + 1e-12, step)
     positions = traj.sample(times)[0]
     for t, x in zip(times, positions, strict=True):
         solve(x, f"trajectory at t = {t:.2f} s")

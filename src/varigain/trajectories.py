@@ -114,6 +114,22 @@ class Trajectory:
         _sample(self.kind, self.params, self.dim, ts, out)
         return out[0], out[1], out[2]
 
+    def bandwidth(self) -> float:
+        """The fastest angular rate in the trajectory [rad/s]: how densely to sample it.
+
+        A sine or circle's frequency; for the envelope of eq. (22), 1 - exp(-a t^p), its rise
+        rate a^(1/p) times p; for a minimum-jerk move, 2 pi over its duration; 0 for a hold.
+        """
+        m, p = self.dim, self.params
+        if self.kind == ENVELOPED_SINE:
+            a, power, w = p[2 * m], p[2 * m + 1], p[2 * m + 2]
+            return float(abs(w) + power * a ** (1.0 / power))
+        if self.kind == MIN_JERK:
+            return float(2.0 * np.pi / p[2 * m + 1])
+        if self.kind == CIRCLE:
+            return float(abs(p[3 * m + 1]))
+        return 0.0
+
     def peak_acceleration(self, horizon: float, step: float = 1e-3) -> np.ndarray:
         """Peak |xdd_i| over [0, horizon], sampled every ``step`` [s]: the xdd_0 of eq. (11)."""
         times = np.linspace(0.0, horizon, int(round(horizon / step)) + 1)
