@@ -7,6 +7,7 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
+    "outputs",
     "numerics",
     "models",
     "control",
@@ -19,6 +20,8 @@ ORDER = [
     "metrics",
     "plots",
     "scenario",
+    "checks",
+    "figures",
     "report",
     "runner",
     "cli",
@@ -36,6 +39,8 @@ def _imports(path):
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module == "varigain":
+            yield from (f"varigain.{a.name}" for a in node.names)  # from varigain import X
         elif isinstance(node, ast.ImportFrom) and node.module:
             yield node.module
 
@@ -54,3 +59,11 @@ def test_layers_and_matplotlib():
             if name.startswith("varigain."):
                 target = name.split(".")[1]
                 assert target not in FORBIDDEN.get(layer, set()), f"{rel} imports {name}"
+
+
+def test_the_layer_test_sees_both_import_forms(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "from varigain import cli\nimport varigain.runner\nfrom varigain.cli import main\n"
+    )
+    assert set(_imports(probe)) == {"varigain.cli", "varigain.runner"}

@@ -38,7 +38,10 @@ def test_existing_folder_is_not_overwritten_without_force(tmp_path, capsys):
     out.mkdir()
     (out / "mine.txt").write_text("keep me")
     assert main(["paper", "--out", str(out), *FAST]) == 2
-    assert "exists; choose another --out or pass --force" in capsys.readouterr().err
+    assert (
+        "exists; choose another --out or pass --force (which replaces only a results folder varigain wrote)"
+        in capsys.readouterr().err
+    )
     assert (out / "mine.txt").read_text() == "keep me"
 
 
@@ -90,7 +93,10 @@ def test_models_lists_the_robots(capsys):
             ["paper", "--set", "controllers.variable.a_max=[0.1, 10, 10]"],
             "has no positive root on axis x",
         ),
-        (["run", "nosuch"], "scenario 'nosuch' is neither a file nor an embedded scenario"),
+        (
+            ["run", "nosuch"],
+            "unknown scenario 'nosuch'; expected an embedded scenario (paper, planar) or a file path ending in .toml or containing /",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_a_message(argv, message, capsys):

@@ -3,22 +3,59 @@
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from varigain import __version__
-from varigain.errors import ConfigError, SimulationError, VarigainError
+from varigain.errors import (
+    ConfigError,
+    OutputError,
+    ResultFileError,
+    SimulationError,
+    VarigainError,
+)
 from varigain.models.registry import MODELS
 
-EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SIMULATION = 0, 1, 2, 3
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SIMULATION, EXIT_CHECKS = 0, 1, 2, 3, 4
+#: Signals that end a run like Ctrl-C does: the temporary folder is removed, the exit code is
+#: 128 + the signal's number.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Stopped(BaseException):
+    """A stop signal arrived (a BaseException, like KeyboardInterrupt, so no handler eats it)."""
+
+    def __init__(self, signum: int) -> None:
+        """Keep the signal's number."""
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _stop(signum: int, _frame: object) -> None:
+    raise Stopped(signum)
+
+
+def say(text: str) -> None:
+    """Print a line of progress; a closed standard output does not stop the run.
+
+    After the reader has gone (``varigain paper | head -1``) the rest is discarded: standard
+    output is pointed at the null device, so neither this nor the exit's flush fails.
+    """
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 def _models(_: argparse.Namespace) -> int:
-    print(f"{'name':<10} {'dof':>3}  description")
+    say(f"{'name':<10} {'dof':>3}  description")
     for name in sorted(MODELS):
         robot = MODELS[name]()
-        print(f"{name:<10} {robot.dof:>3}  {robot.description}")
+        say(f"{name:<10} {robot.dof:>3}  {robot.description}")
     return EXIT_OK
 
 
@@ -28,30 +65,43 @@ def _run(args: argparse.Namespace) -> int:
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
     exp = scenario.build(doc, args.controller or None)
-    out = Path(args.out) if args.out else Path("results") / exp.name
+    out = args.out if args.out is not None else os.path.join("results", exp.name)
     words = ["varigain", args.command, *([args.scenario] if args.command == "run" else [])]
     words += [f"--set {s}" for s in args.set or []]
     words += [f"--controller {c}" for c in args.controller or []]
-    runner.run(exp, out, force=args.force, csv=args.csv, command=" ".join(words),
-               checks=not args.no_checks)  # fmt: skip
+    outcome = runner.run(exp, out, force=args.force, csv=args.csv, progress=say,
+                         command=" ".join(words), checks_on=not args.no_checks,
+                         source=scenario.describe_source(args.scenario))  # fmt: skip
+    if outcome.note:
+        print(f"varigain: {outcome.note}", file=sys.stderr)
+        if outcome.out_dir != runner.Path(out).absolute():
+            return EXIT_INPUT
+    if outcome.failed_checks:
+        names = ", ".join(outcome.failed_checks)
+        print(f"varigain: the results are written, but these checks could not be completed: "
+              f"{names} (see report.md)", file=sys.stderr)  # fmt: skip
+        return EXIT_CHECKS
     return EXIT_OK
 
 
 def _scenario_show(args: argparse.Namespace) -> int:
     from varigain import scenario
 
-    print(scenario.embedded_text(args.name), end="")
+    say(scenario.embedded_text(args.name).rstrip("\n"))
     return EXIT_OK
 
 
 def _scenario_check(args: argparse.Namespace) -> int:
-    from varigain import scenario
+    from varigain import runner, scenario
 
     doc, _ = scenario.load_document(args.file)
     exp = scenario.build(scenario.apply_overrides(doc, args.set or []))
+    runner.check_memory(exp)
     names = ", ".join(c.name for c in exp.controllers)
-    print(f"{args.file}: valid; robot {exp.robot.name}, controllers {names}, "
-          f"{exp.settings.steps} samples")  # fmt: skip
+    peak = runner.peak_memory(exp)["total"] / 1e9
+    say(f"{scenario.describe_source(args.file)}: valid; robot {exp.robot.name}, "
+        f"controllers {names}, {exp.settings.steps} samples, about {peak:.2g} GB of memory "
+        "at the peak")  # fmt: skip
     return EXIT_OK
 
 
@@ -61,7 +111,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="override a scenario value by its dotted path (repeatable)")  # fmt: skip
     p.add_argument("--controller", action="append", metavar="NAME",
                    help="run only this controller of the scenario (repeatable)")  # fmt: skip
-    p.add_argument("--force", action="store_true", help="replace an existing results folder")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing results folder that varigain wrote")  # fmt: skip
     p.add_argument("--csv", action="store_true", help="also write one CSV per controller")
     p.add_argument("--no-checks", action="store_true",
                    help="skip the exact-model and plane-above-path checks")  # fmt: skip
@@ -88,8 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     q = ssub.add_parser("show", help="print an embedded scenario's TOML")
     q.add_argument("name", metavar="NAME")
     q.set_defaults(func=_scenario_show)
-    q = ssub.add_parser("check", help="validate a scenario file without running it")
-    q.add_argument("file", metavar="FILE")
+    q = ssub.add_parser("check", help="validate a scenario without running it")
+    q.add_argument("file", metavar="SCENARIO")
     q.add_argument("--set", action="append", metavar="KEY=VALUE")
     q.set_defaults(func=_scenario_check)
     p = sub.add_parser("models", help="list the registered robots")
@@ -98,16 +149,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 1 internal, 2 input, 3 simulation)."""
+    """Run the command line; returns the exit code.
+
+    0 ok, 1 internal error, 2 bad input or output, 3 a simulation failed, 4 results written
+    but a check could not be completed, 128 + N stopped by signal N (130 for Ctrl-C).
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its usage message
         return EXIT_OK if exc.code == 0 else EXIT_INPUT
     debug = bool(getattr(args, "debug", False))
+    previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
     try:
         return int(args.func(args))
-    except ConfigError as exc:
+    except (ConfigError, OutputError, ResultFileError) as exc:
         if debug:
             raise
         print(f"varigain: error: {exc}", file=sys.stderr)
@@ -124,13 +180,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERNAL
     except KeyboardInterrupt:
         print("varigain: interrupted; no results were written", file=sys.stderr)
-        return 130
+        return 128 + signal.SIGINT
+    except Stopped as exc:
+        name = signal.Signals(exc.signum).name
+        print(f"varigain: stopped by {name}; no results were written", file=sys.stderr)
+        return 128 + exc.signum
     except Exception as exc:  # a bug: say so briefly, details with --debug
         if debug:
             raise
         print(f"varigain: internal error: {type(exc).__name__}: {exc} (rerun with --debug for "
               "the traceback)", file=sys.stderr)  # fmt: skip
         return EXIT_INTERNAL
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

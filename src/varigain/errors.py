@@ -1,7 +1,8 @@
 """The package's own errors: one root, one child per kind of failure.
 
-The command line maps them to exit codes: :class:`ConfigError` and its children are bad input
-(exit 2), :class:`SimulationError` is a run that failed (exit 3).
+The command line maps them to exit codes: :class:`ConfigError`, :class:`OutputError`,
+:class:`ResultFileError` and their children are bad input (exit 2), :class:`SimulationError` is
+a run that failed (exit 3).
 """
 
 from __future__ import annotations
@@ -20,6 +21,14 @@ class ConfigError(VarigainError, ValueError):
 
 class UnreachableError(ConfigError):
     """A Cartesian point lies outside the reach of the arm."""
+
+
+class OutputError(VarigainError):
+    """A results folder cannot be written, or may not be replaced; the message says why."""
+
+
+class ResultFileError(VarigainError, ValueError):
+    """A file is not a readable varigain Result; the message names the file and the fault."""
 
 
 class SingularityError(VarigainError):

@@ -103,12 +103,21 @@ def _claims(
                 )
     for name, e in exact.items():
         runs = e["runs"]
+        span = (
+            ""
+            if e["horizon_s"] >= exp.settings.horizon
+            else f" over the first {e['horizon_s']:g} s"
+        )
+        order = e["error_order_in_dt"]
+        order_text = (
+            e.get("error_order_note", "") if math.isnan(order) else f"order {order:.2f} in dt"
+        )
         lines.append(
-            f"- Exact model (no friction, ideal drives), **{name}**: final |x̃| "
+            f"- Exact model (no friction, ideal drives){span}, **{name}**: final |x̃| "
             + ", ".join(
                 f"{_fmt(r['final_error_m'])} m at dt = {r['control_period_s']:g} s" for r in runs
             )  # fmt: skip
-            + f" (order {e['error_order_in_dt']:.2f} in dt); largest rise of V between samples "
+            + f" ({order_text}); largest rise of V between samples "
             + ", ".join(_fmt(r["max_lyapunov_increase"]) for r in runs)
             + " m²/s² at the same periods."
         )
@@ -124,14 +133,27 @@ def render(
     raised: dict[str, Any],
     figures: dict[str, str],
     command: str,
+    source: str = "",
+    failed: dict[str, str] | None = None,
 ) -> str:
-    """The report as Markdown text."""
+    """The report as Markdown text.
+
+    ``source`` says what ran (:func:`varigain.scenario.describe_source`); ``failed`` names
+    the checks that could not be completed, with why.
+    """
     ms = summary["controllers"]
     out: list[str] = [f"# varigain report: {exp.name}", ""]
     if exp.description:
         out += [exp.description, ""]
+    if source:
+        out += [f"Scenario: {source}.", ""]
     if command:
         out += [f"Produced by `{command}`.", ""]
+    if failed:
+        out += ["## Checks that could not be completed", "",
+                "The main runs below are complete; these checks are missing from the report:",
+                ""]  # fmt: skip
+        out += [f"- {name}: {why}" for name, why in failed.items()] + [""]
     out += ["## The paper's claims, computed from these runs", ""]
     out += _claims(exp, summary, exact, raised) + [""]
 

@@ -1,327 +1,186 @@
-"""Run an experiment end to end: simulations, sweep, checks, figures, report, files.
+"""Run an experiment end to end: the main runs, the checks, figures, report, files.
 
-Outputs go to a temporary folder beside the destination and are moved into place only when
-everything has been written, so a failed or interrupted run never leaves a half-written
-results folder, and an existing folder is replaced only with ``force``.
+Before anything is simulated the run's peak memory is estimated against the budget and the
+destination is claimed (:mod:`varigain.outputs`): a run that cannot finish or cannot be
+written stops in the first second, not after minutes of simulation. Files are written into
+the claim's temporary folder and moved into place only when all are written; a failed or
+interrupted run leaves nothing behind. A main run that a guard stops fails the whole run
+(exit 3); a check that cannot be completed is recorded as failed, and the main results are
+written all the same (:attr:`Outcome.failed_checks`).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import sys
-import tempfile
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
-from functools import partial
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from varigain import metrics, report
-from varigain.control.gains import SATURATING
-from varigain.errors import ConfigError, SimulationError
-from varigain.result import Result
+from varigain import __version__, checks, figures, metrics, outputs, report
+from varigain.errors import ConfigError, OutputError, VarigainError
+from varigain.result import ARRAYS, Result
 from varigain.scenario import Experiment
-from varigain.simulate import simulate
+from varigain.simulate import record_bytes, simulate
 
 Progress = Callable[[str], None]
-
-
-def _parallel(jobs: list[partial[Result]]) -> list[Result | SimulationError]:
-    """Run independent simulations on every core (the compiled loop releases the GIL).
-
-    Each job's exception is returned in its place, so one failed run does not hide the rest.
-    """
-
-    def guarded(job: partial[Result]) -> Result | SimulationError:
-        try:
-            return job()
-        except SimulationError as exc:
-            return exc
-
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        return list(pool.map(guarded, jobs))
+#: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
+#: numba's compiled loop and matplotlib. Measured: 330-380 MB for `varigain paper` with a
+#: 0.1 s horizon (Linux, Python 3.11); rounded up.
+BASE_MEMORY = 450_000_000
+#: Bytes per number of a CSV file (``%.10g`` and a comma), and figures' size on disk.
+CSV_BYTES_PER_VALUE = 18
+FIGURES_BYTES = 20_000_000
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """What a run produced (also written to disk)."""
+    """What a run produced (also written to disk).
+
+    Attributes:
+        failed_checks: check name -> why it could not be completed (empty when all ran).
+        out_dir: where the results are; another name than asked when the destination
+            appeared or changed during the run (then :attr:`note` says so).
+        note: what the final move did that the user should know ("" normally).
+    """
 
     results: dict[str, Result]
     metrics: dict[str, Any]
     sweep: dict[str, Any]
     exact: dict[str, Any]
     pressing: dict[str, Any]
+    raised: dict[str, Any]
+    failed_checks: dict[str, str]
     out_dir: Path
     wall_s: float
+    note: str = ""
 
 
-def _steady(res: Result, exp: Experiment) -> dict[str, Any]:
-    return metrics.summary(res, exp.steady_start, exp.settling_band)
+def _columns(exp: Experiment) -> int:
+    """Columns of a Result's CSV file: one per scalar, joint or task axis of each array."""
+    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    joint = {"q", "qd", "tau_cmd", "tau", "voltage", "current", "saturated"}
+    return sum(1 if k in ("t", "lyapunov") else n if k in joint else m for k in ARRAYS)
 
 
-def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Steady RMS error and saturated fraction of every controller at each Coulomb scale."""
-    rows: dict[str, dict[str, list[Any]]] = {
-        c.name: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []}
-        for c in exp.controllers
-    }
-    jobs = []
-    for scale in exp.sweep_scales:
-        plant = replace(exp.plant, friction=replace(exp.plant.friction, coulomb_scale=scale))
-        for c in exp.controllers:
-            jobs.append(partial(simulate, plant, c, exp.trajectory, exp.q0, exp.settings))
-    outcomes = iter(_parallel(jobs))
-    m = len(exp.robot.task_axes)
-    for _ in exp.sweep_scales:
-        for c in exp.controllers:
-            res = next(outcomes)
-            row = rows[c.name]
-            if isinstance(res, SimulationError):
-                row["steady_rms_error_m"].append([float("nan")] * m)
-                row["saturated_fraction"].append(float("nan"))
-                row["failed"].append(str(res))
-            else:
-                s = _steady(res, exp)
-                row["steady_rms_error_m"].append(s["steady_rms_error_m"])
-                row["saturated_fraction"].append(s["saturated_fraction"])
-                row["failed"].append("")
-    progress(f"  sweep of coulomb_scale over {len(exp.sweep_scales)} values done")
-    return {"coulomb_scales": list(exp.sweep_scales), "controllers": rows}
+def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -> dict[str, int]:
+    """Estimated peak resident memory of :func:`run` [bytes], by part, and the total.
 
-
-def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Proposition 1 with the model exact (no friction, no drive limits).
-
-    Runs each controller at the scenario's control period and at a tenth of it: the residual
-    error of the zero-order hold shrinks with dt (the order is fitted from the two), and the
-    Lyapunov function of eq. (15) rises between samples by amounts that shrink with dt too.
+    The main runs' records are kept until they are written; the checks keep only metrics,
+    so on top of the main runs they need the records of the runs in flight at once (one per
+    core, the longest first). Writing a CSV file builds its table in memory.
     """
-    plant = replace(
-        exp.plant,
-        friction=replace(exp.plant.friction, coulomb_scale=0.0, viscous_scale=0.0),
-        drive_limits=False,
-    )
-    base = exp.settings.control_period
-    periods = [base, base / 10.0]
-    jobs = [
-        partial(simulate, plant, c, exp.trajectory, exp.q0,
-                replace(exp.settings, control_period=dt))
-        for c in exp.controllers
-        for dt in periods
-    ]  # fmt: skip
-    outcomes = iter(_parallel(jobs))
-    out: dict[str, Any] = {}
-    for c in exp.controllers:
-        rows = []
-        for dt in periods:
-            res = next(outcomes)
-            if isinstance(res, SimulationError):
-                raise res
-            tail = res.t >= res.t[-1] - 1.0
-            rows.append(
-                {
-                    "control_period_s": dt,
-                    "final_error_m": float(np.abs(res.error[tail]).max()),
-                    "max_lyapunov_increase": metrics.lyapunov_increase(res),
-                    "lyapunov_start": float(res.lyapunov[0]),
-                    "lyapunov_end": float(res.lyapunov[-1]),
-                }
-            )
-        e = [r["final_error_m"] for r in rows]
-        order = float(np.polyfit(np.log(periods), np.log(e), 1)[0]) if min(e) > 0 else float("inf")
-        out[c.name] = {"runs": rows, "error_order_in_dt": order}
-    progress("  exact-model check done")
-    return out
+    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    samples = exp.settings.steps + 1
+    main = len(exp.controllers) * record_bytes(samples, n, m)
+    lengths = sorted(checks.run_lengths(exp, with_checks), reverse=True)[: checks.workers()]
+    in_flight = sum(record_bytes(k, n, m) for k in lengths)
+    writing = 2 * samples * _columns(exp) * 8 if csv else 0  # the table and its text
+    total = BASE_MEMORY + main + max(in_flight, writing)
+    return {"base": BASE_MEMORY, "main_runs": main, "checks_in_flight": in_flight,
+            "writing": writing, "total": total}  # fmt: skip
 
 
-def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Each constant-gain controller with its k_p raised to the variable law's k_p.
-
-    The paper's claim 1: a constant-gain PD cannot simply raise its gains, because higher
-    gains saturate the actuators.
-    """
-    from varigain.control.gains import CONSTANT, constant_gains
-
-    target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
-    out: dict[str, Any] = {}
-    jobs, names = [], []
-    for c in exp.controllers:
-        if c.gains.kind != CONSTANT:
-            continue
-        kp = target if target is not None else 4.0 * c.gains.params[0]
-        raised = replace(c, gains=constant_gains(kp), name=f"{c.name} (k_p raised)")
-        jobs.append(partial(simulate, exp.plant, raised, exp.trajectory, exp.q0, exp.settings))
-        names.append((c.name, kp))
-    for (name, kp), res in zip(names, _parallel(jobs), strict=True):
-        if isinstance(res, SimulationError):
-            out[name] = {"kp": list(map(float, kp)), "failed": str(res)}
-            continue
-        s = _steady(res, exp)
-        out[name] = {
-            "kp": list(map(float, kp)),
-            "saturated_fraction": s["saturated_fraction"],
-            "steady_rms_error_m": s["steady_rms_error_m"],
-        }
-    if out:
-        progress("  raised-gains check done")
-    return out
+def disk_bytes(exp: Experiment, csv: bool = False) -> int:
+    """Estimated size of the results folder [bytes]: npz (uncompressed), CSV, figures."""
+    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    samples = exp.settings.steps + 1
+    per_run = record_bytes(samples, n, m)
+    if csv:
+        per_run += samples * _columns(exp) * CSV_BYTES_PER_VALUE
+    return len(exp.controllers) * per_run + FIGURES_BYTES
 
 
-def pressing_check(exp: Experiment, progress: Progress, offset: float = 0.003) -> dict[str, Any]:
-    """The plane ``offset`` [m] above the path: the tool presses into it from t = 0."""
-    if not exp.plant.contact.enabled:
-        return {}
-    contact = replace(exp.plant.contact, height=exp.plant.contact.height + offset)
-    plant = replace(exp.plant, contact=contact)
-    out: dict[str, Any] = {"offset_m": offset}
-    jobs = [partial(simulate, plant, c, exp.trajectory, exp.q0, exp.settings)
-            for c in exp.controllers]  # fmt: skip
-    for c, res in zip(exp.controllers, _parallel(jobs), strict=True):
-        if isinstance(res, SimulationError):
-            out[c.name] = {"failed": str(res)}
-            continue
-        s = _steady(res, exp)
-        sat = res.saturated.any(axis=1)
-        out[c.name] = {
-            "saturated_fraction": s["saturated_fraction"],
-            "first_saturation_s": float(res.t[sat][0]) if sat.any() else None,
-            "peak_force_N": float(np.linalg.norm(res.force, axis=1).max()),
-            "steady_force_mean_N": s["contact_force_mean_N"],
-            "peak_xdd_adj_m_s2": float(np.abs(res.xdd_ref - res.xdd_des).max()),
-        }
-    progress("  plane-above-path check done")
-    return out
+def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -> None:
+    """Refuse, before anything runs, a run whose estimated peak memory exceeds the budget."""
+    est = peak_memory(exp, with_checks, csv)
+    budget = exp.settings.memory_budget
+    if est["total"] > budget:
+        gb = {k: v / 1e9 for k, v in est.items()}
+        raise ConfigError(
+            f"the run needs about {gb['total']:.3g} GB of memory (main runs "
+            f"{gb['main_runs']:.3g} GB, checks in flight {gb['checks_in_flight']:.3g} GB, "
+            f"writing {gb['writing']:.3g} GB, base {gb['base']:.3g} GB), more than the budget "
+            f"of {budget / 1e9:.3g} GB (simulation.max_memory_gb); shorten "
+            "simulation.horizon, lengthen simulation.control_period, pass --no-checks, or "
+            "raise the budget"
+        )
 
 
 def run(
     exp: Experiment,
-    out: Path,
+    out: str | Path,
     force: bool = False,
     csv: bool = False,
     progress: Progress = print,
     command: str = "",
-    checks: bool = True,
+    checks_on: bool = True,
+    source: str = "",
 ) -> Outcome:
-    """Simulate every controller, the sweep and the checks; write the results folder."""
-    out = Path(out)
-    if out.exists() and not force:
-        raise ConfigError(f"output folder {out} exists; choose another --out or pass --force")
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"output path {out} exists and is not a folder")
+    """Simulate every controller and the checks, and write the results folder ``out``.
+
+    Raises:
+        ConfigError: the estimated memory exceeds the budget.
+        OutputError: ``out`` cannot be claimed or written (:func:`varigain.outputs.claim`).
+        SimulationError: a main run stopped at a guard; nothing is written.
+    """
+    check_memory(exp, checks_on, csv)
     start = time.perf_counter()
-    progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
-             f"{exp.settings.horizon:g} s at {1 / exp.settings.control_period:g} Hz")  # fmt: skip
-    results: dict[str, Result] = {}
-    for c in exp.controllers:
-        # one at a time, so that the real-time factor of metrics.json is not shared cores
-        progress(f"  simulating {c.name} ...")
-        results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-        progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
-    summary = {
-        "scenario": exp.name,
-        "controllers": {name: _steady(r, exp) for name, r in results.items()},
-    }
-    sweep = coulomb_sweep(exp, progress) if exp.sweep_scales else {}
-    exact = exact_model_check(exp, progress) if checks else {}
-    pressing = pressing_check(exp, progress) if checks else {}
-    raised = raised_gains_check(exp, progress) if checks else {}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+    with outputs.claim(out, force, disk_bytes(exp, csv)) as claim:
+        rate = 1 / exp.settings.control_period
+        progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
+                 f"{exp.settings.horizon:g} s at {rate:g} Hz")  # fmt: skip
+        results: dict[str, Result] = {}
+        for c in exp.controllers:
+            # one at a time, so that the real-time factor of metrics.json is not shared cores
+            progress(f"  simulating {c.name} ...")
+            results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+            progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
+        summary = {
+            "scenario": exp.name,
+            "controllers": {
+                name: metrics.summary(r, exp.steady_start, exp.settling_band)
+                for name, r in results.items()
+            },
+        }
+        failed: dict[str, str] = {}
+
+        def attempt(name: str, check: Callable[[Experiment, Progress], dict[str, Any]]) -> Any:
+            try:
+                return check(exp, progress)
+            except Exception as exc:  # a check that cannot be made must not cost the results
+                why = (
+                    str(exc) if isinstance(exc, VarigainError) else f"{type(exc).__name__}: {exc}"
+                )
+                failed[name] = why
+                progress(f"  the {name} check failed: {why}")
+                return {}
+
+        sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
+        exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
+        pressing = attempt("plane-above-path", checks.pressing_check) if checks_on else {}
+        raised = attempt("raised-gains", checks.raised_gains_check) if checks_on else {}
         progress("  writing figures and report ...")
-        figures = _figures(exp, results, sweep, tmp)
-        for name, res in results.items():
-            res.save(tmp / f"{name}.npz")
-            if csv:
-                res.to_csv(tmp / f"{name}.csv")
-        (tmp / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (tmp / "checks.json").write_text(
-            json.dumps(
-                {"sweep": sweep, "exact_model": exact, "plane_above_path": pressing}, indent=2
-            )
-            + "\n"  # fmt: skip
-        )
-        text = report.render(exp, summary, sweep, exact, pressing, raised, figures, command)
-        (tmp / "report.md").write_text(text)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        try:
+            figs = figures.draw(exp, results, sweep, claim.tmp)
+            for name, res in results.items():
+                res.save(claim.tmp / f"{name}.npz")
+                if csv:
+                    res.to_csv(claim.tmp / f"{name}.csv")
+            (claim.tmp / "metrics.json").write_text(outputs.strict_json(summary))
+            (claim.tmp / "checks.json").write_text(outputs.strict_json({
+                "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
+                "raised_gains": raised, "failed_checks": failed}))  # fmt: skip
+            text = report.render(exp, summary, sweep, exact, pressing, raised, figs, command,
+                                 source=source, failed=failed)  # fmt: skip
+            (claim.tmp / "report.md").write_text(text)
+            final = claim.commit({"varigain": __version__, "scenario": exp.name,
+                                  "source": source, "command": command})  # fmt: skip
+        except OSError as exc:
+            where = exc.filename or claim.tmp
+            raise OutputError(f"cannot write the results to {claim.out}: "
+                              f"{exc.strerror or exc} ({where})") from None  # fmt: skip
     wall = time.perf_counter() - start
-    progress(f"results in {out} ({wall:.1f} s)")
-    return Outcome(results, summary, sweep, exact, pressing, out, wall)
-
-
-# figure jobs of the current run; forked workers inherit them instead of unpickling results
-_FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []
-
-
-def _render(index: int) -> None:
-    from varigain import plots
-
-    path, make = _FIGURE_JOBS[index]
-    plots.save(make(), path)
-
-
-def _figures(
-    exp: Experiment, results: dict[str, Result], sweep: dict[str, Any], folder: Path
-) -> dict[str, str]:
-    """Draw every figure; on Linux forked workers (one per core) share the drawing."""
-    import multiprocessing
-
-    from varigain import plots
-
-    drives = exp.plant.robot.drives
-    assert drives is not None
-    figs: dict[str, str] = {}
-    jobs: list[tuple[str, Callable[[], Any]]] = []
-
-    def keep(key: str, filename: str, make: Callable[[], Any]) -> None:
-        jobs.append((str(folder / filename), make))
-        figs[key] = filename
-
-    for name, res in results.items():
-        c = next(c for c in exp.controllers if c.name == name)
-        label = c.gains.label
-        keep(f"errors/{name}", f"errors_{name}.png", partial(
-            plots.errors_figure, res, f"Position errors, {label}", exp.steady_start))  # fmt: skip
-        keep(f"voltages/{name}", f"voltages_{name}.png", partial(
-            plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",
-            f"Armature voltages, {label}"))  # fmt: skip
-        keep(f"currents/{name}", f"currents_{name}.png", partial(
-            plots.joint_figure, res, "current", drives.current_limit, "i [A]",
-            f"Armature currents, {label}"))  # fmt: skip
-        if c.gains.kind == SATURATING:
-            keep(f"kp/{name}", f"kp_{name}.png", partial(
-                plots.gains_figure, res, list(c.gains.params[0]),
-                f"Proportional gains K_p, {label}"))  # fmt: skip
-    listed = list(results.values())
-    keep("path", "path_xy.png",
-         partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip
-    keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force"))
-    if sweep:
-        keep("sweep", "coulomb_sweep.png", partial(
-            plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],
-            "Coulomb friction sweep"))  # fmt: skip
-    _FIGURE_JOBS[:] = jobs
-    plots.preload()  # once, before forking: each worker would otherwise import matplotlib
-    try:
-        workers = min(os.cpu_count() or 1, len(jobs))
-        # fork shares the results with the workers for free; only Linux forks safely here
-        if workers > 1 and sys.platform.startswith("linux"):
-            with multiprocessing.get_context("fork").Pool(workers) as pool:
-                pool.map(_render, range(len(jobs)))
-        else:
-            for i in range(len(jobs)):
-                _render(i)
-    finally:
-        _FIGURE_JOBS.clear()
-    return figs
+    progress(f"results in {final} ({wall:.1f} s)")
+    return Outcome(results, summary, sweep, exact, pressing, raised, failed, final, wall,
+                   claim.note)  # fmt: skip

@@ -1,0 +1,92 @@
+"""The report's figures, drawn by forked worker processes on Linux (one per core).
+
+Workers ignore SIGINT and die quietly on SIGTERM and SIGHUP: the parent handles an interrupt
+(it ends the pool and removes its temporary folder), so no worker prints a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from varigain.control.gains import SATURATING
+from varigain.result import Result
+from varigain.scenario import Experiment
+
+# figure jobs of the current run; forked workers inherit them instead of unpickling results
+_FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []
+
+
+def _render(index: int) -> None:
+    from varigain import plots
+
+    path, make = _FIGURE_JOBS[index]
+    plots.save(make(), path)
+
+
+def _quiet_worker() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
+def draw(
+    exp: Experiment, results: dict[str, Result], sweep: dict[str, Any], folder: Path
+) -> dict[str, str]:
+    """Draw every figure into ``folder``; returns {figure key: file name}."""
+    import multiprocessing
+
+    from varigain import plots
+
+    drives = exp.plant.robot.drives
+    assert drives is not None
+    figs: dict[str, str] = {}
+    jobs: list[tuple[str, Callable[[], Any]]] = []
+
+    def keep(key: str, filename: str, make: Callable[[], Any]) -> None:
+        jobs.append((str(folder / filename), make))
+        figs[key] = filename
+
+    for name, res in results.items():
+        c = next(c for c in exp.controllers if c.name == name)
+        label = c.gains.label
+        keep(f"errors/{name}", f"errors_{name}.png", partial(
+            plots.errors_figure, res, f"Position errors, {label}", exp.steady_start))  # fmt: skip
+        keep(f"voltages/{name}", f"voltages_{name}.png", partial(
+            plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",
+            f"Armature voltages, {label}"))  # fmt: skip
+        keep(f"currents/{name}", f"currents_{name}.png", partial(
+            plots.joint_figure, res, "current", drives.current_limit, "i [A]",
+            f"Armature currents, {label}"))  # fmt: skip
+        if c.gains.kind == SATURATING:
+            keep(f"kp/{name}", f"kp_{name}.png", partial(
+                plots.gains_figure, res, list(c.gains.params[0]),
+                f"Proportional gains K_p, {label}"))  # fmt: skip
+    listed = list(results.values())
+    keep("path", "path_xy.png",
+         partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip
+    keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force"))
+    if sweep:
+        keep("sweep", "coulomb_sweep.png", partial(
+            plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],
+            "Coulomb friction sweep"))  # fmt: skip
+    _FIGURE_JOBS[:] = jobs
+    plots.preload()  # once, before forking: each worker would otherwise import matplotlib
+    try:
+        count = min(os.cpu_count() or 1, len(jobs))
+        # fork shares the results with the workers for free; only Linux forks safely here
+        if count > 1 and sys.platform.startswith("linux"):
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(count, initializer=_quiet_worker) as pool:
+                pool.map(_render, range(len(jobs)))
+        else:
+            for i in range(len(jobs)):
+                _render(i)
+    finally:
+        _FIGURE_JOBS.clear()
+    return figs
