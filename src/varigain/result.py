@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -10,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from varigain.control import law
+from varigain.errors import ResultFileError
 
 #: Array fields, their units, and their meaning (the npz and CSV use these names).
 ARRAYS: dict[str, tuple[str, str]] = {
@@ -148,16 +151,49 @@ class Result:
 
     @classmethod
     def load(cls, path: str | Path) -> Result:
-        """Read a file written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            arrays = {name: data[name] for name in ARRAYS}
+        """Read a file written by :meth:`save`.
+
+        Raises:
+            ResultFileError: the file cannot be read, is not an npz archive (empty, truncated
+                or something else), or is not a varigain Result (arrays or metadata missing,
+                or of inconsistent lengths); the message names the file.
+        """
+
+        def bad(why: str) -> ResultFileError:
+            return ResultFileError(f"{path} is not a readable varigain result: {why}")
+
+        try:
+            fh = open(path, "rb")  # closed by the with below
+        except OSError as exc:
+            raise bad(exc.strerror or str(exc)) from None
+        with fh:
+            try:
+                with np.load(fh, allow_pickle=False) as data:
+                    missing = [k for k in ("meta", *ARRAYS) if k not in data.files]
+                    if missing:
+                        raise bad(f"it lacks {', '.join(missing[:4])}"
+                                  + (" and more" if len(missing) > 4 else ""))  # fmt: skip
+                    meta = json.loads(str(data["meta"]))
+                    arrays = {name: data[name] for name in ARRAYS}
+            except ResultFileError:
+                raise
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+                empty = os.fstat(fh.fileno()).st_size == 0
+                why = "it is empty" if empty else (
+                    f"it is not an intact npz archive ({type(exc).__name__}: {exc})")  # fmt: skip
+                raise bad(why) from None
+        if not isinstance(meta, dict) or not {"controller", "wall_time", "complete",
+                                              "message"} <= set(meta):  # fmt: skip
+            raise bad("its metadata are not a varigain Result's")
+        rows = {name: arr.shape[0] if arr.ndim else -1 for name, arr in arrays.items()}
+        if len(set(rows.values())) != 1:
+            raise bad(f"its arrays have different numbers of rows ({rows})")
         return cls(
             **arrays,
-            controller=meta["controller"],
+            controller=str(meta["controller"]),
             wall_time=float(meta["wall_time"]),
             complete=bool(meta["complete"]),
-            message=meta["message"],
+            message=str(meta["message"]),
         )
 
     def to_csv(self, path: str | Path) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from varigain.control import law
 from varigain.errors import ConfigError, SingularityError
-from varigain.loop import CART, M_
+from varigain.loop import BAD_SHAPE, CART, M_
 from varigain.models import SerialChain, kernels
 from varigain.simulate import Controller, compiled_loop
 from varigain.trajectories import Trajectory
@@ -97,27 +97,88 @@ class ControllerStep:
         t0, nt = layout["tau"]
         self.tau = self._state[t0 : t0 + nt]
         self.cart = self._mats[CART, : law.CART_ROWS, : self.m]
+        # compile (or load) the kernel for float64 C arrays, the only types it is given, then
+        # forbid other signatures: any other argument raises TypeError at dispatch, for free,
+        # and step() converts or explains it instead of numba compiling or failing on it
+        self._kernel(self._cfg, self._mats, self._rows, self._state.copy(), 0.0, np.zeros(self.n),
+                     np.zeros(self.n), np.zeros(self.m))  # fmt: skip
+        self._kernel.disable_compile()
+        self.reset()
 
     def reset(self) -> None:
-        """Forget the impedance filter's state (x_a = xd_a = 0)."""
+        """Forget the impedance filter's state (x_a = xd_a = 0), as at construction.
+
+        Call it when the controller starts a new run, or after the robot stood still under
+        another controller: the filter otherwise continues from the last accepted sample.
+        """
         self._state[:] = 0.0
         self._mats[M_:] = 0.0
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Commanded joint torque [N m] at time ``t`` [s] from the measured state and force.
 
-        ``q`` [rad], ``qd`` [rad/s] and ``force`` [N] must be float64 arrays of shape (n,),
-        (n,) and (m,). The returned array is a buffer of this object, overwritten by the next
-        call: copy it to keep it. Task-space quantities of the sample are in :attr:`cart`
-        (rows as in :mod:`varigain.control.law`).
+        ``q`` [rad], ``qd`` [rad/s] and ``force`` [N] have shapes (n,), (n,) and (m,).
+        float64 arrays are used as they are (the fast path); lists, integers and other real
+        arrays are converted. The returned array is a buffer of this object, overwritten by
+        the next call: copy it to keep it. Task-space quantities of the sample are in
+        :attr:`cart` (rows as in :mod:`varigain.control.law`).
 
         Raises:
+            ConfigError: (a ValueError) an argument of the wrong shape or type, or not finite;
+                the controller's state is then as it was before the call.
             SingularityError: cond_F(J) exceeds ``max_condition`` (or J is singular).
         """
-        cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
-        if cond <= self.max_condition:
+        try:
+            cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+        except TypeError:  # not float64 C arrays or a real t: convert, or say what is wrong
+            t, q, qd, force = self._convert(t, q, qd, force)
+            cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+        if 0.0 <= cond <= self.max_condition:
             return self.tau
+        if cond < 0.0:
+            raise self._refusal(cond, t, (q, qd, force))
         raise SingularityError(
             f"task Jacobian is near-singular at t = {t} s: condition number {cond:.3g} "
             f"exceeds the threshold {self.max_condition:.3g}"
         )
+
+    def _convert(
+        self, t: object, q: object, qd: object, force: object
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        if isinstance(t, bool) or not isinstance(t, int | float | np.integer | np.floating):
+            raise ConfigError(f"step(): t must be a real number [s]; got {type(t).__name__}")
+        arrays = []
+        for name, value, size in (("q", q, self.n), ("qd", qd, self.n), ("force", force, self.m)):
+            arr = np.asarray(value) if not isinstance(value, str | bytes) else None
+            if arr is None or arr.dtype.kind not in "iuf":
+                kind = type(value).__name__ if arr is None else f"{arr.dtype} array"
+                raise ConfigError(
+                    f"step(): {name} must be real numbers, shape ({size},); got {kind}"
+                )
+            if arr.shape != (size,):
+                raise ConfigError(
+                    f"step(): {name} must have shape ({size},); got shape {arr.shape}"
+                )
+            arrays.append(np.ascontiguousarray(arr, dtype=np.float64))
+        return float(t), arrays[0], arrays[1], arrays[2]
+
+    def _refusal(self, code: float, t: float, arrays: tuple[np.ndarray, ...]) -> ConfigError:
+        """The error for float64 inputs the kernel refused (BAD_SHAPE or NOT_FINITE)."""
+        named = list(zip(("q", "qd", "force"), arrays, (self.n, self.n, self.m), strict=True))
+        if code == BAD_SHAPE:
+            for name, arr, size in named:
+                if arr.shape != (size,):
+                    return ConfigError(
+                        f"step(): {name} must have shape ({size},); got shape {arr.shape}"
+                    )
+        if not np.isfinite(t):
+            return ConfigError(f"step(): t must be finite; got {t!r}; the controller's state "
+                               "is unchanged")  # fmt: skip
+        for name, arr, _ in named:
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                return ConfigError(
+                    f"step(): {name}[{int(bad[0])}] is {arr[bad[0]]}, not a finite number; "
+                    "the controller's state is unchanged"
+                )
+        raise AssertionError(f"controller_step refused finite inputs of the right shapes ({code})")

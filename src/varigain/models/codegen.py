@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import stat
 import sys
 import tempfile
 import threading
@@ -294,9 +295,34 @@ def _package_fingerprint() -> bytes:
     return h.digest()
 
 
-def _write_once(stem: str, source: str) -> Path:
+def _private_fallback() -> Path | None:
+    """The fallback folder in the temporary directory, if it is safe to use.
+
+    Code is imported from it, so it must be this user's alone: created with owner-only
+    permissions, and not used when it is a link, belongs to someone else or others may write
+    into it (on a shared machine anyone can create a folder of that name first).
+    """
     user = getattr(os, "getuid", lambda: 0)()
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"varigain-{user}"):
+    folder = Path(tempfile.gettempdir()) / f"varigain-{user}"
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return None
+    try:
+        st = os.lstat(folder)
+    except OSError:
+        return None
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != user or st.st_mode & 0o022:
+        return None
+    return folder
+
+
+def _write_once(stem: str, source: str) -> Path:
+    for folder in (cache_dir(), None):
+        if folder is None and (folder := _private_fallback()) is None:
+            break
         path = folder / f"{stem}.py"
         try:
             if path.is_file() and path.read_text() == source:
@@ -309,4 +335,7 @@ def _write_once(stem: str, source: str) -> Path:
             return path
         except OSError:
             continue
-    raise OSError(f"no writable folder for generated kernels (tried {cache_dir()})")
+    raise OSError(
+        f"no writable folder for generated kernels (tried {cache_dir()} and a private folder "
+        "in the temporary directory); set VARIGAIN_CACHE_DIR to a folder of yours"
+    )
