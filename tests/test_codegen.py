@@ -1,5 +1,6 @@
 """The generated per-robot kernels compute what the generic ones do; their cache is safe."""
 
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -205,3 +206,24 @@ def test_spd_solvers_refuse_what_is_not_positive_definite(solver, n):
     assert not solve(indefinite, np.ones(n), scratch, x)
     assert not solve(-np.eye(n), np.ones(n), scratch, x)
     assert not solve(np.full((n, n), np.nan), np.ones(n), scratch, x)
+
+
+def test_the_temporary_fallback_is_private_and_someone_elses_is_not_used(tmp_path, monkeypatch):
+    monkeypatch.setattr(codegen.tempfile, "gettempdir", lambda: str(tmp_path))
+    uid = os.getuid()
+    folder = codegen._private_fallback()
+    assert folder == tmp_path / f"varigain-{uid}"
+    assert folder.stat().st_mode & 0o777 == 0o700
+    folder.chmod(0o777)  # others could plant code in it: not used
+    assert codegen._private_fallback() is None
+    folder.rmdir()
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / f"varigain-{uid}").symlink_to(tmp_path / "elsewhere")
+    assert codegen._private_fallback() is None
+    (tmp_path / f"varigain-{uid}").unlink()
+    if uid != 0:
+        pytest.skip("making a folder someone else's needs root")
+    other = tmp_path / f"varigain-{uid}"
+    other.mkdir(mode=0o700)
+    os.chown(other, 12345, 12345)
+    assert codegen._private_fallback() is None

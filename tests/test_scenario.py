@@ -102,10 +102,16 @@ CASES = [
         "exceed the trajectory's peak acceleration xdd_0 = 0.228937 m/s^2",
     ),
     (
+        ["robot.start=[0.95, 0, 0]"],
+        2,
+        "robot.start: point [0.95, 0.0, 0.0] m is out of reach of puma560: the elbow cannot span the "
+        "shoulder-to-wrist distance (reach about 1.0339 m)",
+    ),
+    (
         ["robot.start=[2, 0, 0]"],
         2,
-        "robot.start: point [2.0, 0.0, 0.0] m is out of reach of puma560: the elbow cannot span the "
-        "shoulder-to-wrist distance (reach about 1.0339 m)",
+        "robot.start: point [2.0, 0.0, 0.0] m is out of reach of puma560: it lies beyond the arm's "
+        "reach (reach about 1.0339 m)",
     ),
     (
         ["robot.elbow='down'"],
@@ -341,3 +347,34 @@ def test_mutated_documents_raise_only_config_errors(edits, extra):
         assert str(exc)
     else:
         assert exp.settings.horizon > 0 and math.isfinite(exp.settings.horizon)
+
+
+def _numeric_keys(schema, prefix=""):
+    for key, spec in schema.items():
+        path = f"{prefix}.{key}" if prefix else key
+        if isinstance(spec, dict):
+            yield from _numeric_keys(spec, path)
+        elif spec[0] in ("float", "vector", "jvector", "int"):
+            yield path, spec[0]
+
+
+@pytest.mark.parametrize("key,kind", list(_numeric_keys(scenario.SCHEMA))
+                         + [(f"controllers.variable.{k}", s[0])
+                            for k, s in scenario.CONTROLLER_SCHEMA.items()
+                            if s[0] in ("float", "vector")]
+                         + [("controllers.constant.kv", "vector")])  # fmt: skip
+@pytest.mark.parametrize("value", ["1e-320", "1e308", "-1e308", "1e300", "0", "-0.0"])
+def test_absurd_values_are_accepted_or_refused_never_crash(key, kind, value):
+    """Every numeric key with subnormal, huge or zero values: valid, or a ConfigError."""
+    doc, _ = scenario.load_document("paper")
+    doc = scenario.apply_overrides(doc, [f"{key}={value}"])
+    if kind == "int":
+        doc = scenario.apply_overrides(
+            doc, [f"{key}={int(float(value)) if abs(float(value)) < 1e18 else 10**300}"]
+        )
+    try:
+        exp = scenario.build(doc)
+    except ConfigError as exc:
+        assert str(exc)
+        return
+    assert exp.settings.steps >= 1

@@ -5,9 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain.errors import SimulationError
+from varigain.errors import ResultFileError, SimulationError
 from varigain.result import Result
-from varigain.simulate import simulate
+from varigain.simulate import record_bytes, record_shapes, simulate
 
 
 def test_rk4_converges_at_fourth_order(paper):
@@ -65,3 +65,75 @@ def test_result_round_trips_through_npz_and_csv(paper_runs, tmp_path):
 def test_a_run_is_deterministic(paper, paper_runs):
     again = simulate(paper.plant, paper.controllers[1], paper.trajectory, paper.q0, paper.settings)
     assert again.equal(paper_runs["variable"])
+
+
+def _foreign_npz(path):
+    np.savez(path, t=np.zeros(3), other=np.ones(2))
+
+
+def _truncated(path, source):
+    data = source.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize(
+    "make,why",
+    [
+        (lambda p, src: p.write_bytes(b""), "it is empty"),
+        (_truncated, "it is not an intact npz archive"),
+        (lambda p, src: p.write_bytes(b"\x80\x04garbage" * 50), "it is not an intact npz archive"),
+        (lambda p, src: _foreign_npz(p), "it lacks meta, q, qd, x and more"),
+        (lambda p, src: None, "No such file or directory"),
+    ],
+    ids=["empty", "truncated", "garbage", "foreign", "missing"],
+)
+def test_loading_a_bad_result_file_names_the_file_and_the_fault(paper_runs, tmp_path, make, why):
+    good = tmp_path / "good.npz"
+    paper_runs["variable"].save(good)
+    path = tmp_path / "bad.npz"
+    make(path, good)
+    with pytest.raises(ResultFileError) as info:
+        Result.load(path)
+    text = str(info.value)
+    assert text.startswith(f"{path} is not a readable varigain result: ") and why in text
+    assert "allow_pickle" not in text and "pickle" not in text.lower()
+
+
+def test_a_result_with_arrays_of_different_lengths_is_refused(paper_runs, tmp_path):
+    res = paper_runs["variable"]
+    path = tmp_path / "odd.npz"
+    res.save(path)
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["q"] = arrays["q"][:10]
+    np.savez(path, **arrays)
+    with pytest.raises(ResultFileError, match=r"its arrays have different numbers of rows"):
+        Result.load(path)
+
+
+def test_memory_is_checked_against_the_budget_before_a_run(paper):
+    from varigain.errors import ConfigError
+
+    tiny = replace(paper.settings, max_memory_gb=0.001)
+    with pytest.raises(
+        ConfigError, match=r"a run of 20001 samples needs 0.0135 GB for its records"
+    ):
+        simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, tiny)
+    assert (
+        record_bytes(20001, 3, 3)
+        == sum(
+            int(np.prod(s)) * (1 if k == "saturated" else 8)
+            for k, s in record_shapes(20001, 3, 3).items()
+        )
+        + 2**21
+    )
+
+
+def test_an_exploding_state_is_reported_as_divergence(paper):
+    contact = replace(paper.plant.contact, stiffness=1e12, height=0.561)
+    with pytest.raises(
+        SimulationError,
+        match=r"the state diverged \(joint \d speed .* rad/s exceeds max_joint_speed = 1000 rad/s\)",
+    ):
+        simulate(replace(paper.plant, contact=contact), paper.controllers[0], paper.trajectory,
+                 paper.q0, replace(paper.settings, horizon=0.1))  # fmt: skip

@@ -24,3 +24,99 @@ def test_step_refuses_a_singular_jacobian(paper):
     step = ControllerStep(paper.robot, paper.controllers[0], paper.trajectory, max_condition=2.0)
     with pytest.raises(SingularityError, match="condition number .* exceeds the threshold 2"):
         step.step(0.0, paper.q0, np.zeros(3), np.zeros(3))
+
+
+# -- safe to drive hardware with: every bad input is refused, and refused without side effects
+@pytest.fixture
+def stepper(paper):
+    return ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+
+
+def _state(step):
+    return step._state.copy(), step._mats.copy()
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (
+            (0.0, np.zeros(2), np.zeros(3), np.zeros(3)),
+            "step(): q must have shape (3,); got shape (2,)",
+        ),
+        (
+            (0.0, np.zeros(3), np.zeros(1), np.zeros(3)),
+            "step(): qd must have shape (3,); got shape (1,)",
+        ),
+        (
+            (0.0, np.zeros(3), np.zeros(3), np.zeros(0)),
+            "step(): force must have shape (3,); got shape (0,)",
+        ),
+        (
+            (0.0, np.zeros((1, 3)), np.zeros(3), np.zeros(3)),
+            "step(): q must have shape (3,); got shape (1, 3)",
+        ),
+        (
+            (0.0, "abc", np.zeros(3), np.zeros(3)),
+            "step(): q must be real numbers, shape (3,); got str",
+        ),
+        (
+            (0.0, np.zeros(3), np.array(["a", "b", "c"]), np.zeros(3)),
+            "step(): qd must be real numbers, shape (3,); got <U1 array",
+        ),
+        (
+            (0.0, np.zeros(3), np.zeros(3), None),
+            "step(): force must be real numbers, shape (3,); got object array",
+        ),
+        (
+            ("now", np.zeros(3), np.zeros(3), np.zeros(3)),
+            "step(): t must be a real number [s]; got str",
+        ),
+        ((np.nan, np.zeros(3), np.zeros(3), np.zeros(3)), "step(): t must be finite; got nan"),
+        (
+            (0.0, np.array([0.0, np.nan, 0.0]), np.zeros(3), np.zeros(3)),
+            "step(): q[1] is nan, not a finite number; the controller's state is unchanged",
+        ),
+        (
+            (0.0, np.zeros(3), np.zeros(3), np.array([0.0, 0.0, np.inf])),
+            "step(): force[2] is inf, not a finite number",
+        ),
+        ((0.0, [0.0, 0.0, float("nan")], np.zeros(3), np.zeros(3)), "step(): q[2] is nan"),
+    ],
+)
+def test_step_refuses_bad_input_by_name_and_keeps_its_state(paper, stepper, args, message):
+    q0 = paper.q0
+    stepper.step(0.0, q0, np.full(3, 0.1), np.array([0.0, 0.0, 2.0]))  # a filter state to keep
+    before = _state(stepper)
+    with pytest.raises(ValueError) as info:
+        stepper.step(*args)
+    assert message in str(info.value)
+    after = _state(stepper)
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+
+
+def test_step_accepts_lists_ints_and_float32_as_float64(paper, stepper):
+    q, qd, f = paper.q0, np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.0, 3.0])
+    ref = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+    expected = ref.step(1.0, q, qd, f).copy()
+    got = stepper.step(1, list(q), tuple(qd), f.astype(np.float32).astype(np.float64))
+    assert np.array_equal(got, expected)
+    stepper.reset()
+    ref.reset()
+    q32 = q.astype(np.float32)
+    assert np.array_equal(stepper.step(0.5, q32, qd[::1], [0, 0, 3]),
+                          ref.step(0.5, q32.astype(np.float64), qd, f))  # fmt: skip
+    strided = np.zeros(6)[::2]  # a view that is not C-contiguous: copied, not misread
+    assert np.all(np.isfinite(stepper.step(0.0, q, strided, strided)))
+
+
+def test_one_bad_sample_does_not_poison_later_steps(paper):
+    """After a refused sample the controller continues exactly as if it had never come."""
+    res_q, qd, f = paper.q0, np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.0, 3.0])
+    clean = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+    hit = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+    for k in range(20):
+        t = k * 1e-3
+        if k == 10:
+            with pytest.raises(ValueError):
+                hit.step(t, res_q, qd, np.array([np.nan, 0.0, 0.0]))
+        assert np.array_equal(hit.step(t, res_q, qd, f), clean.step(t, res_q, qd, f)), k

@@ -128,3 +128,12 @@ def log_cosh(u):
         return a - _LOG2
     e = np.expm1(a)  # cosh a - 1 = (e^a - 1)^2 / (2 e^a): no cancellation
     return np.log1p(e * e / (2.0 * (1.0 + e)))
+
+
+def rounded(x: object, digits: int = 6) -> list[float]:
+    """The values of ``x`` rounded to ``digits`` decimals, for messages.
+
+    Python's ``round`` of each float: exact for any magnitude, where ``np.round`` multiplies
+    by 10**digits first and overflows on coordinates near the largest float.
+    """
+    return [round(float(v), digits) for v in np.ravel(np.asarray(x, dtype=float))]

@@ -152,8 +152,9 @@ def check_replaceable(folder: Path) -> dict[str, Any]:
 class Claim:
     """A destination taken for one run: its lock, its temporary folder, and how to finish.
 
-    Use as a context manager: leaving it by an exception (including an interrupt) removes the
-    temporary folder, the parents :func:`claim` created, and the lock.
+    Use as a context manager: leaving it without :meth:`commit` (by an exception, an
+    interrupt or early) removes the temporary folder, the parents :func:`claim` created, and
+    the lock.
     """
 
     def __init__(self, out: Path, force: bool, expected_bytes: int = 0) -> None:
@@ -164,6 +165,7 @@ class Claim:
         self._created: list[Path] = []
         self._lock_fd: int | None = None
         self._old: tuple[int, int] | None = None
+        self._committed = False
         self._check_name()
         if os.path.lexists(self.out):
             if not force:
@@ -178,22 +180,20 @@ class Claim:
         try:
             self._make_parents(parent)
             self._lock(parent)
+            free = shutil.disk_usage(parent).free
+            if expected_bytes > free:
+                raise OutputError(
+                    f"not enough free disk space for the results in {parent}: the run writes "
+                    f"about {expected_bytes / 1e6:.0f} MB and {free / 1e6:.0f} MB are free"
+                )
             self.tmp = self._make_tmp(parent)
-        except OSError as exc:
-            self._release()
-            raise OutputError(
-                f"cannot write results to {out}: {_reason(exc)} ({exc.filename or parent})"
-            ) from None
-        except BaseException:
-            self._release()
+        except BaseException as exc:
+            self._undo()
+            if isinstance(exc, OSError):
+                raise OutputError(
+                    f"cannot write results to {out}: {_reason(exc)} ({exc.filename or parent})"
+                ) from None
             raise
-        free = shutil.disk_usage(parent).free
-        if expected_bytes > free:
-            self._release()
-            raise OutputError(
-                f"not enough free disk space for the results in {parent}: the run writes about "
-                f"{expected_bytes / 1e6:.0f} MB and {free / 1e6:.0f} MB are free"
-            )
 
     # -- checks and claiming ----------------------------------------------------------------
     def _check_name(self) -> None:
@@ -273,14 +273,20 @@ class Claim:
         return self
 
     def __exit__(self, kind: object, exc: object, tb: object) -> None:
-        """On an exception: remove what this claim made and release the lock."""
-        if exc is not None:
+        """Unless committed (an exception, or left early): remove what it made; release."""
+        if not self._committed:
+            self._undo()
+        self._release()
+
+    def _undo(self) -> None:
+        """Remove the temporary folder and the parents this claim made; release the lock."""
+        if hasattr(self, "tmp"):
             _remove_own(self.tmp)
-            for p in reversed(self._created):
-                try:
-                    p.rmdir()
-                except OSError:
-                    break
+        for p in reversed(self._created):
+            try:
+                p.rmdir()
+            except OSError:
+                break
         self._release()
 
     def _release(self) -> None:
@@ -301,6 +307,7 @@ class Claim:
         doc = {"varigain": meta.pop("varigain", ""), "files": files, "written": time.strftime(
             "%Y-%m-%dT%H:%M:%S%z"), **meta}  # fmt: skip
         (self.tmp / MANIFEST).write_text(strict_json(doc))
+        self._committed = True  # from here on the results are kept, wherever they land
         if self._old is not None:
             return self._replace()
         try:

@@ -177,10 +177,10 @@ class Result:
                     arrays = {name: data[name] for name in ARRAYS}
             except ResultFileError:
                 raise
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError):
                 empty = os.fstat(fh.fileno()).st_size == 0
                 why = "it is empty" if empty else (
-                    f"it is not an intact npz archive ({type(exc).__name__}: {exc})")  # fmt: skip
+                    "it is not an intact npz archive")  # fmt: skip
                 raise bad(why) from None
         if not isinstance(meta, dict) or not {"controller", "wall_time", "complete",
                                               "message"} <= set(meta):  # fmt: skip

@@ -28,6 +28,9 @@ Progress = Callable[[str], None]
 #: numba's compiled loop and matplotlib. Measured: 330-380 MB for `varigain paper` with a
 #: 0.1 s horizon (Linux, Python 3.11); rounded up.
 BASE_MEMORY = 450_000_000
+#: (samples, m) float arrays alive at once while metrics.summary reduces a run (|e|, e^2,
+#: t |e|, the steady slice, the force norm and their reductions).
+METRICS_TEMPORARIES = 8
 #: Bytes per number of a CSV file (``%.10g`` and a comma), and figures' size on disk.
 CSV_BYTES_PER_VALUE = 18
 FIGURES_BYTES = 20_000_000
@@ -74,7 +77,8 @@ def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) ->
     samples = exp.settings.steps + 1
     main = len(exp.controllers) * record_bytes(samples, n, m)
     lengths = sorted(checks.run_lengths(exp, with_checks), reverse=True)[: checks.workers()]
-    in_flight = sum(record_bytes(k, n, m) for k in lengths)
+    # each run in flight also reduces its records to metrics: a few (samples, m) temporaries
+    in_flight = sum(record_bytes(k, n, m) + METRICS_TEMPORARIES * k * m * 8 for k in lengths)
     writing = 2 * samples * _columns(exp) * 8 if csv else 0  # the table and its text
     total = BASE_MEMORY + main + max(in_flight, writing)
     return {"base": BASE_MEMORY, "main_runs": main, "checks_in_flight": in_flight,

@@ -26,6 +26,7 @@ from varigain.control.impedance import Impedance
 from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
+from varigain.numerics import rounded
 from varigain.plant import Friction, PlaneContact
 from varigain.simulate import (
     MAX_JOINT_SPEED,
@@ -644,14 +645,14 @@ def _start_and_path(
         if bad.size:
             j = int(bad[0])
             raise ConfigError(
-                f"{what}: x = {np.round(x, 6).tolist()} m needs joint {j + 1} at "
+                f"{what}: x = {rounded(x)} m needs joint {j + 1} at "
                 f"{np.degrees(q[j]):.2f} deg, outside its limits [{np.degrees(lo[j]):.1f}, "
                 f"{np.degrees(hi[j]):.1f}] deg ({arm} arm, elbow {elbow})"
             )
         cond = np.linalg.cond(robot.jacobian(q), "fro")
         if cond > 1e4:
             raise ConfigError(
-                f"{what}: x = {np.round(x, 6).tolist()} m is too close to a singularity "
+                f"{what}: x = {rounded(x)} m is too close to a singularity "
                 f"(condition number of J {cond:.3g} > 1e4)"
             )
         return q

@@ -27,6 +27,7 @@ from varigain.control.impedance import Impedance
 from varigain.errors import ConfigError, SimulationError
 from varigain.loop import DIVERGED, JOINT_LIMIT, NON_FINITE, OK, SINGULAR
 from varigain.models import SerialChain, codegen
+from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
 from varigain.result import Result
@@ -170,11 +171,11 @@ class Settings:
             )
 
     @property
-    def memory_budget(self) -> int:
+    def memory_budget(self) -> float:
         """Bytes a run may use: ``max_memory_gb``, else half the physical memory."""
         if self.max_memory_gb is not None:
-            return int(self.max_memory_gb * 1e9)
-        return int(MEMORY_FRACTION * physical_memory())
+            return float(self.max_memory_gb) * 1e9
+        return MEMORY_FRACTION * physical_memory()
 
     @property
     def steps(self) -> int:
@@ -257,8 +258,8 @@ def simulate(
     if status != OK:
         k = count - 1
         where = (
-            f"at t = {result.t[-1]:.4f} s, q = {np.round(result.q[-1], 6).tolist()} rad, "
-            f"x = {np.round(result.x[-1], 6).tolist()} m"
+            f"at t = {result.t[-1]:.4f} s, q = {rounded(result.q[-1])} rad, "
+            f"x = {rounded(result.x[-1])} m"
         )
         raise SimulationError(f"{controller.name}: {message} {where} (sample {k})", result)
     return result

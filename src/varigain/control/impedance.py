@@ -17,6 +17,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from varigain.errors import ConfigError
+from varigain.numerics import rounded
 
 
 def _spd(name: str, value: object, m: int | None) -> np.ndarray:
@@ -35,8 +36,7 @@ def _spd(name: str, value: object, m: int | None) -> np.ndarray:
         raise ConfigError(f"{name} must be symmetric; got {arr.tolist()}")
     if np.linalg.eigvalsh(arr).min() <= 0:
         raise ConfigError(
-            f"{name} must be positive definite; got eigenvalues "
-            f"{np.round(np.linalg.eigvalsh(arr), 6).tolist()}"
+            f"{name} must be positive definite; got eigenvalues {rounded(np.linalg.eigvalsh(arr))}"
         )
     return arr
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from varigain.errors import ConfigError, SingularityError, UnreachableError
 from varigain.models import kernels
+from varigain.numerics import rounded
 
 
 def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -231,7 +232,7 @@ class SerialChain:
         t = self.terms(q, qd)
         cond = float(np.linalg.cond(t.J, "fro"))
         if not np.isfinite(cond) or cond > max_condition:
-            qv = np.round(np.asarray(q, dtype=float), 6).tolist()
+            qv = rounded(np.asarray(q, dtype=float))
             raise SingularityError(
                 f"task Jacobian is near-singular at q = {qv} rad: "
                 f"condition number {cond:.3g} exceeds the threshold {max_condition:.3g}"
@@ -246,6 +247,10 @@ class SerialChain:
         xv = self._vector("x", x)
         if self.ik is None:
             raise ConfigError(f"robot {self.name!r} has no closed-form inverse kinematics")
+        # a point beyond the reach bound cannot be reached on any branch; refusing it here
+        # also keeps absurd coordinates (1e308 m) out of the closed forms' squares
+        if not np.all(np.isfinite(xv)) or np.abs(xv).max() > self.reach():
+            raise self.unreachable(xv, "it lies beyond the arm's reach")
         return self.ik(self, xv, arm, elbow)
 
     def reach(self) -> float:
@@ -261,7 +266,7 @@ class SerialChain:
     def unreachable(self, x: np.ndarray, why: str) -> UnreachableError:
         """The error for a point outside the workspace, naming the point and the reach."""
         return UnreachableError(
-            f"point {np.round(x, 6).tolist()} m is out of reach of {self.name}: {why} "
+            f"point {rounded(x)} m is out of reach of {self.name}: {why} "
             f"(reach about {self.reach():.4f} m)"
         )
 

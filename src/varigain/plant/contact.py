@@ -46,10 +46,11 @@ class PlaneContact:
     def __post_init__(self) -> None:
         """Validate and normalise the normal."""
         n = np.array(self.normal, dtype=float)
-        if n.ndim != 1 or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0:
+        if n.ndim != 1 or not np.all(np.isfinite(n)) or not np.any(n):
             raise ConfigError(
                 f"normal must be a finite non-zero vector; got {np.asarray(self.normal).tolist()}"
             )
+        n = n / np.abs(n).max()  # first to order one, so that the norm cannot overflow
         n = n / np.linalg.norm(n)
         n.setflags(write=False)
         object.__setattr__(self, "normal", n)
