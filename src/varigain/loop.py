@@ -172,7 +172,7 @@ def _samples(
     xr, xdr, xddr = np.zeros(m), np.zeros(m), np.zeros(m)  # the reference at t
     cart = np.zeros((law.CART_ROWS, m))
     tcmd, volt, amp = np.zeros(n), np.zeros(n), np.zeros(n)
-    sat = np.zeros(n, dtype=np.bool_)
+    sat = np.zeros(n, dtype=np.uint8)  # the drives' saturation codes
     acc = np.zeros(n)  # a stage's accelerations
     h = dt / nsub
     # the reference needs only t: computed for all samples first, where its libm calls do not

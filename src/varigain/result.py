@@ -13,6 +13,7 @@ import numpy as np
 
 from varigain.control import law
 from varigain.errors import ResultFileError
+from varigain.plant.drives import CURRENT, VOLTAGE
 
 #: Array fields, their units, and their meaning (the npz and CSV use these names).
 ARRAYS: dict[str, tuple[str, str]] = {
@@ -38,7 +39,7 @@ ARRAYS: dict[str, tuple[str, str]] = {
     "tau": ("N m", "delivered joint torque"),
     "voltage": ("V", "armature voltage"),
     "current": ("A", "armature current"),
-    "saturated": ("-", "drive saturated (current or voltage clipped)"),
+    "saturation": ("-", "drive limits active: 0 none, 1 current, 2 voltage, 3 both"),
     "lyapunov": ("m^2/s^2", "Lyapunov function V of eq. (15)"),
 }
 _CART = {
@@ -89,7 +90,7 @@ class Result:
     tau: np.ndarray
     voltage: np.ndarray
     current: np.ndarray
-    saturated: np.ndarray
+    saturation: np.ndarray
     lyapunov: np.ndarray
     controller: str
     wall_time: float
@@ -116,7 +117,7 @@ class Result:
             arrays[name] = out["des"][:count, i]
         for name in ("t", "q", "qd", "force", "tau_cmd", "tau", "voltage", "current"):
             arrays[name] = out[name][:count]
-        arrays["saturated"] = out["saturated"][:count]
+        arrays["saturation"] = out["saturation"][:count]
         arrays["lyapunov"] = out["lyapunov"][:count]
         return cls(
             **arrays,
@@ -125,6 +126,21 @@ class Result:
             complete=complete,
             message=message,
         )
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Per sample and joint: a drive limit (current or voltage) was active."""
+        return self.saturation != 0
+
+    @property
+    def current_limited(self) -> np.ndarray:
+        """Per sample and joint: the current limit was active."""
+        return (self.saturation & CURRENT) != 0
+
+    @property
+    def voltage_limited(self) -> np.ndarray:
+        """Per sample and joint: the voltage limit was active."""
+        return (self.saturation & VOLTAGE) != 0
 
     @property
     def duration(self) -> float:

@@ -69,7 +69,7 @@ def record_shapes(samples: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
         "tau": (samples, n),
         "voltage": (samples, n),
         "current": (samples, n),
-        "saturated": (samples, n),
+        "saturation": (samples, n),
         "lyapunov": (samples,),
     }
 
@@ -78,7 +78,7 @@ def record_bytes(samples: int, n: int, m: int) -> int:
     """Bytes of the records of one run (:func:`record_shapes`), about 0.6 kB per sample."""
     total = 0
     for key, shape in record_shapes(samples, n, m).items():
-        total += int(np.prod(shape)) * (1 if key == "saturated" else 8)
+        total += int(np.prod(shape)) * (1 if key == "saturation" else 8)
     return total + _HUGE_PAGE
 
 
@@ -272,7 +272,7 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     numpy to ask the kernel for huge pages, so that the loop's first writes fault a few pages
     in, not thousands: measured, separate arrays cost up to 1700 page faults per 20 s run.
     """
-    floats = {k: v for k, v in shapes.items() if k != "saturated"}
+    floats = {k: v for k, v in shapes.items() if k != "saturation"}
     sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in floats.items()}  # 64-byte multiples
     total = sum(sizes.values())
     raw = np.zeros(total + _HUGE_PAGE // 8)
@@ -281,8 +281,8 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     start = 0
     for key, shape in shapes.items():
-        if key == "saturated":
-            out[key] = np.zeros(shape, dtype=np.bool_)
+        if key == "saturation":
+            out[key] = np.zeros(shape, dtype=np.uint8)
         else:
             out[key] = block[start : start + int(np.prod(shape))].reshape(shape)
             start += sizes[key]

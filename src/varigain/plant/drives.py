@@ -1,4 +1,4 @@
-"""DC drives with current and voltage limits (``paper-scenario.md`` section 5).
+"""DC drives with current and voltage limits (``docs/modelling.md`` §5).
 
 Per joint, with the armature inductance neglected (electrical time constant of about 1 ms,
 well below the mechanical ones):
@@ -10,12 +10,16 @@ well below the mechanical ones):
     i = clip((V_s - Km G qd) / R, +-i_max)
     tau = G Km i                    the torque actually delivered [N m]
 
-A joint is saturated when either clip was active.
+A joint is saturated when a clip was active; :func:`drive_output` says which, as a code per
+joint: CURRENT (the amplifier's current limit), VOLTAGE (the supply), or both (their sum).
 """
 
 from __future__ import annotations
 
 from numba import njit
+
+#: Saturation codes per joint and sample (bits): none, the current limit, the voltage limit.
+NONE, CURRENT, VOLTAGE = 0, 1, 2
 
 
 @njit(cache=True)
@@ -27,7 +31,8 @@ def drive_output(drives, gear, limits_on, tau_cmd, qd, tau, volts, amps, saturat
         gear: (n,) gear ratios.
         limits_on: if False the drive is ideal (``tau = tau_cmd``), V and i are still reported.
         tau_cmd, qd: commanded torque [N m] and joint speed [rad/s].
-        tau, volts, amps, saturated: outputs, (n,).
+        tau, volts, amps: outputs, (n,).
+        saturated: output, (n,) unsigned integers: CURRENT | VOLTAGE bits of the active clips.
     """
     for j in range(tau_cmd.shape[0]):
         km = drives[0, j]
@@ -41,13 +46,16 @@ def drive_output(drives, gear, limits_on, tau_cmd, qd, tau, volts, amps, saturat
             amps[j] = i_cmd
             volts[j] = res * i_cmd + emf
             tau[j] = tau_cmd[j]
-            saturated[j] = False
+            saturated[j] = NONE
             continue
         i1 = min(max(i_cmd, -imax), imax)
         v = res * i1 + emf
         vs = min(max(v, -vmax), vmax)
-        i = min(max((vs - emf) / res, -imax), imax)
+        i_v = (vs - emf) / res
+        i = min(max(i_v, -imax), imax)
         amps[j] = i
         volts[j] = res * i + emf
         tau[j] = G * km * i
-        saturated[j] = i1 != i_cmd or vs != v
+        saturated[j] = (CURRENT if i1 != i_cmd or i != i_v else NONE) | (
+            VOLTAGE if vs != v else NONE
+        )
