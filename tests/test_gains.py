@@ -8,6 +8,8 @@ from hypothesis import strategies as st
 from varigain.control.gains import (
     SHAPES,
     constant_gains,
+    eq11_bound,
+    feedback_bound,
     kmax_from_eq11,
     saturating_gains,
     shape_integral,
@@ -61,7 +63,38 @@ def test_gains_are_positive_and_the_p_action_is_bounded(shape, e, ed, kp, kmax):
     assert Kv[0] > 0 or abs(ed) > 1e2 or Kp[0] == 0
     assert Kp[0] <= kp * (1 + 1e-12)
     assert abs(Kp[0] * e) <= kmax * (1 + 1e-12)
-    assert abs(Kv[0] * ed) <= 2 * np.sqrt(kp) * 1.0 * (1 + 1e-12)
+    # the default v_0 = sqrt(k_max / k_p) bounds the damping term by 2 sqrt(k_max)
+    assert abs(Kv[0] * ed) <= 2 * np.sqrt(kmax) * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+@settings(max_examples=500, deadline=None)
+@given(
+    e=st.floats(-1e3, 1e3, allow_nan=False),
+    ed=st.floats(-1e3, 1e3, allow_nan=False),
+    kp=st.floats(1e-2, 1e4),
+    a_max=st.floats(0.1, 1e3),
+    xdd0_fraction=st.floats(0.0, 0.99),
+)
+def test_eq11_bounds_the_commanded_acceleration_for_every_state(shape, e, ed, kp, a_max,
+                                                                xdd0_fraction):  # fmt: skip
+    """|a - xdd_o| = |K_p e + K_v ed| <= k_max + 2 sqrt(k_max) = a_max - xdd_0 (eq. 11)."""
+    xdd0 = xdd0_fraction * a_max
+    kmax = kmax_from_eq11([a_max], [xdd0])
+    g = saturating_gains([kp], kmax, shape)
+    Kp, Kv = g.at([e], [ed])
+    feedback = abs(Kp[0] * e + Kv[0] * ed)
+    assert feedback <= (a_max - xdd0) * (1 + 1e-9) + 1e-12
+    assert np.allclose(feedback_bound(g), a_max - xdd0, rtol=1e-9)
+
+
+def test_an_explicit_v0_is_bounded_by_its_own_formula_and_may_break_eq11():
+    g = saturating_gains([180.0], [0.25], "tanh", 1.0)
+    _, Kv = g.at([0.0], [50.0])
+    assert abs(Kv[0] * 50.0) <= feedback_bound(g)[0]
+    assert feedback_bound(g)[0] == pytest.approx(0.25 + 2 * np.sqrt(180.0))  # 27.1 m/s^2
+    assert eq11_bound(g)[0] == pytest.approx(0.25 + 2 * np.sqrt(0.25))  # what eq. (11) assumed
+    assert feedback_bound(constant_gains([20.0])) is None
 
 
 @pytest.mark.parametrize("shape", SHAPES)

@@ -1,4 +1,5 @@
-"""The claims of the paper (paper-scenario.md section 7), each computed from a simulation."""
+"""The claims of the paper (docs/modelling.md, "What the paper claims"), each computed from a
+simulation."""
 
 from dataclasses import replace
 
@@ -88,15 +89,15 @@ def test_lyapunov_function_never_increases_beyond_integration_tolerance(paper, e
     assert res.lyapunov[-1] < 1e-6 * v0  # and V really decays
 
 
-def test_speed_work_left_the_paper_metrics_unchanged(paper, paper_runs):
-    """Regression against the metrics of the first paper version (provenance in the file)."""
+def test_the_paper_metrics_are_those_of_the_golden_file(paper, paper_runs):
+    """Regression against the golden metrics of the current defaults (provenance in the file)."""
     import json
     import pathlib
 
     from varigain.metrics import summary as metrics_summary
 
     golden = json.loads(
-        (pathlib.Path(__file__).parent / "data" / "paper_metrics_494c9b0.json").read_text()
+        (pathlib.Path(__file__).parent / "data" / "paper_metrics.json").read_text()
     )
     for name, expected in golden["controllers"].items():
         now = metrics_summary(paper_runs[name], paper.steady_start, paper.settling_band)

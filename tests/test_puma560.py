@@ -14,7 +14,8 @@ BRANCHES = [(a, e) for a in ("right", "left") for e in ("up", "down")]
 
 
 def test_lumped_link3_matches_the_data_sheet_cross_check():
-    # puma560-datasheet.md section 2, "Lumped link 3 [D]" (5 significant figures)
+    # the lumped link 3 derived from S1 (puma560.py) by RNE with roboticstoolbox-python 1.5.0,
+    # rounded to 5 significant figures
     m, c, inertia = lumped_link3()
     assert m == pytest.approx(6.0500, abs=5e-5)
     assert np.allclose(c, [-0.01611, -0.01119, 0.14780], atol=5e-6)
@@ -27,7 +28,7 @@ def test_lumped_link3_matches_the_data_sheet_cross_check():
 
 
 def test_inertia_and_gravity_match_the_data_sheet_closed_form():
-    # puma560-datasheet.md section 3 (A): fitted closed form, rounded to 5 significant figures
+    # the closed form fitted to S1 (puma560.py) by least squares, rounded to 5 significant figures
     rng = np.random.default_rng(5)
     for _ in range(50):
         q1, q2, q3 = rng.uniform(-np.pi, np.pi, 3)

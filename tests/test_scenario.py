@@ -170,7 +170,7 @@ CASES = [
         "constant: the task Jacobian became near-singular at t = 0.0000 s, q = [2.321352, "
         "0.459656, 0.137722] rad, x = [0.0, 0.22, 0.56] m (sample 0)",
     ),
-    (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.8730 s"),
+    (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.8010 s"),
     (
         ["simulation.plant_step=1e-320"],
         2,

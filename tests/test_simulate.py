@@ -11,19 +11,39 @@ from varigain.simulate import record_bytes, record_shapes, simulate
 
 
 def test_rk4_converges_at_fourth_order(paper):
-    """Error of the joint trajectory against 64 steps per period, for 1, 2, 4, 8 steps."""
-    settings = replace(paper.settings, horizon=1.0)
+    """Error of the joint trajectory against 64 steps per period, for 1, 2, 4, 8 steps.
+
+    An order is a property of a smooth right-hand side, so the friction's sign is smoothed on
+    a scale (1e-2 rad/s) the step resolves; the default's near-true sign is the next test's.
+    Over 0.2 s: over longer horizons the closed loop's feedback (sharp in the rate error with
+    v_0 = sqrt(k_max/k_p)) amplifies the differences between step sizes from sample to sample,
+    and the fit measures that sensitivity instead (measured: order 2.5 over 1 s, 4.2 over
+    0.2 s, where v_0 = 1 m/s gives 4.7 and 4.2).
+    """
+    plant = replace(paper.plant, friction=replace(paper.plant.friction, velocity_scale=1e-2))
+    settings = replace(paper.settings, horizon=0.2)
     c = paper.controllers[1]
-    ref = simulate(
-        paper.plant, c, paper.trajectory, paper.q0, replace(settings, plant_substeps=64)
-    )
+    ref = simulate(plant, c, paper.trajectory, paper.q0, replace(settings, plant_substeps=64))
     subs = np.array([1, 2, 4, 8])
-    errs = [np.abs(simulate(paper.plant, c, paper.trajectory, paper.q0,
+    errs = [np.abs(simulate(plant, c, paper.trajectory, paper.q0,
                             replace(settings, plant_substeps=int(s))).q - ref.q).max()
             for s in subs]  # fmt: skip
     slope = np.polyfit(np.log(1.0 / subs), np.log(errs), 1)[0]
     assert 3.5 < slope < 6.0, (errs, slope)
-    assert errs[0] < 1e-6  # the default (1 step per ms) is accurate to below a micro-radian
+    assert errs[0] < 1e-6  # 1 step per ms is accurate to below a micro-radian
+
+
+def test_one_step_per_period_suffices_for_the_default_friction(paper):
+    """With the default near-true Coulomb sign (v_s = 1e-4 rad/s) the switching is not resolved
+    by the step, but the metrics are: 1 and 8 RK4 steps per period give the same steady errors
+    to 1 % (measured: to four digits)."""
+    from varigain.metrics import summary
+
+    for c in paper.controllers:
+        rms = [summary(simulate(paper.plant, c, paper.trajectory, paper.q0,
+                                replace(paper.settings, plant_substeps=k)),
+                       paper.steady_start)["steady_rms_error_m"] for k in (1, 8)]  # fmt: skip
+        assert np.allclose(rms[0], rms[1], rtol=1e-2), (c.name, rms)
 
 
 def test_joint_limit_guard_stops_and_keeps_the_partial_result(paper):
@@ -122,7 +142,7 @@ def test_memory_is_checked_against_the_budget_before_a_run(paper):
     assert (
         record_bytes(20001, 3, 3)
         == sum(
-            int(np.prod(s)) * (1 if k == "saturated" else 8)
+            int(np.prod(s)) * (1 if k == "saturation" else 8)
             for k, s in record_shapes(20001, 3, 3).items()
         )
         + 2**21

@@ -99,6 +99,7 @@ SCHEMA: dict[str, Any] = {
             "coulomb_scale": ("float", _NONNEG, "Coulomb friction factor"),
             "viscous_scale": ("float", _NONNEG, "viscous friction factor"),
             "velocity_scale": ("float", _POS, "smooth-sign velocity scale [rad/s]"),
+            "direction": ("choice", ("motor", "joint"), "which way picks Tc+ or Tc-"),
         },
         "drives": {
             "limits": ("bool", _ANY, "clip current and voltage"),
@@ -130,7 +131,7 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "a_max": ("vector", _POS, "a_max [m/s^2] of eq. (11)"),
     "kmax": ("vector", _POS, "k_max [m/s^2] given directly instead of eq. (11)"),
     "shape": ("choice", tuple(SHAPES), "shape function of Remark 1"),
-    "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s]"),
+    "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s] (default sqrt(k_max / k_p))"),
     "force_feedforward": ("bool", _ANY, "add J^T f_m"),
 }
 REQUIRED = {
@@ -315,6 +316,8 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
             or not all(_finite(v) and bound(float(v)) for v in value)
         ):
             raise fail(f"a list of {size} finite numbers{word} (or one number for all)")
+        if any(0 < abs(v) < sys.float_info.min for v in value):
+            raise fail(f"finite numbers{word} of normal size (one is subnormal)")
         return [float(v) for v in value]
     if kind == "list":
         if not isinstance(value, list) or not all(_finite(v) and bound(v) for v in value):
@@ -565,11 +568,7 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
 def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     plant_doc = checked.get("plant", {})
     fr = plant_doc.get("friction", {})
-    friction = Friction(
-        coulomb_scale=fr.get("coulomb_scale", 0.03),
-        viscous_scale=fr.get("viscous_scale", 0.0),
-        velocity_scale=fr.get("velocity_scale", 0.01),
-    )
+    friction = Friction(**fr)  # the keys are its fields; its defaults are the scenario's
     env = checked.get("environment", {})
     contact = _wrap(
         "environment",
@@ -622,7 +621,7 @@ def _gains(
         xdd0 = trajectory.peak_acceleration(horizon)
         kmax = _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0))
     kmax_out[name] = [float(v) for v in kmax]
-    return saturating_gains(c["kp"], kmax, c.get("shape", "tanh"), c.get("velocity_scale", 1.0))
+    return saturating_gains(c["kp"], kmax, c.get("shape", "tanh"), c.get("velocity_scale"))
 
 
 def _start_and_path(

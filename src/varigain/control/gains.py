@@ -7,12 +7,22 @@ Saturating gains per Cartesian axis i, with r_i = k_p,i / k_max,i and a shape fu
     K_p,i(e)     = k_p,i P_i(e)                so K_p,i e = k_max,i sigma(r_i e), |.| < k_max,i
     K_v,i(e, ed) = 2 sqrt(k_p,i P_i(e)) * sigma(ed / v_0) / (ed / v_0)
 
-The last line is ``paper-scenario.md`` section 2's reading of eq. (10). As printed, eq. (10)
+The last line is the reading of eq. (10) of ``docs/modelling.md`` §2. As printed, eq. (10)
 has tanh(ed/e)/ed: dimensionally inconsistent, singular at e = 0, and it does not give the
 stated K_v,i(0, 0) = 2 sqrt(k_p,i). This reading gives exactly that value, is positive for
 every state (so the Lyapunov argument of eqs. (15)-(21) holds), bounds K_v,i ed by
 2 sqrt(k_p,i) v_0, and equals the constant-gain PD (k_p, 2 sqrt(k_p)) for small errors.
-The velocity scale v_0 [m/s] of the inner function is a parameter (default 1 m/s).
+
+The velocity scale v_0 [m/s] of the inner function defaults to sqrt(k_max,i / k_p,i), the one
+value that keeps eq. (11) true. Eq. (11) comes from the limit a -> xdd_0 + k_max + 2 sqrt(k_max),
+so it assumes |K_v,i ed| <= 2 sqrt(k_max,i); with P_i <= 1 and |sigma| <= 1,
+
+    |a_i - xdd_o,i| = |K_p,i e + K_v,i ed| <= k_max,i + 2 sqrt(k_p,i) v_0,i
+
+which is k_max,i + 2 sqrt(k_max,i) = a_max,i - xdd_0,i exactly when v_0,i = sqrt(k_max,i/k_p,i)
+(0.038, 0.170, 0.173 m/s in the paper scenario). A fixed v_0 = 1 m/s (the first reading) lets
+the damping term reach 2 sqrt(k_p) = 26.8 m/s^2, far past a_max; an explicit v_0 stays possible,
+and :func:`feedback_bound` says what it then guarantees.
 """
 
 from __future__ import annotations
@@ -182,15 +192,42 @@ def constant_gains(kp: object, kv: object | None = None) -> Gains:
 
 
 def saturating_gains(
-    kp: object, kmax: object, shape: str = "tanh", velocity_scale: object = 1.0
+    kp: object, kmax: object, shape: str = "tanh", velocity_scale: object | None = None
 ) -> Gains:
-    """Saturating gains of eqs. (7)-(10) with k_p [1/s^2], k_max [m/s^2], v_0 [m/s]."""
+    """Saturating gains of eqs. (7)-(10) with k_p [1/s^2], k_max [m/s^2], v_0 [m/s].
+
+    ``velocity_scale`` None gives v_0 = sqrt(k_max / k_p), which keeps eq. (11) (module doc).
+    """
     kpv = _positive("kp", kp)
     m = kpv.shape[0]
     kmaxv = _positive("kmax", kmax, m)
-    v0 = _positive("velocity_scale", velocity_scale, m)
+    v0 = (
+        np.sqrt(kmaxv / kpv)
+        if velocity_scale is None
+        else _positive("velocity_scale", velocity_scale, m)
+    )
     if shape not in SHAPES:
         known = ", ".join(f"{k} = {v}" for k, v in _SHAPE_FORMULAS.items())
         raise ConfigError(f"unknown gain shape {shape!r}; expected one of: {known}")
     params = np.vstack([kpv, kmaxv, v0])
     return Gains(SATURATING, shape, params, f"variable-gain PD ({shape})")
+
+
+def feedback_bound(gains: Gains) -> np.ndarray | None:
+    """Per axis, the bound on |a_i - xdd_o,i| = |K_p,i e + K_v,i ed| over every state [m/s^2].
+
+    k_max + 2 sqrt(k_p) v_0 for saturating gains (module doc; with the default v_0 that is
+    k_max + 2 sqrt(k_max) = a_max - xdd_0 of eq. 11); None for constant gains, which have none.
+    """
+    if gains.kind != SATURATING:
+        return None
+    kp, kmax, v0 = gains.params
+    return kmax + 2.0 * np.sqrt(kp) * v0
+
+
+def eq11_bound(gains: Gains) -> np.ndarray | None:
+    """k_max + 2 sqrt(k_max) per axis: the bound eq. (11) assumes (None for constant gains)."""
+    if gains.kind != SATURATING:
+        return None
+    kmax = gains.params[1]
+    return kmax + 2.0 * np.sqrt(kmax)

@@ -24,7 +24,7 @@ def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Drives:
-    """DC drives per joint (``paper-scenario.md`` section 5).
+    """DC drives per joint (``docs/modelling.md`` §5).
 
     Attributes:
         torque_constant: Km [N m/A] (equal to the back-EMF constant Kb [V s/rad] in SI).

@@ -6,8 +6,12 @@ of mass at l_i / 2 and inertia m_i l_i^2 / 12 about the COM (Spong, Hutchinson &
 The plane is x-y of the base frame and gravity points along -y.
 
 The arm is direct-drive (G = 1) with illustrative DC motors, so that scenarios can simulate it
-like any other robot: Km = 1 N m/A, R = 1 ohm, 60 A and 200 V. These numbers are not from a
-data sheet; they only make the drives' limits far from the loads of a textbook arm.
+like any other robot: Km = 1 N m/A, R = 1 ohm, 60 A and 200 V, and illustrative Coulomb joint
+friction of 2 N m (joint 1) and 1 N m (joint 2), symmetric, about a tenth of the gravity load
+at the shoulder: the controller does not know it, so a scenario on this arm has unmodelled
+dynamics as the paper's has (scale it with ``plant.friction.coulomb_scale``; 0 leaves only the
+zero-order hold's residual). These numbers are not from a data sheet; they only make the arm
+a meaningful test of the controller.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ def planar2(
         motor_inertia=np.zeros(2),
         gear=np.ones(2),
         viscous=np.zeros(2),
-        coulomb=np.zeros((2, 2)),
+        coulomb=np.array([[2.0, -2.0], [1.0, -1.0]]),  # [N m] Tc+, Tc- (illustrative)
         joint_limits=np.array([[-np.pi, np.pi], [-np.pi, np.pi]]),
         gravity_vector=np.array([0.0, -g0, 0.0]),
         tool=np.zeros(3),

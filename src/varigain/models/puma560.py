@@ -1,6 +1,6 @@
 """The 3-dof PUMA 560 of the paper: waist, shoulder, elbow; wrist locked and lumped into link 3.
 
-Data sources (see ``shared/design/puma560-datasheet.md``):
+Data sources (``docs/modelling.md`` §4):
 
 * S1: petercorke/robotics-toolbox-python ``roboticstoolbox/models/DH/Puma560.py``
   ("params of 8/95", Corke & Armstrong-Helouvry, ICRA 1994);
@@ -10,7 +10,7 @@ Data sources (see ``shared/design/puma560-datasheet.md``):
   peak motor torque 0.9 N m).
 
 The armature resistance R = 2.0 ohm and the 40 V supply are assumptions of
-``paper-scenario.md`` section 5 (R 1.6 to 2.1 ohm is recalled from the literature, unverified).
+``docs/modelling.md`` §5 (R 1.6 to 2.1 ohm is recalled from the literature, unverified).
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
 
 
 def puma560() -> SerialChain:
-    """The 3-dof PUMA 560 of ``paper-scenario.md`` section 4 (data sheet model (A))."""
+    """The 3-dof PUMA 560 of ``docs/modelling.md`` §4 (links 4-6 lumped into link 3)."""
     m3, c3, inertia3 = lumped_link3()
     inertia = np.array([np.diag(INERTIA_DIAG6[0]), np.diag(INERTIA_DIAG6[1]), inertia3])
     return SerialChain(
