@@ -108,7 +108,12 @@ def test_bad_input_exits_2_with_a_message(argv, message, capsys):
 def test_the_planar_scenario_runs_another_robot_end_to_end(tmp_path, capsys):
     """A scenario is data: the two-link arm with the same controller, plant and report."""
     out = tmp_path / "planar"
-    assert main(["run", "planar", "--out", str(out), "--no-checks"]) == 0
+    assert (
+        main(
+            ["run", "planar", "--out", str(out), "--no-checks", "--set", "sweep.coulomb_scales=[]"]
+        )
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text())
     var, const = m["controllers"]["variable"], m["controllers"]["constant"]
     assert len(var["steady_rms_error_m"]) == 2 and len(var["peak_voltage_V"]) == 2
@@ -119,3 +124,5 @@ def test_the_planar_scenario_runs_another_robot_end_to_end(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "Errors per axis (x, y); voltages and currents per joint (1, 2)." in report
     assert "coulomb_sweep.png" not in {p.name for p in out.iterdir()}  # empty sweep: none drawn
+    assert "## The paper's claims, with verdicts" in report  # every scenario's report has them
+    assert "Claim 2a, variable: the variable-gain PD never saturates." in report

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from varigain import metrics
-from varigain.control.gains import CONSTANT, SATURATING, constant_gains
+from varigain.control.gains import CONSTANT, SATURATING, constant_gains, saturating_gains
 from varigain.errors import SimulationError
 from varigain.result import Result
 from varigain.scenario import Experiment
@@ -98,24 +98,60 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     return {"coulomb_scales": list(exp.sweep_scales), "controllers": rows}
 
 
+#: The exact-model check's periods, as multiples of the scenario's control period.
+EXACT_PERIODS = (2.0, 1.0, 0.5, 0.1)
+#: Pass band of the fitted order of the zero-order-hold residual in dt (first order expected).
+ORDER_BAND = (0.9, 1.1)
+#: V's sampling floor: the largest V over the last second of the run (the residual of the
+#: zero-order hold, O(dt^2)); "above the floor" means above FLOOR_FACTOR times it.
+FLOOR_FACTOR = 10.0
+#: Largest rise of V between samples, relative to V(0), accepted at the scenario's period.
+LYAPUNOV_TOLERANCE = 1e-6
+#: The largest rise must shrink at least at this order in dt (a sampling artefact vanishes).
+LYAPUNOV_MIN_ORDER = 2.0
+
+
 def _exact_row(dt: float, res: Result) -> dict[str, Any]:
     tail = res.t >= res.t[-1] - 1.0
+    V = res.lyapunov
+    rise = np.diff(V)
+    floor = float(V[tail].max())
+    up = np.flatnonzero(rise > 0)
+    above = up[V[up] > FLOOR_FACTOR * floor]
+    at = up[V[up] <= FLOOR_FACTOR * floor]
     return {
         "control_period_s": dt,
         "final_error_m": float(np.abs(res.error[tail]).max()),
         "max_lyapunov_increase": metrics.lyapunov_increase(res),
-        "lyapunov_start": float(res.lyapunov[0]),
-        "lyapunov_end": float(res.lyapunov[-1]),
+        "lyapunov_start": float(V[0]),
+        "lyapunov_end": float(V[-1]),
+        "lyapunov_floor": floor,
+        "rises_above_floor": int(above.size),
+        "rises_above_floor_at_s": [float(res.t[k]) for k in above[:5]],
+        "max_rise_above_floor": float(rise[above].max()) if above.size else 0.0,
+        "max_rise_at_floor_over_floor": float(rise[at].max() / floor) if at.size else 0.0,
     }
 
 
-def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Proposition 1 with the model exact (no friction, no drive limits).
+def _order(periods: list[float], values: list[float]) -> float:
+    """Fitted slope of log(values) against log(periods); NaN when a value is not positive."""
+    if min(values) <= 0:
+        return float("nan")
+    return float(np.polyfit(np.log(periods), np.log(values), 1)[0])
 
-    Runs each controller at the scenario's control period and at a tenth of it, over the first
-    :data:`EXACT_HORIZON` seconds at most: the residual error of the zero-order hold shrinks
-    with dt (the order is fitted from the two), and the Lyapunov function of eq. (15) rises
-    between samples by amounts that shrink with dt too.
+
+def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
+    """Proposition 1 with the model exact (no friction, no drive limits), with verdicts.
+
+    Runs each controller at :data:`EXACT_PERIODS` times the scenario's control period, over the
+    first :data:`EXACT_HORIZON` seconds at most, and states two things as measured:
+
+    * the residual error of the zero-order hold (the largest |x~| over the last second) is of
+      first order in dt: the fitted order lies in :data:`ORDER_BAND`;
+    * V of eq. (15) rises between samples only as a sampling artefact: its largest rise is
+      below :data:`LYAPUNOV_TOLERANCE` V(0) at the scenario's period and shrinks at least as
+      dt^:data:`LYAPUNOV_MIN_ORDER`. The report also says where V rises: how often above its
+      floor (and when), and by how much at the floor, relative to it.
     """
     plant = replace(
         exp.plant,
@@ -124,7 +160,7 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     )
     base = exp.settings.control_period
     horizon = min(exp.settings.horizon, EXACT_HORIZON)
-    periods = [base, base / 10.0]
+    periods = [f * base for f in EXACT_PERIODS]
     jobs = [
         partial(_run, exp, plant, c,
                 replace(exp.settings, control_period=dt, horizon=horizon),
@@ -140,16 +176,136 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
         if failed:
             # with the model exact no guard should fire: the check cannot be made
             raise SimulationError(f"exact model, {failed[0]}")
-        e = [r["final_error_m"] for r in rows]
-        entry: dict[str, Any] = {"horizon_s": horizon, "runs": rows}
-        if min(e) > 0:
-            entry["error_order_in_dt"] = float(np.polyfit(np.log(periods), np.log(e), 1)[0])
-        else:
-            entry["error_order_in_dt"] = float("nan")
+        order = _order(periods, [r["final_error_m"] for r in rows])
+        rises = [r["max_lyapunov_increase"] for r in rows]
+        at_base = rises[EXACT_PERIODS.index(1.0)] / rows[0]["lyapunov_start"]
+        rise_order = _order(periods, rises) if min(rises) > 0 else float("inf")
+        entry: dict[str, Any] = {
+            "horizon_s": horizon,
+            "runs": rows,
+            "error_order_in_dt": order,
+            "error_order_band": list(ORDER_BAND),
+            "error_order_ok": bool(ORDER_BAND[0] <= order <= ORDER_BAND[1]),
+            "lyapunov_rise_over_v0": at_base,
+            "lyapunov_rise_order_in_dt": rise_order,
+            "lyapunov_tolerance": LYAPUNOV_TOLERANCE,
+            "lyapunov_ok": bool(
+                at_base <= LYAPUNOV_TOLERANCE and rise_order >= LYAPUNOV_MIN_ORDER
+            ),  # fmt: skip
+        }
+        if np.isnan(order):
             entry["error_order_note"] = "a final error is exactly zero: no order to fit"
+        if np.isinf(rise_order):
+            entry["lyapunov_rise_order_note"] = "V never rises at some period"
         out[c.name] = entry
     progress("  exact-model check done")
     return out
+
+
+#: Friction smoothing scales of the convergence table [rad/s], besides the scenario's own and
+#: a tenth of it; the default has converged when its steady RMS errors differ from those at a
+#: tenth of its scale by at most SMOOTHING_TOLERANCE (relative) on every axis.
+SMOOTHING_SCALES = (1e-2, 1e-3, 1e-4)
+SMOOTHING_TOLERANCE = 0.10
+
+
+def _rms(exp: Experiment) -> Callable[[Result], dict[str, Any]]:
+    def keep(res: Result) -> dict[str, Any]:
+        s = metrics.summary(res, exp.steady_start, exp.settling_band)
+        return {k: s[k] for k in ("steady_rms_error_m", "saturated_fraction")}
+
+    return keep
+
+
+def _baseline_row(metrics_of: dict[str, Any]) -> dict[str, Any]:
+    return {k: metrics_of[k] for k in ("steady_rms_error_m", "saturated_fraction")}
+
+
+def smoothing_check(
+    exp: Experiment, progress: Progress, baseline: dict[str, Any]
+) -> dict[str, Any]:
+    """The main metrics against the friction's smoothing scale: has the default converged?
+
+    ``baseline`` is the main runs' metrics by controller: the row of the scenario's own scale.
+    """
+    if exp.plant.friction.coulomb_scale == 0:
+        return {}
+    own = exp.plant.friction.velocity_scale
+    scales = sorted({*SMOOTHING_SCALES, own, own / 10.0}, reverse=True)
+    others = [v for v in scales if v != own]
+    jobs = [
+        partial(_run, exp, replace(exp.plant, friction=replace(exp.plant.friction,
+                velocity_scale=v)), c, exp.settings, _rms(exp))
+        for v in others
+        for c in exp.controllers
+    ]  # fmt: skip
+    outcomes = iter(parallel(jobs))
+    rows: dict[str, list[dict[str, Any]]] = {c.name: [] for c in exp.controllers}
+    for v in scales:
+        for c in exp.controllers:
+            rows[c.name].append(_baseline_row(baseline[c.name]) if v == own else next(outcomes))
+    out: dict[str, Any] = {"scales": scales, "default": own, "tolerance": SMOOTHING_TOLERANCE,
+                           "controllers": rows}  # fmt: skip
+    i, j = scales.index(own), scales.index(own / 10.0)
+    change = 0.0
+    for r in rows.values():
+        if "failed" in r[i] or "failed" in r[j]:
+            change = float("nan")
+            break
+        a, b = np.array(r[i]["steady_rms_error_m"]), np.array(r[j]["steady_rms_error_m"])
+        change = max(change, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-15))))
+    out["change_to_a_tenth"] = change
+    out["converged"] = bool(change <= SMOOTHING_TOLERANCE)
+    progress("  friction-smoothing convergence done")
+    return out
+
+
+def sensitivity_check(
+    exp: Experiment, progress: Progress, baseline: dict[str, Any]
+) -> dict[str, Any]:
+    """How much each modelling choice moves the steady RMS error: one run per alternative.
+
+    ``baseline`` is the main runs' metrics by controller (the scenario's own choices).
+    """
+    fr = exp.plant.friction
+    variants: list[tuple[str, str, Plant, Callable[[Controller], Controller | None]]] = []
+    # each alternative: its label, what it changes, the plant, and the controller it runs
+    same: Callable[[Controller], Controller | None] = lambda c: c  # noqa: E731
+    if fr.coulomb_scale > 0:
+        for label, f in (
+            ("friction smoothing v_s = 1e-2 rad/s (the first default)",
+             replace(fr, velocity_scale=1e-2)),
+            ("friction direction by the joint (Robotics Toolbox)",
+             replace(fr, direction="joint" if fr.direction == "motor" else "motor")),
+            (f"coulomb_scale {fr.coulomb_scale * 2 / 3:g} (2/3 of it)",
+             replace(fr, coulomb_scale=fr.coulomb_scale * 2 / 3)),
+            (f"coulomb_scale {fr.coulomb_scale * 5 / 3:g} (5/3 of it)",
+             replace(fr, coulomb_scale=fr.coulomb_scale * 5 / 3)),
+        ):  # fmt: skip
+            variants.append((label, "plant", replace(exp.plant, friction=f), same))
+
+    def fixed_v0(c: Controller) -> Controller | None:
+        if c.gains.kind != SATURATING:
+            return None
+        kp, kmax, _ = c.gains.params
+        return replace(c, gains=saturating_gains(kp, kmax, c.gains.shape, 1.0))
+
+    variants.append(("v_0 = 1 m/s (the first reading of eq. 10)", "controller", exp.plant,
+                     fixed_v0))  # fmt: skip
+    jobs, keys = [], []
+    for label, _, plant, change in variants:
+        for c in exp.controllers:
+            alt = change(c)
+            if alt is not None:
+                jobs.append(partial(_run, exp, plant, alt, exp.settings, _rms(exp)))
+                keys.append((label, c.name))
+    table: dict[str, dict[str, Any]] = {
+        "as run": {name: _baseline_row(m) for name, m in baseline.items()}
+    }
+    for (label, name), row in zip(keys, parallel(jobs), strict=True):
+        table.setdefault(label, {})[name] = row
+    progress("  sensitivity of the modelling choices done")
+    return {"choices": table}
 
 
 def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
@@ -213,7 +369,10 @@ def run_lengths(exp: Experiment, checks: bool) -> list[int]:
     s = exp.settings
     lengths = [s.steps + 1] * (len(exp.sweep_scales) * len(exp.controllers))
     if checks:
-        exact = int(round(min(s.horizon, EXACT_HORIZON) / (s.control_period / 10.0))) + 1
-        lengths += [exact] * (2 * len(exp.controllers))
-        lengths += [s.steps + 1] * (2 * len(exp.controllers))  # raised gains, pressing
+        for f in EXACT_PERIODS:
+            exact = int(round(min(s.horizon, EXACT_HORIZON) / (f * s.control_period))) + 1
+            lengths += [exact] * len(exp.controllers)
+        # raised gains, pressing, smoothing (up to 5 scales), sensitivity (up to 6 variants)
+        # raised gains, pressing, smoothing (up to 4 other scales), sensitivity (5 variants)
+        lengths += [s.steps + 1] * (11 * len(exp.controllers))
     return lengths

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from varigain.control.gains import CONSTANT, SATURATING
+from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.scenario import Experiment
 
 AXES = ("x", "y", "z")
@@ -45,50 +46,94 @@ def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     return rows
 
 
-def _claims(
-    exp: Experiment, summary: dict[str, Any], exact: dict[str, Any], raised: dict[str, Any]
-) -> list[str]:
+@dataclass(frozen=True)
+class Checks:
+    """What the checks beside the main runs found (each ``{}`` when not run)."""
+
+    sweep: dict[str, Any]
+    exact: dict[str, Any]
+    pressing: dict[str, Any]
+    raised: dict[str, Any]
+    smoothing: dict[str, Any]
+    sensitivity: dict[str, Any]
+    failed: dict[str, str]
+
+
+def _yes(ok: bool) -> str:
+    return "**yes**" if ok else "**no**"
+
+
+def _saturation_words(exp: Experiment, m: dict[str, Any]) -> str:
+    """Which limit saturated on which joint, with its fraction of the samples."""
+    parts = []
+    for j in range(exp.robot.dof):
+        for kind in ("current", "voltage"):
+            f = m[f"saturated_fraction_{kind}"][j]
+            if f > 0:
+                parts.append(f"joint {j + 1} {kind} {100 * f:.2f} %")
+    return ", ".join(parts) if parts else "none"
+
+
+def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str]:
+    """The paper's claims, each with what was measured, its criterion and a verdict."""
     ms = summary["controllers"]
     const = [c for c in exp.controllers if c.gains.kind == CONSTANT]
     var = [c for c in exp.controllers if c.gains.kind == SATURATING]
-    lines = []
+    band = exp.settling_band
+    lines: list[str] = []
     for c in const:
         m = ms[c.name]
+        ratio = m["steady_late_to_early_max_ratio"]
+        holds = any(r > 0.5 for r in ratio)
         lines.append(
-            f"- **{c.name}** (constant gains): steady RMS error "
-            f"({_vec(m['steady_rms_error_m'], 1e3)}) mm on {_axes(exp)}; drives saturated in "
-            f"{100 * m['saturated_fraction']:.2f} % of the samples."
+            f"- **Claim 1a, {c.name}: the constant-gain PD stays in an error band.** Steady RMS "
+            f"error ({_vec(m['steady_rms_error_m'], 1e3)}) mm on {_axes(exp)}; the largest "
+            f"error of the steady window's last quarter over that of its first quarter is "
+            f"({_vec(ratio, 1, 2)}). Criterion: above 0.5 on some axis (no decay). "
+            f"Verdict: {_yes(holds)}. Drives saturated in {100 * m['saturated_fraction']:.2f} % "
+            f"of the samples ({_saturation_words(exp, m)})."
         )
-        r = raised.get(c.name)
+        r = found.raised.get(c.name)
         if r and "failed" not in r:
+            more = r["saturated_fraction"] > m["saturated_fraction"]
             lines.append(
-                f"  - with its gains raised to k_p = ({_vec(r['kp'])}) s⁻²: saturated in "
-                f"{100 * r['saturated_fraction']:.2f} % of the samples, steady RMS error "
-                f"({_vec(r['steady_rms_error_m'], 1e3)}) mm."
+                f"- **Claim 1b, {c.name}: raising its gains saturates the actuators.** With "
+                f"k_p = ({_vec(r['kp'])}) s⁻² it saturates in {100 * r['saturated_fraction']:.2f} "
+                f"% of the samples (against {100 * m['saturated_fraction']:.2f} %), steady RMS "
+                f"error ({_vec(r['steady_rms_error_m'], 1e3)}) mm. Criterion: more saturated "
+                f"samples than with its own gains. Verdict: {_yes(more)}."
             )
         elif r:
-            lines.append(f"  - with its gains raised to k_p = ({_vec(r['kp'])}): {r['failed']}")
+            lines.append(f"- **Claim 1b, {c.name}**, gains raised to ({_vec(r['kp'])}): the run "
+                         f"failed: {r['failed']}")  # fmt: skip
     for v in var:
         m = ms[v.name]
-        verdict = (
-            "never saturates"
-            if m["saturated_fraction"] == 0
-            else (f"saturates in {100 * m['saturated_fraction']:.2f} % of the samples")
+        never = m["saturated_fraction"] == 0
+        lines.append(
+            f"- **Claim 2a, {v.name}: the variable-gain PD never saturates.** Saturated in "
+            f"{100 * m['saturated_fraction']:.2f} % of the samples "
+            f"({_saturation_words(exp, m)}). Verdict: {_yes(never)}."
         )
-        lines.append(f"- **{v.name}** (variable gains) {verdict}; steady RMS error "
-                     f"({_vec(m['steady_rms_error_m'], 1e3)}) mm.")  # fmt: skip
         for c in const:
-            ratio = np.array(ms[v.name]["steady_rms_error_m"]) / np.array(
-                ms[c.name]["steady_rms_error_m"]
-            )
-            ok = bool(np.all(ratio <= 1 / 3))
+            mc = ms[c.name]
+            ratio = np.array(m["steady_rms_error_m"]) / np.array(mc["steady_rms_error_m"])
+            iae = np.array(m["iae_m_s"]) / np.array(mc["iae_m_s"])
             lines.append(
-                f"  - against {c.name}: RMS ratio ({_vec(list(ratio), 1, 2)}) on {_axes(exp)}; "
-                f"at most 1/3 on every axis: **{'yes' if ok else 'no'}**."
-            )
-            r = raised.get(c.name)
+                f"- **Claim 2b, {v.name} against {c.name}: a much smaller error.** Steady RMS "
+                f"ratio ({_vec(list(ratio), 1, 2)}) on {_axes(exp)}. Criterion: at most 1/3 on "
+                f"every axis. Verdict: {_yes(bool(np.all(ratio <= 1 / 3)))}. Over the whole run "
+                f"(transient included) the IAE ratio is ({_vec(list(iae), 1, 2)}): "
+                + ("the variable law is also better in the transient"
+                   if np.all(iae < 1) else "the variable law is slower in the transient on "
+                   + ", ".join(AXES[exp.robot.task_axes[i]] for i in np.flatnonzero(iae >= 1)))
+                + f". Each first enters and stays within {band * 1e3:g} mm at t = "
+                f"({_vec(m['settling_time_s'], 1, 3)}) s ({v.name}) and "
+                f"({_vec(mc['settling_time_s'], 1, 3)}) s ({c.name}); the steady window starts "
+                f"at {exp.steady_start:g} s."
+            )  # fmt: skip
+            r = found.raised.get(c.name)
             if r and "failed" not in r:
-                rr = np.array(ms[v.name]["steady_rms_error_m"]) / np.array(r["steady_rms_error_m"])
+                rr = np.array(m["steady_rms_error_m"]) / np.array(r["steady_rms_error_m"])
                 if np.all((rr > 2 / 3) & (rr < 3 / 2)):
                     verdict = "at equal small-error stiffness the tracking is alike"
                 elif np.all(rr <= 2 / 3):
@@ -97,50 +142,86 @@ def _claims(
                     verdict = "the comparison differs between axes"
                 lines.append(
                     f"  - against {c.name} with raised gains: RMS ratio ({_vec(list(rr), 1, 2)})"
-                    f": {verdict}; saturated samples: {100 * r['saturated_fraction']:.2f} % "
-                    f"with the raised constant gains, {100 * m['saturated_fraction']:.2f} % with "
-                    "the variable ones."
+                    f": {verdict}; what the variable gains buy is that stiffness without the "
+                    f"{100 * r['saturated_fraction']:.2f} % saturated samples."
                 )
-    for name, e in exact.items():
-        runs = e["runs"]
-        span = (
-            ""
-            if e["horizon_s"] >= exp.settings.horizon
-            else f" over the first {e['horizon_s']:g} s"
-        )
-        order = e["error_order_in_dt"]
-        order_text = (
-            e.get("error_order_note", "") if math.isnan(order) else f"order {order:.2f} in dt"
-        )
+        kp = v.gains.params[0]
+        low = bool(np.any(np.array(m["kp_start_1_s2"]) < 0.5 * kp))
+        high = bool(np.all(np.array(m["kp_end_min_1_s2"]) > 0.9 * kp))
         lines.append(
-            f"- Exact model (no friction, ideal drives){span}, **{name}**: final |x̃| "
-            + ", ".join(
-                f"{_fmt(r['final_error_m'])} m at dt = {r['control_period_s']:g} s" for r in runs
-            )  # fmt: skip
-            + f" ({order_text}); largest rise of V between samples "
-            + ", ".join(_fmt(r["max_lyapunov_increase"]) for r in runs)
-            + " m²/s² at the same periods."
+            f"- **Claim 3, {v.name}: K_p is low while the error is large and rises to k_p.** "
+            f"K_p at t = 0: ({_vec(m['kp_start_1_s2'], 1, 3)}) s⁻²; smallest K_p over the last "
+            f"10 % of the run: ({_vec(m['kp_end_min_1_s2'], 1, 4)}) s⁻², k_p = ({_vec(list(kp))})"
+            f". Criterion: below k_p/2 on some axis at the start, above 0.9 k_p on every axis at "
+            f"the end. Verdict: {_yes(low and high)}."
         )
+        bound = feedback_bound(v.gains)
+        eq11 = eq11_bound(v.gains)
+        assert bound is not None and eq11 is not None
+        peak = np.array(m["peak_feedback_accel_m_s2"])
+        lines.append(
+            f"- **The bound of eq. (11), {v.name}.** Largest |a − ẍ_o| over the run "
+            f"({_vec(list(peak), 1, 4)}) m/s² against the bound k_max + 2√k_p·v_0 = "
+            f"({_vec(list(bound), 1, 4)}) m/s². Verdict: {_yes(bool(np.all(peak <= bound)))}."
+            + ("" if np.all(bound <= eq11 * (1 + 1e-12)) else
+               f" **Warning:** the explicit v_0 makes that bound exceed what eq. (11) assumes, "
+               f"k_max + 2√k_max = ({_vec(list(eq11), 1, 4)}) m/s², so a_max is not respected.")
+        )  # fmt: skip
+    for name, e in found.exact.items():
+        lines += _exact_claim(exp, name, e)
     return lines
+
+
+def _exact_claim(exp: Experiment, name: str, e: dict[str, Any]) -> list[str]:
+    runs = e["runs"]
+    span = "" if e["horizon_s"] >= exp.settings.horizon else f", the first {e['horizon_s']:g} s"
+    periods = ", ".join(f"{r['control_period_s']:g}" for r in runs)
+    order = e["error_order_in_dt"]
+    order_text = (
+        e.get("error_order_note", "") if math.isnan(order) else f"fitted order {order:.2f}"
+    )
+    lo, hi = e["error_order_band"]
+    out = [
+        f"- **Claim 4a, {name}: with the model exact (no friction, ideal drives{span}) x̃ → 0, "
+        f"up to the zero-order hold.** Largest |x̃| over the last second: "
+        + ", ".join(f"{_fmt(r['final_error_m'])} m" for r in runs)
+        + f" at dt = {periods} s; {order_text} in dt. Criterion: order in [{lo:g}, {hi:g}] "
+        f"(the residual is the hold's, first order). Verdict: {_yes(e['error_order_ok'])}."
+    ]
+    base = next(r for r in runs if abs(r["control_period_s"] - exp.settings.control_period)
+                <= 1e-12 * exp.settings.control_period)  # fmt: skip
+    where = (
+        "it never rises while above its floor"
+        if base["rises_above_floor"] == 0
+        else f"above its floor it rises in {base['rises_above_floor']} sample(s) (t = "
+        + ", ".join(f"{t:.3f}" for t in base["rises_above_floor_at_s"])
+        + " s)"
+    )
+    rise_order = e["lyapunov_rise_order_in_dt"]
+    out.append(
+        f"- **Claim 4b, {name}: the Lyapunov function of eq. (15) never increases.** At dt = "
+        f"{exp.settings.control_period:g} s V falls from {_fmt(base['lyapunov_start'])} to its "
+        f"floor {_fmt(base['lyapunov_floor'])} m²/s² (the largest V of the last second: the "
+        f"hold's residual, O(dt²)); {where}, and at the floor it rises by at most "
+        f"{100 * base['max_rise_at_floor_over_floor']:.3g} % of the floor. Largest rise: "
+        f"{_fmt(e['lyapunov_rise_over_v0'])} V(0), shrinking as dt^"
+        + (f"{rise_order:.2f}" if math.isfinite(rise_order) else "∞")
+        + f" over dt = {periods} s. Criterion: every rise is a sampling artefact, at most "
+        f"{e['lyapunov_tolerance']:g} V(0) and shrinking at least as dt². Verdict: "
+        f"{_yes(e['lyapunov_ok'])}."
+    )
+    return out
 
 
 def render(
     exp: Experiment,
     summary: dict[str, Any],
-    sweep: dict[str, Any],
-    exact: dict[str, Any],
-    pressing: dict[str, Any],
-    raised: dict[str, Any],
+    found: Checks,
     figures: dict[str, str],
     command: str,
     source: str = "",
-    failed: dict[str, str] | None = None,
 ) -> str:
-    """The report as Markdown text.
-
-    ``source`` says what ran (:func:`varigain.scenario.describe_source`); ``failed`` names
-    the checks that could not be completed, with why.
-    """
+    """The report as Markdown text; ``source`` says what ran (embedded scenario or file)."""
     ms = summary["controllers"]
     out: list[str] = [f"# varigain report: {exp.name}", ""]
     if exp.description:
@@ -149,13 +230,15 @@ def render(
         out += [f"Scenario: {source}.", ""]
     if command:
         out += [f"Produced by `{command}`.", ""]
-    if failed:
+    if found.failed:
         out += ["## Checks that could not be completed", "",
                 "The main runs below are complete; these checks are missing from the report:",
                 ""]  # fmt: skip
-        out += [f"- {name}: {why}" for name, why in failed.items()] + [""]
-    out += ["## The paper's claims, computed from these runs", ""]
-    out += _claims(exp, summary, exact, raised) + [""]
+        out += [f"- {name}: {why}" for name, why in found.failed.items()] + [""]
+    out += ["## The paper's claims, with verdicts", "",
+            "Each claim is computed from the runs of this report, with its criterion; a "
+            "**no** is a finding, not an error.", ""]  # fmt: skip
+    out += _claims(exp, summary, found) + [""]
 
     out += ["## Metrics", "", f"Errors per axis {_axes(exp)}; voltages and currents per joint "
             f"{_joints(exp)}. Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip
@@ -165,12 +248,21 @@ def render(
     rows = [
         ("steady RMS error [mm]", "steady_rms_error_m", 1e3),
         ("steady max error [mm]", "steady_max_error_m", 1e3),
+        ("RMS error, whole run [mm]", "rms_error_m", 1e3),
+        ("max error, whole run [mm]", "max_error_m", 1e3),
         ("IAE [mm s]", "iae_m_s", 1e3),
         ("ISE [mm² s]", "ise_m2_s", 1e6),
         ("ITAE [mm s²]", "itae_m_s2", 1e3),
-        (f"settling time into {exp.settling_band * 1e3:g} mm [s]", "settling_time_s", 1.0),
+        (
+            f"time it enters and stays within {exp.settling_band * 1e3:g} mm [s]",
+            "settling_time_s",
+            1.0,
+        ),  # fmt: skip
         ("peak voltage [V]", "peak_voltage_V", 1.0),
         ("peak current [A]", "peak_current_A", 1.0),
+        ("current-limited fraction per joint", "saturated_fraction_current", 1.0),
+        ("voltage-limited fraction per joint", "saturated_fraction_voltage", 1.0),
+        ("peak feedback acceleration abs(a − ẍ_o) [m/s²]", "peak_feedback_accel_m_s2", 1.0),
     ]
     for label, key, scale in rows:
         out.append(f"| {label} | " + " | ".join(_vec(ms[n][key], scale) for n in names) + " |")
@@ -201,10 +293,14 @@ def render(
         tag = f" (the paper's Fig. {paper_fig[key]})" if key in paper_fig else ""
         out += [f"**{caption}{', ' + who if who else ''}**{tag}", "", f"![{key}]({filename})", ""]
 
-    if sweep:
-        out += _sweep_section(exp, sweep)
-    if pressing:
-        out += _pressing_section(pressing)
+    if found.sweep:
+        out += _sweep_section(exp, found.sweep)
+    if found.smoothing:
+        out += _smoothing_section(found.smoothing)
+    if found.sensitivity:
+        out += _sensitivity_section(exp, found.sensitivity)
+    if found.pressing:
+        out += _pressing_section(found.pressing)
     out += _choices(exp)
     return "\n".join(out) + "\n"
 
@@ -226,11 +322,95 @@ def _sweep_section(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
             cells.append(_fmt(row["saturated_fraction"][k], 1, 3))
         out.append(f"| {s:g} | " + " | ".join(cells) + " |")
     out.append("")
+    out += _sweep_sentences(exp, sweep)
     for n in names:
         for s, failed in zip(sweep["coulomb_scales"], sweep["controllers"][n]["failed"],
                              strict=True):  # fmt: skip
             if failed:
                 out.append(f"- coulomb_scale = {s:g}: {failed}.")  # the message names the run
+    out.append("")
+    return out
+
+
+def _sweep_sentences(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
+    """Where the variable-gain advantage holds, shrinks or reverses, in words from the numbers."""
+    rows = sweep["controllers"]
+    scales = sweep["coulomb_scales"]
+    out = []
+    for v in (c for c in exp.controllers if c.gains.kind == SATURATING):
+        for c in (c for c in exp.controllers if c.gains.kind == CONSTANT):
+            for i, axis in enumerate(AXES[a] for a in exp.robot.task_axes):
+                ratios = []
+                for k, scale in enumerate(scales):
+                    a, b = rows[c.name]["steady_rms_error_m"][k][i], rows[v.name][
+                        "steady_rms_error_m"][k][i]  # fmt: skip
+                    if a is None or b is None or math.isnan(a) or math.isnan(b) or b == 0:
+                        continue
+                    ratios.append((scale, a / b))
+                if not ratios:
+                    continue
+                better = [s for s, r in ratios if r > 1]
+                worse = [s for s, r in ratios if r <= 1]
+                best = max(ratios, key=lambda x: x[1])
+                text = (f"- On {axis}, {c.name}'s steady RMS error over {v.name}'s: "
+                        + ", ".join(f"{r:.2g} at {s:g}" for s, r in ratios))  # fmt: skip
+                if not worse:
+                    text += f"; the variable law is better at every scale, most at {best[0]:g}."
+                elif not better:
+                    text += "; the variable law is not better at any scale."
+                else:
+                    listed = [", ".join(f"{s:g}" for s in group) for group in (better, worse)]
+                    text += f"; the variable law is better at {listed[0]} and not at {listed[1]}."
+                out.append(text)
+    return out + ([""] if out else [])
+
+
+def _smoothing_section(sm: dict[str, Any]) -> list[str]:
+    names = list(sm["controllers"])
+    out = ["## Does the friction's smoothing matter? (convergence)", "",
+           "The Coulomb friction's sign is smoothed as tanh(q̇/v_s). Steady RMS error [mm] "
+           "at each smoothing scale v_s [rad/s]; the scenario's own is marked:", "",
+           "| v_s [rad/s] | " + " | ".join(f"{n} RMS [mm]" for n in names) + " |",
+           "|---|" + "---|" * len(names)]  # fmt: skip
+    for k, v in enumerate(sm["scales"]):
+        cells = []
+        for n in names:
+            row = sm["controllers"][n][k]
+            cells.append(
+                row["failed"] if "failed" in row else _vec(row["steady_rms_error_m"], 1e3)
+            )
+        mark = " (this run)" if v == sm["default"] else ""
+        out.append(f"| {v:g}{mark} | " + " | ".join(cells) + " |")
+    change = sm["change_to_a_tenth"]
+    out += ["", f"From the scenario's v_s = {sm['default']:g} rad/s to a tenth of it the steady "
+            f"RMS errors change by at most {100 * change:.3g} % on any axis. Criterion: at most "
+            f"{100 * sm['tolerance']:g} %. Converged: {_yes(sm['converged'])}.", ""]  # fmt: skip
+    return out
+
+
+def _sensitivity_section(exp: Experiment, sens: dict[str, Any]) -> list[str]:
+    table = sens["choices"]
+    base = table["as run"]
+    names = list(base)
+    out = ["## Which modelling choices move the result", "",
+           "Each row changes one choice from the run above and gives the steady RMS errors "
+           f"{_axes(exp)} [mm] and the largest change on any axis against this run:", "",
+           "| choice | " + " | ".join(f"{n} RMS [mm] | {n} change" for n in names) + " |",
+           "|---|" + "---|---|" * len(names)]  # fmt: skip
+    for label, rows in table.items():
+        cells = []
+        for n in names:
+            row = rows.get(n)
+            if row is None:
+                cells += ["(unchanged)", ""]
+            elif "failed" in row:
+                cells += [row["failed"], ""]
+            else:
+                a = np.array(row["steady_rms_error_m"])
+                b = np.array(base[n]["steady_rms_error_m"])
+                change = float(np.max(np.abs(a - b) / np.maximum(b, 1e-15)))
+                cells += [_vec(list(a), 1e3), "" if label == "as run" else f"{100 * change:.3g} %"]
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
     out.append("")
     return out
 
@@ -272,7 +452,7 @@ def _choices(exp: Experiment) -> list[str]:
         out.append(f"| k_max of `{name}` from eq. (11) [m/s²] | `{_vec(kmax, 1, 5)}` |")
     out += [
         "",
-        "Fixed by the model (`shared/design/paper-scenario.md`):",
+        "Fixed by the model (varigain's `docs/modelling.md` gives the reasons):",
         "",
         f"- Robot: {exp.robot.description}; gravity {exp.robot.gravity_vector.tolist()} m/s²; "
         "motor armature G²·Jm in M.",
@@ -283,7 +463,10 @@ def _choices(exp: Experiment) -> list[str]:
         "term (friction is the unmodelled dynamics).",
         "- Impedance filter eq. (5) discretised exactly (zero-order hold on f_m).",
         "- Plant friction: motor-side Coulomb (Tc+, Tc−) and viscous B mapped through the gear, "
-        f"sign smoothed as tanh(q̇/v_s) with v_s = {exp.plant.friction.velocity_scale:g} rad/s.",
+        f"sign smoothed as tanh(q̇/v_s) with v_s = {exp.plant.friction.velocity_scale:g} rad/s, "
+        f"Tc+ or Tc− picked by the {exp.plant.friction.direction}'s direction of motion.",
+        "- Variable gains: v_0 of eq. (10) is √(k_max/k_p) unless the scenario gives it, so that "
+        "|a − ẍ_o| ≤ k_max + 2√k_max = a_max − ẍ_0 for every state (eq. 11).",
         f"- Drives: Km = {_vec(list(d.torque_constant))} N·m/A, R = "
         f"{_vec(list(d.resistance))} Ω (assumed), current limit {_vec(list(d.current_limit))} A,"
         f" voltage limit {_vec(list(d.voltage_limit))} V; inductance neglected.",

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,7 @@ class Outcome:
 def _columns(exp: Experiment) -> int:
     """Columns of a Result's CSV file: one per scalar, joint or task axis of each array."""
     n, m = exp.robot.dof, len(exp.robot.task_axes)
-    joint = {"q", "qd", "tau_cmd", "tau", "voltage", "current", "saturated"}
+    joint = {"q", "qd", "tau_cmd", "tau", "voltage", "current", "saturation"}
     return sum(1 if k in ("t", "lyapunov") else n if k in joint else m for k in ARRAYS)
 
 
@@ -140,7 +141,7 @@ def run(
             progress(f"  simulating {c.name} ...")
             results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
             progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
-        summary = {
+        summary: dict[str, Any] = {
             "scenario": exp.name,
             "controllers": {
                 name: metrics.summary(r, exp.steady_start, exp.settling_band)
@@ -164,6 +165,11 @@ def run(
         exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
         pressing = attempt("plane-above-path", checks.pressing_check) if checks_on else {}
         raised = attempt("raised-gains", checks.raised_gains_check) if checks_on else {}
+        base = summary["controllers"]
+        smoothing = (attempt("friction-smoothing", partial(checks.smoothing_check, baseline=base))
+                     if checks_on else {})  # fmt: skip
+        sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
+                       if checks_on else {})  # fmt: skip
         progress("  writing figures and report ...")
         try:
             figs = figures.draw(exp, results, sweep, claim.tmp)
@@ -174,9 +180,10 @@ def run(
             (claim.tmp / "metrics.json").write_text(outputs.strict_json(summary))
             (claim.tmp / "checks.json").write_text(outputs.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
-                "raised_gains": raised, "failed_checks": failed}))  # fmt: skip
-            text = report.render(exp, summary, sweep, exact, pressing, raised, figs, command,
-                                 source=source, failed=failed)  # fmt: skip
+                "raised_gains": raised, "friction_smoothing": smoothing,
+                "sensitivity": sensitivity, "failed_checks": failed}))  # fmt: skip
+            found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed)
+            text = report.render(exp, summary, found, figs, command, source=source)
             (claim.tmp / "report.md").write_text(text)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
                                   "source": source, "command": command})  # fmt: skip
