@@ -121,3 +121,50 @@ def test_raising_the_constant_gains_saturates_the_actuators(paper, paper_runs):
     res = simulate(paper.plant, raised, paper.trajectory, paper.q0, paper.settings)
     assert res.saturated.any(axis=1).mean() > 3 * base
     assert not paper_runs["variable"].saturated.any()  # the variable law, same k_p, does not
+
+
+def test_the_default_saturates_on_the_waist_current_limit_not_on_voltage(paper, paper_runs):
+    """What the report's saturation sentence rests on: which limit, per joint."""
+    m = summary(paper_runs["constant"], paper.steady_start)
+    assert m["saturated_fraction_current"][0] > 0
+    assert m["saturated_fraction_current"][1:] == [0.0, 0.0]
+    assert m["saturated_fraction_voltage"] == [0.0, 0.0, 0.0]
+
+
+def test_the_exact_model_verdicts_hold_at_four_periods(paper):
+    """Claims 4a and 4b as the report computes them (checks.exact_model_check)."""
+    from varigain import checks
+
+    exact = checks.exact_model_check(paper, lambda _: None)
+    for name, e in exact.items():
+        assert 0.9 <= e["error_order_in_dt"] <= 1.1, (name, e["error_order_in_dt"])
+        assert e["lyapunov_ok"], (name, e["lyapunov_rise_over_v0"], e["lyapunov_rise_order_in_dt"])
+    # the constant law's V never rises above its floor; the variable law's does, at t = 0
+    assert exact["constant"]["runs"][1]["rises_above_floor"] == 0
+    assert exact["variable"]["runs"][1]["rises_above_floor_at_s"][0] == 0.0
+
+
+def test_the_default_friction_smoothing_has_converged(paper, paper_runs):
+    from varigain import checks
+
+    base = {n: summary(r, paper.steady_start) for n, r in paper_runs.items()}
+    sm = checks.smoothing_check(paper, lambda _: None, baseline=base)
+    assert sm["default"] == 1e-4 and sm["converged"], sm["change_to_a_tenth"]
+    # and the first default (1e-2) had not: it moves the steady errors by far more than 10 %
+    i = sm["scales"].index(1e-2)
+    old = np.array(sm["controllers"]["variable"][i]["steady_rms_error_m"])
+    now = np.array(base["variable"]["steady_rms_error_m"])
+    assert np.max(np.abs(old - now) / now) > 0.3
+
+
+def test_the_variable_law_keeps_inside_the_eq11_bound(paper, paper_runs):
+    from varigain.control.gains import feedback_bound
+
+    c = next(c for c in paper.controllers if c.name == "variable")
+    peak = np.array(
+        summary(paper_runs["variable"], paper.steady_start)["peak_feedback_accel_m_s2"]
+    )
+    a_max = np.array([1.5, 10.0, 10.0])  # the paper
+    xdd0 = paper.trajectory.peak_acceleration(paper.settings.horizon)
+    assert np.allclose(feedback_bound(c.gains), a_max - xdd0, rtol=1e-12)
+    assert np.all(peak <= a_max - xdd0)

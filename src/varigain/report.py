@@ -337,6 +337,14 @@ def _sweep_sentences(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
     rows = sweep["controllers"]
     scales = sweep["coulomb_scales"]
     out = []
+    if 0.0 in scales:
+        k = scales.index(0.0)
+        alone = "; ".join(
+            f"{n} ({_vec(r['steady_rms_error_m'][k], 1e3)}) mm" for n, r in rows.items()
+            if not r["failed"][k]
+        )  # fmt: skip
+        out.append(f"- Without friction (coulomb_scale 0) the steady errors are the zero-order "
+                   f"hold's residual alone: {alone}.")  # fmt: skip
     for v in (c for c in exp.controllers if c.gains.kind == SATURATING):
         for c in (c for c in exp.controllers if c.gains.kind == CONSTANT):
             for i, axis in enumerate(AXES[a] for a in exp.robot.task_axes):
