@@ -145,7 +145,7 @@ def test_a_folder_created_during_the_run_is_never_replaced(tmp_path):
         final = c.commit({"varigain": "test"})
     assert snapshot(out) == before
     assert final != out and (final / "report.md").read_text() == "new results"
-    assert f"{out} appeared during the run, so it was left alone" in c.note
+    assert f"{out} appeared during the run, so it was left alone" in c.note and c.elsewhere
 
 
 def test_a_folder_changed_during_a_forced_run_is_never_replaced(tmp_path):
@@ -351,3 +351,21 @@ def test_the_memory_estimate_bounds_the_measured_peak(tmp_path):
                               capture_output=True, text=True).stdout)  # fmt: skip
     assert peak <= estimate, (peak, estimate)
     assert peak >= 0.5 * estimate, (peak, estimate)  # an estimate, not a blanket bound
+
+
+def test_the_command_says_where_the_results_went_when_the_folder_appeared(tmp_path, monkeypatch,
+                                                                          capsys):  # fmt: skip
+    out = tmp_path / "r"
+    real_draw = runner.figures.draw
+
+    def draw_while_the_user_makes_the_folder(exp, results, sweep, folder):
+        victim(out)
+        return real_draw(exp, results, sweep, folder)
+
+    monkeypatch.setattr(runner.figures, "draw", draw_while_the_user_makes_the_folder)
+    assert main(["paper", "--out", str(out), *FAST]) == 2
+    err = capsys.readouterr().err
+    assert f"{out} appeared during the run, so it was left alone: the results are in" in err
+    assert snapshot(out) == {"thesis.tex": "precious", "data/raw.csv": "1,2,3"}
+    moved = [p for p in tmp_path.iterdir() if p.name.startswith("r-")]
+    assert len(moved) == 1 and (moved[0] / "report.md").is_file()

@@ -74,10 +74,10 @@ def _run(args: argparse.Namespace) -> int:
                          source=scenario.describe_source(args.scenario))  # fmt: skip
     if outcome.note:
         print(f"varigain: {outcome.note}", file=sys.stderr)
-        if outcome.out_dir != runner.Path(out).absolute():
+        if outcome.elsewhere:
             return EXIT_INPUT
-    if outcome.failed_checks:
-        names = ", ".join(outcome.failed_checks)
+    if outcome.checks.failed:
+        names = ", ".join(outcome.checks.failed)
         print(f"varigain: the results are written, but these checks could not be completed: "
               f"{names} (see report.md)", file=sys.stderr)  # fmt: skip
         return EXIT_CHECKS

@@ -162,6 +162,7 @@ class Claim:
         self.out = Path(os.path.abspath(out))
         self.force = force
         self.note = ""  # what commit() did that the user should know
+        self.elsewhere = False  # commit() put the results under another name
         self._created: list[Path] = []
         self._lock_fd: int | None = None
         self._old: tuple[int, int] | None = None
@@ -351,6 +352,7 @@ class Claim:
             except OSError:
                 continue
             self.note = f"{why}, so it was left alone: the results are in {alt} instead"
+            self.elsewhere = True
             return alt
         raise OutputError(f"{why}; no free name beside it for the results (kept in {self.tmp})")
 

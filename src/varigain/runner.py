@@ -6,7 +6,7 @@ written stops in the first second, not after minutes of simulation. Files are wr
 the claim's temporary folder and moved into place only when all are written; a failed or
 interrupted run leaves nothing behind. A main run that a guard stops fails the whole run
 (exit 3); a check that cannot be completed is recorded as failed, and the main results are
-written all the same (:attr:`Outcome.failed_checks`).
+written all the same (``Outcome.checks.failed``).
 """
 
 from __future__ import annotations
@@ -42,22 +42,21 @@ class Outcome:
     """What a run produced (also written to disk).
 
     Attributes:
-        failed_checks: check name -> why it could not be completed (empty when all ran).
+        checks: what the checks found; ``checks.failed`` names those that could not be
+            completed, with why (empty when all ran).
         out_dir: where the results are; another name than asked when the destination
             appeared or changed during the run (then :attr:`note` says so).
         note: what the final move did that the user should know ("" normally).
+        elsewhere: the results are not at the destination asked for (see :attr:`note`).
     """
 
     results: dict[str, Result]
     metrics: dict[str, Any]
-    sweep: dict[str, Any]
-    exact: dict[str, Any]
-    pressing: dict[str, Any]
-    raised: dict[str, Any]
-    failed_checks: dict[str, str]
+    checks: report.Checks
     out_dir: Path
     wall_s: float
     note: str = ""
+    elsewhere: bool = False
 
 
 def _columns(exp: Experiment) -> int:
@@ -178,11 +177,11 @@ def run(
                 if csv:
                     res.to_csv(claim.tmp / f"{name}.csv")
             (claim.tmp / "metrics.json").write_text(outputs.strict_json(summary))
+            found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed)
             (claim.tmp / "checks.json").write_text(outputs.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
                 "raised_gains": raised, "friction_smoothing": smoothing,
                 "sensitivity": sensitivity, "failed_checks": failed}))  # fmt: skip
-            found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed)
             text = report.render(exp, summary, found, figs, command, source=source)
             (claim.tmp / "report.md").write_text(text)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
@@ -193,5 +192,4 @@ def run(
                               f"{exc.strerror or exc} ({where})") from None  # fmt: skip
     wall = time.perf_counter() - start
     progress(f"results in {final} ({wall:.1f} s)")
-    return Outcome(results, summary, sweep, exact, pressing, raised, failed, final, wall,
-                   claim.note)  # fmt: skip
+    return Outcome(results, summary, found, final, wall, claim.note, claim.elsewhere)

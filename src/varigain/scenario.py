@@ -34,7 +34,7 @@ from varigain.simulate import (
     Controller,
     Plant,
     Settings,
-    record_bytes,
+    check_records_fit,
 )
 from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk
 
@@ -429,14 +429,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             max_memory_gb=sim.get("max_memory_gb"),
         ),
     )
-    need = record_bytes(settings.steps + 1, n, m)
-    if need > settings.memory_budget:
-        raise ConfigError(
-            f"simulation.horizon: a run of {settings.steps + 1} samples needs "
-            f"{need / 1e9:.3g} GB for its records, more than the memory budget of "
-            f"{settings.memory_budget / 1e9:.3g} GB (simulation.max_memory_gb); shorten the "
-            "horizon, lengthen the control period or raise the budget"
-        )
+    _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
     trajectory = _trajectory(checked["trajectory"])
     nyquist = np.pi / settings.control_period
     if trajectory.bandwidth() >= nyquist:

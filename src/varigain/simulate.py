@@ -82,6 +82,18 @@ def record_bytes(samples: int, n: int, m: int) -> int:
     return total + _HUGE_PAGE
 
 
+def check_records_fit(settings: Settings, n: int, m: int) -> None:
+    """Refuse a run whose records alone exceed the memory budget (ConfigError)."""
+    samples = settings.steps + 1
+    need = record_bytes(samples, n, m)
+    if need > settings.memory_budget:
+        raise ConfigError(
+            f"a run of {samples} samples needs {need / 1e9:.3g} GB for its records, more than "
+            f"the memory budget of {settings.memory_budget / 1e9:.3g} GB (max_memory_gb); "
+            "shorten the horizon, lengthen the control period or raise the budget"
+        )
+
+
 @dataclass(frozen=True)
 class Controller:
     """The paper's controller: gains of eq. (6) and the impedance of eq. (5).
@@ -223,13 +235,7 @@ def simulate(
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
     N = settings.steps + 1
-    need = record_bytes(N, n, m)
-    if need > settings.memory_budget:
-        raise ConfigError(
-            f"a run of {N} samples needs {need / 1e9:.3g} GB for its records, more than the "
-            f"memory budget of {settings.memory_budget / 1e9:.3g} GB (max_memory_gb); "
-            "shorten the horizon, lengthen the control period or raise the budget"
-        )
+    check_records_fit(settings, n, m)
     disc = controller.impedance.discretise(settings.control_period)
     out = _records(record_shapes(N, n, m))
     chain = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
