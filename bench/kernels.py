@@ -74,7 +74,7 @@ def _chain_generic(args, q, qd, count):
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     p, J, jd = np.zeros(3), np.zeros((3, n)), np.zeros(3)
     for _ in range(count):
-        kernels.evaluate(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c,
+        kernels.chain_terms(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c,
                          g, p, J, jd)  # fmt: skip
         q[0] = 0.3 + 1e-6 * M[0, 0]
     return q[0]

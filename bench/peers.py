@@ -74,7 +74,7 @@ class NumpyLoop:
         m = self.m
         xa, xda = self.state[:m], self.state[m:]
         xdda = self.ainv @ (f - self.B @ xda - self.K @ xa)
-        xd_, xdd_, xddd_ = self.exp.trajectory.evaluate(t)
+        xd_, xdd_, xddd_ = self.exp.trajectory.at(t)
         xo, xdo, xddo = xd_ - xa, xdd_ - xda, xddd_ - xdda
         xdot = J @ qd
         e, ed = xo - x, xdo - xdot

@@ -35,7 +35,7 @@ def test_generated_model_equals_the_generic_kernel(name):
     states = [(rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof))
               for _ in range(300)]  # fmt: skip
     a = [_terms(generated, robot, q, qd, generic=False) for q, qd in states]
-    b = [_terms(kernels.evaluate, robot, q, qd, generic=True) for q, qd in states]
+    b = [_terms(kernels.chain_terms, robot, q, qd, generic=True) for q, qd in states]
     # the expanded polynomials round differently from the kernel's operations, and terms
     # that vanish for the robot's data were dropped: the two agree to a few ulp of each
     # output's range (measured: at most 3 ulp over 2000 states)
@@ -59,7 +59,7 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
     for _ in range(50):
         q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof)
         a = _terms(traced, robot, q, qd, generic=False)
-        b = _terms(kernels.evaluate, robot, q, qd, generic=True)
+        b = _terms(kernels.chain_terms, robot, q, qd, generic=True)
         # the kernel's own operations in its order; folded constant products may round
         # differently, so not bit for bit in general
         for x, y in zip(a, b, strict=True):

@@ -19,9 +19,9 @@ def test_derivatives_are_consistent(name):
     traj = TRAJECTORIES[name]
     h = 1e-6
     for t in np.linspace(0.01, 6.0, 37):
-        x, xd, xdd = traj.evaluate(t)
-        xp, xdp, _ = traj.evaluate(t + h)
-        xm, xdm, _ = traj.evaluate(t - h)
+        x, xd, xdd = traj.at(t)
+        xp, xdp, _ = traj.at(t + h)
+        xm, xdm, _ = traj.at(t - h)
         assert np.allclose((xp - xm) / (2 * h), xd, atol=1e-8)
         assert np.allclose((xdp - xdm) / (2 * h), xdd, atol=1e-7)
 
@@ -30,24 +30,24 @@ def test_eq22_as_printed():
     traj = paper_eq22()
     for t in (0.0, 0.7, 3.0, 11.0):
         s = 0.05 * (1 - np.exp(-2 * t**4)) * np.sin(t)
-        x, _, _ = traj.evaluate(t)
+        x, _, _ = traj.at(t)
         assert np.allclose(x, [0.3 + s, 0.2 - s, 0.56], atol=1e-15)
     # starts at rest at the centre
-    x0, xd0, xdd0 = traj.evaluate(0.0)
+    x0, xd0, xdd0 = traj.at(0.0)
     assert np.allclose(x0, [0.3, 0.2, 0.56]) and not xd0.any() and not xdd0.any()
 
 
 def test_peak_acceleration_is_computed_from_the_trajectory():
     peak = paper_eq22().peak_acceleration(20.0)
     t = np.linspace(0, 20, 200001)
-    dense = max(abs(paper_eq22().evaluate(s)[2][0]) for s in t[::10])
+    dense = max(abs(paper_eq22().at(s)[2][0]) for s in t[::10])
     assert peak[0] == pytest.approx(dense, rel=1e-4)
     assert peak[0] == peak[1] and peak[2] == 0.0
 
 
 def test_min_jerk_ends_at_rest_on_the_goal():
     traj = TRAJECTORIES["min_jerk"]
-    x, xd, xdd = traj.evaluate(2.5)
+    x, xd, xdd = traj.at(2.5)
     assert np.allclose(x, [0.3, 0.2, 0.56]) and not xd.any() and not xdd.any()
 
 

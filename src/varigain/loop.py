@@ -34,7 +34,7 @@ from varigain.models import kernels
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
-from varigain.trajectories import evaluate as trajectory_evaluate
+from varigain.trajectories import reference_at
 
 #: Stop reasons of a run (:mod:`varigain.simulate` words them). DIVERGED is a finite state
 #: whose joint speed passed the run's bound: an explosion, which must not be reported as the
@@ -55,9 +55,9 @@ DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = ra
 
 @njit(cache=True, inline="always")
 def model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
-    """The model terms of :func:`kernels.evaluate` at (q, qd), from the chain's data arrays."""
+    """The model terms of :func:`kernels.chain_terms` at (q, qd), from the chain's data arrays."""
     dh, mass, com, inertia, armature, gravity, tool, rows = chain
-    kernels.evaluate(
+    kernels.chain_terms(
         dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
     )
 
@@ -178,7 +178,7 @@ def _samples(
     # the reference needs only t: computed for all samples first, where its libm calls do not
     # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
     for k in range(steps + 1):
-        trajectory_evaluate(traj_kind, traj_params, m, k * dt, xr, xdr, xddr)
+        reference_at(traj_kind, traj_params, m, k * dt, xr, xdr, xddr)
         for r in range(m):
             des_out[k, 0, r] = xr[r]
             des_out[k, 1, r] = xdr[r]
@@ -319,7 +319,7 @@ def controller_step(cfg, mats, rows, state, t, q, qd, f):
     M = mats[M_, :n, :n]
     J = mats[J_, :m, :n]
     des = mats[DES, :3, :m]
-    trajectory_evaluate(tkind, tparams, m, t, des[0], des[1], des[2])
+    reference_at(tkind, tparams, m, t, des[0], des[1], des[2])
     chain = (dh, mass, mats[COM, :n, :3], inertia, armature, gravity, tool, rows)
     model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
     cart = mats[CART, : law.CART_ROWS, :m]

@@ -1,7 +1,7 @@
 """Reference trajectories with analytic position, velocity and acceleration.
 
 One small interface: a frozen parameter holder with a ``kind`` code and a flat parameter array
-that the compiled :func:`evaluate` reads, so the Python API and the simulation loop share the
+that the compiled :func:`reference_at` reads, so the Python API and the simulation loop share the
 one implementation of each formula.
 """
 
@@ -18,7 +18,7 @@ HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def evaluate(kind, params, m, t, x, xd, xdd):
+def reference_at(kind, params, m, t, x, xd, xdd):
     """Fill desired position [m], velocity [m/s] and acceleration [m/s^2] at time ``t`` [s]."""
     if kind == HOLD:
         for i in range(m):
@@ -77,9 +77,9 @@ def evaluate(kind, params, m, t, x, xd, xdd):
 
 @njit(cache=True)
 def _sample(kind, params, m, times, out):
-    """:func:`evaluate` at each of ``times`` into ``out`` (3, len(times), m)."""
+    """:func:`reference_at` at each of ``times`` into ``out`` (3, len(times), m)."""
     for k in range(times.shape[0]):
-        evaluate(kind, params, m, times[k], out[0, k], out[1, k], out[2, k])
+        reference_at(kind, params, m, times[k], out[0, k], out[1, k], out[2, k])
 
 
 def _vec(name: str, value: object, m: int | None = None) -> np.ndarray:
@@ -101,10 +101,10 @@ class Trajectory:
     dim: int
     label: str = field(default="")
 
-    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (x [m], xd [m/s], xdd [m/s^2]) at time ``t`` [s]."""
         x, xd, xdd = np.zeros(self.dim), np.zeros(self.dim), np.zeros(self.dim)
-        evaluate(self.kind, self.params, self.dim, float(t), x, xd, xdd)
+        reference_at(self.kind, self.params, self.dim, float(t), x, xd, xdd)
         return x, xd, xdd
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -72,7 +72,7 @@ def shape_integral(shape, u):
 
 
 @njit(cache=True, inline="always")
-def evaluate(kind, shape, params, e, ed, kp_out, kv_out):
+def gain_diagonals(kind, shape, params, e, ed, kp_out, kv_out):
     """Fill the diagonal gains K_p(e) [1/s^2] and K_v(e, ed) [1/s] for each axis.
 
     Args:
@@ -156,7 +156,7 @@ class Gains:
     Attributes:
         kind: CONSTANT or SATURATING.
         shape: shape name (SHAPES); only used by SATURATING.
-        params: (3, m) parameter rows (see :func:`evaluate`).
+        params: (3, m) parameter rows (see :func:`gain_diagonals`).
         label: for reports.
     """
 
@@ -175,7 +175,7 @@ class Gains:
         ev = np.asarray(e, dtype=float)
         edv = np.asarray(ed, dtype=float)
         kp, kv = np.zeros_like(ev), np.zeros_like(ev)
-        evaluate(self.kind, self.shape_code, self.params, ev, edv, kp, kv)
+        gain_diagonals(self.kind, self.shape_code, self.params, ev, edv, kp, kv)
         return kp, kv
 
     def potential(self, e: object) -> float:

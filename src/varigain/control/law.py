@@ -34,13 +34,13 @@ def control_sample(
     """One evaluation of the control law; fills ``cart`` (CART_ROWS, m) and ``tau`` (n,).
 
     Args:
-        gkind, shape, gparams: gains (see :func:`varigain.control.gains.evaluate`).
+        gkind, shape, gparams: gains (see :func:`varigain.control.gains.gain_diagonals`).
         ainv, imp_b, imp_k, imp_state: impedance filter (A^-1, B, K) and its state (x_a, xd_a).
         force_feedforward: add J^T f_m (eq. 4) if True.
         qd: measured joint velocity [rad/s].
         f: measured contact force f_m [N].
         xdes, xddes, xdddes: desired trajectory x_d [m], xd_d [m/s], xdd_d [m/s^2].
-        M, c, g, p, J, jdqd: model terms at the measured state (:func:`kernels.evaluate`).
+        M, c, g, p, J, jdqd: model terms at the measured state (:func:`kernels.chain_terms`).
         lu, Jinv, y: scratch (elimination, J^-1, joint acceleration).
         cart: out, rows X .. ACC of the task-space quantities.
         tau: out, commanded joint torque [N m].
@@ -63,7 +63,7 @@ def control_sample(
         cart[XDDO, i] = xdddes[i] - cart[XDDA, i]
         cart[E, i] = cart[XO, i] - cart[X, i]
         cart[ED, i] = cart[XDO, i] - v
-    gains_kernels.evaluate(gkind, shape, gparams, cart[E], cart[ED], cart[KP], cart[KV])
+    gains_kernels.gain_diagonals(gkind, shape, gparams, cart[E], cart[ED], cart[KP], cart[KV])
     for i in range(m):
         cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
     cond = kernels.invert(J, lu, Jinv)

@@ -153,7 +153,7 @@ class SerialChain:
         return np.array(self.task_axes, dtype=np.int64)
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
-        """The chain data in the order :func:`kernels.evaluate` takes them."""
+        """The chain data in the order :func:`kernels.chain_terms` takes them."""
         return (
             kernels.kernel_dh(self.dh),
             self.mass,
@@ -178,7 +178,7 @@ class SerialChain:
         p = np.zeros(n)
         J = np.zeros((n, n))
         jdqd = np.zeros(n)
-        kernels.evaluate(*self.kernel_args(), qv, qdv, ws, M, c, g, p, J, jdqd)
+        kernels.chain_terms(*self.kernel_args(), qv, qdv, ws, M, c, g, p, J, jdqd)
         return DynamicsTerms(M, c, g, p, J, jdqd)
 
     def inertia(self, q: object) -> np.ndarray:
@@ -273,7 +273,7 @@ class SerialChain:
 
 @dataclass(frozen=True)
 class DynamicsTerms:
-    """Kinematic and dynamic terms at one state (see :func:`kernels.evaluate`)."""
+    """Kinematic and dynamic terms at one state (see :func:`kernels.chain_terms`)."""
 
     M: np.ndarray
     c: np.ndarray

@@ -1,4 +1,4 @@
-"""Straight-line model kernels for one robot, generated from :func:`kernels.evaluate`.
+"""Straight-line model kernels for one robot, generated from :func:`kernels.chain_terms`.
 
 The generic kernel walks the chain in loops and reads the DH, mass and inertia data from
 arrays. For a given robot most of that arithmetic is on constants, and much of it on exact
@@ -20,7 +20,7 @@ shorter result:
       ``0 - x``, ``x / 1``); identical expressions are computed once, and operations no output
       needs are dropped.
 
-There is one algorithm to read and test (:func:`kernels.evaluate`); this module only
+There is one algorithm to read and test (:func:`kernels.chain_terms`); this module only
 specialises it.
 """
 
@@ -153,15 +153,15 @@ def model_source(
     """Source of ``name(chain, q, qd, ws, M, c, g, p, J, jdqd)`` for one chain's data.
 
     ``kernel_args`` is :meth:`SerialChain.kernel_args`; the generated function fills the same
-    outputs as :func:`kernels.evaluate` and ignores ``chain`` and ``ws``. Outputs named in
+    outputs as :func:`kernels.chain_terms` and ignores ``chain`` and ``ws``. Outputs named in
     ``skip`` (of M, c, g, p, J, jdqd) are left untouched, and what only they need is dropped.
     The body is the shorter of the expanded polynomials (:mod:`.polynomial`) and the traced
     operations.
     """
-    evaluate = _python_twin(kernels)["evaluate"]
-    bodies = [_traced_body(evaluate, kernel_args, skip)]
+    chain_terms = _python_twin(kernels)["chain_terms"]
+    bodies = [_traced_body(chain_terms, kernel_args, skip)]
     try:
-        bodies.append(_polynomial_body(evaluate, kernel_args, skip))
+        bodies.append(_polynomial_body(chain_terms, kernel_args, skip))
     except (polynomial.NotPolynomial, TypeError):
         pass  # the chain's kernel leaves the polynomial form: keep the traced operations
     body = min(bodies, key=len)
@@ -174,9 +174,9 @@ def model_source(
 
 
 def _run(
-    evaluate: object, kernel_args: tuple[np.ndarray, ...], q: np.ndarray, qd: np.ndarray
+    chain_terms: object, kernel_args: tuple[np.ndarray, ...], q: np.ndarray, qd: np.ndarray
 ) -> dict[str, np.ndarray]:
-    """The outputs of ``evaluate`` at symbolic (q, qd), by name."""
+    """The outputs of ``chain_terms`` at symbolic (q, qd), by name."""
     dh, mass, com, inertia, armature, gravity, tool, rows = kernel_args
     n, m = dh.shape[0], rows.shape[0]
     outs = {
@@ -188,7 +188,7 @@ def _run(
         "jdqd": np.zeros(m, dtype=object),
     }
     ws = np.zeros(kernels.STRIDE * n, dtype=object)
-    evaluate(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, *outs.values())  # type: ignore[operator]
+    chain_terms(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, *outs.values())  # type: ignore[operator]
     return outs
 
 
@@ -202,14 +202,14 @@ def _stores(outs: dict[str, np.ndarray], skip: tuple[str, ...]) -> list[tuple[st
 
 
 def _traced_body(
-    evaluate: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
+    chain_terms: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
 ) -> list[str]:
     """The kernel's own operations on the state, constants folded (module doc)."""
     n = kernel_args[0].shape[0]
     tape = _Tape()
     q = np.array([_Sym(tape, f"q[{i}]") for i in range(n)], dtype=object)
     qd = np.array([_Sym(tape, f"qd[{i}]") for i in range(n)], dtype=object)
-    stores = _stores(_run(evaluate, kernel_args, q, qd), skip)
+    stores = _stores(_run(chain_terms, kernel_args, q, qd), skip)
     # keep only what an output needs
     live = {v.name for _, v in stores if isinstance(v, _Sym)}
     body = []
@@ -222,11 +222,11 @@ def _traced_body(
 
 
 def _polynomial_body(
-    evaluate: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
+    chain_terms: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
 ) -> list[str]:
     """The outputs as Horner forms of their polynomials in cos, sin of q and qd."""
     space, q, qd = polynomial.variables(kernel_args[0].shape[0])
-    outs = _run(evaluate, kernel_args, q, qd)
+    outs = _run(chain_terms, kernel_args, q, qd)
     stores = _stores(outs, skip)
     if polynomial.count_terms(v for _, v in stores) > polynomial.MAX_TERMS:
         raise polynomial.NotPolynomial("the expansion is too large to be worth it")

@@ -24,13 +24,13 @@ from numba import njit
 
 from varigain.numerics import sincos
 
-#: Workspace floats per link used by :func:`evaluate`.
+#: Workspace floats per link used by :func:`chain_terms`.
 STRIDE = 24
 
 
 @njit(cache=True)
 def workspace(n):
-    """Scratch array for :func:`evaluate` on an ``n``-joint chain."""
+    """Scratch array for :func:`chain_terms` on an ``n``-joint chain."""
     return np.zeros(STRIDE * n)
 
 
@@ -139,7 +139,7 @@ def frames(dh, q, R, o):
 
 
 @njit(cache=True)
-def evaluate(
+def chain_terms(
     dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
 ):
     """All terms the controller and the plant need, from one pass over the chain.
@@ -342,7 +342,7 @@ def coriolis_matrix(dh, mass, com, inertia, q, qd):
     """Christoffel-symbol Coriolis matrix ``C(q, qd)`` [N m s/rad], shape (n, n).
 
     ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``, so that ``Mdot - 2C`` is
-    skew-symmetric and ``C qd`` equals the Coriolis vector of :func:`evaluate`.
+    skew-symmetric and ``C qd`` equals the Coriolis vector of :func:`chain_terms`.
     """
     n = q.shape[0]
     dM = inertia_derivatives(dh, mass, com, inertia, q)

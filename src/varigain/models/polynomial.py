@@ -1,6 +1,6 @@
 """The model terms of a revolute chain as polynomials, and straight-line code from them.
 
-For a chain of revolute joints every term :func:`kernels.evaluate` returns is a polynomial in
+For a chain of revolute joints every term :func:`kernels.chain_terms` returns is a polynomial in
 the cosines c_i and sines s_i of the joint angles (q_i plus the DH offset) and the joint
 velocities qd_i, with coefficients from the robot's data. :func:`trace` runs the generic
 kernel's Python code on such polynomials, in the canonical form where no s_i appears squared
