@@ -8,6 +8,7 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 ORDER = [
     "errors",
     "outputs",
+    "bundles",
     "numerics",
     "models",
     "control",

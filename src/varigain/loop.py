@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from varigain.bundles import Status
 from varigain.control import law
 from varigain.control.gains import axis_potential
 from varigain.control.impedance import impedance_update
@@ -36,10 +37,10 @@ from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.trajectories import reference_at
 
-#: Stop reasons of a run (:mod:`varigain.simulate` words them). DIVERGED is a finite state
-#: whose joint speed passed the run's bound: an explosion, which must not be reported as the
-#: joint limit it crosses on the way.
-OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = 0, 1, 2, 3, 4
+#: Stop reasons of a run, as plain ints for the kernels (:class:`varigain.bundles.Status`
+#: words them). DIVERGED is a finite state whose joint speed passed the run's bound: an
+#: explosion, which must not be reported as the joint limit it crosses on the way.
+OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: LLVM's floating-point freedoms for the loop and the single step: fused multiply-adds and
 #: division as multiplication by the reciprocal (measured: 9 % faster). Not the flags that
 #: assume finite values (the guards look for non-finite states) nor reassociation (the
@@ -115,20 +116,15 @@ def _contact(env, p, J, qd, xdot, force):
 
 
 @njit(cache=True, nogil=True)
-def run_loop(
-    chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
-    gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-    max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
-    taucmd_out, tau_out, volt_out, amp_out, sat_out, lyap_out,
-):  # fmt: skip
-    """Run every sample, then the Lyapunov function; returns (status, samples recorded)."""
-    status, count = _samples(
-        chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
-        gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-        max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
-        taucmd_out, tau_out, volt_out, amp_out, sat_out,
-    )  # fmt: skip
-    _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count)
+def run_loop(plant, control, reference, integrator, q0, qd0, records):
+    """Run every sample, then the Lyapunov function; returns (status, samples recorded).
+
+    The arguments are the bundles of :mod:`varigain.bundles`; ``q0``, ``qd0`` the initial
+    joint state [rad, rad/s].
+    """
+    status, count = _samples(plant, control, reference, integrator, q0, qd0, records)
+    _lyapunov(control.gain_kind, control.shape, control.gains, records.cart, records.lyapunov,
+              count)  # fmt: skip
     return status, count
 
 
@@ -148,18 +144,30 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _samples(
-    chain, gear, viscous, coulomb, fparams, drives, limits_on, env, traj_kind, traj_params,
-    gkind, shape, gparams, phi, gamma, ainv, imp_b, imp_k, feedforward, q0, qd0, dt, nsub,
-    max_cond, max_speed, qlim, guard, t_out, q_out, qd_out, cart_out, des_out, f_out,
-    taucmd_out, tau_out, volt_out, amp_out, sat_out,
-):  # fmt: skip
+def _samples(plant, control, reference, integrator, q0, qd0, records):
     """Every sample of the loop; returns (status, number of samples recorded)."""
+    chain, pchain = control.model, plant.model
+    gear, viscous, coulomb = plant.gear, plant.viscous, plant.coulomb
+    fparams, drives, limits_on, env = plant.friction, plant.drives, plant.limits_on, plant.contact
+    gkind, shape, gparams = control.gain_kind, control.shape, control.gains
+    phi, gamma, ainv, imp_b, imp_k = control.impedance
+    feedforward, shared = control.feedforward, control.model_is_plant
+    traj_kind, traj_params = reference.kind, reference.params
+    dt, nsub, max_cond, max_speed, qlim, guard = integrator
+    (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
+     sat_out, _) = records  # fmt: skip
     n, m = dimensions(q0, chain)
     steps = t_out.shape[0] - 1
     ws = kernels.workspace(n)
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     J, jdqd, p = np.zeros((m, n)), np.zeros(m), np.zeros(m)
+    # the plant's terms: the controller's arrays themselves when its model is the plant's, so
+    # that the sampled terms serve the first Runge-Kutta stage too
+    if shared:
+        Mq, cq, gq, Jq, jq, pq = M, c, g, J, jdqd, p
+    else:
+        Mq, cq, gq = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        Jq, jq, pq = np.zeros((m, n)), np.zeros(m), np.zeros(m)
     lu, Jinv, y = np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n)
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
     f = np.zeros(m)
@@ -189,9 +197,12 @@ def _samples(
             xr[r] = des_out[k, 0, r]
             xdr[r] = des_out[k, 1, r]
             xddr[r] = des_out[k, 2, r]
-        # sensors: joint state and the force of the environment at the tool
+        # sensors: joint state and the force of the environment at the tool (where the
+        # plant's kinematics put it); the controller's model at the measured state
         model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
-        _contact(env, p, J, qd, xdot, f)
+        if not shared:
+            plant_terms(pchain, q, qd, ws, Mq, cq, gq, pq, Jq, jq)
+        _contact(env, pq, Jq, qd, xdot, f)
         cond = law.control_sample(
             gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, xr, xdr, xddr,
             M, c, g, p, J, jdqd, lu, Jinv, y, cart, tcmd,
@@ -241,12 +252,12 @@ def _samples(
                 # friction first: it needs only vs, so the CPU overlaps it with the model
                 friction_torque(gear, viscous, coulomb, fparams, vs, fric)
                 if sub > 0 or st > 0:
-                    plant_terms(chain, qs, vs, ws, M, c, g, p, J, jdqd)
-                    _contact(env, p, J, vs, xdot, fenv)
+                    plant_terms(pchain, qs, vs, ws, Mq, cq, gq, pq, Jq, jq)
+                    _contact(env, pq, Jq, vs, xdot, fenv)
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, acc)
+                _accel_from_terms(tau, fric, Mq, cq, gq, Jq, fenv, rhs, L, acc)
                 for i in range(n):
                     kv[st, i] = acc[i]
             for i in range(n):

@@ -21,11 +21,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from varigain import loop
+from varigain.bundles import (
+    ChainData,
+    ControlData,
+    ImpedanceData,
+    IntegratorData,
+    PlantData,
+    Records,
+    ReferenceData,
+    Status,
+)
 from varigain.control import law
 from varigain.control.gains import Gains
 from varigain.control.impedance import Impedance
 from varigain.errors import ConfigError, SimulationError
-from varigain.loop import DIVERGED, JOINT_LIMIT, NON_FINITE, OK, SINGULAR
 from varigain.models import SerialChain, codegen
 from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
@@ -103,12 +112,15 @@ class Controller:
         gains: constant or saturating PD gains.
         impedance: desired impedance A, B, K.
         force_feedforward: add the measured force J^T f_m to the torque (eq. 4).
+        model: the rigid-body model the law inverts; None: the plant's robot itself (the
+            model is exact). A different chain (same joints and task) is a model mismatch.
     """
 
     name: str
     gains: Gains
     impedance: Impedance
     force_feedforward: bool = True
+    model: SerialChain | None = None
 
 
 @dataclass(frozen=True)
@@ -116,7 +128,8 @@ class Plant:
     """What the robot really is: the model plus friction, drives and the environment.
 
     Attributes:
-        robot: the rigid-body model (the controller inverts the same one).
+        robot: the rigid-body robot as it really is (the controller inverts
+            ``Controller.model``, by default this same one).
         friction: joint friction (unknown to the controller).
         contact: the environment; ``enabled=False`` for free motion.
         drive_limits: clip currents and voltages at the drives' limits.
@@ -215,7 +228,13 @@ def simulate(
     """
     settings = settings or Settings()
     robot = plant.robot
+    model = controller.model or robot
     n, m = robot.dof, len(robot.task_axes)
+    if model.dof != n or model.task_axes != robot.task_axes:
+        raise ConfigError(
+            f"the controller's model {model.name!r} has {model.dof} joints and task axes "
+            f"{model.task_axes}; the plant's robot {robot.name!r} has {n} and {robot.task_axes}"
+        )
     for what, dim in (
         ("trajectory", trajectory.dim),
         ("impedance", controller.impedance.dim),
@@ -238,30 +257,39 @@ def simulate(
     check_records_fit(settings, n, m)
     disc = controller.impedance.discretise(settings.control_period)
     out = _records(record_shapes(N, n, m))
-    chain = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
-    run_loop = compiled_loop(robot).run_loop if specialised else loop.run_loop
-    inputs = (
-        chain, robot.gear, robot.viscous, robot.coulomb, plant.friction.as_array(),
-        robot.drives.as_array(), plant.drive_limits, plant.contact.as_array(), trajectory.kind,
-        trajectory.params, controller.gains.kind, controller.gains.shape_code,
-        controller.gains.params, disc.phi, disc.gamma, disc.ainv, disc.damping, disc.stiffness,
-        controller.force_feedforward, q_init, qd_init, settings.control_period,
-        int(settings.plant_substeps), settings.max_condition, settings.max_joint_speed,
-        robot.joint_limits,
-        settings.joint_limit_guard,
+    plant_chain = robot.kernel_data()
+    model_chain = plant_chain if model is robot else model.kernel_data()
+    shared = model is robot or _same_data(model_chain, plant_chain)
+    if shared:
+        model_chain = plant_chain
+    run_loop = compiled_loop(model, robot).run_loop if specialised else loop.run_loop
+    bundles = (
+        PlantData(plant_chain, robot.gear, robot.viscous, robot.coulomb,
+                  plant.friction.as_array(), robot.drives.as_array(), plant.drive_limits,
+                  plant.contact.as_array()),
+        ControlData(model_chain, shared, controller.gains.kind, controller.gains.shape_code,
+                    controller.gains.params,
+                    ImpedanceData(disc.phi, disc.gamma, disc.ainv, disc.damping,
+                                  disc.stiffness), controller.force_feedforward),
+        ReferenceData(trajectory.kind, trajectory.params),
+        IntegratorData(settings.control_period, int(settings.plant_substeps),
+                       settings.max_condition, settings.max_joint_speed, robot.joint_limits,
+                       settings.joint_limit_guard),
+        q_init,
+        qd_init,
     )  # fmt: skip
     if not run_loop.signatures:
         # first run in this process: load the compiled loop from numba's cache (or compile
         # it) on a one-sample run, so that wall_time is the run's alone
-        run_loop(*inputs, *(a[:1] for a in out.values()))
+        run_loop(*bundles, Records(*(a[:1] for a in out.values())))
     wall = time.perf_counter()
-    status, count = run_loop(*inputs, *out.values())
+    status, count = run_loop(*bundles, Records(*out.values()))
     wall = time.perf_counter() - wall
     message = _message(status, out, count, settings)
     result = Result.from_loop(
-        out, count, controller.name, wall, complete=status == OK, message=message
+        out, count, controller.name, wall, complete=status == Status.OK, message=message
     )
-    if status != OK:
+    if status != Status.OK:
         k = count - 1
         where = (
             f"at t = {result.t[-1]:.4f} s, q = {rounded(result.q[-1])} rad, "
@@ -295,48 +323,54 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     return out
 
 
+def _same_data(a: ChainData, b: ChainData) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
 def _message(status: int, out: dict[str, np.ndarray], count: int, settings: Settings) -> str:
     """Why the loop stopped, in words, from its status and the last recorded state."""
-    if status == DIVERGED:
+    reason = Status(status)
+    if reason == Status.DIVERGED:
         qd = out["qd"][count - 1]
         j = int(np.argmax(np.abs(qd)))
         return (
-            f"the state diverged (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds max_joint_speed "
+            f"{reason.message} (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds max_joint_speed "
             f"= {settings.max_joint_speed:g} rad/s)"
         )
-    return {
-        OK: "",
-        NON_FINITE: "the state diverged (it became non-finite)",
-        SINGULAR: "the task Jacobian became near-singular",
-        JOINT_LIMIT: "a joint left its limits",
-    }[status]
+    return reason.message
 
 
 _LOOPS: dict[str, types.ModuleType] = {}
 _LOOPS_LOCK = threading.Lock()
 
 
-def compiled_loop(robot: SerialChain) -> types.ModuleType:
-    """The loop module compiled for ``robot``: :mod:`varigain.loop`, its model and dimensions.
+def compiled_loop(model: SerialChain, plant: SerialChain | None = None) -> types.ModuleType:
+    """The loop module compiled for a controller's ``model`` and a ``plant`` robot.
 
-    Memoised on the robot's data, so the tracing runs once per robot and process.
+    :mod:`varigain.loop` with ``model_terms`` generated from the model's data, ``plant_terms``
+    from the plant's (the model's own when ``plant`` is None or has the same data) and the
+    dimensions as constants. Memoised on both robots' data, so the tracing runs once per pair
+    and process.
     """
-    args = robot.kernel_args()
-    key = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in args)).hexdigest()
+    plant = plant or model
+    margs, pargs = model.kernel_data(), plant.kernel_data()
+    key = hashlib.sha256(b"".join(a.tobytes() for a in (*margs, *pargs))).hexdigest()
     with _LOOPS_LOCK:
         if key not in _LOOPS:
+            which = (f"the robot {model.name!r}" if _same_data(margs, pargs) else
+                     f"the model {model.name!r} of a plant {plant.name!r}")  # fmt: skip
             source = (
-                f"# Generated by varigain for the robot {robot.name!r}: the loop of\n"
-                "# varigain.loop followed by the robot's model kernel, which replaces the\n"
-                "# generic one. Do not edit; delete to regenerate.\n"
+                f"# Generated by varigain for {which}: the loop of\n"
+                "# varigain.loop followed by the model kernels, which replace the\n"
+                "# generic ones. Do not edit; delete to regenerate.\n"
                 + inspect.getsource(loop)
-                + "\n\n# -- the robot's model, generated by varigain.models.codegen --\n"
-                + codegen.model_source(args)
-                + codegen.model_source(args, "plant_terms", skip=("jdqd",))
+                + "\n\n# -- the models, generated by varigain.models.codegen --\n"
+                + codegen.model_source(margs)
+                + codegen.model_source(pargs, "plant_terms", skip=("jdqd",))
                 + "\n\n@njit(cache=True, inline='always')\n"
                 + "def dimensions(q0, chain):  # noqa: ARG001 -- the generic one's arguments\n"
-                + f"    return {robot.dof}, {len(robot.task_axes)}\n"
+                + f"    return {model.dof}, {len(model.task_axes)}\n"
             )
-            stem = "loop_" + re.sub(r"\W", "_", robot.name)
+            stem = "loop_" + re.sub(r"\W", "_", model.name)
             _LOOPS[key] = codegen.load_generated(source, stem)
         return _LOOPS[key]

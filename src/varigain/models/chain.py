@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from varigain.bundles import ChainData
 from varigain.errors import ConfigError, SingularityError, UnreachableError
 from varigain.models import kernels
 from varigain.numerics import rounded
@@ -164,6 +165,10 @@ class SerialChain:
             self.tool,
             self.rows,
         )
+
+    def kernel_data(self) -> ChainData:
+        """:meth:`kernel_args` as the loop's bundle, every array C-contiguous."""
+        return ChainData(*(np.ascontiguousarray(a) for a in self.kernel_args()))
 
     # -- the public API -------------------------------------------------------------------
     def terms(self, q: object, qd: object | None = None) -> DynamicsTerms:

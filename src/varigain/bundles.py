@@ -1,0 +1,124 @@
+"""The compiled loop's interface: one named bundle per concern in, a status out.
+
+The loop (:func:`varigain.loop.run_loop`) takes seven arguments, each a named tuple of arrays
+and scalars that numba compiles as a struct (fields are free to read, and a bundle of the same
+field types never triggers a new compilation): the plant (what the robot really is), the
+controller (what it knows and does), the reference, the integrator, the initial state and
+the records. :mod:`varigain.simulate` builds them from the frozen parameter classes; nothing
+computes an offset by hand. The controller's model and the plant's are separate bundles, so
+a plant can differ from what the controller inverts (a payload, other link masses).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+
+
+class ChainData(NamedTuple):
+    """A serial chain as :func:`varigain.models.kernels.chain_terms` reads it (units there)."""
+
+    dh: np.ndarray
+    mass: np.ndarray
+    com: np.ndarray
+    inertia: np.ndarray
+    armature: np.ndarray
+    gravity: np.ndarray
+    tool: np.ndarray
+    rows: np.ndarray
+
+
+class PlantData(NamedTuple):
+    """What the robot really is: its chain, friction, drives and environment."""
+
+    model: ChainData
+    gear: np.ndarray  # (n,) gear ratios [-]
+    viscous: np.ndarray  # (n,) motor-side viscous friction [N m s/rad]
+    coulomb: np.ndarray  # (n, 2) motor-side Coulomb friction Tc+, Tc- [N m]
+    friction: np.ndarray  # Friction.as_array()
+    drives: np.ndarray  # Drives.as_array(): (4, n) Km, R, i_max, V_max
+    limits_on: bool  # the drives clip current and voltage
+    contact: np.ndarray  # PlaneContact.as_array()
+
+
+class ImpedanceData(NamedTuple):
+    """The impedance filter of eq. (5), discretised for the control period."""
+
+    phi: np.ndarray
+    gamma: np.ndarray
+    ainv: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+
+
+class ControlData(NamedTuple):
+    """What the controller knows and does: its model, gains, impedance and feedforward."""
+
+    model: ChainData  # the model the law inverts
+    model_is_plant: bool  # its data equal the plant's: the loop evaluates the model once
+    gain_kind: int  # gains.CONSTANT or gains.SATURATING
+    shape: int  # gains.SHAPES code
+    gains: np.ndarray  # (3, m) gain parameters (gains.gain_diagonals)
+    impedance: ImpedanceData
+    feedforward: bool  # add J^T f_m (eq. 4)
+
+
+class ReferenceData(NamedTuple):
+    """The desired trajectory x_d(t) (:func:`varigain.trajectories.reference_at`)."""
+
+    kind: int
+    params: np.ndarray
+
+
+class IntegratorData(NamedTuple):
+    """Sampling, integration and the guards that stop a run."""
+
+    dt: float  # control period [s]
+    substeps: int  # Runge-Kutta 4 steps per period
+    max_condition: float  # stop when cond_F(J) exceeds it
+    max_joint_speed: float  # stop, as diverged, above it [rad/s]
+    joint_limits: np.ndarray  # (n, 2) [rad]
+    joint_limit_guard: bool  # stop when a joint leaves its limits
+
+
+class Records(NamedTuple):
+    """The loop's outputs, one row per sample (shapes: :func:`varigain.simulate.record_shapes`)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    cart: np.ndarray
+    des: np.ndarray
+    force: np.ndarray
+    tau_cmd: np.ndarray
+    tau: np.ndarray
+    voltage: np.ndarray
+    current: np.ndarray
+    saturation: np.ndarray
+    lyapunov: np.ndarray
+
+
+class Status(IntEnum):
+    """Why the loop stopped; :attr:`message` words it (as diffrax's ``RESULTS``)."""
+
+    OK = 0
+    NON_FINITE = 1
+    SINGULAR = 2
+    JOINT_LIMIT = 3
+    DIVERGED = 4  # a finite state whose joint speed passed the bound
+
+    @property
+    def message(self) -> str:
+        """The stop reason in words ("" for OK)."""
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.OK: "",
+    Status.NON_FINITE: "the state diverged (it became non-finite)",
+    Status.SINGULAR: "the task Jacobian became near-singular",
+    Status.JOINT_LIMIT: "a joint left its limits",
+    Status.DIVERGED: "the state diverged",
+}
