@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain.errors import ResultFileError, SimulationError
+from varigain.errors import ConfigError, ResultFileError, SimulationError
 from varigain.result import Result
 from varigain.simulate import record_bytes, record_shapes, simulate
 
@@ -157,3 +157,65 @@ def test_an_exploding_state_is_reported_as_divergence(paper):
     ):
         simulate(replace(paper.plant, contact=contact), paper.controllers[0], paper.trajectory,
                  paper.q0, replace(paper.settings, horizon=0.1))  # fmt: skip
+
+
+# -- the plant may differ from the controller's model ------------------------------------------
+def test_zero_mismatch_is_the_shared_model_run_bit_for_bit(paper, paper_runs):
+    same = paper.robot.with_mismatch(0.0, (0.0, 0.0, 0.0), [1.0, 1.0, 1.0])
+    copy = replace(paper.robot, name="a copy")  # equal data, another object
+    for real in (same, copy):
+        res = simulate(replace(paper.plant, robot=replace(real, drives=paper.plant.robot.drives)),
+                       replace(paper.controllers[1], model=paper.robot), paper.trajectory,
+                       paper.q0, paper.settings)  # fmt: skip
+        assert res.equal(paper_runs["variable"])
+
+
+def test_a_payload_adds_its_weight_at_the_tool_and_changes_the_tracking(paper, paper_runs):
+    from varigain.metrics import summary
+
+    robot, p = paper.robot, 0.5
+    heavy = robot.with_mismatch(p)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-1.0, 1.0, 3)
+        # g is the holding torque: a point mass at the tool adds -J^T (p g_vec)
+        added = heavy.terms(q).g - robot.terms(q).g
+        assert np.allclose(added, -robot.jacobian(q).T @ (p * robot.gravity_vector), atol=1e-12)
+    assert heavy.mass[-1] == pytest.approx(robot.mass[-1] + p)
+    res = simulate(replace(paper.plant, robot=replace(heavy, drives=paper.plant.robot.drives)),
+                   paper.controllers[1], paper.trajectory, paper.q0, paper.settings)  # fmt: skip
+    before = summary(paper_runs["variable"], paper.steady_start)["steady_rms_error_m"]
+    after = summary(res, paper.steady_start)["steady_rms_error_m"]
+    assert not np.allclose(before, after, rtol=1e-3), (before, after)
+
+
+def test_link_mass_scale_scales_the_links_inertia(paper):
+    robot = paper.robot
+    heavier = robot.with_mismatch(link_mass_scale=[1.0, 1.3, 1.3])
+    allx = robot.with_mismatch(link_mass_scale=[2.0, 2.0, 2.0])
+    q = np.array([0.3, -0.4, 0.8])
+    links = robot.terms(q).M - np.diag(robot.armature)
+    assert np.allclose(allx.terms(q).M - np.diag(robot.armature), 2 * links, rtol=1e-12)
+    assert np.allclose(allx.terms(q).g, 2 * robot.terms(q).g, rtol=1e-12)
+    assert not np.allclose(heavier.terms(q).M, robot.terms(q).M)
+    with pytest.raises(
+        ConfigError,
+        match=r"link_mass_scale must be 3 finite numbers > 0 \(at most 1e6\); got \[1.0, 0.0, 1.0\]",
+    ):
+        robot.with_mismatch(link_mass_scale=[1.0, 0.0, 1.0])
+
+
+def test_a_mismatch_from_a_scenario_reaches_the_plant_only(tmp_path):
+    from varigain import scenario
+
+    doc = scenario.apply_overrides(scenario.load_document("paper")[0],
+                                   ["plant.mismatch.payload=0.5",
+                                    "plant.mismatch.payload_offset=[0, 0, 0.05]",
+                                    "plant.mismatch.link_mass_scale=[1, 1, 1.1]"])  # fmt: skip
+    exp = scenario.build(doc)
+    assert exp.plant.robot.mass[-1] == pytest.approx(exp.robot.mass[-1] * 1.1 + 0.5)
+    assert all(c.model is exp.robot for c in exp.controllers)
+    with pytest.raises(
+        ConfigError, match=r"plant.mismatch.payload: expected a finite number >= 0"
+    ):
+        scenario.build(scenario.apply_overrides(doc, ["plant.mismatch.payload=-1"]))

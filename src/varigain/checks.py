@@ -141,7 +141,7 @@ def _order(periods: list[float], values: list[float]) -> float:
 
 
 def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Proposition 1 with the model exact (no friction, no drive limits), with verdicts.
+    """Proposition 1, model exact (no friction, drive limits or mismatch), with verdicts.
 
     Runs each controller at :data:`EXACT_PERIODS` times the scenario's control period, over the
     first :data:`EXACT_HORIZON` seconds at most, and states two things as measured:
@@ -155,6 +155,7 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     """
     plant = replace(
         exp.plant,
+        robot=replace(exp.robot, drives=exp.plant.robot.drives),  # no mismatch either
         friction=replace(exp.plant.friction, coulomb_scale=0.0, viscous_scale=0.0),
         drive_limits=False,
     )

@@ -101,6 +101,11 @@ SCHEMA: dict[str, Any] = {
             "velocity_scale": ("float", _POS, "smooth-sign velocity scale [rad/s]"),
             "direction": ("choice", ("motor", "joint"), "which way picks Tc+ or Tc-"),
         },
+        "mismatch": {
+            "payload": ("float", _NONNEG, "point mass at the tool the model lacks [kg]"),
+            "payload_offset": ("xyz", _ANY, "payload position from the tool point [m]"),
+            "link_mass_scale": ("jvector", _POS, "factor on each link's mass and inertia"),
+        },
         "drives": {
             "limits": ("bool", _ANY, "clip current and voltage"),
             "voltage_limit": ("jvector", _POS, "supply limit per joint [V]"),
@@ -306,8 +311,8 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
         if 0 < abs(value) < sys.float_info.min:
             raise fail(f"a finite number{word} of normal size (this one is subnormal)")
         return float(value)
-    if kind in ("vector", "jvector"):
-        size = m if kind == "vector" else n
+    if kind in ("vector", "jvector", "xyz"):
+        size = {"vector": m, "jvector": n, "xyz": 3}[kind]
         if _finite(value):
             value = [value] * size
         if (
@@ -449,7 +454,8 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     controllers = []
     for cname, c in ctrl_checked.items():
         gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
-        controllers.append(Controller(cname, gains, impedance, c.get("force_feedforward", True)))
+        controllers.append(Controller(cname, gains, impedance, c.get("force_feedforward", True),
+                                      model=robot))  # fmt: skip
     start = robot_doc["start"]
     q0 = _start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
@@ -583,7 +589,13 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
         **{k: np.array(drives_doc[k]) for k in ("voltage_limit", "current_limit", "resistance")
            if k in drives_doc},
     )  # fmt: skip
-    return Plant(replace(robot, drives=drives), friction, contact, drives_doc.get("limits", True))
+    # the plant is the robot as it really is: the scenario's robot with its mismatch, which
+    # the controllers' model (the robot as given) does not know
+    mis = plant_doc.get("mismatch", {})
+    real = _wrap("plant.mismatch", lambda: replace(robot, drives=drives).with_mismatch(
+        mis.get("payload", 0.0), mis.get("payload_offset", (0.0, 0.0, 0.0)),
+        mis.get("link_mass_scale")))  # fmt: skip
+    return Plant(real, friction, contact, drives_doc.get("limits", True))
 
 
 def _gains(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -165,6 +165,55 @@ class SerialChain:
             self.tool,
             self.rows,
         )
+
+    def with_mismatch(
+        self,
+        payload: float = 0.0,
+        payload_offset: object = (0.0, 0.0, 0.0),
+        link_mass_scale: object | None = None,
+    ) -> SerialChain:
+        """This robot with other link masses and a payload: a plant the model does not know.
+
+        Args:
+            payload: a point mass [kg] at the tool point plus ``payload_offset``, rigidly
+                attached to the last link (its mass, centre of mass and inertia are combined
+                with the link's by the parallel-axis theorem).
+            payload_offset: (3,) from the tool point, in the last link's frame [m].
+            link_mass_scale: (n,) factors on each link's mass and inertia about its centre
+                of mass (a link of the same shape and another density); None: all 1.
+
+        With the defaults the data are this robot's, bit for bit.
+        """
+        n = self.dof
+        scale = np.ones(n) if link_mass_scale is None else np.asarray(link_mass_scale, float)
+        offset = np.asarray(payload_offset, dtype=float)
+        # bounds far beyond any study, which keep the inertia products finite
+        if scale.shape != (n,) or not np.all((scale > 0) & (scale <= 1e6)):
+            raise ConfigError(f"link_mass_scale must be {n} finite numbers > 0 (at most 1e6); "
+                              f"got {np.asarray(link_mass_scale).tolist()}")  # fmt: skip
+        if offset.shape != (3,) or not np.all(np.abs(offset) <= 100.0):
+            raise ConfigError(f"payload_offset must be 3 finite numbers within 100 m; got "
+                              f"{np.asarray(payload_offset).tolist()}")  # fmt: skip
+        if not 0 <= payload <= 1e6:
+            raise ConfigError(f"payload must be a mass from 0 to 1e6 kg; got {payload!r}")
+        mass = self.mass * scale
+        com = self.com.copy()
+        inertia = self.link_inertia * scale[:, None, None]
+        if payload > 0:
+            m0, c0 = mass[-1], com[-1]
+            r = self.tool + offset
+            total = m0 + payload
+            c = (m0 * c0 + payload * r) / total
+
+            def shift(mass_: float, d: np.ndarray) -> np.ndarray:
+                return mass_ * (float(d @ d) * np.eye(3) - np.outer(d, d))
+
+            inertia[-1] = inertia[-1] + shift(m0, c0 - c) + shift(payload, r - c)
+            mass[-1], com[-1] = total, c
+        if payload == 0 and np.all(scale == 1):
+            return self
+        return replace(self, name=f"{self.name} (mismatched)", mass=mass, com=com,
+                       link_inertia=inertia)  # fmt: skip
 
     def kernel_data(self) -> ChainData:
         """:meth:`kernel_args` as the loop's bundle, every array C-contiguous."""
