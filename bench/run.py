@@ -98,15 +98,15 @@ def main() -> int:
     # 1. varigain's compiled loop, per controller (warm: the kernels are compiled and cached).
     # The wall time is that of the whole simulate() call: arrays, loop and Result.
     for c in exp.controllers:
-        for specialised in (True, False):
+        for kernel in ("robot", "structure", "generic"):
 
-            def run(c=c, specialised=specialised):
+            def run(c=c, kernel=kernel):
                 return simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings,
-                                specialised=specialised)  # fmt: skip
+                                kernel=kernel)  # fmt: skip
 
             run()  # warm-up
             wall = median_time(run, repeats)
-            key = c.name if specialised else f"{c.name} (generic loop)"
+            key = c.name if kernel == "robot" else f"{c.name} ({kernel} loop)"
             out["varigain"][key] = {"horizon_s": horizon, "wall_s": wall,
                                     "real_time_factor": horizon / wall}  # fmt: skip
     out["varigain"]["step_latency_us"] = 1e6 * step_latency(exp, 7 if smoke else 25)
@@ -168,8 +168,10 @@ def print_table(out: dict) -> None:
           f"{'max |de| [m]':>13}")  # fmt: skip
     for name, r in out["varigain"].items():
         if isinstance(r, dict):
-            generic = name.endswith("(generic loop)")
-            label = "varigain, generic loop" if generic else "varigain, loop for the robot"
+            kind = name.split("(")[1].split()[0] if "(" in name else "robot"
+            label = {"robot": "varigain, loop for the robot",
+                     "structure": "varigain, loop for the shape",
+                     "generic": "varigain, generic loop"}[kind]  # fmt: skip
             print(f"{label:<28} {name.split()[0]:<10} {r['real_time_factor']:>12.0f}")
     for peer, rows in out["peers"].items():
         if "skipped" in rows:

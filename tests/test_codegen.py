@@ -95,12 +95,13 @@ def test_generated_source_is_straight_line_on_constants():
     assert "sq0, cq0 = kernels.sincos(q[0])" in body  # the polynomial form, shorter than traced
 
 
+@pytest.mark.parametrize("kernel", ["generic", "structure"])
 @pytest.mark.parametrize("name", ["constant", "variable"])
-def test_the_specialised_loop_equals_the_generic_loop(paper, name):
+def test_the_specialised_loop_equals_the_generic_loop(paper, name, kernel):
     c = next(c for c in paper.controllers if c.name == name)
     settings_ = replace(paper.settings, horizon=0.5)
-    a = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_)
-    b = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_, specialised=False)
+    a = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_, kernel="robot")
+    b = simulate(paper.plant, c, paper.trajectory, paper.q0, settings_, kernel=kernel)
     # the generated model rounds differently (test above); the closed loop does not amplify
     # that (measured over 20 s: 4e-15 m in x, 7e-11 N m in tau, 8e-12 N in the force, which
     # is the plane's stiffness times the rounding of the tool's position)
@@ -227,3 +228,56 @@ def test_the_temporary_fallback_is_private_and_someone_elses_is_not_used(tmp_pat
     other.mkdir(mode=0o700)
     os.chown(other, 12345, 12345)
     assert codegen._private_fallback() is None
+
+
+def test_the_structural_loop_agrees_with_the_others_over_the_paper_run(paper):
+    """The counts as constants unroll loops and let LLVM contract other multiply-adds, so the
+    loops differ by rounding only: over the paper's 20 s (measured: 1.2e-15 m in x against
+    the generic loop, 1.3e-15 m against the robot's)."""
+    c = paper.controllers[1]
+    a = simulate(paper.plant, c, paper.trajectory, paper.q0, paper.settings, kernel="structure")
+    for kernel in ("generic", "robot"):
+        b = simulate(paper.plant, c, paper.trajectory, paper.q0, paper.settings, kernel=kernel)
+        assert np.abs(a.x - b.x).max() <= 1e-14, kernel
+
+
+def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
+    from varigain import simulate as sim
+
+    assert sim.shipped(paper.robot) and sim.shipped(planar2())
+    heavier = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.1])
+    assert not sim.shipped(heavier)
+    generated = []
+    monkeypatch.setattr(sim, "compiled_loop", lambda *a: generated.append(a) or sim.loop)
+    plant = replace(paper.plant, robot=replace(heavier, drives=paper.plant.robot.drives))
+    c = replace(paper.controllers[1], model=None)
+    short = replace(paper.settings, horizon=0.01)
+    simulate(plant, c, paper.trajectory, paper.q0, short)
+    assert generated == []  # a varied robot runs the structural loop, no generation
+    simulate(paper.plant, c, paper.trajectory, paper.q0, short)
+    assert len(generated) == 1
+
+
+def test_a_generator_failure_falls_back_to_the_structural_loop(paper, monkeypatch):
+    from varigain import simulate as sim
+
+    def broken(*_):
+        raise RuntimeError("the generator broke")
+
+    monkeypatch.setattr(sim, "compiled_loop", broken)
+    short = replace(paper.settings, horizon=0.2)
+    a = simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, short)
+    b = simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, short,
+                 kernel="structure")  # fmt: skip
+    assert a.equal(b)
+
+
+def test_the_cache_keeps_a_bounded_number_of_generated_modules(tmp_path, monkeypatch):
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
+    mine = tmp_path / "notes.py"
+    mine.write_text("# a file of the user's, not a generated module\n")
+    for k in range(codegen.KEEP_GENERATED + 3):
+        codegen.load_generated(f"VALUE = {k}\n", "bounded")
+    kept = sorted(tmp_path.glob("bounded_*.py"))
+    assert len(kept) == codegen.KEEP_GENERATED
+    assert mine.read_text().startswith("# a file of the user's")  # only its own files go

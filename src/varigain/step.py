@@ -14,7 +14,7 @@ from varigain.control import law
 from varigain.errors import ConfigError, SingularityError
 from varigain.loop import BAD_SHAPE, CART, M_
 from varigain.models import SerialChain, kernels
-from varigain.simulate import Controller, compiled_loop
+from varigain.simulate import Controller, loop_module
 from varigain.trajectories import Trajectory
 
 
@@ -91,7 +91,7 @@ class ControllerStep:
         self.max_condition = float(max_condition)
         self._cfg, self._mats = _pack(robot, controller, trajectory, control_period)
         self._rows = robot.rows
-        self._kernel = compiled_loop(robot).controller_step
+        self._kernel = loop_module("auto", robot, robot).controller_step
         layout = _state_layout(self.n, self.m)
         self._state = np.zeros(sum(size for _, size in layout.values()))
         t0, nt = layout["tau"]

@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import stat
 import sys
 import tempfile
@@ -272,6 +273,7 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
         if stem in _MODULES:
             return _MODULES[stem]
         path = _write_once(stem, source)
+        _prune(path.parent, prefix, keep=stem)
         spec = importlib.util.spec_from_file_location(f"varigain_generated.{stem}", path)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
@@ -279,6 +281,34 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
         spec.loader.exec_module(module)
         _MODULES[stem] = module
         return module
+
+
+#: Generated modules kept per prefix (robot or shape) in the cache folder; older ones (other
+#: versions of varigain, other data) are deleted with their compiled code, newest kept.
+KEEP_GENERATED = 4
+
+
+def _prune(folder: Path, prefix: str, keep: str) -> None:
+    """Delete all but the KEEP_GENERATED newest generated modules of ``prefix`` in ``folder``.
+
+    Only files this module writes are touched: ``PREFIX_<20 hex>.py`` and numba's cache files
+    of those modules in ``__pycache__`` (named after the module).
+    """
+    pattern = re.compile(rf"^{re.escape(prefix)}_[0-9a-f]{{20}}\.py$")
+    try:
+        ours = [p for p in folder.iterdir() if pattern.match(p.name)]
+        ours.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in ours[KEEP_GENERATED:]:
+        if old.stem == keep:
+            continue
+        try:
+            old.unlink()
+            for cached in (folder / "__pycache__").glob(f"{old.stem}.*.nb[ic]"):
+                cached.unlink()
+        except OSError:
+            continue
 
 
 def _package_fingerprint() -> bytes:
