@@ -109,21 +109,21 @@ def test_ideal_drive_reports_but_does_not_clip():
 
 
 def test_plane_pushes_only_while_penetrated():
-    plane = PlaneContact(height=0.56, stiffness=1e4)
+    plane = PlaneContact(height=0.56, stiffness=1e4, enabled=True)
     assert np.array_equal(plane.force([0.3, 0.2, 0.57], [0, 0, 0]), np.zeros(3))
     f = plane.force([0.3, 0.2, 0.559], [0.0, 0.0, 0.0])
     assert np.allclose(f, [0.0, 0.0, -10.0])  # f_m = K_m (x - x_e) along the normal, eq. (3)
 
 
 def test_plane_friction_drags_along_the_tangential_velocity():
-    plane = PlaneContact(friction=0.5, slip_velocity=1e-6)
+    plane = PlaneContact(friction=0.5, slip_velocity=1e-6, enabled=True)
     f = plane.force([0.3, 0.2, 0.559], [0.1, 0.0, 0.0])
     assert f[0] == pytest.approx(0.5 * 10.0, rel=1e-6)
     assert f[2] == pytest.approx(-10.0)
 
 
 def test_damped_plane_never_pulls():
-    plane = PlaneContact(damping=1e4)
+    plane = PlaneContact(damping=1e4, enabled=True)
     # leaving the surface fast: the spring pushes, the damper would pull; the sum is clipped
     assert np.array_equal(plane.force([0.3, 0.2, 0.5599], [0.0, 0.0, 1.0]), np.zeros(3))
 

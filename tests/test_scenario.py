@@ -209,6 +209,12 @@ CASES = [
     (["name='a\u0007b'"], 2, "it contains the control character '\\x07'"),
     (["name='" + "x" * 101 + "'"], 2, "it has 101 characters"),
     (["name='..'"], 2, "it contains '..'"),
+    (
+        ["trajectory.point=[0.3, 0.2, 0.56]"],
+        2,
+        "trajectory.point does not apply to kind 'enveloped_sine'; its keys are: centre, amplitude, "
+        "rate, power, frequency",
+    ),
     # an explosion is divergence, not the joint limit it crosses on the way
     (
         ["environment.stiffness=1e12", "environment.height=0.561"],

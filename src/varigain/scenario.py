@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import copy
 import difflib
+import inspect
 import math
 import os
 import sys
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -22,14 +24,13 @@ from typing import Any
 import numpy as np
 
 from varigain.control.gains import SHAPES, Gains, constant_gains, kmax_from_eq11, saturating_gains
-from varigain.control.impedance import Impedance
+from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
 from varigain.numerics import rounded
 from varigain.plant import Friction, PlaneContact
 from varigain.simulate import (
-    MAX_JOINT_SPEED,
     MAX_SUBSTEPS,
     Controller,
     Plant,
@@ -424,15 +425,11 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     sim = checked["simulation"]
     settings = _wrap(
         "simulation",
+        # the keys are Settings' fields (plant_step becomes plant_substeps): its defaults apply
         lambda: Settings(
-            horizon=sim["horizon"],
-            control_period=sim["control_period"],
+            **{k: v for k, v in sim.items() if k not in ("plant_step", "plant_substeps")},
             plant_substeps=_substeps(sim),
-            max_condition=sim.get("max_condition", 1e6),
-            joint_limit_guard=sim.get("joint_limit_guard", True),
-            max_joint_speed=sim.get("max_joint_speed", MAX_JOINT_SPEED),
-            max_memory_gb=sim.get("max_memory_gb"),
-        ),
+        ),  # fmt: skip
     )
     _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
     trajectory = _trajectory(checked["trajectory"])
@@ -444,18 +441,17 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"{nyquist:.6g} rad/s"
         )
     plant = _plant(robot, checked)
-    imp = checked.get("impedance", {})
+    imp = {**TABLE1, **checked.get("impedance", {})}
     impedance = Impedance(  # its messages name the matrix: "impedance stiffness K ..."
-        imp.get("inertia", [1.0] * m),
-        imp.get("damping", [10.0] * m),
-        imp.get("stiffness", [25.0] * m),
-    )
+        *(np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
+          for k in ("inertia", "damping", "stiffness"))
+    )  # fmt: skip
     kmax: dict[str, list[float]] = {}
     controllers = []
     for cname, c in ctrl_checked.items():
         gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
-        controllers.append(Controller(cname, gains, impedance, c.get("force_feedforward", True),
-                                      model=robot))  # fmt: skip
+        extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
+        controllers.append(Controller(cname, gains, impedance, model=robot, **extra))
     start = robot_doc["start"]
     q0 = _start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
@@ -534,34 +530,21 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
     for key in TRAJECTORY_KEYS[kind]:
         if key not in t:
             raise ConfigError(f"trajectory.{key} is required for kind {kind!r}; it is missing")
-    if kind == "enveloped_sine":
-        return _wrap(
-            "trajectory",
-            lambda: enveloped_sine(
-                t["centre"],
-                t["amplitude"],
-                t.get("rate", 2.0),
-                t.get("power", 4.0),
-                t.get("frequency", 1.0),
-            ),  # fmt: skip
-        )
-    if kind == "hold":
-        return hold(t["point"])
-    if kind == "min_jerk":
-        return _wrap(
-            "trajectory", lambda: min_jerk(t["start"], t["goal"], t["duration"], t.get("t0", 0.0))
-        )
-    return _wrap(
-        "trajectory",
-        lambda: circle(
-            t["centre"],
-            t["radius"],
-            t["frequency"],
-            t.get("u", list(np.eye(len(t["centre"]))[0])),
-            t.get("v", list(np.eye(len(t["centre"]))[1])),
-            t.get("phase", 0.0),
-        ),  # fmt: skip
-    )
+    # each kind's function takes its keys by name, with its own defaults for those not given
+    makers: dict[str, Callable[..., Trajectory]] = {
+        "enveloped_sine": enveloped_sine,
+        "hold": hold,
+        "min_jerk": min_jerk,
+        "circle": circle,
+    }
+    make = makers[kind]  # fmt: skip
+    given = {k: v for k, v in t.items() if k != "kind"}
+    allowed = list(inspect.signature(make).parameters)
+    for key in given:
+        if key not in allowed:
+            raise ConfigError(f"trajectory.{key} does not apply to kind {kind!r}; its keys are: "
+                              f"{', '.join(allowed)}")  # fmt: skip
+    return _wrap("trajectory", lambda: make(**given))
 
 
 def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
@@ -569,18 +552,10 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     fr = plant_doc.get("friction", {})
     friction = Friction(**fr)  # the keys are its fields; its defaults are the scenario's
     env = checked.get("environment", {})
-    contact = _wrap(
-        "environment",
-        lambda: PlaneContact(
-            # default: the plane faces along the last task axis (z for the PUMA)
-            normal=np.array(env.get("normal", list(np.eye(robot.dof)[-1]))),
-            height=env.get("height", 0.56),
-            stiffness=env.get("stiffness", 1e4),
-            damping=env.get("damping", 0.0),
-            friction=env.get("friction", 0.0),
-            enabled=env.get("enabled", False),
-        ),
-    )
+    # its keys are PlaneContact's fields and its defaults apply, but for the normal: along the
+    # last task axis (z for the PUMA), whatever the task's dimension
+    normal = list(np.eye(len(robot.task_axes))[-1])
+    contact = _wrap("environment", lambda: PlaneContact(**{"normal": normal, **env}))
     drives_doc = plant_doc.get("drives", {})
     if robot.drives is None:
         raise ConfigError(f"robot.model {robot.name!r} has no drive data")
@@ -626,7 +601,8 @@ def _gains(
         xdd0 = trajectory.peak_acceleration(horizon)
         kmax = _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0))
     kmax_out[name] = [float(v) for v in kmax]
-    return saturating_gains(c["kp"], kmax, c.get("shape", "tanh"), c.get("velocity_scale"))
+    options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}
+    return saturating_gains(c["kp"], kmax, **options)
 
 
 def _start_and_path(

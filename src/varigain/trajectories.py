@@ -189,14 +189,18 @@ def circle(
     centre: object,
     radius: float,
     frequency: float,
-    u: object = (1.0, 0.0, 0.0),
-    v: object = (0.0, 1.0, 0.0),
+    u: object | None = None,
+    v: object | None = None,
     phase: float = 0.0,
 ) -> Trajectory:
-    """Circle of ``radius`` [m] in the plane spanned by unit vectors ``u``, ``v``; [rad/s]."""
+    """Circle of ``radius`` [m] in the plane spanned by unit vectors ``u``, ``v``; [rad/s].
+
+    ``u`` and ``v`` default to the first two task axes.
+    """
     c = _vec("centre", centre)
-    uu = _vec("u", u, c.shape[0])
-    vv = _vec("v", v, c.shape[0])
+    axes = np.eye(c.shape[0])
+    uu = _vec("u", axes[0] if u is None else u, c.shape[0])
+    vv = _vec("v", axes[1] if v is None else v, c.shape[0])
     if (
         abs(np.linalg.norm(uu) - 1) > 1e-9
         or abs(np.linalg.norm(vv) - 1) > 1e-9

@@ -41,6 +41,11 @@ def _spd(name: str, value: object, m: int | None) -> np.ndarray:
     return arr
 
 
+#: The desired impedance of the paper's Table 1 on every axis: A [kg], B [N s/m], K [N/m];
+#: the default of a scenario that does not give its own.
+TABLE1 = {"inertia": 1.0, "damping": 10.0, "stiffness": 25.0}
+
+
 @dataclass(frozen=True)
 class Impedance:
     """Desired impedance: inertia A [kg], damping B [N s/m], stiffness K [N/m], each (m, m).

@@ -32,7 +32,8 @@ class PlaneContact:
         damping: D_m [N s/m].
         friction: tangential friction coefficient mu [-].
         slip_velocity: v_s of the smooth tangential direction [m/s].
-        enabled: False for free motion.
+        enabled: True for contact; False (the default) is free motion, as in a scenario
+            that does not enable its environment.
     """
 
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
@@ -41,7 +42,7 @@ class PlaneContact:
     damping: float = 0.0
     friction: float = 0.0
     slip_velocity: float = 1e-3
-    enabled: bool = True
+    enabled: bool = False
 
     def __post_init__(self) -> None:
         """Validate and normalise the normal."""
