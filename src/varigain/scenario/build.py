@@ -1,0 +1,247 @@
+"""A validated scenario document built into the objects a run takes (nothing simulated)."""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
+from varigain.control.impedance import TABLE1, Impedance
+from varigain.errors import ConfigError
+from varigain.models import SerialChain
+from varigain.models.registry import MODELS, model
+from varigain.plant import Friction, PlaneContact
+from varigain.scenario.path import start_and_path
+from varigain.scenario.schema import (
+    CONTROLLER_SCHEMA,
+    REQUIRED,
+    SCHEMA,
+    TRAJECTORY_KEYS,
+    _check_name,
+    _check_table,
+    _describe,
+    _wrap,
+)
+from varigain.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
+from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated scenario, built into the objects the simulation takes."""
+
+    name: str
+    description: str
+    document: dict[str, Any]
+    robot: SerialChain
+    q0: np.ndarray
+    trajectory: Trajectory
+    plant: Plant
+    controllers: tuple[Controller, ...]
+    settings: Settings
+    steady_start: float
+    settling_band: float
+    sweep_scales: tuple[float, ...]
+    kmax: dict[str, list[float]]
+
+
+def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
+    """Validate a scenario document and build its objects (nothing is simulated).
+
+    Args:
+        doc: the parsed TOML document (after overrides).
+        only: controller names to keep (``--controller``); all when None.
+    """
+    robot_doc = doc.get("robot", {})
+    if not isinstance(robot_doc, dict):
+        raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
+    name = robot_doc.get("model", "puma560")
+    if not isinstance(name, str) or name not in MODELS:
+        raise ConfigError(
+            f"robot.model: expected one of {', '.join(repr(k) for k in MODELS)} "
+            f"(registered robot); got {_describe(name)}"
+        )
+    robot = model(name)
+    n = m = robot.dof
+    checked = _check_table(SCHEMA, doc, "", m, n)
+    for section in REQUIRED:
+        if section not in checked:
+            raise ConfigError(f"[{section}] is required; it is missing")
+    controllers_doc = doc.get("controllers")
+    if not isinstance(controllers_doc, dict) or not controllers_doc:
+        raise ConfigError(
+            "[controllers] must define at least one controller, e.g. [controllers.pd]"
+        )
+    ctrl_checked = {}
+    _check_name(checked.get("name", "scenario"), "name")
+    for cname, cdoc in controllers_doc.items():
+        _check_name(cname, f"controllers.{cname}")
+        ctrl_checked[cname] = _check_table(CONTROLLER_SCHEMA, cdoc, f"controllers.{cname}", m, n)
+    if only:
+        for o in only:
+            if o not in ctrl_checked:
+                raise ConfigError(
+                    f"--controller {o!r} is not in the scenario; expected one of: "
+                    f"{', '.join(ctrl_checked)}"
+                )
+        ctrl_checked = {k: v for k, v in ctrl_checked.items() if k in only}
+
+    sim = checked["simulation"]
+    settings = _wrap(
+        "simulation",
+        # the keys are Settings' fields (plant_step becomes plant_substeps): its defaults apply
+        lambda: Settings(
+            **{k: v for k, v in sim.items() if k not in ("plant_step", "plant_substeps")},
+            plant_substeps=_substeps(sim),
+        ),  # fmt: skip
+    )
+    _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
+    trajectory = _trajectory(checked["trajectory"])
+    nyquist = np.pi / settings.control_period
+    if trajectory.bandwidth() >= nyquist:
+        raise ConfigError(
+            f"trajectory: its fastest rate {trajectory.bandwidth():.6g} rad/s must lie below the "
+            f"Nyquist rate of the control period, pi / {settings.control_period:g} s = "
+            f"{nyquist:.6g} rad/s"
+        )
+    plant = _plant(robot, checked)
+    imp = {**TABLE1, **checked.get("impedance", {})}
+    impedance = Impedance(  # its messages name the matrix: "impedance stiffness K ..."
+        *(np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
+          for k in ("inertia", "damping", "stiffness"))
+    )  # fmt: skip
+    kmax: dict[str, list[float]] = {}
+    controllers = []
+    for cname, c in ctrl_checked.items():
+        gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
+        extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
+        controllers.append(Controller(cname, gains, impedance, model=robot, **extra))
+    start = robot_doc["start"]
+    q0 = start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
+    metrics = checked.get("metrics", {})
+    steady_start = metrics.get("steady_start", 5.0)
+    if steady_start >= settings.horizon:
+        raise ConfigError(
+            f"metrics.steady_start: expected a time before the end of the run "
+            f"(simulation.horizon = {settings.horizon:g} s); got {steady_start:g} s"
+        )
+    sweep = checked.get("sweep", {})
+    return Experiment(
+        name=checked.get("name", "scenario"),
+        description=checked.get("description", ""),
+        document=doc,
+        robot=robot,
+        q0=q0,
+        trajectory=trajectory,
+        plant=plant,
+        controllers=tuple(controllers),
+        settings=settings,
+        steady_start=steady_start,
+        settling_band=metrics.get("settling_band", 1e-3),
+        sweep_scales=tuple(sweep.get("coulomb_scales", ())),
+        kmax=kmax,
+    )
+
+
+def _substeps(sim: dict[str, Any]) -> int:
+    if "plant_step" not in sim:
+        return int(sim.get("plant_substeps", 1))
+    if "plant_substeps" in sim:
+        raise ConfigError("give plant_step or plant_substeps, not both")
+    period, step = sim["control_period"], sim["plant_step"]
+    ratio = period / step
+    if not ratio <= MAX_SUBSTEPS:
+        raise ConfigError(
+            f"simulation.plant_step: expected a step of at least control_period / {MAX_SUBSTEPS} "
+            f"= {period / MAX_SUBSTEPS:.3g} s; got {step!r} s"
+        )
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ConfigError(
+            f"simulation.plant_step: expected a step that divides the control period "
+            f"{period!r} s into a whole number of steps; got {step!r} s"
+        )
+    return int(round(ratio))
+
+
+def _trajectory(t: dict[str, Any]) -> Trajectory:
+    kind = t["kind"]
+    for key in TRAJECTORY_KEYS[kind]:
+        if key not in t:
+            raise ConfigError(f"trajectory.{key} is required for kind {kind!r}; it is missing")
+    # each kind's function takes its keys by name, with its own defaults for those not given
+    makers: dict[str, Callable[..., Trajectory]] = {
+        "enveloped_sine": enveloped_sine,
+        "hold": hold,
+        "min_jerk": min_jerk,
+        "circle": circle,
+    }
+    make = makers[kind]  # fmt: skip
+    given = {k: v for k, v in t.items() if k != "kind"}
+    allowed = list(inspect.signature(make).parameters)
+    for key in given:
+        if key not in allowed:
+            raise ConfigError(f"trajectory.{key} does not apply to kind {kind!r}; its keys are: "
+                              f"{', '.join(allowed)}")  # fmt: skip
+    return _wrap("trajectory", lambda: make(**given))
+
+
+def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
+    plant_doc = checked.get("plant", {})
+    fr = plant_doc.get("friction", {})
+    friction = Friction(**fr)  # the keys are its fields; its defaults are the scenario's
+    env = checked.get("environment", {})
+    # its keys are PlaneContact's fields and its defaults apply, but for the normal: along the
+    # last task axis (z for the PUMA), whatever the task's dimension
+    normal = list(np.eye(len(robot.task_axes))[-1])
+    contact = _wrap("environment", lambda: PlaneContact(**{"normal": normal, **env}))
+    drives_doc = plant_doc.get("drives", {})
+    if robot.drives is None:
+        raise ConfigError(f"robot.model {robot.name!r} has no drive data")
+    drives = replace(
+        robot.drives,
+        **{k: np.array(drives_doc[k]) for k in ("voltage_limit", "current_limit", "resistance")
+           if k in drives_doc},
+    )  # fmt: skip
+    # the plant is the robot as it really is: the scenario's robot with its mismatch, which
+    # the controllers' model (the robot as given) does not know
+    mis = plant_doc.get("mismatch", {})
+    real = _wrap("plant.mismatch", lambda: replace(robot, drives=drives).with_mismatch(
+        mis.get("payload", 0.0), mis.get("payload_offset", (0.0, 0.0, 0.0)),
+        mis.get("link_mass_scale")))  # fmt: skip
+    return Plant(real, friction, contact, drives_doc.get("limits", True))
+
+
+def _gains(
+    name: str,
+    c: dict[str, Any],
+    trajectory: Trajectory,
+    horizon: float,
+    m: int,
+    kmax_out: dict[str, list[float]],
+) -> Gains:
+    path = f"controllers.{name}"
+    if "gains" not in c:
+        raise ConfigError(f"{path}.gains is required ('constant' or 'saturating'); it is missing")
+    if "kp" not in c:
+        raise ConfigError(f"{path}.kp is required (k_p [1/s^2]); it is missing")
+    if c["gains"] == "constant":
+        for key in ("a_max", "kmax", "shape", "velocity_scale"):
+            if key in c:
+                raise ConfigError(f"{path}.{key} applies to saturating gains only; remove it")
+        return constant_gains(c["kp"], c.get("kv"))
+    if "kv" in c:
+        raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
+    if ("a_max" in c) == ("kmax" in c):
+        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
+    if "kmax" in c:
+        kmax = np.array(c["kmax"])
+    else:
+        xdd0 = trajectory.peak_acceleration(horizon)
+        kmax = _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0))
+    kmax_out[name] = [float(v) for v in kmax]
+    options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}
+    return saturating_gains(c["kp"], kmax, **options)

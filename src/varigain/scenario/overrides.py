@@ -1,0 +1,54 @@
+"""``--set KEY=VALUE`` overrides: dotted key paths checked against the schema; TOML values."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from typing import Any
+
+from varigain.errors import ConfigError
+from varigain.scenario.schema import CONTROLLER_SCHEMA, SCHEMA, _lookup
+
+
+# -- overrides ---------------------------------------------------------------------------------
+def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``."""
+    out = copy.deepcopy(doc)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set expects KEY=VALUE; got {item!r}")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        parts = key.split(".")
+        if not key or any(not p for p in parts):
+            raise ConfigError(
+                f"--set key must be a dotted path like simulation.horizon; got {key!r}"
+            )
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw  # a bare word, e.g. shape=atan
+        _schema_leaf(parts, key)
+        node = out
+        for p in parts[:-1]:
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {p!r} is a value, not a table")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def _schema_leaf(parts: list[str], key: str) -> Any:
+    node: Any = SCHEMA
+    for i, p in enumerate(parts):
+        if node is SCHEMA and p == "controllers":
+            if len(parts) != 3:
+                raise ConfigError(f"--set {key}: expected controllers.NAME.KEY")
+            return _lookup(CONTROLLER_SCHEMA, parts[2], f"controllers.{parts[1]}")
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
+        node = _lookup(node, p, ".".join(parts[:i]))
+    if isinstance(node, dict):
+        raise ConfigError(f"--set {key}: that is a table; set one of its keys")
+    return node
