@@ -18,6 +18,7 @@ ORDER = [
     "loop",
     "simulate",
     "step",
+    "external",
     "metrics",
     "plots",
     "scenario",

@@ -1,0 +1,155 @@
+"""Any plant behind the same controller: a Python object that moves the robot, one sample a time.
+
+The built-in plant (:func:`varigain.simulate.simulate`) is compiled into the loop and is the
+fast path. Another engine (MuJoCo, a hardware-in-the-loop rig, a plant of your own) stands
+behind the same controller through a small protocol, :class:`ExternalPlant`:
+
+* ``reset(q0, qd0) -> f_m``: put the robot at the initial state and return the contact force
+  [N] the sensor reads there, shape (m,);
+* ``step(tau, dt) -> (q, qd, f_m)``: apply the joint torque ``tau`` [N m] (already through
+  varigain's drive model) for ``dt`` [s] and return the new joint state [rad, rad/s] and the
+  contact force the sensor reads there.
+
+:func:`simulate_external` runs :class:`varigain.step.ControllerStep` (the very control law the
+loop runs), varigain's drives and the given plant, sample by sample in Python, and returns the
+same :class:`varigain.result.Result` as :func:`~varigain.simulate.simulate`, so metrics,
+figures and reports work unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+import numpy as np
+
+from varigain.bundles import Status
+from varigain.errors import ConfigError, SimulationError, SingularityError
+from varigain.loop import _lyapunov
+from varigain.models import SerialChain
+from varigain.numerics import rounded
+from varigain.plant.drives import drive_output
+from varigain.result import Result
+from varigain.simulate import Controller, Settings, check_records_fit, record_shapes
+from varigain.step import ControllerStep
+from varigain.trajectories import Trajectory
+
+
+class ExternalPlant(Protocol):
+    """What :func:`simulate_external` needs of a plant (module doc)."""
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
+        """Start at (q0, qd0); return the contact force there [N], shape (m,)."""
+        ...  # pragma: no cover
+
+    def step(self, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Apply ``tau`` [N m] for ``dt`` [s]; return (q [rad], qd [rad/s], f_m [N])."""
+        ...  # pragma: no cover
+
+
+def simulate_external(
+    plant: ExternalPlant,
+    robot: SerialChain,
+    controller: Controller,
+    trajectory: Trajectory,
+    q0: object,
+    settings: Settings | None = None,
+    qd0: object | None = None,
+    drive_limits: bool = True,
+) -> Result:
+    """Run the controller against ``plant`` and return the Result of the run.
+
+    Args:
+        plant: the plant (:class:`ExternalPlant`).
+        robot: the robot the plant moves: its drives turn the commanded torque into the one
+            applied, its joint limits are guarded; the controller inverts ``controller.model``
+            (default this robot).
+        controller, trajectory, q0, settings, qd0: as for :func:`varigain.simulate.simulate`.
+        drive_limits: clip current and voltage at the drives' limits.
+
+    Raises:
+        ConfigError: inconsistent dimensions, or a plant that returns arrays of other shapes.
+        SimulationError: the state diverged, J became near-singular or a joint left its limits;
+            ``error.result`` holds the samples up to the failure.
+    """
+    settings = settings or Settings()
+    model = controller.model or robot
+    n, m = robot.dof, len(robot.task_axes)
+    if robot.drives is None:
+        raise ConfigError(f"robot {robot.name!r} has no drive data; the drives need them")
+    check_records_fit(settings, n, m)
+    step = ControllerStep(model, controller, trajectory, settings.control_period,
+                          settings.max_condition)  # fmt: skip
+    samples = settings.steps + 1
+    out = {k: np.zeros(s, dtype=np.uint8 if k == "saturation" else float)
+           for k, s in record_shapes(samples, n, m).items()}  # fmt: skip
+    q = np.array(q0, dtype=float).reshape(-1)
+    qd = np.zeros(n) if qd0 is None else np.array(qd0, dtype=float).reshape(-1)
+    f = _checked("reset", "f_m", plant.reset(q.copy(), qd.copy()), m)
+    drives, gear = robot.drives.as_array(), robot.gear
+    tau, volt, amp = np.zeros(n), np.zeros(n), np.zeros(n)
+    sat = np.zeros(n, dtype=np.uint8)
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    dt = settings.control_period
+    status, count = Status.OK, samples
+    wall = time.perf_counter()
+    for k in range(samples):
+        t = k * dt
+        # the compiled loop's guards, in its order, on the sample just recorded
+        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
+        singular = False
+        if finite:
+            try:
+                step.step(t, q, qd, f)
+            except SingularityError:
+                singular = True
+        drive_output(drives, gear, drive_limits, step.tau, qd, tau, volt, amp, sat)
+        out["t"][k] = t
+        out["q"][k], out["qd"][k], out["force"][k] = q, qd, f
+        out["tau_cmd"][k], out["tau"][k] = step.tau, tau
+        out["voltage"][k], out["current"][k], out["saturation"][k] = volt, amp, sat
+        out["cart"][k] = step.cart
+        out["des"][k] = trajectory.at(t)
+        if not finite:
+            status = Status.NON_FINITE
+        elif np.abs(qd).max() > settings.max_joint_speed:
+            status = Status.DIVERGED
+        elif settings.joint_limit_guard and np.any((q < lo) | (q > hi)):
+            status = Status.JOINT_LIMIT
+        elif singular:
+            status = Status.SINGULAR
+        if status != Status.OK:
+            count = k + 1
+            break
+        if k == samples - 1:
+            break
+        q_new, qd_new, f_new = plant.step(tau.copy(), dt)
+        q = _checked("step", "q", q_new, n)
+        qd = _checked("step", "qd", qd_new, n)
+        f = _checked("step", "f_m", f_new, m)
+    wall = time.perf_counter() - wall
+    g = controller.gains
+    _lyapunov(g.kind, g.shape_code, g.params, out["cart"], out["lyapunov"], count)
+    result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
+                              status.message)  # fmt: skip
+    if status != Status.OK:
+        raise SimulationError(
+            f"{controller.name}: {status.message} at t = {result.t[-1]:.4f} s, q = "
+            f"{rounded(result.q[-1])} rad (sample {count - 1})",
+            result,
+        )
+    return result
+
+
+def _checked(call: str, name: str, value: object, size: int) -> np.ndarray:
+    """The plant's answer as a float array of shape (size,), or a ConfigError naming it."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"the plant's {call}() returned {name} = {value!r}; expected "
+                          f"{size} numbers") from None  # fmt: skip
+    if arr.shape != (size,):
+        raise ConfigError(
+            f"the plant's {call}() returned {name} of shape {arr.shape}; expected ({size},)"
+        )
+    return arr
