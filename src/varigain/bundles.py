@@ -3,10 +3,11 @@
 The loop (:func:`varigain.loop.run_loop`) takes seven arguments, each a named tuple of arrays
 and scalars that numba compiles as a struct (fields are free to read, and a bundle of the same
 field types never triggers a new compilation): the plant (what the robot really is), the
-controller (what it knows and does), the reference, the integrator, the initial state and
-the records. :mod:`varigain.simulate` builds them from the frozen parameter classes; nothing
-computes an offset by hand. The controller's model and the plant's are separate bundles, so
-a plant can differ from what the controller inverts (a payload, other link masses).
+controller (what it knows and does), the reference, the integrator, the state it carries, the
+window of samples to run and the records. :mod:`varigain.simulate` builds them from the frozen
+parameter classes; nothing computes an offset by hand. The controller's model and the plant's
+are separate bundles, so a plant can differ from what the controller inverts (a payload, other
+link masses).
 """
 
 from __future__ import annotations
@@ -81,6 +82,14 @@ class IntegratorData(NamedTuple):
     max_joint_speed: float  # stop, as diverged, above it [rad/s]
     joint_limits: np.ndarray  # (n, 2) [rad]
     joint_limit_guard: bool  # stop when a joint leaves its limits
+
+
+class LoopState(NamedTuple):
+    """What a run carries from sample to sample, updated in place by the loop."""
+
+    q: np.ndarray  # (n,) joint positions [rad]
+    qd: np.ndarray  # (n,) joint velocities [rad/s]
+    impedance: np.ndarray  # (2m,) the impedance filter's state (x_a, xd_a)
 
 
 class Records(NamedTuple):

@@ -1,8 +1,9 @@
 """The checks beside the main runs: friction sweep, exact model, raised gains, pressed plane.
 
-Every check runs its simulations on all cores and keeps only their metrics: each job turns its
-Result into a small dict before it returns, so a sweep never holds its runs' records (memory
-stays that of the runs in flight, see :func:`varigain.runner.peak_memory`). A run that a guard
+Every check runs its simulations on all cores and keeps only their metrics: a job that needs
+only the summary streams its run window by window (:func:`varigain.simulate.windows`), and the
+others turn their Result into a small dict before they return, so no check holds a run's
+records beyond the runs in flight (:func:`varigain.runner.peak_memory`). A run that a guard
 stops is a finding, recorded with its message (``failed``) and reported; a check that cannot
 be computed at all raises, and the runner records that check as failed.
 """
@@ -23,7 +24,7 @@ from varigain.control.gains import CONSTANT, SATURATING, constant_gains, saturat
 from varigain.errors import SimulationError
 from varigain.result import Result
 from varigain.scenario import Experiment
-from varigain.simulate import Controller, Plant, Settings, simulate
+from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate, windows
 
 Progress = Callable[[str], None]
 #: The exact-model check simulates at most this long [s]: its claim (the residual of the
@@ -70,8 +71,17 @@ def _run(
     return keep(simulate(plant, c, exp.trajectory, exp.q0, settings))
 
 
-def _steady(exp: Experiment) -> Callable[[Result], dict[str, Any]]:
-    return lambda res: metrics.summary(res, exp.steady_start, exp.settling_band)
+def _streamed(
+    exp: Experiment, plant: Plant, c: Controller, settings: Settings, keys: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """One simulation reduced to its metrics window by window (:func:`metrics.streamed_summary`).
+
+    It never holds more than a window of records. ``keys`` keeps only those metrics.
+    """
+    s = metrics.streamed_summary(
+        windows(plant, c, exp.trajectory, exp.q0, settings), settings.control_period,
+        settings.steps + 1, exp.steady_start, exp.settling_band)  # fmt: skip
+    return {k: s[k] for k in keys} if keys else s
 
 
 def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
@@ -81,7 +91,7 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     for scale in exp.sweep_scales:
         plant = replace(exp.plant, friction=replace(exp.plant.friction, coulomb_scale=scale))
         for c in exp.controllers:
-            jobs.append(partial(_run, exp, plant, c, exp.settings, _steady(exp)))
+            jobs.append(partial(_streamed, exp, plant, c, exp.settings))
     rows: dict[str, dict[str, list[Any]]] = {
         c.name: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []}
         for c in exp.controllers
@@ -210,16 +220,12 @@ SMOOTHING_SCALES = (1e-2, 1e-3, 1e-4)
 SMOOTHING_TOLERANCE = 0.10
 
 
-def _rms(exp: Experiment) -> Callable[[Result], dict[str, Any]]:
-    def keep(res: Result) -> dict[str, Any]:
-        s = metrics.summary(res, exp.steady_start, exp.settling_band)
-        return {k: s[k] for k in ("steady_rms_error_m", "saturated_fraction")}
-
-    return keep
+#: What the smoothing and sensitivity tables keep of each run.
+_RMS = ("steady_rms_error_m", "saturated_fraction")
 
 
 def _baseline_row(metrics_of: dict[str, Any]) -> dict[str, Any]:
-    return {k: metrics_of[k] for k in ("steady_rms_error_m", "saturated_fraction")}
+    return {k: metrics_of[k] for k in _RMS}
 
 
 def smoothing_check(
@@ -235,8 +241,8 @@ def smoothing_check(
     scales = sorted({*SMOOTHING_SCALES, own, own / 10.0}, reverse=True)
     others = [v for v in scales if v != own]
     jobs = [
-        partial(_run, exp, replace(exp.plant, friction=replace(exp.plant.friction,
-                velocity_scale=v)), c, exp.settings, _rms(exp))
+        partial(_streamed, exp, replace(exp.plant, friction=replace(exp.plant.friction,
+                velocity_scale=v)), c, exp.settings, _RMS)
         for v in others
         for c in exp.controllers
     ]  # fmt: skip
@@ -298,7 +304,7 @@ def sensitivity_check(
         for c in exp.controllers:
             alt = change(c)
             if alt is not None:
-                jobs.append(partial(_run, exp, plant, alt, exp.settings, _rms(exp)))
+                jobs.append(partial(_streamed, exp, plant, alt, exp.settings, _RMS))
                 keys.append((label, c.name))
     table: dict[str, dict[str, Any]] = {
         "as run": {name: _baseline_row(m) for name, m in baseline.items()}
@@ -322,7 +328,7 @@ def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
             continue
         kp = target if target is not None else 4.0 * c.gains.params[0]
         raised = replace(c, gains=constant_gains(kp), name=f"{c.name} (k_p raised)")
-        jobs.append(partial(_run, exp, exp.plant, raised, exp.settings, _steady(exp)))
+        jobs.append(partial(_streamed, exp, exp.plant, raised, exp.settings))
         names.append((c.name, kp))
     out: dict[str, Any] = {}
     for (name, kp), s in zip(names, parallel(jobs), strict=True):
@@ -368,12 +374,13 @@ def pressing_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
 def run_lengths(exp: Experiment, checks: bool) -> list[int]:
     """Samples of every auxiliary run the checks make (for the memory estimate)."""
     s = exp.settings
-    lengths = [s.steps + 1] * (len(exp.sweep_scales) * len(exp.controllers))
+    streamed = min(WINDOW, s.steps + 1)  # runs reduced window by window hold one window
+    lengths = [streamed] * (len(exp.sweep_scales) * len(exp.controllers))
     if checks:
         for f in EXACT_PERIODS:
             exact = int(round(min(s.horizon, EXACT_HORIZON) / (f * s.control_period))) + 1
             lengths += [exact] * len(exp.controllers)
-        # raised gains, pressing, smoothing (up to 5 scales), sensitivity (up to 6 variants)
-        # raised gains, pressing, smoothing (up to 4 other scales), sensitivity (5 variants)
-        lengths += [s.steps + 1] * (11 * len(exp.controllers))
+        lengths += [s.steps + 1] * len(exp.controllers)  # pressing: full records
+        # raised gains, smoothing (up to 4 other scales), sensitivity (5 variants): streamed
+        lengths += [streamed] * (10 * len(exp.controllers))
     return lengths

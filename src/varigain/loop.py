@@ -116,13 +116,16 @@ def _contact(env, p, J, qd, xdot, force):
 
 
 @njit(cache=True, nogil=True)
-def run_loop(plant, control, reference, integrator, q0, qd0, records):
-    """Run every sample, then the Lyapunov function; returns (status, samples recorded).
+def run_loop(plant, control, reference, integrator, state, window, records):
+    """Run the samples of a window, then the Lyapunov function; returns (status, recorded).
 
-    The arguments are the bundles of :mod:`varigain.bundles`; ``q0``, ``qd0`` the initial
-    joint state [rad, rad/s].
+    The arguments are the bundles of :mod:`varigain.bundles`. ``state`` (q, qd, the filter's
+    state) is the state at the window's first sample and is left at the sample after its last,
+    so that consecutive windows continue one run. ``window`` is (k0, last): the global index
+    of the window's first sample and of the run's last; the window has as many samples as
+    ``records`` has rows.
     """
-    status, count = _samples(plant, control, reference, integrator, q0, qd0, records)
+    status, count = _samples(plant, control, reference, integrator, state, window, records)
     _lyapunov(control.gain_kind, control.shape, control.gains, records.cart, records.lyapunov,
               count)  # fmt: skip
     return status, count
@@ -144,8 +147,8 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def _samples(plant, control, reference, integrator, q0, qd0, records):
-    """Every sample of the loop; returns (status, number of samples recorded)."""
+def _samples(plant, control, reference, integrator, loop_state, window, records):
+    """Every sample of a window; returns (status, number of samples recorded)."""
     chain, pchain = control.model, plant.model
     gear, viscous, coulomb = plant.gear, plant.viscous, plant.coulomb
     fparams, drives, limits_on, env = plant.friction, plant.drives, plant.limits_on, plant.contact
@@ -156,8 +159,10 @@ def _samples(plant, control, reference, integrator, q0, qd0, records):
     dt, nsub, max_cond, max_speed, qlim, guard = integrator
     (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
      sat_out, _) = records  # fmt: skip
-    n, m = dimensions(q0, chain)
-    steps = t_out.shape[0] - 1
+    q, qd, state = loop_state  # carried across samples and windows, updated in place
+    k0, last = window
+    n, m = dimensions(q, chain)
+    steps = t_out.shape[0] - 1  # the window's last row
     ws = kernels.workspace(n)
     M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     J, jdqd, p = np.zeros((m, n)), np.zeros(m), np.zeros(m)
@@ -171,9 +176,7 @@ def _samples(plant, control, reference, integrator, q0, qd0, records):
     lu, Jinv, y = np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n)
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
     f = np.zeros(m)
-    state = np.zeros(2 * m)
     scratch = np.zeros(2 * m)
-    q, qd = q0.copy(), qd0.copy()
     tau = np.zeros(n)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
@@ -186,13 +189,13 @@ def _samples(plant, control, reference, integrator, q0, qd0, records):
     # the reference needs only t: computed for all samples first, where its libm calls do not
     # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
     for k in range(steps + 1):
-        reference_at(traj_kind, traj_params, m, k * dt, xr, xdr, xddr)
+        reference_at(traj_kind, traj_params, m, (k0 + k) * dt, xr, xdr, xddr)
         for r in range(m):
             des_out[k, 0, r] = xr[r]
             des_out[k, 1, r] = xdr[r]
             des_out[k, 2, r] = xddr[r]
     for k in range(steps + 1):
-        t = k * dt
+        t = (k0 + k) * dt
         for r in range(m):
             xr[r] = des_out[k, 0, r]
             xdr[r] = des_out[k, 1, r]
@@ -237,7 +240,7 @@ def _samples(plant, control, reference, integrator, q0, qd0, records):
                     return JOINT_LIMIT, k + 1
         if not cond <= max_cond:
             return SINGULAR, k + 1
-        if k == steps:
+        if k0 + k == last:
             break
         impedance_update(phi, gamma, state, f, scratch)
         for sub in range(nsub):

@@ -17,7 +17,9 @@ import re
 import threading
 import time
 import types
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +29,7 @@ from varigain.bundles import (
     ControlData,
     ImpedanceData,
     IntegratorData,
+    LoopState,
     PlantData,
     Records,
     ReferenceData,
@@ -40,7 +43,7 @@ from varigain.models import SerialChain, codegen
 from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
-from varigain.result import Result
+from varigain.result import ARRAYS, Result
 from varigain.trajectories import Trajectory
 
 #: Bound on Runge-Kutta steps per control period, which keeps a run's time finite.
@@ -209,29 +212,29 @@ class Settings:
         return int(round(self.horizon / self.control_period))
 
 
-def simulate(
+@dataclass
+class _Prepared:
+    """A run's compiled loop and bundles, before any record is allocated."""
+
+    run_loop: Any
+    bundles: tuple[PlantData, ControlData, ReferenceData, IntegratorData]
+    state: LoopState
+    samples: int
+    n: int
+    m: int
+    controller: str
+    settings: Settings
+
+
+def _prepare(
     plant: Plant,
     controller: Controller,
     trajectory: Trajectory,
     q0: object,
-    settings: Settings | None = None,
-    qd0: object | None = None,
-    kernel: str = "auto",
-) -> Result:
-    """Run the closed loop from rest (or ``qd0``) at ``q0`` [rad] and return the Result.
-
-    ``kernel`` picks the compiled loop (:data:`KERNELS`): "robot", generated for the robot's
-    data (the fastest, compiled once per robot); "structure", compiled for the joint and task
-    counts with the data as arrays (compiled once per shape, so changed masses, lengths or
-    payloads never recompile); "generic", the same without the counts as constants; "auto"
-    (default), "robot" for a registered robot's data as shipped and "structure" otherwise.
-
-    Raises:
-        ConfigError: inconsistent dimensions.
-        SimulationError: the state became non-finite, J near-singular or a joint left its
-            limits; ``error.result`` holds the samples up to the failure (``complete`` False).
-    """
-    settings = settings or Settings()
+    settings: Settings,
+    qd0: object | None,
+    kernel: str,
+) -> _Prepared:
     robot = plant.robot
     model = controller.model or robot
     n, m = robot.dof, len(robot.task_axes)
@@ -258,16 +261,12 @@ def simulate(
         )
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
-    N = settings.steps + 1
-    check_records_fit(settings, n, m)
     disc = controller.impedance.discretise(settings.control_period)
-    out = _records(record_shapes(N, n, m))
     plant_chain = robot.kernel_data()
     model_chain = plant_chain if model is robot else model.kernel_data()
     shared = model is robot or _same_data(model_chain, plant_chain)
     if shared:
         model_chain = plant_chain
-    run_loop = loop_module(kernel, model, robot).run_loop
     bundles = (
         PlantData(plant_chain, robot.gear, robot.viscous, robot.coulomb,
                   plant.friction.as_array(), robot.drives.as_array(), plant.drive_limits,
@@ -280,28 +279,122 @@ def simulate(
         IntegratorData(settings.control_period, int(settings.plant_substeps),
                        settings.max_condition, settings.max_joint_speed, robot.joint_limits,
                        settings.joint_limit_guard),
-        q_init,
-        qd_init,
     )  # fmt: skip
+    return _Prepared(loop_module(kernel, model, robot).run_loop, bundles,
+                     LoopState(q_init, qd_init, np.zeros(2 * m)), settings.steps + 1, n, m,
+                     controller.name, settings)  # fmt: skip
+
+
+def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
+    """Run the samples k0 .. k0 + rows - 1 into ``out``; the Result views ``out``.
+
+    Raises SimulationError (with the window's samples up to the failure) when a guard fires.
+    """
+    run_loop = prep.run_loop
     if not run_loop.signatures:
         # first run in this process: load the compiled loop from numba's cache (or compile
-        # it) on a one-sample run, so that wall_time is the run's alone
-        run_loop(*bundles, Records(*(a[:1] for a in out.values())))
+        # it) on a one-sample run of a copy of the state, so that wall_time is the run's alone
+        spare = LoopState(*(a.copy() for a in prep.state))
+        run_loop(*prep.bundles, spare, (0, 0), Records(*(a[:1] for a in out.values())))
     wall = time.perf_counter()
-    status, count = run_loop(*bundles, Records(*out.values()))
+    status, count = run_loop(*prep.bundles, prep.state, (k0, prep.samples - 1),
+                             Records(*out.values()))  # fmt: skip
     wall = time.perf_counter() - wall
-    message = _message(status, out, count, settings)
+    message = _message(status, out, count, prep.settings)
     result = Result.from_loop(
-        out, count, controller.name, wall, complete=status == Status.OK, message=message
+        out, count, prep.controller, wall, complete=status == Status.OK, message=message
     )
     if status != Status.OK:
-        k = count - 1
         where = (
             f"at t = {result.t[-1]:.4f} s, q = {rounded(result.q[-1])} rad, "
             f"x = {rounded(result.x[-1])} m"
         )
-        raise SimulationError(f"{controller.name}: {message} {where} (sample {k})", result)
+        raise SimulationError(
+            f"{prep.controller}: {message} {where} (sample {k0 + count - 1})", result
+        )
     return result
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    trajectory: Trajectory,
+    q0: object,
+    settings: Settings | None = None,
+    qd0: object | None = None,
+    kernel: str = "auto",
+    every: int = 1,
+) -> Result:
+    """Run the closed loop from rest (or ``qd0``) at ``q0`` [rad] and return the Result.
+
+    ``kernel`` picks the compiled loop (:data:`KERNELS`): "robot", generated for the robot's
+    data (the fastest, compiled once per robot); "structure", compiled for the joint and task
+    counts with the data as arrays (compiled once per shape, so changed masses, lengths or
+    payloads never recompile); "generic", the same without the counts as constants; "auto"
+    (default), "robot" for a registered robot's data as shipped and "structure" otherwise.
+
+    ``every`` > 1 keeps every ``every``-th sample only (decimated records): the run goes in
+    windows through one block of records, so memory is that of the kept samples plus a window.
+
+    Raises:
+        ConfigError: inconsistent dimensions, or records beyond the memory budget.
+        SimulationError: the state diverged, J became near-singular or a joint left its
+            limits; ``error.result`` holds the samples up to the failure (``complete`` False).
+    """
+    settings = settings or Settings()
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ConfigError(f"every must be a whole number >= 1; got {every!r}")
+    prep = _prepare(plant, controller, trajectory, q0, settings, qd0, kernel)
+    if every == 1:
+        check_records_fit(settings, prep.n, prep.m)
+        return _run_window(prep, 0, _records(record_shapes(prep.samples, prep.n, prep.m)))
+    kept: list[dict[str, np.ndarray]] = []
+    wall = 0.0
+    for k0, res in _windows(prep):
+        first = -k0 % every  # the window's first row whose global index is a multiple
+        kept.append({k: np.array(getattr(res, k)[first::every]) for k in ARRAYS})
+        wall += res.wall_time
+    arrays: dict[str, Any] = {k: np.concatenate([c[k] for c in kept]) for k in ARRAYS}
+    return Result(**arrays, controller=controller.name, wall_time=wall)
+
+
+#: Samples per window when a run goes in windows (decimated or streamed): about 6 MB of
+#: records for the paper's robot, so a window stays in memory and a run of any length
+#: needs no more.
+WINDOW = 10_000
+
+
+def windows(
+    plant: Plant,
+    controller: Controller,
+    trajectory: Trajectory,
+    q0: object,
+    settings: Settings | None = None,
+    qd0: object | None = None,
+    kernel: str = "auto",
+    window: int = WINDOW,
+) -> Iterator[Result]:
+    """The run as consecutive windows of ``window`` samples, each a Result (metrics only).
+
+    Each Result views one block of records that the next window overwrites: reduce it before
+    asking for the next (as :func:`varigain.metrics.streamed_summary` does). Memory is one
+    window's, whatever the horizon. Raises as :func:`simulate`, with the failing window's
+    samples on the error.
+    """
+    settings = settings or Settings()
+    prep = _prepare(plant, controller, trajectory, q0, settings, qd0, kernel)
+    for _, res in _windows(prep, window):
+        yield res
+
+
+def _windows(prep: _Prepared, window: int = WINDOW) -> Iterator[tuple[int, Result]]:
+    if not (isinstance(window, int) and window >= 1):
+        raise ConfigError(f"window must be a whole number of samples >= 1; got {window!r}")
+    rows = min(window, prep.samples)
+    block = _records(record_shapes(rows, prep.n, prep.m))
+    for k0 in range(0, prep.samples, rows):
+        size = min(rows, prep.samples - k0)
+        yield k0, _run_window(prep, k0, {k: v[:size] for k, v in block.items()})
 
 
 def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
