@@ -33,7 +33,8 @@ from varigain.step import ControllerStep  # noqa: E402
 # agreement of each peer's task errors with varigain's, max over the horizon [m]. Pinocchio and
 # the Robotics Toolbox run the same RK4 stages, so they agree to rounding. MuJoCo cannot
 # re-evaluate friction and contact inside its RK4 stages (they are held over each 1 ms step):
-# measured 4e-6 to 2e-5 m; 1e-4 m is a fifth of the variable-gain steady RMS error.
+# measured 6e-6 to 7e-5 m with the near-true Coulomb sign (v_s = 1e-4 rad/s; 4e-6 to 2e-5 m at
+# the first default 1e-2); 1e-4 m is a sixth of the variable-gain steady RMS error on x.
 TOLERANCE = {"pinocchio": 1e-9, "rtb": 1e-9, "mujoco": 1e-4}
 
 

@@ -68,23 +68,19 @@ def physical_memory() -> int:
 def record_shapes(samples: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
     """Shapes of the loop's output records for ``samples`` samples, n joints, m task rows.
 
-    The one description of a run's records: :func:`simulate` allocates them from it and the
-    memory estimates (:func:`record_bytes`) count them from it.
+    The one description of a run's records: the fields are :class:`Records`' (a field missing
+    here is an error), :func:`simulate` allocates them from it and the memory estimates
+    (:func:`record_bytes`) count them from it.
     """
-    return {
-        "t": (samples,),
-        "q": (samples, n),
-        "qd": (samples, n),
-        "cart": (samples, law.CART_ROWS, m),
-        "des": (samples, 3, m),
-        "force": (samples, m),
-        "tau_cmd": (samples, n),
-        "tau": (samples, n),
-        "voltage": (samples, n),
-        "current": (samples, n),
-        "saturation": (samples, n),
-        "lyapunov": (samples,),
-    }
+    s = samples
+    shapes = {
+        "t": (s,), "q": (s, n), "qd": (s, n), "cart": (s, law.CART_ROWS, m), "des": (s, 3, m),
+        "force": (s, m), "tau_cmd": (s, n), "tau": (s, n), "voltage": (s, n),
+        "current": (s, n), "saturation": (s, n), "lyapunov": (s,),
+    }  # fmt: skip
+    if tuple(shapes) != Records._fields:
+        raise AssertionError(f"record_shapes {tuple(shapes)} disagree with Records")
+    return shapes
 
 
 def record_bytes(samples: int, n: int, m: int) -> int:
