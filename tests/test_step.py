@@ -33,7 +33,7 @@ def stepper(paper):
 
 
 def _state(step):
-    return step._state.copy(), step._mats.copy()
+    return step._vec.copy(), step._mats.copy()
 
 
 @pytest.mark.parametrize(

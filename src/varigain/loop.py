@@ -47,9 +47,15 @@ OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: compensated sums of :mod:`varigain.numerics` would fold away). Both entry points use the
 #: same flags, so the single step reproduces the loop bit for bit.
 FASTMATH = {"contract", "arcp"}
-#: Header of the single-step configuration: n, m, gains kind, shape, trajectory kind,
+#: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, spare.
 STEP_HEADER = 8
+#: The single step's vectors live in one flat buffer, named by these slots; the offset and
+#: size of each come from a table that :mod:`varigain.step` computes from the sizes it
+#: declares per slot (``step.vector_sizes``), so no offset is written by hand.
+(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_IMP, V_SCRATCH, V_WS,
+ V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(16)  # fmt: skip
+STEP_VECTORS = 16
 #: Slots of the single step's matrix stack: constants first, then the scratch the law fills.
 DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = range(14)
 
@@ -274,18 +280,26 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
 BAD_SHAPE, NOT_FINITE = -1.0, -2.0
 
 
+@njit(cache=True, inline="always")
+def _vector(vec, table, slot):
+    """The vector of ``slot`` in the single step's flat buffer (a view)."""
+    start = table[slot, 0]
+    return vec[start : start + table[slot, 1]]
+
+
 @njit(cache=True, fastmath=FASTMATH)
-def controller_step(cfg, mats, rows, state, t, q, qd, f):
+def controller_step(vec, table, mats, rows, t, q, qd, f):
     """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
 
-    ``cfg`` holds the header (``STEP_HEADER``) and the chain's vectors, ``mats`` the matrix
-    slots (DH .. DES), ``state`` the filter state and the scratch; :mod:`varigain.step` packs
-    them. Here, not in :mod:`varigain.step`, so that it is compiled with the robot's model.
+    ``vec`` holds the constants and the state as vectors named by the V_ slots (``table``
+    gives each one's offset and size), ``mats`` the matrix slots (DH .. DES); :mod:`varigain.step`
+    packs them. Here, not in :mod:`varigain.step`, so that it is compiled with the robot's model.
     Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
     anything is read out of bounds or any state changes.
     """
-    n = int(cfg[0])
-    m = int(cfg[1])
+    head = _vector(vec, table, V_HEAD)
+    n = int(head[0])
+    m = int(head[1])
     if q.shape[0] != n or qd.shape[0] != n or f.shape[0] != m:
         return BAD_SHAPE
     ok = np.isfinite(t)
@@ -295,51 +309,30 @@ def controller_step(cfg, mats, rows, state, t, q, qd, f):
         ok = ok and np.isfinite(f[r])
     if not ok:
         return NOT_FINITE
-    gkind = int(cfg[2])
-    shape = int(cfg[3])
-    tkind = int(cfg[4])
-    ff = cfg[5] != 0.0
-    ntp = int(cfg[6])
-    o = STEP_HEADER
-    mass = cfg[o : o + n]
-    o += n
-    inertia = cfg[o : o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    armature = cfg[o : o + n]
-    o += n
-    gravity = cfg[o : o + 3]
-    tool = cfg[o + 3 : o + 6]
-    o += 6
-    tparams = cfg[o : o + ntp]
-    s = 0
-    imp = state[s : s + 2 * m]
-    s += 2 * m
-    scratch = state[s : s + 2 * m]
-    s += 2 * m
-    ws = state[s : s + kernels.STRIDE * n]
-    s += kernels.STRIDE * n
-    c = state[s : s + n]
-    s += n
-    g = state[s : s + n]
-    s += n
-    p = state[s : s + m]
-    s += m
-    jdqd = state[s : s + m]
-    s += m
-    y = state[s : s + n]
-    s += n
-    tau = state[s : s + n]
+    gkind = int(head[2])
+    shape = int(head[3])
+    tkind = int(head[4])
+    ff = head[5] != 0.0
+    imp = _vector(vec, table, V_IMP)
+    c = _vector(vec, table, V_C)
+    g = _vector(vec, table, V_G)
+    p = _vector(vec, table, V_P)
+    jdqd = _vector(vec, table, V_JDQD)
+    tau = _vector(vec, table, V_TAU)
     dh = mats[DH, :n, :6]
     M = mats[M_, :n, :n]
     J = mats[J_, :m, :n]
     des = mats[DES, :3, :m]
-    reference_at(tkind, tparams, m, t, des[0], des[1], des[2])
-    chain = (dh, mass, mats[COM, :n, :3], inertia, armature, gravity, tool, rows)
-    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+    reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
+    chain = (dh, _vector(vec, table, V_MASS), mats[COM, :n, :3],
+             _vector(vec, table, V_INERTIA).reshape((n, 3, 3)), _vector(vec, table, V_ARMATURE),
+             _vector(vec, table, V_GRAVITY), _vector(vec, table, V_TOOL), rows)  # fmt: skip
+    model_terms(chain, q, qd, _vector(vec, table, V_WS), M, c, g, p, J, jdqd)
     cart = mats[CART, : law.CART_ROWS, :m]
     cond = law.control_sample(gkind, shape, mats[GAINS, :3, :m], mats[AINV, :m, :m],
                               mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], imp, ff, qd, f, des[0],
                               des[1], des[2], M, c, g, p, J, jdqd, mats[LU, :n, : 2 * n],
-                              mats[JINV, :n, :m], y, cart, tau)  # fmt: skip
-    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f, scratch)
+                              mats[JINV, :n, :m], _vector(vec, table, V_Y), cart, tau)  # fmt: skip
+    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f,
+                     _vector(vec, table, V_SCRATCH))  # fmt: skip
     return cond

@@ -1,15 +1,20 @@
 """The controller one sample at a time, for users who run their own loop or drive hardware.
 
-:class:`ControllerStep` packs everything the control law needs into two flat arrays once, at
-construction; each :meth:`ControllerStep.step` is then one call into a compiled kernel that
-evaluates the model, the trajectory and the law of :mod:`varigain.control.law` (the very
-functions the simulation loop runs) and advances the impedance filter, without allocating.
+:class:`ControllerStep` packs everything the control law needs once, at construction: the
+vectors into one flat buffer whose layout (offset and size per named slot) is computed from
+their declared sizes, the matrices into a stack of named slots. Each
+:meth:`ControllerStep.step` is then one call into a compiled kernel that evaluates the model,
+the trajectory and the law of :mod:`varigain.control.law` (the very functions the simulation
+loop runs) and advances the impedance filter, without allocating. (Named tuples of arrays
+would be cleaner still, but numba unboxes each array on every call: measured 2.3 us per call
+for 14 arrays, against 0.32 us for the packed buffers.)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from varigain import loop
 from varigain.control import law
 from varigain.errors import ConfigError, SingularityError
 from varigain.loop import BAD_SHAPE, CART, M_
@@ -23,10 +28,38 @@ def _shapes(n: int, m: int) -> list[tuple[int, int]]:
             (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
+def vector_sizes(n: int, m: int, trajectory_params: int) -> dict[int, int]:
+    """The size of each of the single step's vectors, by slot (:data:`varigain.loop.V_HEAD` ..)."""
+    return {
+        loop.V_HEAD: loop.STEP_HEADER, loop.V_MASS: n, loop.V_INERTIA: 9 * n,
+        loop.V_ARMATURE: n, loop.V_GRAVITY: 3, loop.V_TOOL: 3, loop.V_TRAJ: trajectory_params,
+        loop.V_IMP: 2 * m, loop.V_SCRATCH: 2 * m, loop.V_WS: kernels.STRIDE * n, loop.V_C: n,
+        loop.V_G: n, loop.V_P: m, loop.V_JDQD: m, loop.V_Y: n, loop.V_TAU: n,
+    }  # fmt: skip
+
+
+def vector_table(sizes: dict[int, int]) -> np.ndarray:
+    """(offset, size) per slot, the slots laid out one after the other in slot order."""
+    if sorted(sizes) != list(range(loop.STEP_VECTORS)):
+        raise AssertionError(
+            f"the step's vector slots {sorted(sizes)} are not 0..{loop.STEP_VECTORS - 1}"
+        )
+    table = np.zeros((loop.STEP_VECTORS, 2), dtype=np.int64)
+    offset = 0
+    for slot in range(loop.STEP_VECTORS):
+        table[slot] = (offset, sizes[slot])
+        offset += sizes[slot]
+    return table
+
+
+#: The slots whose vectors are constants (packed once); the others are the state and scratch.
+_CONSTANTS = ("V_HEAD", "V_MASS", "V_INERTIA", "V_ARMATURE", "V_GRAVITY", "V_TOOL", "V_TRAJ")
+
+
 def _pack(
     robot: SerialChain, controller: Controller, trajectory: Trajectory, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The flat constants (header, vectors, inertias) and the stack of matrices.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The flat vectors (constants, state, scratch), their table and the stack of matrices.
 
     Matrices live in one 3-D array, each in the top-left corner of its slot, so that the
     kernel takes them as slices (free) rather than reshapes of a flat buffer.
@@ -37,28 +70,18 @@ def _pack(
     dh, mass, com, inertia, armature, gravity, tool, _ = robot.kernel_args()
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
             trajectory.params.size, 0.0]  # fmt: skip
-    flat = np.concatenate([np.array(head, dtype=float), mass, np.ravel(inertia), armature,
-                           gravity, tool, trajectory.params])  # fmt: skip
+    table = vector_table(vector_sizes(n, m, trajectory.params.size))
+    vec = np.zeros(int(table[:, 1].sum()))
+    for name, value in zip(_CONSTANTS, (head, mass, np.ravel(inertia), armature, gravity, tool,
+                                        trajectory.params), strict=True):  # fmt: skip
+        start, size = table[getattr(loop, name)]
+        vec[start : start + size] = np.asarray(value, dtype=float)
     shapes = _shapes(n, m)
     mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
     for slot, value in enumerate((dh, com, g.params, disc.ainv, disc.damping, disc.stiffness,
                                   disc.phi, disc.gamma)):  # fmt: skip
         mats[slot, : value.shape[0], : value.shape[1]] = value
-    return np.ascontiguousarray(flat), mats
-
-
-def _state_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
-    """(start, size) of each vector in the state array.
-
-    In the order :func:`varigain.loop.controller_step` reads them.
-    """
-    sizes = [("imp", 2 * m), ("scratch", 2 * m), ("ws", kernels.STRIDE * n), ("c", n),
-             ("g", n), ("p", m), ("jdqd", m), ("y", n), ("tau", n)]  # fmt: skip
-    out, start = {}, 0
-    for name, size in sizes:
-        out[name] = (start, size)
-        start += size
-    return out
+    return vec, table, mats
 
 
 class ControllerStep:
@@ -89,19 +112,18 @@ class ControllerStep:
         self.robot = robot
         self.n, self.m = robot.dof, len(robot.task_axes)
         self.max_condition = float(max_condition)
-        self._cfg, self._mats = _pack(robot, controller, trajectory, control_period)
+        self._vec, self._table, self._mats = _pack(robot, controller, trajectory, control_period)
         self._rows = robot.rows
         self._kernel = loop_module("auto", robot, robot).controller_step
-        layout = _state_layout(self.n, self.m)
-        self._state = np.zeros(sum(size for _, size in layout.values()))
-        t0, nt = layout["tau"]
-        self.tau = self._state[t0 : t0 + nt]
+        tau_at, size = self._table[loop.V_TAU]
+        self.tau = self._vec[tau_at : tau_at + size]
         self.cart = self._mats[CART, : law.CART_ROWS, : self.m]
+        self._state_from = int(self._table[loop.V_IMP, 0])  # the state and scratch follow
         # compile (or load) the kernel for float64 C arrays, the only types it is given, then
         # forbid other signatures: any other argument raises TypeError at dispatch, for free,
         # and step() converts or explains it instead of numba compiling or failing on it
-        self._kernel(self._cfg, self._mats, self._rows, self._state.copy(), 0.0, np.zeros(self.n),
-                     np.zeros(self.n), np.zeros(self.m))  # fmt: skip
+        self._kernel(self._vec.copy(), self._table, self._mats.copy(), self._rows, 0.0,
+                     np.zeros(self.n), np.zeros(self.n), np.zeros(self.m))  # fmt: skip
         self._kernel.disable_compile()
         self.reset()
 
@@ -111,7 +133,7 @@ class ControllerStep:
         Call it when the controller starts a new run, or after the robot stood still under
         another controller: the filter otherwise continues from the last accepted sample.
         """
-        self._state[:] = 0.0
+        self._vec[self._state_from :] = 0.0
         self._mats[M_:] = 0.0
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
@@ -129,10 +151,10 @@ class ControllerStep:
             SingularityError: cond_F(J) exceeds ``max_condition`` (or J is singular).
         """
         try:
-            cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+            cond = self._kernel(self._vec, self._table, self._mats, self._rows, t, q, qd, force)
         except TypeError:  # not float64 C arrays or a real t: convert, or say what is wrong
             t, q, qd, force = self._convert(t, q, qd, force)
-            cond = self._kernel(self._cfg, self._mats, self._rows, self._state, t, q, qd, force)
+            cond = self._kernel(self._vec, self._table, self._mats, self._rows, t, q, qd, force)
         if 0.0 <= cond <= self.max_condition:
             return self.tau
         if cond < 0.0:
