@@ -10,7 +10,10 @@ Per control sample, from the measured joint state (q, qd) and contact force f_m:
     tau = M J^-1 (a - Jdot qd) + C qd + g + J^T f_m           eq. (4) in joint form
 
 The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. The controller has no
-friction term: friction is the paper's unmodelled dynamics.
+friction term: friction is the paper's unmodelled dynamics. For an arm with more joints than
+task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1 J^T)^-1
+(:func:`varigain.models.kernels.task_inverse`), with a damping term in J's null space
+(:data:`NULL_SPACE_DAMPING`); the square case is the paper's law unchanged.
 """
 
 from __future__ import annotations
@@ -21,6 +24,11 @@ from varigain.control import gains as gains_kernels
 from varigain.control.impedance import impedance_output
 from varigain.models import kernels
 
+#: k_n [1/s]: for an arm with more joints than task rows (n > m), the law adds the joint
+#: acceleration -(I - J# J) k_n qd, which damps the self-motion the task leaves free and does
+#: not disturb the task (J (I - J# J) = 0). A posture task with its own saturating gains is
+#: the next step; this keeps a redundant arm from drifting meanwhile.
+NULL_SPACE_DAMPING = 10.0
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC = range(13)
 CART_ROWS = 13
@@ -66,13 +74,16 @@ def control_sample(
     gains_kernels.gain_diagonals(gkind, shape, gparams, cart[E], cart[ED], cart[KP], cart[KV])
     for i in range(m):
         cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
-    cond = kernels.invert(J, lu, Jinv)
-    for j in range(n):
-        # the joint acceleration the law asks for: J^-1 (a - Jdot qd)
-        v = 0.0
-        for r in range(m):
-            v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
-        y[j] = v
+    if n == m:
+        cond = kernels.invert(J, lu, Jinv)
+        for j in range(n):
+            # the joint acceleration the law asks for: J^-1 (a - Jdot qd)
+            v = 0.0
+            for r in range(m):
+                v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
+            y[j] = v
+    else:  # a redundant arm, in a kernel of its own: inlined, it would cost every loop's compile
+        cond = redundant_acceleration(J, M, cart[ACC], jdqd, qd, Jinv, y)
     for i in range(n):
         acc = c[i] + g[i]
         for j in range(n):
@@ -81,4 +92,27 @@ def control_sample(
             for r in range(m):
                 acc += J[r, i] * f[r]
         tau[i] = acc
+    return cond
+
+
+@njit(cache=True)
+def redundant_acceleration(J, M, a, jdqd, qd, Jinv, y):
+    """The joint acceleration for n > m: y = J# (a - Jdot qd) - (I - J# J) k_n qd.
+
+    J# is the dynamically consistent inverse (into ``Jinv``); the second term damps the
+    self-motion in J's null space and leaves the task acceleration as it is (J (I - J# J) = 0).
+    Returns the condition of :func:`kernels.task_inverse`.
+    """
+    n, m = qd.shape[0], a.shape[0]
+    cond = kernels.task_inverse(J, M, Jinv)
+    for j in range(n):
+        v = -NULL_SPACE_DAMPING * qd[j]
+        for r in range(m):
+            v += Jinv[j, r] * (a[r] - jdqd[r])
+        for k in range(n):
+            jsj = 0.0
+            for r in range(m):
+                jsj += Jinv[j, r] * J[r, k]
+            v += jsj * NULL_SPACE_DAMPING * qd[k]
+        y[j] = v
     return cond

@@ -74,7 +74,7 @@ class SerialChain:
         gravity_vector: (3,) gravitational acceleration in the base frame [m/s^2].
         tool: (3,) end-effector point in the last link frame [m].
         task_axes: which base-frame coordinates (0 = x, 1 = y, 2 = z) form the task space;
-            as many as joints, so that the task Jacobian is square.
+            at most as many as joints (fewer: a redundant arm, see :mod:`varigain.control.law`).
         drives: the DC drives, or ``None`` for a robot driven by ideal torque sources.
         ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
         description: one line for listings.
@@ -126,9 +126,15 @@ class SerialChain:
             if np.linalg.eigvalsh(tensor).min() < -1e-12:
                 raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
         axes = tuple(int(a) for a in self.task_axes)
-        if len(axes) != n or len(set(axes)) != n or not all(0 <= a <= 2 for a in axes):
+        # at most n task rows: a redundant arm (m < n) gets a generalised inverse in the law
+        if (
+            not 1 <= len(axes) <= min(n, 3)
+            or len(set(axes)) != len(axes)
+            or not all(0 <= a <= 2 for a in axes)
+        ):
             raise ConfigError(
-                f"task_axes must be {n} distinct values among 0, 1, 2 (x, y, z); got {axes}"
+                f"task_axes must be 1 to {min(n, 3)} distinct values among 0, 1, 2 (x, y, z); "
+                f"got {axes}"
             )
         object.__setattr__(self, "task_axes", axes)
         if np.any(self.joint_limits[:, 0] >= self.joint_limits[:, 1]):
@@ -222,16 +228,16 @@ class SerialChain:
     # -- the public API -------------------------------------------------------------------
     def terms(self, q: object, qd: object | None = None) -> DynamicsTerms:
         """Every kinematic and dynamic term at one state, from one kernel call."""
-        n = self.dof
+        n, m = self.dof, len(self.task_axes)
         qv = self._vector("q", q)
         qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
         ws = kernels.workspace(n)
         M = np.zeros((n, n))
         c = np.zeros(n)
         g = np.zeros(n)
-        p = np.zeros(n)
-        J = np.zeros((n, n))
-        jdqd = np.zeros(n)
+        p = np.zeros(m)
+        J = np.zeros((m, n))
+        jdqd = np.zeros(m)
         kernels.chain_terms(*self.kernel_args(), qv, qdv, ws, M, c, g, p, J, jdqd)
         return DynamicsTerms(M, c, g, p, J, jdqd)
 
@@ -258,7 +264,7 @@ class SerialChain:
         return self.terms(q).p
 
     def jacobian(self, q: object) -> np.ndarray:
-        """Task (linear) Jacobian [m/rad], shape (n, n)."""
+        """Task (linear) Jacobian [m/rad], shape (m, n): the task rows of the tool's."""
         return self.terms(q).J
 
     def jacobian_dot_qd(self, q: object, qd: object) -> np.ndarray:

@@ -504,3 +504,49 @@ def invert(A, W, out):
             out[i, j] = W[i, n + j]
             norm_i += out[i, j] * out[i, j]
     return np.sqrt(norm_a * norm_i)
+
+
+@njit(cache=True)
+def task_inverse(J, M, out):
+    """The dynamically consistent inverse J# = M^-1 J^T (J M^-1 J^T)^-1 of a wide J (m < n).
+
+    The generalised inverse of the operational-space formulation (Khatib, 1987): J J# = I, and
+    joint accelerations J# (a - Jdot qd) realise the task acceleration a with the least
+    kinetic energy; N = I - J# J projects onto the motions that leave the task alone. ``out``
+    is (n, m). Returns ``|J|_F |J#|_F`` (infinite when J M^-1 J^T is singular), the condition
+    the loop's guard reads.
+    """
+    m, n = J.shape
+    L = np.zeros((n, n))
+    col, x = np.zeros(n), np.zeros(n)
+    X = np.zeros((n, m))  # M^-1 J^T, column by column
+    for r in range(m):
+        for i in range(n):
+            col[i] = J[r, i]
+        if not spd_solve(M, col, L, x):
+            return np.inf
+        for i in range(n):
+            X[i, r] = x[i]
+    lam_inv = np.zeros((m, m))
+    for a in range(m):
+        for b in range(m):
+            v = 0.0
+            for i in range(n):
+                v += J[a, i] * X[i, b]
+            lam_inv[a, b] = v
+    lam = np.zeros((m, m))
+    if not np.isfinite(invert(lam_inv, np.zeros((m, 2 * m)), lam)):
+        return np.inf
+    norm_j = 0.0
+    norm_i = 0.0
+    for i in range(n):
+        for b in range(m):
+            v = 0.0
+            for a in range(m):
+                v += X[i, a] * lam[a, b]
+            out[i, b] = v
+            norm_i += v * v
+    for r in range(m):
+        for i in range(n):
+            norm_j += J[r, i] * J[r, i]
+    return np.sqrt(norm_j * norm_i)
