@@ -528,25 +528,20 @@ def task_inverse(J, M, out):
         for i in range(n):
             X[i, r] = x[i]
     lam_inv = np.zeros((m, m))
-    for a in range(m):
-        for b in range(m):
-            v = 0.0
-            for i in range(n):
-                v += J[a, i] * X[i, b]
-            lam_inv[a, b] = v
+    _matmul(J, X, lam_inv)  # J M^-1 J^T, the inverse of the task-space inertia
     lam = np.zeros((m, m))
     if not np.isfinite(invert(lam_inv, np.zeros((m, 2 * m)), lam)):
         return np.inf
-    norm_j = 0.0
-    norm_i = 0.0
-    for i in range(n):
-        for b in range(m):
+    _matmul(X, lam, out)
+    return np.sqrt(np.sum(J * J) * np.sum(out * out))
+
+
+@njit(cache=True, inline="always")
+def _matmul(A, B, out):
+    """The product A B, written into ``out``."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
             v = 0.0
-            for a in range(m):
-                v += X[i, a] * lam[a, b]
-            out[i, b] = v
-            norm_i += v * v
-    for r in range(m):
-        for i in range(n):
-            norm_j += J[r, i] * J[r, i]
-    return np.sqrt(norm_j * norm_i)
+            for k in range(A.shape[1]):
+                v += A[i, k] * B[k, j]
+            out[i, j] = v
