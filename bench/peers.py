@@ -135,9 +135,10 @@ def mujoco_compatible(exp: Experiment) -> Experiment:
                     vals[(a + 2) % 3] += (vals[a] - others) / 2 + 1e-9
         tensors.append(vecs @ np.diag(vals) @ vecs.T if k else inertia)
     robot = replace(chain, link_inertia=np.array(tensors))
-    # the controllers invert this same robot: a balanced plant with the original model would
-    # be a model mismatch, not the same loop
-    controllers = tuple(replace(c, model=robot) for c in exp.controllers)
+    # the scenario's controllers carry no model of their own (None: the plant's robot), so they
+    # invert this same balanced robot; a controller with a model of its own gets it replaced,
+    # since a balanced plant with the original model would be a mismatch, not the same loop
+    controllers = tuple(c if c.model is None else replace(c, model=robot) for c in exp.controllers)
     return replace(exp, robot=robot, plant=replace(exp.plant, robot=robot),
                    controllers=controllers)  # fmt: skip
 

@@ -215,6 +215,8 @@ def test_a_mismatch_from_a_scenario_reaches_the_plant_only(tmp_path):
     exp = scenario.build(doc)
     assert exp.plant.robot.mass[-1] == pytest.approx(exp.robot.mass[-1] * 1.1 + 0.5)
     assert all(c.model is exp.robot for c in exp.controllers)
+    plain = scenario.build(scenario.load_document("paper")[0])
+    assert all(c.model is None for c in plain.controllers)  # no mismatch: the plant's robot
     with pytest.raises(
         ConfigError, match=r"plant.mismatch.payload: expected a finite number >= 0"
     ):

@@ -221,6 +221,11 @@ class SerialChain:
         return replace(self, name=f"{self.name} (mismatched)", mass=mass, com=com,
                        link_inertia=inertia)  # fmt: skip
 
+    def same_data(self, other: SerialChain) -> bool:
+        """True when ``other`` has this chain's kinematic and dynamic data, bit for bit."""
+        pairs = zip(self.kernel_args(), other.kernel_args(), strict=True)
+        return all(np.array_equal(a, b) for a, b in pairs)
+
     def kernel_data(self) -> ChainData:
         """:meth:`kernel_args` as the loop's bundle, every array C-contiguous."""
         return ChainData(*(np.ascontiguousarray(a) for a in self.kernel_args()))

@@ -114,12 +114,15 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         *(np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
           for k in ("inertia", "damping", "stiffness"))
     )  # fmt: skip
+    # the controllers know the robot as given; only a mismatched plant needs them to carry
+    # that model (otherwise None: the plant's robot, whatever plant a check or study swaps in)
+    known = None if plant.robot.same_data(robot) else robot
     kmax: dict[str, list[float]] = {}
     controllers = []
     for cname, c in ctrl_checked.items():
         gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
-        controllers.append(Controller(cname, gains, impedance, model=robot, **extra))
+        controllers.append(Controller(cname, gains, impedance, model=known, **extra))
     start = robot_doc["start"]
     q0 = start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
