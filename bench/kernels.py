@@ -16,6 +16,7 @@ import time
 import numpy as np
 from numba import njit
 
+from varigain.bundles import ModelTerms
 from varigain.models import kernels, puma560
 from varigain.numerics import sincos, tanh
 from varigain.simulate import compiled_loop
@@ -68,28 +69,28 @@ def _sincos_many(fn):
 
 @njit(cache=True)
 def _chain_generic(args, q, qd, count):
-    dh, mass, com, inertia, armature, gravity, tool, rows = args
+    chain, task = args
     n = q.shape[0]
     ws = kernels.workspace(n)
-    M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-    p, J, jd = np.zeros(3), np.zeros((3, n)), np.zeros(3)
+    out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros((3, n)),
+                     np.zeros(3))  # fmt: skip
     for _ in range(count):
-        kernels.chain_terms(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c,
-                         g, p, J, jd)  # fmt: skip
-        q[0] = 0.3 + 1e-6 * M[0, 0]
+        kernels.chain_terms(chain, task, q, qd, ws, out)
+        q[0] = 0.3 + 1e-6 * out.M[0, 0]
     return q[0]
 
 
 def _chain_generated(model):
     @njit
     def run(args, q, qd, count):
+        chain, task = args
         n = q.shape[0]
         ws = np.zeros(1)
-        M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-        p, J, jd = np.zeros(3), np.zeros((3, n)), np.zeros(3)
+        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3),
+                         np.zeros((3, n)), np.zeros(3))  # fmt: skip
         for _ in range(count):
-            model(args, q, qd, ws, M, c, g, p, J, jd)
-            q[0] = 0.3 + 1e-6 * M[0, 0]
+            model(chain, task, q, qd, ws, out)
+            q[0] = 0.3 + 1e-6 * out.M[0, 0]
         return q[0]
 
     return run
@@ -107,7 +108,7 @@ def _ns(fn, *args, count=200_000, repeats=7):
 
 def main() -> None:
     robot = puma560()
-    args = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
+    args = (robot.kernel_data(), robot.task.data())
     q, qd = np.array([0.3, 0.5, -0.2]), np.array([0.1, 0.2, -0.3])
     generated = _chain_generated(compiled_loop(robot).model_terms)
     n = 2_000_000

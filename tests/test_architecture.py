@@ -69,3 +69,29 @@ def test_the_layer_test_sees_both_import_forms(tmp_path):
         "from varigain import cli\nimport varigain.runner\nfrom varigain.cli import main\n"
     )
     assert set(_imports(probe)) == {"varigain.cli", "varigain.runner"}
+
+
+#: No compiled kernel takes more than this many arguments: each concern passes as one bundle
+#: (varigain.bundles), so adding a datum changes a bundle, not every signature on the way.
+MAX_KERNEL_ARGUMENTS = 8
+
+
+def _kernels(path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.FunctionDef) and any(
+            "njit" in ast.unparse(d) for d in node.decorator_list
+        ):
+            yield node.name, len(node.args.args)
+
+
+def test_no_compiled_kernel_takes_more_than_eight_arguments():
+    found = {(p.name, name): k for p in SRC.rglob("*.py") for name, k in _kernels(p)}
+    assert len(found) > 20  # the scan sees the kernels
+    wide = {key: k for key, k in found.items() if k > MAX_KERNEL_ARGUMENTS}
+    assert not wide, f"kernels with more than {MAX_KERNEL_ARGUMENTS} arguments: {wide}"
+
+
+def test_the_kernel_scan_sees_a_wide_kernel(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("@njit(cache=True)\ndef wide(a, b, c, d, e, f, g, h, i):\n    pass\n")
+    assert list(_kernels(probe)) == [("wide", 9)]

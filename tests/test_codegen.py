@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from varigain.bundles import ModelTerms
 from varigain.models import codegen, kernels, planar2, polynomial, puma560
 from varigain.numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.simulate import compiled_loop, simulate
@@ -15,15 +16,11 @@ from varigain.simulate import compiled_loop, simulate
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
 
 
-def _terms(fn, robot, q, qd, generic):
+def _terms(fn, robot, q, qd):
     n, m = robot.dof, len(robot.task_axes)
-    out = (np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros((m, n)), np.zeros(m))
-    args = tuple(np.ascontiguousarray(a) for a in robot.kernel_args())
-    ws = kernels.workspace(n)
-    if generic:
-        fn(*args, q, qd, ws, *out)
-    else:
-        fn(args, q, qd, ws, *out)
+    out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros((m, n)),
+                     np.zeros(m))  # fmt: skip
+    fn(robot.kernel_data(), robot.task.data(), q, qd, kernels.workspace(n), out)
     return out
 
 
@@ -34,8 +31,8 @@ def test_generated_model_equals_the_generic_kernel(name):
     rng = np.random.default_rng(7)
     states = [(rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof))
               for _ in range(300)]  # fmt: skip
-    a = [_terms(generated, robot, q, qd, generic=False) for q, qd in states]
-    b = [_terms(kernels.chain_terms, robot, q, qd, generic=True) for q, qd in states]
+    a = [_terms(generated, robot, q, qd) for q, qd in states]
+    b = [_terms(kernels.chain_terms, robot, q, qd) for q, qd in states]
     # the expanded polynomials round differently from the kernel's operations, and terms
     # that vanish for the robot's data were dropped: the two agree to a few ulp of each
     # output's range (measured: at most 3 ulp over 2000 states)
@@ -51,15 +48,15 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
     robot = ROBOTS[name]
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(polynomial, "MAX_TERMS", 0)  # as for a chain too long to expand
-    src = codegen.model_source(robot.kernel_args())
+    src = codegen.model_source(robot.kernel_data(), robot.task.data())
     assert "kernels.sincos(" in src and "cq0" not in src
     header = "import numpy as np\nfrom numba import njit\nfrom varigain.models import kernels\n"
     traced = codegen.load_generated(header + src, "traced_test").model_terms
     rng = np.random.default_rng(3)
     for _ in range(50):
         q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof)
-        a = _terms(traced, robot, q, qd, generic=False)
-        b = _terms(kernels.chain_terms, robot, q, qd, generic=True)
+        a = _terms(traced, robot, q, qd)
+        b = _terms(kernels.chain_terms, robot, q, qd)
         # the kernel's own operations in its order; folded constant products may round
         # differently, so not bit for bit in general
         for x, y in zip(a, b, strict=True):
@@ -88,7 +85,7 @@ def test_a_kernel_outside_the_polynomial_form_is_refused():
 
 
 def test_generated_source_is_straight_line_on_constants():
-    src = codegen.model_source(puma560().kernel_args())
+    src = codegen.model_source(puma560().kernel_data(), puma560().task.data())
     body = src.split("\n", 2)[2]
     assert "for " not in body and "dh[" not in body and "mass[" not in body
     assert body.count("kernels.sincos(") == 3  # one per joint

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from varigain.bundles import DriveOutput
 from varigain.errors import ConfigError
 from varigain.models import puma560
 from varigain.plant import Friction, PlaneContact, drive_output, friction_torque
@@ -68,14 +69,14 @@ def test_friction_parameters_are_validated():
 
 
 def _drive(tau_cmd, qd, limits_on=True):
-    outs = [np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3, dtype=np.uint8)]
+    outs = DriveOutput(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3, dtype=np.uint8))
     drive_output(
         ROBOT.drives.as_array(),
         ROBOT.gear,
         limits_on,
         np.asarray(tau_cmd, float),
         np.asarray(qd, float),
-        *outs,
+        outs,
     )
     return outs
 

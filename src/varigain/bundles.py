@@ -4,8 +4,11 @@ The loop (:func:`varigain.loop.run_loop`) takes seven arguments, each a named tu
 and scalars that numba compiles as a struct (fields are free to read, and a bundle of the same
 field types never triggers a new compilation): the plant (what the robot really is), the
 controller (what it knows and does), the reference, the integrator, the state it carries, the
-window of samples to run and the records. :mod:`varigain.simulate` builds them from the frozen
-parameter classes; nothing computes an offset by hand. The controller's model and the plant's
+window of samples to run and the records. The kernels inside it take bundles too: the model
+terms at a state (:class:`ModelTerms`), the law's work arrays (:class:`LawWork`), the drives'
+outputs (:class:`DriveOutput`), so that none takes more than eight arguments.
+:mod:`varigain.simulate` builds them from the frozen parameter classes; nothing computes an
+offset by hand. The controller's model and the plant's
 are separate bundles, so a plant can differ from what the controller inverts (a payload, other
 link masses).
 """
@@ -28,13 +31,50 @@ class ChainData(NamedTuple):
     armature: np.ndarray
     gravity: np.ndarray
     tool: np.ndarray
-    rows: np.ndarray
+
+
+class TaskData(NamedTuple):
+    """The task as the kernels read it (:class:`varigain.models.task.PositionTask`)."""
+
+    kind: int  # task.POSITION
+    rows: np.ndarray  # (m,) int64: the base-frame coordinates of the task rows
+
+
+class ModelTerms(NamedTuple):
+    """The model's terms at one state, filled by :func:`varigain.models.kernels.chain_terms`."""
+
+    M: np.ndarray  # (n, n) joint inertia [kg m^2]
+    c: np.ndarray  # (n,) C(q, qd) qd [N m]
+    g: np.ndarray  # (n,) gravity torque [N m]
+    p: np.ndarray  # (m,) task position [m]
+    J: np.ndarray  # (m, n) task Jacobian [m/rad]
+    jdqd: np.ndarray  # (m,) Jdot qd [m/s^2]
+
+
+class LawWork(NamedTuple):
+    """The control law's scratch and outputs (:func:`varigain.control.law.control_sample`)."""
+
+    lu: np.ndarray  # (n, 2n) elimination scratch
+    Jinv: np.ndarray  # (n, m) J^-1 or the generalised inverse
+    y: np.ndarray  # (n,) the joint acceleration the law asks for [rad/s^2]
+    cart: np.ndarray  # (CART_ROWS, m) out: the task-space quantities
+    tau: np.ndarray  # (n,) out: the commanded joint torque [N m]
+
+
+class DriveOutput(NamedTuple):
+    """What the drives deliver (:func:`varigain.plant.drives.drive_output`), per joint."""
+
+    tau: np.ndarray  # delivered torque [N m]
+    voltage: np.ndarray  # armature voltage [V]
+    current: np.ndarray  # armature current [A]
+    saturation: np.ndarray  # uint8 codes of the active clips
 
 
 class PlantData(NamedTuple):
     """What the robot really is: its chain, friction, drives and environment."""
 
     model: ChainData
+    task: TaskData  # the contact force acts in the task's coordinates
     gear: np.ndarray  # (n,) gear ratios [-]
     viscous: np.ndarray  # (n,) motor-side viscous friction [N m s/rad]
     coulomb: np.ndarray  # (n, 2) motor-side Coulomb friction Tc+, Tc- [N m]
@@ -44,26 +84,33 @@ class PlantData(NamedTuple):
     contact: np.ndarray  # PlaneContact.as_array()
 
 
-class ImpedanceData(NamedTuple):
-    """The impedance filter of eq. (5), discretised for the control period."""
+class LawData(NamedTuple):
+    """What the control law of :func:`varigain.control.law.control_sample` reads.
 
-    phi: np.ndarray
-    gamma: np.ndarray
-    ainv: np.ndarray
-    damping: np.ndarray
-    stiffness: np.ndarray
+    Flat on purpose: numba updates the reference count of every array in a bundle it binds,
+    and the law is inlined into the loop's sample, so each array here costs per sample
+    (measured: nesting the impedance filter's five arrays cost 5 % of the loop).
+    """
 
-
-class ControlData(NamedTuple):
-    """What the controller knows and does: its model, gains, impedance and feedforward."""
-
-    model: ChainData  # the model the law inverts
-    model_is_plant: bool  # its data equal the plant's: the loop evaluates the model once
     gain_kind: int  # gains.CONSTANT or gains.SATURATING
     shape: int  # gains.SHAPES code
     gains: np.ndarray  # (3, m) gain parameters (gains.gain_diagonals)
-    impedance: ImpedanceData
+    ainv: np.ndarray  # (m, m) A^-1 of the impedance filter, eq. (5) [1/kg]
+    damping: np.ndarray  # (m, m) B [N s/m]
+    stiffness: np.ndarray  # (m, m) K [N/m]
     feedforward: bool  # add J^T f_m (eq. 4)
+    task_kind: int  # the task's kind (models.task), for its error
+
+
+class ControlData(NamedTuple):
+    """What the controller knows and does: its model, task, law and impedance filter."""
+
+    model: ChainData  # the model the law inverts
+    task: TaskData
+    model_is_plant: bool  # its data equal the plant's: the loop evaluates the model once
+    law: LawData
+    phi: np.ndarray  # (2m, 2m) the impedance filter's discrete state transition
+    gamma: np.ndarray  # (2m, m) its input matrix (impedance.Discretised)
 
 
 class ReferenceData(NamedTuple):

@@ -23,7 +23,7 @@ from typing import Protocol
 
 import numpy as np
 
-from varigain.bundles import Status
+from varigain.bundles import DriveOutput, Status
 from varigain.errors import ConfigError, SimulationError, SingularityError
 from varigain.loop import _lyapunov
 from varigain.models import SerialChain
@@ -87,8 +87,8 @@ def simulate_external(
     qd = np.zeros(n) if qd0 is None else np.array(qd0, dtype=float).reshape(-1)
     f = _checked("reset", "f_m", plant.reset(q.copy(), qd.copy()), m)
     drives, gear = robot.drives.as_array(), robot.gear
-    tau, volt, amp = np.zeros(n), np.zeros(n), np.zeros(n)
-    sat = np.zeros(n, dtype=np.uint8)
+    delivered = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
+    tau, volt, amp, sat = delivered
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     dt = settings.control_period
     status, count = Status.OK, samples
@@ -103,7 +103,7 @@ def simulate_external(
                 step.step(t, q, qd, f)
             except SingularityError:
                 singular = True
-        drive_output(drives, gear, drive_limits, step.tau, qd, tau, volt, amp, sat)
+        drive_output(drives, gear, drive_limits, step.tau, qd, delivered)
         out["t"][k] = t
         out["q"][k], out["qd"][k], out["force"][k] = q, qd, f
         out["tau_cmd"][k], out["tau"][k] = step.tau, tau

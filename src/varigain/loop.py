@@ -27,7 +27,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from varigain.bundles import Status
+from varigain.bundles import (
+    ChainData,
+    ControlData,
+    DriveOutput,
+    LawData,
+    LawWork,
+    ModelTerms,
+    Status,
+    TaskData,
+)
 from varigain.control import law
 from varigain.control.gains import axis_potential
 from varigain.control.impedance import impedance_update
@@ -48,7 +57,7 @@ OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: same flags, so the single step reproduces the loop bit for bit.
 FASTMATH = {"contract", "arcp"}
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
-#: feedforward, number of trajectory parameters, spare.
+#: feedforward, number of trajectory parameters, task kind.
 STEP_HEADER = 8
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
@@ -61,38 +70,36 @@ DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = ra
 
 
 @njit(cache=True, inline="always")
-def model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
+def model_terms(chain, task, q, qd, ws, out):
     """The model terms of :func:`kernels.chain_terms` at (q, qd), from the chain's data arrays."""
-    dh, mass, com, inertia, armature, gravity, tool, rows = chain
-    kernels.chain_terms(
-        dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
-    )
+    kernels.chain_terms(chain, task, q, qd, ws, out)
 
 
 @njit(cache=True, inline="always")
-def plant_terms(chain, q, qd, ws, M, c, g, p, J, jdqd):
+def plant_terms(chain, task, q, qd, ws, out):
     """The terms the plant needs (all but Jdot qd); the generated version skips Jdot qd."""
-    model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+    model_terms(chain, task, q, qd, ws, out)
 
 
 @njit(cache=True, inline="always")
-def dimensions(q0, chain):
+def dimensions(q0, task):
     """(n, m): the joints and the task rows of a run.
 
     The loop compiled per robot replaces this with the robot's constants, so that every loop
     over joints or task rows has a fixed trip count and is unrolled.
     """
-    return q0.shape[0], chain[-1].shape[0]
+    return q0.shape[0], task.rows.shape[0]
 
 
 @njit(cache=True, inline="always")
-def _accel_from_terms(tau, fric, M, c, g, J, fenv, rhs, L, qdd):
+def _accel_from_terms(tau, fric, terms, fenv, rhs, L, qdd):
     """Qdd of eq. (1) from the model terms, the friction and the contact force at one state.
 
     M is positive definite at every finite state; when the solve fails (a non-finite state or
     torque reached it) qdd is NaN, so that the state becomes non-finite and the next sample's
     guard reports it there, with the state that carries it.
     """
+    M, c, g, J = terms.M, terms.c, terms.g, terms.J
     n = tau.shape[0]
     m = J.shape[0]
     for i in range(n):
@@ -132,8 +139,9 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     ``records`` has rows.
     """
     status, count = _samples(plant, control, reference, integrator, state, window, records)
-    _lyapunov(control.gain_kind, control.shape, control.gains, records.cart, records.lyapunov,
-              count)  # fmt: skip
+    law_data = control.law
+    _lyapunov(law_data.gain_kind, law_data.shape, law_data.gains, records.cart,
+              records.lyapunov, count)  # fmt: skip
     return status, count
 
 
@@ -155,41 +163,42 @@ def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
 @njit(cache=True, fastmath=FASTMATH)
 def _samples(plant, control, reference, integrator, loop_state, window, records):
     """Every sample of a window; returns (status, number of samples recorded)."""
-    chain, pchain = control.model, plant.model
+    chain, pchain, task = control.model, plant.model, control.task
     gear, viscous, coulomb = plant.gear, plant.viscous, plant.coulomb
     fparams, drives, limits_on, env = plant.friction, plant.drives, plant.limits_on, plant.contact
-    gkind, shape, gparams = control.gain_kind, control.shape, control.gains
-    phi, gamma, ainv, imp_b, imp_k = control.impedance
-    feedforward, shared = control.feedforward, control.model_is_plant
+    law_data, phi, gamma = control.law, control.phi, control.gamma
+    shared = control.model_is_plant
     traj_kind, traj_params = reference.kind, reference.params
     dt, nsub, max_cond, max_speed, qlim, guard = integrator
     (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
      sat_out, _) = records  # fmt: skip
     q, qd, state = loop_state  # carried across samples and windows, updated in place
     k0, last = window
-    n, m = dimensions(q, chain)
+    n, m = dimensions(q, task)
     steps = t_out.shape[0] - 1  # the window's last row
     ws = kernels.workspace(n)
-    M, c, g = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-    J, jdqd, p = np.zeros((m, n)), np.zeros(m), np.zeros(m)
+    terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
+                       np.zeros((m, n)), np.zeros(m))  # fmt: skip
     # the plant's terms: the controller's arrays themselves when its model is the plant's, so
     # that the sampled terms serve the first Runge-Kutta stage too
     if shared:
-        Mq, cq, gq, Jq, jq, pq = M, c, g, J, jdqd, p
+        pterms = terms
     else:
-        Mq, cq, gq = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-        Jq, jq, pq = np.zeros((m, n)), np.zeros(m), np.zeros(m)
-    lu, Jinv, y = np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n)
+        pterms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
+                            np.zeros((m, n)), np.zeros(m))  # fmt: skip
+    pp, pJ = pterms.p, pterms.J
+    work = LawWork(np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n),
+                   np.zeros((law.CART_ROWS, m)), np.zeros(n))  # fmt: skip
+    cart, tcmd = work.cart, work.tau
+    drive = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
+    tau, volt, amp, sat = drive  # sat: the drives' saturation codes
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
     f = np.zeros(m)
     scratch = np.zeros(2 * m)
-    tau = np.zeros(n)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
     xr, xdr, xddr = np.zeros(m), np.zeros(m), np.zeros(m)  # the reference at t
-    cart = np.zeros((law.CART_ROWS, m))
-    tcmd, volt, amp = np.zeros(n), np.zeros(n), np.zeros(n)
-    sat = np.zeros(n, dtype=np.uint8)  # the drives' saturation codes
+    ref = np.zeros((3, m))  # the reference at the sample, as the law reads it
     acc = np.zeros(n)  # a stage's accelerations
     h = dt / nsub
     # the reference needs only t: computed for all samples first, where its libm calls do not
@@ -202,21 +211,17 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             des_out[k, 2, r] = xddr[r]
     for k in range(steps + 1):
         t = (k0 + k) * dt
-        for r in range(m):
-            xr[r] = des_out[k, 0, r]
-            xdr[r] = des_out[k, 1, r]
-            xddr[r] = des_out[k, 2, r]
+        for row in range(3):
+            for r in range(m):
+                ref[row, r] = des_out[k, row, r]
         # sensors: joint state and the force of the environment at the tool (where the
         # plant's kinematics put it); the controller's model at the measured state
-        model_terms(chain, q, qd, ws, M, c, g, p, J, jdqd)
+        model_terms(chain, task, q, qd, ws, terms)
         if not shared:
-            plant_terms(pchain, q, qd, ws, Mq, cq, gq, pq, Jq, jq)
-        _contact(env, pq, Jq, qd, xdot, f)
-        cond = law.control_sample(
-            gkind, shape, gparams, ainv, imp_b, imp_k, state, feedforward, qd, f, xr, xdr, xddr,
-            M, c, g, p, J, jdqd, lu, Jinv, y, cart, tcmd,
-        )  # fmt: skip
-        drive_output(drives, gear, limits_on, tcmd, qd, tau, volt, amp, sat)
+            plant_terms(pchain, task, q, qd, ws, pterms)
+        _contact(env, pp, pJ, qd, xdot, f)
+        cond = law.control_sample(law_data, state, qd, f, ref, terms, work)
+        drive_output(drives, gear, limits_on, tcmd, qd, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
         # of a record's row costs two atomic reference-count updates each time it is made
         # (measured: 10 % of the loop)
@@ -261,12 +266,12 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
                 # friction first: it needs only vs, so the CPU overlaps it with the model
                 friction_torque(gear, viscous, coulomb, fparams, vs, fric)
                 if sub > 0 or st > 0:
-                    plant_terms(pchain, qs, vs, ws, Mq, cq, gq, pq, Jq, jq)
-                    _contact(env, pq, Jq, vs, xdot, fenv)
+                    plant_terms(pchain, task, qs, vs, ws, pterms)
+                    _contact(env, pp, pJ, vs, xdot, fenv)
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(tau, fric, Mq, cq, gq, Jq, fenv, rhs, L, acc)
+                _accel_from_terms(tau, fric, pterms, fenv, rhs, L, acc)
                 for i in range(n):
                     kv[st, i] = acc[i]
             for i in range(n):
@@ -309,30 +314,27 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
         ok = ok and np.isfinite(f[r])
     if not ok:
         return NOT_FINITE
-    gkind = int(head[2])
-    shape = int(head[3])
     tkind = int(head[4])
-    ff = head[5] != 0.0
     imp = _vector(vec, table, V_IMP)
-    c = _vector(vec, table, V_C)
-    g = _vector(vec, table, V_G)
-    p = _vector(vec, table, V_P)
-    jdqd = _vector(vec, table, V_JDQD)
-    tau = _vector(vec, table, V_TAU)
-    dh = mats[DH, :n, :6]
-    M = mats[M_, :n, :n]
-    J = mats[J_, :m, :n]
     des = mats[DES, :3, :m]
     reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
-    chain = (dh, _vector(vec, table, V_MASS), mats[COM, :n, :3],
-             _vector(vec, table, V_INERTIA).reshape((n, 3, 3)), _vector(vec, table, V_ARMATURE),
-             _vector(vec, table, V_GRAVITY), _vector(vec, table, V_TOOL), rows)  # fmt: skip
-    model_terms(chain, q, qd, _vector(vec, table, V_WS), M, c, g, p, J, jdqd)
-    cart = mats[CART, : law.CART_ROWS, :m]
-    cond = law.control_sample(gkind, shape, mats[GAINS, :3, :m], mats[AINV, :m, :m],
-                              mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], imp, ff, qd, f, des[0],
-                              des[1], des[2], M, c, g, p, J, jdqd, mats[LU, :n, : 2 * n],
-                              mats[JINV, :n, :m], _vector(vec, table, V_Y), cart, tau)  # fmt: skip
-    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f,
-                     _vector(vec, table, V_SCRATCH))  # fmt: skip
+    chain = ChainData(mats[DH, :n, :6], _vector(vec, table, V_MASS), mats[COM, :n, :3],
+                      _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
+                      _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
+                      _vector(vec, table, V_TOOL))  # fmt: skip
+    task = TaskData(int(head[7]), rows)
+    control = ControlData(
+        chain, task, True,
+        LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m], mats[AINV, :m, :m],
+                mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], head[5] != 0.0, task.kind),
+        mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m],
+    )  # fmt: skip
+    terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
+                       _vector(vec, table, V_P), mats[J_, :m, :n],
+                       _vector(vec, table, V_JDQD))  # fmt: skip
+    model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
+    work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
+                   mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
+    cond = law.control_sample(control.law, imp, qd, f, des, terms, work)
+    impedance_update(control.phi, control.gamma, imp, f, _vector(vec, table, V_SCRATCH))
     return cond

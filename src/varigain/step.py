@@ -67,9 +67,9 @@ def _pack(
     n, m = robot.dof, len(robot.task_axes)
     disc = controller.impedance.discretise(dt)
     g = controller.gains
-    dh, mass, com, inertia, armature, gravity, tool, _ = robot.kernel_args()
+    dh, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
-            trajectory.params.size, 0.0]  # fmt: skip
+            trajectory.params.size, robot.task.kind]  # fmt: skip
     table = vector_table(vector_sizes(n, m, trajectory.params.size))
     vec = np.zeros(int(table[:, 1].sum()))
     for name, value in zip(_CONSTANTS, (head, mass, np.ravel(inertia), armature, gravity, tool,
@@ -113,7 +113,7 @@ class ControllerStep:
         self.n, self.m = robot.dof, len(robot.task_axes)
         self.max_condition = float(max_condition)
         self._vec, self._table, self._mats = _pack(robot, controller, trajectory, control_period)
-        self._rows = robot.rows
+        self._rows = robot.task.data().rows
         self._kernel = loop_module("auto", robot, robot).controller_step
         tau_at, size = self._table[loop.V_TAU]
         self.tau = self._vec[tau_at : tau_at + size]

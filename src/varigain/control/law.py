@@ -23,6 +23,7 @@ from numba import njit
 from varigain.control import gains as gains_kernels
 from varigain.control.impedance import impedance_output
 from varigain.models import kernels
+from varigain.models.task import task_error
 
 #: k_n [1/s]: for an arm with more joints than task rows (n > m), the law adds the joint
 #: acceleration -(I - J# J) k_n qd, which damps the self-motion the task leaves free and does
@@ -35,43 +36,44 @@ CART_ROWS = 13
 
 
 @njit(cache=True, inline="always")
-def control_sample(
-    gkind, shape, gparams, ainv, imp_b, imp_k, imp_state, force_feedforward, qd, f, xdes,
-    xddes, xdddes, M, c, g, p, J, jdqd, lu, Jinv, y, cart, tau,
-):  # fmt: skip
-    """One evaluation of the control law; fills ``cart`` (CART_ROWS, m) and ``tau`` (n,).
+def control_sample(law, imp_state, qd, f, ref, terms, work):
+    """One evaluation of the control law; fills ``work.cart`` and ``work.tau``.
 
     Args:
-        gkind, shape, gparams: gains (see :func:`varigain.control.gains.gain_diagonals`).
-        ainv, imp_b, imp_k, imp_state: impedance filter (A^-1, B, K) and its state (x_a, xd_a).
-        force_feedforward: add J^T f_m (eq. 4) if True.
-        qd: measured joint velocity [rad/s].
-        f: measured contact force f_m [N].
-        xdes, xddes, xdddes: desired trajectory x_d [m], xd_d [m/s], xdd_d [m/s^2].
-        M, c, g, p, J, jdqd: model terms at the measured state (:func:`kernels.chain_terms`).
-        lu, Jinv, y: scratch (elimination, J^-1, joint acceleration).
-        cart: out, rows X .. ACC of the task-space quantities.
-        tau: out, commanded joint torque [N m].
+        law: :class:`varigain.bundles.LawData`: the gains, the impedance filter's output map,
+            the feedforward flag and the task's kind (the model terms come in ``terms``).
+        imp_state: the impedance filter's state (x_a, xd_a), (2m,).
+        qd: measured joint velocity [rad/s], (n,).
+        f: measured contact force f_m [N], (m,).
+        ref: (3, m) desired trajectory rows x_d [m], xd_d [m/s], xdd_d [m/s^2].
+        terms: :class:`varigain.bundles.ModelTerms` at the measured state.
+        work: :class:`varigain.bundles.LawWork`: scratch (lu, Jinv, y) and outputs (cart:
+            rows X .. ACC of the task-space quantities, (CART_ROWS, m); tau: the commanded
+            joint torque [N m], (n,)).
 
     Returns:
         The Frobenius condition number of J (infinite when J is singular).
     """
+    M, c, g, p, J, jdqd = terms
+    lu, Jinv, y, cart, tau = work
     n = qd.shape[0]
     m = p.shape[0]
     for i in range(m):
         cart[X, i] = p[i]
-    impedance_output(ainv, imp_b, imp_k, imp_state, f, cart[XA], cart[XDA], cart[XDDA])
+    impedance_output(law.ainv, law.damping, law.stiffness, imp_state, f, cart[XA], cart[XDA],
+                     cart[XDDA])  # fmt: skip
     for i in range(m):
         v = 0.0
         for j in range(n):
             v += J[i, j] * qd[j]
         cart[XDOT, i] = v
-        cart[XO, i] = xdes[i] - cart[XA, i]
-        cart[XDO, i] = xddes[i] - cart[XDA, i]
-        cart[XDDO, i] = xdddes[i] - cart[XDDA, i]
-        cart[E, i] = cart[XO, i] - cart[X, i]
+        cart[XO, i] = ref[0, i] - cart[XA, i]
+        cart[XDO, i] = ref[1, i] - cart[XDA, i]
+        cart[XDDO, i] = ref[2, i] - cart[XDDA, i]
         cart[ED, i] = cart[XDO, i] - v
-    gains_kernels.gain_diagonals(gkind, shape, gparams, cart[E], cart[ED], cart[KP], cart[KV])
+    task_error(law.task_kind, cart[XO], cart[X], cart[E])
+    gains_kernels.gain_diagonals(law.gain_kind, law.shape, law.gains, cart[E], cart[ED],
+                                 cart[KP], cart[KV])  # fmt: skip
     for i in range(m):
         cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
     if n == m:
@@ -84,11 +86,12 @@ def control_sample(
             y[j] = v
     else:  # a redundant arm, in a kernel of its own: inlined, it would cost every loop's compile
         cond = redundant_acceleration(J, M, cart[ACC], jdqd, qd, Jinv, y)
+    feedforward = law.feedforward
     for i in range(n):
         acc = c[i] + g[i]
         for j in range(n):
             acc += M[i, j] * y[j]
-        if force_feedforward:
+        if feedforward:
             for r in range(m):
                 acc += J[r, i] * f[r]
         tau[i] = acc

@@ -7,9 +7,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from varigain.bundles import ChainData
+from varigain.bundles import ChainData, ModelTerms
 from varigain.errors import ConfigError, SingularityError, UnreachableError
 from varigain.models import kernels
+from varigain.models.task import PositionTask
 from varigain.numerics import rounded
 
 
@@ -125,13 +126,9 @@ class SerialChain:
                 raise ConfigError(f"link_inertia[{k}] must be symmetric; got {tensor.tolist()}")
             if np.linalg.eigvalsh(tensor).min() < -1e-12:
                 raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
-        axes = tuple(int(a) for a in self.task_axes)
+        axes = PositionTask(self.task_axes).axes
         # at most n task rows: a redundant arm (m < n) gets a generalised inverse in the law
-        if (
-            not 1 <= len(axes) <= min(n, 3)
-            or len(set(axes)) != len(axes)
-            or not all(0 <= a <= 2 for a in axes)
-        ):
+        if len(axes) > n:
             raise ConfigError(
                 f"task_axes must be 1 to {min(n, 3)} distinct values among 0, 1, 2 (x, y, z); "
                 f"got {axes}"
@@ -155,12 +152,12 @@ class SerialChain:
         return self.gear**2 * self.motor_inertia
 
     @property
-    def rows(self) -> np.ndarray:
-        """Task axes as an int array for the kernels."""
-        return np.array(self.task_axes, dtype=np.int64)
+    def task(self) -> PositionTask:
+        """The task the robot is controlled in: its tool point along :attr:`task_axes`."""
+        return PositionTask(self.task_axes)
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
-        """The chain data in the order :func:`kernels.chain_terms` takes them."""
+        """The chain data in the order of :class:`varigain.bundles.ChainData`."""
         return (
             kernels.kernel_dh(self.dh),
             self.mass,
@@ -169,7 +166,6 @@ class SerialChain:
             self.armature,
             self.gravity_vector,
             self.tool,
-            self.rows,
         )
 
     def with_mismatch(
@@ -224,27 +220,29 @@ class SerialChain:
     def same_data(self, other: SerialChain) -> bool:
         """True when ``other`` has this chain's kinematic and dynamic data, bit for bit."""
         pairs = zip(self.kernel_args(), other.kernel_args(), strict=True)
-        return all(np.array_equal(a, b) for a, b in pairs)
+        return self.task == other.task and all(np.array_equal(a, b) for a, b in pairs)
 
     def kernel_data(self) -> ChainData:
         """:meth:`kernel_args` as the loop's bundle, every array C-contiguous."""
         return ChainData(*(np.ascontiguousarray(a) for a in self.kernel_args()))
 
     # -- the public API -------------------------------------------------------------------
-    def terms(self, q: object, qd: object | None = None) -> DynamicsTerms:
-        """Every kinematic and dynamic term at one state, from one kernel call."""
-        n, m = self.dof, len(self.task_axes)
+    def terms(
+        self, q: object, qd: object | None = None, task: PositionTask | None = None
+    ) -> DynamicsTerms:
+        """Every kinematic and dynamic term at one state, from one kernel call.
+
+        The task terms (p, J, Jdot qd) are those of ``task``; None: the robot's own.
+        """
+        n = self.dof
+        task = self.task if task is None else task
+        m = task.dimension
         qv = self._vector("q", q)
         qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
-        ws = kernels.workspace(n)
-        M = np.zeros((n, n))
-        c = np.zeros(n)
-        g = np.zeros(n)
-        p = np.zeros(m)
-        J = np.zeros((m, n))
-        jdqd = np.zeros(m)
-        kernels.chain_terms(*self.kernel_args(), qv, qdv, ws, M, c, g, p, J, jdqd)
-        return DynamicsTerms(M, c, g, p, J, jdqd)
+        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
+                         np.zeros((m, n)), np.zeros(m))  # fmt: skip
+        kernels.chain_terms(self.kernel_data(), task.data(), qv, qdv, kernels.workspace(n), out)
+        return DynamicsTerms(*out)
 
     def inertia(self, q: object) -> np.ndarray:
         """Joint-space inertia M(q) [kg m^2], shape (n, n), armature included."""

@@ -40,10 +40,11 @@ from pathlib import Path
 import numpy as np
 from numba.core.dispatcher import Dispatcher
 
+from varigain.bundles import ChainData, ModelTerms, TaskData
 from varigain.models import kernels, polynomial
 
 #: Arguments of every generated model function, as the loop calls it.
-SIGNATURE = "chain, q, qd, ws, M, c, g, p, J, jdqd"
+SIGNATURE = "chain, task, q, qd, ws, out"
 
 
 class _Tape:
@@ -149,48 +150,45 @@ def _python_twin(module: types.ModuleType) -> dict[str, object]:
 
 
 def model_source(
-    kernel_args: tuple[np.ndarray, ...], name: str = "model_terms", skip: tuple[str, ...] = ()
+    chain: ChainData, task: TaskData, name: str = "model_terms", skip: tuple[str, ...] = ()
 ) -> str:
-    """Source of ``name(chain, q, qd, ws, M, c, g, p, J, jdqd)`` for one chain's data.
+    """Source of ``name(chain, task, q, qd, ws, out)`` for one chain's data and task.
 
-    ``kernel_args`` is :meth:`SerialChain.kernel_args`; the generated function fills the same
-    outputs as :func:`kernels.chain_terms` and ignores ``chain`` and ``ws``. Outputs named in
+    ``chain`` and ``task`` are the bundles the loop would pass (:meth:`SerialChain.kernel_data`,
+    :meth:`PositionTask.data`); the generated function fills the same outputs as
+    :func:`kernels.chain_terms` and ignores ``chain``, ``task`` and ``ws``. Outputs named in
     ``skip`` (of M, c, g, p, J, jdqd) are left untouched, and what only they need is dropped.
     The body is the shorter of the expanded polynomials (:mod:`.polynomial`) and the traced
     operations.
     """
     chain_terms = _python_twin(kernels)["chain_terms"]
-    bodies = [_traced_body(chain_terms, kernel_args, skip)]
+    bodies = [_traced_body(chain_terms, chain, task, skip)]
     try:
-        bodies.append(_polynomial_body(chain_terms, kernel_args, skip))
+        bodies.append(_polynomial_body(chain_terms, chain, task, skip))
     except (polynomial.NotPolynomial, TypeError):
         pass  # the chain's kernel leaves the polynomial form: keep the traced operations
     body = min(bodies, key=len)
     lines = [
         "@njit(cache=True, inline='always')",
-        f"def {name}({SIGNATURE}):  # noqa: ARG001 -- chain and ws are the generic kernel's",
+        f"def {name}({SIGNATURE}):  # noqa: ARG001 -- chain, task, ws: the generic kernel's",
+        f"    {', '.join(ModelTerms._fields)} = out",
         *(f"    {line}" for line in body),
     ]
     return "\n".join(lines) + "\n"
 
 
 def _run(
-    chain_terms: object, kernel_args: tuple[np.ndarray, ...], q: np.ndarray, qd: np.ndarray
+    chain_terms: object, chain: ChainData, task: TaskData, q: np.ndarray, qd: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The outputs of ``chain_terms`` at symbolic (q, qd), by name."""
-    dh, mass, com, inertia, armature, gravity, tool, rows = kernel_args
-    n, m = dh.shape[0], rows.shape[0]
-    outs = {
-        "M": np.zeros((n, n), dtype=object),
-        "c": np.zeros(n, dtype=object),
-        "g": np.zeros(n, dtype=object),
-        "p": np.zeros(m, dtype=object),
-        "J": np.zeros((m, n), dtype=object),
-        "jdqd": np.zeros(m, dtype=object),
-    }
+    n, m = chain.dh.shape[0], task.rows.shape[0]
+    out = ModelTerms(
+        np.zeros((n, n), dtype=object), np.zeros(n, dtype=object), np.zeros(n, dtype=object),
+        np.zeros(m, dtype=object), np.zeros((m, n), dtype=object), np.zeros(m, dtype=object),
+    )  # fmt: skip
     ws = np.zeros(kernels.STRIDE * n, dtype=object)
-    chain_terms(dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, *outs.values())  # type: ignore[operator]
-    return outs
+    chain_terms(chain, task, q, qd, ws, out)  # type: ignore[operator]
+    return out._asdict()
 
 
 def _stores(outs: dict[str, np.ndarray], skip: tuple[str, ...]) -> list[tuple[str, object]]:
@@ -203,14 +201,14 @@ def _stores(outs: dict[str, np.ndarray], skip: tuple[str, ...]) -> list[tuple[st
 
 
 def _traced_body(
-    chain_terms: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
+    chain_terms: object, chain: ChainData, task: TaskData, skip: tuple[str, ...]
 ) -> list[str]:
     """The kernel's own operations on the state, constants folded (module doc)."""
-    n = kernel_args[0].shape[0]
+    n = chain.dh.shape[0]
     tape = _Tape()
     q = np.array([_Sym(tape, f"q[{i}]") for i in range(n)], dtype=object)
     qd = np.array([_Sym(tape, f"qd[{i}]") for i in range(n)], dtype=object)
-    stores = _stores(_run(chain_terms, kernel_args, q, qd), skip)
+    stores = _stores(_run(chain_terms, chain, task, q, qd), skip)
     # keep only what an output needs
     live = {v.name for _, v in stores if isinstance(v, _Sym)}
     body = []
@@ -223,11 +221,11 @@ def _traced_body(
 
 
 def _polynomial_body(
-    chain_terms: object, kernel_args: tuple[np.ndarray, ...], skip: tuple[str, ...]
+    chain_terms: object, chain: ChainData, task: TaskData, skip: tuple[str, ...]
 ) -> list[str]:
     """The outputs as Horner forms of their polynomials in cos, sin of q and qd."""
-    space, q, qd = polynomial.variables(kernel_args[0].shape[0])
-    outs = _run(chain_terms, kernel_args, q, qd)
+    space, q, qd = polynomial.variables(chain.dh.shape[0])
+    outs = _run(chain_terms, chain, task, q, qd)
     stores = _stores(outs, skip)
     if polynomial.count_terms(v for _, v in stores) > polynomial.MAX_TERMS:
         raise polynomial.NotPolynomial("the expansion is too large to be worth it")

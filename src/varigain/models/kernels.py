@@ -139,9 +139,7 @@ def frames(dh, q, R, o):
 
 
 @njit(cache=True)
-def chain_terms(
-    dh, mass, com, inertia, armature, gravity, tool, rows, q, qd, ws, M, c, g, p, J, jdqd
-):
+def chain_terms(chain, task, q, qd, ws, out):
     """All terms the controller and the plant need, from one pass over the chain.
 
     A forward pass carries the frame, the angular velocity and the accelerations (with
@@ -153,17 +151,20 @@ def chain_terms(
     (c_j - o_j))`` for i <= j, in O(n^2).
 
     Args:
-        dh, mass, com, inertia, armature, gravity, tool, rows: the chain data (module doc;
-            ``dh`` as extended by :func:`kernel_dh`).
+        chain: the chain data, :class:`varigain.bundles.ChainData` (dh, mass, com, inertia,
+            armature, gravity, tool as in the module doc; ``dh`` as extended by
+            :func:`kernel_dh`).
+        task: :class:`varigain.bundles.TaskData`; its rows pick the task coordinates.
         q, qd: joint positions [rad] and velocities [rad/s], shape (n,).
         ws: scratch from :func:`workspace`.
-        M: out, (n, n) joint inertia [kg m^2], armature included.
-        c: out, (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m].
-        g: out, (n,) gravity holding torque [N m].
-        p: out, (m,) task position [m].
-        J: out, (m, n) task (linear) Jacobian [m/rad].
-        jdqd: out, (m,) ``Jdot qd`` [m/s^2].
+        out: :class:`varigain.bundles.ModelTerms`, filled: M (n, n) joint inertia [kg m^2],
+            armature included; c (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m];
+            g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
+            (linear) Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2].
     """
+    dh, mass, com, inertia, armature, gravity, tool = chain
+    rows = task.rows
+    M, c, g, p, J, jdqd = out
     n = q.shape[0]
     R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     zero = (0.0, 0.0, 0.0)

@@ -23,17 +23,19 @@ NONE, CURRENT, VOLTAGE = 0, 1, 2
 
 
 @njit(cache=True)
-def drive_output(drives, gear, limits_on, tau_cmd, qd, tau, volts, amps, saturated):
-    """Turn commanded joint torques into delivered ones; fills ``tau``, ``volts``, ``amps``.
+def drive_output(drives, gear, limits_on, tau_cmd, qd, out):
+    """Turn commanded joint torques into delivered ones; fills ``out``.
 
     Args:
         drives: (4, n) rows Km [N m/A], R [ohm], i_max [A], V_max [V].
         gear: (n,) gear ratios.
         limits_on: if False the drive is ideal (``tau = tau_cmd``), V and i are still reported.
         tau_cmd, qd: commanded torque [N m] and joint speed [rad/s].
-        tau, volts, amps: outputs, (n,).
-        saturated: output, (n,) unsigned integers: CURRENT | VOLTAGE bits of the active clips.
+        out: :class:`varigain.bundles.DriveOutput`, filled per joint: the delivered torque
+            [N m], the armature voltage [V] and current [A], and the saturation code
+            (unsigned integers: CURRENT | VOLTAGE bits of the active clips).
     """
+    tau, volts, amps, saturated = out
     for j in range(tau_cmd.shape[0]):
         km = drives[0, j]
         res = drives[1, j]
