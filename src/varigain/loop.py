@@ -29,7 +29,6 @@ from numba import njit
 
 from varigain.bundles import (
     ChainData,
-    ControlData,
     DriveOutput,
     LawData,
     LawWork,
@@ -323,18 +322,16 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
                       _vector(vec, table, V_TOOL))  # fmt: skip
     task = TaskData(int(head[7]), rows)
-    control = ControlData(
-        chain, task, True,
-        LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m], mats[AINV, :m, :m],
-                mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], head[5] != 0.0, task.kind),
-        mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m],
-    )  # fmt: skip
+    law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m], mats[AINV, :m, :m],
+                       mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], head[5] != 0.0,
+                       task.kind)  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD))  # fmt: skip
     model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
     work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
                    mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
-    cond = law.control_sample(control.law, imp, qd, f, des, terms, work)
-    impedance_update(control.phi, control.gamma, imp, f, _vector(vec, table, V_SCRATCH))
+    cond = law.control_sample(law_data, imp, qd, f, des, terms, work)
+    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f,
+                     _vector(vec, table, V_SCRATCH))  # fmt: skip
     return cond
