@@ -33,7 +33,7 @@ def test_eq11_without_positive_root_names_the_axis_and_both_numbers():
     with pytest.raises(
         ConfigError,
         match=r"eq\. \(11\) has no positive root on axis y: a_max = 0\.2 m/s\^2 must exceed "
-        r"the trajectory's peak acceleration xdd_0 = 0\.228937 m/s\^2",
+        r"xdd_0 = 0\.228937 m/s\^2, the bound on the reference acceleration",
     ):
         kmax_from_eq11([1.5, 0.2, 10.0], [0.228937, 0.228937, 0.0])
 

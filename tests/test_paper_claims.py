@@ -6,6 +6,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from varigain import scenario
+from varigain.control.gains import eq11_bound
 from varigain.metrics import lyapunov_increase, summary
 from varigain.simulate import simulate
 
@@ -168,3 +170,34 @@ def test_the_variable_law_keeps_inside_the_eq11_bound(paper, paper_runs):
     xdd0 = paper.trajectory.peak_acceleration(paper.settings.horizon)
     assert np.allclose(feedback_bound(c.gains), a_max - xdd0, rtol=1e-12)
     assert np.all(peak <= a_max - xdd0)
+
+
+def _pressing(paper, overrides, horizon=5.0):
+    """The paper scenario with the plane 3 mm above the path (checks.PRESSING_OFFSET)."""
+    doc = scenario.apply_overrides(
+        paper.document,
+        [f"environment.height={paper.plant.contact.height + 0.003}",
+         f"simulation.horizon={horizon}", "metrics.steady_start=2.0", *overrides],
+    )  # fmt: skip
+    exp = scenario.build(doc, only=["variable"])
+    (c,) = exp.controllers
+    return exp, c, simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+
+
+def test_bounding_the_impedance_acceleration_keeps_the_variable_law_inside_a_max(paper):
+    """Pressing into the plane, xdd_a reaches ~30 m/s^2 and |a| leaves a_max; with
+    impedance.max_acceleration the whole commanded acceleration stays within a_max, as
+    docs/modelling.md §2 derives, and no drive saturates.
+    """
+    a_max = np.array(paper.document["controllers"]["variable"]["a_max"])
+    _, _, free = _pressing(paper, [])
+    assert np.abs(free.xdd_ref - free.xdd_des).max() > 10.0  # the filter's jolt
+    assert np.abs(free.accel_cmd).max(axis=0)[2] > a_max[2]  # ... escapes the gains' bound
+    exp, c, bounded = _pressing(paper, ["impedance.max_acceleration=0.4"])
+    xdda = np.abs(bounded.xdd_ref - bounded.xdd_des).max(axis=0)
+    assert np.all(xdda <= 0.4 + 1e-12) and xdda.max() == pytest.approx(0.4)  # clipped, active
+    assert np.all(np.abs(bounded.accel_cmd).max(axis=0) <= a_max * (1 + 1e-12))
+    assert not bounded.saturated.any()
+    # k_max was solved with xdd_0 = peak |xdd_d| + a_b: eq. (11)'s sum is a_max again
+    xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon) + 0.4
+    assert np.allclose(xdd0 + eq11_bound(c.gains), a_max, rtol=1e-12)

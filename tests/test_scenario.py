@@ -99,7 +99,19 @@ CASES = [
         ["controllers.variable.a_max=[0.2, 10, 10]"],
         2,
         "controllers.variable.a_max: eq. (11) has no positive root on axis x: a_max = 0.2 m/s^2 must "
-        "exceed the trajectory's peak acceleration xdd_0 = 0.228937 m/s^2",
+        "exceed xdd_0 = 0.228937 m/s^2, the bound on the reference acceleration",
+    ),
+    (
+        ["impedance.max_acceleration=1.4"],
+        2,
+        "controllers.variable.a_max: eq. (11) has no positive root on axis x: a_max = 1.5 m/s^2 must "
+        "exceed xdd_0 = 1.62894 m/s^2, the bound on the reference acceleration (the trajectory's "
+        "peak, plus impedance.max_acceleration if set)",
+    ),
+    (
+        ["impedance.max_acceleration=0"],
+        2,
+        "impedance.max_acceleration: expected",
     ),
     (
         ["robot.start=[0.95, 0, 0]"],

@@ -89,15 +89,15 @@ class LawData(NamedTuple):
 
     Flat on purpose: numba updates the reference count of every array in a bundle it binds,
     and the law is inlined into the loop's sample, so each array here costs per sample
-    (measured: nesting the impedance filter's five arrays cost 5 % of the loop).
+    (measured: nesting the impedance filter's five arrays cost 5 % of the loop); the filter's
+    four matrices are one stacked array for the same reason.
     """
 
     gain_kind: int  # gains.CONSTANT or gains.SATURATING
     shape: int  # gains.SHAPES code
     gains: np.ndarray  # (3, m) gain parameters (gains.gain_diagonals)
-    ainv: np.ndarray  # (m, m) A^-1 of the impedance filter, eq. (5) [1/kg]
-    damping: np.ndarray  # (m, m) B [N s/m]
-    stiffness: np.ndarray  # (m, m) K [N/m]
+    impedance: np.ndarray  # (4, m, m) the filter's A^-1, A, B, K (impedance.AINV ..)
+    accel_bound: np.ndarray  # (m,) a_b on |xdd_a| [m/s^2], or empty: no bound
     feedforward: bool  # add J^T f_m (eq. 4)
     task_kind: int  # the task's kind (models.task), for its error
 

@@ -20,10 +20,16 @@ from typing import Any
 import numpy as np
 
 from varigain import metrics
-from varigain.control.gains import CONSTANT, SATURATING, constant_gains, saturating_gains
-from varigain.errors import SimulationError
+from varigain.control.gains import (
+    CONSTANT,
+    SATURATING,
+    constant_gains,
+    eq11_bound,
+    saturating_gains,
+)
+from varigain.errors import ConfigError, SimulationError
 from varigain.result import Result
-from varigain.scenario import Experiment
+from varigain.scenario import Experiment, apply_overrides, build
 from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate, windows
 
 Progress = Callable[[str], None]
@@ -33,6 +39,10 @@ Progress = Callable[[str], None]
 EXACT_HORIZON = 20.0
 #: The plane-above-path check lifts the plane by this much [m].
 PRESSING_OFFSET = 0.003
+#: ... and runs each controller again with |xdd_a| bounded by this [m/s^2] on every axis: a
+#: third of the paper's smallest margin a_max - xdd_0 (1.27 m/s^2 on x), so that the gains keep
+#: most of it (docs/modelling.md §2).
+PRESSING_BOUND = 0.4
 
 
 def parallel(jobs: Sequence[Callable[[], dict[str, Any]]]) -> list[dict[str, Any]]:
@@ -344,31 +354,62 @@ def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     return out
 
 
-def _pressing_row(exp: Experiment, res: Result) -> dict[str, Any]:
+def _pressing_row(exp: Experiment, c: Controller, res: Result) -> dict[str, Any]:
     s = metrics.summary(res, exp.steady_start, exp.settling_band)
     sat = res.saturated.any(axis=1)
-    return {
+    row = {
         "saturated_fraction": s["saturated_fraction"],
         "first_saturation_s": float(res.t[sat][0]) if sat.any() else None,
         "peak_force_N": float(np.linalg.norm(res.force, axis=1).max()),
         "steady_force_mean_N": s["contact_force_mean_N"],
         "peak_xdd_adj_m_s2": float(np.abs(res.xdd_ref - res.xdd_des).max()),
+        "peak_accel_cmd_m_s2": [float(v) for v in np.abs(res.accel_cmd).max(axis=0)],
+        "steady_rms_error_m": s["steady_rms_error_m"],
     }
+    feedback = eq11_bound(c.gains)
+    if feedback is not None:  # what eq. (11) promises: |a| <= xdd_0 + k_max + 2 sqrt(k_max)
+        xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon)
+        if c.impedance.max_acceleration is not None:
+            xdd0 = xdd0 + c.impedance.max_acceleration
+        row["accel_bound_m_s2"] = [float(v) for v in xdd0 + feedback]
+        row["xdd0_is_a_bound"] = c.impedance.max_acceleration is not None
+    return row
 
 
 def pressing_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """The plane :data:`PRESSING_OFFSET` above the path: the tool presses into it from t = 0."""
+    """The plane :data:`PRESSING_OFFSET` above the path: the tool presses into it from t = 0.
+
+    Each controller runs as the scenario has it and with the impedance filter's acceleration
+    bounded by :data:`PRESSING_BOUND` (``impedance.max_acceleration``; k_max from eq. (11) with
+    that bound in xdd_0), unless the scenario bounds it already.
+    """
     if not exp.plant.contact.enabled:
         return {}
-    contact = replace(exp.plant.contact, height=exp.plant.contact.height + PRESSING_OFFSET)
-    plant = replace(exp.plant, contact=contact)
-    jobs = [partial(_run, exp, plant, c, exp.settings, partial(_pressing_row, exp))
-            for c in exp.controllers]  # fmt: skip
-    out: dict[str, Any] = {"offset_m": PRESSING_OFFSET}
-    for c, row in zip(exp.controllers, parallel(jobs), strict=True):
-        out[c.name] = row
+    height = exp.plant.contact.height + PRESSING_OFFSET
+    cases: dict[str, Experiment | None] = {"as run": exp}
+    if exp.controllers and exp.controllers[0].impedance.max_acceleration is None:
+        doc = apply_overrides(exp.document, [f"impedance.max_acceleration={PRESSING_BOUND}"])
+        try:
+            cases[f"ẍ_a bounded to {PRESSING_BOUND:g} m/s²"] = build(
+                doc, only=[c.name for c in exp.controllers]
+            )
+        except ConfigError as exc:  # the bound leaves eq. (11) no root: a finding
+            cases[f"ẍ_a bounded to {PRESSING_BOUND:g} m/s²"] = None
+            progress(f"  plane-above-path: no bounded case ({exc})")
+    jobs, keys = [], []
+    for label, case in cases.items():
+        if case is None:
+            continue
+        plant = replace(case.plant, contact=replace(case.plant.contact, height=height))
+        for c in case.controllers:
+            jobs.append(partial(_run, case, plant, c, case.settings,
+                                partial(_pressing_row, case, c)))  # fmt: skip
+            keys.append((label, c.name))
+    runs: dict[str, dict[str, Any]] = {label: {} for label, case in cases.items() if case}
+    for (label, name), row in zip(keys, parallel(jobs), strict=True):
+        runs[label][name] = row
     progress("  plane-above-path check done")
-    return out
+    return {"offset_m": PRESSING_OFFSET, "bound_m_s2": PRESSING_BOUND, "runs": runs}
 
 
 def run_lengths(exp: Experiment, checks: bool) -> list[int]:
@@ -380,7 +421,7 @@ def run_lengths(exp: Experiment, checks: bool) -> list[int]:
         for f in EXACT_PERIODS:
             exact = int(round(min(s.horizon, EXACT_HORIZON) / (f * s.control_period))) + 1
             lengths += [exact] * len(exp.controllers)
-        lengths += [s.steps + 1] * len(exp.controllers)  # pressing: full records
+        lengths += [s.steps + 1] * (2 * len(exp.controllers))  # pressing: full records, twice
         # raised gains, smoothing (up to 4 other scales), sensitivity (5 variants): streamed
         lengths += [streamed] * (10 * len(exp.controllers))
     return lengths

@@ -24,6 +24,8 @@ runs before the samples, and work that feeds nothing back (the Lyapunov function
 
 from __future__ import annotations
 
+from itertools import accumulate
+
 import numpy as np
 from numba import njit
 
@@ -38,8 +40,9 @@ from varigain.bundles import (
 )
 from varigain.control import law
 from varigain.control.gains import axis_potential
-from varigain.control.impedance import impedance_update
+from varigain.control.impedance import bounded_update, impedance_update
 from varigain.models import kernels
+from varigain.numerics import FASTMATH
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
@@ -49,23 +52,23 @@ from varigain.trajectories import reference_at
 #: words them). DIVERGED is a finite state whose joint speed passed the run's bound: an
 #: explosion, which must not be reported as the joint limit it crosses on the way.
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
-#: LLVM's floating-point freedoms for the loop and the single step: fused multiply-adds and
-#: division as multiplication by the reciprocal (measured: 9 % faster). Not the flags that
-#: assume finite values (the guards look for non-finite states) nor reassociation (the
-#: compensated sums of :mod:`varigain.numerics` would fold away). Both entry points use the
-#: same flags, so the single step reproduces the loop bit for bit.
-FASTMATH = {"contract", "arcp"}
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, task kind.
 STEP_HEADER = 8
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
-(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_IMP, V_SCRATCH, V_WS,
- V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(16)  # fmt: skip
-STEP_VECTORS = 16
-#: Slots of the single step's matrix stack: constants first, then the scratch the law fills.
-DH, COM, GAINS, AINV, IMP_B, IMP_K, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = range(14)
+(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_BOUND, V_IMP, V_SCRATCH,
+ V_WS, V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(17)  # fmt: skip
+STEP_VECTORS = 17
+#: Slots of the single step's matrix stack, with how many matrices each holds: constants
+#: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
+#: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
+MATRIX_SLOTS = {"DH": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1, "M_": 1,
+                "J_": 1, "LU": 1, "JINV": 1, "CART": 1, "DES": 1}  # fmt: skip
+DH, COM, GAINS, IMP, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = tuple(
+    accumulate(MATRIX_SLOTS.values(), initial=0)
+)[:-1]
 
 
 @njit(cache=True, inline="always")
@@ -189,11 +192,13 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     work = LawWork(np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n),
                    np.zeros((law.CART_ROWS, m)), np.zeros(n))  # fmt: skip
     cart, tcmd = work.cart, work.tau
+    imp_maps, imp_bound = law_data.impedance, law_data.accel_bound
+    bounded = imp_bound.shape[0] > 0
     drive = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
     tau, volt, amp, sat = drive  # sat: the drives' saturation codes
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
     f = np.zeros(m)
-    scratch = np.zeros(2 * m)
+    scratch = np.zeros(5 * m)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
     xr, xdr, xddr = np.zeros(m), np.zeros(m), np.zeros(m)  # the reference at t
@@ -252,7 +257,10 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             return SINGULAR, k + 1
         if k0 + k == last:
             break
-        impedance_update(phi, gamma, state, f, scratch)
+        if bounded:
+            bounded_update(phi, gamma, imp_maps, imp_bound, state, f, scratch)
+        else:
+            impedance_update(phi, gamma, state, f, scratch)
         for sub in range(nsub):
             # classical RK4; stage s starts from q + a_s h kq[s-1], qd + a_s h kv[s-1]. One
             # call site per kernel: they are inlined, and each copy costs compile time.
@@ -322,8 +330,8 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
                       _vector(vec, table, V_TOOL))  # fmt: skip
     task = TaskData(int(head[7]), rows)
-    law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m], mats[AINV, :m, :m],
-                       mats[IMP_B, :m, :m], mats[IMP_K, :m, :m], head[5] != 0.0,
+    law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
+                       mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
                        task.kind)  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
@@ -332,6 +340,10 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
                    mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
     cond = law.control_sample(law_data, imp, qd, f, des, terms, work)
-    impedance_update(mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], imp, f,
-                     _vector(vec, table, V_SCRATCH))  # fmt: skip
+    phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
+        vec, table, V_SCRATCH)  # fmt: skip
+    if law_data.accel_bound.shape[0] > 0:
+        bounded_update(phi, gamma, law_data.impedance, law_data.accel_bound, imp, f, scratch)
+    else:
+        impedance_update(phi, gamma, imp, f, scratch)
     return cond

@@ -17,6 +17,15 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
+#: LLVM's floating-point freedoms for the loop, the single step and the kernels they call out
+#: of line: fused multiply-adds and division as multiplication by the reciprocal (measured: 9 %
+#: faster). Not the flags that assume finite values (the guards look for non-finite states)
+#: nor reassociation (the compensated sums below would fold away). Every entry point uses the
+#: same flags, and a kernel called out of line states them too (numba compiles it once per
+#: argument types, so the loop's and the single step's copies must not depend on which caller
+#: compiled it): so the single step reproduces the loop bit for bit.
+FASTMATH = {"contract", "arcp"}
+
 #: Above this |u|, tanh(u) rounds to 1 in double precision.
 _TANH_ONE = 19.1
 #: Below this |u| the Cephes rational form holds; above it 1 - 2/(exp(2u) + 1) loses no bits.

@@ -428,21 +428,44 @@ def _pressing_section(p: dict[str, Any]) -> list[str]:
            f"With the plane {p['offset_m'] * 1e3:g} mm above the desired path the tool presses "
            "into it from t = 0. The impedance filter's acceleration ẍ_a enters the commanded "
            "acceleration through ẍ_o = ẍ_d − ẍ_a, outside the saturating gains: the bounded-gain "
-           "guarantee covers the feedback part only.", ""]  # fmt: skip
-    for name, row in p.items():
-        if name == "offset_m":
-            continue
-        if "failed" in row:
-            out.append(f"- {name}: the run failed: {row['failed']}")
-            continue
-        first = row["first_saturation_s"]
-        out.append(
-            f"- {name}: saturated fraction {_fmt(row['saturated_fraction'], 1, 3)}"
-            + (f", first saturation at t = {first:.3f} s" if first is not None else "")
-            + f"; peak force {row['peak_force_N']:.1f} N; peak |ẍ_a| "
-            f"{row['peak_xdd_adj_m_s2']:.2f} m/s²; steady mean force "
-            f"{row['steady_force_mean_N']:.2f} N."
-        )
+           "guarantee covers the feedback part only. `impedance.max_acceleration` bounds ẍ_a "
+           "(docs/modelling.md §2); eq. (11) then counts that bound in ẍ_0, so that "
+           "|a| ≤ max|ẍ_d| + a_b + k_max + 2√k_max = a_max holds for every state. Each case below "
+           "runs both ways.", "",
+           "| case | controller | saturated | first saturation [s] | peak \\|ẍ_a\\| [m/s²] "
+           "| peak \\|a\\| [m/s²] | its bound [m/s²] | peak force [N] | steady mean force [N] "
+           "| steady RMS error [mm] |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    failed: list[str] = []
+    verdicts: list[str] = []
+    for label, rows in p["runs"].items():
+        for name, row in rows.items():
+            if "failed" in row:
+                failed.append(f"- {label}, {name}: the run failed: {row['failed']}")
+                continue
+            first = row["first_saturation_s"]
+            bound = row.get("accel_bound_m_s2")
+            if bound is None:
+                words = "none (constant gains)"
+            else:
+                words = f"({_vec(bound, 1, 3)})" + ("" if row["xdd0_is_a_bound"] else
+                                                   ", not kept: ẍ_a is unbounded")  # fmt: skip
+                if row["xdd0_is_a_bound"]:
+                    within = all(a <= b * (1 + 1e-12) for a, b in
+                                 zip(row["peak_accel_cmd_m_s2"], bound, strict=True))  # fmt: skip
+                    verdicts.append(
+                        f"- {name} with ẍ_a bounded: peak |a| within a_max on every axis: "
+                        f"{_yes(within)}; a drive saturated: "
+                        f"{_yes(row['saturated_fraction'] > 0)}."
+                    )
+            out.append(
+                f"| {label} | {name} | {_fmt(row['saturated_fraction'], 1, 3)} "
+                f"| {'—' if first is None else f'{first:.3f}'} "
+                f"| {row['peak_xdd_adj_m_s2']:.3g} | ({_vec(row['peak_accel_cmd_m_s2'], 1, 3)}) "
+                f"| {words} | {row['peak_force_N']:.1f} | {row['steady_force_mean_N']:.2f} "
+                f"| ({_vec(row['steady_rms_error_m'], 1e3)}) |"
+            )
+    out += ["", *verdicts] if verdicts else []
+    out += ["", *failed] if failed else []
     out.append("")
     return out
 

@@ -269,7 +269,7 @@ def _prepare(
                   plant.contact.as_array()),
         ControlData(model_chain, task, shared,
                     LawData(controller.gains.kind, controller.gains.shape_code,
-                            controller.gains.params, disc.ainv, disc.damping, disc.stiffness,
+                            controller.gains.params, disc.maps, disc.bound,
                             controller.force_feedforward, task.kind),
                     disc.phi, disc.gamma),
         ReferenceData(trajectory.kind, trajectory.params),

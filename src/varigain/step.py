@@ -24,17 +24,18 @@ from varigain.trajectories import Trajectory
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
-    return [(n, 6), (n, 3), (3, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
+    return [(n, 6), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
             (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
-def vector_sizes(n: int, m: int, trajectory_params: int) -> dict[int, int]:
+def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:
     """The size of each of the single step's vectors, by slot (:data:`varigain.loop.V_HEAD` ..)."""
     return {
         loop.V_HEAD: loop.STEP_HEADER, loop.V_MASS: n, loop.V_INERTIA: 9 * n,
         loop.V_ARMATURE: n, loop.V_GRAVITY: 3, loop.V_TOOL: 3, loop.V_TRAJ: trajectory_params,
-        loop.V_IMP: 2 * m, loop.V_SCRATCH: 2 * m, loop.V_WS: kernels.STRIDE * n, loop.V_C: n,
-        loop.V_G: n, loop.V_P: m, loop.V_JDQD: m, loop.V_Y: n, loop.V_TAU: n,
+        loop.V_BOUND: bound, loop.V_IMP: 2 * m, loop.V_SCRATCH: 5 * m,
+        loop.V_WS: kernels.STRIDE * n, loop.V_C: n, loop.V_G: n, loop.V_P: m, loop.V_JDQD: m,
+        loop.V_Y: n, loop.V_TAU: n,
     }  # fmt: skip
 
 
@@ -53,7 +54,8 @@ def vector_table(sizes: dict[int, int]) -> np.ndarray:
 
 
 #: The slots whose vectors are constants (packed once); the others are the state and scratch.
-_CONSTANTS = ("V_HEAD", "V_MASS", "V_INERTIA", "V_ARMATURE", "V_GRAVITY", "V_TOOL", "V_TRAJ")
+_CONSTANTS = ("V_HEAD", "V_MASS", "V_INERTIA", "V_ARMATURE", "V_GRAVITY", "V_TOOL", "V_TRAJ",
+              "V_BOUND")  # fmt: skip
 
 
 def _pack(
@@ -70,16 +72,17 @@ def _pack(
     dh, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
             trajectory.params.size, robot.task.kind]  # fmt: skip
-    table = vector_table(vector_sizes(n, m, trajectory.params.size))
+    table = vector_table(vector_sizes(n, m, trajectory.params.size, disc.bound.size))
     vec = np.zeros(int(table[:, 1].sum()))
     for name, value in zip(_CONSTANTS, (head, mass, np.ravel(inertia), armature, gravity, tool,
-                                        trajectory.params), strict=True):  # fmt: skip
+                                        trajectory.params, disc.bound), strict=True):  # fmt: skip
         start, size = table[getattr(loop, name)]
         vec[start : start + size] = np.asarray(value, dtype=float)
     shapes = _shapes(n, m)
+    if len(shapes) != sum(loop.MATRIX_SLOTS.values()):
+        raise AssertionError("the step's matrix shapes do not match loop.MATRIX_SLOTS")
     mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
-    for slot, value in enumerate((dh, com, g.params, disc.ainv, disc.damping, disc.stiffness,
-                                  disc.phi, disc.gamma)):  # fmt: skip
+    for slot, value in enumerate((dh, com, g.params, *disc.maps, disc.phi, disc.gamma)):
         mats[slot, : value.shape[0], : value.shape[1]] = value
     return vec, table, mats
 

@@ -143,8 +143,8 @@ def kmax_from_eq11(a_max: object, xdd0: object) -> np.ndarray:
         if ai <= xi:
             raise ConfigError(
                 f"eq. (11) has no positive root on axis {'xyz'[i] if i < 3 else i}: a_max = "
-                f"{ai:.6g} m/s^2 must exceed the trajectory's peak acceleration xdd_0 = "
-                f"{xi:.6g} m/s^2"
+                f"{ai:.6g} m/s^2 must exceed xdd_0 = {xi:.6g} m/s^2, the bound on the reference "
+                "acceleration (the trajectory's peak, plus impedance.max_acceleration if set)"
             )
     return (np.sqrt(1.0 + a - x0) - 1.0) ** 2
 

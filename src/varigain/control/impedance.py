@@ -6,6 +6,14 @@ G = [0; A^-1], the update is s_{k+1} = Phi s_k + Gamma f_k with Phi = exp(F dt) 
 Gamma = int_0^dt exp(F t) dt G, both from one matrix exponential of the augmented system.
 The acceleration at sample k is xdd_a = A^-1 (f_k - B xd_a - K x_a), which feeds the current
 force straight through into the reference acceleration xdd_o = xdd_d - xdd_a.
+
+That acceleration is outside the saturating gains, so the bound of eq. (11) does not cover it
+(``docs/modelling.md`` §2). With ``max_acceleration`` (a_b per axis) the filter clips it,
+|xdd_a,i| <= a_b,i, and keeps its state consistent with what it reported: it is then driven by
+the force that gives the clipped acceleration, f_in = A xdd_a + B xd_a + K x_a, instead of
+f_m, so that x_a, xd_a and xdd_a stay the state and the derivatives of one filter (the same
+exact update, under the held f_in). While no axis clips, f_in is f_m; with no bound (the
+default) the filter is the paper's, bit for bit.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ from numba import njit
 from scipy.linalg import expm
 
 from varigain.errors import ConfigError
-from varigain.numerics import rounded
+from varigain.numerics import FASTMATH, rounded
 
 
 def _spd(name: str, value: object, m: int | None) -> np.ndarray:
@@ -46,24 +54,47 @@ def _spd(name: str, value: object, m: int | None) -> np.ndarray:
 TABLE1 = {"inertia": 1.0, "damping": 10.0, "stiffness": 25.0}
 
 
+#: Slots of the filter's output maps (:attr:`DiscreteImpedance.maps`, (4, m, m)).
+AINV, INERTIA, DAMPING, STIFFNESS = range(4)
+
+
 @dataclass(frozen=True)
 class Impedance:
     """Desired impedance: inertia A [kg], damping B [N s/m], stiffness K [N/m], each (m, m).
 
     Diagonal entries may be given as vectors. Table 1 of the paper: A = 1, B = 10, K = 25.
+    ``max_acceleration``: the bound a_b on |xdd_a| per axis [m/s^2] (module doc), or None
+    (the paper's filter, unbounded).
     """
 
     inertia: np.ndarray
     damping: np.ndarray
     stiffness: np.ndarray
+    max_acceleration: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        """Validate: three SPD matrices of one size."""
+        """Validate: three SPD matrices of one size and a positive bound per axis."""
         a = _spd("impedance inertia A", self.inertia, None)
         m = a.shape[0]
         object.__setattr__(self, "inertia", a)
         object.__setattr__(self, "damping", _spd("impedance damping B", self.damping, m))
         object.__setattr__(self, "stiffness", _spd("impedance stiffness K", self.stiffness, m))
+        if self.max_acceleration is not None:
+            given = np.array(self.max_acceleration, dtype=float)
+            if given.size not in (1, m) or not np.all(np.isfinite(given) & (given > 0)):
+                raise ConfigError(
+                    f"impedance max_acceleration must be {m} finite numbers > 0 m/s^2 (or one "
+                    f"for every axis); got {rounded(given)}"
+                )
+            bound = np.broadcast_to(given.reshape(-1), (m,)).copy()
+            object.__setattr__(self, "max_acceleration", bound)
+
+    @property
+    def bound(self) -> np.ndarray:
+        """a_b per axis [m/s^2] as the kernels read it: (m,), or empty when there is none."""
+        if self.max_acceleration is None:
+            return np.zeros(0)
+        return np.array(self.max_acceleration)
 
     @property
     def dim(self) -> int:
@@ -85,9 +116,10 @@ class Impedance:
         return DiscreteImpedance(
             phi=np.ascontiguousarray(E[: 2 * m, : 2 * m]),
             gamma=np.ascontiguousarray(E[: 2 * m, 2 * m :]),
-            ainv=ainv,
-            damping=self.damping.copy(),
-            stiffness=self.stiffness.copy(),
+            maps=np.ascontiguousarray(
+                np.stack([ainv, self.inertia, self.damping, self.stiffness])
+            ),
+            bound=self.bound,
         )
 
 
@@ -95,43 +127,75 @@ class Impedance:
 class DiscreteImpedance:
     """The filter's update matrices for one control period (see the module doc)."""
 
-    phi: np.ndarray
-    gamma: np.ndarray
-    ainv: np.ndarray
-    damping: np.ndarray
-    stiffness: np.ndarray
+    phi: np.ndarray  # (2m, 2m) state transition
+    gamma: np.ndarray  # (2m, m) input matrix
+    maps: np.ndarray  # (4, m, m): A^-1 [1/kg], A [kg], B [N s/m], K [N/m] (slots AINV ..)
+    bound: np.ndarray  # (m,) a_b [m/s^2], or empty: no bound (a loop-invariant test, not a
+    # comparison per axis and sample: measured, those cost 10 % of the loop)
+
+    @property
+    def ainv(self) -> np.ndarray:
+        """A^-1 [1/kg]."""
+        return self.maps[AINV]
+
+    @property
+    def damping(self) -> np.ndarray:
+        """B [N s/m]."""
+        return self.maps[DAMPING]
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """K [N/m]."""
+        return self.maps[STIFFNESS]
 
 
 @njit(cache=True, inline="always")
-def impedance_output(ainv, damping, stiffness, state, f, xa, xda, xdda):
-    """Current x_a [m], xd_a [m/s], xdd_a [m/s^2] from the state and the measured force [N]."""
+def impedance_output(maps, state, f, xa, xda, xdda):
+    """X_a [m], xd_a [m/s], xdd_a [m/s^2] from the state and the measured force f [N].
+
+    ``maps`` as :class:`DiscreteImpedance` holds them. A bound on xdd_a is applied after, by
+    :func:`clip_acceleration`.
+    """
     m = f.shape[0]
     for i in range(m):
         xa[i] = state[i]
         xda[i] = state[m + i]
     for j in range(m):  # the force left after damping and stiffness, f - B xd_a - K x_a
-        xdda[j] = f[j] - sum_row(damping, j, xda) - sum_row(stiffness, j, xa)
+        xdda[j] = f[j] - sum_row(maps, DAMPING, j, xda) - sum_row(maps, STIFFNESS, j, xa)
     for i in range(m):
         xa[i] = 0.0  # scratch for A^-1 (f - B xd_a - K x_a); x_a is restored below
         for j in range(m):
-            xa[i] += ainv[i, j] * xdda[j]
+            xa[i] += maps[AINV, i, j] * xdda[j]
     for i in range(m):
         xdda[i] = xa[i]
         xa[i] = state[i]
 
 
 @njit(cache=True, inline="always")
-def sum_row(A, j, v):
-    """(A v)_j."""
+def sum_row(maps, slot, j, v):
+    """(A v)_j for the matrix A = maps[slot] (scalar reads: a view would cost reference counts)."""
     s = 0.0
     for k in range(v.shape[0]):
-        s += A[j, k] * v[k]
+        s += maps[slot, j, k] * v[k]
     return s
 
 
-@njit(cache=True)
+# The bounded filter's kernels are called only when there is a bound, and never inlined: code
+# for the bound inside the paper's filter, even where it never runs, cost 9 % of the loop
+# (measured; the unbounded path is the paper's, instruction for instruction).
+@njit(cache=True, fastmath=FASTMATH)
+def clip_acceleration(bound, xdda):
+    """Clip xdd_a to +-a_b in place (NaN passes through to the loop's guards)."""
+    for i in range(xdda.shape[0]):
+        if xdda[i] > bound[i]:
+            xdda[i] = bound[i]
+        elif xdda[i] < -bound[i]:
+            xdda[i] = -bound[i]
+
+
+@njit(cache=True, fastmath=FASTMATH)
 def impedance_update(phi, gamma, state, f, scratch):
-    """S <- Phi s + Gamma f, in place (``scratch`` has the size of ``state``)."""
+    """S <- Phi s + Gamma f, in place (``scratch`` at least the size of ``state``)."""
     n = state.shape[0]
     for i in range(n):
         acc = 0.0
@@ -142,3 +206,33 @@ def impedance_update(phi, gamma, state, f, scratch):
         scratch[i] = acc
     for i in range(n):
         state[i] = scratch[i]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def bounded_update(phi, gamma, maps, bound, state, f, scratch):
+    """S <- Phi s + Gamma f_in for a filter with a bound; ``scratch`` of size 5m, no allocation.
+
+    f_in is the force that gives the clipped acceleration (module doc):
+    f + A (clip(xdd) - xdd) with xdd = A^-1 (f - B xd_a - K x_a), as :func:`impedance_output`
+    and :func:`clip_acceleration` compute it.
+    """
+    n = state.shape[0]
+    m = f.shape[0]
+    f_in, xdda, clipped = scratch[n : n + m], scratch[n + m : n + 2 * m], scratch[n + 2 * m :]
+    for j in range(m):
+        v = f[j]
+        for k in range(m):
+            v -= maps[DAMPING, j, k] * state[m + k] + maps[STIFFNESS, j, k] * state[k]
+        f_in[j] = v
+    for i in range(m):
+        xdda[i] = 0.0
+        for j in range(m):
+            xdda[i] += maps[AINV, i, j] * f_in[j]
+        clipped[i] = xdda[i]
+    clip_acceleration(bound, clipped)
+    for j in range(m):
+        v = f[j]
+        for k in range(m):
+            v += maps[INERTIA, j, k] * (clipped[k] - xdda[k])
+        f_in[j] = v
+    impedance_update(phi, gamma, state, f_in, scratch[:n])

@@ -21,7 +21,7 @@ from __future__ import annotations
 from numba import njit
 
 from varigain.control import gains as gains_kernels
-from varigain.control.impedance import impedance_output
+from varigain.control.impedance import clip_acceleration, impedance_output
 from varigain.models import kernels
 from varigain.models.task import task_error
 
@@ -60,8 +60,9 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
     m = p.shape[0]
     for i in range(m):
         cart[X, i] = p[i]
-    impedance_output(law.ainv, law.damping, law.stiffness, imp_state, f, cart[XA], cart[XDA],
-                     cart[XDDA])  # fmt: skip
+    impedance_output(law.impedance, imp_state, f, cart[XA], cart[XDA], cart[XDDA])
+    if law.accel_bound.shape[0] > 0:
+        clip_acceleration(law.accel_bound, cart[XDDA])
     for i in range(m):
         v = 0.0
         for j in range(n):

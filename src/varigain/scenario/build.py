@@ -110,17 +110,24 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         )
     plant = _plant(robot, checked)
     imp = {**TABLE1, **checked.get("impedance", {})}
-    impedance = Impedance(  # its messages name the matrix: "impedance stiffness K ..."
-        *(np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
-          for k in ("inertia", "damping", "stiffness"))
-    )  # fmt: skip
+    inertia, damping, stiffness = (
+        np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
+        for k in ("inertia", "damping", "stiffness")
+    )
+    # its messages name the matrix: "impedance stiffness K ..."
+    impedance = Impedance(inertia, damping, stiffness, imp.get("max_acceleration"))
+    # eq. (11)'s xdd_0 bounds the reference acceleration xdd_o = xdd_d - xdd_a: the path's peak,
+    # plus the impedance filter's bound when it has one (docs/modelling.md §2)
+    xdd0 = trajectory.peak_acceleration(settings.horizon)
+    if impedance.max_acceleration is not None:
+        xdd0 = xdd0 + impedance.max_acceleration
     # the controllers know the robot as given; only a mismatched plant needs them to carry
     # that model (otherwise None: the plant's robot, whatever plant a check or study swaps in)
     known = None if plant.robot.same_data(robot) else robot
     kmax: dict[str, list[float]] = {}
     controllers = []
     for cname, c in ctrl_checked.items():
-        gains = _gains(cname, c, trajectory, settings.horizon, m, kmax)
+        gains = _gains(cname, c, xdd0, m, kmax)
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
         controllers.append(Controller(cname, gains, impedance, model=known, **extra))
     start = robot_doc["start"]
@@ -219,12 +226,7 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
 
 
 def _gains(
-    name: str,
-    c: dict[str, Any],
-    trajectory: Trajectory,
-    horizon: float,
-    m: int,
-    kmax_out: dict[str, list[float]],
+    name: str, c: dict[str, Any], xdd0: np.ndarray, m: int, kmax_out: dict[str, list[float]]
 ) -> Gains:
     path = f"controllers.{name}"
     if "gains" not in c:
@@ -243,7 +245,6 @@ def _gains(
     if "kmax" in c:
         kmax = np.array(c["kmax"])
     else:
-        xdd0 = trajectory.peak_acceleration(horizon)
         kmax = _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0))
     kmax_out[name] = [float(v) for v in kmax]
     options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}

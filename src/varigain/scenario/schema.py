@@ -63,6 +63,7 @@ SCHEMA: dict[str, Any] = {
         "inertia": ("matrix", _POS, "A [kg]"),
         "damping": ("matrix", _POS, "B [N s/m]"),
         "stiffness": ("matrix", _POS, "K [N/m]"),
+        "max_acceleration": ("vector", _POS, "bound on |xdd_a| [m/s^2] (default: none)"),
     },
     "plant": {
         "friction": {
