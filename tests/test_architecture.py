@@ -19,6 +19,7 @@ ORDER = [
     "simulate",
     "step",
     "external",
+    "design",
     "metrics",
     "plots",
     "scenario",
@@ -26,6 +27,7 @@ ORDER = [
     "figures",
     "report",
     "runner",
+    "design_job",
     "cli",
 ]
 # a module may import only those before it in ORDER (control and plant are siblings)

@@ -84,6 +84,23 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _design(args: argparse.Namespace) -> int:
+    from varigain import design_job, scenario
+
+    doc, _ = scenario.load_document(args.scenario)
+    doc = scenario.apply_overrides(doc, args.set or [])
+    exp = scenario.build(doc)
+    out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
+    words = ["varigain design", args.scenario, *[f"--set {s}" for s in args.set or []]]
+    words += [f"--controller {args.controller}"] if args.controller else []
+    d, check, res = design_job.run_design(exp, args.controller, say)
+    for line in design_job.table(d):
+        say(line)
+    final = design_job.write(exp, d, check, res, out, args.force, " ".join(words))
+    say(f"design in {final}")
+    return EXIT_OK
+
+
 def _scenario_show(args: argparse.Namespace) -> int:
     from varigain import scenario
 
@@ -134,6 +151,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO")
     _add_run_options(p)
     p.set_defaults(func=_run)
+    p = sub.add_parser("design", help="design a_max from the drives, certified over a region")
+    p.add_argument("scenario", metavar="SCENARIO")
+    p.add_argument("--out", metavar="DIR", help="results folder (default results/NAME-design)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario value by its dotted path (repeatable)")  # fmt: skip
+    p.add_argument("--controller", metavar="NAME",
+                   help="the saturating-gain controller (default: the first)")  # fmt: skip
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing results folder that varigain wrote")  # fmt: skip
+    p.set_defaults(func=_design)
     p = sub.add_parser("scenario", help="show or check scenario files")
     ssub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     q = ssub.add_parser("show", help="print an embedded scenario's TOML")

@@ -200,6 +200,34 @@ def sweep_figure(
     return fig
 
 
+def utilisation_figure(
+    result: Result, current: np.ndarray, voltage: np.ndarray, limits: np.ndarray, title: str
+) -> Figure:
+    """|i| / i_max and |V| / V_max per joint against time, with the certified worst cases.
+
+    ``limits`` is (i_max, V_max) per joint, shape (2, n); ``current`` and ``voltage`` the
+    certified worst case per joint.
+    """
+    n = result.current.shape[1]
+    fig, axes = _stacked(n, title)
+    for j, ax in enumerate(axes):
+        ax.plot(*_envelope(result.t, np.abs(result.current[:, j]) / limits[0, j]),
+                color=COLOURS[0], lw=1.0, label="current |i| / i_max")  # fmt: skip
+        ax.plot(*_envelope(result.t, np.abs(result.voltage[:, j]) / limits[1, j]),
+                color=COLOURS[1], lw=1.0, label="voltage |V| / V_max")  # fmt: skip
+        ax.axhline(current[j] / limits[0, j], color=COLOURS[0], ls="--", lw=1.0,
+                   label="certified worst current")  # fmt: skip
+        ax.axhline(voltage[j] / limits[1, j], color=COLOURS[1], ls="--", lw=1.0,
+                   label="certified worst voltage")  # fmt: skip
+        ax.axhline(1.0, color="r", lw=1.0, label="limit")
+        ax.set_ylabel(f"joint {j + 1} utilisation")
+        ax.set_ylim(0, 1.1)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("time t [s]")
+    return fig
+
+
 def save(fig: Figure, path: Any) -> None:
     """Write a PNG and release the figure."""
     fig.savefig(path, dpi=110)

@@ -35,6 +35,7 @@ import sys
 import tempfile
 import threading
 import types
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,14 @@ class _Sym:
 def _traced_sincos(x: object) -> tuple[object, object]:
     """:func:`varigain.numerics.sincos` as the tracers see it: one primitive, two values."""
     return x.sincos()  # type: ignore[attr-defined]  # joint angles are always symbolic here
+
+
+def chain_terms_twin() -> Callable[..., None]:
+    """:func:`kernels.chain_terms` as plain Python, for any number type with ``.sincos()``.
+
+    The tracers here run it on symbols; :mod:`varigain.design.interval` on intervals.
+    """
+    return _python_twin(kernels)["chain_terms"]  # type: ignore[return-value]
 
 
 def _python_twin(module: types.ModuleType) -> dict[str, object]:

@@ -99,6 +99,15 @@ SCHEMA: dict[str, Any] = {
         "settling_band": ("float", _POS, "settling band [m]"),
     },
     "sweep": {"coulomb_scales": ("list", _NONNEG, "Coulomb scales of the sweep")},
+    "design": {  # varigain design (docs/modelling.md §9)
+        "margin": ("float", _POS, "region half-width around path and start segment [m]"),
+        "utilisation": ("float", _POS, "fraction of the current and voltage limits"),
+        "max_speed": ("vector", _POS, "task speeds of the region [m/s] (default: a run's)"),
+        "max_force": ("float", _NONNEG, "contact force the drives must hold [N]"),
+        "friction_allowance": ("float", _NONNEG, "extra torque per joint [N m]"),
+        "tolerance": ("float", _POS, "certificate within this fraction of the samples"),
+        "max_boxes": ("int", _POS, "box budget of the certificate"),
+    },
 }
 CONTROLLER_SCHEMA: dict[str, Any] = {
     "gains": ("choice", GAIN_KINDS, "gain law"),

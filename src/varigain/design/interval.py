@@ -1,0 +1,245 @@
+"""Interval arithmetic with outward rounding, on arrays of intervals at once.
+
+An :class:`Interval` holds lower and upper bounds as NumPy arrays of one shape: one interval
+per box of a batch, so that one pass of a kernel's Python code (:mod:`varigain.models.codegen`
+runs :func:`varigain.models.kernels.chain_terms` on any number type) encloses its outputs over
+every box. Each operation rounds its bounds outwards by one ulp (IEEE operations are correctly
+rounded to nearest, so the exact result lies within one ulp of the computed one); sine and
+cosine, which libm computes to within one ulp, by two. The enclosures are therefore rigorous,
+and only as wide as the dependency problem of interval arithmetic makes them: they shrink in
+proportion to the boxes (the design bisects).
+"""
+
+# ruff: noqa: D105 -- the arithmetic operators are what their names say
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+_TWO_PI = 2.0 * np.pi
+
+
+def _down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
+    for _ in range(ulps):
+        x = np.nextafter(x, -np.inf)
+    return x
+
+
+def _up(x: np.ndarray, ulps: int = 1) -> np.ndarray:
+    for _ in range(ulps):
+        x = np.nextafter(x, np.inf)
+    return x
+
+
+class Interval:
+    """[lo, hi] element-wise (arrays of one shape, or scalars); lo <= hi."""
+
+    __slots__ = ("hi", "lo")
+    __array_ufunc__ = None  # numpy scalars defer to the methods below
+
+    def __init__(self, lo: Any, hi: Any | None = None) -> None:
+        """An interval from its bounds (a point when ``hi`` is None)."""
+        self.lo = np.asarray(lo, dtype=float)
+        self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
+
+    @staticmethod
+    def _of(x: Any) -> Interval:
+        return x if isinstance(x, Interval) else Interval(x)
+
+    def __add__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        o = self._of(other)
+        return Interval(_down(self.lo + o.lo), _up(self.hi + o.hi))
+
+    __radd__ = __add__
+
+    def __sub__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        o = self._of(other)
+        return Interval(_down(self.lo - o.hi), _up(self.hi - o.lo))
+
+    def __rsub__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        return self._of(other) - self
+
+    def __neg__(self) -> Interval:
+        return Interval(-self.hi, -self.lo)
+
+    def __mul__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        if not isinstance(other, Interval) or other.lo is other.hi:  # times a point: 2 products
+            c = other.lo if isinstance(other, Interval) else np.asarray(other, dtype=float)
+            a, b = self.lo * c, self.hi * c
+            return Interval(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
+        if self.lo is self.hi:
+            return other * self
+        o = other
+        p = (self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi)
+        return Interval(_down(np.minimum.reduce(p)), _up(np.maximum.reduce(p)))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        return self * self._of(other).reciprocal()
+
+    def __rtruediv__(self, other: Any) -> Any:
+        if isinstance(other, Dual):
+            return NotImplemented
+        return self._of(other) * self.reciprocal()
+
+    def reciprocal(self) -> Interval:
+        """1 / x; an interval that contains 0 has no finite reciprocal (infinite bounds)."""
+        spans_zero = (self.lo <= 0.0) & (self.hi >= 0.0)
+        with np.errstate(divide="ignore"):
+            lo, hi = _down(1.0 / self.hi), _up(1.0 / self.lo)
+        return Interval(np.where(spans_zero, -np.inf, lo), np.where(spans_zero, np.inf, hi))
+
+    def sincos(self) -> tuple[Interval, Interval]:
+        """(sin x, cos x), each enclosing the function's range over the interval."""
+        return self._trig(np.sin, np.pi / 2), self._trig(np.cos, 0.0)
+
+    def _trig(self, fn: Any, peak: float) -> Interval:
+        # fn has its maxima at peak + 2 pi k and its minima at peak + pi + 2 pi k
+        lo, hi = np.minimum(fn(self.lo), fn(self.hi)), np.maximum(fn(self.lo), fn(self.hi))
+        has_max = np.floor((self.hi - peak) / _TWO_PI) >= np.ceil((self.lo - peak) / _TWO_PI)
+        trough = peak + np.pi
+        has_min = np.floor((self.hi - trough) / _TWO_PI) >= np.ceil((self.lo - trough) / _TWO_PI)
+        wide = self.hi - self.lo >= _TWO_PI
+        hi = np.where(has_max | wide, 1.0, np.minimum(_up(hi, 2), 1.0))
+        lo = np.where(has_min | wide, -1.0, np.maximum(_down(lo, 2), -1.0))
+        return Interval(lo, hi)
+
+    def magnitude(self) -> np.ndarray:
+        """Max |x| over the interval."""
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+    def contains_zero(self) -> np.ndarray:
+        """Whether 0 lies in the interval."""
+        return (self.lo <= 0.0) & (self.hi >= 0.0)
+
+
+def matrix(rows: list[list[Any]]) -> np.ndarray:
+    """An object array of intervals (points become point intervals)."""
+    out = np.empty((len(rows), len(rows[0])), dtype=object)
+    for i, row in enumerate(rows):
+        for j, v in enumerate(row):
+            out[i, j] = v if isinstance(v, Interval | Dual) else Interval(v)
+    return out
+
+
+def inverse(A: np.ndarray) -> tuple[np.ndarray, Interval]:
+    """A^-1 of a 1x1, 2x2 or 3x3 interval matrix by its adjugate, and det A.
+
+    Where det A contains 0 the inverse has infinite bounds: the box may hold a singularity.
+    """
+    m = A.shape[0]
+    if m == 1:
+        det = A[0, 0]
+        return matrix([[det.reciprocal()]]), det
+    if m == 2:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        adj = [[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]
+    elif m == 3:
+        cof = [[A[(i + 1) % 3, (j + 1) % 3] * A[(i + 2) % 3, (j + 2) % 3]
+                - A[(i + 1) % 3, (j + 2) % 3] * A[(i + 2) % 3, (j + 1) % 3]
+                for j in range(3)] for i in range(3)]  # fmt: skip
+        det = A[0, 0] * cof[0][0] + A[0, 1] * cof[0][1] + A[0, 2] * cof[0][2]
+        adj = [[cof[j][i] for j in range(3)] for i in range(3)]
+    else:
+        raise ValueError(f"inverse: 1 to 3 rows, got {m}")
+    r = det.reciprocal()
+    return matrix([[adj[i][j] * r for j in range(m)] for i in range(m)]), det
+
+
+def product(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B for object arrays of intervals."""
+    out = np.empty((A.shape[0], B.shape[1]), dtype=object)
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            acc = A[i, 0] * B[0, j]
+            for k in range(1, A.shape[1]):
+                acc = acc + A[i, k] * B[k, j]
+            out[i, j] = acc
+    return out
+
+
+class Dual:
+    """An interval value with interval partial derivatives: forward-mode differentiation.
+
+    Over a box, ``value`` encloses the function and ``grad[j]`` its partial derivative in
+    variable j; the mean-value form f(c) + sum_j grad_j (x_j - c_j) then encloses the function
+    far more tightly than ``value`` on small boxes (its excess shrinks with the square of the
+    box, the plain enclosure's only with the box). A gradient component None is an exact zero
+    (a constant's, or one the seeds never reach), which saves most of the work early in a chain.
+    """
+
+    __slots__ = ("grad", "value")
+    __array_ufunc__ = None
+
+    def __init__(self, value: Interval, grad: tuple[Interval | None, ...]) -> None:
+        """A value and its partial derivatives (intervals, one per variable; None: zero)."""
+        self.value = value
+        self.grad = grad
+
+    def _of(self, x: Any) -> Dual:
+        if isinstance(x, Dual):
+            return x
+        return Dual(Interval._of(x), tuple(None for _ in self.grad))
+
+    def __add__(self, other: Any) -> Dual:
+        if not isinstance(other, Dual):
+            return Dual(self.value + other, self.grad)
+        grad = tuple(b if a is None else a if b is None else a + b
+                     for a, b in zip(self.grad, other.grad, strict=True))  # fmt: skip
+        return Dual(self.value + other.value, grad)
+
+    __radd__ = __add__
+
+    def __sub__(self, other: Any) -> Dual:
+        return self + (-self._of(other))
+
+    def __rsub__(self, other: Any) -> Dual:
+        return self._of(other) - self
+
+    def __neg__(self) -> Dual:
+        return Dual(-self.value, tuple(None if a is None else -a for a in self.grad))
+
+    def __mul__(self, other: Any) -> Dual:
+        if not isinstance(other, Dual):  # a constant: no product rule needed
+            c = Interval._of(other)
+            return Dual(self.value * c, tuple(None if a is None else a * c for a in self.grad))
+        grad = []
+        for a, b in zip(self.grad, other.grad, strict=True):
+            ta = None if a is None else a * other.value
+            tb = None if b is None else self.value * b
+            grad.append(tb if ta is None else ta if tb is None else ta + tb)
+        return Dual(self.value * other.value, tuple(grad))
+
+    __rmul__ = __mul__
+
+    def reciprocal(self) -> Dual:
+        """1 / x, with d(1/x) = -dx / x^2."""
+        r = self.value.reciprocal()
+        r2 = r * r
+        return Dual(r, tuple(None if a is None else -(a * r2) for a in self.grad))
+
+    def __truediv__(self, other: Any) -> Dual:
+        return self * (other.reciprocal() if isinstance(other, Dual) else
+                       Interval._of(other).reciprocal())  # fmt: skip
+
+    def sincos(self) -> tuple[Dual, Dual]:
+        """(sin x, cos x) with their derivatives cos x dx and -sin x dx."""
+        s, c = self.value.sincos()
+        return (Dual(s, tuple(None if a is None else a * c for a in self.grad)),
+                Dual(c, tuple(None if a is None else -(a * s) for a in self.grad)))  # fmt: skip
+
+    def contains_zero(self) -> np.ndarray:
+        """Whether 0 lies in the value's interval."""
+        return self.value.contains_zero()

@@ -1,0 +1,199 @@
+"""The ``varigain design`` job: a scenario in; design.json, design.md and a figure out.
+
+For one saturating-gain controller of the scenario: a nominal run gives the region's joint
+speeds (:mod:`varigain.design.region`), :func:`varigain.design.design` the certified a_max,
+and a run with that a_max checks the claim (a faster a_max moves faster, so if that run
+leaves the region the design is repeated on the states of every run so far): no drive
+saturates, the simulated peak current and voltage of every joint are at or below the
+certified worst case, and the simulated states stayed inside the region (a run that leaves
+it is reported as such: the certificate then says nothing about it).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain import outputs, plots
+from varigain.control.gains import SATURATING
+from varigain.design import Design, DesignSpec, design
+from varigain.errors import ConfigError, OutputError
+from varigain.result import Result
+from varigain.scenario import Experiment, apply_overrides, build
+from varigain.simulate import simulate
+
+Progress = Callable[[str], None]
+#: Designs at most this many times, each on the states of every run so far.
+DESIGN_ROUNDS = 3
+
+
+def spec_of(doc: dict[str, Any]) -> DesignSpec:
+    """The ``[design]`` table of a scenario as a :class:`DesignSpec` (defaults where absent)."""
+    d = dict(doc.get("design", {}))
+    if "max_speed" in d:
+        d["max_speed"] = np.asarray(d["max_speed"], dtype=float)
+    return DesignSpec(**d)
+
+
+def _controller(exp: Experiment, name: str | None) -> Any:
+    wanted = [c for c in exp.controllers if c.gains.kind == SATURATING]
+    if name is not None:
+        wanted = [c for c in wanted if c.name == name]
+    if not wanted:
+        names = ", ".join(c.name for c in exp.controllers if c.gains.kind == SATURATING)
+        raise ConfigError(
+            "design: needs a controller with saturating gains"
+            + (f" named {name!r}" if name else "")
+            + f"; the scenario {exp.name!r} has {names or 'none'}"
+        )
+    return wanted[0]
+
+
+def run_design(
+    exp: Experiment, controller: str | None, progress: Progress
+) -> tuple[Design, dict[str, Any], Result]:
+    """The design for a controller of ``exp`` and its check by simulation."""
+    c = _controller(exp, controller)
+    doc_c = exp.document.get("controllers", {}).get(c.name, {})
+    ratio = np.asarray(doc_c.get("a_max", np.ones(len(exp.robot.task_axes))), dtype=float)
+    xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon)
+    if c.impedance.max_acceleration is not None:
+        xdd0 = xdd0 + c.impedance.max_acceleration
+    spec = spec_of(exp.document)
+    progress(f"  nominal run of {c.name} (the region's joint speeds) ...")
+    nominal = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    visited = (nominal.q, nominal.qd)
+    start = np.asarray(exp.document["robot"]["start"], dtype=float)
+    branch = (exp.document["robot"].get("arm", "right"), exp.document["robot"].get("elbow", "up"))
+    # a faster a_max moves faster: the region's speeds come from every run so far, and the
+    # design is repeated until its own run stays inside (at most DESIGN_ROUNDS times)
+    for attempt in range(1, DESIGN_ROUNDS + 1):
+        progress(f"  region, samples and certificate (round {attempt}) ...")
+        d = design(exp.robot, exp.trajectory, start, exp.settings.horizon, branch,
+                   c.gains.params[0], ratio, xdd0, spec, visited)  # fmt: skip
+        progress(f"  certified a_max = ({', '.join(f'{v:.4g}' for v in d.a_max)}) m/s^2 "
+                 f"in {d.seconds:.1f} s; checking it by simulation ...")  # fmt: skip
+        values = ", ".join(repr(float(v)) for v in d.a_max)
+        designed = build(
+            apply_overrides(exp.document, [f"controllers.{c.name}.a_max=[{values}]"]),
+            only=[c.name],
+        )
+        (cd,) = designed.controllers
+        res = simulate(designed.plant, cd, designed.trajectory, designed.q0, designed.settings)
+        inside = d.region.holds(res.q, res.qd)
+        if inside.all():
+            break
+        visited = (np.concatenate([visited[0], res.q]), np.concatenate([visited[1], res.qd]))
+    peak_i = np.abs(res.current).max(axis=0)
+    peak_v = np.abs(res.voltage).max(axis=0)
+    check = {
+        "saturated": bool(res.saturated.any()),
+        "peak_current_A": peak_i.tolist(), "peak_voltage_V": peak_v.tolist(),
+        "current_within_certified": bool(np.all(peak_i <= d.current * (1 + 1e-9))),
+        "voltage_within_certified": bool(np.all(peak_v <= d.voltage * (1 + 1e-9))),
+        "states_inside_region": float(inside.mean()),
+        "first_outside_s": None if inside.all() else float(res.t[~inside][0]),
+        "design_rounds": attempt,
+    }  # fmt: skip
+    return d, check, res
+
+
+def write(
+    exp: Experiment,
+    d: Design,
+    check: dict[str, Any],
+    res: Result,
+    out: str | Path,
+    force: bool,
+    command: str,
+) -> Path:
+    """design.json, design.md and utilisation.png into a claimed results folder."""
+    with outputs.claim(out, force, 5_000_000) as claim:
+        try:
+            doc = {"scenario": exp.name, **d.as_dict(), "check": check}
+            (claim.tmp / "design.json").write_text(outputs.strict_json(doc))
+            drives = exp.robot.drives
+            assert drives is not None  # the design refused a robot without drives
+            limits = np.vstack([drives.current_limit, drives.voltage_limit])
+            fig = plots.utilisation_figure(res, d.current, d.voltage, limits,
+                                           f"{exp.name}: drive utilisation with the designed "
+                                           "a_max")  # fmt: skip
+            plots.save(fig, claim.tmp / "utilisation.png")
+            (claim.tmp / "design.md").write_text(summary(exp, d, check, command))
+            return claim.commit({"scenario": exp.name, "command": command})
+        except OSError as exc:
+            raise OutputError(f"cannot write the design to {claim.out}: "
+                              f"{exc.strerror or exc}") from None  # fmt: skip
+
+
+def _v(x: Any, digits: int = 4) -> str:
+    return "(" + ", ".join(f"{float(v):.{digits}g}" for v in x) + ")"
+
+
+def table(d: Design) -> list[str]:
+    """The terminal table: per joint, certified and sampled worst current and voltage."""
+    assert d.region is not None
+    lines = [f"{'joint':>5} {'I cert [A]':>11} {'I samp [A]':>11} {'V cert [V]':>11} "
+             f"{'V samp [V]':>11}"]  # fmt: skip
+    for j in range(len(d.current)):
+        lines.append(f"{j + 1:>5} {d.current[j]:>11.3f} {d.sampled_current[j]:>11.3f} "
+                     f"{d.voltage[j]:>11.2f} {d.sampled_voltage[j]:>11.2f}")  # fmt: skip
+    return lines
+
+
+def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> str:
+    """design.md: what was designed, how tight, and what the simulation says."""
+    reg, cert = d.region, d.certificate
+    out = [
+        f"# Drive-based design of a_max: {exp.name}", "",
+        f"Command: `{command}`", "",
+        f"- designed a_max = {_v(d.a_max)} m/s², k_max = {_v(d.k_max)} m/s² (eq. 11 with "
+        f"ẍ_0 = {_v(d.xdd0)} m/s²), v_0 = {_v(d.v0)} m/s",
+        f"- objective: the largest a_max with the axes in the ratio {_v(d.ratio, 3)} such that "
+        f"every drive stays within {d.spec.utilisation:g} of its current and voltage limits",
+        f"- certified scale {d.scale:.4g} against {d.sampled_scale:.4g} from the samples "
+        f"(tightness {d.scale / d.sampled_scale:.3f}); {len(cert.boxes)} boxes after "
+        f"{cert.rounds} bisection rounds, "
+        f"{'converged' if cert.converged else 'box budget reached'}, {d.seconds:.1f} s",
+        f"- binding: joint {d.binding_joint + 1}, in the box q ∈ "
+        f"{np.round(d.binding_box, 4).tolist()} rad",
+        f"- condition number of J over the samples: {d.condition[0]:.3g} to {d.condition[1]:.3g}",
+        f"- region: margin {reg.margin:g} m around the path and the start segment, "
+        f"{len(reg.boxes)} joint boxes, joint speeds up to {_v(reg.qd_max.max(axis=0), 3)} rad/s "
+        f"({'from design.max_speed' if d.spec.max_speed is not None else 'from a nominal run'})",
+        "", "| joint | certified worst current [A] | sampled [A] | certified worst voltage [V] "
+        "| sampled [V] | simulated peak current [A] | simulated peak voltage [V] |",
+        "|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for j in range(len(d.current)):
+        out.append(f"| {j + 1} | {d.current[j]:.3f} | {d.sampled_current[j]:.3f} | "
+                   f"{d.voltage[j]:.2f} | {d.sampled_voltage[j]:.2f} | "
+                   f"{check['peak_current_A'][j]:.3f} | "
+                   f"{check['peak_voltage_V'][j]:.2f} |")  # fmt: skip
+    inside = check["states_inside_region"]
+    out += [
+        "", "## The claim, by simulation", "",
+        "With the designed a_max: a drive saturated: "
+        f"**{'yes' if check['saturated'] else 'no'}**; "
+        f"every simulated peak current within the certified worst case: "
+        f"**{'yes' if check['current_within_certified'] else 'no'}**, voltage: "
+        f"**{'yes' if check['voltage_within_certified'] else 'no'}**; states inside the region: "
+        f"{100 * inside:.1f} %"
+        + ("" if inside == 1.0 else f" (first outside at t = {check['first_outside_s']:.3f} s: "
+           "the certificate does not cover the run from there)") + ".",
+        "", "![drive utilisation](utilisation.png)", "",
+        f"Method: {d.as_dict()['method']}. The velocity part of the region is estimated from a "
+        "nominal run (as the paper suggests for a_max itself); the positions and everything "
+        "computed over them are enclosed rigorously.", "",
+    ]  # fmt: skip
+    return "\n".join(out)
+
+
+def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
+    """``fn()`` and its wall time [s]."""
+    t0 = time.perf_counter()
+    return fn(), time.perf_counter() - t0

@@ -1,0 +1,131 @@
+"""The design's parts: interval enclosures are sound, the torque bound is the box's worst vertex,
+and the region holds the states the loop visits."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from varigain.design import bounds
+from varigain.design.interval import Interval
+from varigain.design.region import build_region
+from varigain.models import planar2, puma560
+from varigain.simulate import simulate
+
+ROBOTS = {"puma560": puma560(), "planar2": planar2()}
+
+
+def test_interval_sine_and_cosine_enclose_the_functions_over_their_intervals():
+    rng = np.random.default_rng(2)
+    lo = rng.uniform(-10.0, 10.0, 2000)
+    hi = lo + rng.uniform(0.0, 4.0, 2000) ** 2
+    s, c = Interval(lo, hi).sincos()
+    for t in np.linspace(0.0, 1.0, 41):
+        x = lo + t * (hi - lo)
+        assert np.all((s.lo <= np.sin(x)) & (np.sin(x) <= s.hi))
+        assert np.all((c.lo <= np.cos(x)) & (np.cos(x) <= c.hi))
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_the_enclosures_hold_every_state_of_their_boxes(name):
+    """Random small boxes: the demand at random states inside (speeds at the box's bound,
+    any signs) never exceeds the box's enclosure, and the enclosure is not vacuous."""
+    robot = ROBOTS[name]
+    n = robot.dof
+    rng = np.random.default_rng(4)
+    centre = rng.uniform(-1.2, 1.2, (30, n)) + np.array([0.0, 0.5, 0.8][:n])
+    half = rng.uniform(1e-3, 2e-2, (30, n))
+    boxes = np.stack([centre - half, centre + half], axis=2)
+    qd_max = rng.uniform(0.1, 1.5, (30, n))
+    enc = bounds.enclosed(robot, boxes, qd_max)
+    ok = ~enc.singular
+    assert ok.sum() >= 15  # random boxes near the PUMA's elbow singularity are refused
+    for k in np.flatnonzero(ok):
+        q = boxes[k, :, 0] + rng.uniform(0.0, 1.0, (20, n)) * (2 * half[k])
+        qd = rng.choice([-1.0, 1.0], (20, n)) * qd_max[k] * rng.uniform(0.5, 1.0, (20, n))
+        d = bounds.sampled(robot, q, qd)
+        assert np.all(d.B <= enc.B[k] * (1 + 1e-12))
+        assert np.all(d.b <= enc.b[k] * (1 + 1e-12) + 1e-12)
+        assert np.all(d.JT <= enc.JT[k] * (1 + 1e-12))
+        assert enc.B[k].max() < 10 * d.B.max()  # small boxes: tight to within a factor
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_the_torque_bound_is_the_worst_vertex_of_the_acceleration_box(name):
+    """sum_j |B_ij| a_max,j + |b_i| equals the largest |tau_i| over the 2^m vertices of the box
+    |a_j| <= a_max,j, the law's torque computed directly (brute force), with f_m = 0."""
+    robot = ROBOTS[name]
+    n = robot.dof
+    rng = np.random.default_rng(9)
+    a_max = rng.uniform(0.5, 5.0, n)
+    for _ in range(50):
+        q = rng.uniform(-1.0, 1.0, n) + np.array([0.0, 0.5, 0.8][:n])
+        qd = rng.uniform(-1.0, 1.0, n)
+        t = robot.terms(q, qd)
+        if np.linalg.cond(t.J) > 1e4:
+            continue
+        tau = [t.M @ np.linalg.solve(t.J, np.array(v) * a_max - t.jdqd) + t.c + t.g
+               for v in itertools.product([-1.0, 1.0], repeat=n)]  # fmt: skip
+        brute = np.abs(np.array(tau)).max(axis=0)
+        d = bounds.sampled(robot, q[None], qd[None])
+        formula = d.B[0] @ a_max + d.b[0]
+        # the vertex that aligns with sign(b_i) attains the bound exactly
+        assert np.allclose(brute, formula, rtol=1e-12)
+
+
+def test_the_region_holds_the_paper_run(paper):
+    """The region of the paper's path (margin 3 cm, speeds from the run itself) holds every
+    state of the variable-gain run: positions in a box, speeds within that box's bound."""
+    c = next(c for c in paper.controllers if c.name == "variable")
+    res = simulate(paper.plant, c, paper.trajectory, paper.q0, paper.settings)
+    start = np.array(paper.document["robot"]["start"])
+    region = build_region(paper.robot, paper.trajectory, start, paper.settings.horizon,
+                          "right", "up", 0.03, None, (res.q, res.qd))  # fmt: skip
+    assert region.holds(res.q, res.qd).all()
+    assert region.contains(region.q_samples).all() and region.coverage_points > 1000
+
+
+def _design_cli(tmp_path, *extra):
+    from varigain.cli import main
+
+    out = tmp_path / "design"
+    code = main(["design", "planar", "--out", str(out), "--set", "design.max_boxes=4000",
+                 *extra])  # fmt: skip
+    return code, out
+
+
+def test_with_the_designed_a_max_the_planar_arm_never_saturates_and_stays_certified(tmp_path):
+    """The claim of the design, by simulation: with the certified a_max the variable law
+    saturates no drive, every joint's simulated peak current and voltage are at or below the
+    certified worst case, and the run stayed inside the region the certificate covers."""
+    import json
+
+    code, out = _design_cli(tmp_path)
+    assert code == 0
+    d = json.loads((out / "design.json").read_text())
+    check = d["check"]
+    assert check["states_inside_region"] == 1.0  # else the certificate would not cover it
+    assert not check["saturated"]
+    assert check["current_within_certified"] and check["voltage_within_certified"]
+    assert 0 < d["scale"]["certified"] <= d["scale"]["sampled"]  # a certificate is a bound
+    assert all(a > x for a, x in zip(d["a_max_m_s2"], d["xdd0_m_s2"], strict=True))
+    # the certified worst case holds what the run drew, and the limits hold the certificate
+    limits = ROBOTS["planar2"].drives.current_limit * d["spec"]["utilisation"]
+    assert np.all(np.array(d["current_A"]["certified"]) <= limits * (1 + 1e-9))
+    assert np.all(np.array(check["peak_current_A"]) <= np.array(d["current_A"]["certified"]))
+    assert {p.name for p in out.iterdir()} >= {"design.json", "design.md", "utilisation.png"}
+
+
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [
+        ("design.margin=0.9", "design.margin must be in (0, 0.5] m; got 0.9"),
+        ("design.utilisation=1.5", "design.utilisation must be in (0, 1]; got 1.5"),
+        ("design.utilisation=0.01", "cannot hold the robot over the region"),
+    ],
+)
+def test_a_design_that_cannot_be_made_is_exit_2_naming_the_key(tmp_path, capsys, setting,
+                                                                message):  # fmt: skip
+    code, out = _design_cli(tmp_path, "--set", setting)
+    assert code == 2 and not out.exists()
+    assert message in capsys.readouterr().err
