@@ -217,9 +217,13 @@ def design(
         kb, jb = cert.binding
         why = ("det J may vanish there (a singularity)" if cert.demand.singular[kb] else
                "the enclosures leave no room")  # fmt: skip
+        budget = ("" if cert.converged else
+                  f"; the refinement stopped at design.max_boxes = {spec.max_boxes} after "
+                  f"{cert.rounds} rounds (raise it, or narrow the region)")  # fmt: skip
         raise ConfigError(
             f"design: no a_max > 0 is certified over the region: joint {jb + 1} in the box "
-            f"q in {rounded(cert.boxes[kb])} rad, where {why}; try a smaller design.margin"
+            f"q in {rounded(cert.boxes[kb])} rad, where {why} (the samples allow a scale of "
+            f"{target:.3g}){budget}"
         )
     a_max = cert.scale * ratio
     bad = np.flatnonzero(a_max <= xdd0)
