@@ -162,7 +162,7 @@ def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> 
         f"- binding: joint {d.binding_joint + 1}, in the box q ∈ "
         f"{np.round(d.binding_box, 4).tolist()} rad",
         f"- condition number of J over the samples: {d.condition[0]:.3g} to {d.condition[1]:.3g}",
-        f"- region: margin {reg.margin:g} m around the path and the start segment, "
+        f"- region: margin {reg.margin:g} m around the path, the start segment and the runs, "
         f"{len(reg.boxes)} joint boxes, joint speeds up to {_v(reg.qd_max.max(axis=0), 3)} rad/s "
         f"({'from design.max_speed' if d.spec.max_speed is not None else 'from a nominal run'})",
         "", "| joint | certified worst current [A] | sampled [A] | certified worst voltage [V] "
