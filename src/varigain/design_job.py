@@ -11,7 +11,6 @@ it is reported as such: the certificate then says nothing about it).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -191,9 +190,3 @@ def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> 
         "computed over them are enclosed rigorously.", "",
     ]  # fmt: skip
     return "\n".join(out)
-
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    """``fn()`` and its wall time [s]."""
-    t0 = time.perf_counter()
-    return fn(), time.perf_counter() - t0

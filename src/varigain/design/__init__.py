@@ -48,6 +48,7 @@ class DesignSpec:
         friction_allowance: extra torque [N m] per joint on top of the law's (the law has no
             friction term; this is a margin for a user who adds compensation or wants one).
         tolerance: the certificate stops refining once within this fraction of the samples.
+        max_boxes: the box budget of the refinement (what it certifies then holds anyway).
     """
 
     margin: float = 0.03

@@ -73,8 +73,12 @@ class Region:
     coverage_points: int
 
     def _inside(self, q: np.ndarray) -> np.ndarray:
+        """(s, k): which box holds each position (in chunks, to keep the arrays small)."""
         lo, hi = self.boxes[None, :, :, 0], self.boxes[None, :, :, 1]
-        return np.asarray(((q[:, None, :] >= lo) & (q[:, None, :] <= hi)).all(axis=2))  # (s, k)
+        return np.concatenate([
+            ((q[k : k + 2000, None, :] >= lo) & (q[k : k + 2000, None, :] <= hi)).all(axis=2)
+            for k in range(0, max(len(q), 1), 2000)
+        ])  # fmt: skip
 
     def contains(self, q: np.ndarray) -> np.ndarray:
         """Which of the joint positions ``q`` (s, n) lie in a box of the region."""
@@ -204,8 +208,11 @@ def build_region(
 def _visited_speeds(boxes: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """(k, n) SPEED_MARGIN times the largest |qd_j| of the visited states in each box."""
     lo, hi = boxes[None, :, :, 0], boxes[None, :, :, 1]
-    inside = np.asarray(((q[:, None, :] >= lo) & (q[:, None, :] <= hi)).all(axis=2))  # (t, k)
-    fast = np.where(inside[:, :, None], np.abs(qd)[:, None, :], 0.0).max(axis=0)
+    fast = np.zeros(boxes.shape[:2])
+    for k in range(0, len(q), 2000):  # in chunks: (states, boxes, joints) would be large
+        qk, vk = q[k : k + 2000], np.abs(qd[k : k + 2000])
+        inside = np.asarray(((qk[:, None, :] >= lo) & (qk[:, None, :] <= hi)).all(axis=2))
+        fast = np.maximum(fast, np.where(inside[:, :, None], vk[:, None, :], 0.0).max(axis=0))
     return SPEED_MARGIN * fast
 
 
