@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from varigain.bundles import ModelTerms
-from varigain.design.interval import Dual, Interval, inverse, matrix, product
+from varigain.design.interval import Dual, Interval, inverse, product
 from varigain.models import SerialChain, codegen, kernels
 
 
@@ -64,67 +64,33 @@ def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
     return out
 
 
-def _parts(robot: SerialChain, q: np.ndarray, k: int) -> dict[str, list[Any]]:
-    """The demand's parts as numbers of q's type (intervals or duals) for k boxes.
-
-    B_ir = (M J^-1)_ir, g_i, J_ri, det J, and the velocity coefficients: C qd = qd^T G_i qd per
-    joint and Jdot qd = qd^T L_r qd per task row are quadratic forms, so the torque's velocity
-    part is qd^T W_i qd with W_i = G_i - sum_r B_ir L_r, whose entries come from the kernel
-    at the point velocities e_a and e_a + e_c (polarisation): "W" holds (i, a, c, W_i,ac) for
-    c >= a, the off-diagonal ones doubled (2 W_i,ac: they appear twice in the form).
-    """
-    n, m = robot.dof, len(robot.task_axes)
-
-    def at(v: np.ndarray) -> ModelTerms:
-        qd = np.empty(n, dtype=object)
-        for j in range(n):
-            qd[j] = Interval(np.full(k, v[j]))
-        return _run_twin(robot, q, qd)
-
-    rest = at(np.zeros(n))
-    J = matrix([[rest.J[r, j] for j in range(n)] for r in range(m)])
-    Jinv, det = inverse(J)
-    Bi = product(matrix([[rest.M[i, j] for j in range(n)] for i in range(n)]), Jinv)
-
-    def w(t: ModelTerms, i: int) -> Any:
-        acc = t.c[i]
-        for r in range(m):
-            acc = acc - Bi[i, r] * t.jdqd[r]
-        return acc
-
+def _patterns(n: int) -> list[np.ndarray]:
+    """The point velocities the kernel runs at: 0, e_a, and e_a + e_c for a < c."""
     eye = np.eye(n)
-    single = [at(eye[a]) for a in range(n)]
-    W = []
-    for a in range(n):
-        W += [(i, a, a, w(single[a], i)) for i in range(n)]
-        for c in range(a + 1, n):
-            both = at(eye[a] + eye[c])
-            W += [(i, a, c, w(both, i) - w(single[a], i) - w(single[c], i)) for i in range(n)]
-    return {"B": [(i, r, Bi[i, r]) for i in range(n) for r in range(m)],
-            "g": [(i, rest.g[i]) for i in range(n)],
-            "J": [(r, i, rest.J[r, i]) for r in range(m) for i in range(n)],
-            "det": [det], "W": W}  # fmt: skip
+    pairs = [eye[a] + eye[c] for a in range(n) for c in range(a + 1, n)]
+    return [np.zeros(n), *eye, *pairs]
 
 
-def _magnitude(box_value: Dual, centre: Interval, radius: list[np.ndarray]) -> np.ndarray:
-    """Max |f| over a box: the smaller of the plain and the mean-value enclosure's."""
-    mean_value = centre.magnitude() + sum(
-        g.magnitude() * r for g, r in zip(box_value.grad, radius, strict=True) if g is not None
-    )
-    return np.minimum(box_value.value.magnitude(), mean_value)
+def _tight(over: Any, centre: Interval, radius: np.ndarray) -> Interval:
+    """An output over a box: its plain enclosure cut by the mean-value form f(c) ± sum |f'| r."""
+    spread = np.zeros_like(radius[:, 0])
+    for j, g in enumerate(over.grad):
+        if g is not None:
+            spread = spread + g.magnitude() * radius[:, j]
+    spread = np.nextafter(spread, np.inf)
+    lo = np.maximum(over.value.lo, np.nextafter(centre.lo - spread, -np.inf))
+    hi = np.minimum(over.value.hi, np.nextafter(centre.hi + spread, np.inf))
+    return Interval(lo, hi)
 
 
-def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Demand:
-    """Bounds on the demand over each box of joint positions (k, n, 2), for |qd| <= qd_max (k, n).
+def _outputs(robot: SerialChain, boxes: np.ndarray) -> list[ModelTerms]:
+    """The kernel's outputs over each box, one ModelTerms of Intervals per velocity pattern.
 
-    Every part (:func:`_parts`) is enclosed twice, by the kernel's code on intervals with
-    derivatives over the box (:class:`.interval.Dual`) and on the box's centre, and bounded by
-    the mean-value form |f(c)| + sum_j |df/dq_j| r_j where that is tighter than the plain
-    enclosure. Then |b_i| <= |g_i| + sum_{a <= c} |W_i,ac| qd_max,a qd_max,c. The velocities
-    stay points in the kernel (an interval velocity would not shrink with the boxes: the
-    bisection is over positions only).
+    Each is the kernel's code on intervals with derivatives over the box
+    (:class:`.interval.Dual`) and on the box's centre, cut by the mean-value form: its excess
+    shrinks with the square of the box, the plain enclosure's only with the box.
     """
-    n, m, k = robot.dof, len(robot.task_axes), len(boxes)
+    n, k = robot.dof, len(boxes)
     centre, radius = boxes.mean(axis=2), 0.5 * (boxes[:, :, 1] - boxes[:, :, 0])
     qb = np.empty(n, dtype=object)
     qc = np.empty(n, dtype=object)
@@ -132,23 +98,110 @@ def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Deman
         seed = tuple(Interval(np.ones(k)) if a == j else None for a in range(n))
         qb[j] = Dual(Interval(boxes[:, j, 0], boxes[:, j, 1]), seed)
         qc[j] = Interval(centre[:, j])
-    over, at_c = _parts(robot, qb, k), _parts(robot, qc, k)
-    rad = list(radius.T)
+    out = []
+    for v in _patterns(n):
+        qd = np.empty(n, dtype=object)
+        for j in range(n):
+            qd[j] = Interval(np.full(k, v[j]))
+        over, at_c = _run_twin(robot, qb, qd), _run_twin(robot, qc, qd)
+        fields = []
+        for a, c in zip(over, at_c, strict=True):
+            t = np.empty(a.shape, dtype=object)
+            for idx in np.ndindex(a.shape):
+                t[idx] = _tight(a[idx], Interval._of(c[idx]), radius)
+            fields.append(t)
+        out.append(ModelTerms(*fields))
+    return out
+
+
+def _inverse(J: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """An enclosure of J^-1 over each box, preconditioned at the midpoint, and where it fails.
+
+    With C = mid(J)^-1 and E = I - C J (small on a small box), J^-1 = (I - E)^-1 C
+    = C + E C + E^2 (I - E)^-1 C, whose last term is at most rho^2 / (1 - rho) max_l |C_lj|
+    per entry (rho = ||E||_inf < 1). Far tighter than the adjugate over det, whose
+    enclosures lose the cancellations of J's entries, except near a singularity, where the
+    adjugate's is kept where tighter. A box is flagged where neither excludes a singularity
+    (rho >= 1 and det J's enclosure holds 0): it may hold one, or is too wide to tell.
+    """
+    m = J.shape[0]
+    mid = np.array([[0.5 * (J[r, c].lo + J[r, c].hi) for c in range(m)] for r in range(m)])
+    mid = np.moveaxis(np.broadcast_to(mid, (m, m, k)), 2, 0)  # (k, m, m)
+    ok = np.abs(np.linalg.det(mid)) > 1e-12 * np.abs(mid).max(axis=(1, 2)) ** m
+    C = np.linalg.inv(np.where(ok[:, None, None], mid, np.eye(m)))
+    E = np.empty((m, m), dtype=object)
+    for r in range(m):
+        for c in range(m):
+            acc = Interval(np.full(k, 1.0 if r == c else 0.0))
+            for l_ in range(m):
+                acc = acc - J[l_, c] * C[:, r, l_]
+            E[r, c] = acc
+    rho = np.zeros(k)
+    for r in range(m):
+        rho = np.maximum(rho, np.nextafter(sum(E[r, c].magnitude() for c in range(m)), np.inf))
+    good = ok & (rho < 1.0)
+    tail = np.where(good, rho * rho / np.where(good, 1.0 - rho, 1.0), np.inf)
+    tail = np.nextafter(tail, np.inf)
+    inv = np.empty((m, m), dtype=object)
+    for r in range(m):
+        for c in range(m):
+            acc = Interval(C[:, r, c])
+            for l_ in range(m):
+                acc = acc + E[r, l_] * C[:, l_, c]
+            bound = np.nextafter(tail * np.abs(C[:, :, c]).max(axis=1), np.inf)
+            inv[r, c] = acc + Interval(-bound, bound)
+    # near a singularity rho nears 1 and the tail grows: the adjugate's enclosure, also
+    # rigorous, is then the tighter, so keep what both allow
+    adj, det = inverse(J)
+    for r in range(m):
+        for c in range(m):
+            a, p = inv[r, c], adj[r, c]
+            inv[r, c] = Interval(np.maximum(a.lo, p.lo), np.minimum(a.hi, p.hi))
+    return inv, ~good & det.contains_zero()
+
+
+def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Demand:
+    """Bounds on the demand over each box of joint positions (k, n, 2), for |qd| <= qd_max (k, n).
+
+    The kernel's outputs over the box (:func:`_outputs`), J^-1 preconditioned
+    (:func:`_inverse`), B = M J^-1 in interval arithmetic. The velocity terms are quadratic
+    forms, C qd = qd^T G_i qd per joint and Jdot qd = qd^T L_r qd per task row, so the
+    torque's velocity part is qd^T W_i qd with W_i = G_i - sum_r B_ir L_r; its entries come
+    from the kernel at the point velocities e_a and e_a + e_c (polarisation), and
+    |b_i| <= |g_i| + sum_{a <= c} |W_i,ac| qd_max,a qd_max,c. The velocities stay points in
+    the kernel (an interval velocity would not shrink with the boxes: the bisection is over
+    positions only).
+    """
+    n, m, k = robot.dof, len(robot.task_axes), len(boxes)
+    outs = _outputs(robot, boxes)
+    rest = outs[0]
+    Jinv, singular = _inverse(rest.J, k)
+    Bi = product(rest.M, Jinv)
     B = np.zeros((k, n, m))
     b = np.zeros((k, n))
     JT = np.zeros((k, n))
-    for (i, r, v), (_, _, c) in zip(over["B"], at_c["B"], strict=True):
-        B[:, i, r] = _magnitude(v, c, rad)
-    for (i, v), (_, c) in zip(over["g"], at_c["g"], strict=True):
-        b[:, i] += _magnitude(v, c, rad)
-    for (_, i, v), (_, _, c) in zip(over["J"], at_c["J"], strict=True):
-        JT[:, i] += _magnitude(v, c, rad)
-    for (i, a, c_, v), (_, _, _, c) in zip(over["W"], at_c["W"], strict=True):
-        b[:, i] += _magnitude(v, c, rad) * qd_max[:, a] * qd_max[:, c_]
-    det_v, det_c = over["det"][0], at_c["det"][0]
-    spread = sum(g.magnitude() * r for g, r in zip(det_v.grad, rad, strict=True) if g is not None)
-    singular = (det_v.value.contains_zero()
-                & ((det_c.lo - spread <= 0.0) & (det_c.hi + spread >= 0.0)))  # fmt: skip
+    for i in range(n):
+        for r in range(m):
+            B[:, i, r] = Bi[i, r].magnitude()
+            JT[:, i] += rest.J[r, i].magnitude()
+        b[:, i] = rest.g[i].magnitude()
+
+    def w(t: ModelTerms, i: int) -> Interval:
+        acc = t.c[i]
+        for r in range(m):
+            acc = acc - Bi[i, r] * t.jdqd[r]
+        return acc
+
+    single = outs[1 : 1 + n]
+    pairs = iter(outs[1 + n :])
+    for a in range(n):
+        for i in range(n):  # W_i,aa
+            b[:, i] += w(single[a], i).magnitude() * qd_max[:, a] ** 2
+        for c in range(a + 1, n):
+            both = next(pairs)
+            for i in range(n):  # 2 W_i,ac = w(e_a + e_c) - w(e_a) - w(e_c)
+                two_w = w(both, i) - w(single[a], i) - w(single[c], i)
+                b[:, i] += two_w.magnitude() * qd_max[:, a] * qd_max[:, c]
     return Demand(B, b, JT, singular | ~np.isfinite(B).all(axis=(1, 2)))
 
 
