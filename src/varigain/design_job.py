@@ -152,8 +152,11 @@ def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> 
         f"Command: `{command}`", "",
         f"- designed a_max = {_v(d.a_max)} m/s², k_max = {_v(d.k_max)} m/s² (eq. 11 with "
         f"ẍ_0 = {_v(d.xdd0)} m/s²), v_0 = {_v(d.v0)} m/s",
-        f"- objective: the largest a_max with the axes in the ratio {_v(d.ratio, 3)} such that "
-        f"every drive stays within {d.spec.utilisation:g} of its current and voltage limits",
+        ("- objective: the largest equal margin a_max − ẍ_0 on every axis (the smallest k_max "
+         "as large as it can be)" if d.spec.objective == "balanced" else
+         f"- objective: the largest a_max in the ratio {_v(d.ratio, 3)}")
+        + f" such that every drive stays within {d.spec.utilisation:g} of its current and "
+        "voltage limits",
         f"- certified scale {d.scale:.4g} against {d.sampled_scale:.4g} from the samples "
         f"(tightness {d.scale / d.sampled_scale:.3f}); {len(cert.boxes)} boxes after "
         f"{cert.rounds} bisection rounds, "

@@ -2,7 +2,7 @@
 
 The paper chooses k_max from "the maximum acceleration a_max attainable by the robot, or at
 least an estimation of this value from simulations", and leaves that step open. Here it is
-computed: the largest a_max = s r (r the ratio between the axes, a design input) such that,
+computed: the largest a_max along a design direction (``DesignSpec.objective``) such that,
 for every state of the region the closed loop can visit (:mod:`.region`) and every commanded
 acceleration |a_i| <= a_max,i, the current and voltage the law asks of every drive stay within
 the limits times ``utilisation`` (:mod:`.bounds`). The scale s is certified by branch and bound
@@ -49,6 +49,9 @@ class DesignSpec:
             friction term; this is a margin for a user who adds compensation or wants one).
         tolerance: the certificate stops refining once within this fraction of the samples.
         max_boxes: the box budget of the refinement (what it certifies then holds anyway).
+        objective: "balanced" (a_max = xdd_0 + s (1, .., 1): the largest equal margin above
+            xdd_0 on every axis, which maximises the smallest k_max of eq. 11) or "ratio"
+            (a_max = s r with r the controller's own a_max: its shape kept, scaled).
     """
 
     margin: float = 0.03
@@ -58,6 +61,7 @@ class DesignSpec:
     friction_allowance: float = 0.0
     tolerance: float = 0.05
     max_boxes: int = 20000
+    objective: str = "balanced"
 
     def __post_init__(self) -> None:
         """Check the ranges, naming the key."""
@@ -71,6 +75,9 @@ class DesignSpec:
         if not (np.isfinite(self.friction_allowance) and self.friction_allowance >= 0):
             raise ConfigError(f"design.friction_allowance must be a finite number >= 0 N m; "
                               f"got {self.friction_allowance!r}")  # fmt: skip
+        if self.objective not in ("balanced", "ratio"):
+            raise ConfigError(f"design.objective must be one of balanced, ratio; got "
+                              f"{self.objective!r}")  # fmt: skip
         if not 0.0 < self.tolerance < 1.0:
             raise ConfigError(f"design.tolerance must be in (0, 1); got {self.tolerance!r}")
 
@@ -175,7 +182,8 @@ def design(
         robot: the controller's model, with its drives.
         trajectory, start, horizon, branch: the path, the start point [m], the horizon [s]
             and the inverse-kinematics branch (arm, elbow) of the region.
-        kp: k_p [1/s^2] per axis (for v_0); ratio: a_max's shape across the axes.
+        kp: k_p [1/s^2] per axis (for v_0); ratio: a_max's shape across the axes for the
+            "ratio" objective.
         xdd0: eq. (11)'s bound on |xdd_o| [m/s^2] (the path's peak, plus any impedance bound).
         spec: the design inputs; visited: (q, qd) of a nominal simulation, for the region's
             velocities when ``spec.max_speed`` is None.
@@ -191,6 +199,10 @@ def design(
             f"{robot.dof} joints and {len(robot.task_axes)} task axes"
         )
     ratio = np.asarray(ratio, float) / np.max(ratio)
+    if spec.objective == "balanced":
+        ratio = np.ones_like(ratio)
+    offset = np.asarray(xdd0, float) if spec.objective == "balanced" else np.zeros_like(ratio)
+    direction = (offset, ratio)
     region = build_region(robot, trajectory, start, horizon, branch[0], branch[1], spec.margin,
                           spec.max_speed, visited)  # fmt: skip
     drives = Drives.of(robot, spec.utilisation)
@@ -209,10 +221,10 @@ def design(
             f"contact force), within a budget of {budget:.3g} A (design.utilisation = "
             f"{spec.utilisation:g} of the current and voltage limits); no a_max > 0 exists"
         )
-    limits = scale_limits(dem, ratio, spec.max_force, allowance, drives, np.abs(qd))
+    limits = scale_limits(dem, direction, spec.max_force, allowance, drives, np.abs(qd))
     target = float(limits.min())
     ks, _ = np.unravel_index(int(np.argmin(limits)), limits.shape)
-    cert = certify(robot, region.boxes, region.qd_max, ratio, spec.max_force, allowance,
+    cert = certify(robot, region.boxes, region.qd_max, direction, spec.max_force, allowance,
                    drives, target, spec.tolerance, spec.max_boxes)  # fmt: skip
     if not cert.scale > 0:
         kb, jb = cert.binding
@@ -226,7 +238,7 @@ def design(
             f"q in {rounded(cert.boxes[kb])} rad, where {why} (the samples allow a scale of "
             f"{target:.3g}){budget}"
         )
-    a_max = cert.scale * ratio
+    a_max = offset + cert.scale * ratio
     bad = np.flatnonzero(a_max <= xdd0)
     if bad.size:
         i = int(bad[0])

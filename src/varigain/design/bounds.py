@@ -236,15 +236,24 @@ def currents(d: Demand, a_max: np.ndarray, force: float, allowance: np.ndarray,
     return torque / gkm
 
 
-def scale_limits(d: Demand, ratio: np.ndarray, force: float, allowance: np.ndarray,
-                 drives: Drives, qd_max: np.ndarray) -> np.ndarray:  # fmt: skip
-    """(k, n) the largest s with a_max = s ratio that each state or box allows each joint.
+def scale_limits(
+    d: Demand,
+    direction: tuple[np.ndarray, np.ndarray],
+    force: float,
+    allowance: np.ndarray,
+    drives: Drives,
+    qd_max: np.ndarray,
+) -> np.ndarray:
+    """(k, n) the largest s with a_max = a0 + s r that each state or box allows each joint.
+
+    ``direction`` is (a0, r) [m/s^2, -]: the design's offset and its ratio between the axes.
 
     ``qd_max`` (k, n) bounds the joint speeds there. -inf where the joint cannot even hold the
     rest of the demand (gravity, velocity terms, contact force) within its budget:
     :func:`room` says by how much.
     """
-    r = room(d, force, allowance, drives, qd_max)
+    offset, ratio = direction
+    r = room(d, force, allowance, drives, qd_max) - d.B @ offset
     per_unit = d.B @ ratio
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(r < 0, -np.inf, np.where(per_unit > 0, r / per_unit, np.inf))

@@ -1,6 +1,6 @@
 """Branch and bound over joint boxes: the largest a_max the enclosures certify.
 
-With a_max = s r (r the ratio between the axes, a design input), each box and joint give a
+With a_max = a0 + s r (a design's offset and ratio between the axes), each box and joint give a
 largest s (:func:`varigain.design.bounds.scale_limits`); the region allows the smallest. The
 enclosures are loose on large boxes (interval arithmetic's dependency problem), so the boxes
 that bind -- those whose bound falls short of what the samples allow, or where det J is not
@@ -61,7 +61,7 @@ def certify(
     robot: SerialChain,
     boxes: np.ndarray,
     qd_max: np.ndarray,
-    ratio: np.ndarray,
+    direction: tuple[np.ndarray, np.ndarray],
     force: float,
     allowance: np.ndarray,
     drives: Drives,
@@ -84,8 +84,8 @@ def certify(
     rounds = 0
     while True:
         d = enclosed(robot, boxes, qd_max)
-        limits = np.where(d.singular[:, None], -np.inf,
-                          scale_limits(d, ratio, force, allowance, drives, qd_max))  # fmt: skip
+        found = scale_limits(d, direction, force, allowance, drives, qd_max)
+        limits = np.where(d.singular[:, None], -np.inf, found)
         settled = limits.min(axis=1) >= target * (1.0 - tolerance)
         done_boxes.append(boxes[settled])
         done_speeds.append(qd_max[settled])

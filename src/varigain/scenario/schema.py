@@ -107,6 +107,11 @@ SCHEMA: dict[str, Any] = {
         "friction_allowance": ("float", _NONNEG, "extra torque per joint [N m]"),
         "tolerance": ("float", _POS, "certificate within this fraction of the samples"),
         "max_boxes": ("int", _POS, "box budget of the certificate"),
+        "objective": (
+            "choice",
+            ("balanced", "ratio"),
+            "equal margins above xdd_0, or a_max's ratio",
+        ),
     },
 }
 CONTROLLER_SCHEMA: dict[str, Any] = {
