@@ -129,3 +129,15 @@ def test_a_design_that_cannot_be_made_is_exit_2_naming_the_key(tmp_path, capsys,
     code, out = _design_cli(tmp_path, "--set", setting)
     assert code == 2 and not out.exists()
     assert message in capsys.readouterr().err
+
+
+def test_a_folder_of_yours_is_refused_before_anything_is_designed(tmp_path, capsys):
+    from varigain.cli import main
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    code = main(["design", "planar", "--out", str(mine), "--force"])
+    assert code == 2 and (mine / "notes.txt").read_text() == "keep"
+    err = capsys.readouterr()
+    assert "not a varigain results folder" in err.err and "nominal run" not in err.out

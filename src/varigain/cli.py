@@ -19,6 +19,8 @@ from varigain.errors import (
 from varigain.models.registry import MODELS
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SIMULATION, EXIT_CHECKS = 0, 1, 2, 3, 4
+#: Disk a design's folder needs at most [bytes]: two JSON and Markdown files and one figure.
+DESIGN_BYTES = 5_000_000
 #: Signals that end a run like Ctrl-C does: the temporary folder is removed, the exit code is
 #: 128 + the signal's number.
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -85,7 +87,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _design(args: argparse.Namespace) -> int:
-    from varigain import design_job, scenario
+    from varigain import design_job, outputs, scenario
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
@@ -93,10 +95,12 @@ def _design(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     words = ["varigain design", args.scenario, *[f"--set {s}" for s in args.set or []]]
     words += [f"--controller {args.controller}"] if args.controller else []
-    d, check, res = design_job.run_design(exp, args.controller, say)
-    for line in design_job.table(d):
-        say(line)
-    final = design_job.write(exp, d, check, res, out, args.force, " ".join(words))
+    # the folder is claimed before anything is computed, as for a run
+    with outputs.claim(out, args.force, DESIGN_BYTES) as claim:
+        d, check, res = design_job.run_design(exp, args.controller, say)
+        for line in design_job.table(d):
+            say(line)
+        final = design_job.write(claim, exp, d, check, res, " ".join(words))
     say(f"design in {final}")
     return EXIT_OK
 

@@ -102,31 +102,28 @@ def run_design(
 
 
 def write(
+    claim: outputs.Claim,
     exp: Experiment,
     d: Design,
     check: dict[str, Any],
     res: Result,
-    out: str | Path,
-    force: bool,
     command: str,
 ) -> Path:
-    """design.json, design.md and utilisation.png into a claimed results folder."""
-    with outputs.claim(out, force, 5_000_000) as claim:
-        try:
-            doc = {"scenario": exp.name, **d.as_dict(), "check": check}
-            (claim.tmp / "design.json").write_text(outputs.strict_json(doc))
-            drives = exp.robot.drives
-            assert drives is not None  # the design refused a robot without drives
-            limits = np.vstack([drives.current_limit, drives.voltage_limit])
-            fig = plots.utilisation_figure(res, d.current, d.voltage, limits,
-                                           f"{exp.name}: drive utilisation with the designed "
-                                           "a_max")  # fmt: skip
-            plots.save(fig, claim.tmp / "utilisation.png")
-            (claim.tmp / "design.md").write_text(summary(exp, d, check, command))
-            return claim.commit({"scenario": exp.name, "command": command})
-        except OSError as exc:
-            raise OutputError(f"cannot write the design to {claim.out}: "
-                              f"{exc.strerror or exc}") from None  # fmt: skip
+    """design.json, design.md and utilisation.png into a claimed results folder, committed."""
+    try:
+        doc = {"scenario": exp.name, **d.as_dict(), "check": check}
+        (claim.tmp / "design.json").write_text(outputs.strict_json(doc))
+        drives = exp.robot.drives
+        assert drives is not None  # the design refused a robot without drives
+        limits = np.vstack([drives.current_limit, drives.voltage_limit])
+        title = f"{exp.name}: drive utilisation with the designed a_max"
+        fig = plots.utilisation_figure(res, d.current, d.voltage, limits, title)
+        plots.save(fig, claim.tmp / "utilisation.png")
+        (claim.tmp / "design.md").write_text(summary(exp, d, check, command))
+        return claim.commit({"scenario": exp.name, "command": command})
+    except OSError as exc:
+        raise OutputError(f"cannot write the design to {claim.out}: "
+                          f"{exc.strerror or exc}") from None  # fmt: skip
 
 
 def _v(x: Any, digits: int = 4) -> str:
