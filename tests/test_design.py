@@ -141,3 +141,28 @@ def test_a_folder_of_yours_is_refused_before_anything_is_designed(tmp_path, caps
     assert code == 2 and (mine / "notes.txt").read_text() == "keep"
     err = capsys.readouterr()
     assert "not a varigain results folder" in err.err and "nominal run" not in err.out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
+    """Randomly moved start and path centre, and another friction level: the design's own
+    check by simulation must pass, and a run that leaves the region fails here by name
+    (the certificate would not cover it) rather than passing."""
+    from varigain import design_job, scenario
+
+    rng = np.random.default_rng(100 + seed)
+    start = np.array([1.2, 0.0]) + rng.uniform(-0.05, 0.05, 2)
+    centre = np.array([1.0, 0.5]) + rng.uniform(-0.05, 0.05, 2)
+    doc, _ = scenario.load_document("planar")
+    doc = scenario.apply_overrides(doc, [
+        f"robot.start=[{start[0]}, {start[1]}]", f"trajectory.centre=[{centre[0]}, {centre[1]}]",
+        f"plant.friction.coulomb_scale={rng.uniform(0.05, 0.15)}", "design.max_boxes=3000",
+        "simulation.horizon=6.0", "metrics.steady_start=3.0",
+    ])  # fmt: skip
+    d, check, _ = design_job.run_design(scenario.build(doc), None, lambda _: None)
+    assert check["states_inside_region"] == 1.0, (
+        f"the run left the region at t = {check['first_outside_s']} s: not covered"
+    )
+    assert not check["saturated"]
+    assert check["current_within_certified"] and check["voltage_within_certified"]
+    assert 0 < d.scale <= d.sampled_scale
