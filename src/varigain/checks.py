@@ -368,10 +368,7 @@ def _pressing_row(exp: Experiment, c: Controller, res: Result) -> dict[str, Any]
     }
     feedback = eq11_bound(c.gains)
     if feedback is not None:  # what eq. (11) promises: |a| <= xdd_0 + k_max + 2 sqrt(k_max)
-        xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon)
-        if c.impedance.max_acceleration is not None:
-            xdd0 = xdd0 + c.impedance.max_acceleration
-        row["accel_bound_m_s2"] = [float(v) for v in xdd0 + feedback]
+        row["accel_bound_m_s2"] = [float(v) for v in exp.xdd0 + feedback]
         row["xdd0_is_a_bound"] = c.impedance.max_acceleration is not None
     return row
 

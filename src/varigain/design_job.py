@@ -59,9 +59,6 @@ def run_design(
     c = _controller(exp, controller)
     doc_c = exp.document.get("controllers", {}).get(c.name, {})
     ratio = np.asarray(doc_c.get("a_max", np.ones(len(exp.robot.task_axes))), dtype=float)
-    xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon)
-    if c.impedance.max_acceleration is not None:
-        xdd0 = xdd0 + c.impedance.max_acceleration
     spec = spec_of(exp.document)
     progress(f"  nominal run of {c.name} (the region's joint speeds) ...")
     nominal = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
@@ -73,7 +70,7 @@ def run_design(
     for attempt in range(1, DESIGN_ROUNDS + 1):
         progress(f"  region, samples and certificate (round {attempt}) ...")
         d = design(exp.robot, exp.trajectory, start, exp.settings.horizon, branch,
-                   c.gains.params[0], ratio, xdd0, spec, visited)  # fmt: skip
+                   c.gains.params[0], ratio, exp.xdd0, spec, visited)  # fmt: skip
         progress(f"  certified a_max = ({', '.join(f'{v:.4g}' for v in d.a_max)}) m/s^2 "
                  f"in {d.seconds:.1f} s; checking it by simulation ...")  # fmt: skip
         values = ", ".join(repr(float(v)) for v in d.a_max)

@@ -239,7 +239,3 @@ class Dual:
         s, c = self.value.sincos()
         return (Dual(s, tuple(None if a is None else a * c for a in self.grad)),
                 Dual(c, tuple(None if a is None else -(a * s) for a in self.grad)))  # fmt: skip
-
-    def contains_zero(self) -> np.ndarray:
-        """Whether 0 lies in the value's interval."""
-        return self.value.contains_zero()

@@ -57,7 +57,7 @@ class Region:
         q_samples: (s, n) joint positions of the path and segment samples [rad].
         qd_samples: (s, n) the joint-speed bounds at each sample [rad/s].
         x_samples: (s, m) their task positions [m].
-        margin: the task-space margin [m]; max_speed: (m,) the task speeds [m/s].
+        margin: the task-space margin [m].
         widen: the widening the coverage check settled on.
         coverage_points: task points the coverage check mapped (all inside the boxes).
     """
@@ -68,7 +68,6 @@ class Region:
     qd_samples: np.ndarray
     x_samples: np.ndarray
     margin: float
-    max_speed: np.ndarray
     widen: float
     coverage_points: int
 
@@ -104,10 +103,7 @@ def _samples(
     """Task positions of the segment and the path, and the desired velocity at each."""
     t = np.linspace(0.0, horizon, max(MIN_SAMPLES, int(horizon * 200)) + 1)
     path, vel, _ = trajectory.sample(t)
-    keep = [0]  # thin the path to the sampling density (a slow path repeats its points)
-    for k in range(1, len(path)):
-        if np.abs(path[k] - path[keep[-1]]).max() >= 1.0 / SAMPLES_PER_M or k == len(path) - 1:
-            keep.append(k)
+    keep = _thinned(path)  # a slow path repeats its points
     path, vel = path[keep], vel[keep]
     d = np.abs(path[0] - start).max()
     segment = start + np.linspace(0.0, 1.0, max(2, int(d * SAMPLES_PER_M) + 1))[:, None] * (
@@ -116,13 +112,13 @@ def _samples(
     return np.concatenate([segment, path]), np.concatenate([np.zeros_like(segment), vel])
 
 
-def _thinned(path: np.ndarray) -> np.ndarray:
-    """The points of a path at least 1 / SAMPLES_PER_M apart (its ends kept)."""
+def _thinned(path: np.ndarray) -> list[int]:
+    """Indices of a path's points at least 1 / SAMPLES_PER_M apart (its ends kept)."""
     keep = [0]
     for k in range(1, len(path)):
         if np.abs(path[k] - path[keep[-1]]).max() >= 1.0 / SAMPLES_PER_M or k == len(path) - 1:
             keep.append(k)
-    return path[keep]
+    return keep
 
 
 def _solve(robot: SerialChain, x: np.ndarray, arm: str, elbow: str) -> np.ndarray:
@@ -150,7 +146,8 @@ def build_region(
     """
     xs, vs = _samples(trajectory, np.asarray(start, float), horizon)
     if visited is not None:  # where the loop went: its own path joins the region's
-        went = _thinned(np.array([robot.terms(q).p for q in visited[0][::10]]))
+        went = np.array([robot.terms(q).p for q in visited[0][::10]])
+        went = went[_thinned(went)]
         xs, vs = np.concatenate([xs, went]), np.concatenate([vs, np.zeros_like(went)])
     qs = np.array([_solve(robot, x, arm, elbow) for x in xs])
     lo_lim, hi_lim = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
@@ -181,8 +178,7 @@ def build_region(
         probe = xs[rng.integers(0, len(xs), COVERAGE_POINTS * len(xs))]
         probe = probe + rng.uniform(-margin, margin, probe.shape)
         q_probe = np.array([_solve(robot, x, arm, elbow) for x in probe])
-        given = np.full(xs.shape[1], np.nan) if max_speed is None else np.asarray(max_speed)
-        region = Region(boxes, qd_max, qs, speeds, xs, margin, given, widen,
+        region = Region(boxes, qd_max, qs, speeds, xs, margin, widen,
                         len(probe))  # fmt: skip
         if region.contains(q_probe).all():
             break

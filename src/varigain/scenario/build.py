@@ -47,6 +47,7 @@ class Experiment:
     settling_band: float
     sweep_scales: tuple[float, ...]
     kmax: dict[str, list[float]]
+    xdd0: np.ndarray  # eq. (11)'s bound on |xdd_o| [m/s^2]: the path's peak plus any a_b
 
 
 def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
@@ -154,6 +155,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         settling_band=metrics.get("settling_band", 1e-3),
         sweep_scales=tuple(sweep.get("coulomb_scales", ())),
         kmax=kmax,
+        xdd0=xdd0,
     )
 
 
