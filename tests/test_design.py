@@ -40,6 +40,7 @@ def test_the_enclosures_hold_every_state_of_their_boxes(name):
     enc = bounds.enclosed(robot, boxes, qd_max)
     ok = ~enc.singular
     assert ok.sum() >= 15  # random boxes near the PUMA's elbow singularity are refused
+    tight = 0
     for k in np.flatnonzero(ok):
         q = boxes[k, :, 0] + rng.uniform(0.0, 1.0, (20, n)) * (2 * half[k])
         qd = rng.choice([-1.0, 1.0], (20, n)) * qd_max[k] * rng.uniform(0.5, 1.0, (20, n))
@@ -47,7 +48,11 @@ def test_the_enclosures_hold_every_state_of_their_boxes(name):
         assert np.all(d.B <= enc.B[k] * (1 + 1e-12))
         assert np.all(d.b <= enc.b[k] * (1 + 1e-12) + 1e-12)
         assert np.all(d.JT <= enc.JT[k] * (1 + 1e-12))
-        assert enc.B[k].max() < 10 * d.B.max()  # small boxes: tight to within a factor
+        conds = [np.linalg.cond(robot.jacobian(qk)) for qk in q]
+        if max(conds) < 50:  # small boxes away from a singularity: tight to within a factor
+            assert enc.B[k].max() < 10 * d.B.max()
+            tight += 1
+    assert tight >= 10
 
 
 @pytest.mark.parametrize("name", ROBOTS)

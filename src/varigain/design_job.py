@@ -19,7 +19,7 @@ import numpy as np
 
 from varigain import outputs, plots
 from varigain.control.gains import SATURATING
-from varigain.design import Design, DesignSpec, design
+from varigain.design import Design, DesignSpec, Plan, design, plan
 from varigain.errors import ConfigError, OutputError
 from varigain.result import Result
 from varigain.scenario import Experiment, apply_overrides, build
@@ -28,6 +28,8 @@ from varigain.simulate import simulate
 Progress = Callable[[str], None]
 #: Designs at most this many times, each on the states of every run so far.
 DESIGN_ROUNDS = 3
+#: Runs of the search for the self-consistent scale (its precision: 2^-(steps - 1) of the top).
+SEARCH_STEPS = 5
 
 
 def spec_of(doc: dict[str, Any]) -> DesignSpec:
@@ -55,35 +57,85 @@ def _controller(exp: Experiment, name: str | None) -> Any:
 def run_design(
     exp: Experiment, controller: str | None, progress: Progress
 ) -> tuple[Design, dict[str, Any], Result]:
-    """The design for a controller of ``exp`` and its check by simulation."""
+    """The design for a controller of ``exp`` and its check by simulation.
+
+    The region's joint speeds come from a simulation, but which one? A faster a_max moves
+    faster, and faster joints leave the drives less room (back-EMF, velocity terms), so the
+    design must hold for the run it designs. The job searches the self-consistent scale: the
+    largest s whose own run's region the samples say allows s (bisection, SEARCH_STEPS runs;
+    the path's own speeds give the bracket's top). The certificate then needs to reach that
+    s; the scale used is the smaller of the two, and a run with it checks the claim. Should
+    that run leave the region after all, the design is repeated on every run so far (at most
+    DESIGN_ROUNDS times).
+    """
     c = _controller(exp, controller)
     doc_c = exp.document.get("controllers", {}).get(c.name, {})
     ratio = np.asarray(doc_c.get("a_max", np.ones(len(exp.robot.task_axes))), dtype=float)
     spec = spec_of(exp.document)
-    progress(f"  nominal run of {c.name} (the region's joint speeds) ...")
-    nominal = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-    visited = (nominal.q, nominal.qd)
     start = np.asarray(exp.document["robot"]["start"], dtype=float)
     branch = (exp.document["robot"].get("arm", "right"), exp.document["robot"].get("elbow", "up"))
-    # a faster a_max moves faster: the region's speeds come from every run so far, and the
-    # design is repeated until its own run stays inside (at most DESIGN_ROUNDS times)
-    for attempt in range(1, DESIGN_ROUNDS + 1):
-        progress(f"  region, samples and certificate (round {attempt}) ...")
-        d = design(exp.robot, exp.trajectory, start, exp.settings.horizon, branch,
-                   c.gains.params[0], ratio, exp.xdd0, spec, visited)  # fmt: skip
-        progress(f"  certified a_max = ({', '.join(f'{v:.4g}' for v in d.a_max)}) m/s^2 "
-                 f"in {d.seconds:.1f} s; checking it by simulation ...")  # fmt: skip
-        values = ", ".join(repr(float(v)) for v in d.a_max)
+
+    def plan_on(visited: tuple[np.ndarray, np.ndarray] | None) -> Plan:
+        return plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, ratio,
+                    exp.xdd0, spec, visited)  # fmt: skip
+
+    def run_with(a_max: np.ndarray) -> Result:
+        values = ", ".join(repr(float(v)) for v in a_max)
         designed = build(
             apply_overrides(exp.document, [f"controllers.{c.name}.a_max=[{values}]"]),
             only=[c.name],
         )
         (cd,) = designed.controllers
-        res = simulate(designed.plant, cd, designed.trajectory, designed.q0, designed.settings)
+        return simulate(designed.plant, cd, designed.trajectory, designed.q0, designed.settings)
+
+    progress(f"  the path's own speeds: the top of the search for {c.name}'s a_max ...")
+    top = plan_on(None)
+    offset, direction = top.direction
+    lo, hi = 0.0, top.sampled_scale
+    best: tuple[Plan, Result] | None = None
+    accepted: list[tuple[np.ndarray, np.ndarray]] = []
+    for step in range(SEARCH_STEPS):
+        s = hi if step == 0 else 0.5 * (lo + hi)
+        res = run_with(offset + s * direction)
+        try:
+            p = plan_on((res.q, res.qd))
+            allowed, why = p.sampled_scale, f"leaves room for {p.sampled_scale:.4g}"
+        except ConfigError as exc:  # its region out of reach, or no room at all: too fast
+            allowed, why = -np.inf, str(exc).removeprefix("design: ")
+        progress(f"  search {step + 1}/{SEARCH_STEPS}: a run with scale {s:.4g} {why}")
+        if allowed >= s:
+            lo, best = s, (p, res)
+            accepted.append((res.q, res.qd))
+            if step == 0:
+                break
+        else:
+            hi = s
+    if best is None:
+        raise ConfigError(
+            f"design: no self-consistent a_max: even a run with scale {hi:.3g} fails its own "
+            f"region ({why}); a smaller design.margin, a slower path or stronger drives"
+        )
+    p, res = best
+    given = np.asarray(doc_c["a_max"], float) if isinstance(doc_c.get("a_max"), list) else None
+    # the certificate's scale may come out below the search's: its run is then slower, and
+    # its path lies between those of the slower runs the search accepted, so the region
+    # holds them all
+    visited = (np.concatenate([v[0] for v in accepted]), np.concatenate([v[1] for v in accepted]))
+    if len(accepted) > 1:
+        p = plan_on(visited)
+    cap = lo
+    for attempt in range(1, DESIGN_ROUNDS + 1):
+        progress(f"  certificate over the region of that run (round {attempt}) ...")
+        d = design(exp.robot, p, c.gains.params[0], exp.xdd0, spec, cap, progress, given)
+        progress(f"  certified a_max = ({', '.join(f'{v:.4g}' for v in d.a_max)}) m/s^2 "
+                 f"in {d.seconds:.1f} s; checking it by simulation ...")  # fmt: skip
+        if d.scale != cap:
+            res = run_with(d.a_max)
         inside = d.region.holds(res.q, res.qd)
         if inside.all():
             break
         visited = (np.concatenate([visited[0], res.q]), np.concatenate([visited[1], res.qd]))
+        p, cap = plan_on(visited), d.scale
     peak_i = np.abs(res.current).max(axis=0)
     peak_v = np.abs(res.voltage).max(axis=0)
     check = {
@@ -93,7 +145,7 @@ def run_design(
         "voltage_within_certified": bool(np.all(peak_v <= d.voltage * (1 + 1e-9))),
         "states_inside_region": float(inside.mean()),
         "first_outside_s": None if inside.all() else float(res.t[~inside][0]),
-        "design_rounds": attempt,
+        "design_rounds": attempt, "self_consistent_scale": lo,
     }  # fmt: skip
     return d, check, res
 

@@ -14,6 +14,7 @@ follows from eq. (11) and v_0 from eq. (10)'s bound (docs/modelling.md §9).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -91,7 +92,8 @@ class Design:
     v0: np.ndarray
     ratio: np.ndarray
     xdd0: np.ndarray
-    scale: float
+    scale: float  # the scale used: the certified one, or less (design's cap)
+    certified_scale: float
     sampled_scale: float
     current: np.ndarray  # certified worst current per joint at a_max
     sampled_current: np.ndarray
@@ -114,8 +116,9 @@ class Design:
             "a_max_m_s2": self.a_max.tolist(), "k_max_m_s2": self.k_max.tolist(),
             "v0_m_s": self.v0.tolist(), "ratio": self.ratio.tolist(),
             "xdd0_m_s2": self.xdd0.tolist(),
-            "scale": {"certified": self.scale, "sampled": self.sampled_scale,
-                      "tightness": self.scale / self.sampled_scale},
+            "scale": {"used": self.scale, "certified": self.certified_scale,
+                      "sampled": self.sampled_scale,
+                      "tightness": self.certified_scale / self.sampled_scale},
             "current_A": {"certified": self.current.tolist(),
                           "sampled": self.sampled_current.tolist()},
             "voltage_V": {"certified": self.voltage.tolist(),
@@ -126,6 +129,8 @@ class Design:
             "condition_number_J": {"min": self.condition[0], "max": self.condition[1]},
             "region": {"margin_m": reg.margin, "boxes": len(reg.boxes),
                        "boxes_certified": len(self.certificate.boxes),
+                       "boxes_enclosed": self.certificate.evaluated,
+                       "boxes_pruned": self.certificate.pruned,
                        "bisection_rounds": self.certificate.rounds,
                        "converged": self.certificate.converged,
                        "joint_speed_max_rad_s": reg.qd_max.max(axis=0).tolist(),
@@ -140,16 +145,21 @@ class Design:
         }  # fmt: skip
 
 
+#: Random points of the region's margin among the sampled states.
+PROBE_SAMPLES = 2000
+
+
 def _sample_states(
     region: Region, visited: tuple[np.ndarray, np.ndarray] | None, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """States to sample, each at random vertices of its box's joint-speed bound.
 
-    The path and segment samples and the visited states (thinned); and the visited states as
-    they were.
+    The path and segment samples, up to PROBE_SAMPLES random points of the whole region (its
+    margin included) and the visited states (thinned); and the visited states as they were.
     """
     rng = np.random.default_rng(seed)
-    q = region.q_samples
+    probe = region.q_probe[rng.permutation(len(region.q_probe))[:PROBE_SAMPLES]]
+    q = np.concatenate([region.q_samples, probe])
     if visited is not None:
         vq, vqd = visited
         step = max(1, len(vq) // 2000)
@@ -164,31 +174,51 @@ def _sample_states(
     return q, qd
 
 
-def design(
+@dataclass(frozen=True)
+class Plan:
+    """A design's region and samples, before the certificate.
+
+    Attributes:
+        region: the region (:mod:`.region`); direction: (a0, r), a_max = a0 + s r [m/s^2, -].
+        drives: the limits the design holds the drives to; allowance: (n,) [N m].
+        q, qd: (s, n) the sampled states [rad, rad/s]; demand: the law's demand there.
+        sampled_scale: the largest s every sampled state allows (an upper bound on the
+            certified one); sampled_state: the index of the state that binds.
+    """
+
+    region: Region
+    direction: tuple[np.ndarray, np.ndarray]
+    drives: Drives
+    allowance: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    demand: Demand
+    sampled_scale: float
+    sampled_state: int
+
+
+def plan(
     robot: SerialChain,
     trajectory: Trajectory,
     start: np.ndarray,
     horizon: float,
     branch: tuple[str, str],
-    kp: np.ndarray,
     ratio: np.ndarray,
     xdd0: np.ndarray,
     spec: DesignSpec,
     visited: tuple[np.ndarray, np.ndarray] | None = None,
-) -> Design:
-    """The design of the module doc.
+) -> Plan:
+    """The region of the module doc and its sampled scale.
 
     Args:
         robot: the controller's model, with its drives.
         trajectory, start, horizon, branch: the path, the start point [m], the horizon [s]
             and the inverse-kinematics branch (arm, elbow) of the region.
-        kp: k_p [1/s^2] per axis (for v_0); ratio: a_max's shape across the axes for the
-            "ratio" objective.
+        ratio: a_max's shape across the axes for the "ratio" objective.
         xdd0: eq. (11)'s bound on |xdd_o| [m/s^2] (the path's peak, plus any impedance bound).
-        spec: the design inputs; visited: (q, qd) of a nominal simulation, for the region's
-            velocities when ``spec.max_speed`` is None.
+        spec: the design inputs; visited: (q, qd) of a simulation, for the region's
+            velocities when ``spec.max_speed`` is None (None: the path's own speeds).
     """
-    t0 = time.perf_counter()
     if robot.drives is None:
         raise ConfigError(
             f"robot {robot.name!r} has no drive data: there is nothing to design for"
@@ -202,7 +232,6 @@ def design(
     if spec.objective == "balanced":
         ratio = np.ones_like(ratio)
     offset = np.asarray(xdd0, float) if spec.objective == "balanced" else np.zeros_like(ratio)
-    direction = (offset, ratio)
     region = build_region(robot, trajectory, start, horizon, branch[0], branch[1], spec.margin,
                           spec.max_speed, visited)  # fmt: skip
     drives = Drives.of(robot, spec.utilisation)
@@ -214,18 +243,45 @@ def design(
         k, j = np.unravel_index(int(np.argmin(short)), short.shape)
         need = (dem.b[k, j] + spec.max_force * dem.JT[k, j] + allowance[j]) / drives.gkm[j]
         budget = drives.current_budget(np.abs(qd[k]))[j]
-        raise ConfigError(
+        raise NoRoom(
             f"design: joint {j + 1}'s drive cannot hold the robot over the region: at "
             f"q = {rounded(q[k])} rad, qd = {rounded(qd[k])} rad/s it needs {need:.3g} A before "
             f"any commanded acceleration (gravity, velocity terms, {spec.max_force:g} N of "
             f"contact force), within a budget of {budget:.3g} A (design.utilisation = "
             f"{spec.utilisation:g} of the current and voltage limits); no a_max > 0 exists"
         )
+    direction = (offset, ratio)
     limits = scale_limits(dem, direction, spec.max_force, allowance, drives, np.abs(qd))
-    target = float(limits.min())
     ks, _ = np.unravel_index(int(np.argmin(limits)), limits.shape)
-    cert = certify(robot, region.boxes, region.qd_max, direction, spec.max_force, allowance,
-                   drives, target, spec.tolerance, spec.max_boxes)  # fmt: skip
+    return Plan(region, direction, drives, allowance, q, qd, dem, float(limits.min()), int(ks))
+
+
+class NoRoom(ConfigError):
+    """The drives cannot even hold the robot over the region (no a_max > 0 exists)."""
+
+
+def design(
+    robot: SerialChain,
+    p: Plan,
+    kp: np.ndarray,
+    xdd0: np.ndarray,
+    spec: DesignSpec,
+    cap: float = np.inf,
+    progress: Callable[[str], None] | None = None,
+    given: np.ndarray | None = None,
+) -> Design:
+    """The certified design on a plan's region.
+
+    ``cap`` bounds the scale used (the design job's self-consistent scale: a faster a_max
+    would move faster than the speeds the region was built from); the certificate then only
+    needs to reach it, and boxes settle once their bound does. ``given``: an a_max [m/s^2] to
+    judge on the same boxes (the controller's own): its certified and sampled worst current
+    and voltage go into ``extra["given"]``.
+    """
+    t0 = time.perf_counter()
+    offset, ratio = p.direction
+    cert = certify(robot, p.region, p.direction, spec.max_force, p.allowance, p.drives,
+                   p.sampled_scale, spec.tolerance, cap, spec.max_boxes, progress)  # fmt: skip
     if not cert.scale > 0:
         kb, jb = cert.binding
         why = ("det J may vanish there (a singularity)" if cert.demand.singular[kb] else
@@ -236,9 +292,10 @@ def design(
         raise ConfigError(
             f"design: no a_max > 0 is certified over the region: joint {jb + 1} in the box "
             f"q in {rounded(cert.boxes[kb])} rad, where {why} (the samples allow a scale of "
-            f"{target:.3g}){budget}"
+            f"{cert.sampled:.3g}){budget}"
         )
-    a_max = offset + cert.scale * ratio
+    scale = min(cert.scale, cap)
+    a_max = offset + scale * ratio
     bad = np.flatnonzero(a_max <= xdd0)
     if bad.size:
         i = int(bad[0])
@@ -248,17 +305,38 @@ def design(
             "has no positive k_max (a slower path, a smaller margin or stronger drives)"
         )
     kmax = kmax_from_eq11(a_max, xdd0)
-    cur_cert = _worst(cert.demand, a_max, spec, allowance, drives, cert.qd_max)
-    cur_samp = _worst(dem, a_max, spec, allowance, drives, np.abs(qd))
-    conds = [np.linalg.cond(robot.jacobian(qk), "fro") for qk in region.q_samples]
+    cur_cert = _worst(cert.demand, a_max, spec, p.allowance, p.drives, cert.qd_max)
+    sq, sqd, sdem = cert.samples
+    all_q, all_qd = np.concatenate([p.q, sq]), np.concatenate([p.qd, sqd])
+    dem = Demand(*(np.concatenate([getattr(p.demand, f), getattr(sdem, f)])
+                   for f in ("B", "b", "JT", "singular", "position", "spread")))  # fmt: skip
+    limits = scale_limits(dem, p.direction, spec.max_force, p.allowance, p.drives,
+                          np.abs(all_qd))  # fmt: skip
+    ks = int(np.unravel_index(int(np.argmin(limits)), limits.shape)[0])
+    cur_samp = _worst(dem, a_max, spec, p.allowance, p.drives, np.abs(all_qd))
+    conds = [np.linalg.cond(robot.jacobian(qk), "fro") for qk in p.region.q_samples]
+    extra: dict[str, Any] = {}
+    if given is not None:
+        assert robot.drives is not None
+        g_cert = _worst(cert.demand, given, spec, p.allowance, p.drives, cert.qd_max)
+        g_samp = _worst(dem, given, spec, p.allowance, p.drives, np.abs(all_qd))
+        extra["given"] = {
+            "a_max_m_s2": np.asarray(given, float).tolist(),
+            "current_A": {"certified": g_cert[0].tolist(), "sampled": g_samp[0].tolist()},
+            "voltage_V": {"certified": g_cert[1].tolist(), "sampled": g_samp[1].tolist()},
+            "current_utilisation": {
+                "certified": (g_cert[0] / robot.drives.current_limit).tolist(),
+                "sampled": (g_samp[0] / robot.drives.current_limit).tolist(),
+            },
+        }
     return Design(
         a_max=a_max, k_max=kmax, v0=np.sqrt(kmax / np.asarray(kp, float)), ratio=ratio,
-        xdd0=np.asarray(xdd0, float), scale=cert.scale, sampled_scale=target,
-        current=cur_cert[0], sampled_current=cur_samp[0], voltage=cur_cert[1],
-        sampled_voltage=cur_samp[1], binding_joint=cert.binding[1],
-        binding_box=cert.boxes[cert.binding[0]], binding_state=q[ks],
-        condition=(float(min(conds)), float(max(conds))), region=region, certificate=cert,
-        spec=spec, seconds=time.perf_counter() - t0,
+        xdd0=np.asarray(xdd0, float), scale=scale, certified_scale=cert.scale,
+        sampled_scale=cert.sampled, current=cur_cert[0], sampled_current=cur_samp[0],
+        voltage=cur_cert[1], sampled_voltage=cur_samp[1], binding_joint=cert.binding[1],
+        binding_box=cert.boxes[cert.binding[0]], binding_state=all_q[ks],
+        condition=(float(min(conds)), float(max(conds))), region=p.region, certificate=cert,
+        spec=spec, seconds=time.perf_counter() - t0, extra=extra,
     )  # fmt: skip
 
 
@@ -270,4 +348,4 @@ def _worst(d: Demand, a_max: np.ndarray, spec: DesignSpec, allowance: np.ndarray
     return amps.max(axis=0), volts.max(axis=0)
 
 
-__all__ = ["Design", "DesignSpec", "design"]
+__all__ = ["Design", "DesignSpec", "NoRoom", "Plan", "design", "plan"]

@@ -16,13 +16,16 @@ hold for every state of a box, which is what makes the design a certificate.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from varigain.bundles import ModelTerms
-from varigain.design.interval import Dual, Interval, inverse, product
+from varigain.design.interval import Dual, Interval, MeanValue, inverse, product
 from varigain.models import SerialChain, codegen, kernels
 
 
@@ -35,24 +38,37 @@ class Demand:
         b: (k, n) |-M J^-1 Jdot qd + C qd + g| [N m], the torque at a = 0 and f_m = 0.
         JT: (k, n) sum_r |J_ri| [m], the torque per newton of contact force on every axis.
         singular: (k,) True where det J may vanish (boxes only).
+        position: (k, m, 2) the task position's enclosure [m] (a point for a state).
+        spread: (k, n) how wide the torque's enclosure is for each joint's half-width
+            [N m] (boxes only): the joint to split is the one that spreads it most.
     """
 
     B: np.ndarray
     b: np.ndarray
     JT: np.ndarray
     singular: np.ndarray
+    position: np.ndarray
+    spread: np.ndarray
 
 
 def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
     """The demand at each state (q[k], qd[k]), from the compiled model."""
-    B, b, JT = [], [], []
+    B, b, JT, p = [], [], [], []
     for qk, qdk in zip(q, qd, strict=True):
         t = robot.terms(qk, qdk)
+        p.append(np.stack([t.p, t.p], axis=1))
         Bk = t.M @ np.linalg.inv(t.J)
         B.append(np.abs(Bk))
         b.append(np.abs(t.c + t.g - Bk @ t.jdqd))
         JT.append(np.abs(t.J).sum(axis=0))
-    return Demand(np.array(B), np.array(b), np.array(JT), np.zeros(len(q), dtype=bool))
+    return Demand(
+        np.array(B),
+        np.array(b),
+        np.array(JT),
+        np.zeros(len(q), dtype=bool),
+        np.array(p),
+        np.zeros(np.shape(q)),
+    )
 
 
 def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
@@ -71,24 +87,11 @@ def _patterns(n: int) -> list[np.ndarray]:
     return [np.zeros(n), *eye, *pairs]
 
 
-def _tight(over: Any, centre: Interval, radius: np.ndarray) -> Interval:
-    """An output over a box: its plain enclosure cut by the mean-value form f(c) ± sum |f'| r."""
-    spread = np.zeros_like(radius[:, 0])
-    for j, g in enumerate(over.grad):
-        if g is not None:
-            spread = spread + g.magnitude() * radius[:, j]
-    spread = np.nextafter(spread, np.inf)
-    lo = np.maximum(over.value.lo, np.nextafter(centre.lo - spread, -np.inf))
-    hi = np.minimum(over.value.hi, np.nextafter(centre.hi + spread, np.inf))
-    return Interval(lo, hi)
-
-
 def _outputs(robot: SerialChain, boxes: np.ndarray) -> list[ModelTerms]:
-    """The kernel's outputs over each box, one ModelTerms of Intervals per velocity pattern.
+    """The kernel's outputs over each box, one ModelTerms of MeanValue per velocity pattern.
 
     Each is the kernel's code on intervals with derivatives over the box
-    (:class:`.interval.Dual`) and on the box's centre, cut by the mean-value form: its excess
-    shrinks with the square of the box, the plain enclosure's only with the box.
+    (:class:`.interval.Dual`) and on the box's centre (:class:`.interval.MeanValue`).
     """
     n, k = robot.dof, len(boxes)
     centre, radius = boxes.mean(axis=2), 0.5 * (boxes[:, :, 1] - boxes[:, :, 0])
@@ -108,34 +111,19 @@ def _outputs(robot: SerialChain, boxes: np.ndarray) -> list[ModelTerms]:
         for a, c in zip(over, at_c, strict=True):
             t = np.empty(a.shape, dtype=object)
             for idx in np.ndindex(a.shape):
-                t[idx] = _tight(a[idx], Interval._of(c[idx]), radius)
+                t[idx] = MeanValue.of(a[idx], c[idx], radius)
             fields.append(t)
         out.append(ModelTerms(*fields))
     return out
 
 
-def _inverse(J: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """An enclosure of J^-1 over each box, preconditioned at the midpoint, and where it fails.
+def _neumann(E: np.ndarray, C: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(I - E)^-1 C enclosed entry by entry, and where it holds (rho = ||E||_inf < 1).
 
-    With C = mid(J)^-1 and E = I - C J (small on a small box), J^-1 = (I - E)^-1 C
-    = C + E C + E^2 (I - E)^-1 C, whose last term is at most rho^2 / (1 - rho) max_l |C_lj|
-    per entry (rho = ||E||_inf < 1). Far tighter than the adjugate over det, whose
-    enclosures lose the cancellations of J's entries, except near a singularity, where the
-    adjugate's is kept where tighter. A box is flagged where neither excludes a singularity
-    (rho >= 1 and det J's enclosure holds 0): it may hold one, or is too wide to tell.
+    (I - E)^-1 C = C + E C + E^2 (I - E)^-1 C, whose last term is at most
+    rho^2 / (1 - rho) max_l |C_lj| per entry.
     """
-    m = J.shape[0]
-    mid = np.array([[0.5 * (J[r, c].lo + J[r, c].hi) for c in range(m)] for r in range(m)])
-    mid = np.moveaxis(np.broadcast_to(mid, (m, m, k)), 2, 0)  # (k, m, m)
-    ok = np.abs(np.linalg.det(mid)) > 1e-12 * np.abs(mid).max(axis=(1, 2)) ** m
-    C = np.linalg.inv(np.where(ok[:, None, None], mid, np.eye(m)))
-    E = np.empty((m, m), dtype=object)
-    for r in range(m):
-        for c in range(m):
-            acc = Interval(np.full(k, 1.0 if r == c else 0.0))
-            for l_ in range(m):
-                acc = acc - J[l_, c] * C[:, r, l_]
-            E[r, c] = acc
+    m, k = C.shape[1], C.shape[0]
     rho = np.zeros(k)
     for r in range(m):
         rho = np.maximum(rho, np.nextafter(sum(E[r, c].magnitude() for c in range(m)), np.inf))
@@ -150,43 +138,115 @@ def _inverse(J: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
                 acc = acc + E[r, l_] * C[:, l_, c]
             bound = np.nextafter(tail * np.abs(C[:, :, c]).max(axis=1), np.inf)
             inv[r, c] = acc + Interval(-bound, bound)
-    # near a singularity rho nears 1 and the tail grows: the adjugate's enclosure, also
-    # rigorous, is then the tighter, so keep what both allow
-    adj, det = inverse(J)
+    return inv, good
+
+
+def _inverse(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J^-1 over each box in mean-value form, and where a singularity is not excluded.
+
+    Preconditioned at the centre: with C = J(c)^-1 and E = I - C J (small on a small box, and
+    carried in mean-value form, so that its spread is sum_j |C dJ/dq_j| r_j rather than
+    |C| times J's), J^-1 = (I - E)^-1 C (:func:`_neumann`); at the centre the same with E's
+    value there (rounding only). The derivatives are d(J^-1) = -J^-1 dJ J^-1 over the box. Near
+    a singularity rho nears 1 and the tail grows; the adjugate's enclosure, also rigorous, is
+    intersected in. A box is flagged where neither excludes a singularity (rho >= 1 and det J's
+    enclosure holds 0): it may hold one, or is too wide to tell.
+    """
+    m = J.shape[0]
+    k = J[0, 0].radius.shape[0]
+    mid = np.array([[0.5 * (J[r, c].at.lo + J[r, c].at.hi) for c in range(m)] for r in range(m)])
+    mid = np.moveaxis(np.broadcast_to(mid, (m, m, k)), 2, 0)  # (k, m, m)
+    ok = np.abs(np.linalg.det(mid)) > 1e-12 * np.abs(mid).max(axis=(1, 2)) ** m
+    C = np.linalg.inv(np.where(ok[:, None, None], mid, np.eye(m)))
+    E = np.empty((m, m), dtype=object)
     for r in range(m):
         for c in range(m):
-            a, p = inv[r, c], adj[r, c]
-            inv[r, c] = Interval(np.maximum(a.lo, p.lo), np.minimum(a.hi, p.hi))
+            acc = 1.0 if r == c else 0.0
+            for l_ in range(m):
+                acc = acc - J[l_, c] * Interval(C[:, r, l_])
+            E[r, c] = acc
+    hull, good = _neumann(_entries(E, lambda e: e.hull), C, ok)
+    at, _ = _neumann(_entries(E, lambda e: e.at), C, ok)
+    detf: MeanValue = J[0, 0] * 0.0  # det J in mean-value form
+    for perm, sign in _PERMUTATIONS[m]:
+        term = J[0, perm[0]]
+        for r in range(1, m):
+            term = term * J[r, perm[r]]
+        detf = detf + term if sign > 0 else detf - term
+    adj, det = inverse(_entries(J, lambda e: e.hull), detf.hull)
+    for r in range(m):
+        for c in range(m):
+            a, p = hull[r, c], adj[r, c]
+            hull[r, c] = Interval(np.maximum(a.lo, p.lo), np.minimum(a.hi, p.hi))
+    grads = []
+    for j in range(len(J[0, 0].grad)):  # d(J^-1)/dq_j = -J^-1 (dJ/dq_j) J^-1 over the box
+        dj = _entries(J, partial(_derivative, j=j))
+        known = any(e.grad[j] is not None for e in J.flat)
+        grads.append(-product(product(hull, dj), hull) if known else None)
+    inv = np.empty((m, m), dtype=object)
+    radius = J[0, 0].radius
+    for r in range(m):
+        for c in range(m):
+            g = tuple(None if d is None else d[r, c] for d in grads)
+            inv[r, c] = MeanValue(hull[r, c], g, at[r, c], radius)
     return inv, ~good & det.contains_zero()
+
+
+def _derivative(e: MeanValue, j: int) -> Interval:
+    g = e.grad[j]
+    return Interval(0.0) if g is None else g
+
+
+def _entries(A: np.ndarray, part: Callable[[Any], Interval]) -> np.ndarray:
+    """An object array of one part of each entry of ``A`` (its hull, its centre value, ...)."""
+    out = np.empty(A.shape, dtype=object)
+    for idx in np.ndindex(A.shape):
+        out[idx] = part(A[idx])
+    return out
+
+
+def _permutations(m: int) -> list[tuple[tuple[int, ...], int]]:
+    """The permutations of range(m) with their signs (Leibniz's formula for det)."""
+    out = []
+    for perm in itertools.permutations(range(m)):
+        inversions = sum(perm[a] > perm[b] for a in range(m) for b in range(a + 1, m))
+        out.append((perm, -1 if inversions % 2 else 1))
+    return out
+
+
+_PERMUTATIONS = {m: _permutations(m) for m in (1, 2, 3)}
 
 
 def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Demand:
     """Bounds on the demand over each box of joint positions (k, n, 2), for |qd| <= qd_max (k, n).
 
-    The kernel's outputs over the box (:func:`_outputs`), J^-1 preconditioned
-    (:func:`_inverse`), B = M J^-1 in interval arithmetic. The velocity terms are quadratic
-    forms, C qd = qd^T G_i qd per joint and Jdot qd = qd^T L_r qd per task row, so the
+    The kernel's outputs over the box in mean-value form (:func:`_outputs`), J^-1
+    preconditioned (:func:`_inverse`), B = M J^-1 in the same form. The velocity terms are
+    quadratic forms, C qd = qd^T G_i qd per joint and Jdot qd = qd^T L_r qd per task row, so the
     torque's velocity part is qd^T W_i qd with W_i = G_i - sum_r B_ir L_r; its entries come
-    from the kernel at the point velocities e_a and e_a + e_c (polarisation), and
-    |b_i| <= |g_i| + sum_{a <= c} |W_i,ac| qd_max,a qd_max,c. The velocities stay points in
-    the kernel (an interval velocity would not shrink with the boxes: the bisection is over
-    positions only).
+    from the kernel at the point velocities e_a and e_a + e_c (polarisation, in mean-value form
+    too). Over the velocity box |qd_a| <= v_a, qd^T W_i qd lies within
+    [sum_a min(W_aa, 0) v_a^2 - S, sum_a max(W_aa, 0) v_a^2 + S], S = sum_{a<c} |2 W_ac| v_a v_c
+    (the diagonal terms have the sign of W_aa), so |b_i| <= the larger end's magnitude with g_i
+    added. The velocities stay points in the kernel (an interval velocity would not shrink with
+    the boxes: the bisection is over positions only).
     """
     n, m, k = robot.dof, len(robot.task_axes), len(boxes)
     outs = _outputs(robot, boxes)
     rest = outs[0]
-    Jinv, singular = _inverse(rest.J, k)
+    Jinv, singular = _inverse(rest.J)
     Bi = product(rest.M, Jinv)
     B = np.zeros((k, n, m))
-    b = np.zeros((k, n))
     JT = np.zeros((k, n))
+    spread = np.zeros((k, n))
     for i in range(n):
         for r in range(m):
-            B[:, i, r] = Bi[i, r].magnitude()
-            JT[:, i] += rest.J[r, i].magnitude()
-        b[:, i] = rest.g[i].magnitude()
+            B[:, i, r] = Bi[i, r].hull.magnitude()
+            JT[:, i] += rest.J[r, i].hull.magnitude()
+            spread += _spread(Bi[i, r])
+        spread += _spread(rest.g[i])
 
-    def w(t: ModelTerms, i: int) -> Interval:
+    def w(t: ModelTerms, i: int) -> MeanValue:
         acc = t.c[i]
         for r in range(m):
             acc = acc - Bi[i, r] * t.jdqd[r]
@@ -194,15 +254,43 @@ def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Deman
 
     single = outs[1 : 1 + n]
     pairs = iter(outs[1 + n :])
+    hi = [rest.g[i].hull.hi for i in range(n)]
+    lo = [rest.g[i].hull.lo for i in range(n)]
     for a in range(n):
-        for i in range(n):  # W_i,aa
-            b[:, i] += w(single[a], i).magnitude() * qd_max[:, a] ** 2
+        for i in range(n):  # W_i,aa v_a^2: the sign of W_i,aa
+            wf = w(single[a], i)
+            spread += _spread(wf) * qd_max[:, a : a + 1] ** 2
+            waa = wf.hull
+            hi[i] = hi[i] + np.maximum(waa.hi, 0.0) * qd_max[:, a] ** 2
+            lo[i] = lo[i] + np.minimum(waa.lo, 0.0) * qd_max[:, a] ** 2
         for c in range(a + 1, n):
             both = next(pairs)
             for i in range(n):  # 2 W_i,ac = w(e_a + e_c) - w(e_a) - w(e_c)
-                two_w = w(both, i) - w(single[a], i) - w(single[c], i)
-                b[:, i] += two_w.magnitude() * qd_max[:, a] * qd_max[:, c]
-    return Demand(B, b, JT, singular | ~np.isfinite(B).all(axis=(1, 2)))
+                two_w = (w(both, i) - w(single[a], i) - w(single[c], i)).hull
+                s = two_w.magnitude() * qd_max[:, a] * qd_max[:, c]
+                hi[i], lo[i] = hi[i] + s, lo[i] - s
+    b = np.stack([np.maximum(np.abs(h), np.abs(l_)) for h, l_ in zip(hi, lo, strict=True)], 1)
+    # the sums above are rounded to nearest: widen them by a relative ulp bound
+    b = np.nextafter(b * (1.0 + 8 * n * n * np.finfo(float).eps), np.inf)
+    position = np.stack([np.stack([rest.p[r].hull.lo, rest.p[r].hull.hi], axis=1)
+                         for r in range(m)], axis=1)  # fmt: skip
+    return Demand(
+        B,
+        b,
+        JT,
+        singular | ~np.isfinite(B).all(axis=(1, 2)),
+        position,
+        np.where(np.isnan(spread), np.inf, spread),
+    )  # inf: J^-1 not enclosed
+
+
+def _spread(f: MeanValue) -> np.ndarray:
+    """(k, n) |df/dq_j| r_j over each box: what each joint's half-width adds to f's form."""
+    out = np.zeros_like(f.radius)
+    for j, g in enumerate(f.grad):
+        if g is not None:
+            out[:, j] = g.magnitude() * f.radius[:, j]
+    return out
 
 
 @dataclass(frozen=True)
@@ -253,10 +341,11 @@ def scale_limits(
     :func:`room` says by how much.
     """
     offset, ratio = direction
-    r = room(d, force, allowance, drives, qd_max) - d.B @ offset
-    per_unit = d.B @ ratio
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(r < 0, -np.inf, np.where(per_unit > 0, r / per_unit, np.inf))
+    with np.errstate(divide="ignore", invalid="ignore"):  # B infinite where J^-1 unbounded
+        r = room(d, force, allowance, drives, qd_max) - d.B @ offset
+        per_unit = d.B @ ratio
+        s = np.where(r < 0, -np.inf, np.where(per_unit > 0, r / per_unit, np.inf))
+    return np.where(np.isnan(s), -np.inf, s)  # unknown: no room
 
 
 def room(d: Demand, force: float, allowance: np.ndarray, drives: Drives,

@@ -134,14 +134,21 @@ def matrix(rows: list[list[Any]]) -> np.ndarray:
     return out
 
 
-def inverse(A: np.ndarray) -> tuple[np.ndarray, Interval]:
+def inverse(A: np.ndarray, det: Interval | None = None) -> tuple[np.ndarray, Interval]:
     """A^-1 of a 1x1, 2x2 or 3x3 interval matrix by its adjugate, and det A.
 
-    Where det A contains 0 the inverse has infinite bounds: the box may hold a singularity.
+    ``det``: an enclosure of det A known otherwise (e.g. a mean-value form), intersected with
+    the one computed here. Where det A contains 0 the inverse has infinite bounds: the box may
+    hold a singularity.
     """
+    known = det
     m = A.shape[0]
     if m == 1:
-        det = A[0, 0]
+        det = (
+            A[0, 0]
+            if known is None
+            else Interval(np.maximum(A[0, 0].lo, known.lo), np.minimum(A[0, 0].hi, known.hi))
+        )
         return matrix([[det.reciprocal()]]), det
     if m == 2:
         det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
@@ -154,6 +161,8 @@ def inverse(A: np.ndarray) -> tuple[np.ndarray, Interval]:
         adj = [[cof[j][i] for j in range(3)] for i in range(3)]
     else:
         raise ValueError(f"inverse: 1 to 3 rows, got {m}")
+    if known is not None:
+        det = Interval(np.maximum(det.lo, known.lo), np.minimum(det.hi, known.hi))
     r = det.reciprocal()
     return matrix([[adj[i][j] * r for j in range(m)] for i in range(m)]), det
 
@@ -239,3 +248,71 @@ class Dual:
         s, c = self.value.sincos()
         return (Dual(s, tuple(None if a is None else a * c for a in self.grad)),
                 Dual(c, tuple(None if a is None else -(a * s) for a in self.grad)))  # fmt: skip
+
+
+class MeanValue:
+    """A function over a box in its mean-value form: f(q) in f(c) + sum_j f'_j (q_j - c_j).
+
+    ``over`` encloses f over the box, ``grad[j]`` its derivative in q_j over the box (None: a
+    zero), ``at`` f at the box's centre c, and ``radius`` the box's half-widths (k, n). The
+    arithmetic carries all of them (product rule over the box, plain arithmetic at the centre),
+    and every result's :attr:`hull` is the tighter of its plain enclosure and its mean-value
+    form. Carrying the form through an algebra (a matrix product, an inverse) keeps the
+    correlations that intersecting the parts' enclosures first would lose: the excess of a
+    product of hulls shrinks only with the box, a mean-value form's with its square.
+    """
+
+    __slots__ = ("at", "grad", "hull", "radius")
+    __array_ufunc__ = None
+
+    def __init__(self, over: Interval, grad: tuple[Interval | None, ...], at: Interval,
+                 radius: np.ndarray) -> None:  # fmt: skip
+        """The form of f from its enclosure, derivatives and centre value over the boxes."""
+        self.grad, self.at, self.radius = grad, at, radius
+        spread = np.zeros(radius.shape[0])
+        for j, g in enumerate(grad):
+            if g is not None:
+                spread = spread + g.magnitude() * radius[:, j]
+        spread = _up(spread)
+        self.hull = Interval(np.maximum(over.lo, _down(at.lo - spread)),
+                             np.minimum(over.hi, _up(at.hi + spread)))  # fmt: skip
+
+    @classmethod
+    def of(cls, over: Any, at: Any, radius: np.ndarray) -> MeanValue:
+        """The form of a kernel output: its Dual over the box and its value at the centre."""
+        return cls(over.value, over.grad, Interval._of(at), radius)
+
+    def _lift(self, x: Any) -> MeanValue:
+        if isinstance(x, MeanValue):
+            return x
+        c = Interval._of(x)  # a constant over the box
+        return MeanValue(c, tuple(None for _ in self.grad), c, self.radius)
+
+    def __add__(self, other: Any) -> MeanValue:
+        o = self._lift(other)
+        grad = tuple(b if a is None else a if b is None else a + b
+                     for a, b in zip(self.grad, o.grad, strict=True))  # fmt: skip
+        return MeanValue(self.hull + o.hull, grad, self.at + o.at, self.radius)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> MeanValue:
+        grad = tuple(None if a is None else -a for a in self.grad)
+        return MeanValue(-self.hull, grad, -self.at, self.radius)
+
+    def __sub__(self, other: Any) -> MeanValue:
+        return self + (-self._lift(other))
+
+    def __rsub__(self, other: Any) -> MeanValue:
+        return self._lift(other) - self
+
+    def __mul__(self, other: Any) -> MeanValue:
+        o = self._lift(other)
+        grad = []
+        for a, b in zip(self.grad, o.grad, strict=True):
+            ta = None if a is None else a * o.hull
+            tb = None if b is None else self.hull * b
+            grad.append(tb if ta is None else ta if tb is None else ta + tb)
+        return MeanValue(self.hull * o.hull, tuple(grad), self.at * o.at, self.radius)
+
+    __rmul__ = __mul__

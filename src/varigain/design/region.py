@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain
@@ -60,6 +61,8 @@ class Region:
         margin: the task-space margin [m].
         widen: the widening the coverage check settled on.
         coverage_points: task points the coverage check mapped (all inside the boxes).
+        q_probe: (c, n) their joint positions [rad]: states of the whole region, margin
+            included, for the design's samples.
     """
 
     boxes: np.ndarray
@@ -70,6 +73,7 @@ class Region:
     margin: float
     widen: float
     coverage_points: int
+    q_probe: np.ndarray
 
     def _inside(self, q: np.ndarray) -> np.ndarray:
         """(s, k): which box holds each position (in chunks, to keep the arrays small)."""
@@ -89,6 +93,23 @@ class Region:
         if not inside.any(axis=1).all():
             raise ValueError("which: a position outside the region")
         return inside.argmax(axis=1)
+
+    def misses(self, p_lo: np.ndarray, p_hi: np.ndarray) -> np.ndarray:
+        """Which task boxes [p_lo, p_hi] (k, m) [m] provably hold no point of the task region.
+
+        The task region is every point within margin of the path, the segment and the visited
+        path, whose samples are 1 / SAMPLES_PER_M apart (a dropped point lies within that of a
+        kept one): a box misses it when every sample is farther than margin + 1 / SAMPLES_PER_M
+        plus the box's half-width from the box's centre on some axis.
+        """
+        centre, half = 0.5 * (p_lo + p_hi), 0.5 * (p_hi - p_lo)
+        tree = cKDTree(self.x_samples)
+        reach = self.margin + 1.0 / SAMPLES_PER_M + half.max(axis=1)
+        # Chebyshev distance to the nearest sample, capped just past where it matters
+        dist, _ = tree.query(
+            centre, p=np.inf, distance_upper_bound=np.nextafter(reach.max(), np.inf)
+        )
+        return np.asarray(~(dist <= np.nextafter(reach, np.inf)))
 
     def holds(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Which states (q, qd) lie in a box with |qd| within that box's speed bound."""
@@ -178,8 +199,8 @@ def build_region(
         probe = xs[rng.integers(0, len(xs), COVERAGE_POINTS * len(xs))]
         probe = probe + rng.uniform(-margin, margin, probe.shape)
         q_probe = np.array([_solve(robot, x, arm, elbow) for x in probe])
-        region = Region(boxes, qd_max, qs, speeds, xs, margin, widen,
-                        len(probe))  # fmt: skip
+        region = Region(boxes, qd_max, qs, speeds, xs, margin, widen, len(probe),
+                        q_probe)  # fmt: skip
         if region.contains(q_probe).all():
             break
         widen *= 1.5
