@@ -148,11 +148,12 @@ def test_a_folder_of_yours_is_refused_before_anything_is_designed(tmp_path, caps
     assert "not a varigain results folder" in err.err and "nominal run" not in err.out
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(20))
 def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
-    """Randomly moved start and path centre, and another friction level: the design's own
-    check by simulation must pass, and a run that leaves the region fails here by name
-    (the certificate would not cover it) rather than passing."""
+    """Randomly moved start and path centre, another friction level in the plant and a
+    friction allowance in the design: the design's own check by simulation must pass, and a
+    run that leaves the region fails here by name (the certificate would not cover it)
+    rather than passing."""
     from varigain import design_job, scenario
 
     rng = np.random.default_rng(100 + seed)
@@ -162,6 +163,7 @@ def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
     doc = scenario.apply_overrides(doc, [
         f"robot.start=[{start[0]}, {start[1]}]", f"trajectory.centre=[{centre[0]}, {centre[1]}]",
         f"plant.friction.coulomb_scale={rng.uniform(0.05, 0.15)}", "design.max_boxes=3000",
+        f"design.friction_allowance={rng.uniform(0.0, 2.0)}",
         "simulation.horizon=6.0", "metrics.steady_start=3.0",
     ])  # fmt: skip
     d, check, _ = design_job.run_design(scenario.build(doc), None, lambda _: None)
@@ -171,3 +173,28 @@ def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
     assert not check["saturated"]
     assert check["current_within_certified"] and check["voltage_within_certified"]
     assert 0 < d.scale <= d.sampled_scale
+
+
+def test_with_the_designed_a_max_the_paper_puma_never_saturates_and_stays_certified(tmp_path):
+    """The claim on the paper's own scenario (its [design] table: a 1 cm margin): the design
+    certifies a positive margin above xdd_0, the run with it saturates no drive, stays inside
+    the region and draws at most the certified worst case; and the paper's own a_max is judged
+    on the same boxes, its certified worst case at or above what its sampled states need."""
+    import json
+
+    from varigain.cli import main
+
+    out = tmp_path / "design"
+    assert main(["design", "paper", "--out", str(out)]) == 0
+    d = json.loads((out / "design.json").read_text())
+    check = d["check"]
+    assert check["states_inside_region"] == 1.0, f"left the region at {check['first_outside_s']}"
+    assert not check["saturated"]
+    assert check["current_within_certified"] and check["voltage_within_certified"]
+    assert 0 < d["scale"]["used"] <= d["scale"]["certified"] * (1 + 1e-12)
+    assert d["scale"]["certified"] <= d["scale"]["sampled"]
+    limits = ROBOTS["puma560"].drives.current_limit * d["spec"]["utilisation"]
+    assert np.all(np.array(d["current_A"]["certified"]) <= limits * (1 + 1e-9))
+    given = d["given"]
+    assert given["a_max_m_s2"] == [1.5, 10.0, 10.0]
+    assert np.all(np.array(given["current_A"]["certified"]) >= given["current_A"]["sampled"])
