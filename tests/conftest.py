@@ -1,4 +1,4 @@
-"""Shared fixtures: the paper scenario, simulated once per test session."""
+"""Shared fixtures: the paper scenario, simulated once per test session; a session cache."""
 
 from dataclasses import replace
 
@@ -8,10 +8,19 @@ from varigain import scenario
 from varigain.simulate import simulate
 
 
+@pytest.fixture(scope="session", autouse=True)
+def design_cache(tmp_path_factory):
+    """Designs of a_max = "auto" are cached in a folder of this session, not the user's."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VARIGAIN_CACHE", str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
 @pytest.fixture(scope="session")
 def paper():
+    """The paper's own two controllers (the scenario's designed one has its own tests)."""
     doc, _ = scenario.load_document("paper")
-    return scenario.build(doc)
+    return scenario.build(doc, only=["constant", "variable"])
 
 
 @pytest.fixture(scope="session")

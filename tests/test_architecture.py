@@ -28,6 +28,7 @@ ORDER = [
     "report",
     "runner",
     "design_job",
+    "auto_design",
     "cli",
 ]
 # a module may import only those before it in ORDER (control and plant are siblings)

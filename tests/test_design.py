@@ -2,6 +2,7 @@
 and the region holds the states the loop visits."""
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -175,26 +176,145 @@ def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
     assert 0 < d.scale <= d.sampled_scale
 
 
-def test_with_the_designed_a_max_the_paper_puma_never_saturates_and_stays_certified(tmp_path):
-    """The claim on the paper's own scenario (its [design] table: a 1 cm margin): the design
-    certifies a positive margin above xdd_0, the run with it saturates no drive, stays inside
-    the region and draws at most the certified worst case; and the paper's own a_max is judged
-    on the same boxes, its certified worst case at or above what its sampled states need."""
-    import json
-
+def test_the_paper_report_designs_a_max_and_the_claim_holds_on_the_puma(tmp_path):
+    """varigain paper (its checks on): the variable law's a_max designed from the drives on the
+    paper's own scenario (its [design] table: a 1 cm margin). The design certifies a positive
+    margin above xdd_0; its run saturates no drive, stays inside the region and draws at most
+    the certified worst case; the paper's own a_max is judged on the same boxes, its certified
+    worst case at or above what its sampled states need; the report shows all of it."""
+    from varigain import auto_design, scenario
     from varigain.cli import main
 
-    out = tmp_path / "design"
-    assert main(["design", "paper", "--out", str(out)]) == 0
-    d = json.loads((out / "design.json").read_text())
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    assert "## a_max designed from the drives" in report
+    doc, _ = scenario.load_document("paper")
+    exp = scenario.build(doc, only=["constant", "variable"])
+    d = auto_design.designed_check(exp, "variable", lambda _: None)["variable"]
+    assert d["cached"]  # the report's own design, from the cache
     check = d["check"]
     assert check["states_inside_region"] == 1.0, f"left the region at {check['first_outside_s']}"
-    assert not check["saturated"]
+    assert not check["saturated"] and d["run"]["saturated_fraction"] == 0.0
     assert check["current_within_certified"] and check["voltage_within_certified"]
+    assert np.all(np.array(d["run"]["peak_current_A"]) <= d["current_A"]["certified"])
     assert 0 < d["scale"]["used"] <= d["scale"]["certified"] * (1 + 1e-12)
     assert d["scale"]["certified"] <= d["scale"]["sampled"]
+    assert all(a > x for a, x in zip(d["a_max_m_s2"], d["xdd0_m_s2"], strict=True))
     limits = ROBOTS["puma560"].drives.current_limit * d["spec"]["utilisation"]
     assert np.all(np.array(d["current_A"]["certified"]) <= limits * (1 + 1e-9))
-    given = d["given"]
+    given = d["given"]["variable"]
     assert given["a_max_m_s2"] == [1.5, 10.0, 10.0]
     assert np.all(np.array(given["current_A"]["certified"]) >= given["current_A"]["sampled"])
+    designed = ", ".join(f"{v:.3g}" for v in d["a_max_m_s2"])
+    assert f"| designed: ({designed}) |" in report
+    assert "| variable (the scenario's): (1.5, 10, 10) |" in report
+    assert len(d["sweep"]["coulomb_scales"]) == len(exp.sweep_scales)
+
+
+def _auto_planar(tmp_path, a_max='"auto"', extra=""):
+    from varigain import scenario
+
+    text = scenario.embedded_text("planar").replace("a_max = [3.0, 3.0]", f"a_max = {a_max}")
+    assert f"a_max = {a_max}" in text
+    f = tmp_path / "auto.toml"
+    f.write_text(text.replace('name = "planar"', 'name = "auto"')
+                 + f"\n[design]\nmax_boxes = 3000\n{extra}")  # fmt: skip
+    return f
+
+
+def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, capsys):
+    """a_max = "auto": the run designs it (the report shows the design and builds k_max from
+    it), a second run takes it from the cache, and `scenario check` validates the file without
+    designing anything."""
+    from varigain import auto_design
+    from varigain.cli import main
+
+    f = _auto_planar(tmp_path)
+    assert main(["scenario", "check", str(f)]) == 0
+    assert "designing" not in capsys.readouterr().out
+    fast = ["--no-checks", "--set", "sweep.coulomb_scales=[]"]
+    assert main(["run", str(f), "--out", str(tmp_path / "one"), *fast]) == 0
+    assert "designing controllers.variable.a_max" in capsys.readouterr().out
+    assert main(["run", str(f), "--out", str(tmp_path / "two"), *fast]) == 0
+    assert "designing" not in capsys.readouterr().out
+    one, two = ((tmp_path / n / "report.md").read_text() for n in ("one", "two"))
+    assert "## a_max designed from the drives" in one and "(from the cache)" in two
+    assert main(["scenario", "show", str(f)]) == 0
+    shown = capsys.readouterr().out
+    assert 'a_max = "auto"' in shown and "# designed: controllers.variable.a_max = [" in shown
+    assert "(cached;" in shown
+    cached = list((auto_design.cache_dir() / "designs").glob("*.json"))
+    record = next(r for r in (json.loads(p.read_text()) for p in cached)
+                  if len(r["a_max_m_s2"]) == 2)  # the planar arm's, among the session's  # fmt: skip
+    a = record["a_max_m_s2"]
+    assert f"| `controllers.variable.a_max` | `[{a[0]}, {a[1]}]` |" in one
+    assert record["check"]["states_inside_region"] == 1.0 and not record["check"]["saturated"]
+
+
+def test_a_changed_scenario_is_designed_afresh():
+    """The cache key is the scenario's values: equal documents share it, any change does not."""
+    from varigain import auto_design, scenario
+
+    doc, _ = scenario.load_document("planar")
+    same, _ = scenario.load_document("planar")
+    moved = scenario.apply_overrides(doc, ["plant.friction.coulomb_scale=0.2"])
+    assert auto_design._key(doc, "variable") == auto_design._key(same, "variable")
+    assert auto_design._key(doc, "variable") != auto_design._key(moved, "variable")
+    assert auto_design._key(doc, "variable") != auto_design._key(doc, "constant")
+
+
+@pytest.mark.parametrize(
+    ("a_max", "extra", "message"),
+    [
+        (
+            '"fast"',
+            "",
+            "controllers.variable.a_max: expected 'auto' or a list of 2 finite numbers > 0",
+        ),
+        ('"auto"', 'objective = "ratio"\n', "designs with design.objective = 'balanced'"),
+    ],
+)
+def test_a_bad_auto_a_max_is_exit_2_naming_the_key(tmp_path, capsys, a_max, extra, message):
+    from varigain.cli import main
+
+    f = _auto_planar(tmp_path, a_max, extra)
+    out = tmp_path / "out"
+    assert main(["run", str(f), "--out", str(out), "--no-checks"]) == 2
+    assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_pycapacity_finds_the_sampled_scale_where_the_box_leaves_the_acceleration_polytope():
+    """An independent cross-check with pycapacity: at states of a planar design's region, the
+    commanded accelerations the law can reach, {J M^-1 (tau - c - g) + Jdot qd} with each
+    |tau_i| within the drive's budget less the contact-force allowance, form pycapacity's
+    acceleration polytope. The design's acceleration box at the sampled scale fits in every
+    state's polytope (up to 1e-6), and at the state that binds a box 0.1 % larger does not."""
+    from pycapacity.robot import acceleration_polytope
+
+    from varigain import design_job, scenario
+    from varigain.design import plan
+
+    exp = scenario.build(scenario.load_document("planar")[0])
+    c = next(c for c in exp.controllers if c.name == "variable")
+    spec = design_job.spec_of(exp.document)
+    res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    p = plan(exp.robot, exp.trajectory, np.array(exp.document["robot"]["start"]),
+             exp.settings.horizon, ("right", "up"), np.ones(2), exp.xdd0, spec,
+             (res.q, res.qd))  # fmt: skip
+    offset, ratio = p.direction
+    picks = np.unique(np.r_[p.sampled_state, np.random.default_rng(3).choice(len(p.q), 150)])
+
+    def fits(k, scale):
+        t = exp.robot.terms(p.q[k], p.qd[k])
+        budget = p.drives.current_budget(np.abs(p.qd[k])) * p.drives.gkm
+        t_max = budget - spec.max_force * np.abs(t.J).sum(axis=0) - p.allowance
+        poly = acceleration_polytope(t.J, t.M, t_max, -t_max, t_bias=t.c + t.g)
+        a = offset + scale * ratio
+        vertices = np.array(list(itertools.product(*[(-v, v) for v in a])))
+        inside = poly.H @ (vertices - t.jdqd).T <= poly.d + 1e-9 * np.abs(poly.d).max()
+        return bool(inside.all())
+
+    s = p.sampled_scale
+    assert all(fits(k, s * (1 - 1e-6)) for k in picks)
+    assert not fits(p.sampled_state, s * (1 + 1e-3))

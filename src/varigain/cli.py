@@ -7,6 +7,8 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
 
 from varigain import __version__
 from varigain.errors import (
@@ -62,11 +64,16 @@ def _models(_: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from varigain import runner, scenario
+    from varigain import auto_design, runner, scenario
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
+    scenario.build(auto_design.placeholders(doc), args.controller or None)  # bad input first
+    doc, designs = auto_design.resolve(doc, say, args.controller or None)
     exp = scenario.build(doc, args.controller or None)
+    if args.command == "paper" and not args.no_checks:  # the paper's a_max against a designed one
+        designs = {**designs, **_paper_design(exp)}
+    exp = replace(exp, designs=designs)
     out = args.out if args.out is not None else os.path.join("results", exp.name)
     words = ["varigain", args.command, *([args.scenario] if args.command == "run" else [])]
     words += [f"--set {s}" for s in args.set or []]
@@ -86,12 +93,27 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _paper_design(exp: Any) -> dict[str, Any]:
+    """The design section of the paper's report; a design that cannot be made is reported."""
+    from varigain import auto_design
+    from varigain.control.gains import SATURATING
+
+    names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
+    if not names:
+        return {}
+    try:
+        return auto_design.designed_check(exp, names[0], say)
+    except VarigainError as exc:  # as any check: reported, and the runs go on
+        say(f"  the design check failed: {exc}")
+        return {names[0]: {"failed": str(exc)}}
+
+
 def _design(args: argparse.Namespace) -> int:
-    from varigain import design_job, outputs, scenario
+    from varigain import auto_design, design_job, outputs, scenario
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
-    exp = scenario.build(doc)
+    exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     words = ["varigain design", args.scenario, *[f"--set {s}" for s in args.set or []]]
     words += [f"--controller {args.controller}"] if args.controller else []
@@ -106,17 +128,29 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _scenario_show(args: argparse.Namespace) -> int:
-    from varigain import scenario
+    from varigain import auto_design, scenario
 
-    say(scenario.embedded_text(args.name).rstrip("\n"))
+    doc, text = scenario.load_document(args.name)
+    say(text.rstrip("\n"))
+    if auto_design.autos(doc):
+        _, designs = auto_design.resolve(doc, say)
+        say("")
+        for name, d in designs.items():
+            a, k = d["a_max_m_s2"], d["k_max_m_s2"]
+            say(f"# designed: controllers.{name}.a_max = [{', '.join(f'{v:.6g}' for v in a)}] "
+                f"m/s^2, k_max = [{', '.join(f'{v:.4g}' for v in k)}] m/s^2 "
+                f"({'cached' if d['cached'] else 'designed now'}; varigain design "
+                f"{args.name} --controller {name} writes the whole design)")  # fmt: skip
     return EXIT_OK
 
 
 def _scenario_check(args: argparse.Namespace) -> int:
-    from varigain import runner, scenario
+    from varigain import auto_design, runner, scenario
 
     doc, _ = scenario.load_document(args.file)
-    exp = scenario.build(scenario.apply_overrides(doc, args.set or []))
+    doc = scenario.apply_overrides(doc, args.set or [])
+    # a_max = "auto" is designed by a run; validating needs only a stand-in
+    exp = scenario.build(auto_design.placeholders(doc))
     runner.check_memory(exp)
     names = ", ".join(c.name for c in exp.controllers)
     peak = runner.peak_memory(exp)["total"] / 1e9
@@ -167,7 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_design)
     p = sub.add_parser("scenario", help="show or check scenario files")
     ssub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    q = ssub.add_parser("show", help="print an embedded scenario's TOML")
+    q = ssub.add_parser(
+        "show", help="print a scenario's TOML (embedded name or file) and any a_max it designs"
+    )
     q.add_argument("name", metavar="NAME")
     q.set_defaults(func=_scenario_show)
     q = ssub.add_parser("check", help="validate a scenario without running it")

@@ -11,6 +11,7 @@ it is reported as such: the certificate then says nothing about it).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from varigain.control.gains import SATURATING
 from varigain.design import Design, DesignSpec, Plan, design, plan
 from varigain.errors import ConfigError, OutputError
 from varigain.result import Result
-from varigain.scenario import Experiment, apply_overrides, build
+from varigain.scenario import Experiment, build
 from varigain.simulate import simulate
 
 Progress = Callable[[str], None]
@@ -30,6 +31,15 @@ Progress = Callable[[str], None]
 DESIGN_ROUNDS = 3
 #: Runs of the search for the self-consistent scale (its precision: 2^-(steps - 1) of the top).
 SEARCH_STEPS = 5
+
+
+def with_a_max(doc: dict[str, Any], name: str, a_max: Any) -> dict[str, Any]:
+    """A copy of ``doc`` whose controller ``name`` has this a_max (and no kmax)."""
+    out = copy.deepcopy(doc)
+    c = out["controllers"][name]
+    c.pop("kmax", None)
+    c["a_max"] = [float(v) for v in a_max]
+    return out
 
 
 def spec_of(doc: dict[str, Any]) -> DesignSpec:
@@ -55,7 +65,10 @@ def _controller(exp: Experiment, name: str | None) -> Any:
 
 
 def run_design(
-    exp: Experiment, controller: str | None, progress: Progress
+    exp: Experiment,
+    controller: str | None,
+    progress: Progress,
+    given: dict[str, np.ndarray] | None = None,
 ) -> tuple[Design, dict[str, Any], Result]:
     """The design for a controller of ``exp`` and its check by simulation.
 
@@ -66,11 +79,13 @@ def run_design(
     the path's own speeds give the bracket's top). The certificate then needs to reach that
     s; the scale used is the smaller of the two, and a run with it checks the claim. Should
     that run leave the region after all, the design is repeated on every run so far (at most
-    DESIGN_ROUNDS times).
+    DESIGN_ROUNDS times). ``given``: a_max to judge on the certificate's boxes, by name (by
+    default every saturating controller's the scenario gives as numbers).
     """
     c = _controller(exp, controller)
     doc_c = exp.document.get("controllers", {}).get(c.name, {})
-    ratio = np.asarray(doc_c.get("a_max", np.ones(len(exp.robot.task_axes))), dtype=float)
+    m = len(exp.robot.task_axes)
+    ratio = np.broadcast_to(np.asarray(doc_c.get("a_max", 1.0), dtype=float), (m,))
     spec = spec_of(exp.document)
     start = np.asarray(exp.document["robot"]["start"], dtype=float)
     branch = (exp.document["robot"].get("arm", "right"), exp.document["robot"].get("elbow", "up"))
@@ -80,11 +95,7 @@ def run_design(
                     exp.xdd0, spec, visited)  # fmt: skip
 
     def run_with(a_max: np.ndarray) -> Result:
-        values = ", ".join(repr(float(v)) for v in a_max)
-        designed = build(
-            apply_overrides(exp.document, [f"controllers.{c.name}.a_max=[{values}]"]),
-            only=[c.name],
-        )
+        designed = build(with_a_max(exp.document, c.name, a_max), only=[c.name])
         (cd,) = designed.controllers
         return simulate(designed.plant, cd, designed.trajectory, designed.q0, designed.settings)
 
@@ -116,7 +127,11 @@ def run_design(
             f"region ({why}); a smaller design.margin, a slower path or stronger drives"
         )
     p, res = best
-    given = np.asarray(doc_c["a_max"], float) if isinstance(doc_c.get("a_max"), list) else None
+    if given is None:  # every saturating controller's a_max the scenario gives as numbers
+        ctrls = exp.document.get("controllers", {})
+        given = {k.name: np.asarray(ctrls[k.name]["a_max"], float) for k in exp.controllers
+                 if k.gains.kind == SATURATING
+                 and isinstance(ctrls.get(k.name, {}).get("a_max"), list)}  # fmt: skip
     # the certificate's scale may come out below the search's: its run is then slower, and
     # its path lies between those of the slower runs the search accepted, so the region
     # holds them all

@@ -123,8 +123,8 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
                 f"ratio ({_vec(list(ratio), 1, 2)}) on {_axes(exp)}. Criterion: at most 1/3 on "
                 f"every axis. Verdict: {_yes(bool(np.all(ratio <= 1 / 3)))}. Over the whole run "
                 f"(transient included) the IAE ratio is ({_vec(list(iae), 1, 2)}): "
-                + ("the variable law is also better in the transient"
-                   if np.all(iae < 1) else "the variable law is slower in the transient on "
+                + (f"{v.name} is also better in the transient"
+                   if np.all(iae < 1) else f"{v.name} is slower in the transient on "
                    + ", ".join(AXES[exp.robot.task_axes[i]] for i in np.flatnonzero(iae >= 1)))
                 + f". Each first enters and stays within {band * 1e3:g} mm at t = "
                 f"({_vec(m['settling_time_s'], 1, 3)}) s ({v.name}) and "
@@ -293,6 +293,8 @@ def render(
         tag = f" (the paper's Fig. {paper_fig[key]})" if key in paper_fig else ""
         out += [f"**{caption}{', ' + who if who else ''}**{tag}", "", f"![{key}]({filename})", ""]
 
+    if exp.designs:
+        out += _design_section(exp, summary, found.sweep)
     if found.sweep:
         out += _sweep_section(exp, found.sweep)
     if found.smoothing:
@@ -303,6 +305,118 @@ def render(
         out += _pressing_section(found.pressing)
     out += _choices(exp)
     return "\n".join(out) + "\n"
+
+
+def _design_section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any]) -> list[str]:
+    """a_max designed from the drives: what the design certified, beside the other a_max."""
+    drives = exp.robot.drives
+    assert drives is not None  # a design needs them
+    limit = np.asarray(drives.current_limit)
+    out = ["## a_max designed from the drives", "",
+           "The largest a_max such that, over the region of states the loop visits (positions "
+           "within the design margin of the path, the start segment and its runs; joint speeds "
+           "from its own runs), no commanded acceleration |a_i| ≤ a_max,i can ask a drive for "
+           "more than the utilisation times its current and voltage limits. The bound is "
+           "certified over every state of the region by interval arithmetic with branch and "
+           "prune (docs/modelling.md §9); the same boxes judge the scenario's own a_max. "
+           "Utilisation is the worst current over the limit.", ""]  # fmt: skip
+    for name, d in exp.designs.items():
+        if "failed" in d:
+            out += [f"- **{name}**: the design could not be made: {d['failed']}", ""]
+            continue
+        out += _design_table(name, d, limit)
+        m = d.get("run") or summary["controllers"].get(name)
+        label = f"{name} with the designed a_max" if "run" in d else name
+        if m:
+            peak = np.array(m["peak_current_A"])
+            within = bool(np.all(peak <= np.array(d["current_A"]["certified"]) * (1 + 1e-9)))
+            out.append(
+                f"- The run of {label}: saturated in {100 * m['saturated_fraction']:.2f} % of "
+                f"the samples; peak current ({_vec(list(peak))}) A, within the certified worst "
+                f"case: {_yes(within)}; steady RMS error ({_vec(m['steady_rms_error_m'], 1e3)}) "
+                f"mm. The design's own check run stayed "
+                f"{100 * d['check']['states_inside_region']:.1f} % inside the region."
+            )
+            for other, mo in summary["controllers"].items():
+                ratio = np.array(m["steady_rms_error_m"]) / np.array(mo["steady_rms_error_m"])
+                out.append(f"- Steady RMS error of {label} over {other}'s: "
+                           f"({_vec(list(ratio), 1, 2)}) on {_axes(exp)}.")  # fmt: skip
+        for other, g in d.get("given", {}).items():
+            worst = max(g["current_utilisation"]["certified"])
+            out.append(
+                f"- {other}'s own a_max: its certified worst current reaches {worst:.2g} times "
+                "a limit"
+                + (
+                    " — no guarantee that the drives never saturate: its runs stay out of "
+                    "saturation only while the law commands less than its bound"
+                    if worst > 1
+                    else ", within the limits"
+                )
+                + "."
+            )
+        out.append("")
+        if d.get("sweep") and sweep:
+            out += _designed_sweep(exp, label, d["sweep"], sweep)
+    return out
+
+
+def _design_table(name: str, d: dict[str, Any], limit: np.ndarray) -> list[str]:
+    def row(who: str, a: list[float], cur: dict[str, list[float]]) -> str:
+        c, s = np.array(cur["certified"]), np.array(cur["sampled"])
+        return (f"| {who}: ({_vec(a, 1, 3)}) | ({_vec(list(c))}) | "
+                f"({_vec(list(c / limit), 1, 2)}) | ({_vec(list(s))}) | "
+                f"({_vec(list(s / limit), 1, 2)}) |")  # fmt: skip
+
+    out = [
+        f"**{name}**: designed a_max = ({_vec(d['a_max_m_s2'], 1, 4)}) m/s², k_max = "
+        f"({_vec(d['k_max_m_s2'], 1, 3)}) m/s², v_0 = ({_vec(d['v0_m_s'], 1, 3)}) m/s; margin "
+        f"{d['region']['margin_m']:g} m, utilisation {d['spec']['utilisation']:g}, contact "
+        f"force up to {d['spec']['max_force_N']:g} N; certified scale "
+        f"{d['scale']['certified']:.4g} against {d['scale']['sampled']:.4g} sampled "
+        f"(tightness {d['scale']['tightness']:.2f}); binding joint {d['binding']['joint']}"
+        f"{' (from the cache)' if d.get('cached') else ''}.", "",
+        "| a_max [m/s²] | worst current, certified [A] | utilisation, certified | "
+        "worst current, sampled [A] | utilisation, sampled |", "|---|---|---|---|---|",
+        row("designed", d["a_max_m_s2"], d["current_A"]),
+    ]  # fmt: skip
+    for other, g in d.get("given", {}).items():
+        out.append(row(f"{other} (the scenario's)", g["a_max_m_s2"], g["current_A"]))
+    return out + [""]
+
+
+def _designed_sweep(exp: Experiment, label: str, designed: dict[str, Any],
+                    sweep: dict[str, Any]) -> list[str]:  # fmt: skip
+    """The Coulomb sweep with the designed a_max, beside the scenario's controllers."""
+    scales = designed["coulomb_scales"]
+    (row,) = designed["controllers"].values()
+    base = sweep["controllers"]
+    out = ["With the designed a_max, over the same Coulomb scales (steady RMS error [mm], "
+           "saturated fraction):", "",
+           "| coulomb_scale | " + " | ".join(f"{n} RMS [mm]" for n in base)
+           + f" | {label} RMS [mm] | {label} sat. |",
+           "|---|" + "---|" * (len(base) + 2)]  # fmt: skip
+
+    def rms(r: dict[str, Any], k: int) -> str:
+        return "failed" if r["failed"][k] else _vec(r["steady_rms_error_m"][k], 1e3)
+
+    for k, sc in enumerate(scales):
+        sat = "failed" if row["failed"][k] else _fmt(row["saturated_fraction"][k], 1, 3)
+        out.append(f"| {sc:g} | " + " | ".join(rms(r, k) for r in base.values())
+                   + f" | {rms(row, k)} | {sat} |")  # fmt: skip
+    out.append("")
+    for n, r in base.items():
+        better = [
+            sc for k, sc in enumerate(scales)
+            if not row["failed"][k] and not r["failed"][k]
+            and np.all(np.array(row["steady_rms_error_m"][k])
+                       < np.array(r["steady_rms_error_m"][k]))
+        ]  # fmt: skip
+        out.append(
+            f"- {label} has a smaller steady RMS error than {n} on every axis at "
+            + (", ".join(f"{s:g}" for s in better) if better else "no Coulomb scale")
+            + f" (of {', '.join(f'{s:g}' for s in scales)})."
+        )
+    return out + [""]
 
 
 def _sweep_section(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
@@ -363,12 +477,12 @@ def _sweep_sentences(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
                 text = (f"- On {axis}, {c.name}'s steady RMS error over {v.name}'s: "
                         + ", ".join(f"{r:.2g} at {s:g}" for s, r in ratios))  # fmt: skip
                 if not worse:
-                    text += f"; the variable law is better at every scale, most at {best[0]:g}."
+                    text += f"; {v.name} is better at every scale, most at {best[0]:g}."
                 elif not better:
-                    text += "; the variable law is not better at any scale."
+                    text += f"; {v.name} is not better at any scale."
                 else:
                     listed = [", ".join(f"{s:g}" for s in group) for group in (better, worse)]
-                    text += f"; the variable law is better at {listed[0]} and not at {listed[1]}."
+                    text += f"; {v.name} is better at {listed[0]} and not at {listed[1]}."
                 out.append(text)
     return out + ([""] if out else [])
 

@@ -268,15 +268,15 @@ def design(
     spec: DesignSpec,
     cap: float = np.inf,
     progress: Callable[[str], None] | None = None,
-    given: np.ndarray | None = None,
+    given: dict[str, np.ndarray] | None = None,
 ) -> Design:
     """The certified design on a plan's region.
 
     ``cap`` bounds the scale used (the design job's self-consistent scale: a faster a_max
     would move faster than the speeds the region was built from); the certificate then only
-    needs to reach it, and boxes settle once their bound does. ``given``: an a_max [m/s^2] to
-    judge on the same boxes (the controller's own): its certified and sampled worst current
-    and voltage go into ``extra["given"]``.
+    needs to reach it, and boxes settle once their bound does. ``given``: other a_max [m/s^2]
+    to judge on the same boxes, by name (e.g. the paper's): their certified and sampled worst
+    current and voltage go into ``extra["given"][name]``.
     """
     t0 = time.perf_counter()
     offset, ratio = p.direction
@@ -316,12 +316,12 @@ def design(
     cur_samp = _worst(dem, a_max, spec, p.allowance, p.drives, np.abs(all_qd))
     conds = [np.linalg.cond(robot.jacobian(qk), "fro") for qk in p.region.q_samples]
     extra: dict[str, Any] = {}
-    if given is not None:
+    for name, a in (given or {}).items():
         assert robot.drives is not None
-        g_cert = _worst(cert.demand, given, spec, p.allowance, p.drives, cert.qd_max)
-        g_samp = _worst(dem, given, spec, p.allowance, p.drives, np.abs(all_qd))
-        extra["given"] = {
-            "a_max_m_s2": np.asarray(given, float).tolist(),
+        g_cert = _worst(cert.demand, a, spec, p.allowance, p.drives, cert.qd_max)
+        g_samp = _worst(dem, a, spec, p.allowance, p.drives, np.abs(all_qd))
+        extra.setdefault("given", {})[name] = {
+            "a_max_m_s2": np.asarray(a, float).tolist(),
             "current_A": {"certified": g_cert[0].tolist(), "sampled": g_samp[0].tolist()},
             "voltage_V": {"certified": g_cert[1].tolist(), "sampled": g_samp[1].tolist()},
             "current_utilisation": {

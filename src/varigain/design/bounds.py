@@ -220,6 +220,16 @@ _PERMUTATIONS = {m: _permutations(m) for m in (1, 2, 3)}
 def enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Demand:
     """Bounds on the demand over each box of joint positions (k, n, 2), for |qd| <= qd_max (k, n).
 
+    :func:`_enclosed`; where J^-1 has no finite enclosure its products are infinite or NaN,
+    which the result flags (``singular``), so NumPy's warnings about them are expected.
+    """
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        return _enclosed(robot, boxes, qd_max)
+
+
+def _enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Demand:
+    """The enclosures of :func:`enclosed`.
+
     The kernel's outputs over the box in mean-value form (:func:`_outputs`), J^-1
     preconditioned (:func:`_inverse`), B = M J^-1 in the same form. The velocity terms are
     quadratic forms, C qd = qd^T G_i qd per joint and Jdot qd = qd^T L_r qd per task row, so the

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,8 @@ class Experiment:
     sweep_scales: tuple[float, ...]
     kmax: dict[str, list[float]]
     xdd0: np.ndarray  # eq. (11)'s bound on |xdd_o| [m/s^2]: the path's peak plus any a_b
+    #: controllers whose a_max = "auto" was designed: name -> what the design found
+    designs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
@@ -244,6 +246,13 @@ def _gains(
         raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
     if ("a_max" in c) == ("kmax" in c):
         raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
+    if c.get("a_max") == "auto":
+        raise ConfigError(
+            f"{path}.a_max = 'auto' must be designed before the scenario is built: the "
+            "command line does it (varigain run, paper, design, scenario show); from Python, "
+            "varigain.auto_design.resolve(doc, print) returns the document with the designed "
+            "values"
+        )
     if "kmax" in c:
         kmax = np.array(c["kmax"])
     else:

@@ -118,7 +118,11 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "gains": ("choice", GAIN_KINDS, "gain law"),
     "kp": ("vector", _POS, "k_p [1/s^2]"),
     "kv": ("vector", _POS, "K_v [1/s] (constant gains; default 2 sqrt(k_p))"),
-    "a_max": ("vector", _POS, "a_max [m/s^2] of eq. (11)"),
+    "a_max": (
+        "vector_or_auto",
+        _POS,
+        "a_max [m/s^2] of eq. (11), or 'auto': designed from the drives (varigain design)",
+    ),
     "kmax": ("vector", _POS, "k_max [m/s^2] given directly instead of eq. (11)"),
     "shape": ("choice", tuple(SHAPES), "shape function of Remark 1"),
     "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s] (default sqrt(k_max / k_p))"),
@@ -190,6 +194,12 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
         if 0 < abs(value) < sys.float_info.min:
             raise fail(f"a finite number{word} of normal size (this one is subnormal)")
         return float(value)
+    if kind == "vector_or_auto":
+        if value == "auto":
+            return value
+        if isinstance(value, str):
+            raise fail(f"'auto' or a list of {m} finite numbers{word}")
+        kind = "vector"
     if kind in ("vector", "jvector", "xyz"):
         size = {"vector": m, "jvector": n, "xyz": 3}[kind]
         if _finite(value):
