@@ -240,10 +240,11 @@ def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, 
     assert "designing" not in capsys.readouterr().out
     one, two = ((tmp_path / n / "report.md").read_text() for n in ("one", "two"))
     assert "## a_max designed from the drives" in one and "(from the cache)" in two
-    assert main(["scenario", "show", str(f)]) == 0
+    assert main(["scenario", "show", str(f)]) == 0  # the file as it is: its own design
     shown = capsys.readouterr().out
     assert 'a_max = "auto"' in shown and "# designed: controllers.variable.a_max = [" in shown
-    assert "(cached;" in shown
+    assert main(["scenario", "show", str(f)]) == 0
+    assert "(cached;" in capsys.readouterr().out
     cached = list((auto_design.cache_dir() / "designs").glob("*.json"))
     record = next(r for r in (json.loads(p.read_text()) for p in cached)
                   if len(r["a_max_m_s2"]) == 2)  # the planar arm's, among the session's  # fmt: skip
