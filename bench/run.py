@@ -180,7 +180,7 @@ def print_table(out: dict) -> None:
     print(f"\n{'loop':<28} {'controller':<10} {'real-time x':>12} {'varigain faster':>16} "
           f"{'max |de| [m]':>13}")  # fmt: skip
     for name, r in out["varigain"].items():
-        if isinstance(r, dict):
+        if isinstance(r, dict) and "real_time_factor" in r:
             kind = name.split("(")[1].split()[0] if "(" in name else "robot"
             label = {"robot": "varigain, loop for the robot",
                      "structure": "varigain, loop for the shape",
