@@ -62,7 +62,7 @@ def cli_time(cache_dir: str | None, out: Path, designs: str, command: str = "pap
     ``cache_dir``: an empty compile cache (a cold start), or None for the usual one;
     ``designs``: the a_max = "auto" design cache it uses.
     """
-    env = {**os.environ, "VARIGAIN_CACHE": designs}
+    env = {**os.environ, "VARIGAIN_DESIGN_CACHE": designs}
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
     t0 = time.perf_counter()

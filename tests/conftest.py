@@ -12,7 +12,7 @@ from varigain.simulate import simulate
 def design_cache(tmp_path_factory):
     """Designs of a_max = "auto" are cached in a folder of this session, not the user's."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("VARIGAIN_CACHE", str(tmp_path_factory.mktemp("cache")))
+        mp.setenv("VARIGAIN_DESIGN_CACHE", str(tmp_path_factory.mktemp("cache")))
         yield
 
 

@@ -27,6 +27,7 @@ ORDER = [
     "figures",
     "report",
     "runner",
+    "sweep",
     "design_job",
     "auto_design",
     "cli",

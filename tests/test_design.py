@@ -146,7 +146,7 @@ def test_a_folder_of_yours_is_refused_before_anything_is_designed(tmp_path, caps
     code = main(["design", "planar", "--out", str(mine), "--force"])
     assert code == 2 and (mine / "notes.txt").read_text() == "keep"
     err = capsys.readouterr()
-    assert "not a varigain results folder" in err.err and "nominal run" not in err.out
+    assert "not a varigain results folder" in err.err and "search" not in err.out
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -245,7 +245,7 @@ def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, 
     assert 'a_max = "auto"' in shown and "# designed: controllers.variable.a_max = [" in shown
     assert main(["scenario", "show", str(f)]) == 0
     assert "(cached;" in capsys.readouterr().out
-    cached = list((auto_design.cache_dir() / "designs").glob("*.json"))
+    cached = list(auto_design.cache_dir().glob("*.json"))
     record = next(r for r in (json.loads(p.read_text()) for p in cached)
                   if len(r["a_max_m_s2"]) == 2)  # the planar arm's, among the session's  # fmt: skip
     a = record["a_max_m_s2"]

@@ -5,8 +5,9 @@ value, and what each design found (for the report and ``scenario show``). Design
 by the scenario's values: the key is a hash of the whole document (the controller's a_max
 still "auto"), the controller's name, the package version and :data:`FORMAT`, so any change of
 robot, path, drives, gains or design inputs designs afresh. The cache is varigain's own folder
-(``$VARIGAIN_CACHE``, else ``$XDG_CACHE_HOME/varigain``, else ``~/.cache/varigain``): one JSON
-file per design, written whole (a temporary file, then renamed); nothing else is touched.
+(``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder of varigain's generated code,
+:func:`varigain.models.codegen.cache_dir`): one JSON file per design, written whole (a
+temporary file, then renamed); nothing else is touched.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from varigain import __version__, checks, metrics, outputs
 from varigain.design_job import run_design, spec_of, with_a_max
 from varigain.errors import ConfigError
+from varigain.models import codegen
 from varigain.scenario import Experiment, build
 from varigain.simulate import simulate
 
@@ -36,10 +38,9 @@ PLACEHOLDER = 1.0e6
 
 def cache_dir() -> Path:
     """Where designs are cached."""
-    if os.environ.get("VARIGAIN_CACHE"):
-        return Path(os.environ["VARIGAIN_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "varigain"
+    if os.environ.get("VARIGAIN_DESIGN_CACHE"):
+        return Path(os.environ["VARIGAIN_DESIGN_CACHE"])
+    return codegen.cache_dir() / "designs"
 
 
 def autos(doc: dict[str, Any], only: list[str] | None = None) -> list[str]:
@@ -110,7 +111,7 @@ def resolve(
                 f"'balanced'; 'ratio' needs a_max's ratio, which 'auto' does not give"
             )
         judged = {k: np.asarray(v, float).tolist() for k, v in (given or {}).items()}
-        path = cache_dir() / "designs" / f"{_key({'doc': doc, 'given': judged}, name)}.json"
+        path = cache_dir() / f"{_key({'doc': doc, 'given': judged}, name)}.json"
         record = _read(path)
         if record is None:
             progress(f"designing controllers.{name}.a_max from the drives (cached afterwards)")

@@ -127,6 +127,33 @@ def _design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from varigain import scenario, sweep
+
+    if args.report:
+        say(f"report in {sweep.redraw(args.report)}")
+        return EXIT_OK
+    if not args.scenario:
+        raise ConfigError("varigain sweep needs a SCENARIO (or --report DIR to redraw a store)")
+    doc, _ = scenario.load_document(args.scenario)
+    doc = scenario.apply_overrides(doc, args.set or [])
+    name = doc.get("name", "scenario")
+    out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")
+    words = ["varigain sweep", args.scenario, *[f"--set {s}" for s in args.set or []]]
+    words += [f"--grid {g}" for g in args.grid or []]
+    words += [f"--random {r}" for r in args.random or []]
+    if args.random:
+        words += [f"--samples {args.samples}", f"--seed {args.seed}"]
+    res = sweep.sweep(doc, out, args.grid or [], args.random or [], args.samples, args.seed,
+                      args.controller or None, args.scheduler, args.workers, args.retry_failed,
+                      " ".join(words), say, args.batch)  # fmt: skip
+    for p in res.invalid:
+        print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
+    say(f"store in {res.store.path}: {res.total} points, {res.stored} already stored, "
+        f"{res.ran} run now ({res.failed} failed), {len(res.invalid)} invalid")  # fmt: skip
+    return EXIT_OK
+
+
 def _scenario_show(args: argparse.Namespace) -> int:
     from varigain import auto_design, scenario
 
@@ -199,6 +226,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="replace an existing results folder that varigain wrote")  # fmt: skip
     p.set_defaults(func=_design)
+    p = sub.add_parser("sweep", help="run a scenario over a grid or random sample of its values")
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="fixed for every point")
+    p.add_argument(
+        "--grid",
+        action="append",
+        metavar="KEY=SPEC",
+        help="a,b,c | start:stop:count | log:start:stop:count (a full factorial)",
+    )
+    p.add_argument(
+        "--random",
+        action="append",
+        metavar="KEY=DIST",
+        help="uniform:a:b | normal:mu:sigma | loguniform:a:b",
+    )
+    p.add_argument("--samples", type=int, default=0, metavar="N", help="draws of --random")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of --random")
+    p.add_argument("--controller", action="append", metavar="NAME")
+    p.add_argument("--out", metavar="DIR", help="the store (default results/NAME-sweep)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
+    p.add_argument("--workers", type=int, metavar="N", help="local workers (default: cores)")
+    p.add_argument("--retry-failed", action="store_true", help="run failed points again")
+    p.add_argument("--batch", type=int, metavar="N", help="points per task (default: ~2 s)")
+    p.add_argument("--report", metavar="DIR", help="redraw the report of a store, run nothing")
+    p.set_defaults(func=_sweep)
     p = sub.add_parser("scenario", help="show or check scenario files")
     ssub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     q = ssub.add_parser(

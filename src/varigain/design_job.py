@@ -1,12 +1,13 @@
 """The ``varigain design`` job: a scenario in; design.json, design.md and a figure out.
 
-For one saturating-gain controller of the scenario: a nominal run gives the region's joint
-speeds (:mod:`varigain.design.region`), :func:`varigain.design.design` the certified a_max,
-and a run with that a_max checks the claim (a faster a_max moves faster, so if that run
-leaves the region the design is repeated on the states of every run so far): no drive
-saturates, the simulated peak current and voltage of every joint are at or below the
-certified worst case, and the simulated states stayed inside the region (a run that leaves
-it is reported as such: the certificate then says nothing about it).
+For one saturating-gain controller of the scenario: a search over runs of the law finds the
+self-consistent scale (the region's joint speeds are those of the run with the designed a_max,
+:mod:`varigain.design.region`), :func:`varigain.design.design` certifies it, and a run with
+that a_max checks the claim (should that run leave the region, the design is repeated on the
+states of every run so far): no drive saturates, the simulated peak current and voltage of
+every joint are at or below the certified worst case, and the simulated states stayed inside
+the region (a run that leaves it is reported as such: the certificate then says nothing about
+it).
 """
 
 from __future__ import annotations
@@ -227,7 +228,8 @@ def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> 
         f"- condition number of J over the samples: {d.condition[0]:.3g} to {d.condition[1]:.3g}",
         f"- region: margin {reg.margin:g} m around the path, the start segment and the runs, "
         f"{len(reg.boxes)} joint boxes, joint speeds up to {_v(reg.qd_max.max(axis=0), 3)} rad/s "
-        f"({'from design.max_speed' if d.spec.max_speed is not None else 'from a nominal run'})",
+        "(" + ("from design.max_speed" if d.spec.max_speed is not None
+               else "from the law's own runs") + ")",
         "", "| joint | certified worst current [A] | sampled [A] | certified worst voltage [V] "
         "| sampled [V] | simulated peak current [A] | simulated peak voltage [V] |",
         "|---|---|---|---|---|---|---|",
@@ -249,8 +251,8 @@ def summary(exp: Experiment, d: Design, check: dict[str, Any], command: str) -> 
         + ("" if inside == 1.0 else f" (first outside at t = {check['first_outside_s']:.3f} s: "
            "the certificate does not cover the run from there)") + ".",
         "", "![drive utilisation](utilisation.png)", "",
-        f"Method: {d.as_dict()['method']}. The velocity part of the region is estimated from a "
-        "nominal run (as the paper suggests for a_max itself); the positions and everything "
-        "computed over them are enclosed rigorously.", "",
+        f"Method: {d.as_dict()['method']}. The velocity part of the region is estimated from "
+        "runs of the law with the designed a_max (as the paper suggests for a_max itself); the "
+        "positions and everything computed over them are enclosed rigorously.", "",
     ]  # fmt: skip
     return "\n".join(out)

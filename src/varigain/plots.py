@@ -25,6 +25,11 @@ def _plt() -> Any:
     return plt
 
 
+def pyplot() -> Any:
+    """matplotlib.pyplot on the Agg backend (for figures drawn outside this module)."""
+    return _plt()
+
+
 #: Time series longer than this are drawn as their per-bucket min/max envelope (below).
 MAX_POINTS = 4000
 

@@ -44,7 +44,7 @@ class DesignSpec:
         margin: the region's half-width around the path and the start segment [m].
         utilisation: the fraction of each drive's current and voltage limits to stay within.
         max_speed: task speeds [m/s] per axis for the region's velocities; None: from a
-            nominal simulation (:mod:`.region`).
+            simulation (:mod:`.region`).
         max_force: the contact force [N] the drives must hold on every task axis at once.
         friction_allowance: extra torque [N m] per joint on top of the law's (the law has no
             friction term; this is a margin for a user who adds compensation or wants one).
@@ -135,7 +135,7 @@ class Design:
                        "converged": self.certificate.converged,
                        "joint_speed_max_rad_s": reg.qd_max.max(axis=0).tolist(),
                        "velocities": ("from max_speed" if self.spec.max_speed is not None
-                                      else "from a nominal simulation"),
+                                      else "from the law's own runs"),
                        "coverage_points": reg.coverage_points, "widening": reg.widen},
             "spec": {"margin_m": self.spec.margin, "utilisation": self.spec.utilisation,
                      "max_force_N": self.spec.max_force,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -134,7 +135,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
         controllers.append(Controller(cname, gains, impedance, model=known, **extra))
     start = robot_doc["start"]
-    q0 = start_and_path(robot, checked["robot"], trajectory, settings.horizon, start)
+    q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
     if steady_start >= settings.horizon:
@@ -227,6 +228,25 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
         mis.get("payload", 0.0), mis.get("payload_offset", (0.0, 0.0, 0.0)),
         mis.get("link_mass_scale")))  # fmt: skip
     return Plant(real, friction, contact, drives_doc.get("limits", True))
+
+
+#: The path checks of recent builds (a sweep builds the same path many times: its IK over the
+#: whole path is most of a build's time), by the values they depend on.
+_PATHS: dict[str, np.ndarray] = {}
+_PATHS_KEPT = 64
+
+
+def _checked_path(name: str, robot: SerialChain, checked: dict[str, Any],
+                  trajectory: Trajectory, horizon: float, start: Any) -> np.ndarray:  # fmt: skip
+    """:func:`start_and_path`, remembered for the values it depends on (errors are not)."""
+    key = json.dumps([name, checked["robot"], checked["trajectory"], horizon, start],
+                     sort_keys=True, default=str)  # fmt: skip
+    if key not in _PATHS:
+        q0 = start_and_path(robot, checked["robot"], trajectory, horizon, start)
+        if len(_PATHS) >= _PATHS_KEPT:
+            _PATHS.pop(next(iter(_PATHS)))
+        _PATHS[key] = q0
+    return _PATHS[key].copy()
 
 
 def _gains(

@@ -1,0 +1,157 @@
+"""A sweep's points: grid and random specs over scenario keys, validated, each with its identity.
+
+``--grid KEY=SPEC`` takes a list ``0,0.01,0.05``, a linear range ``start:stop:count`` or a log
+range ``log:start:stop:count``; several grids make a full factorial. ``--random KEY=DIST``
+takes ``uniform:a:b``, ``normal:mu:sigma`` or ``loguniform:a:b``, drawn ``samples`` times from
+one seeded generator, and crossed with the grid. A point is a scenario document with the
+values applied as ``--set`` would; its identity is a hash of that document and the
+controller, so the same point is the same row whatever command produced it (resume).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from varigain.errors import ConfigError, VarigainError
+from varigain.scenario import apply_overrides, build
+
+
+@dataclass(frozen=True)
+class Point:
+    """One scenario of a sweep, for one controller.
+
+    Attributes:
+        values: the swept keys and their values (the document is :func:`document` of the
+            sweep's base and these: a point stays small, however many there are);
+        controller: the controller's name; key: the point's identity (hex);
+        invalid: why the document does not build ("" when it does).
+    """
+
+    values: dict[str, float]
+    controller: str
+    key: str
+    invalid: str = ""
+
+
+def _split(item: str, flag: str) -> tuple[str, str]:
+    if "=" not in item:
+        raise ConfigError(f"{flag} expects KEY=SPEC; got {item!r}")
+    key, spec = (s.strip() for s in item.split("=", 1))
+    if not key or not spec:
+        raise ConfigError(f"{flag} expects KEY=SPEC with both parts; got {item!r}")
+    return key, spec
+
+
+def _numbers(text: str, what: str, count: int) -> list[float]:
+    parts = text.split(":")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ConfigError(f"{what}: expected {count} numbers separated by ':'; got "
+                          f"{text!r}") from None  # fmt: skip
+    if len(values) != count or not all(np.isfinite(values)):
+        raise ConfigError(f"{what}: expected {count} finite numbers separated by ':'; got "
+                          f"{text!r}")  # fmt: skip
+    return values
+
+
+def grid_values(item: str) -> tuple[str, list[float]]:
+    """KEY and its values from ``KEY=a,b,c``, ``KEY=start:stop:count`` or ``KEY=log:a:b:count``."""
+    key, spec = _split(item, "--grid")
+    what = f"--grid {key}"
+    if spec.startswith("log:"):
+        lo, hi, n = _numbers(spec[4:], what + " (log:start:stop:count)", 3)
+        if lo <= 0 or hi <= 0 or n < 1 or n != int(n):
+            raise ConfigError(f"{what}: a log range needs start, stop > 0 and a whole count "
+                              f">= 1; got {spec!r}")  # fmt: skip
+        return key, np.logspace(np.log10(lo), np.log10(hi), int(n)).tolist()
+    if ":" in spec:
+        lo, hi, n = _numbers(spec, what + " (start:stop:count)", 3)
+        if n < 1 or n != int(n):
+            raise ConfigError(f"{what}: the count must be a whole number >= 1; got {spec!r}")
+        return key, np.linspace(lo, hi, int(n)).tolist()
+    try:
+        values = [float(v) for v in spec.split(",")]
+    except ValueError:
+        raise ConfigError(f"{what}: expected numbers separated by ',' (or start:stop:count, "
+                          f"log:start:stop:count); got {spec!r}") from None  # fmt: skip
+    if not all(np.isfinite(values)):
+        raise ConfigError(f"{what}: expected finite numbers; got {spec!r}")
+    return key, values
+
+
+def random_values(item: str, samples: int, rng: np.random.Generator) -> tuple[str, list[float]]:
+    """KEY and ``samples`` draws of ``uniform:a:b``, ``normal:mu:sigma`` or ``loguniform:a:b``."""
+    key, spec = _split(item, "--random")
+    kind, _, rest = spec.partition(":")
+    what = f"--random {key}"
+    if kind not in ("uniform", "normal", "loguniform"):
+        raise ConfigError(f"{what}: expected uniform:a:b, normal:mu:sigma or loguniform:a:b; "
+                          f"got {spec!r}")  # fmt: skip
+    a, b = _numbers(rest, f"{what} ({kind})", 2)
+    if kind == "uniform" and not a < b:
+        raise ConfigError(f"{what}: uniform:a:b needs a < b; got {spec!r}")
+    if kind == "normal" and not b > 0:
+        raise ConfigError(f"{what}: normal:mu:sigma needs sigma > 0; got {spec!r}")
+    if kind == "loguniform" and not 0 < a < b:
+        raise ConfigError(f"{what}: loguniform:a:b needs 0 < a < b; got {spec!r}")
+    draw = {
+        "uniform": lambda: rng.uniform(a, b, samples),
+        "normal": lambda: rng.normal(a, b, samples),
+        "loguniform": lambda: np.exp(rng.uniform(np.log(a), np.log(b), samples)),
+    }[kind]
+    return key, draw().tolist()
+
+
+def document(base: dict[str, Any], values: dict[str, float]) -> dict[str, Any]:
+    """The scenario document of a point: ``base`` with ``values`` set as ``--set`` would."""
+    return apply_overrides(base, [f"{k}={v!r}" for k, v in values.items()])
+
+
+def identity(doc: dict[str, Any], controller: str) -> str:
+    """A point's identity: a hash of its scenario document and its controller."""
+    text = json.dumps({"doc": doc, "controller": controller}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def expand(
+    base: dict[str, Any],
+    grids: list[str],
+    randoms: list[str],
+    samples: int,
+    seed: int,
+    controllers: list[str] | None,
+) -> list[Point]:
+    """Every point of the sweep, each validated by building its scenario."""
+    axes = [grid_values(g) for g in grids]
+    rng = np.random.default_rng(seed)
+    draws = [random_values(r, samples, rng) for r in randoms]
+    if randoms and samples < 1:
+        raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
+    keys = [k for k, _ in axes] + [k for k, _ in draws]
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"a key is swept twice: {', '.join(keys)}")
+    if not keys:
+        raise ConfigError("varigain sweep needs at least one --grid KEY=SPEC or --random KEY=DIST")
+    combos = list(itertools.product(*[v for _, v in axes]))
+    random_rows = list(zip(*[v for _, v in draws], strict=True)) if draws else [()]
+    names = controllers or list(base.get("controllers", {}))
+    points = []
+    for g in combos:
+        for r in random_rows:
+            values = dict(zip(keys, [*g, *r], strict=True))
+            why, doc = "", base
+            try:
+                doc = document(base, values)
+                build(doc, only=names)
+            except VarigainError as exc:
+                why = str(exc)
+            for name in names:
+                points.append(Point(values, name, identity(doc, name), why))
+    return points

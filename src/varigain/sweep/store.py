@@ -1,0 +1,111 @@
+"""A sweep's store: a folder of Parquet chunks, one per finished task, and a manifest.
+
+Each chunk is written whole (a temporary name, then renamed), so a reader never sees half a
+chunk and an interrupted sweep leaves only complete ones. A folder is a store only if it holds
+the manifest ``sweep.json`` that :meth:`Store.open` wrote; any other non-empty folder is
+refused. Chunks are never deleted or rewritten (a point retried after a failure adds a row;
+:meth:`Store.frame` keeps its newest outcome); the manifest, invalid.json and report.md are
+the store's own and are renewed by each run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from varigain.errors import OutputError
+
+MANIFEST = "sweep.json"
+#: The manifest's first key, so that a folder is recognised as a store.
+SIGNATURE = "varigain sweep store"
+
+
+@dataclass(frozen=True)
+class Store:
+    """The store at ``path``: chunks under ``path/rows``."""
+
+    path: Path
+
+    @classmethod
+    def open(cls, path: Path, command: str = "") -> Store:
+        """The store at ``path``, created if the folder is absent or empty; else refused."""
+        manifest = path / MANIFEST
+        if path.exists() and not path.is_dir():
+            raise OutputError(f"--out {path}: it is a file, not a folder for a sweep's store")
+        if path.is_dir() and any(path.iterdir()):
+            try:
+                ok = json.loads(manifest.read_text()).get("store") == SIGNATURE
+            except (OSError, ValueError, AttributeError):
+                ok = False
+            if not ok:
+                raise OutputError(
+                    f"--out {path}: the folder is not empty and not a varigain sweep store "
+                    f"(no {MANIFEST} written by varigain sweep); varigain does not write into "
+                    "folders it did not make: choose another --out"
+                )
+        else:
+            try:
+                (path / "rows").mkdir(parents=True, exist_ok=True)
+                manifest.write_text(json.dumps({"store": SIGNATURE, "command": command}))
+            except OSError as exc:
+                raise OutputError(f"--out {path}: cannot create the store: "
+                                  f"{exc.strerror or exc}") from None  # fmt: skip
+        (path / "rows").mkdir(exist_ok=True)
+        return cls(path)
+
+    def chunks(self) -> list[Path]:
+        """The complete chunks, in name order."""
+        return sorted((self.path / "rows").glob("*.parquet"))
+
+    def append(self, rows: list[dict[str, Any]]) -> Path:
+        """Write ``rows`` as one new chunk, whole."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        name = f"part-{uuid.uuid4().hex}"
+        tmp = self.path / "rows" / f".{name}.tmp"
+        pq.write_table(pa.Table.from_pylist(rows), tmp)
+        final = tmp.with_name(f"{name}.parquet")
+        os.replace(tmp, final)
+        return final
+
+    def table(self) -> Any:
+        """Every stored row as one pyarrow Table (chunks may differ in columns: unified)."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        parts = [pq.read_table(p) for p in self.chunks()]
+        if not parts:
+            return pa.table({"key": pa.array([], pa.string())})
+        return pa.concat_tables(parts, promote_options="default")
+
+    def frame(self) -> Any:
+        """The stored rows as a pandas DataFrame, one per point: an ok row before a failed one."""
+        df = self.table().to_pandas()
+        if df.empty:
+            return df
+        df = df.assign(_ok=df["status"] == "ok").sort_values("_ok", kind="stable")
+        return df.drop_duplicates("key", keep="last").drop(columns="_ok").reset_index(drop=True)
+
+    def keys(self, include_failed: bool = True) -> set[str]:
+        """The identities of the points stored (ok ones, and failed ones if asked)."""
+        import pyarrow.parquet as pq
+
+        found: set[str] = set()
+        for p in self.chunks():
+            t = pq.read_table(p, columns=["key", "status"]).to_pydict()
+            found.update(k for k, s in zip(t["key"], t["status"], strict=True)
+                         if include_failed or s == "ok")  # fmt: skip
+        return found
+
+    def write_invalid(self, points: list[Any]) -> None:
+        """The invalid points of the last run, with their messages (invalid.json)."""
+        doc = [{"values": p.values, "controller": p.controller, "error": p.invalid}
+               for p in points]  # fmt: skip
+        tmp = self.path / ".invalid.json.tmp"
+        tmp.write_text(json.dumps(doc, indent=1))
+        os.replace(tmp, self.path / "invalid.json")
