@@ -81,7 +81,7 @@ def _run(
     return keep(simulate(plant, c, exp.trajectory, exp.q0, settings))
 
 
-def _streamed(
+def streamed(
     exp: Experiment, plant: Plant, c: Controller, settings: Settings, keys: tuple[str, ...] = ()
 ) -> dict[str, Any]:
     """One simulation reduced to its metrics window by window (:func:`metrics.streamed_summary`).
@@ -101,7 +101,7 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     for scale in exp.sweep_scales:
         plant = replace(exp.plant, friction=replace(exp.plant.friction, coulomb_scale=scale))
         for c in exp.controllers:
-            jobs.append(partial(_streamed, exp, plant, c, exp.settings))
+            jobs.append(partial(streamed, exp, plant, c, exp.settings))
     rows: dict[str, dict[str, list[Any]]] = {
         c.name: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []}
         for c in exp.controllers
@@ -251,7 +251,7 @@ def smoothing_check(
     scales = sorted({*SMOOTHING_SCALES, own, own / 10.0}, reverse=True)
     others = [v for v in scales if v != own]
     jobs = [
-        partial(_streamed, exp, replace(exp.plant, friction=replace(exp.plant.friction,
+        partial(streamed, exp, replace(exp.plant, friction=replace(exp.plant.friction,
                 velocity_scale=v)), c, exp.settings, _RMS)
         for v in others
         for c in exp.controllers
@@ -314,7 +314,7 @@ def sensitivity_check(
         for c in exp.controllers:
             alt = change(c)
             if alt is not None:
-                jobs.append(partial(_streamed, exp, plant, alt, exp.settings, _RMS))
+                jobs.append(partial(streamed, exp, plant, alt, exp.settings, _RMS))
                 keys.append((label, c.name))
     table: dict[str, dict[str, Any]] = {
         "as run": {name: _baseline_row(m) for name, m in baseline.items()}
@@ -338,7 +338,7 @@ def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
             continue
         kp = target if target is not None else 4.0 * c.gains.params[0]
         raised = replace(c, gains=constant_gains(kp), name=f"{c.name} (k_p raised)")
-        jobs.append(partial(_streamed, exp, exp.plant, raised, exp.settings))
+        jobs.append(partial(streamed, exp, exp.plant, raised, exp.settings))
         names.append((c.name, kp))
     out: dict[str, Any] = {}
     for (name, kp), s in zip(names, parallel(jobs), strict=True):

@@ -51,7 +51,7 @@ def run_point(base: dict[str, Any], point: Point) -> dict[str, Any]:
     try:
         exp = build(document(base, point.values), only=[point.controller])
         (c,) = exp.controllers
-        s = checks._streamed(exp, exp.plant, c, exp.settings)
+        s = checks.streamed(exp, exp.plant, c, exp.settings)
     except VarigainError as exc:
         return {**row, "status": "failed", "error": str(exc)}
     return {**row, "status": "ok", "error": "", **flatten(s)}
