@@ -70,17 +70,17 @@ def _run(args: argparse.Namespace) -> int:
     doc = scenario.apply_overrides(doc, args.set or [])
     scenario.build(auto_design.placeholders(doc), args.controller or None)  # bad input first
     doc, designs = auto_design.resolve(doc, say, args.controller or None)
-    exp = scenario.build(doc, args.controller or None)
-    if args.command == "paper" and not args.no_checks:  # the paper's a_max against a designed one
-        designs = {**designs, **_paper_design(exp)}
-    exp = replace(exp, designs=designs)
+    exp = replace(scenario.build(doc, args.controller or None), designs=designs)
+    # the paper's report sets its a_max beside one designed from the drives (a check)
+    design_check = _paper_design if args.command == "paper" else None
     out = args.out if args.out is not None else os.path.join("results", exp.name)
     words = ["varigain", args.command, *([args.scenario] if args.command == "run" else [])]
     words += [f"--set {s}" for s in args.set or []]
     words += [f"--controller {c}" for c in args.controller or []]
     outcome = runner.run(exp, out, force=args.force, csv=args.csv, progress=say,
                          command=" ".join(words), checks_on=not args.no_checks,
-                         source=scenario.describe_source(args.scenario))  # fmt: skip
+                         source=scenario.describe_source(args.scenario),
+                         design_check=design_check)  # fmt: skip
     if outcome.note:
         print(f"varigain: {outcome.note}", file=sys.stderr)
         if outcome.elsewhere:
@@ -93,19 +93,13 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _paper_design(exp: Any) -> dict[str, Any]:
-    """The design section of the paper's report; a design that cannot be made is reported."""
+def _paper_design(exp: Any, progress: Any) -> dict[str, Any]:
+    """The paper report's design check: its first saturating controller's a_max designed."""
     from varigain import auto_design
     from varigain.control.gains import SATURATING
 
     names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
-    if not names:
-        return {}
-    try:
-        return auto_design.designed_check(exp, names[0], say)
-    except VarigainError as exc:  # as any check: reported, and the runs go on
-        say(f"  the design check failed: {exc}")
-        return {names[0]: {"failed": str(exc)}}
+    return auto_design.designed_check(exp, names[0], progress) if names else {}
 
 
 def _design(args: argparse.Namespace) -> int:

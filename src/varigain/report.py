@@ -321,9 +321,6 @@ def _design_section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, A
            "prune (docs/modelling.md §9); the same boxes judge the scenario's own a_max. "
            "Utilisation is the worst current over the limit.", ""]  # fmt: skip
     for name, d in exp.designs.items():
-        if "failed" in d:
-            out += [f"- **{name}**: the design could not be made: {d['failed']}", ""]
-            continue
         out += _design_table(name, d, limit)
         m = d.get("run") or summary["controllers"].get(name)
         label = f"{name} with the designed a_max" if "run" in d else name

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -120,8 +120,13 @@ def run(
     command: str = "",
     checks_on: bool = True,
     source: str = "",
+    design_check: Callable[[Experiment, Progress], dict[str, Any]] | None = None,
 ) -> Outcome:
     """Simulate every controller and the checks, and write the results folder ``out``.
+
+    ``design_check``: one more check (the paper's a_max against one designed from the drives,
+    :func:`varigain.auto_design.designed_check`, which lies above this module); what it
+    returns joins ``exp.designs`` for the report.
 
     Raises:
         ConfigError: the estimated memory exceeds the budget.
@@ -169,6 +174,9 @@ def run(
                      if checks_on else {})  # fmt: skip
         sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
                        if checks_on else {})  # fmt: skip
+        if checks_on and design_check is not None:
+            designed = attempt("design", design_check)
+            exp = replace(exp, designs={**exp.designs, **designed})
         progress("  writing figures and report ...")
         try:
             figs = figures.draw(exp, results, sweep, claim.tmp)
