@@ -15,6 +15,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from varigain.result import Result
 
@@ -95,6 +96,84 @@ def _first_at_or_after(threshold: float, dt: float, samples: int) -> int:
     return k
 
 
+#: Rows of the streamed accumulator (:func:`_reduce_window`), each a per-axis (or per-joint)
+#: vector; the last two hold the previous window's last sample for the joining trapezoid.
+(_S2, _SMAX, _A2, _AMAX, _IAE, _ISE, _ITAE, _VOLT, _AMP, _CUR, _VOL, _EARLY, _LATE, _KPMIN,
+ _FB, _PREV_AE, _PREV_E2) = range(17)  # fmt: skip
+#: Scalars of the accumulator: force sum, force^2 sum, previous sample's time.
+_FSUM, _F2, _PREV_T = range(3)
+
+
+@njit(cache=True)
+def _reduce_window(cols, saturation, k0, marks, band, acc, scalars, counts):
+    """Fold one window of records into the accumulators, in one pass over its samples.
+
+    ``cols`` = (t, error, force, voltage, current, kp, accel_cmd, xdd_ref); ``marks`` = (first
+    steady sample, first sample of the last tenth, samples per quarter of the steady window,
+    samples in the run); ``counts`` = (saturated samples, then per axis the last sample
+    outside the band, -1 for none). Compiled because numpy's column reductions of these thin
+    arrays cost a third of a paper run (measured: 12 of 35 ms, bench/sweep.py).
+    """
+    t, e, force, volt, amp, kp, acmd, xref = cols
+    ks, kl, quarter, samples = marks[0], marks[1], marks[2], marks[3]
+    m, n = e.shape[1], volt.shape[1]
+    for r in range(t.shape[0]):
+        k = k0 + r
+        steady = k >= ks
+        h = 0.0
+        if steady:
+            fn = 0.0
+            for j in range(force.shape[1]):
+                fn += force[r, j] * force[r, j]
+            scalars[_FSUM] += np.sqrt(fn)
+            scalars[_F2] += fn
+        if k > 0:
+            h = 0.5 * (t[r] - (scalars[_PREV_T] if r == 0 else t[r - 1]))
+        for i in range(m):
+            x = e[r, i]
+            a = abs(x)
+            if steady:
+                acc[_S2, i] += x * x
+                acc[_SMAX, i] = max(acc[_SMAX, i], a)
+                if k < ks + quarter:
+                    acc[_EARLY, i] = max(acc[_EARLY, i], a)
+            if k >= samples - quarter:
+                acc[_LATE, i] = max(acc[_LATE, i], a)
+            acc[_A2, i] += x * x
+            acc[_AMAX, i] = max(acc[_AMAX, i], a)
+            if k > 0:
+                pa = acc[_PREV_AE, i] if r == 0 else abs(e[r - 1, i])
+                p2 = acc[_PREV_E2, i] if r == 0 else e[r - 1, i] * e[r - 1, i]
+                tp = scalars[_PREV_T] if r == 0 else t[r - 1]
+                acc[_IAE, i] += h * (pa + a)
+                acc[_ISE, i] += h * (p2 + x * x)
+                acc[_ITAE, i] += h * (tp * pa + t[r] * a)
+            if a >= band:
+                counts[1 + i] = k
+            if k >= kl:
+                acc[_KPMIN, i] = min(acc[_KPMIN, i], kp[r, i])
+            acc[_FB, i] = max(acc[_FB, i], abs(acmd[r, i] - xref[r, i]))
+        any_sat = False
+        for j in range(n):
+            acc[_VOLT, j] = max(acc[_VOLT, j], abs(volt[r, j]))
+            acc[_AMP, j] = max(acc[_AMP, j], abs(amp[r, j]))
+            s = saturation[r, j]
+            if s != 0:
+                any_sat = True
+            if s & 1:
+                acc[_CUR, j] += 1.0
+            if s & 2:
+                acc[_VOL, j] += 1.0
+        if any_sat:
+            counts[0] += 1
+    last = t.shape[0] - 1
+    if last >= 0:
+        scalars[_PREV_T] = t[last]
+        for i in range(m):
+            acc[_PREV_AE, i] = abs(e[last, i])
+            acc[_PREV_E2, i] = e[last, i] * e[last, i]
+
+
 def streamed_summary(
     windows: Iterable[Result],
     dt: float,
@@ -116,70 +195,35 @@ def streamed_summary(
     quarter = max(1, n_steady // 4)
     t_end = (samples - 1) * dt
     kl = _first_at_or_after(t_end - 0.1 * t_end, dt, samples)
-    acc: dict[str, Any] = {}
-    prev: tuple[float, list[np.ndarray]] | None = None  # the last sample: t, |e|, e^2, t |e|
-    k0 = 0
-    wall = 0.0
+    marks = np.array([ks, kl, quarter, samples], dtype=np.int64)
+    k0, wall, m, n = 0, 0.0, 0, 0
+    rows, scalars, counts, kp0 = np.zeros((17, 0)), np.zeros(3), np.zeros(0, np.int64), []
     for res in windows:
-        rows = len(res.t)
-        idx = np.arange(k0, k0 + rows)
-        e, ae = res.error, np.abs(res.error)
-        if not acc:
-            m, n = e.shape[1], res.q.shape[1]
-            zero_m, zero_n = np.zeros(m), np.zeros(n)
-            acc = {"s2": zero_m.copy(), "smax": zero_m.copy(), "a2": zero_m.copy(),
-                   "amax": zero_m.copy(), "iae": zero_m.copy(), "ise": zero_m.copy(),
-                   "itae": zero_m.copy(), "volt": zero_n.copy(), "amp": zero_n.copy(),
-                   "sat": 0, "cur": zero_n.copy(), "vol": zero_n.copy(),
-                   "outside": np.full(m, -1), "early": zero_m.copy(), "late": zero_m.copy(),
-                   "kp0": res.kp[0].copy(), "kpmin": np.full(m, np.inf), "fb": zero_m.copy(),
-                   "fsum": 0.0, "f2": 0.0}  # fmt: skip
-        steady = idx >= ks
-        acc["s2"] += (e[steady] ** 2).sum(axis=0)
-        if steady.any():
-            acc["smax"] = np.maximum(acc["smax"], ae[steady].max(axis=0))
-            fn = np.linalg.norm(res.force[steady], axis=1)
-            acc["fsum"] += float(fn.sum())
-            acc["f2"] += float((fn**2).sum())
-        acc["a2"] += (e**2).sum(axis=0)
-        acc["amax"] = np.maximum(acc["amax"], ae.max(axis=0))
-        # the trapezoid rule over this window, and over the interval joining the last one
-        t, ys = res.t, (ae, e**2, res.t[:, None] * ae)
-        for key, y in zip(("iae", "ise", "itae"), ys, strict=True):
-            acc[key] += np.trapezoid(y, t, axis=0)
-        if prev is not None:
-            tp, yp = prev
-            for key, y0, y1 in zip(("iae", "ise", "itae"), yp, (ae[0], e[0] ** 2, t[0] * ae[0]),
-                                   strict=True):  # fmt: skip
-                acc[key] += 0.5 * (t[0] - tp) * (y0 + y1)
-        prev = (float(t[-1]), [ae[-1], e[-1] ** 2, t[-1] * ae[-1]])
-        acc["volt"] = np.maximum(acc["volt"], np.abs(res.voltage).max(axis=0))
-        acc["amp"] = np.maximum(acc["amp"], np.abs(res.current).max(axis=0))
-        acc["sat"] += int(res.saturated.any(axis=1).sum())
-        acc["cur"] += res.current_limited.sum(axis=0)
-        acc["vol"] += res.voltage_limited.sum(axis=0)
-        out = ae >= band
-        for i in range(e.shape[1]):
-            hits = np.flatnonzero(out[:, i])
-            if hits.size:
-                acc["outside"][i] = k0 + int(hits[-1])
-        for key, lo, hi in (("early", ks, ks + quarter), ("late", samples - quarter, samples)):
-            sel = (idx >= lo) & (idx < hi)
-            if sel.any():
-                acc[key] = np.maximum(acc[key], ae[sel].max(axis=0))
-        last = idx >= kl
-        if last.any():
-            acc["kpmin"] = np.minimum(acc["kpmin"], res.kp[last].min(axis=0))
-        acc["fb"] = np.maximum(acc["fb"], np.abs(res.accel_cmd - res.xdd_ref).max(axis=0))
+        if k0 == 0:
+            m, n = res.error.shape[1], res.voltage.shape[1]
+            rows = np.zeros((17, max(m, n)))
+            rows[_KPMIN] = np.inf
+            counts = np.full(1 + m, -1, dtype=np.int64)
+            counts[0] = 0
+            kp0 = res.kp[0].tolist()
+        cols = (res.t, res.error, res.force, res.voltage, res.current, res.kp, res.accel_cmd,
+                res.xdd_ref)  # fmt: skip
+        _reduce_window(cols, res.saturation, k0, marks, float(band), rows, scalars, counts)
         wall += res.wall_time
-        k0 += rows
+        k0 += len(res.t)
     if k0 != samples:
         raise ValueError(f"the windows held {k0} samples; the run has {samples}")
     settle: list[float | None] = []
-    for i in range(len(acc["outside"])):
-        j = int(acc["outside"][i])
+    for i in range(m):
+        j = int(counts[1 + i])
         settle.append(0.0 if j < 0 else None if j == samples - 1 else (j + 1) * dt)
     duration = t_end
+    acc: dict[str, Any] = {key: rows[row, :width] for key, row, width in (
+        ("s2", _S2, m), ("smax", _SMAX, m), ("a2", _A2, m), ("amax", _AMAX, m),
+        ("iae", _IAE, m), ("ise", _ISE, m), ("itae", _ITAE, m), ("volt", _VOLT, n),
+        ("amp", _AMP, n), ("cur", _CUR, n), ("vol", _VOL, n), ("early", _EARLY, m),
+        ("late", _LATE, m), ("kpmin", _KPMIN, m), ("fb", _FB, m))}  # fmt: skip
+    acc.update(sat=int(counts[0]), fsum=scalars[_FSUM], f2=scalars[_F2])
     return {
         "steady_rms_error_m": np.sqrt(acc["s2"] / n_steady).tolist(),
         "steady_max_error_m": acc["smax"].tolist(),
@@ -198,7 +242,7 @@ def streamed_summary(
         "steady_late_to_early_max_ratio": (
             acc["late"] / np.maximum(acc["early"], 1e-300)
         ).tolist(),
-        "kp_start_1_s2": acc["kp0"].tolist(),
+        "kp_start_1_s2": kp0,
         "kp_end_min_1_s2": acc["kpmin"].tolist(),
         "contact_force_mean_N": acc["fsum"] / n_steady,
         "contact_force_rms_N": float(np.sqrt(acc["f2"] / n_steady)),

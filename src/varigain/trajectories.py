@@ -7,6 +7,7 @@ one implementation of each formula.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -132,8 +133,17 @@ class Trajectory:
 
     def peak_acceleration(self, horizon: float, step: float = 1e-3) -> np.ndarray:
         """Peak |xdd_i| over [0, horizon], sampled every ``step`` [s]: the xdd_0 of eq. (11)."""
-        times = np.linspace(0.0, horizon, int(round(horizon / step)) + 1)
-        return np.abs(self.sample(times)[2]).max(axis=0)
+        key = (self.kind, self.params.tobytes(), self.dim, float(horizon), float(step))
+        return np.array(_peak_acceleration(*key))
+
+
+@functools.lru_cache(maxsize=64)
+def _peak_acceleration(kind: int, params: bytes, dim: int, horizon: float,
+                       step: float) -> tuple[float, ...]:  # fmt: skip
+    """Remembered: every point of a sweep builds the same trajectory (3 of a build's 5 ms)."""
+    traj = Trajectory(kind, np.frombuffer(params), dim)
+    times = np.linspace(0.0, horizon, int(round(horizon / step)) + 1)
+    return tuple(np.abs(traj.sample(times)[2]).max(axis=0).tolist())
 
 
 def hold(point: object) -> Trajectory:
