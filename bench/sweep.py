@@ -22,6 +22,10 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# the bare loop runs on one core, as each Dask worker does (Dask's nanny sets these for its
+# workers); left alone, OpenBLAS spins a second thread and the bare figure uses two cores
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 def main() -> int:
@@ -31,7 +35,8 @@ def main() -> int:
     args = ap.parse_args()
 
     from varigain import scenario
-    from varigain.sweep import run_point, sweep
+    from varigain.sweep import sweep
+    from varigain.sweep.evaluate import run_point
     from varigain.sweep.points import expand
 
     base, _ = scenario.load_document("paper")

@@ -109,3 +109,163 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_points(tmp_path, cap
     a = Store(out).frame()[cols].sort_values("key").reset_index(drop=True)
     b = Store(whole).frame()[cols].sort_values("key").reset_index(drop=True)
     assert a.equals(b)
+
+
+def test_records_keep_each_runs_full_records_and_its_row_is_their_summary(tmp_path):
+    """--records: an npz per stored row, a complete run whose metrics are the row's."""
+    from varigain.metrics import summary
+    from varigain.result import Result
+
+    out = tmp_path / "s"
+    assert main(["sweep", "planar", "--out", str(out), "--grid",
+                 "plant.friction.coulomb_scale=0,0.2", "--workers", "1", "--records",
+                 *SHORT]) == 0  # fmt: skip
+    store = Store(out)
+    df = store.frame()
+    assert len(df) == 4
+    for _, r in df.iterrows():
+        res = Result.load(store.records(r["key"]))
+        assert res.complete and res.controller == r["controller"]
+        s = summary(res, 0.5, 1e-3)
+        assert np.allclose([r[f"steady_rms_error_m_{i}"] for i in range(2)],
+                           s["steady_rms_error_m"], rtol=1e-12)  # fmt: skip
+
+
+def test_maps_align_the_controllers_cells_when_one_fails_a_whole_row(tmp_path):
+    """A controller with no stored run on a row of the map leaves those cells empty (grey):
+    its other rows are not stretched over them (a broadcast would paint a wrong ratio)."""
+    from varigain.sweep.report import maps
+
+    rows = []
+    for c, fails in (("a", ()), ("b", (1.0,))):
+        for x in (0.0, 0.1, 0.2):
+            for y in (0.0, 1.0):
+                ok = y not in fails
+                rows.append({"key": f"{c}{x}{y}", "controller": c, "k.x": x, "k.y": y,
+                             "status": "ok" if ok else "failed", "error": "" if ok else "no",
+                             **({"steady_rms_error_m_0": 1e-3 * (1 + x + y)} if ok else {})})  # fmt: skip
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    ((title, grid),) = maps(df[df["status"] == "ok"], ["k.x", "k.y"])
+    assert title == "" and grid["a"].shape == grid["b"].shape == (2, 3)
+    assert np.isnan(grid["b"].loc[1.0]).all() and np.isfinite(grid["a"].loc[1.0]).all()
+
+
+def test_a_third_key_and_a_vector_key_give_small_multiples(tmp_path):
+    """Two numeric keys make the map, a vector-valued key (a study's a_max) the panels."""
+    from varigain import scenario
+    from varigain.sweep import sweep
+
+    doc, _ = scenario.load_document("planar")
+    doc = scenario.apply_overrides(doc, ["simulation.horizon=1.0", "metrics.steady_start=0.5"])
+    a_max = doc["controllers"]["variable"]["a_max"]
+    other = [2 * a for a in a_max] if isinstance(a_max, list) else 2 * a_max
+    res = sweep(doc, tmp_path / "s", ["plant.friction.coulomb_scale=0,0.2",
+                                      "plant.mismatch.payload=0,0.1"], workers=1,
+                axes=[("controllers.variable.a_max", [a_max, other])], progress=lambda _: None)  # fmt: skip
+    df = res.store.frame()
+    assert len(df) == 2 * 2 * 2 * 2 and df["controllers.variable.a_max"].nunique() == 2
+    report = (tmp_path / "s" / "report.md").read_text()
+    assert "one panel per controllers.variable.a_max" in report
+    assert (tmp_path / "s" / "sweep_ratio.png").is_file()
+
+
+def test_a_study_file_with_an_auto_a_max_sweeps_the_design_for_the_nominal_plant(tmp_path):
+    """A study's "auto" is designed once, for its base scenario, and swept beside the other."""
+    from varigain import auto_design, scenario
+
+    study = tmp_path / "mine.toml"
+    study.write_text(
+        'scenario = "planar"\ncontrollers = ["variable"]\n'
+        'grid = ["plant.friction.coulomb_scale=0,0.2"]\n'
+        '[values]\n"controllers.variable.a_max" = [[3.0, 3.0], "auto"]\n'
+    )
+    out = tmp_path / "s"
+    sets = ["--set", "design.max_boxes=4000"]
+    assert main(["sweep", "--study", str(study), "--out", str(out), "--workers", "1",
+                 *sets]) == 0  # fmt: skip
+    df = Store(out).frame()
+    assert len(df) == 4 and set(df["status"]) == {"ok"}
+    doc, _ = scenario.load_document("planar")
+    doc = scenario.apply_overrides(doc, ["design.max_boxes=4000"])
+    ((_, (given, designed)),) = auto_design.study_values(
+        doc, [("controllers.variable.a_max", [[3.0, 3.0], "auto"])], lambda _: None
+    )
+    assert given == [3.0, 3.0] and len(designed) == 2
+    from varigain.sweep.evaluate import label
+
+    assert set(df["controllers.variable.a_max"]) == {label(given), label(designed)}
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('scenario = "planar"\nsweep = 1\n', "unknown key 'sweep'"),
+        ('grid = ["a=1"]\n', "'scenario' must name a scenario"),
+        ('scenario = "planar"\ngrid = "a=1"\n', "'grid' must be a list of texts"),
+        ('scenario = "planar"\n[values]\n"a.b" = []\n', "must be a non-empty list"),
+    ],
+)
+def test_a_bad_study_is_exit_2_naming_the_key(tmp_path, capsys, text, message):
+    study = tmp_path / "bad.toml"
+    study.write_text(text)
+    out = tmp_path / "s"
+    assert main(["sweep", "--study", str(study), "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_an_unknown_study_names_the_shipped_ones(tmp_path, capsys):
+    assert main(["sweep", "--study", "robustnes", "--out", str(tmp_path / "s")]) == 2
+    assert "unknown study; expected one of robustness" in capsys.readouterr().err
+
+
+def test_the_shipped_robustness_study_crosses_friction_payload_and_two_a_max():
+    from varigain.sweep import study
+
+    s = study.load("robustness")
+    assert s.scenario == "paper" and s.controllers == ["constant", "variable"]
+    assert [k for k, _ in s.values] == ["controllers.variable.a_max"]
+    assert s.values[0][1] == [[1.5, 10.0, 10.0], "auto"]
+
+
+def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
+    """Memory stays flat in the points: over the run phase of 2000 short points the client's
+    traced memory grows by less than half of what holding their rows would take (that is
+    measured here too, on rows of the same sweep)."""
+    import tracemalloc
+
+    from varigain import scenario
+    from varigain.sweep import sweep
+    from varigain.sweep.evaluate import run_batch
+    from varigain.sweep.points import expand
+
+    doc, _ = scenario.load_document("planar")
+    doc = scenario.apply_overrides(doc, ["simulation.horizon=0.01", "metrics.steady_start=0.005"])
+    grid = ["plant.friction.coulomb_scale=0:0.3:1000"]
+    sweep(
+        doc,
+        tmp_path / "warm",
+        ["plant.friction.coulomb_scale=0,0.1"],
+        workers=1,
+        progress=lambda _: None,
+    )  # fmt: skip (imports and compiled code loaded)
+    marks = {}
+
+    def mark(message):
+        if "to run" in message or "points run" in message:
+            marks["run" if "to run" in message else "done"] = tracemalloc.get_traced_memory()[0]
+
+    tracemalloc.start()
+    try:
+        res = sweep(doc, tmp_path / "s", grid, workers=1, progress=mark)
+        tracemalloc.reset_peak()
+        before = tracemalloc.get_traced_memory()[0]
+        rows = run_batch(doc, expand(doc, ["plant.friction.coulomb_scale=0:0.3:20"], [], 0, 0,
+                                     None))  # fmt: skip
+        per_row = (tracemalloc.get_traced_memory()[0] - before) / len(rows)
+    finally:
+        tracemalloc.stop()
+    assert res.ran == 2000 and per_row > 1000, per_row
+    grew = marks["done"] - marks["run"]
+    assert grew < 0.5 * per_row * res.ran, (grew, per_row)

@@ -126,6 +126,44 @@ def resolve(
     return out, designs
 
 
+def redesigned(
+    doc: dict[str, Any], name: str, progress: Callable[[str], None]
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """``doc`` with controller ``name``'s a_max designed from the drives, and the design.
+
+    Its own a_max (if a vector) is judged on the same certificate. The paper report's design
+    check and a study's ``"auto"`` value ask the same question, so they share the cache.
+    """
+    doc = copy.deepcopy(doc)
+    own = doc["controllers"][name].get("a_max")
+    doc["controllers"][name].pop("kmax", None)
+    doc["controllers"][name]["a_max"] = "auto"
+    given = {name: np.asarray(own, float)} if isinstance(own, list) else None
+    return resolve(doc, progress, only=[name], given=given)
+
+
+def study_values(
+    base: dict[str, Any], axes: list[tuple[str, list[Any]]], progress: Callable[[str], None]
+) -> list[tuple[str, list[Any]]]:
+    """A study's ``[values]`` with each ``"auto"`` a_max designed for ``base`` (the nominal plant).
+
+    Only ``controllers.NAME.a_max`` takes "auto"; any other key's "auto" is left for the
+    point's validation to name.
+    """
+    out = []
+    for key, values in axes:
+        parts = key.split(".")
+        auto = len(parts) == 3 and parts[0] == "controllers" and parts[2] == "a_max"
+        if auto and "auto" in values:
+            if parts[1] not in base.get("controllers", {}):
+                raise ConfigError(f"[values] {key}: no controller {parts[1]!r} in the scenario")
+            resolved, _ = redesigned(base, parts[1], progress)
+            a_max = np.asarray(resolved["controllers"][parts[1]]["a_max"], float).tolist()
+            values = [a_max if v == "auto" else v for v in values]
+        out.append((key, values))
+    return out
+
+
 def designed_check(
     exp: Experiment, name: str, progress: Callable[[str], None]
 ) -> dict[str, dict[str, Any]]:
@@ -137,12 +175,7 @@ def designed_check(
     guarantee? Returns {name: the design, with "run" (its metrics) and "sweep"}, for
     ``Experiment.designs``.
     """
-    doc = copy.deepcopy(exp.document)
-    own = doc["controllers"][name].get("a_max")
-    doc["controllers"][name].pop("kmax", None)
-    doc["controllers"][name]["a_max"] = "auto"
-    given = {name: np.asarray(own, float)} if isinstance(own, list) else None
-    resolved, designs = resolve(doc, progress, only=[name], given=given)
+    resolved, designs = redesigned(exp.document, name, progress)
     designed = build(resolved, only=[name])
     (c,) = designed.controllers
     progress(f"  {name} with its a_max designed from the drives ...")

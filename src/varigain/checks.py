@@ -30,7 +30,9 @@ from varigain.control.gains import (
 from varigain.errors import ConfigError, SimulationError
 from varigain.result import Result
 from varigain.scenario import Experiment, apply_overrides, build
-from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate, windows
+from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate
+from varigain.sweep.evaluate import in_threads, streamed
+from varigain.sweep.points import combine
 
 Progress = Callable[[str], None]
 #: The exact-model check simulates at most this long [s]: its claim (the residual of the
@@ -81,39 +83,26 @@ def _run(
     return keep(simulate(plant, c, exp.trajectory, exp.q0, settings))
 
 
-def streamed(
-    exp: Experiment, plant: Plant, c: Controller, settings: Settings, keys: tuple[str, ...] = ()
-) -> dict[str, Any]:
-    """One simulation reduced to its metrics window by window (:func:`metrics.streamed_summary`).
-
-    It never holds more than a window of records. ``keys`` keeps only those metrics.
-    """
-    s = metrics.streamed_summary(
-        windows(plant, c, exp.trajectory, exp.q0, settings), settings.control_period,
-        settings.steps + 1, exp.steady_start, exp.settling_band)  # fmt: skip
-    return {k: s[k] for k in keys} if keys else s
-
-
 def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
-    """Steady RMS error and saturated fraction of every controller at each Coulomb scale."""
+    """Steady RMS error and saturated fraction of every controller at each Coulomb scale.
+
+    The points of ``varigain sweep`` over ``plant.friction.coulomb_scale``
+    (:func:`varigain.sweep.points.combine`), run on this process's threads.
+    """
     m = len(exp.robot.task_axes)
-    jobs = []
-    for scale in exp.sweep_scales:
-        plant = replace(exp.plant, friction=replace(exp.plant.friction, coulomb_scale=scale))
-        for c in exp.controllers:
-            jobs.append(partial(streamed, exp, plant, c, exp.settings))
+    names = [c.name for c in exp.controllers]
+    axis = [("plant.friction.coulomb_scale", list(exp.sweep_scales))]
+    points = combine(exp.document, axis, [], names)
     rows: dict[str, dict[str, list[Any]]] = {
-        c.name: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []}
-        for c in exp.controllers
+        c: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []} for c in names
     }
-    outcomes = iter(parallel(jobs))
-    for _ in exp.sweep_scales:
-        for c in exp.controllers:
-            s = next(outcomes)
-            row = rows[c.name]
-            row["steady_rms_error_m"].append(s.get("steady_rms_error_m", [float("nan")] * m))
-            row["saturated_fraction"].append(s.get("saturated_fraction", float("nan")))
-            row["failed"].append(s.get("failed", ""))
+    for p, outcome in zip(points, in_threads(exp.document, points), strict=True):
+        row = rows[p.controller]
+        s = outcome.get("summary", {})
+        failed = p.invalid or outcome.get("error", "")
+        row["steady_rms_error_m"].append(s.get("steady_rms_error_m", [float("nan")] * m))
+        row["saturated_fraction"].append(s.get("saturated_fraction", float("nan")))
+        row["failed"].append(failed)
     progress(f"  sweep of coulomb_scale over {len(exp.sweep_scales)} values done")
     return {"coulomb_scales": list(exp.sweep_scales), "controllers": rows}
 

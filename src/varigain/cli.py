@@ -122,11 +122,43 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from varigain import scenario, sweep
+    from varigain import auto_design, scenario, sweep
+    from varigain.sweep import study
 
     if args.report:
         say(f"report in {sweep.redraw(args.report)}")
         return EXIT_OK
+    plan = study.load(args.study) if args.study else None
+    source = args.scenario or (plan.scenario if plan else None)
+    if not source:
+        shipped = ", ".join(study.names())
+        raise ConfigError(f"varigain sweep needs a SCENARIO, a --study NAME (one of {shipped}) "
+                          "or --report DIR to redraw a store")  # fmt: skip
+    doc, _ = scenario.load_document(source)
+    doc = scenario.apply_overrides(doc, args.set or [])
+    grids = [*(plan.grid if plan else []), *(args.grid or [])]
+    randoms = [*(plan.random if plan else []), *(args.random or [])]
+    samples = args.samples or (plan.samples if plan else 0)
+    seed = args.seed if args.seed is not None else (plan.seed if plan else 0)
+    controllers = args.controller or (plan.controllers if plan else None)
+    axes = auto_design.study_values(doc, plan.values, say) if plan else []
+    name = (plan.name if plan and "/" not in plan.name else None) or doc.get("name", "scenario")
+    out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")
+    words = ["varigain sweep", *([args.scenario] if args.scenario else [])]
+    words += [f"--study {args.study}"] if args.study else []
+    words += [f"--set {s}" for s in args.set or []]
+    words += [f"--grid {g}" for g in args.grid or []]
+    words += [f"--random {r}" for r in args.random or []]
+    if args.random:
+        words += [f"--samples {args.samples}", f"--seed {args.seed or 0}"]
+    res = sweep.sweep(doc, out, grids, randoms, samples, seed, controllers, args.scheduler,
+                      args.workers, args.retry_failed, " ".join(words), say, args.batch, axes,
+                      args.records)  # fmt: skip
+    for p in res.invalid:
+        print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
+    say(f"store in {res.store.path}: {res.total} points, {res.stored} already stored, "
+        f"{res.ran} run now ({res.failed} failed), {len(res.invalid)} invalid")  # fmt: skip
+    return EXIT_OK
     if not args.scenario:
         raise ConfigError("varigain sweep needs a SCENARIO (or --report DIR to redraw a store)")
     doc, _ = scenario.load_document(args.scenario)
@@ -236,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="uniform:a:b | normal:mu:sigma | loguniform:a:b",
     )
     p.add_argument("--samples", type=int, default=0, metavar="N", help="draws of --random")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of --random")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of --random (default 0)")
     p.add_argument("--controller", action="append", metavar="NAME")
     p.add_argument("--out", metavar="DIR", help="the store (default results/NAME-sweep)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler")
@@ -244,6 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-failed", action="store_true", help="run failed points again")
     p.add_argument("--batch", type=int, metavar="N", help="points per task (default: ~2 s)")
     p.add_argument("--report", metavar="DIR", help="redraw the report of a store, run nothing")
+    p.add_argument(
+        "--study",
+        metavar="NAME|FILE",
+        help="a shipped study (robustness) or a study file: its scenario and keys",
+    )
+    p.add_argument("--records", action="store_true",
+                   help="keep each run's full records in the store's records/ (npz)")  # fmt: skip
     p.set_defaults(func=_sweep)
     p = sub.add_parser("scenario", help="show or check scenario files")
     ssub = p.add_subparsers(dest="action", required=True, metavar="ACTION")

@@ -7,7 +7,7 @@ import os
 import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -152,8 +152,8 @@ class Result:
         """Simulated seconds per wall-clock second."""
         return self.duration / self.wall_time if self.wall_time > 0 else float("inf")
 
-    def save(self, path: str | Path) -> None:
-        """Write every array and the metadata to one ``.npz`` file."""
+    def save(self, path: str | Path | BinaryIO) -> None:
+        """Write every array and the metadata to one ``.npz`` file (or a binary file object)."""
         meta = {
             "controller": self.controller,
             "wall_time": self.wall_time,
@@ -162,6 +162,9 @@ class Result:
             "units": {k: v[0] for k, v in ARRAYS.items()},
         }
         arrays = {name: getattr(self, name) for name in ARRAYS}
+        if not isinstance(path, str | Path):
+            np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
+            return
         with open(path, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
 

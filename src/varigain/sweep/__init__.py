@@ -9,25 +9,30 @@ flight, and running the same command again computes only the missing points.
 
 from __future__ import annotations
 
-import math
+import json
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from varigain.errors import ConfigError, VarigainError
-from varigain.sweep.points import Point, document, expand
+import numpy as np
+
+from varigain.errors import ConfigError
+from varigain.sweep.evaluate import run_batch
+from varigain.sweep.points import Point, combine, grid_values, random_values, validate_batch
 from varigain.sweep.report import redraw
 from varigain.sweep.store import Store
 
 #: Seconds of work a task should hold (the Dask docs advise against tasks under ~10 ms, and
 #: each task's rows are written as one chunk).
 TASK_SECONDS = 2.0
+#: Tasks kept on the cluster per worker thread: enough that no worker waits for the next.
+IN_FLIGHT = 4
 #: What one point costs [s], for the batch size: a build and a 20 s run, metrics only
-#: (34 ms a paper point on a 2-core machine, bench/sweep.py).
-POINT_SECONDS = 0.04
+#: (27 ms a paper point on one core of a 2-core machine, bench/sweep.py).
+POINT_SECONDS = 0.03
 
 
 @dataclass(frozen=True)
@@ -40,38 +45,6 @@ class Outcome:
     failed: int
     invalid: list[Point]
     store: Store
-
-
-def run_point(base: dict[str, Any], point: Point) -> dict[str, Any]:
-    """One point's row: its values and every metric of its run, or the error that stopped it."""
-    from varigain import checks
-    from varigain.scenario import build
-
-    row: dict[str, Any] = {"key": point.key, "controller": point.controller, **point.values}
-    try:
-        exp = build(document(base, point.values), only=[point.controller])
-        (c,) = exp.controllers
-        s = checks.streamed(exp, exp.plant, c, exp.settings)
-    except VarigainError as exc:
-        return {**row, "status": "failed", "error": str(exc)}
-    return {**row, "status": "ok", "error": "", **flatten(s)}
-
-
-def flatten(summary: dict[str, Any]) -> dict[str, float]:
-    """Metrics as flat columns: a per-axis or per-joint list becomes NAME_0, NAME_1, ..."""
-    out: dict[str, float] = {}
-    for k, v in summary.items():
-        if isinstance(v, list):
-            for i, x in enumerate(v):
-                out[f"{k}_{i}"] = math.nan if x is None else float(x)
-        elif isinstance(v, bool | int | float) or v is None:
-            out[k] = math.nan if v is None else float(v)
-    return out
-
-
-def run_batch(base: dict[str, Any], points: list[Point]) -> list[dict[str, Any]]:
-    """A task: its points' rows."""
-    return [run_point(base, p) for p in points]
 
 
 def need_extra() -> None:
@@ -91,10 +64,16 @@ def _client(scheduler: str | None, workers: int | None) -> Any:
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler)
+        try:
+            return Client(scheduler, timeout=10)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there "
+                              f"({exc})") from None  # fmt: skip
     n = workers or os.cpu_count() or 1
+    # ":0": the scheduler's HTTP server on a free port (None still takes 8787, and another
+    # cluster there would make it warn or fail)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=50)  # fmt: skip
+                           dashboard_address=":0", silence_logs=50)  # fmt: skip
     return Client(cluster)
 
 
@@ -112,60 +91,129 @@ def sweep(
     command: str = "",
     progress: Callable[[str], None] = print,
     batch: int | None = None,
+    axes: list[tuple[str, list[Any]]] | None = None,
+    records: bool = False,
 ) -> Outcome:
     """Run the sweep of the module doc into the store at ``out``; see :class:`Outcome`.
 
-    ``batch``: points per task (default: about TASK_SECONDS of work). The store's report.md
-    and figures are renewed at the end (:func:`redraw`); ``Outcome.store.frame()`` is the
-    result as a pandas DataFrame.
+    ``axes``: more grid keys with their values given directly (any value ``--set`` takes, a
+    vector too; a study's). ``batch``: points per task (default: about TASK_SECONDS of
+    work). ``records``: keep each run's full records in the store's ``records/``. The
+    points not yet stored are validated on the cluster before any of them runs; the store is
+    made only once one of them is valid. The store's report.md and figures are renewed at the
+    end (:func:`redraw`); ``Outcome.store.frame()`` is the result as a pandas DataFrame.
     """
     need_extra()
     if batch is not None and batch < 1:
         raise ConfigError(f"--batch must be a whole number >= 1; got {batch}")
-    points = expand(base, grids, randoms or [], samples, seed, controllers)
-    invalid = [p for p in points if p.invalid]
-    valid = [p for p in points if not p.invalid]
-    if not valid:
-        first = invalid[0]
-        raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
-                          f"{first.invalid}")  # fmt: skip
-    store = Store.open(Path(out), command)
-    done = store.keys(include_failed=not retry_failed)
-    todo = [p for p in valid if p.key not in done]
-    progress(f"sweep: {len(points)} points, {len(valid) - len(todo)} already stored, "
-             f"{len(todo)} to run, {len(invalid)} invalid")  # fmt: skip
-    failed = 0
-    store.write_invalid(invalid)
-    if todo:
-        failed = _run(base, todo, store, scheduler, workers, progress, batch)
+    rng = np.random.default_rng(seed)
+    draws = [random_values(r, samples, rng) for r in randoms or []]
+    if randoms and samples < 1:
+        raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
+    grid_axes = [grid_values(g) for g in grids] + list(axes or [])
+    points = combine(base, grid_axes, draws, controllers, validate=False)
+    path = Path(out)
+    done = Store(path).keys(include_failed=not retry_failed) if Store.check(path) else set()
+    todo = [p for p in points if p.key not in done and not p.invalid]
+    client = _client(scheduler, workers) if todo else None
+    try:
+        # one scattered copy for both phases: scattering it again would give the same key, and
+        # releasing the first copy would then cancel the tasks of the second
+        shared = client.scatter(base, broadcast=True, hash=False) if client else None
+        if client is not None:
+            todo = _validate(client, shared, base, todo, controllers, progress)
+        invalid = [p for p in points if p.invalid] + [p for p in todo if p.invalid]
+        todo = [p for p in todo if not p.invalid]
+        if not todo and not done:
+            first = invalid[0]
+            raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
+                              f"{first.invalid}")  # fmt: skip
+        store = Store.open(path, command)
+        stored = len(points) - len(todo) - len(invalid)
+        progress(f"sweep: {len(points)} points, {stored} already stored, {len(todo)} to run, "
+                 f"{len(invalid)} invalid")  # fmt: skip
+        store.write_invalid(invalid)
+        failed = _run(client, shared, todo, store, progress, batch, records) if todo else 0
+    finally:
+        if client is not None:
+            _close(client, scheduler)
     redraw(store.path)
-    return Outcome(len(points), len(valid) - len(todo), len(todo), failed, invalid, store)
+    return Outcome(len(points), stored, len(todo), failed, invalid, store)
 
 
-def _run(base: dict[str, Any], todo: list[Point], store: Store, scheduler: str | None,
-         workers: int | None, progress: Callable[[str], None],
-         batch: int | None) -> int:  # fmt: skip
+def _validate(
+    client: Any,
+    shared: Any,
+    base: dict[str, Any],
+    todo: list[Point],
+    controllers: list[str] | None,
+    progress: Callable[[str], None],
+) -> list[Point]:
+    """``todo`` with each point's :attr:`Point.invalid` filled in by a build on the cluster."""
+    from distributed import wait
+
+    names = controllers or list(base.get("controllers", {}))
+    groups: dict[str, dict[str, Any]] = {}
+    for p in todo:
+        groups.setdefault(_values_id(p.values), p.values)
+    ids, vals = list(groups), list(groups.values())
+    parts = max(1, _cores(client)) * 4
+    size = max(1, -(-len(vals) // parts))
+    futures = [client.submit(validate_batch, shared, vals[i : i + size], names, pure=False)
+               for i in range(0, len(vals), size)]  # fmt: skip
+    wait(futures)
+    reasons = dict(zip(ids, [r for f in futures for r in f.result()], strict=True))
+    progress(f"sweep: {len(vals)} scenarios validated")
+    return [replace(p, invalid=reasons[_values_id(p.values)]) for p in todo]
+
+
+def _values_id(values: dict[str, Any]) -> str:
+    return json.dumps(values, sort_keys=True, default=str)
+
+
+def _cores(client: Any) -> int:
+    return sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
+
+
+def _close(client: Any, scheduler: str | None) -> None:
+    cluster = client.cluster
+    client.close()
+    if not scheduler and cluster is not None:
+        cluster.close()
+
+
+def _run(client: Any, shared: Any, todo: list[Point], store: Store,
+         progress: Callable[[str], None], batch: int | None, records: bool) -> int:  # fmt: skip
     from distributed import as_completed
 
     size = batch or max(1, int(TASK_SECONDS / POINT_SECONDS))
-    batches = [todo[i : i + size] for i in range(0, len(todo), size)]
-    client = _client(scheduler, workers)
+    batches = (todo[i : i + size] for i in range(0, len(todo), size))
     failed = 0
     bar = _bar(len(todo))
+
+    def submit() -> bool:
+        b = next(batches, None)
+        if b is not None:
+            running.add(client.submit(run_batch, shared, b, records, pure=False))
+        return b is not None
+
+    # a bounded window of tasks on the cluster, so that its memory (task specs and results
+    # waiting to be read) does not grow with the number of points
+    running = as_completed()
     try:
-        shared = client.scatter(base, broadcast=True)
-        futures = [client.submit(run_batch, shared, b, pure=False) for b in batches]
-        for fut in as_completed(futures):
+        for _ in range(IN_FLIGHT * max(1, _cores(client))):
+            if not submit():
+                break
+        for fut in running:
             rows = fut.result()
+            fut.release()
+            submit()
             store.append(rows)
             failed += sum(r["status"] == "failed" for r in rows)
             bar.update(len(rows))
             bar.set_postfix(failed=failed)
     finally:
         bar.close()
-        client.close()
-        if not scheduler and client.cluster is not None:
-            client.cluster.close()
     progress(f"sweep: {len(todo)} points run, {failed} failed")
     return failed
 

@@ -33,7 +33,7 @@ class Point:
         invalid: why the document does not build ("" when it does).
     """
 
-    values: dict[str, float]
+    values: dict[str, Any]
     controller: str
     key: str
     invalid: str = ""
@@ -109,7 +109,7 @@ def random_values(item: str, samples: int, rng: np.random.Generator) -> tuple[st
     return key, draw().tolist()
 
 
-def document(base: dict[str, Any], values: dict[str, float]) -> dict[str, Any]:
+def document(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     """The scenario document of a point: ``base`` with ``values`` set as ``--set`` would."""
     return apply_overrides(base, [f"{k}={v!r}" for k, v in values.items()])
 
@@ -120,6 +120,22 @@ def identity(doc: dict[str, Any], controller: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
+def invalid_reason(base: dict[str, Any], values: dict[str, Any], names: list[str]) -> str:
+    """Why the point's document does not build ("" when it does): validated like a scenario."""
+    try:
+        build(document(base, values), only=names)
+    except VarigainError as exc:
+        return str(exc)
+    return ""
+
+
+def validate_batch(
+    base: dict[str, Any], values: list[dict[str, Any]], names: list[str]
+) -> list[str]:
+    """A Dask task: :func:`invalid_reason` of each point."""
+    return [invalid_reason(base, v, names) for v in values]
+
+
 def expand(
     base: dict[str, Any],
     grids: list[str],
@@ -127,31 +143,47 @@ def expand(
     samples: int,
     seed: int,
     controllers: list[str] | None,
+    validate: bool = True,
 ) -> list[Point]:
-    """Every point of the sweep, each validated by building its scenario."""
+    """Every point of the sweep given as ``--grid`` and ``--random`` specs; see :func:`combine`."""
     axes = [grid_values(g) for g in grids]
     rng = np.random.default_rng(seed)
     draws = [random_values(r, samples, rng) for r in randoms]
     if randoms and samples < 1:
         raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
+    return combine(base, axes, draws, controllers, validate)
+
+
+def combine(
+    base: dict[str, Any],
+    axes: list[tuple[str, list[Any]]],
+    draws: list[tuple[str, list[Any]]],
+    controllers: list[str] | None,
+    validate: bool = True,
+) -> list[Point]:
+    """The full factorial of ``axes`` crossed with the rows of ``draws``, for each controller.
+
+    ``validate``: build each point's scenario now and note why it does not build (else the
+    caller validates them, as :func:`varigain.sweep.sweep` does on its cluster).
+    """
     keys = [k for k, _ in axes] + [k for k, _ in draws]
     if len(set(keys)) != len(keys):
         raise ConfigError(f"a key is swept twice: {', '.join(keys)}")
     if not keys:
         raise ConfigError("varigain sweep needs at least one --grid KEY=SPEC or --random KEY=DIST")
-    combos = list(itertools.product(*[v for _, v in axes]))
+    combos = itertools.product(*[v for _, v in axes])
     random_rows = list(zip(*[v for _, v in draws], strict=True)) if draws else [()]
     names = controllers or list(base.get("controllers", {}))
     points = []
     for g in combos:
         for r in random_rows:
             values = dict(zip(keys, [*g, *r], strict=True))
-            why, doc = "", base
             try:
                 doc = document(base, values)
-                build(doc, only=names)
             except VarigainError as exc:
-                why = str(exc)
+                why, doc = str(exc), {"unset": values}
+            else:
+                why = invalid_reason(base, values, names) if validate else ""
             for name in names:
                 points.append(Point(values, name, identity(doc, name), why))
     return points

@@ -1,9 +1,11 @@
 """A sweep store's report.md and figures, drawn from the store alone (``--report DIR``).
 
 The swept keys are the columns whose names are scenario key paths (they hold a dot); the
-metrics' columns do not. One swept key gives line plots of the steady RMS error per axis and
-the saturated fraction against it; two give heat maps per controller, and a diverging map of
-the first controller's error over the second's; more give the table only.
+metrics' columns do not. One numeric swept key gives line plots of the steady RMS error per axis
+and the saturated fraction against it; two give heat maps per controller, and a diverging map
+of the first controller's error over the second's. Further keys (and keys whose values are
+vectors, stored as their text) give small multiples: a panel per combination of their values,
+up to :data:`MAX_FACETS`; beyond that, the table only.
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ def redraw(path: str | Path) -> Path:
     need_extra()
     path = Path(path)
     store = _store(path)
-    df = store.frame()
+    df = store.frame(lambda c: "." in c or c.startswith(("steady_rms_error_m_", "saturated_"))
+                     or c in ("key", "controller", "status", "error"))  # fmt: skip
     keys = sorted(c for c in df.columns if "." in c) if not df.empty else []
     manifest = json.loads((path / MANIFEST).read_text())
     invalid = json.loads((path / "invalid.json").read_text()) if (
@@ -65,7 +68,7 @@ def redraw(path: str | Path) -> Path:
                   "|" + "---|" * (len(keys) + 3)]  # fmt: skip
         for _, r in ok.head(TABLE_ROWS).iterrows():
             err = ", ".join(f"{1e3 * r[c]:.3g}" for c in rms)
-            cells = [*(f"{r[k]:.6g}" for k in keys), r["controller"], err,
+            cells = [*(_fmt(r[k]) for k in keys), r["controller"], err,
                      f"{r['saturated_fraction']:.3g}"]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
         if len(ok) > TABLE_ROWS:
@@ -87,62 +90,128 @@ def redraw(path: str | Path) -> Path:
     return out
 
 
+#: Panels of small multiples at most; a sweep with more combinations of its other keys gets
+#: the table only (the store holds every row for the reader's own plots).
+MAX_FACETS = 12
+
+
+def _layout(ok: Any, keys: list[str]) -> tuple[list[str], list[str]]:
+    """The map's axes (the one or two numeric keys with the most values) and the facet keys."""
+    numeric = [k for k in keys if ok[k].dtype.kind in "fiu"]
+    axes = sorted(numeric, key=lambda k: -ok[k].nunique())[:2]
+    return [k for k in keys if k in axes], [k for k in keys if k not in axes]
+
+
+def _facets(ok: Any, by: list[str]) -> list[tuple[str, Any]]:
+    """(title, rows) for each combination of the facet keys' values."""
+    if not by:
+        return [("", ok)]
+    out = []
+    for values, part in ok.groupby(by, sort=True):
+        values = values if isinstance(values, tuple) else (values,)
+        out.append((", ".join(f"{k} = {_fmt(v)}" for k, v in zip(by, values, strict=True)), part))
+    return out
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, int | float | np.number) else str(v)
+
+
 def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
     from varigain import plots
 
+    axes_keys, by = _layout(ok, keys)
+    facets = _facets(ok, by)
+    if not axes_keys or len(facets) > MAX_FACETS:
+        return []
     plt = plots.pyplot()
     rms = _rms_columns(ok)
     ctrls = list(dict.fromkeys(ok["controller"]))
     out: list[tuple[str, str]] = []
-    if len(keys) == 1:
-        (k,) = keys
-        fig, axes = plt.subplots(len(rms) + 1, 1, figsize=(7, 2.2 * (len(rms) + 1)), sharex=True)
-        for c in ctrls:
-            part = ok[ok["controller"] == c].sort_values(k)
-            for ax, col in zip(axes, rms, strict=False):
-                ax.plot(part[k], 1e3 * part[col], marker="o", label=c)
-                ax.set_ylabel(f"steady RMS, axis {col[-1]} [mm]")
-                ax.set_yscale("log")
-            axes[-1].plot(part[k], part["saturated_fraction"], marker="o", label=c)
-        axes[-1].set_ylabel("saturated fraction")
-        axes[-1].set_xlabel(k)
-        axes[0].legend()
-        for ax in axes:
+    across = f" (one panel per {', '.join(by)})" if by else ""
+    if len(axes_keys) == 1:
+        (k,) = axes_keys
+        rows, cols = len(rms) + 1, len(facets)
+        fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols + 2, 2.2 * rows), sharex=True,
+                                 squeeze=False)  # fmt: skip
+        for j, (title, part) in enumerate(facets):
+            for c in ctrls:
+                line = part[part["controller"] == c].sort_values(k)
+                for i, col in enumerate(rms):
+                    axes[i, j].plot(line[k], 1e3 * line[col], marker="o", label=c)
+                    axes[i, j].set_yscale("log")
+                axes[-1, j].plot(line[k], line["saturated_fraction"], marker="o", label=c)
+            axes[0, j].set_title(title, fontsize=9)
+            axes[-1, j].set_xlabel(k)
+        for i, col in enumerate(rms):
+            axes[i, 0].set_ylabel(f"steady RMS, axis {col[-1]} [mm]")
+        axes[-1, 0].set_ylabel("saturated fraction")
+        axes[0, 0].legend()
+        for ax in axes.flat:
             ax.grid(alpha=0.3)
         fig.tight_layout()
         plots.save(fig, path / "sweep_lines.png")
-        out.append(("sweep_lines.png", f"Steady RMS error and saturation against {k}"))
-    elif len(keys) == 2:
-        kx, ky = keys
-        grids = {}
-        for c in ctrls:
-            part = ok[ok["controller"] == c]
-            table = part.assign(err=part[rms].max(axis=1)).pivot_table(
-                index=ky, columns=kx, values="err", aggfunc="mean")  # fmt: skip
-            grids[c] = table
-        fig, axes = plt.subplots(1, len(ctrls), figsize=(5 * len(ctrls), 4), squeeze=False)
-        for ax, (c, t) in zip(axes[0], grids.items(), strict=True):
-            im = ax.imshow(np.log10(1e3 * t.to_numpy()), origin="lower", aspect="auto")
+        out.append(("sweep_lines.png", f"Steady RMS error and saturation against {k}{across}"))
+        return out
+    kx, ky = axes_keys
+    grids = [g for _, g in maps(ok, keys)]
+    cmap = plt.get_cmap("viridis").with_extremes(bad="lightgrey")
+    diverging = plt.get_cmap("RdBu_r").with_extremes(bad="lightgrey")
+    fig, axes = plt.subplots(len(facets), len(ctrls), figsize=(5 * len(ctrls), 4 * len(facets)),
+                             squeeze=False)  # fmt: skip
+    for i, ((title, _), grid) in enumerate(zip(facets, grids, strict=True)):
+        for ax, (c, t) in zip(axes[i], grid.items(), strict=True):
+            im = ax.imshow(np.log10(1e3 * t.to_numpy()), origin="lower", aspect="auto", cmap=cmap)
             _ticks(ax, t, kx, ky)
-            ax.set_title(f"{c}: log10 worst-axis steady RMS [mm]", fontsize=10)
+            head = f"{title}\n" if title else ""
+            ax.set_title(f"{head}{c}: log10 worst-axis steady RMS [mm]", fontsize=9)
             fig.colorbar(im, ax=ax)
-        fig.tight_layout()
-        plots.save(fig, path / "sweep_heat.png")
-        out.append(("sweep_heat.png", f"Steady RMS error over {kx} and {ky}"))
-        if len(ctrls) >= 2:
-            a, b = ctrls[0], ctrls[1]
-            ratio = np.log10(grids[a].to_numpy() / grids[b].to_numpy())
-            fig, ax = plt.subplots(figsize=(6.5, 4.5))
-            lim = np.nanmax(np.abs(ratio)) or 1.0
-            im = ax.imshow(ratio, origin="lower", aspect="auto", cmap="RdBu_r", vmin=-lim,
-                           vmax=lim)  # fmt: skip
-            _ticks(ax, grids[a], kx, ky)
-            ax.set_title(f"log10 of worst-axis steady RMS, {a} / {b}\n(blue: {a} better, "
-                         f"red: {b} better)", fontsize=10)  # fmt: skip
-            fig.colorbar(im, ax=ax)
-            fig.tight_layout()
-            plots.save(fig, path / "sweep_ratio.png")
-            out.append(("sweep_ratio.png", f"{a} against {b} over {kx} and {ky}"))
+    fig.tight_layout()
+    plots.save(fig, path / "sweep_heat.png")
+    grey = "; grey: no run stored or the run failed (listed below)"
+    out.append(("sweep_heat.png", f"Steady RMS error over {kx} and {ky}{across}{grey}"))
+    if len(ctrls) < 2:
+        return out
+    a, b = ctrls[0], ctrls[1]
+    ratios = [np.log10(g[a].to_numpy() / g[b].to_numpy()) for g in grids]
+    lim = max((float(np.nanmax(np.abs(r))) for r in ratios if np.isfinite(r).any()),
+              default=1.0) or 1.0  # fmt: skip
+    cols = min(len(facets), 3)
+    rows = -(-len(facets) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 4.8 * rows), squeeze=False)
+    for ax in axes.flat[len(facets) :]:
+        ax.set_visible(False)
+    for ax, (title, _), g, r in zip(axes.flat, facets, grids, ratios, strict=False):
+        im = ax.imshow(r, origin="lower", aspect="auto", cmap=diverging, vmin=-lim, vmax=lim)
+        _ticks(ax, g[a], kx, ky)
+        head = f"{title}\n" if title else ""
+        ax.set_title(f"{head}log10 of worst-axis steady RMS, {a} / {b}\n(blue: {a} better, "
+                     f"red: {b} better)", fontsize=9)  # fmt: skip
+        fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    plots.save(fig, path / "sweep_ratio.png")
+    out.append(("sweep_ratio.png", f"{a} against {b} over {kx} and {ky}{across}{grey}"))
+    return out
+
+
+def maps(ok: Any, keys: list[str]) -> list[tuple[str, dict[str, Any]]]:
+    """Per panel, each controller's worst-axis steady RMS error [m] over the map's two keys.
+
+    Every controller's table has every value of both keys (NaN where it has no ok run), so
+    that cells of two controllers are compared cell by cell.
+    """
+    (kx, ky), by = _layout(ok, keys)
+    rms = _rms_columns(ok)
+    xs, ys = sorted(ok[kx].unique()), sorted(ok[ky].unique())
+    out = []
+    for title, part in _facets(ok, by):
+        grid = {}
+        for c in dict.fromkeys(ok["controller"]):
+            mine = part[part["controller"] == c]
+            table = mine.assign(err=mine[rms].max(axis=1)).pivot_table(
+                index=ky, columns=kx, values="err", aggfunc="mean")  # fmt: skip
+            grid[c] = table.reindex(index=ys, columns=xs)
+        out.append((title, grid))
     return out
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,27 +31,32 @@ class Store:
 
     path: Path
 
+    @staticmethod
+    def check(path: Path) -> bool:
+        """Whether ``path`` is a store already (True) or free for one (False); else refused."""
+        if path.exists() and not path.is_dir():
+            raise OutputError(f"--out {path}: it is a file, not a folder for a sweep's store")
+        if not (path.is_dir() and any(path.iterdir())):
+            return False
+        try:
+            ok = json.loads((path / MANIFEST).read_text()).get("store") == SIGNATURE
+        except (OSError, ValueError, AttributeError):
+            ok = False
+        if not ok:
+            raise OutputError(
+                f"--out {path}: the folder is not empty and not a varigain sweep store "
+                f"(no {MANIFEST} written by varigain sweep); varigain does not write into "
+                "folders it did not make: choose another --out"
+            )
+        return True
+
     @classmethod
     def open(cls, path: Path, command: str = "") -> Store:
         """The store at ``path``, created if the folder is absent or empty; else refused."""
-        manifest = path / MANIFEST
-        if path.exists() and not path.is_dir():
-            raise OutputError(f"--out {path}: it is a file, not a folder for a sweep's store")
-        if path.is_dir() and any(path.iterdir()):
-            try:
-                ok = json.loads(manifest.read_text()).get("store") == SIGNATURE
-            except (OSError, ValueError, AttributeError):
-                ok = False
-            if not ok:
-                raise OutputError(
-                    f"--out {path}: the folder is not empty and not a varigain sweep store "
-                    f"(no {MANIFEST} written by varigain sweep); varigain does not write into "
-                    "folders it did not make: choose another --out"
-                )
-        else:
+        if not cls.check(path):
             try:
                 (path / "rows").mkdir(parents=True, exist_ok=True)
-                manifest.write_text(json.dumps({"store": SIGNATURE, "command": command}))
+                (path / MANIFEST).write_text(json.dumps({"store": SIGNATURE, "command": command}))
             except OSError as exc:
                 raise OutputError(f"--out {path}: cannot create the store: "
                                   f"{exc.strerror or exc}") from None  # fmt: skip
@@ -62,10 +68,17 @@ class Store:
         return sorted((self.path / "rows").glob("*.parquet"))
 
     def append(self, rows: list[dict[str, Any]]) -> Path:
-        """Write ``rows`` as one new chunk, whole."""
+        """Write ``rows`` as one new chunk, whole; a row's ``"npz"`` (its records) beside it.
+
+        The records go first, so a stored row's records (if it had any) are complete.
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        for r in rows:
+            data = r.pop("npz", None)
+            if data is not None:
+                self.write_records(r["key"], data)
         name = f"part-{uuid.uuid4().hex}"
         tmp = self.path / "rows" / f".{name}.tmp"
         pq.write_table(pa.Table.from_pylist(rows), tmp)
@@ -73,19 +86,31 @@ class Store:
         os.replace(tmp, final)
         return final
 
-    def table(self) -> Any:
-        """Every stored row as one pyarrow Table (chunks may differ in columns: unified)."""
+    def table(self, columns: Callable[[str], bool] | None = None) -> Any:
+        """Every stored row as one pyarrow Table (chunks may differ in columns: unified).
+
+        ``columns``: read only the columns it accepts (the report reads a few of the ~80).
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        parts = [pq.read_table(p) for p in self.chunks()]
+        def read(p: Path) -> Any:
+            if columns is None:
+                return pq.read_table(p)
+            return pq.read_table(p, columns=[c for c in pq.read_schema(p).names if columns(c)])
+
+        parts = [read(p) for p in self.chunks()]
         if not parts:
             return pa.table({"key": pa.array([], pa.string())})
         return pa.concat_tables(parts, promote_options="default")
 
-    def frame(self) -> Any:
-        """The stored rows as a pandas DataFrame, one per point: an ok row before a failed one."""
-        df = self.table().to_pandas()
+    def frame(self, columns: Callable[[str], bool] | None = None) -> Any:
+        """The stored rows as a pandas DataFrame, one per point: an ok row before a failed one.
+
+        ``columns`` as for :meth:`table` (key and status are always read).
+        """
+        keep = None if columns is None else (lambda c: c in ("key", "status") or columns(c))
+        df = self.table(keep).to_pandas()
         if df.empty:
             return df
         df = df.assign(_ok=df["status"] == "ok").sort_values("_ok", kind="stable")
@@ -101,6 +126,18 @@ class Store:
             found.update(k for k, s in zip(t["key"], t["status"], strict=True)
                          if include_failed or s == "ok")  # fmt: skip
         return found
+
+    def records(self, key: str) -> Path:
+        """Where the full records of the point ``key`` are kept (``--records``)."""
+        return self.path / "records" / f"{key}.npz"
+
+    def write_records(self, key: str, data: bytes) -> None:
+        """The records of ``key``, written whole (a temporary name, then renamed)."""
+        final = self.records(key)
+        final.parent.mkdir(exist_ok=True)
+        tmp = final.with_name(f".{final.name}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, final)
 
     def write_invalid(self, points: list[Any]) -> None:
         """The invalid points of the last run, with their messages (invalid.json)."""
