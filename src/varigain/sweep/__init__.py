@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -112,25 +112,28 @@ def sweep(
         raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
     grid_axes = [grid_values(g) for g in grids] + list(axes or [])
     points = combine(base, grid_axes, draws, controllers, validate=False)
+    total, invalid = len(points), [p for p in points if p.invalid]
     path = Path(out)
     done = Store(path).keys(include_failed=not retry_failed) if Store.check(path) else set()
     todo = [p for p in points if p.key not in done and not p.invalid]
+    del points  # the client keeps one list of the points, however many there are
     client = _client(scheduler, workers) if todo else None
     try:
         # one scattered copy for both phases: scattering it again would give the same key, and
         # releasing the first copy would then cancel the tasks of the second
         shared = client.scatter(base, broadcast=True, hash=False) if client else None
         if client is not None:
-            todo = _validate(client, shared, base, todo, controllers, progress)
-        invalid = [p for p in points if p.invalid] + [p for p in todo if p.invalid]
-        todo = [p for p in todo if not p.invalid]
+            reasons = _validate(client, shared, base, todo, controllers, progress)
+            invalid += [replace(p, invalid=reasons[_values_id(p.values)]) for p in todo
+                        if reasons[_values_id(p.values)]]  # fmt: skip
+            todo = [p for p in todo if not reasons[_values_id(p.values)]]
         if not todo and not done:
             first = invalid[0]
             raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
                               f"{first.invalid}")  # fmt: skip
         store = Store.open(path, command)
-        stored = len(points) - len(todo) - len(invalid)
-        progress(f"sweep: {len(points)} points, {stored} already stored, {len(todo)} to run, "
+        stored = total - len(todo) - len(invalid)
+        progress(f"sweep: {total} points, {stored} already stored, {len(todo)} to run, "
                  f"{len(invalid)} invalid")  # fmt: skip
         store.write_invalid(invalid)
         failed = _run(client, shared, todo, store, progress, batch, records) if todo else 0
@@ -138,7 +141,7 @@ def sweep(
         if client is not None:
             _close(client, scheduler)
     redraw(store.path)
-    return Outcome(len(points), stored, len(todo), failed, invalid, store)
+    return Outcome(total, stored, len(todo), failed, invalid, store)
 
 
 def _validate(
@@ -148,8 +151,11 @@ def _validate(
     todo: list[Point],
     controllers: list[str] | None,
     progress: Callable[[str], None],
-) -> list[Point]:
-    """``todo`` with each point's :attr:`Point.invalid` filled in by a build on the cluster."""
+) -> dict[str, str]:
+    """Why each of ``todo``'s scenarios does not build ("" if it does), by :func:`_values_id`.
+
+    Built on the cluster, each scenario once for all its controllers.
+    """
     from distributed import wait
 
     names = controllers or list(base.get("controllers", {}))
@@ -164,7 +170,7 @@ def _validate(
     wait(futures)
     reasons = dict(zip(ids, [r for f in futures for r in f.result()], strict=True))
     progress(f"sweep: {len(vals)} scenarios validated")
-    return [replace(p, invalid=reasons[_values_id(p.values)]) for p in todo]
+    return reasons
 
 
 def _values_id(values: dict[str, Any]) -> str:
@@ -186,8 +192,9 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
          progress: Callable[[str], None], batch: int | None, records: bool) -> int:  # fmt: skip
     from distributed import as_completed
 
-    size = batch or max(1, int(TASK_SECONDS / POINT_SECONDS))
-    batches = (todo[i : i + size] for i in range(0, len(todo), size))
+    cores = max(1, _cores(client))
+    batches = _batches(todo, batch or max(1, int(TASK_SECONDS / POINT_SECONDS)), cores,
+                       guided=batch is None)  # fmt: skip
     failed = 0
     bar = _bar(len(todo))
 
@@ -201,7 +208,7 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
     # waiting to be read) does not grow with the number of points
     running = as_completed()
     try:
-        for _ in range(IN_FLIGHT * max(1, _cores(client))):
+        for _ in range(IN_FLIGHT * cores):
             if not submit():
                 break
         for fut in running:
@@ -216,6 +223,19 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
         bar.close()
     progress(f"sweep: {len(todo)} points run, {failed} failed")
     return failed
+
+
+def _batches(todo: list[Point], size: int, cores: int, guided: bool) -> Iterator[list[Point]]:
+    """Tasks of ``size`` points, or with ``guided`` fewer towards the end.
+
+    Guided, a task holds at most a quarter of what is left per worker, so that no worker
+    idles long while another finishes its last task.
+    """
+    i = 0
+    while i < len(todo):
+        n = max(1, min(size, (len(todo) - i) // (4 * cores))) if guided else size
+        yield todo[i : i + n]
+        i += n
 
 
 def _bar(total: int) -> Any:
