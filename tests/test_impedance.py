@@ -21,7 +21,7 @@ def _run(imp, force, dt, steps):
     out = []
     for k in range(steps):
         f = force(k * dt) if callable(force) else force
-        impedance_output(d.maps, state, f, xa, xda, xdda)
+        impedance_output(d.maps, state, f, d.force_target, xa, xda, xdda)
         if d.bound.size:
             clip_acceleration(d.bound, xdda)
             bounded_update(d.phi, d.gamma, d.maps, d.bound, state, f, scratch)

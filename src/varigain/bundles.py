@@ -100,6 +100,7 @@ class LawData(NamedTuple):
     accel_bound: np.ndarray  # (m,) a_b on |xdd_a| [m/s^2], or empty: no bound
     feedforward: bool  # add J^T f_m (eq. 4)
     task_kind: int  # the task's kind (models.task), for its error
+    force_target: np.ndarray  # (m,) f_d of the impedance filter [N]
 
 
 class ControlData(NamedTuple):

@@ -58,9 +58,9 @@ STEP_HEADER = 8
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
-(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_BOUND, V_IMP, V_SCRATCH,
- V_WS, V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(17)  # fmt: skip
-STEP_VECTORS = 17
+(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_BOUND, V_FD, V_IMP,
+ V_SCRATCH, V_FI, V_WS, V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(19)  # fmt: skip
+STEP_VECTORS = 19
 #: Slots of the single step's matrix stack, with how many matrices each holds: constants
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
@@ -198,6 +198,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     tau, volt, amp, sat = drive  # sat: the drives' saturation codes
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
     f = np.zeros(m)
+    fd, fi = law_data.force_target, np.zeros(m)  # f_d, and the impedance's input f_m - f_d
     scratch = np.zeros(5 * m)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
@@ -257,10 +258,12 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             return SINGULAR, k + 1
         if k0 + k == last:
             break
+        for r in range(m):
+            fi[r] = f[r] - fd[r]
         if bounded:
-            bounded_update(phi, gamma, imp_maps, imp_bound, state, f, scratch)
+            bounded_update(phi, gamma, imp_maps, imp_bound, state, fi, scratch)
         else:
-            impedance_update(phi, gamma, state, f, scratch)
+            impedance_update(phi, gamma, state, fi, scratch)
         for sub in range(nsub):
             # classical RK4; stage s starts from q + a_s h kq[s-1], qd + a_s h kv[s-1]. One
             # call site per kernel: they are inlined, and each copy costs compile time.
@@ -332,7 +335,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     task = TaskData(int(head[7]), rows)
     law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
                        mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
-                       task.kind)  # fmt: skip
+                       task.kind, _vector(vec, table, V_FD))  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD))  # fmt: skip
@@ -342,8 +345,11 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     cond = law.control_sample(law_data, imp, qd, f, des, terms, work)
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip
+    fi = _vector(vec, table, V_FI)
+    for r in range(m):
+        fi[r] = f[r] - law_data.force_target[r]
     if law_data.accel_bound.shape[0] > 0:
-        bounded_update(phi, gamma, law_data.impedance, law_data.accel_bound, imp, f, scratch)
+        bounded_update(phi, gamma, law_data.impedance, law_data.accel_bound, imp, fi, scratch)
     else:
-        impedance_update(phi, gamma, imp, f, scratch)
+        impedance_update(phi, gamma, imp, fi, scratch)
     return cond

@@ -270,7 +270,7 @@ def _prepare(
         ControlData(model_chain, task, shared,
                     LawData(controller.gains.kind, controller.gains.shape_code,
                             controller.gains.params, disc.maps, disc.bound,
-                            controller.force_feedforward, task.kind),
+                            controller.force_feedforward, task.kind, disc.force_target),
                     disc.phi, disc.gamma),
         ReferenceData(trajectory.kind, trajectory.params),
         IntegratorData(settings.control_period, int(settings.plant_substeps),

@@ -33,7 +33,8 @@ def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int
     return {
         loop.V_HEAD: loop.STEP_HEADER, loop.V_MASS: n, loop.V_INERTIA: 9 * n,
         loop.V_ARMATURE: n, loop.V_GRAVITY: 3, loop.V_TOOL: 3, loop.V_TRAJ: trajectory_params,
-        loop.V_BOUND: bound, loop.V_IMP: 2 * m, loop.V_SCRATCH: 5 * m,
+        loop.V_BOUND: bound, loop.V_FD: m, loop.V_IMP: 2 * m, loop.V_SCRATCH: 5 * m,
+        loop.V_FI: m,
         loop.V_WS: kernels.STRIDE * n, loop.V_C: n, loop.V_G: n, loop.V_P: m, loop.V_JDQD: m,
         loop.V_Y: n, loop.V_TAU: n,
     }  # fmt: skip
@@ -55,7 +56,7 @@ def vector_table(sizes: dict[int, int]) -> np.ndarray:
 
 #: The slots whose vectors are constants (packed once); the others are the state and scratch.
 _CONSTANTS = ("V_HEAD", "V_MASS", "V_INERTIA", "V_ARMATURE", "V_GRAVITY", "V_TOOL", "V_TRAJ",
-              "V_BOUND")  # fmt: skip
+              "V_BOUND", "V_FD")  # fmt: skip
 
 
 def _pack(
@@ -75,7 +76,8 @@ def _pack(
     table = vector_table(vector_sizes(n, m, trajectory.params.size, disc.bound.size))
     vec = np.zeros(int(table[:, 1].sum()))
     for name, value in zip(_CONSTANTS, (head, mass, np.ravel(inertia), armature, gravity, tool,
-                                        trajectory.params, disc.bound), strict=True):  # fmt: skip
+                                        trajectory.params, disc.bound, disc.force_target),
+                           strict=True):  # fmt: skip
         start, size = table[getattr(loop, name)]
         vec[start : start + size] = np.asarray(value, dtype=float)
     shapes = _shapes(n, m)

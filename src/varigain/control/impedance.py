@@ -1,4 +1,8 @@
-"""The impedance outer loop, eq. (5): A xdd_a + B xd_a + K x_a = f_m.
+"""The impedance outer loop, eq. (5): A xdd_a + B xd_a + K x_a = f_m - f_d.
+
+f_d is a desired contact force (``force_target``, zero by default: eq. (5) as printed). With a
+target the filter settles where the measured force equals it, x_a = K^-1 (f_m - f_d) = 0, so
+the reference bends until the robot presses with f_d: force tracking through the impedance.
 
 The filter is discretised exactly for the control period under a zero-order hold on the
 measured force: with state s = (x_a, xd_a), s' = F s + G f, F = [[0, I], [-A^-1 K, -A^-1 B]],
@@ -64,13 +68,15 @@ class Impedance:
 
     Diagonal entries may be given as vectors. Table 1 of the paper: A = 1, B = 10, K = 25.
     ``max_acceleration``: the bound a_b on |xdd_a| per axis [m/s^2] (module doc), or None
-    (the paper's filter, unbounded).
+    (the paper's filter, unbounded). ``force_target``: f_d [N] in task coordinates (module
+    doc), or None for zero.
     """
 
     inertia: np.ndarray
     damping: np.ndarray
     stiffness: np.ndarray
     max_acceleration: np.ndarray | None = None
+    force_target: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         """Validate: three SPD matrices of one size and a positive bound per axis."""
@@ -88,6 +94,11 @@ class Impedance:
                 )
             bound = np.broadcast_to(given.reshape(-1), (m,)).copy()
             object.__setattr__(self, "max_acceleration", bound)
+        target = np.zeros(m) if self.force_target is None else np.array(self.force_target, float)
+        if target.shape != (m,) or not np.all(np.isfinite(target)):
+            raise ConfigError(f"impedance force_target must be {m} finite numbers [N]; got "
+                              f"{rounded(np.asarray(target).reshape(-1))}")  # fmt: skip
+        object.__setattr__(self, "force_target", target)
 
     @property
     def bound(self) -> np.ndarray:
@@ -120,6 +131,7 @@ class Impedance:
                 np.stack([ainv, self.inertia, self.damping, self.stiffness])
             ),
             bound=self.bound,
+            force_target=np.array(self.force_target, dtype=float),
         )
 
 
@@ -132,6 +144,7 @@ class DiscreteImpedance:
     maps: np.ndarray  # (4, m, m): A^-1 [1/kg], A [kg], B [N s/m], K [N/m] (slots AINV ..)
     bound: np.ndarray  # (m,) a_b [m/s^2], or empty: no bound (a loop-invariant test, not a
     # comparison per axis and sample: measured, those cost 10 % of the loop)
+    force_target: np.ndarray  # (m,) f_d [N]
 
     @property
     def ainv(self) -> np.ndarray:
@@ -150,8 +163,8 @@ class DiscreteImpedance:
 
 
 @njit(cache=True, inline="always")
-def impedance_output(maps, state, f, xa, xda, xdda):
-    """X_a [m], xd_a [m/s], xdd_a [m/s^2] from the state and the measured force f [N].
+def impedance_output(maps, state, f, fd, xa, xda, xdda):
+    """X_a [m], xd_a [m/s], xdd_a [m/s^2] from the state, the measured force f and f_d [N].
 
     ``maps`` as :class:`DiscreteImpedance` holds them. A bound on xdd_a is applied after, by
     :func:`clip_acceleration`.
@@ -160,8 +173,8 @@ def impedance_output(maps, state, f, xa, xda, xdda):
     for i in range(m):
         xa[i] = state[i]
         xda[i] = state[m + i]
-    for j in range(m):  # the force left after damping and stiffness, f - B xd_a - K x_a
-        xdda[j] = f[j] - sum_row(maps, DAMPING, j, xda) - sum_row(maps, STIFFNESS, j, xa)
+    for j in range(m):  # the force left after damping and stiffness, f - f_d - B xd_a - K x_a
+        xdda[j] = f[j] - fd[j] - sum_row(maps, DAMPING, j, xda) - sum_row(maps, STIFFNESS, j, xa)
     for i in range(m):
         xa[i] = 0.0  # scratch for A^-1 (f - B xd_a - K x_a); x_a is restored below
         for j in range(m):

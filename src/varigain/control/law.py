@@ -60,7 +60,8 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
     m = p.shape[0]
     for i in range(m):
         cart[X, i] = p[i]
-    impedance_output(law.impedance, imp_state, f, cart[XA], cart[XDA], cart[XDDA])
+    impedance_output(law.impedance, imp_state, f, law.force_target, cart[XA], cart[XDA],
+                     cart[XDDA])  # fmt: skip
     if law.accel_bound.shape[0] > 0:
         clip_acceleration(law.accel_bound, cart[XDDA])
     for i in range(m):

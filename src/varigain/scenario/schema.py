@@ -57,13 +57,16 @@ SCHEMA: dict[str, Any] = {
         "height": ("float", _ANY, "plane offset along the normal [m]"),
         "stiffness": ("float", _NONNEG, "K_m [N/m]"),
         "damping": ("float", _NONNEG, "D_m [N s/m]"),
-        "friction": ("float", _NONNEG, "tangential friction coefficient"),
+        "friction": ("float", _NONNEG, "tangential (Coulomb) friction coefficient mu [-]"),
+        "slip_velocity": ("float", _POS, "sliding speed of the smoothed drag's knee [m/s]"),
     },
     "impedance": {
         "inertia": ("matrix", _POS, "A [kg]"),
         "damping": ("matrix", _POS, "B [N s/m]"),
         "stiffness": ("matrix", _POS, "K [N/m]"),
         "max_acceleration": ("vector", _POS, "bound on |xdd_a| [m/s^2] (default: none)"),
+        "force_target": ("vector", _ANY, "desired contact force f_d [N], task frame"),
+        "normal_force": ("float", _NONNEG, "f_d pressing along the plane's normal [N]"),
     },
     "plant": {
         "friction": {
