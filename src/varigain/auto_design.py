@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import __version__, checks, metrics, outputs
+from varigain import __version__, checks, outputs
 from varigain.design_job import run_design, spec_of, with_a_max
 from varigain.errors import ConfigError
 from varigain.models import codegen
@@ -180,6 +180,6 @@ def designed_check(
     (c,) = designed.controllers
     progress(f"  {name} with its a_max designed from the drives ...")
     res = simulate(designed.plant, c, designed.trajectory, designed.q0, designed.settings)
-    run = metrics.summary(res, designed.steady_start, designed.settling_band)
+    run = designed.summary(res, c)
     sweep = checks.coulomb_sweep(designed, progress) if designed.sweep_scales else {}
     return {name: {**designs[name], "run": run, "sweep": sweep}}

@@ -344,7 +344,7 @@ def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
 
 
 def _pressing_row(exp: Experiment, c: Controller, res: Result) -> dict[str, Any]:
-    s = metrics.summary(res, exp.steady_start, exp.settling_band)
+    s = exp.summary(res, c)
     sat = res.saturated.any(axis=1)
     row = {
         "saturated_fraction": s["saturated_fraction"],

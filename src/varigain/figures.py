@@ -14,6 +14,8 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from varigain.control.gains import SATURATING
 from varigain.result import Result
 from varigain.scenario import Experiment
@@ -70,7 +72,12 @@ def draw(
     listed = list(results.values())
     keep("path", "path_xy.png",
          partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip
-    keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force"))
+    env = exp.plant.contact
+    normal = env.normal if env.enabled else None
+    target = max(float(-np.asarray(c.impedance.force_target, float) @ env.normal)
+                 for c in exp.controllers) if env.enabled else 0.0  # fmt: skip
+    keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force",
+                                               target, exp.steady_start, normal))  # fmt: skip
     if sweep:
         keep("sweep", "coulomb_sweep.png", partial(
             plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],

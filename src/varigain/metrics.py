@@ -6,7 +6,13 @@ IAE = int |e| dt, ISE = int e^2 dt, ITAE = int t |e| dt by the trapezoid rule ov
 peaks of voltage and current, the fraction of samples with any drive saturated and, per joint,
 with its current or its voltage limit active, the time after which the error stays inside a
 band, the peak feedback acceleration |a - xdd_o| (bounded by eq. 11 for saturating gains), and
-the contact force in the steady window.
+the contact force in the steady window. Interaction, for a force target f_d [N] (zero when the
+scenario sets none) and the plane's outward normal n: the RMS of |f_m - f_d| and of its normal
+part (f_m - f_d) . n over the steady window, the steady RMS of the path error x - x_d per axis
+(the tracking error x_o - x hides what the impedance bends), the peak |f_m|, the fraction of
+samples in contact (f_m != 0), the losses of contact (a sample out of contact after one in
+it), and the work done against the surface's drag, sum of f_t . xdot dt with f_t the
+tangential part of f_m (rectangle rule, one term a sample).
 """
 
 from __future__ import annotations
@@ -44,8 +50,14 @@ def settling_time(t: np.ndarray, error: np.ndarray, band: float) -> list[float |
     return out
 
 
-def summary(result: Result, steady_start: float = 5.0, band: float = 1e-3) -> dict[str, Any]:
-    """The metrics of ``metrics.json`` for one controller."""
+def summary(
+    result: Result,
+    steady_start: float = 5.0,
+    band: float = 1e-3,
+    force_target: np.ndarray | None = None,
+    normal: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The metrics of ``metrics.json`` for one controller (module doc)."""
     t, e = result.t, result.error
     steady = t >= steady_start
     if not steady.any():
@@ -76,8 +88,31 @@ def summary(result: Result, steady_start: float = 5.0, band: float = 1e-3) -> di
         "kp_end_min_1_s2": result.kp[last].min(axis=0).tolist(),
         "contact_force_mean_N": float(normal_force.mean()),
         "contact_force_rms_N": float(np.sqrt(np.mean(normal_force**2))),
+        **_interaction(result, steady, force_target, normal),
         "simulation_wall_s": float(result.wall_time),
         "real_time_factor": float(result.real_time_factor),
+    }
+
+
+def _interaction(
+    result: Result, steady: np.ndarray, force_target: np.ndarray | None, normal: np.ndarray | None
+) -> dict[str, Any]:
+    f = result.force
+    fd = np.zeros(f.shape[1]) if force_target is None else np.asarray(force_target, float)
+    n = np.zeros(f.shape[1]) if normal is None else np.asarray(normal, float)
+    dt = float(result.t[1] - result.t[0]) if len(result.t) > 1 else 0.0
+    touching = np.any(f != 0.0, axis=1)
+    tangential = f - (f @ n)[:, None] * n
+    return {
+        "force_error_rms_N": float(np.sqrt(np.mean(np.sum((f[steady] - fd) ** 2, axis=1)))),
+        "normal_force_error_rms_N": float(np.sqrt(np.mean(((f[steady] - fd) @ n) ** 2))),
+        "steady_rms_path_error_m": np.sqrt(
+            np.mean((result.x[steady] - result.x_des[steady]) ** 2, axis=0)
+        ).tolist(),  # fmt: skip
+        "peak_force_N": float(np.linalg.norm(f, axis=1).max()),
+        "contact_fraction": float(touching.mean()),
+        "contact_losses": int(np.count_nonzero(touching[:-1] & ~touching[1:])),
+        "sliding_work_J": float(dt * np.sum(tangential * result.xdot)),
     }
 
 
@@ -99,34 +134,58 @@ def _first_at_or_after(threshold: float, dt: float, samples: int) -> int:
 #: Rows of the streamed accumulator (:func:`_reduce_window`), each a per-axis (or per-joint)
 #: vector; the last two hold the previous window's last sample for the joining trapezoid.
 (_S2, _SMAX, _A2, _AMAX, _IAE, _ISE, _ITAE, _VOLT, _AMP, _CUR, _VOL, _EARLY, _LATE, _KPMIN,
- _FB, _PREV_AE, _PREV_E2) = range(17)  # fmt: skip
-#: Scalars of the accumulator: force sum, force^2 sum, previous sample's time.
-_FSUM, _F2, _PREV_T = range(3)
+ _FB, _PREV_AE, _PREV_E2, _PATH) = range(18)  # fmt: skip
+#: Scalars of the accumulator: force sum, force^2 sum, previous sample's time, |f - f_d|^2
+#: sum, peak |f|, drag work, samples in contact, losses of contact, previous sample in contact,
+#: ((f - f_d) . n)^2 sum.
+_FSUM, _F2, _PREV_T, _FERR2, _FPEAK, _WORK, _TOUCH, _LOSSES, _PREV_IN, _NERR2 = range(10)
 
 
 @njit(cache=True)
-def _reduce_window(cols, saturation, k0, marks, band, acc, scalars, counts):
+def _reduce_window(cols, saturation, k0, marks, floats, acc, scalars, counts):
     """Fold one window of records into the accumulators, in one pass over its samples.
 
-    ``cols`` = (t, error, force, voltage, current, kp, accel_cmd, xdd_ref); ``marks`` = (first
-    steady sample, first sample of the last tenth, samples per quarter of the steady window,
-    samples in the run); ``counts`` = (saturated samples, then per axis the last sample
-    outside the band, -1 for none). Compiled because numpy's column reductions of these thin
-    arrays cost a third of a paper run (measured: 12 of 35 ms, bench/sweep.py).
+    ``cols`` = (t, error, force, voltage, current, kp, accel_cmd, xdd_ref, xdot, x, x_des);
+    ``marks`` =
+    (first steady sample, first sample of the last tenth, samples per quarter of the steady
+    window, samples in the run); ``floats`` = (band, dt, f_d, n); ``counts`` = (saturated
+    samples, then per axis the last sample outside the band, -1 for none). Compiled because
+    numpy's column reductions of these thin arrays cost a third of a paper run (measured: 12
+    of 35 ms, bench/sweep.py).
     """
-    t, e, force, volt, amp, kp, acmd, xref = cols
+    t, e, force, volt, amp, kp, acmd, xref, xdot, xpos, xdes = cols
     ks, kl, quarter, samples = marks[0], marks[1], marks[2], marks[3]
+    band, dt = floats[0], floats[1]
     m, n = e.shape[1], volt.shape[1]
+    mf = force.shape[1]
     for r in range(t.shape[0]):
         k = k0 + r
         steady = k >= ks
         h = 0.0
+        fn, fe, fnn, touching = 0.0, 0.0, 0.0, False
+        for j in range(mf):
+            fn += force[r, j] * force[r, j]
+            fe += (force[r, j] - floats[2 + j]) ** 2
+            fnn += force[r, j] * floats[2 + mf + j]
+            touching = touching or force[r, j] != 0.0
+        scalars[_FPEAK] = max(scalars[_FPEAK], np.sqrt(fn))
+        for j in range(mf):  # the drag's power: the tangential part of f_m along xdot
+            scalars[_WORK] += dt * (force[r, j] - fnn * floats[2 + mf + j]) * xdot[r, j]
+        if touching:
+            scalars[_TOUCH] += 1.0
+        elif k > 0 and scalars[_PREV_IN] != 0.0:
+            scalars[_LOSSES] += 1.0
+        scalars[_PREV_IN] = 1.0 if touching else 0.0
         if steady:
-            fn = 0.0
-            for j in range(force.shape[1]):
-                fn += force[r, j] * force[r, j]
             scalars[_FSUM] += np.sqrt(fn)
             scalars[_F2] += fn
+            scalars[_FERR2] += fe
+            fdn = 0.0
+            for j in range(mf):
+                fdn += floats[2 + j] * floats[2 + mf + j]
+            scalars[_NERR2] += (fnn - fdn) ** 2
+            for i in range(m):
+                acc[_PATH, i] += (xpos[r, i] - xdes[r, i]) ** 2
         if k > 0:
             h = 0.5 * (t[r] - (scalars[_PREV_T] if r == 0 else t[r - 1]))
         for i in range(m):
@@ -180,6 +239,8 @@ def streamed_summary(
     samples: int,
     steady_start: float = 5.0,
     band: float = 1e-3,
+    force_target: np.ndarray | None = None,
+    normal: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """:func:`summary` of a run given as consecutive windows, without holding its samples.
 
@@ -197,18 +258,23 @@ def streamed_summary(
     kl = _first_at_or_after(t_end - 0.1 * t_end, dt, samples)
     marks = np.array([ks, kl, quarter, samples], dtype=np.int64)
     k0, wall, m, n = 0, 0.0, 0, 0
-    rows, scalars, counts, kp0 = np.zeros((17, 0)), np.zeros(3), np.zeros(0, np.int64), []
+    rows, scalars, counts, kp0 = np.zeros((18, 0)), np.zeros(10), np.zeros(0, np.int64), []
+    floats = np.zeros(2)
     for res in windows:
         if k0 == 0:
             m, n = res.error.shape[1], res.voltage.shape[1]
-            rows = np.zeros((17, max(m, n)))
+            rows = np.zeros((18, max(m, n)))
+            mf = res.force.shape[1]
+            fd = np.zeros(mf) if force_target is None else np.asarray(force_target, float)
+            nn = np.zeros(mf) if normal is None else np.asarray(normal, float)
+            floats = np.concatenate([[float(band), dt], fd, nn])
             rows[_KPMIN] = np.inf
             counts = np.full(1 + m, -1, dtype=np.int64)
             counts[0] = 0
             kp0 = res.kp[0].tolist()
         cols = (res.t, res.error, res.force, res.voltage, res.current, res.kp, res.accel_cmd,
-                res.xdd_ref)  # fmt: skip
-        _reduce_window(cols, res.saturation, k0, marks, float(band), rows, scalars, counts)
+                res.xdd_ref, res.xdot, res.x, res.x_des)  # fmt: skip
+        _reduce_window(cols, res.saturation, k0, marks, floats, rows, scalars, counts)
         wall += res.wall_time
         k0 += len(res.t)
     if k0 != samples:
@@ -246,6 +312,13 @@ def streamed_summary(
         "kp_end_min_1_s2": acc["kpmin"].tolist(),
         "contact_force_mean_N": acc["fsum"] / n_steady,
         "contact_force_rms_N": float(np.sqrt(acc["f2"] / n_steady)),
+        "force_error_rms_N": float(np.sqrt(scalars[_FERR2] / n_steady)),
+        "normal_force_error_rms_N": float(np.sqrt(scalars[_NERR2] / n_steady)),
+        "steady_rms_path_error_m": np.sqrt(rows[_PATH, :m] / n_steady).tolist(),
+        "peak_force_N": float(scalars[_FPEAK]),
+        "contact_fraction": float(scalars[_TOUCH] / samples),
+        "contact_losses": int(scalars[_LOSSES]),
+        "sliding_work_J": float(scalars[_WORK]),
         "simulation_wall_s": wall,
         "real_time_factor": duration / wall if wall > 0 else float("inf"),
     }

@@ -157,19 +157,37 @@ def path_figure(results: Sequence[Result], title: str) -> Figure:
     return fig
 
 
-def force_figure(results: Sequence[Result], title: str) -> Figure:
-    """The normal contact force magnitude |f_m| [N] of each run."""
+def force_figure(
+    results: Sequence[Result],
+    title: str,
+    target: float = 0.0,
+    steady_start: float = 5.0,
+    normal: np.ndarray | None = None,
+) -> Figure:
+    """The contact force of each run against time, and along the path (x) in the steady window.
+
+    With the plane's outward ``normal``, the pressing force -f_m . n [N] (the drag is left
+    out); else |f_m|. ``target``: the pressing part of f_d [N], drawn dashed when not zero.
+    """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    label = "pressing force -f_m . n [N]" if normal is not None else "contact force |f_m| [N]"
     for r, colour in zip(results, COLOURS, strict=False):
-        ax.plot(*_envelope(r.t, np.linalg.norm(r.force, axis=1)), color=colour, lw=1.0,
-                label=r.controller)  # fmt: skip
+        mag = -(r.force @ normal) if normal is not None else np.linalg.norm(r.force, axis=1)
+        ax.plot(*_envelope(r.t, mag), color=colour, lw=1.0, label=r.controller)
+        steady = r.t >= steady_start
+        ax2.plot(r.x[steady, 0], mag[steady], color=colour, lw=0.6, label=r.controller)
+    for a in (ax, ax2):
+        if target:
+            a.axhline(target, color="k", ls="--", lw=0.8, label=f"target {target:g} N")
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
     ax.set_xlabel("time t [s]")
-    ax.set_ylabel("contact force |f_m| [N]")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    ax2.set_xlabel(f"tool position x [m], t >= {steady_start:g} s")
+    ax.legend(fontsize=8)
     ax.set_title(title)
-    fig.subplots_adjust(left=0.14, right=0.96, top=0.92, bottom=0.11)
+    ax2.set_title("along the path")
+    fig.tight_layout()
     return fig
 
 

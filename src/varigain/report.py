@@ -239,6 +239,7 @@ def render(
             "Each claim is computed from the runs of this report, with its criterion; a "
             "**no** is a finding, not an error.", ""]  # fmt: skip
     out += _claims(exp, summary, found) + [""]
+    out += _interaction_section(exp, ms)
 
     out += ["## Metrics", "", f"Errors per axis {_axes(exp)}; voltages and currents per joint "
             f"{_joints(exp)}. Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip
@@ -270,6 +271,11 @@ def render(
         ("saturated fraction of samples", "saturated_fraction"),
         ("contact force mean, steady [N]", "contact_force_mean_N"),
         ("contact force RMS, steady [N]", "contact_force_rms_N"),
+        ("RMS of abs(f_m − f_d), steady [N]", "force_error_rms_N"),
+        ("peak contact force [N]", "peak_force_N"),
+        ("fraction of samples in contact", "contact_fraction"),
+        ("losses of contact", "contact_losses"),
+        ("work against the surface's drag [J]", "sliding_work_J"),
         ("real-time factor", "real_time_factor"),
     ):
         out.append(f"| {label} | " + " | ".join(_fmt(ms[n][key], 1, 4) for n in names) + " |")
@@ -282,7 +288,7 @@ def render(
         "currents": "Armature currents with the ±limit",
         "kp": "Variable proportional gains K_p",
         "path": "End-effector path in the x-y plane",
-        "force": "Contact force magnitude",
+        "force": "Contact force magnitude against time and along the path",
         "sweep": "Coulomb-friction sweep",
     }
     paper_fig = {"errors/variable": 3, "errors/constant": 4, "voltages/constant": 5,
@@ -305,6 +311,42 @@ def render(
         out += _pressing_section(found.pressing)
     out += _choices(exp)
     return "\n".join(out) + "\n"
+
+
+def _interaction_section(exp: Experiment, ms: dict[str, Any]) -> list[str]:
+    """What each controller achieves against its force target, when one is set."""
+    targets = {c.name: np.asarray(c.impedance.force_target, float) for c in exp.controllers
+               if c.name in ms}  # fmt: skip
+    if not exp.plant.contact.enabled or not any(np.any(t != 0) for t in targets.values()):
+        return []
+    env = exp.plant.contact
+    k = {c.name: np.diag(c.impedance.stiffness) for c in exp.controllers}
+    out = ["## Interaction: the force target", "",
+           f"The plane (K_m = {env.stiffness:g} N/m, D_m = {env.damping:g} N s/m, drag "
+           f"coefficient mu = {env.friction:g}) and the impedance filter driven by f_m − f_d "
+           "(eq. 5 with a target). The filter settles where f_m − f_d = K (x_d − x), so the "
+           "steady force misses f_d by the impedance stiffness times how far the path lies "
+           "from where the tool touches (K per axis: "
+           + ", ".join(f"{n} {_vec(list(v))} N/m" for n, v in k.items()) + ").", "",
+           "| controller | target abs(f_d) [N] | steady mean abs(f_m) [N] | RMS of abs(f_m − f_d) "
+           "[N] | RMS of its normal part [N] | path error x − x_d, steady RMS [mm] | peak [N] "
+           "| in contact | losses of contact | drag work [J] | saturated |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, m in ms.items():
+        out.append(
+            f"| {name} | {np.linalg.norm(targets[name]):.3g} | {m['contact_force_mean_N']:.3g} "
+            f"| {m['force_error_rms_N']:.3g} | {m['normal_force_error_rms_N']:.3g} "
+            f"| {_vec(m['steady_rms_path_error_m'], 1e3)} | {m['peak_force_N']:.3g} "
+            f"| {100 * m['contact_fraction']:.1f} % | {m['contact_losses']} "
+            f"| {m['sliding_work_J']:.3g} | {100 * m['saturated_fraction']:.2f} % |"
+        )
+    best = min(ms, key=lambda n: ms[n]["normal_force_error_rms_N"])
+    out += ["", f"Closest to the target along the normal in the steady window: **{best}** "
+            f"(RMS {ms[best]['normal_force_error_rms_N']:.3g} N). The full error "
+            "abs(f_m − f_d) also holds the surface's drag, which a normal target does not ask "
+            "for; the path error says whether the tool polished where it was sent.",
+            ""]  # fmt: skip
+    return out
 
 
 def _design_section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any]) -> list[str]:

@@ -18,7 +18,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from varigain import __version__, checks, figures, metrics, outputs, report
+from varigain import __version__, checks, figures, outputs, report
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.result import ARRAYS, Result
 from varigain.scenario import Experiment
@@ -148,8 +148,9 @@ def run(
         summary: dict[str, Any] = {
             "scenario": exp.name,
             "controllers": {
-                name: metrics.summary(r, exp.steady_start, exp.settling_band)
-                for name, r in results.items()
+                c.name: exp.summary(results[c.name], c)
+                for c in exp.controllers
+                if c.name in results
             },
         }
         failed: dict[str, str] = {}

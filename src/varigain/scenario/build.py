@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
+from varigain import metrics
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
 from varigain.plant import Friction, PlaneContact
+from varigain.result import Result
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
@@ -51,6 +53,15 @@ class Experiment:
     xdd0: np.ndarray  # eq. (11)'s bound on |xdd_o| [m/s^2]: the path's peak plus any a_b
     #: controllers whose a_max = "auto" was designed: name -> what the design found
     designs: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def interaction(self, c: Controller) -> dict[str, np.ndarray | None]:
+        """What the interaction metrics of ``c``'s runs compare with: its f_d and the normal."""
+        return {"force_target": c.impedance.force_target, "normal": self.plant.contact.normal}
+
+    def summary(self, res: Result, c: Controller) -> dict[str, Any]:
+        """:func:`varigain.metrics.summary` of ``c``'s run with this scenario's windows."""
+        return metrics.summary(res, self.steady_start, self.settling_band,
+                               **self.interaction(c))  # fmt: skip
 
 
 def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
@@ -118,8 +129,9 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
         for k in ("inertia", "damping", "stiffness")
     )
+    target = _force_target(imp, plant.contact, m)
     # its messages name the matrix: "impedance stiffness K ..."
-    impedance = Impedance(inertia, damping, stiffness, imp.get("max_acceleration"))
+    impedance = Impedance(inertia, damping, stiffness, imp.get("max_acceleration"), target)
     # eq. (11)'s xdd_0 bounds the reference acceleration xdd_o = xdd_d - xdd_a: the path's peak,
     # plus the impedance filter's bound when it has one (docs/modelling.md §2)
     xdd0 = trajectory.peak_acceleration(settings.horizon)
@@ -202,6 +214,29 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
             raise ConfigError(f"trajectory.{key} does not apply to kind {kind!r}; its keys are: "
                               f"{', '.join(allowed)}")  # fmt: skip
     return _wrap("trajectory", lambda: make(**given))
+
+
+def _force_target(imp: dict[str, Any], contact: PlaneContact, m: int) -> np.ndarray | None:
+    """f_d [N] of ``impedance.force_target`` or ``impedance.normal_force`` (pressing: -F n)."""
+    if "force_target" in imp:
+        target = np.asarray(imp["force_target"], float)
+        if target.shape != (m,) or not np.all(np.isfinite(target)):
+            raise ConfigError(f"impedance.force_target must be {m} finite numbers [N] (the "
+                              f"task's axes); got {np.ravel(target).tolist()}")  # fmt: skip
+        if contact.enabled and float(target @ contact.normal) > 0:
+            raise ConfigError(
+                f"impedance.force_target {target.tolist()} N pulls away from the plane (its "
+                f"normal component is +{float(target @ contact.normal):.6g} N along the "
+                "outward normal); the plane only pushes: expected a target that presses, "
+                "f_d . n <= 0"
+            )
+        if "normal_force" in imp:
+            raise ConfigError("impedance: give force_target (a vector) or normal_force (along "
+                              "the plane's normal), not both")  # fmt: skip
+        return target
+    if "normal_force" in imp:
+        return -float(imp["normal_force"]) * contact.normal
+    return None
 
 
 def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:

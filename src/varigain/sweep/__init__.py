@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -137,10 +138,20 @@ def sweep(
                  f"{len(invalid)} invalid")  # fmt: skip
         store.write_invalid(invalid)
         failed = _run(client, shared, todo, store, progress, batch, records) if todo else 0
-    finally:
+    except BaseException:
         if client is not None:
             _close(client, scheduler)
-    redraw(store.path)
+        raise
+    # the cluster shuts down while the report is drawn: both take about a second, and neither
+    # needs the other
+    closer = threading.Thread(target=_close, args=(client, scheduler)) if client else None
+    if closer is not None:
+        closer.start()
+    try:
+        redraw(store.path)
+    finally:
+        if closer is not None:
+            closer.join()
     return Outcome(total, stored, len(todo), failed, invalid, store)
 
 

@@ -31,7 +31,8 @@ def streamed(
     """
     s = metrics.streamed_summary(
         windows(plant, c, exp.trajectory, exp.q0, settings), settings.control_period,
-        settings.steps + 1, exp.steady_start, exp.settling_band)  # fmt: skip
+        settings.steps + 1, exp.steady_start, exp.settling_band,
+        **exp.interaction(c))  # fmt: skip
     return {k: s[k] for k in keys} if keys else s
 
 
@@ -51,7 +52,7 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
         return {"status": "failed", "error": str(exc)}
     buf = io.BytesIO()
     res.save(buf)
-    summary = metrics.summary(res, exp.steady_start, exp.settling_band)
+    summary = exp.summary(res, c)
     return {"status": "ok", "summary": summary, "npz": buf.getvalue()}
 
 
