@@ -27,7 +27,7 @@ def test_with_a_force_target_the_filter_settles_where_its_spring_balances_the_ta
     f_z = K_m (K d - F) / (K_m + K) (computed here from the scenario's numbers), not -F."""
     d, F = 0.005, 10.0
     exp = _polish(
-        "plant.friction.coulomb_scale=0.0", "environment.friction=0.0",
+        "plant.friction.coulomb_scale=0.0", "environment.friction=0.0", "sensor.noise=0.0",
         f"impedance.normal_force={F}", "simulation.horizon=12.0",
         trajectory={"kind": "hold", "point": [0.3, 0.2, 0.555 + d]},
     )  # fmt: skip
@@ -117,7 +117,106 @@ def test_the_polish_report_says_what_each_law_achieves_against_the_target(tmp_pa
     import json
 
     ms = json.loads((out / "metrics.json").read_text())["controllers"]
-    for name, m in ms.items():
+    for name in ("constant", "variable"):
+        m = ms[name]
         assert m["normal_force_error_rms_N"] < 0.5, (name, m["normal_force_error_rms_N"])
         assert 9.0 < m["contact_force_mean_N"] < 11.0, name
+    # the paper's a_max: its gain near zero error makes the contact chatter through the
+    # sensor's filter and delay (the scenario's comment says so; here it is computed)
+    paper = ms["variable_paper"]
+    assert paper["contact_losses"] > 10 and paper["normal_force_error_rms_N"] > 10
     assert (out / "contact_force.png").is_file()
+
+
+def _read(sensor, forces, dt=1e-3):
+    """What the sensor kernel hands the controller for each row of ``forces``."""
+    from varigain.plant.sensor import sense
+
+    m = forces.shape[1]
+    params = sensor.as_array(m, dt)
+    state, rng = sensor.initial_state(m, dt)
+    out, seen = np.zeros(m), []
+    for f in forces:
+        sense(params, state, rng, np.ascontiguousarray(f), out)
+        seen.append(out.copy())
+    return np.array(seen)
+
+
+def test_an_ideal_sensor_reads_the_true_force_exactly():
+    from varigain.plant.sensor import Sensor
+
+    f = np.random.default_rng(0).normal(size=(50, 3))
+    assert np.array_equal(_read(Sensor(), f), f)
+
+
+def test_the_sensor_delays_by_whole_periods_filters_first_order_and_adds_its_bias():
+    from varigain.plant.sensor import Sensor
+
+    step = np.zeros((400, 3))
+    step[100:] = [1.0, -2.0, 10.0]
+    late = _read(Sensor(delay=0.003), step)
+    assert np.array_equal(late[103:], step[100:-3]) and not late[:103].any()
+    fc, dt = 20.0, 1e-3
+    y = _read(Sensor(cutoff=fc, bias=[0.5, 0.0, -1.0]), step, dt)
+    alpha = 1.0 - np.exp(-2 * np.pi * fc * dt)
+    k = np.arange(300)
+    expected = (1.0 - (1.0 - alpha) ** (k + 1))[:, None] * step[100] + [0.5, 0.0, -1.0]
+    assert np.allclose(y[100:], expected, rtol=1e-12, atol=1e-12)
+    assert np.allclose(y[:100], [0.5, 0.0, -1.0])  # primed on its first reading: no transient
+
+
+def test_the_sensor_noise_has_its_standard_deviation_and_is_reproducible_from_its_seed():
+    from varigain.plant.sensor import Sensor
+
+    zero = np.zeros((40_000, 3))
+    a = _read(Sensor(noise=[0.1, 0.5, 2.0], seed=7), zero)
+    b = _read(Sensor(noise=[0.1, 0.5, 2.0], seed=7), zero)
+    c = _read(Sensor(noise=[0.1, 0.5, 2.0], seed=8), zero)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    # 40 000 draws: the sample standard deviation is within 2 % of sigma (about 5 of its
+    # standard errors), the mean within 5 standard errors of 0, neighbours uncorrelated
+    assert np.allclose(a.std(axis=0), [0.1, 0.5, 2.0], rtol=0.02)
+    assert np.all(np.abs(a.mean(axis=0)) < 5 * np.array([0.1, 0.5, 2.0]) / 200)
+    assert abs(np.corrcoef(a[:-1, 2], a[1:, 2])[0, 1]) < 0.02
+
+
+def test_a_run_with_a_sensor_is_reproducible_and_the_plant_feels_the_true_force():
+    exp = _polish(
+        "sensor.noise=0.5", "sensor.seed=3", "simulation.horizon=3.0", "metrics.steady_start=1.0"
+    )
+    c = next(c for c in exp.controllers if c.name == "constant")
+    a = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    b = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    assert np.array_equal(a.q, b.q)
+    env = exp.plant.contact
+    # the recorded force is the plane's at the recorded state, not the noisy reading
+    k = len(a.t) // 2
+    assert np.allclose(env.force(a.x[k], a.xdot[k]), a.force[k], rtol=1e-12, atol=1e-12)
+    ideal = _polish(
+        "sensor.noise=0.0",
+        "sensor.cutoff=400",
+        "simulation.horizon=3.0",
+        "metrics.steady_start=1.0",
+    )
+    assert not np.array_equal(simulate(ideal.plant, c, ideal.trajectory, ideal.q0,
+                                       ideal.settings).q, a.q)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["sensor.cutoff=500.0"], "Nyquist frequency"),
+        (["sensor.cutoff=-1.0"], "sensor.cutoff"),
+        (["sensor.delay=8.0"], "shorter than the horizon"),
+        (["sensor.noise=-0.1"], "sensor.noise"),
+        (["sensor.bias=[0.0, nan, 0.0]"], "sensor.bias"),
+        (["sensor.seed=1.5"], "sensor.seed"),
+    ],
+)
+def test_bad_sensor_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message):
+    out = tmp_path / "r"
+    args = ["run", "polish", "--out", str(out), "--no-checks"]
+    for s in [*POLISH, *sets]:
+        args += ["--set", s]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err and not out.exists()

@@ -82,6 +82,7 @@ class PlantData(NamedTuple):
     drives: np.ndarray  # Drives.as_array(): (4, n) Km, R, i_max, V_max
     limits_on: bool  # the drives clip current and voltage
     contact: np.ndarray  # PlaneContact.as_array()
+    sensor: np.ndarray  # Sensor.as_array(): what the controller reads of the contact force
 
 
 class LawData(NamedTuple):
@@ -138,6 +139,8 @@ class LoopState(NamedTuple):
     q: np.ndarray  # (n,) joint positions [rad]
     qd: np.ndarray  # (n,) joint velocities [rad/s]
     impedance: np.ndarray  # (2m,) the impedance filter's state (x_a, xd_a)
+    sensor: np.ndarray  # the force sensor's filter and delay line (plant.sensor)
+    rng: np.ndarray  # (1,) uint64: the state of the sensor noise's generator
 
 
 class Records(NamedTuple):

@@ -46,6 +46,7 @@ from varigain.numerics import FASTMATH
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
+from varigain.plant.sensor import sense
 from varigain.trajectories import reference_at
 
 #: Stop reasons of a run, as plain ints for the kernels (:class:`varigain.bundles.Status`
@@ -174,7 +175,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     dt, nsub, max_cond, max_speed, qlim, guard = integrator
     (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
      sat_out, _) = records  # fmt: skip
-    q, qd, state = loop_state  # carried across samples and windows, updated in place
+    q, qd, state, sensor_state, rng = loop_state  # carried across samples and windows
     k0, last = window
     n, m = dimensions(q, task)
     steps = t_out.shape[0] - 1  # the window's last row
@@ -197,8 +198,9 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     drive = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
     tau, volt, amp, sat = drive  # sat: the drives' saturation codes
     xdot, fenv, fric, rhs, L = np.zeros(m), np.zeros(m), np.zeros(n), np.zeros(n), np.zeros((n, n))
-    f = np.zeros(m)
-    fd, fi = law_data.force_target, np.zeros(m)  # f_d, and the impedance's input f_m - f_d
+    f, fs = np.zeros(m), np.zeros(m)  # the true contact force, and what the sensor reads of it
+    sensor = plant.sensor
+    fd, fi = law_data.force_target, np.zeros(m)  # f_d, and the impedance's input f_s - f_d
     scratch = np.zeros(5 * m)
     kq, kv = np.zeros((4, n)), np.zeros((4, n))  # RK4 stage velocities and accelerations
     qs, vs = np.zeros(n), np.zeros(n)
@@ -225,7 +227,8 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         if not shared:
             plant_terms(pchain, task, q, qd, ws, pterms)
         _contact(env, pp, pJ, qd, xdot, f)
-        cond = law.control_sample(law_data, state, qd, f, ref, terms, work)
+        sense(sensor, sensor_state, rng, f, fs)
+        cond = law.control_sample(law_data, state, qd, fs, ref, terms, work)
         drive_output(drives, gear, limits_on, tcmd, qd, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
         # of a record's row costs two atomic reference-count updates each time it is made
@@ -259,7 +262,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         if k0 + k == last:
             break
         for r in range(m):
-            fi[r] = f[r] - fd[r]
+            fi[r] = fs[r] - fd[r]
         if bounded:
             bounded_update(phi, gamma, imp_maps, imp_bound, state, fi, scratch)
         else:

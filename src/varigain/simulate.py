@@ -42,6 +42,7 @@ from varigain.models import SerialChain, codegen
 from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
+from varigain.plant.sensor import Sensor
 from varigain.result import ARRAYS, Result
 from varigain.trajectories import Trajectory
 
@@ -132,12 +133,14 @@ class Plant:
         friction: joint friction (unknown to the controller).
         contact: the environment; ``enabled=False`` for free motion.
         drive_limits: clip currents and voltages at the drives' limits.
+        sensor: what the controller reads of the contact force (ideal by default).
     """
 
     robot: SerialChain
     friction: Friction = field(default_factory=Friction)
     contact: PlaneContact = field(default_factory=PlaneContact)
     drive_limits: bool = True
+    sensor: Sensor = field(default_factory=Sensor)
 
 
 @dataclass(frozen=True)
@@ -266,7 +269,7 @@ def _prepare(
     bundles = (
         PlantData(plant_chain, task, robot.gear, robot.viscous, robot.coulomb,
                   plant.friction.as_array(), robot.drives.as_array(), plant.drive_limits,
-                  plant.contact.as_array()),
+                  plant.contact.as_array(), plant.sensor.as_array(m, settings.control_period)),
         ControlData(model_chain, task, shared,
                     LawData(controller.gains.kind, controller.gains.shape_code,
                             controller.gains.params, disc.maps, disc.bound,
@@ -278,7 +281,9 @@ def _prepare(
                        settings.joint_limit_guard),
     )  # fmt: skip
     return _Prepared(loop_module(kernel, model, robot).run_loop, bundles,
-                     LoopState(q_init, qd_init, np.zeros(2 * m)), settings.steps + 1, n, m,
+                     LoopState(q_init, qd_init, np.zeros(2 * m),
+                               *plant.sensor.initial_state(m, settings.control_period)),
+                     settings.steps + 1, n, m,
                      controller.name, settings)  # fmt: skip
 
 

@@ -16,7 +16,7 @@ from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
-from varigain.plant import Friction, PlaneContact
+from varigain.plant import Friction, PlaneContact, Sensor
 from varigain.result import Result
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
@@ -124,6 +124,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"{nyquist:.6g} rad/s"
         )
     plant = _plant(robot, checked)
+    plant.sensor.check(m, settings.control_period, settings.horizon)
     imp = {**TABLE1, **checked.get("impedance", {})}
     inertia, damping, stiffness = (
         np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
@@ -262,7 +263,8 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     real = _wrap("plant.mismatch", lambda: replace(robot, drives=drives).with_mismatch(
         mis.get("payload", 0.0), mis.get("payload_offset", (0.0, 0.0, 0.0)),
         mis.get("link_mass_scale")))  # fmt: skip
-    return Plant(real, friction, contact, drives_doc.get("limits", True))
+    sensor = Sensor(**checked.get("sensor", {}))
+    return Plant(real, friction, contact, drives_doc.get("limits", True), sensor)
 
 
 #: The path checks of recent builds (a sweep builds the same path many times: its IK over the

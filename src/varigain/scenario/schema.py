@@ -97,6 +97,13 @@ SCHEMA: dict[str, Any] = {
         "max_joint_speed": ("float", _POS, "divergence guard on joint speeds [rad/s]"),
         "max_memory_gb": ("float", _POS, "memory budget of the run [GB]"),
     },
+    "sensor": {  # the force sensor (varigain.plant.sensor); the plant feels the true force
+        "noise": ("vector", _NONNEG, "standard deviation of its white noise [N]"),
+        "bias": ("vector", _ANY, "constant bias [N]"),
+        "cutoff": ("float", _POS, "first-order low-pass cut-off [Hz] (default: none)"),
+        "delay": ("float", _NONNEG, "sample delay [s], whole control periods"),
+        "seed": ("int", _NONNEG, "seed of the noise"),
+    },
     "metrics": {
         "steady_start": ("float", _NONNEG, "start of the steady window [s]"),
         "settling_band": ("float", _POS, "settling band [m]"),

@@ -125,9 +125,9 @@ def sweep(
         shared = client.scatter(base, broadcast=True, hash=False) if client else None
         if client is not None:
             reasons = _validate(client, shared, base, todo, controllers, progress)
-            invalid += [replace(p, invalid=reasons[_values_id(p.values)]) for p in todo
-                        if reasons[_values_id(p.values)]]  # fmt: skip
-            todo = [p for p in todo if not reasons[_values_id(p.values)]]
+            why = [reasons[_values_id(p.values)] for p in todo]
+            invalid += [replace(p, invalid=w) for p, w in zip(todo, why, strict=True) if w]
+            todo = [p for p, w in zip(todo, why, strict=True) if not w]
         if not todo and not done:
             first = invalid[0]
             raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
