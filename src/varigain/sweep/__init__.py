@@ -18,11 +18,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from varigain.errors import ConfigError
 from varigain.sweep.evaluate import run_batch
-from varigain.sweep.points import Point, combine, grid_values, random_values, validate_batch
+from varigain.sweep.points import Point, expand, validate_batch
 from varigain.sweep.report import redraw
 from varigain.sweep.store import Store
 
@@ -107,12 +105,7 @@ def sweep(
     need_extra()
     if batch is not None and batch < 1:
         raise ConfigError(f"--batch must be a whole number >= 1; got {batch}")
-    rng = np.random.default_rng(seed)
-    draws = [random_values(r, samples, rng) for r in randoms or []]
-    if randoms and samples < 1:
-        raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
-    grid_axes = [grid_values(g) for g in grids] + list(axes or [])
-    points = combine(base, grid_axes, draws, controllers, validate=False)
+    points = expand(base, grids, randoms or [], samples, seed, controllers, False, axes)
     total, invalid = len(points), [p for p in points if p.invalid]
     path = Path(out)
     done = Store(path).keys(include_failed=not retry_failed) if Store.check(path) else set()

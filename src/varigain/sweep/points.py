@@ -144,14 +144,18 @@ def expand(
     seed: int,
     controllers: list[str] | None,
     validate: bool = True,
+    axes: list[tuple[str, list[Any]]] | None = None,
 ) -> list[Point]:
-    """Every point of the sweep given as ``--grid`` and ``--random`` specs; see :func:`combine`."""
-    axes = [grid_values(g) for g in grids]
+    """Every point of the sweep given as ``--grid`` and ``--random`` specs; see :func:`combine`.
+
+    ``axes``: more grid keys with their values given whole (a study's ``[values]``).
+    """
+    grid = [grid_values(g) for g in grids] + list(axes or [])
     rng = np.random.default_rng(seed)
     draws = [random_values(r, samples, rng) for r in randoms]
     if randoms and samples < 1:
         raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
-    return combine(base, axes, draws, controllers, validate)
+    return combine(base, grid, draws, controllers, validate)
 
 
 def combine(
