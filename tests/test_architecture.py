@@ -19,6 +19,7 @@ ORDER = [
     "simulate",
     "step",
     "external",
+    "mujoco_plant",
     "design",
     "metrics",
     "plots",
