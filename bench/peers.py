@@ -123,18 +123,9 @@ def mujoco_compatible(exp: Experiment) -> Experiment:
     """
     from dataclasses import replace
 
-    chain = exp.plant.robot
-    tensors = []
-    for k, inertia in enumerate(chain.link_inertia):
-        vals, vecs = np.linalg.eigh(inertia)
-        for _ in range(3):
-            for a in range(3):
-                others = vals.sum() - vals[a]
-                if vals[a] > others:
-                    vals[(a + 1) % 3] += (vals[a] - others) / 2 + 1e-9
-                    vals[(a + 2) % 3] += (vals[a] - others) / 2 + 1e-9
-        tensors.append(vecs @ np.diag(vals) @ vecs.T if k else inertia)
-    robot = replace(chain, link_inertia=np.array(tensors))
+    from varigain.mujoco_plant import balanced
+
+    robot, _ = balanced(exp.plant.robot)
     # the scenario's controllers carry no model of their own (None: the plant's robot), so they
     # invert this same balanced robot; a controller with a model of its own gets it replaced,
     # since a balanced plant with the original model would be a mismatch, not the same loop

@@ -96,6 +96,12 @@ def test_streamed_interaction_metrics_equal_those_of_the_full_records():
         (["impedance.force_target=[0.0, 0.0, -10.0]"], "not both"),
         (["environment.friction=-0.1"], "environment.friction"),
         (["environment.slip_velocity=0.0"], "environment.slip_velocity"),
+        (["sensor.cutoff=500.0"], "Nyquist frequency"),
+        (["sensor.cutoff=-1.0"], "sensor.cutoff"),
+        (["sensor.delay=8.0"], "shorter than the horizon"),
+        (["sensor.noise=-0.1"], "sensor.noise"),
+        (["sensor.bias=[0.0, nan, 0.0]"], "sensor.bias"),
+        (["sensor.seed=1.5"], "sensor.seed"),
     ],
 )
 def test_bad_interaction_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message):
@@ -200,23 +206,3 @@ def test_a_run_with_a_sensor_is_reproducible_and_the_plant_feels_the_true_force(
     )
     assert not np.array_equal(simulate(ideal.plant, c, ideal.trajectory, ideal.q0,
                                        ideal.settings).q, a.q)  # fmt: skip
-
-
-@pytest.mark.parametrize(
-    ("sets", "message"),
-    [
-        (["sensor.cutoff=500.0"], "Nyquist frequency"),
-        (["sensor.cutoff=-1.0"], "sensor.cutoff"),
-        (["sensor.delay=8.0"], "shorter than the horizon"),
-        (["sensor.noise=-0.1"], "sensor.noise"),
-        (["sensor.bias=[0.0, nan, 0.0]"], "sensor.bias"),
-        (["sensor.seed=1.5"], "sensor.seed"),
-    ],
-)
-def test_bad_sensor_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message):
-    out = tmp_path / "r"
-    args = ["run", "polish", "--out", str(out), "--no-checks"]
-    for s in [*POLISH, *sets]:
-        args += ["--set", s]
-    assert main(args) == 2
-    assert message in capsys.readouterr().err and not out.exists()
