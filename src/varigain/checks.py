@@ -92,7 +92,8 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     m = len(exp.robot.task_axes)
     names = [c.name for c in exp.controllers]
     axis = [("plant.friction.coulomb_scale", list(exp.sweep_scales))]
-    points = combine(exp.document, axis, [], names)
+    # not validated apart: evaluate() builds each point anyway and reports one that does not
+    points = combine(exp.document, axis, [], names, validate=False)
     rows: dict[str, dict[str, list[Any]]] = {
         c: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []} for c in names
     }
