@@ -198,6 +198,8 @@ def test_a_run_with_a_sensor_is_reproducible_and_the_plant_feels_the_true_force(
     # the recorded force is the plane's at the recorded state, not the noisy reading
     k = len(a.t) // 2
     assert np.allclose(env.force(a.x[k], a.xdot[k]), a.force[k], rtol=1e-12, atol=1e-12)
+    # and what the controller read is recorded: the sensor's model applied to the true force
+    assert np.array_equal(a.force_sensed, _read(exp.plant.sensor, a.force))
     ideal = _polish(
         "sensor.noise=0.0",
         "sensor.cutoff=400",

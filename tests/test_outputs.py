@@ -328,10 +328,16 @@ def test_a_run_over_the_memory_budget_is_refused_with_the_estimate(tmp_path, cap
     argv = ["paper", "--out", str(tmp_path / "r"), "--set", "simulation.max_memory_gb=0.3"]
     assert main(argv) == 2
     err = capsys.readouterr().err
+    from varigain import scenario
+    from varigain.simulate import record_bytes
+
+    doc = scenario.load_document("paper")[0]
+    exp = scenario.build(doc, only=["constant"])  # the others' a_max needs a design first
+    main_runs = len(doc["controllers"]) * record_bytes(exp.settings.steps + 1, 3, 3) / 1e9
     assert (
         "the run needs about " in err
-        and "GB of memory (main runs 0.027 GB, checks in flight" in err
-    )
+        and f"GB of memory (main runs {main_runs:.3f} GB, checks in flight" in err
+    ), err
     assert "more than the budget of 0.3 GB (simulation.max_memory_gb)" in err
     assert not list(tmp_path.iterdir())
 

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from varigain import scenario
 from varigain.cli import main
 from varigain.errors import ConfigError
+from varigain.simulate import record_bytes
 
 FAST = ["--no-checks", "--set", "sweep.coulomb_scales=[0.03]"]
 
@@ -167,7 +168,9 @@ CASES = [
     (
         ["simulation.horizon=1e9"],
         2,
-        "simulation.horizon: a run of 1000000000001 samples needs 5.71e+05 GB for its records, "
+        # the estimate is record_bytes' (its own test counts it field by field)
+        f"simulation.horizon: a run of 1000000000001 samples needs "
+        f"{record_bytes(10**12 + 1, 3, 3) / 1e9:.3g} GB for its records, "
         "more than the memory budget of",
     ),
     (
@@ -202,8 +205,8 @@ CASES = [
     (
         ["simulation.max_memory_gb=0.001"],
         2,
-        "simulation.horizon: a run of 20001 samples needs 0.0135 GB for its records, more than the "
-        "memory budget of 0.001 GB",
+        f"simulation.horizon: a run of 20001 samples needs {record_bytes(20001, 3, 3) / 1e9:.3g} "
+        "GB for its records, more than the memory budget of 0.001 GB",
     ),
     (
         ["trajectory.frequency=4000"],

@@ -135,9 +135,8 @@ def test_memory_is_checked_against_the_budget_before_a_run(paper):
     from varigain.errors import ConfigError
 
     tiny = replace(paper.settings, max_memory_gb=0.001)
-    with pytest.raises(
-        ConfigError, match=r"a run of 20001 samples needs 0.0135 GB for its records"
-    ):
+    need = f"{record_bytes(20001, 3, 3) / 1e9:.3g}"  # counted field by field below
+    with pytest.raises(ConfigError, match=rf"a run of 20001 samples needs {need} GB for its"):
         simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, tiny)
     assert (
         record_bytes(20001, 3, 3)

@@ -29,6 +29,7 @@ from varigain.loop import _lyapunov
 from varigain.models import SerialChain
 from varigain.numerics import rounded
 from varigain.plant.drives import drive_output
+from varigain.plant.sensor import Sensor, sense
 from varigain.result import Result
 from varigain.simulate import Controller, Settings, check_records_fit, record_shapes
 from varigain.step import ControllerStep
@@ -56,6 +57,7 @@ def simulate_external(
     settings: Settings | None = None,
     qd0: object | None = None,
     drive_limits: bool = True,
+    sensor: Sensor | None = None,
 ) -> Result:
     """Run the controller against ``plant`` and return the Result of the run.
 
@@ -66,6 +68,9 @@ def simulate_external(
             (default this robot).
         controller, trajectory, q0, settings, qd0: as for :func:`varigain.simulate.simulate`.
         drive_limits: clip current and voltage at the drives' limits.
+        sensor: what the controller reads of the plant's force (:mod:`varigain.plant.sensor`,
+            the compiled loop's model and generator); None: the force exactly. The records
+            keep both (``force``, ``force_sensed``).
 
     Raises:
         ConfigError: inconsistent dimensions, or a plant that returns arrays of other shapes.
@@ -78,6 +83,11 @@ def simulate_external(
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the drives need them")
     check_records_fit(settings, n, m)
+    sensor = sensor or Sensor()
+    sensor.check(m, settings.control_period, settings.horizon)
+    s_params = sensor.as_array(m, settings.control_period)
+    s_state, s_rng = sensor.initial_state(m, settings.control_period)
+    sensed = np.zeros(m)
     step = ControllerStep(model, controller, trajectory, settings.control_period,
                           settings.max_condition)  # fmt: skip
     samples = settings.steps + 1
@@ -99,8 +109,9 @@ def simulate_external(
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
         singular = False
         if finite:
+            sense(s_params, s_state, s_rng, f, sensed)
             try:
-                step.step(t, q, qd, f)
+                step.step(t, q, qd, sensed)
             except SingularityError:
                 singular = True
         drive_output(drives, gear, drive_limits, step.tau, qd, delivered)

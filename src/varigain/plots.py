@@ -168,12 +168,23 @@ def force_figure(
 
     With the plane's outward ``normal``, the pressing force -f_m . n [N] (the drag is left
     out); else |f_m|. ``target``: the pressing part of f_d [N], drawn dashed when not zero.
+    Where the controller read the force through a sensor model, its reading is drawn light
+    behind the true force.
     """
     plt = _plt()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
     label = "pressing force -f_m . n [N]" if normal is not None else "contact force |f_m| [N]"
+
+    def measure(f: np.ndarray) -> np.ndarray:
+        return -(f @ normal) if normal is not None else np.linalg.norm(f, axis=1)
+
+    read = False
     for r, colour in zip(results, COLOURS, strict=False):
-        mag = -(r.force @ normal) if normal is not None else np.linalg.norm(r.force, axis=1)
+        mag = measure(r.force)
+        if not np.array_equal(r.force_sensed, r.force):
+            ax.plot(*_envelope(r.t, measure(r.force_sensed)), color=colour, lw=0.6, alpha=0.35,
+                    label=None if read else "light: as the sensor read it")  # fmt: skip
+            read = True
         ax.plot(*_envelope(r.t, mag), color=colour, lw=1.0, label=r.controller)
         steady = r.t >= steady_start
         ax2.plot(r.x[steady, 0], mag[steady], color=colour, lw=0.6, label=r.controller)

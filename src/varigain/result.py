@@ -34,7 +34,8 @@ ARRAYS: dict[str, tuple[str, str]] = {
     "accel_cmd": ("m/s^2", "commanded acceleration a, eq. (6)"),
     "kp": ("1/s^2", "proportional gains K_p (diagonal)"),
     "kv": ("1/s", "derivative gains K_v (diagonal)"),
-    "force": ("N", "measured contact force f_m"),
+    "force": ("N", "contact force f_m the tool exerts (the plant's, true)"),
+    "force_sensed": ("N", "the force sensor's reading of f_m, what the controller used"),
     "tau_cmd": ("N m", "commanded joint torque"),
     "tau": ("N m", "delivered joint torque"),
     "voltage": ("V", "armature voltage"),
@@ -54,6 +55,7 @@ _CART = {
     "accel_cmd": law.ACC,
     "kp": law.KP,
     "kv": law.KV,
+    "force_sensed": law.FS,
 }
 
 
@@ -86,6 +88,7 @@ class Result:
     kp: np.ndarray
     kv: np.ndarray
     force: np.ndarray
+    force_sensed: np.ndarray
     tau_cmd: np.ndarray
     tau: np.ndarray
     voltage: np.ndarray

@@ -31,8 +31,8 @@ from varigain.models.task import task_error
 #: the next step; this keeps a redundant arm from drifting meanwhile.
 NULL_SPACE_DAMPING = 10.0
 #: Rows of the Cartesian record filled by :func:`control_sample`.
-X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC = range(13)
-CART_ROWS = 13
+X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS = range(14)
+CART_ROWS = 14
 
 
 @njit(cache=True, inline="always")
@@ -48,7 +48,8 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
         ref: (3, m) desired trajectory rows x_d [m], xd_d [m/s], xdd_d [m/s^2].
         terms: :class:`varigain.bundles.ModelTerms` at the measured state.
         work: :class:`varigain.bundles.LawWork`: scratch (lu, Jinv, y) and outputs (cart:
-            rows X .. ACC of the task-space quantities, (CART_ROWS, m); tau: the commanded
+            rows X .. FS of the task-space quantities, (CART_ROWS, m), FS the force the law
+            read; tau: the commanded
             joint torque [N m], (n,)).
 
     Returns:
@@ -60,6 +61,7 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
     m = p.shape[0]
     for i in range(m):
         cart[X, i] = p[i]
+        cart[FS, i] = f[i]
     impedance_output(law.impedance, imp_state, f, law.force_target, cart[XA], cart[XDA],
                      cart[XDDA])  # fmt: skip
     if law.accel_bound.shape[0] > 0:
