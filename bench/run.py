@@ -165,6 +165,26 @@ def main() -> int:
                                         "real_time_factor": h / wall}  # fmt: skip
     except ImportError:
         pass
+    # 4. varigain's own MuJoCo plant (plant.engine = "mujoco"): the same controller through
+    # the external-plant interface, one sample at a time in Python, beside the compiled plant
+    try:
+        from varigain.mujoco_plant import simulate_mujoco
+
+        h = peer_h["mujoco"]
+        short = replace(exp, settings=replace(exp.settings, horizon=h))
+        for c in short.controllers:
+
+            def run_mj(c=c):
+                return simulate_mujoco(short.plant, c, short.trajectory, short.q0, short.settings)
+
+            run_mj()  # warm-up
+            wall = median_time(run_mj, repeats)
+            ours = out["varigain"][c.name]["real_time_factor"]
+            out["varigain"].setdefault("mujoco_plant", {})[c.name] = {
+                "horizon_s": h, "wall_s": wall, "real_time_factor": h / wall,
+                "builtin_faster": ours / (h / wall)}  # fmt: skip
+    except ImportError as exc:
+        out["varigain"]["mujoco_plant"] = {"skipped": f"not installed ({exc.name})"}
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print_table(out)
     print(f"written {args.out}")
@@ -198,6 +218,10 @@ def print_table(out: dict) -> None:
             print(f"{peer:<28} {c:<10} {r['real_time_factor']:>12.1f} {sp:>16} "
                   f"{r['max_error_difference_m']:>13.2e}")  # fmt: skip
     v = out["varigain"]
+    for c, r in v.get("mujoco_plant", {}).items():
+        if isinstance(r, dict):
+            print(f"{'varigain, MuJoCo plant':<28} {c:<10} {r['real_time_factor']:>12.1f} "
+                  f"{r['builtin_faster']:>15.0f}x (the built-in plant's)")  # fmt: skip
     print(f"\nsingle step (Python call): {v['step_latency_us']:.2f} us median")
     if "paper_cli_warm_s" in v:
         print(f"varigain paper end to end: warm {v['paper_cli_warm_s']:.1f} s, "

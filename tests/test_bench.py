@@ -16,5 +16,7 @@ def test_bench_smoke_runs_and_the_pinocchio_peer_computes_the_same_loop(tmp_path
     data = json.loads(out.read_text())
     assert set(data["varigain"]) >= {"constant", "variable", "step_latency_us"}
     for c in ("constant", "variable"):
+        mj = data["varigain"]["mujoco_plant"][c]  # the mujoco extra is part of the tests'
+        assert mj["real_time_factor"] > 0 and mj["builtin_faster"] > 0
         row = data["peers"]["pinocchio"][c]
         assert row["agrees"] and row["max_error_difference_m"] <= row["tolerance_m"]

@@ -1,12 +1,15 @@
-"""MuJoCo as a second plant: the paper's claims on both, the contact's sign, a clear message."""
+"""MuJoCo as a second plant: the paper's claims and polishing on both, its contact, bad input."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from varigain import scenario
+from varigain.cli import main
 from varigain.errors import ConfigError
+from varigain.result import Result
 from varigain.scenario import build
 from varigain.simulate import simulate
 
@@ -52,3 +55,114 @@ def test_without_mujoco_the_message_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)
     with pytest.raises(ConfigError, match=r"pip install 'varigain\[mujoco\]'"):
         mujoco_plant.need_mujoco()
+
+
+def _pressing(*sets, horizon="8.0"):
+    """The polish scenario's constant law on MuJoCo, with the paper's a_max (no design)."""
+    doc, _ = scenario.load_document("polish")
+    exp = build(scenario.apply_overrides(doc, ["controllers.variable.a_max=[1.5, 10.0, 10.0]",
+                                               f"simulation.horizon={horizon}", *sets]),
+                only=["constant"])  # fmt: skip
+    (c,) = exp.controllers
+    return exp, mujoco_plant.simulate_mujoco(exp.plant, c, exp.trajectory, exp.q0,
+                                              exp.settings)  # fmt: skip
+
+
+@pytest.mark.parametrize(("friction", "tolerance"), [(0.0, 0.01), (0.3, 0.05)])
+def test_the_mujoco_contact_yields_like_the_planes_spring(friction, tolerance):
+    """Pressing with 10 N, MuJoCo's force against K_m r + D_m v of the recorded state (r the
+    penetration, v its rate), in the steady window: within 1 % without drag (what is left is
+    MuJoCo's direct feed-through A / (A + R), 0.2 %), within 5 % while the tool slides (the
+    elliptic cone holds the normal a little stiffer; mujoco_plant.FRICTION_KNEE)."""
+    exp, res = _pressing(f"environment.friction={friction}")
+    env = exp.plant.contact
+    steady = res.t >= 5.0
+    n = env.normal
+    depth = env.height - res.x[steady] @ n
+    spring = env.stiffness * depth - env.damping * (res.xdot[steady] @ n)
+    pressing = -(res.force[steady] @ n)
+    assert depth.min() > 0  # in contact throughout
+    assert abs(pressing.mean() - spring.mean()) < tolerance * pressing.mean(), (
+        pressing.mean(), spring.mean())  # fmt: skip
+    if friction > 0:
+        drag = np.linalg.norm(res.force[steady][:, :2], axis=1)
+        assert 0.85 * friction * pressing.mean() < drag.mean() <= 1.001 * friction * pressing.max()
+
+
+def test_polishing_on_mujoco_holds_the_force_as_the_builtin_plant_does(tmp_path):
+    """varigain run polish with plant.engine = "mujoco" (its a_max designed, as shipped): both
+    plants hold 10 N within 0.5 N RMS for the constant and the designed law and polish the same
+    path within 1 mm (constant law), and the paper's a_max chatters on both; the report sets
+    them side by side and says the robot was balanced."""
+    out = tmp_path / "r"
+    assert main(["run", "polish", "--set", "plant.engine=mujoco", "--out", str(out),
+                 "--no-checks"]) == 0  # fmt: skip
+    report = (out / "report.md").read_text()
+    assert "## Two plants: MuJoCo and varigain's own" in report
+    assert "offending moments are raised" in report
+    ms = json.loads((out / "metrics.json").read_text())["controllers"]
+    builtin = json.loads((out / "checks.json").read_text())["plants"]["builtin"]
+    for name in ("constant", "variable"):
+        for m in (ms[name], builtin[name]):
+            assert m["normal_force_error_rms_N"] < 0.5, (name, m["normal_force_error_rms_N"])
+    a, b = (
+        ms["constant"]["steady_rms_path_error_m"],
+        builtin["constant"]["steady_rms_path_error_m"],
+    )
+    assert np.allclose(a, b, atol=1e-3), (a, b)
+    for m in (ms["variable_paper"], builtin["variable_paper"]):
+        assert m["normal_force_error_rms_N"] > 10 and m["contact_losses"] > 10
+    res = Result.load(out / "constant.npz")
+    # the controller read the sensor (noise, filter, delay), the records keep the true force
+    assert not np.array_equal(res.force_sensed, res.force)
+    assert np.abs(res.force_sensed - res.force)[res.t > 5].mean() < 1.0
+
+
+def _chain(joints, site=True):
+    """An MJCF arm of ``joints`` hinges, with a site called tool at its end or none."""
+    link = '<body pos="0.3 0 0"><joint type="hinge" axis="0 1 0"/><geom size="0.05" mass="1"/>'
+    tip = '<site name="tool"/>' if site else ""
+    return f"<mujoco><worldbody>{link * joints}{tip}{'</body>' * joints}</worldbody></mujoco>"
+
+
+TWO_JOINTS = _chain(2)
+
+
+@pytest.mark.parametrize(
+    ("sets", "text", "message"),
+    [
+        (["plant.engine=mujoco"], TWO_JOINTS, "has 2 degrees of freedom; the robot"),
+        (["plant.engine=mujoco"], _chain(3, site=False), "has no site named 'tool'"),
+        (["plant.engine=mujoco"], "<mujoco><worldbody>", "is not a MuJoCo model"),
+        (["plant.engine=mujoco"], None, "no such file"),
+        ([], TWO_JOINTS, "set plant.engine = 'mujoco'"),
+        (["plant.engine=bullet"], None, "plant.engine: expected one of 'builtin', 'mujoco'"),
+    ],
+)
+def test_a_bad_mujoco_model_is_exit_2_naming_the_key(tmp_path, capsys, sets, text, message):
+    model = tmp_path / "model.xml"
+    if text is not None:
+        model.write_text(text)
+    out = tmp_path / "r"
+    args = ["run", "paper", "--out", str(out), "--no-checks", "--set", f"plant.mjcf={model}"]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_an_mjcf_of_your_own_runs_the_same_controller(paper, tmp_path):
+    """The MJCF varigain builds, written to a file and given as plant.mjcf: the run follows
+    the built model's within 1 mm (the controller inverts the data sheet's robot for the file,
+    the balanced copy for the built model: they differ by link 3's padding)."""
+    free = replace(paper.plant, contact=replace(paper.plant.contact, enabled=False))
+    model = tmp_path / "puma.xml"
+    robot, _ = mujoco_plant.balanced(free.robot)  # a file MuJoCo accepts
+    model.write_text(mujoco_plant.mjcf_text(replace(free, robot=robot), paper.settings))
+    settings = replace(paper.settings, horizon=4.0)
+    c = paper.controllers[1]
+    built = mujoco_plant.simulate_mujoco(free, c, paper.trajectory, paper.q0, settings)
+    own = mujoco_plant.simulate_mujoco(free, c, paper.trajectory, paper.q0, settings, str(model))
+    assert np.abs(own.x - built.x).max() < 1e-3

@@ -399,6 +399,35 @@ def pressing_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     return {"offset_m": PRESSING_OFFSET, "bound_m_s2": PRESSING_BOUND, "runs": runs}
 
 
+#: The metrics the report sets side by side for the two plants (plant.engine = "mujoco").
+PLANT_METRICS = ("steady_rms_error_m", "saturated_fraction", "normal_force_error_rms_N",
+                 "steady_rms_path_error_m", "peak_force_N", "contact_losses")  # fmt: skip
+
+
+def plants_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
+    """With ``plant.engine = "mujoco"``: every controller on the built-in plant as well.
+
+    The built-in plant runs on the robot MuJoCo runs: the balanced copy
+    (:func:`varigain.mujoco_plant.balanced`) when varigain built the MJCF, the robot as given
+    when the scenario brings its own file. Returns per controller the built-in plant's
+    :data:`PLANT_METRICS` (or ``failed``), and which robot they ran on.
+    """
+    from varigain.mujoco_plant import balanced
+
+    robot, changed = (exp.plant.robot, False) if exp.mjcf else balanced(exp.plant.robot)
+    plant = replace(exp.plant, robot=robot)
+
+    def keep(c: Controller, res: Result) -> dict[str, Any]:
+        s = exp.summary(res, c)
+        return {k: s[k] for k in PLANT_METRICS if k in s} | {"real_time_factor": s.get(
+            "real_time_factor", res.real_time_factor)}  # fmt: skip
+
+    jobs = [partial(_run, exp, plant, c, exp.settings, partial(keep, c)) for c in exp.controllers]
+    rows = dict(zip((c.name for c in exp.controllers), parallel(jobs), strict=True))
+    progress("  the built-in plant, beside MuJoCo's, done")
+    return {"balanced": changed, "own_model": exp.mjcf is not None, "builtin": rows}
+
+
 def run_lengths(exp: Experiment, checks: bool) -> list[int]:
     """Samples of every auxiliary run the checks make (for the memory estimate)."""
     s = exp.settings

@@ -15,24 +15,29 @@ What MuJoCo models in its own way, and so where the two plants differ by design:
 * **Friction.** MuJoCo's ``frictionloss`` is a dry-friction constraint of the joint-side
   Coulomb level coulomb_scale G (|Tc+| + |Tc-|) / 2, not varigain's smoothed sign with its
   direction-dependent levels; ``damping`` is the viscous G^2 B_m, times viscous_scale.
-* **Contact.** The plane is a plane geom with MuJoCo's soft contact. Its reference is the
-  plane's stiffness and damping per unit of the arm's effective mass along the normal,
-  updated every step (``solref = -K_m / m -D_m / m``), and its impedance is near 1
-  (``solimp``), so that it comes close to varigain's spring. It is still a constraint solved
-  per step, with MuJoCo's friction cone for the drag. The tool is a sphere of
-  :data:`TOOL_RADIUS` whose surface touches the plane where varigain's tool point does.
+* **Contact.** The plane is a plane geom and the tool a small sphere, in one explicit contact
+  pair with MuJoCo's soft contact, an elliptic friction cone and the drag's μ. MuJoCo solves
+  a contact row as ``f = (a_ref - a0) / (A + R)`` with ``a_ref = -b v - k r`` and the
+  regulariser ``R = (1 - d) / d Â``, where Â is its own estimate of the row's inverse mass
+  (the tool body's ``body_invweight0``, a constant). :func:`contact_reference` sets k and b
+  (the direct, negative ``solref``) so that the static force is exactly varigain's
+  ``K_m r`` and its damping ``D_m v``, for any impedance d. With d = :data:`IMPEDANCE` small,
+  the pressing force drives the penetration as it compresses varigain's spring; a
+  near-rigid d (MuJoCo's default 0.9-0.95) would make the contact ~100x stiffer and the
+  normal inertia ~170x larger. What remains of MuJoCo's model along the normal is a
+  fraction ``A / (A + R)`` (about 0.2 % here) of the applied force fed through at once.
+  The drag is MuJoCo's friction cone, regularised: below the cone it is viscous with the
+  slope μ f_ref / v_knee (f_ref the force target, else 1 N; v_knee at least
+  :data:`FRICTION_KNEE`), from the pair's ``solreffriction`` and :data:`IMPRATIO`. Soft
+  friction rows that slid on the cone's edge lifted the tool off in trials, stiffer ones
+  (impratio) do not; a knee much sharper than 1 cm/s stiffens the normal while sliding.
 * **Integration.** RK4 at the control period divided by the scenario's substeps, the drives'
   torque held over the period, as in varigain's loop.
 
 Measured (tests/test_mujoco_plant.py): on the paper scenario the two plants agree on what the
 paper's claims rest on, the steady x and y errors of both laws within 3 % and the saturated
-fraction within 0.1 % of the samples. They do not agree on the z error and the contact force,
-which differ by a factor of about 2 at 0.003 N. Pressing with 10 N (the polish scenario) they
-do not agree at all: MuJoCo's soft contact is a constraint that imposes its reference
-dynamics on the penetration, not a spring that the applied force compresses. The constant law
-then holds the mean force (10.1 N) but with 7 N of RMS ripple and 450 N bounces, and the
-variable law leaves its joint limits. A MuJoCo contact that polishes like varigain's plane
-is still to be found (issue #16).
+fraction within 0.1 % of the samples. Polishing (the polish scenario) they agree on the
+pressing force and its error; see the tests for the tolerances and ``docs/modelling.md``.
 """
 
 from __future__ import annotations
@@ -50,9 +55,21 @@ from varigain.trajectories import Trajectory
 
 #: Radius of the tool's contact sphere [m]: small, so that its curvature does not matter.
 TOOL_RADIUS = 1e-3
-#: MuJoCo's constraint impedance (solimp d0, dwidth, width): near 1 at any depth, so that the
-#: contact force is close to the reference's spring and damper.
-SOLIMP = "0.99 0.99 0.001"
+#: MuJoCo's constraint impedance d of the contact, at any depth: small, so that the contact
+#: yields like varigain's spring (see the module doc; MuJoCo's floor is 1e-4).
+IMPEDANCE = 1e-3
+#: MuJoCo's ratio of frictional to normal impedance (elliptic cones): friction rows that are
+#: not soft keep the tool on the plane while it slides.
+IMPRATIO = 10.0
+#: The normal force [N] at which MuJoCo's regularised drag has the slope μ f / v_knee when
+#: the scenario sets no force target.
+REFERENCE_FORCE = 1.0
+#: The least sliding speed [m/s] at which MuJoCo's regularised drag reaches the friction cone.
+#: A sharper knee (varigain's default v_s is 1 mm/s) makes the elliptic cone hold the normal
+#: stiffer while the tool slides: polishing with 10 N, the penetration times K_m was 60 % of
+#: the force with a 1 mm/s knee, 97 % with 1 cm/s, and the drag 94 % of μ f_n (measured on
+#: the polish scenario's constant law).
+FRICTION_KNEE = 0.01
 
 
 def need_mujoco() -> object:
@@ -64,6 +81,11 @@ def need_mujoco() -> object:
             "the MuJoCo plant needs the mujoco package: pip install 'varigain[mujoco]'"
         ) from None
     return mujoco
+
+
+def version() -> str:
+    """The installed MuJoCo's version."""
+    return str(getattr(need_mujoco(), "__version__", "?"))
 
 
 def balanced(robot: SerialChain) -> tuple[SerialChain, bool]:
@@ -87,7 +109,7 @@ def balanced(robot: SerialChain) -> tuple[SerialChain, bool]:
     return replace(robot, link_inertia=np.array(tensors)), changed
 
 
-def mjcf(plant: Plant, settings: Settings) -> str:
+def mjcf_text(plant: Plant, settings: Settings) -> str:
     """The MJCF text of ``plant`` (its robot balanced first: :func:`balanced`)."""
     from scipy.spatial.transform import Rotation
 
@@ -133,27 +155,49 @@ def mjcf(plant: Plant, settings: Settings) -> str:
     contact = '<flag contact="disable"/>' if not env.enabled else ""
     body += f'<site name="tool" pos="{vec(tool)}"/>'
     cond = 3 if env.friction > 0 else 1
-    if env.enabled:  # MuJoCo takes the larger condim and friction of the two geoms: both alike
+    world, pair = "", ""
+    if env.enabled:  # one explicit pair: its parameters are the contact's, nothing is mixed
         body += (f'<geom name="tool" type="sphere" size="{TOOL_RADIUS}" pos="{vec(tool)}" '
-                 f'mass="0" contype="1" conaffinity="1" condim="{cond}" '
-                 f'friction="{env.friction:.17g} 0 0"/>')  # fmt: skip
-    world = ""
-    if env.enabled:
+                 f'mass="0" contype="0" conaffinity="0"/>')  # fmt: skip
         n = _normal3(plant)
         # the plane n . x = h, lowered by the sphere's radius: the sphere's surface touches it
         # where the tool point reaches the plane
         centre = (env.height - TOOL_RADIUS) * n
         zrot = Rotation.align_vectors([n], [[0.0, 0.0, 1.0]])[0].as_matrix()
         world = (f'<geom name="plane" type="plane" size="0 0 1" pos="{vec(centre)}" '
-                 f'quat="{quat(zrot)}" contype="1" conaffinity="1" condim="{cond}" '
-                 f'friction="{env.friction:.17g} 0 0" solref="{-env.stiffness:.17g} '
-                 f'{-env.damping:.17g}" solimp="{SOLIMP}"/>')  # fmt: skip
+                 f'quat="{quat(zrot)}" contype="0" conaffinity="0"/>')  # fmt: skip
+        mu = f"{env.friction:.17g}"
+        imp = f"{IMPEDANCE:.17g}"
+        # solref and solreffriction are placeholders in the direct form; contact_reference
+        # sets them once the model knows its inverse masses
+        pair = (f'<contact><pair geom1="tool" geom2="plane" condim="{cond}" '
+                f'friction="{mu} {mu} 0 0 0" solref="-1 -1" solreffriction="0 -1" '
+                f'solimp="{imp} {imp} 0.001"/></contact>')  # fmt: skip
     g = chain.gravity_vector
     step = settings.control_period / settings.plant_substeps
-    option = f'<option timestep="{step:.17g}" integrator="RK4" gravity="{vec(g)}">'
-    return (
-        f"<mujoco>{option}{contact}</option><worldbody>{world}{body}{closing}</worldbody></mujoco>"
-    )
+    option = (f'<option timestep="{step:.17g}" integrator="RK4" gravity="{vec(g)}" '
+              f'cone="elliptic" impratio="{IMPRATIO:.17g}">')  # fmt: skip
+    return (f"<mujoco>{option}{contact}</option><worldbody>{world}{body}{closing}"
+            f"</worldbody>{pair}</mujoco>")  # fmt: skip
+
+
+def contact_reference(model: object, plant: Plant, force: float) -> None:
+    """Set the contact pair's direct solref and solreffriction (see the module doc).
+
+    With Â the tool body's translational ``body_invweight0`` (MuJoCo's estimate of a contact
+    row's inverse mass, which its regulariser uses), ``solref = (-K_m (1 - d) Â,
+    -D_m (1 - d) Â)`` makes the static contact force K_m r and its damping D_m v; the
+    friction rows' damping gives the drag the slope μ f_ref / v_knee below the cone (v_knee
+    the larger of v_s and :data:`FRICTION_KNEE`), f_ref the
+    ``force`` [N] if positive (the controller's force target), else :data:`REFERENCE_FORCE`.
+    """
+    env = plant.contact
+    body = model.geom_bodyid[model.geom("tool").id]  # type: ignore[attr-defined]
+    scale = (1.0 - IMPEDANCE) * float(model.body_invweight0[body, 0])  # type: ignore[attr-defined]
+    model.pair_solref[0] = (-env.stiffness * scale, -env.damping * scale)  # type: ignore[attr-defined]
+    knee = max(env.slip_velocity, FRICTION_KNEE)
+    slope = env.friction * (force if force > 0 else REFERENCE_FORCE) / knee
+    model.pair_solreffriction[0] = (0.0, -slope / IMPRATIO * scale)  # type: ignore[attr-defined]
 
 
 def _normal3(plant: Plant) -> np.ndarray:
@@ -167,25 +211,46 @@ def _normal3(plant: Plant) -> np.ndarray:
 class MujocoPlant:
     """``plant`` (a varigain Plant) simulated by MuJoCo; see the module doc."""
 
-    def __init__(self, plant: Plant, settings: Settings) -> None:
-        """Build the MuJoCo model and data (its robot balanced, :func:`balanced`)."""
+    def __init__(
+        self, plant: Plant, settings: Settings, force: float = 0.0, mjcf: str | None = None
+    ) -> None:
+        """Build the MuJoCo model and data (its robot balanced, :func:`balanced`).
+
+        ``force``: the normal force [N] the drag's regularisation is tuned at
+        (:func:`contact_reference`), the controller's force target. ``mjcf``: an MJCF file
+        of your own instead, used as it is (its contacts, gravity and joints) except for the
+        time step, the control period over the substeps; it needs a site named ``tool``
+        at the task point, and as many degrees of freedom as the robot has joints.
+
+        Raises:
+            ConfigError: mujoco is missing, or the file cannot be read, is not MJCF, has
+                another number of joints or no ``tool`` site (the message names which).
+        """
         mujoco = need_mujoco()
-        robot, _ = balanced(plant.robot)
-        self.plant = replace(plant, robot=robot)
         self._mj = mujoco
-        self.model = mujoco.MjModel.from_xml_string(mjcf(self.plant, settings))  # type: ignore[attr-defined]
+        n = plant.robot.dof
+        if mjcf is None:
+            robot, _ = balanced(plant.robot)
+            self.plant = replace(plant, robot=robot)
+            self.model = mujoco.MjModel.from_xml_string(mjcf_text(self.plant, settings))  # type: ignore[attr-defined]
+            if plant.contact.enabled:
+                contact_reference(self.model, self.plant, force)
+        else:
+            self.plant = plant
+            self.model = _load(mujoco, mjcf)
+            if self.model.nv != n:
+                raise ConfigError(f"{mjcf} has {self.model.nv} degrees of freedom; the robot "
+                                  f"{plant.robot.name!r} has {n} joints")  # fmt: skip
+            self.model.opt.timestep = settings.control_period / settings.plant_substeps
+        try:
+            self._site = self.model.site("tool").id
+        except KeyError:
+            raise ConfigError(f"{mjcf or 'the model'} has no site named 'tool' (the task "
+                              "point; its body's contacts are f_m)") from None  # fmt: skip
         self.data = mujoco.MjData(self.model)  # type: ignore[attr-defined]
-        if self.model.nv != robot.dof:
-            raise ConfigError(f"the MuJoCo model has {self.model.nv} joints; the robot "
-                              f"{robot.name!r} has {robot.dof}")  # fmt: skip
         self._substeps = int(settings.plant_substeps)
-        self._rows = list(robot.task_axes)
-        self._tool = self.model.geom("tool").id if plant.contact.enabled else -1
-        self._plane = self.model.geom("plane").id if plant.contact.enabled else -1
-        self._site = self.model.site("tool").id
-        self._normal = _normal3(self.plant)
-        n = robot.dof
-        self._M, self._J = np.zeros((n, n)), np.zeros((3, n))
+        self._rows = list(plant.robot.task_axes)
+        self._body = int(self.model.site_bodyid[self._site])
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
         """Start at (q0, qd0); the contact force there [N]."""
@@ -199,49 +264,49 @@ class MujocoPlant:
         """Hold ``tau`` [N m] over the control period; the new state and contact force."""
         self.data.qfrc_applied[:] = tau
         for _ in range(self._substeps):
-            self._contact_reference()
             self._mj.mj_step(self.model, self.data)  # type: ignore[attr-defined]
         self._mj.mj_forward(self.model, self.data)  # type: ignore[attr-defined]
         return self.data.qpos.copy(), self.data.qvel.copy(), self.force()
 
-    def _contact_reference(self) -> None:
-        """The contact's reference as the plane's K_m and D_m for the arm's current inertia.
-
-        MuJoCo's soft contact takes its stiffness and damping per unit of effective mass at
-        the contact (a reference acceleration). Dividing K_m and D_m by the arm's effective
-        mass along the normal, 1 / (n J M^-1 J^T n), at the current state makes the contact
-        force K_m delta + D_m d(delta)/dt, as varigain's plane.
-        """
-        if self._plane < 0:
-            return
-        mj = self._mj
-        mj.mj_fullM(self.model, self.data, self._M)  # type: ignore[attr-defined]
-        mj.mj_jacSite(self.model, self.data, self._J, None, self._site)  # type: ignore[attr-defined]
-        jn = self._normal @ self._J
-        mass = 1.0 / float(jn @ np.linalg.solve(self._M, jn))
-        env = self.plant.contact
-        self.model.geom_solref[self._plane] = (-env.stiffness / mass, -env.damping / mass)
-
     def force(self) -> np.ndarray:
-        """f_m [N]: the force the tool exerts on the plane, in task coordinates."""
+        """f_m [N]: the force the tool's body exerts on what it touches, in task coordinates."""
         total = np.zeros(3)
         f6 = np.zeros(6)
+        body = self.model.geom_bodyid
         for i in range(self.data.ncon):
             c = self.data.contact[i]
-            if self._tool not in (c.geom1, c.geom2):
+            b1, b2 = body[c.geom1], body[c.geom2]
+            if self._body not in (b1, b2) or b1 == b2:
                 continue
             self._mj.mj_contactForce(self.model, self.data, i, f6)  # type: ignore[attr-defined]
             world = c.frame.reshape(3, 3).T @ f6[:3]  # on geom2, from geom1
-            total += world if c.geom1 == self._tool else -world
+            total += world if b1 == self._body else -world
         return total[self._rows]
+
+
+def _load(mujoco: object, path: str) -> object:
+    """The MJCF file at ``path`` as a model, or a ConfigError saying why not."""
+    from pathlib import Path
+
+    if not Path(path).is_file():
+        raise ConfigError(f"{path}: no such file")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))  # type: ignore[attr-defined]
+    except ValueError as exc:
+        raise ConfigError(f"{path} is not a MuJoCo model MuJoCo can load: {exc}") from None
 
 
 def simulate_mujoco(
     plant: Plant, controller: Controller, trajectory: Trajectory, q0: object,
-    settings: Settings,
+    settings: Settings, mjcf: str | None = None,
 ) -> Result:  # fmt: skip
-    """``controller`` against the MuJoCo plant of ``plant`` (its robot balanced)."""
-    mj = MujocoPlant(plant, settings)
+    """``controller`` against the MuJoCo plant of ``plant`` or of the file ``mjcf``.
+
+    A model varigain builds runs the robot balanced (:func:`balanced`); see :class:`MujocoPlant`.
+    """
+    target = controller.impedance.force_target
+    force = float(np.linalg.norm(target)) if target is not None else 0.0
+    mj = MujocoPlant(plant, settings, force, mjcf)
     c = controller if controller.model is None else replace(controller, model=mj.plant.robot)
     return simulate_external(mj, mj.plant.robot, c, trajectory, q0, settings,
-                             drive_limits=plant.drive_limits)  # fmt: skip
+                             drive_limits=plant.drive_limits, sensor=plant.sensor)  # fmt: skip

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -57,6 +57,7 @@ class Checks:
     smoothing: dict[str, Any]
     sensitivity: dict[str, Any]
     failed: dict[str, str]
+    plants: dict[str, Any] = field(default_factory=dict)
 
 
 def _yes(ok: bool) -> str:
@@ -240,6 +241,8 @@ def render(
             "**no** is a finding, not an error.", ""]  # fmt: skip
     out += _claims(exp, summary, found) + [""]
     out += _interaction_section(exp, ms)
+    if exp.engine == "mujoco":
+        out += _plants_section(exp, ms, found.plants)
 
     out += ["## Metrics", "", f"Errors per axis {_axes(exp)}; voltages and currents per joint "
             f"{_joints(exp)}. Steady window t ≥ {exp.steady_start:g} s.", ""]  # fmt: skip
@@ -311,6 +314,61 @@ def render(
         out += _pressing_section(found.pressing)
     out += _choices(exp)
     return "\n".join(out) + "\n"
+
+
+_PLANT_ROWS = (
+    ("steady RMS error [mm]", "steady_rms_error_m", 1e3),
+    ("saturated fraction of samples", "saturated_fraction", 1.0),
+    ("RMS normal-force error, steady [N]", "normal_force_error_rms_N", 1.0),
+    ("steady RMS path error x − x_d [mm]", "steady_rms_path_error_m", 1e3),
+    ("peak contact force [N]", "peak_force_N", 1.0),
+    ("losses of contact", "contact_losses", 1.0),
+    ("real-time factor", "real_time_factor", 1.0),
+)
+
+
+def _cell(v: Any, scale: float) -> str:
+    """A metric for a table: a vector per axis, a number, or a dash when it does not apply."""
+    if v is None:
+        return "–"
+    return _vec(v, scale) if np.ndim(v) else _fmt(v, scale, 4)
+
+
+def _plants_section(exp: Experiment, ms: dict[str, Any], plants: dict[str, Any]) -> list[str]:
+    """The main runs on MuJoCo beside the same controllers on varigain's compiled plant."""
+    from varigain.mujoco_plant import version
+
+    model = (f"the scenario's own MJCF file (`{exp.mjcf}`)" if exp.mjcf else
+             "an MJCF model varigain built from the robot's data (joints, inertias, armature, "
+             "joint friction as `frictionloss`, the plane as a soft contact that yields like "
+             "its spring; docs/modelling.md §10)")  # fmt: skip
+    out = ["## Two plants: MuJoCo and varigain's own", "",
+           f"The main runs of this report (metrics, figures, the `.npz` files) ran on MuJoCo "
+           f"{version()} (`plant.engine = \"mujoco\"`), with {model}. The checks further "
+           "down (sweeps, the exact model, the sensitivities) run varigain's compiled plant.",
+           ""]  # fmt: skip
+    if plants.get("balanced"):
+        out += ["MuJoCo refuses inertia tensors whose principal moments break the triangle "
+                "inequality, and the data sheet's link 3 does; both plants below ran on a copy "
+                "whose offending moments are raised just enough (`mujoco_plant.balanced`).",
+                ""]  # fmt: skip
+    rows = plants.get("builtin", {})
+    if not rows:
+        return out + ["The built-in plant's runs are missing (see the checks that could not "
+                      "be completed).", ""]  # fmt: skip
+    names = [n for n in ms if n in rows]
+    out.append("| metric | " + " | ".join(f"{n}, MuJoCo | {n}, built-in" for n in names) + " |")
+    out.append("|---|" + "---|---|" * len(names))
+    for label, key, scale in _PLANT_ROWS:
+        cells = []
+        for n in names:
+            b = rows[n]
+            cells += [_cell(ms[n].get(key), scale), "failed" if "failed" in b else
+                      _cell(b.get(key), scale)]  # fmt: skip
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+    failed = {n: rows[n]["failed"] for n in names if "failed" in rows[n]}
+    out += [""] + [f"- {n} on the built-in plant: {why}" for n, why in failed.items()]
+    return out + ([""] if failed else [])
 
 
 def _interaction_section(exp: Experiment, ms: dict[str, Any]) -> list[str]:

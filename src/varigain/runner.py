@@ -20,9 +20,10 @@ from typing import Any
 
 from varigain import __version__, checks, figures, outputs, report
 from varigain.errors import ConfigError, OutputError, VarigainError
+from varigain.mujoco_plant import simulate_mujoco
 from varigain.result import ARRAYS, Result
 from varigain.scenario import Experiment
-from varigain.simulate import record_bytes, simulate
+from varigain.simulate import Controller, record_bytes, simulate
 
 Progress = Callable[[str], None]
 #: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
@@ -111,6 +112,13 @@ def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -
         )
 
 
+def simulate_main(exp: Experiment, c: Controller) -> Result:
+    """One of the scenario's main runs, on the plant ``plant.engine`` names."""
+    if exp.engine == "mujoco":
+        return simulate_mujoco(exp.plant, c, exp.trajectory, exp.q0, exp.settings, exp.mjcf)
+    return simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+
+
 def run(
     exp: Experiment,
     out: str | Path,
@@ -143,7 +151,7 @@ def run(
         for c in exp.controllers:
             # one at a time, so that the real-time factor of metrics.json is not shared cores
             progress(f"  simulating {c.name} ...")
-            results[c.name] = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+            results[c.name] = simulate_main(exp, c)
             progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
         summary: dict[str, Any] = {
             "scenario": exp.name,
@@ -167,6 +175,7 @@ def run(
                 return {}
 
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
+        plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
         exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
         pressing = attempt("plane-above-path", checks.pressing_check) if checks_on else {}
         raised = attempt("raised-gains", checks.raised_gains_check) if checks_on else {}
@@ -186,11 +195,13 @@ def run(
                 if csv:
                     res.to_csv(claim.tmp / f"{name}.csv")
             (claim.tmp / "metrics.json").write_text(outputs.strict_json(summary))
-            found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed)
+            found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
+                                  plants)  # fmt: skip
             (claim.tmp / "checks.json").write_text(outputs.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
                 "raised_gains": raised, "friction_smoothing": smoothing,
-                "sensitivity": sensitivity, "failed_checks": failed}))  # fmt: skip
+                "sensitivity": sensitivity, "plants": plants,
+                "failed_checks": failed}))  # fmt: skip
             text = report.render(exp, summary, found, figs, command, source=source)
             (claim.tmp / "report.md").write_text(text)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,

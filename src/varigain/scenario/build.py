@@ -53,6 +53,10 @@ class Experiment:
     xdd0: np.ndarray  # eq. (11)'s bound on |xdd_o| [m/s^2]: the path's peak plus any a_b
     #: controllers whose a_max = "auto" was designed: name -> what the design found
     designs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: what simulates the main runs: "builtin" (the compiled loop) or "mujoco"
+    engine: str = "builtin"
+    #: the MuJoCo plant's MJCF file, when the scenario gives one of its own
+    mjcf: str | None = None
 
     def interaction(self, c: Controller) -> dict[str, np.ndarray | None]:
         """What the interaction metrics of ``c``'s runs compare with: its f_d and the normal."""
@@ -157,6 +161,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"(simulation.horizon = {settings.horizon:g} s); got {steady_start:g} s"
         )
     sweep = checked.get("sweep", {})
+    engine, mjcf = _engine(checked.get("plant", {}), plant, settings)
     return Experiment(
         name=checked.get("name", "scenario"),
         description=checked.get("description", ""),
@@ -172,7 +177,23 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         sweep_scales=tuple(sweep.get("coulomb_scales", ())),
         kmax=kmax,
         xdd0=xdd0,
+        engine=engine,
+        mjcf=mjcf,
     )
+
+
+def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str, str | None]:
+    """plant.engine and plant.mjcf, checked: MuJoCo installed, the file a model of the robot."""
+    engine, mjcf = doc.get("engine", "builtin"), doc.get("mjcf")
+    if mjcf is not None and engine != "mujoco":
+        raise ConfigError(f"plant.mjcf: a model file is for the MuJoCo plant; set "
+                          f"plant.engine = 'mujoco' (it is {engine!r})")  # fmt: skip
+    if engine == "mujoco":
+        from varigain import mujoco_plant
+
+        _wrap("plant.engine", mujoco_plant.need_mujoco)
+        _wrap("plant.mjcf", lambda: mujoco_plant.MujocoPlant(plant, settings, mjcf=mjcf))
+    return engine, mjcf
 
 
 def _substeps(sim: dict[str, Any]) -> int:

@@ -69,6 +69,18 @@ SCHEMA: dict[str, Any] = {
         "normal_force": ("float", _NONNEG, "f_d pressing along the plane's normal [N]"),
     },
     "plant": {
+        "engine": (
+            "choice",
+            ("builtin", "mujoco"),
+            "what simulates the robot: varigain's "
+            "compiled plant, or MuJoCo (varigain.mujoco_plant)",
+        ),
+        "mjcf": (
+            "str",
+            _ANY,
+            "an MJCF file of your own for the MuJoCo plant (default: one "
+            "built from the robot's data)",
+        ),
         "friction": {
             "coulomb_scale": ("float", _NONNEG, "Coulomb friction factor"),
             "viscous_scale": ("float", _NONNEG, "viscous friction factor"),
