@@ -10,16 +10,6 @@ import pinocchio as pin
 from varigain.models import SerialChain
 
 
-def _fixed(row: np.ndarray) -> pin.SE3:
-    """The part of DH row (theta_off, d, a, alpha) after the joint rotation Rz(q)."""
-    th, d, a, al = row
-    rz = pin.SE3(pin.utils.rotate("z", th), np.zeros(3))
-    tz = pin.SE3(np.eye(3), np.array([0.0, 0.0, d]))
-    tx = pin.SE3(np.eye(3), np.array([a, 0.0, 0.0]))
-    rx = pin.SE3(pin.utils.rotate("x", al), np.zeros(3))
-    return rz * tz * tx * rx
-
-
 @dataclass
 class PinArm:
     """A Pinocchio model of a :class:`SerialChain` and the frame id of its end effector."""
@@ -68,19 +58,27 @@ class PinArm:
 
 
 def pinocchio_arm(chain: SerialChain) -> PinArm:
-    """Pinocchio model of ``chain``: revolute-z joints placed by the DH rows."""
+    """Pinocchio model of ``chain``: revolute-z joints at the chain's joint placements."""
+    _, mass, com, inertia, _, _, tool = chain.kernel_args()  # link data in the body frames
     model = pin.Model()
     parent = 0
-    placement = pin.SE3.Identity()
     for i in range(chain.dof):
-        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
-        X = _fixed(chain.dh[i])
-        com = X.rotation @ chain.com[i] + X.translation
-        tensor = X.rotation @ chain.link_inertia[i] @ X.rotation.T
-        model.appendBodyToJoint(jid, pin.Inertia(chain.mass[i], com, tensor), pin.SE3.Identity())
-        parent, placement = jid, X
-    tool = placement * pin.SE3(np.eye(3), chain.tool)
-    fid = model.addFrame(pin.Frame("tool", parent, tool, pin.FrameType.OP_FRAME))
+        place = chain.joints[i]
+        jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(place[:, :3], place[:, 3]),
+                             f"joint{i + 1}")  # fmt: skip
+        model.appendBodyToJoint(jid, pin.Inertia(mass[i], com[i], inertia[i]), pin.SE3.Identity())
+        parent = jid
+    fid = model.addFrame(pin.Frame("tool", parent, pin.SE3(np.eye(3), tool),
+                                   pin.FrameType.OP_FRAME))  # fmt: skip
     model.gravity.linear = chain.gravity_vector
     model.armature = chain.armature.copy()
     return PinArm(chain, model, model.createData(), fid)
+
+
+def urdf_arm(chain: SerialChain, path: str, tip: str) -> PinArm:
+    """Pinocchio's own model of a URDF robot: parsed by Pinocchio, the joints off ``chain``
+    held at their neutral value (as varigain holds them), the tool at the origin of ``tip``."""
+    full = pin.buildModelFromUrdf(str(path))
+    lock = [k for k in range(1, full.njoints) if full.names[k] not in chain.joint_names]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    return PinArm(chain, model, model.createData(), model.getFrameId(tip))

@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import pinocchio_arm
 
-from varigain.models import planar2, puma560
+from varigain.models.registry import MODELS
 
-ROBOTS = {"puma560": puma560(), "planar2": planar2()}
+ROBOTS = {name: factory() for name, factory in MODELS.items()}
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
 speed = st.floats(-3.0, 3.0, allow_nan=False)
 

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
-from reference import pinocchio_arm
+from reference import pinocchio_arm, urdf_arm
 
-from varigain.models import planar2, puma560
+from varigain.models import puma560
+from varigain.models.registry import MODELS, URDF_MODELS
 
 TOL = 1e-10
 N_STATES = 500
@@ -18,15 +19,28 @@ def _states(n, seed):
     return q, qd, tau
 
 
-@pytest.mark.parametrize("factory", [puma560, planar2], ids=["puma560", "planar2"])
-def test_every_term_matches_pinocchio(factory):
-    robot = factory()
-    ref = pinocchio_arm(robot)
+def _reference(name):
+    """Pinocchio's model of a named robot: parsed from its URDF by Pinocchio itself, or built
+    from the chain's placements for a robot varigain writes in DH."""
+    robot = MODELS[name]()
+    if name in URDF_MODELS:
+        from varigain.models.urdf import packaged_urdf
+
+        return robot, urdf_arm(robot, packaged_urdf(name), URDF_MODELS[name])
+    return robot, pinocchio_arm(robot)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_every_term_matches_pinocchio(name):
+    robot, ref = _reference(name)
     worst: dict[str, float] = {}
 
     def record(name, ours, theirs):
+        # relative to the term's size where that exceeds 1: the Panda's light wrist without
+        # armature turns 60 N m into 1e5 rad/s^2, whose last digits are ~1e-11
         assert ours.shape == theirs.shape, name
-        worst[name] = max(worst.get(name, 0.0), float(np.abs(ours - theirs).max()))
+        scale = max(1.0, float(np.abs(theirs).max()))
+        worst[name] = max(worst.get(name, 0.0), float(np.abs(ours - theirs).max()) / scale)
 
     for q, qd, tau in zip(*_states(robot.dof, 7), strict=True):
         record("inertia", robot.inertia(q), ref.inertia(q))

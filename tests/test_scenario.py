@@ -144,9 +144,10 @@ CASES = [
         "trajectory at t = 0.00 s: point [1.2, 0.2, 0.56] m is out of reach of puma560",
     ),
     (
-        ["robot.model='ur5'"],
+        ["robot.model='kuka'"],
         2,
-        "robot.model: expected one of 'puma560', 'planar2' (registered robot); got 'ur5'",
+        "robot.model: expected one of 'puma560', 'puma560-6', 'planar2', 'panda', 'ur5' "
+        "(registered robot); got 'kuka'",
     ),
     (
         ["controllers.variable.shape='sigmoid'"],

@@ -24,7 +24,7 @@ import numpy as np
 class ChainData(NamedTuple):
     """A serial chain as :func:`varigain.models.kernels.chain_terms` reads it (units there)."""
 
-    dh: np.ndarray
+    joints: np.ndarray
     mass: np.ndarray
     com: np.ndarray
     inertia: np.ndarray

@@ -58,7 +58,11 @@ def say(text: str) -> None:
 def _models(_: argparse.Namespace) -> int:
     say(f"{'name':<10} {'dof':>3}  description")
     for name in sorted(MODELS):
-        robot = MODELS[name]()
+        try:
+            robot = MODELS[name]()
+        except ConfigError as exc:  # a robot of an extra that is not installed
+            say(f"{name:<10} {'?':>3}  {exc}")
+            continue
         say(f"{name:<10} {robot.dof:>3}  {robot.description}")
     return EXIT_OK
 

@@ -65,9 +65,9 @@ STEP_VECTORS = 19
 #: Slots of the single step's matrix stack, with how many matrices each holds: constants
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
-MATRIX_SLOTS = {"DH": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1, "M_": 1,
+MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1, "M_": 1,
                 "J_": 1, "LU": 1, "JINV": 1, "CART": 1, "DES": 1}  # fmt: skip
-DH, COM, GAINS, IMP, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = tuple(
+JOINTS, COM, GAINS, IMP, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = tuple(
     accumulate(MATRIX_SLOTS.values(), initial=0)
 )[:-1]
 
@@ -310,8 +310,9 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
 
     ``vec`` holds the constants and the state as vectors named by the V_ slots (``table``
-    gives each one's offset and size), ``mats`` the matrix slots (DH .. DES); :mod:`varigain.step`
-    packs them. Here, not in :mod:`varigain.step`, so that it is compiled with the robot's model.
+    gives each one's offset and size), ``mats`` the matrix slots (JOINTS .. DES);
+    :mod:`varigain.step` packs them. Here, not in :mod:`varigain.step`, so that it is compiled
+    with the robot's model.
     Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
     anything is read out of bounds or any state changes.
     """
@@ -331,7 +332,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     imp = _vector(vec, table, V_IMP)
     des = mats[DES, :3, :m]
     reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
-    chain = ChainData(mats[DH, :n, :6], _vector(vec, table, V_MASS), mats[COM, :n, :3],
+    chain = ChainData(mats[JOINTS, :n, :12], _vector(vec, table, V_MASS), mats[COM, :n, :3],
                       _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
                       _vector(vec, table, V_TOOL))  # fmt: skip

@@ -118,12 +118,6 @@ def mjcf_text(plant: Plant, settings: Settings) -> str:
     loss = fr.coulomb_scale * np.abs(chain.gear) * 0.5 * np.abs(chain.coulomb).sum(axis=1)
     damping = fr.viscous_scale * chain.gear**2 * chain.viscous
 
-    def fixed(row: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        th, d, a, al = row[:4]
-        rz = Rotation.from_euler("z", th).as_matrix()
-        rx = Rotation.from_euler("x", al).as_matrix()
-        return rz @ rx, rz @ np.array([a, 0.0, d])
-
     def quat(rot: np.ndarray) -> str:
         x, y, z, w = Rotation.from_matrix(rot).as_quat()
         return f"{w:.17g} {x:.17g} {y:.17g} {z:.17g}"
@@ -131,26 +125,23 @@ def mjcf_text(plant: Plant, settings: Settings) -> str:
     def vec(v: object) -> str:
         return " ".join(f"{float(x):.17g}" for x in np.asarray(v, dtype=float).ravel())
 
+    _, _, com_b, inertia_b, _, _, tool = chain.kernel_args()  # in the bodies' frames
     body, closing = "", ""
-    r_prev, t_prev = np.eye(3), np.zeros(3)
     for i in range(chain.dof):
-        r_x, t_x = fixed(chain.dh[i])
-        com = r_x @ chain.com[i] + t_x
-        inertia = r_x @ chain.link_inertia[i] @ r_x.T
+        place = np.asarray(chain.joints)[i]
+        inertia = inertia_b[i]
         if i == 0:  # turns only about its axis (z here): pad the moments that never enter
             pad = max(0.0, inertia[2, 2] - inertia[0, 0] - inertia[1, 1]) / 2 + 1e-6
             inertia = inertia + np.diag([pad, pad, 0.0])
         full = vec([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
                     inertia[1, 2]])  # fmt: skip
-        body += (f'<body name="l{i}" pos="{vec(t_prev)}" quat="{quat(r_prev)}">'
+        body += (f'<body name="l{i}" pos="{vec(place[:, 3])}" quat="{quat(place[:, :3])}">'
                  f'<joint name="j{i}" type="hinge" axis="0 0 1" '
                  f'armature="{chain.armature[i]:.17g}" frictionloss="{loss[i]:.17g}" '
                  f'damping="{damping[i]:.17g}"/>'
-                 f'<inertial pos="{vec(com)}" mass="{max(chain.mass[i], 1e-9):.17g}" '
+                 f'<inertial pos="{vec(com_b[i])}" mass="{max(chain.mass[i], 1e-9):.17g}" '
                  f'fullinertia="{full}"/>')  # fmt: skip
         closing += "</body>"
-        r_prev, t_prev = r_x, t_x
-    tool = r_prev @ chain.tool + t_prev
     env = plant.contact
     contact = '<flag contact="disable"/>' if not env.enabled else ""
     body += f'<site name="tool" pos="{vec(tool)}"/>'

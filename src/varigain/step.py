@@ -24,7 +24,7 @@ from varigain.trajectories import Trajectory
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
-    return [(n, 6), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
+    return [(n, 12), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
             (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
@@ -70,7 +70,7 @@ def _pack(
     n, m = robot.dof, len(robot.task_axes)
     disc = controller.impedance.discretise(dt)
     g = controller.gains
-    dh, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
+    joints, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
             trajectory.params.size, robot.task.kind]  # fmt: skip
     table = vector_table(vector_sizes(n, m, trajectory.params.size, disc.bound.size))
@@ -84,7 +84,7 @@ def _pack(
     if len(shapes) != sum(loop.MATRIX_SLOTS.values()):
         raise AssertionError("the step's matrix shapes do not match loop.MATRIX_SLOTS")
     mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
-    for slot, value in enumerate((dh, com, g.params, *disc.maps, disc.phi, disc.gamma)):
+    for slot, value in enumerate((joints, com, g.params, *disc.maps, disc.phi, disc.gamma)):
         mats[slot, : value.shape[0], : value.shape[1]] = value
     return vec, table, mats
 

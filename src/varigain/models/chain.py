@@ -41,13 +41,32 @@ class Drives:
     voltage_limit: np.ndarray
 
     def __post_init__(self) -> None:
-        """Validate: every value positive and finite, one per joint."""
+        """Validate: every value positive and finite, one per joint (no voltage limit: inf)."""
         n = np.size(self.torque_constant)
         for name in ("torque_constant", "resistance", "current_limit", "voltage_limit"):
-            arr = _array(name, getattr(self, name), (n,))
+            value = np.array(getattr(self, name), dtype=float)
+            off = name == "voltage_limit" and value.shape == (n,) and np.all(value == np.inf)
+            arr = value if off else _array(name, value, (n,))
             if np.any(arr <= 0):
                 raise ConfigError(f"{name} must be positive; got {arr.tolist()}")
+            arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    @classmethod
+    def torque_limits(cls, effort: np.ndarray) -> Drives:
+        """Drives that clip the torque at ``effort`` [N m] and nothing else (a URDF's limits).
+
+        The DC-drive model of the module with K_m = 1 N m/A, R = 1 ohm, i_max = effort and
+        no voltage limit (V_max = inf): the delivered torque is the command clipped at the
+        effort limit; the voltages it reports are not a motor's.
+        """
+        n = np.size(effort)
+        return cls(np.ones(n), np.ones(n), np.asarray(effort, dtype=float), np.full(n, np.inf))
+
+    @property
+    def torque_only(self) -> bool:
+        """True for :meth:`torque_limits` drives: no voltage limit."""
+        return bool(np.all(self.voltage_limit == np.inf))
 
     def as_array(self) -> np.ndarray:
         """Rows (Km, R, i_max, V_max), shape (4, n), as the kernels take them."""
@@ -56,13 +75,54 @@ class Drives:
         )
 
 
+def _se3(rot: np.ndarray, p: object) -> np.ndarray:
+    return np.column_stack([rot, np.asarray(p, dtype=float)])
+
+
+def _rz(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rx(alpha: float) -> np.ndarray:
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The placement a b of two (3, 4) placements [R | p]."""
+    return _se3(a[:, :3] @ b[:, :3], a[:, :3] @ b[:, 3] + a[:, 3])
+
+
+def dh_placements(dh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Standard DH rows as joint placements and link frames (:mod:`varigain.models.kernels`).
+
+    Returns (joints, frames), each (n, 3, 4): joint i's placement on body i-1,
+    ``Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)`` (the first: ``Rz(theta_1)``), and
+    DH link frame i in body i's frame, ``Tz(d_i) Tx(a_i) Rx(alpha_i)``.
+    """
+    n = dh.shape[0]
+    frames = np.array([_se3(_rx(dh[i, 3]), (dh[i, 2], 0.0, dh[i, 1])) for i in range(n)])
+    joints = []
+    for i in range(n):
+        before = frames[i - 1] if i else _se3(np.eye(3), np.zeros(3))
+        joints.append(_compose(before, _se3(_rz(dh[i, 0]), np.zeros(3))))
+    return np.array(joints), frames
+
+
 @dataclass(frozen=True)
 class SerialChain:
-    """A serial arm of revolute joints described by standard DH and inertial data.
+    """A serial arm of revolute joints: joint placements and inertial data.
+
+    A chain is written either in standard DH (``dh``), or as joint placements (``joints``,
+    what a URDF gives, :mod:`varigain.models.urdf`); the kernels read placements
+    (:mod:`varigain.models.kernels`). Each link's data are given in its link frame
+    (``frames``): DH link frame i for a DH chain, the URDF's child link frame for a URDF one.
 
     Attributes:
         name: registry name.
-        dh: (n, 4) rows ``(theta_offset [rad], d [m], a [m], alpha [rad])``.
+        dh: (n, 4) rows ``(theta_offset [rad], d [m], a [m], alpha [rad])``, or None for a chain
+            given by ``joints``.
         mass: (n,) link masses [kg].
         com: (n, 3) centres of mass in link frames [m].
         link_inertia: (n, 3, 3) inertia tensors about the COM, link-frame axes [kg m^2].
@@ -79,10 +139,15 @@ class SerialChain:
         drives: the DC drives, or ``None`` for a robot driven by ideal torque sources.
         ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
         description: one line for listings.
+        joints: (n, 3, 4) placements ``[R | p]`` of joint i's frame in body i-1's [m]; the
+            joint turns about its frame's z axis. Derived from ``dh`` when that is given.
+        frames: (n, 3, 4) each link frame in its body's frame; derived from ``dh``, else the
+            identity (the link data are in the body frames).
+        joint_names: one name per joint (a URDF's), for messages and listings.
     """
 
     name: str
-    dh: np.ndarray
+    dh: np.ndarray | None
     mass: np.ndarray
     com: np.ndarray
     link_inertia: np.ndarray
@@ -97,14 +162,48 @@ class SerialChain:
     drives: Drives | None = None
     ik: Callable[..., np.ndarray] | None = field(default=None, compare=False)
     description: str = ""
+    # always arrays once built (derived from dh, or the identity for frames)
+    joints: np.ndarray = None  # type: ignore[assignment]
+    frames: np.ndarray = None  # type: ignore[assignment]
+    joint_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         """Validate shapes and physics (positive masses, SPD inertias, square task)."""
-        n = np.shape(self.dh)[0] if np.ndim(self.dh) == 2 else -1
+        given = np.asarray(self.dh if self.dh is not None else self.joints, dtype=object)
+        n = given.shape[0] if given.ndim >= 2 else -1
         if n < 1:
-            raise ConfigError(f"dh must have shape (n, 4) with n >= 1; got {np.shape(self.dh)}")
+            what = (
+                "dh must have shape (n, 4)"
+                if self.dh is not None
+                else "joints must have shape (n, 3, 4)"
+            )
+            raise ConfigError(f"{what} with n >= 1; got {given.shape}")
+        if self.dh is not None:
+            dh = _array("dh", self.dh, (n, 4))
+            joints, frames = dh_placements(dh)
+            # dataclasses.replace passes the derived placements back in: they must agree
+            for name, derived in (("joints", joints), ("frames", frames)):
+                mine = getattr(self, name)
+                if mine is not None and not np.array_equal(np.asarray(mine), derived):
+                    raise ConfigError(f"give dh, or joints and frames, not both ({name} "
+                                      "differs from the one dh gives)")  # fmt: skip
+            object.__setattr__(self, "joints", joints)
+            object.__setattr__(self, "frames", frames)
+        elif self.frames is None:
+            object.__setattr__(self, "frames", np.tile(np.eye(3, 4), (n, 1, 1)))
+        for name in ("joints", "frames"):
+            arr = _array(name, getattr(self, name), (n, 3, 4))
+            rot = arr[:, :, :3]
+            if not np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9) or np.any(
+                np.linalg.det(rot) < 0
+            ):
+                raise ConfigError(f"{name}: each placement's rotation must be orthonormal")
+            object.__setattr__(self, name, arr)
+        if not self.joint_names:
+            object.__setattr__(self, "joint_names", tuple(f"joint {i + 1}" for i in range(n)))
+        elif len(self.joint_names) != n:
+            raise ConfigError(f"joint_names must name {n} joints; got {len(self.joint_names)}")
         shapes = {
-            "dh": (n, 4),
             "mass": (n,),
             "com": (n, 3),
             "link_inertia": (n, 3, 3),
@@ -118,6 +217,8 @@ class SerialChain:
         }
         for name, shape in shapes.items():
             object.__setattr__(self, name, _array(name, getattr(self, name), shape))
+        if self.dh is not None:
+            object.__setattr__(self, "dh", _array("dh", self.dh, (n, 4)))
         if np.any(self.mass < 0):
             raise ConfigError(f"mass must be >= 0 kg; got {self.mass.tolist()}")
         for k in range(n):
@@ -144,7 +245,7 @@ class SerialChain:
     @property
     def dof(self) -> int:
         """Number of joints."""
-        return int(self.dh.shape[0])
+        return int(np.shape(self.joints)[0])
 
     @property
     def armature(self) -> np.ndarray:
@@ -157,15 +258,28 @@ class SerialChain:
         return PositionTask(self.task_axes)
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
-        """The chain data in the order of :class:`varigain.bundles.ChainData`."""
+        """The chain data in the order of :class:`varigain.bundles.ChainData`.
+
+        The link data move from the link frames to the body frames the kernels use; for a
+        chain whose link frames are its body frames they are passed as they are, bit for bit.
+        """
+        frames = np.asarray(self.frames)
+        rot, off = frames[:, :, :3], frames[:, :, 3]
+        identity = bool(np.array_equal(frames, np.tile(np.eye(3, 4), (self.dof, 1, 1))))
+        if identity:
+            com, inertia, tool = self.com, self.link_inertia, self.tool
+        else:
+            com = np.einsum("kab,kb->ka", rot, self.com) + off
+            inertia = np.einsum("kab,kbc,kdc->kad", rot, self.link_inertia, rot)
+            tool = rot[-1] @ self.tool + off[-1]
         return (
-            kernels.kernel_dh(self.dh),
+            kernels.kernel_joints(np.asarray(self.joints)),
             self.mass,
-            self.com,
-            self.link_inertia,
+            com,
+            inertia,
             self.armature,
             self.gravity_vector,
-            self.tool,
+            tool,
         )
 
     def with_mismatch(
@@ -255,8 +369,8 @@ class SerialChain:
     def coriolis_matrix(self, q: object, qd: object) -> np.ndarray:
         """Christoffel Coriolis matrix C(q, qd) [N m s/rad], shape (n, n)."""
         qv, qdv = self._vector("q", q), self._vector("qd", qd)
-        dh = kernels.kernel_dh(self.dh)
-        return kernels.coriolis_matrix(dh, self.mass, self.com, self.link_inertia, qv, qdv)
+        joints, mass, com, inertia = self.kernel_args()[:4]
+        return kernels.coriolis_matrix(joints, mass, com, inertia, qv, qdv)
 
     def gravity(self, q: object) -> np.ndarray:
         """Gravity holding torque g(q) [N m], shape (n,)."""
@@ -318,7 +432,11 @@ class SerialChain:
 
     def reach(self) -> float:
         """Upper bound on the distance from joint 1's axis origin to the end effector [m]."""
-        return float(np.sum(np.abs(self.dh[:, 1:3]).sum(axis=1)) + np.linalg.norm(self.tool))
+        if self.dh is not None:
+            return float(np.sum(np.abs(self.dh[:, 1:3]).sum(axis=1)) + np.linalg.norm(self.tool))
+        tool = self.kernel_args()[-1]
+        offsets = np.linalg.norm(np.asarray(self.joints)[1:, :, 3], axis=1)
+        return float(offsets.sum() + np.linalg.norm(tool))
 
     def _vector(self, name: str, value: object) -> np.ndarray:
         arr = np.asarray(value, dtype=float)

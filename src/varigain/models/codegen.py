@@ -190,7 +190,7 @@ def _run(
     chain_terms: object, chain: ChainData, task: TaskData, q: np.ndarray, qd: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The outputs of ``chain_terms`` at symbolic (q, qd), by name."""
-    n, m = chain.dh.shape[0], task.rows.shape[0]
+    n, m = chain.joints.shape[0], task.rows.shape[0]
     out = ModelTerms(
         np.zeros((n, n), dtype=object), np.zeros(n, dtype=object), np.zeros(n, dtype=object),
         np.zeros(m, dtype=object), np.zeros((m, n), dtype=object), np.zeros(m, dtype=object),
@@ -213,7 +213,7 @@ def _traced_body(
     chain_terms: object, chain: ChainData, task: TaskData, skip: tuple[str, ...]
 ) -> list[str]:
     """The kernel's own operations on the state, constants folded (module doc)."""
-    n = chain.dh.shape[0]
+    n = chain.joints.shape[0]
     tape = _Tape()
     q = np.array([_Sym(tape, f"q[{i}]") for i in range(n)], dtype=object)
     qd = np.array([_Sym(tape, f"qd[{i}]") for i in range(n)], dtype=object)
@@ -233,7 +233,7 @@ def _polynomial_body(
     chain_terms: object, chain: ChainData, task: TaskData, skip: tuple[str, ...]
 ) -> list[str]:
     """The outputs as Horner forms of their polynomials in cos, sin of q and qd."""
-    space, q, qd = polynomial.variables(chain.dh.shape[0])
+    space, q, qd = polynomial.variables(chain.joints.shape[0])
     outs = _run(chain_terms, chain, task, q, qd)
     stores = _stores(outs, skip)
     if polynomial.count_terms(v for _, v in stores) > polynomial.MAX_TERMS:

@@ -1,17 +1,20 @@
-"""Compiled kinematics and dynamics of a serial chain of revolute joints (standard DH).
+"""Compiled kinematics and dynamics of a serial chain of revolute joints.
 
 One implementation of each equation, used by the Python API, the single-step controller and
 the compiled simulation loop alike.
 
-Conventions (Corke/Paul standard DH, SI units):
-    * link transform ``A_i = Rz(q_i + theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``; joint ``i`` turns
-      about ``z_{i-1}`` through ``o_{i-1}``; link ``i`` is rigidly attached to frame ``i``.
-    * ``dh`` rows are ``(theta_offset [rad], d [m], a [m], alpha [rad])``.
-    * ``com[i]`` [m] and ``inertia[i]`` [kg m^2] (about the COM) are in link frame ``i``.
+Conventions (SI units):
+    * joint ``i`` sits at a fixed placement ``P_i = (R_i, p_i)`` in the frame of body ``i-1``
+      (the base's for the first joint) and turns about that frame's z axis: body ``i``'s frame
+      is ``B_i = B_(i-1) P_i Rz(q_i)``. Any revolute chain takes this form (a URDF joint's
+      axis is folded into its placement, :mod:`varigain.models.chain`); standard DH is the
+      case ``P_i = Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)``.
+    * ``joints`` rows are ``(R_i row-major (9), p_i (3))``, as :func:`kernel_joints` makes them.
+    * ``com[i]`` [m] and ``inertia[i]`` [kg m^2] (about the COM) are in body ``i``'s frame.
     * ``armature[i] = G_i^2 Jm_i`` [kg m^2] is added to ``M_ii`` (motor rotor inertia).
     * ``g(q)`` is the holding torque: ``tau = M qdd + C qd + g``.
-    * the end-effector point is ``tool`` [m] in frame ``n``; the task rows pick which Cartesian
-      coordinates form the task space.
+    * the end-effector point is ``tool`` [m] in the last body's frame; the task rows pick which
+      Cartesian coordinates form the task space.
 
 Everything is written with explicit loops into caller-provided arrays so that the simulation
 loop calls it without allocating.
@@ -34,17 +37,18 @@ def workspace(n):
     return np.zeros(STRIDE * n)
 
 
-def kernel_dh(dh: np.ndarray) -> np.ndarray:
-    """DH rows extended with cos(alpha), sin(alpha): shape (n, 6), what the kernels read.
+def kernel_joints(placements: np.ndarray) -> np.ndarray:
+    """Joint placements (n, 3, 4) ``[R | p]`` as the kernels read them: shape (n, 12).
 
-    Values within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double, and
-    cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
+    Rotation entries within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double,
+    and cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
     alive in the generated kernels (:mod:`varigain.models.codegen`).
     """
-    trig = np.column_stack([np.cos(dh[:, 3]), np.sin(dh[:, 3])])
+    n = placements.shape[0]
+    rot = np.array(placements[:, :, :3], dtype=float).reshape(n, 9)
     for exact in (0.0, 1.0, -1.0):
-        trig[np.abs(trig - exact) <= 4 * np.finfo(float).eps] = exact
-    return np.ascontiguousarray(np.column_stack([dh, trig]))
+        rot[np.abs(rot - exact) <= 4 * np.finfo(float).eps] = exact
+    return np.ascontiguousarray(np.column_stack([rot, placements[:, :, 3]]))
 
 
 @njit(cache=True, inline="always")
@@ -92,50 +96,51 @@ def _sv(S6, v):
 
 
 @njit(cache=True, inline="always")
-def _dh_step(dh, i, qi, R):
-    """Frame i+1 from frame i: (rotation as a row-major 9-tuple, offset o_{i+1} - o_i).
-
-    ``A_i = Rz(q_i + theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` with R the rotation of frame i.
-    """
-    th = qi + dh[i, 0]
-    st, ct = sincos(th)
-    d = dh[i, 1]
-    a = dh[i, 2]
-    ca = dh[i, 4]
-    sa = dh[i, 5]
-    l00, l01, l02 = ct, -st * ca, st * sa
-    l10, l11, l12 = st, ct * ca, -ct * sa
-    l21, l22 = sa, ca
+def _place(joints, i, R):
+    """Joint i's frame from body i-1's rotation R: (rotation R P_R, offset R p of its origin)."""
+    P = joints[i]
     Rn = (
-        R[0] * l00 + R[1] * l10,
-        R[0] * l01 + R[1] * l11 + R[2] * l21,
-        R[0] * l02 + R[1] * l12 + R[2] * l22,
-        R[3] * l00 + R[4] * l10,
-        R[3] * l01 + R[4] * l11 + R[5] * l21,
-        R[3] * l02 + R[4] * l12 + R[5] * l22,
-        R[6] * l00 + R[7] * l10,
-        R[6] * l01 + R[7] * l11 + R[8] * l21,
-        R[6] * l02 + R[7] * l12 + R[8] * l22,
+        R[0] * P[0] + R[1] * P[3] + R[2] * P[6],
+        R[0] * P[1] + R[1] * P[4] + R[2] * P[7],
+        R[0] * P[2] + R[1] * P[5] + R[2] * P[8],
+        R[3] * P[0] + R[4] * P[3] + R[5] * P[6],
+        R[3] * P[1] + R[4] * P[4] + R[5] * P[7],
+        R[3] * P[2] + R[4] * P[5] + R[5] * P[8],
+        R[6] * P[0] + R[7] * P[3] + R[8] * P[6],
+        R[6] * P[1] + R[7] * P[4] + R[8] * P[7],
+        R[6] * P[2] + R[7] * P[5] + R[8] * P[8],
     )
-    return Rn, _rv(R, (a * ct, a * st, d))
+    return Rn, _rv(R, (P[9], P[10], P[11]))
+
+
+@njit(cache=True, inline="always")
+def _turn(R, qi):
+    """R Rz(q_i): the joint's frame turned by its angle (its z axis and origin stay)."""
+    s, c = sincos(qi)
+    return (
+        c * R[0] + s * R[1], c * R[1] - s * R[0], R[2],
+        c * R[3] + s * R[4], c * R[4] - s * R[3], R[5],
+        c * R[6] + s * R[7], c * R[7] - s * R[6], R[8],
+    )  # fmt: skip
 
 
 @njit(cache=True)
-def frames(dh, q, R, o):
-    """Fill rotations ``R[i]`` and origins ``o[i]`` of frames 0..n in the base frame.
+def frames(joints, q, R, o):
+    """Fill body rotations ``R[i]`` (n, 3, 3) and joint origins ``o[i]`` (n, 3), base frame.
 
-    ``dh`` is the (n, 6) array of :func:`kernel_dh`.
+    Joint i turns about ``R[i][:, 2]`` through ``o[i]``; body i's frame has that origin.
+    ``joints`` is the (n, 12) array of :func:`kernel_joints`.
     """
     Rt = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     ot = (0.0, 0.0, 0.0)
-    for i in range(q.shape[0] + 1):
-        for r in range(3):
-            o[i, r] = ot[r]
-            for c in range(3):
-                R[i, r, c] = Rt[3 * r + c]
-        if i < q.shape[0]:
-            Rt, step = _dh_step(dh, i, q[i], Rt)
-            ot = _add(ot, step)
+    for i in range(q.shape[0]):
+        Rt, r = _place(joints, i, Rt)
+        ot = _add(ot, r)
+        Rt = _turn(Rt, q[i])
+        for a in range(3):
+            o[i, a] = ot[a]
+            for b in range(3):
+                R[i, a, b] = Rt[3 * a + b]
 
 
 @njit(cache=True)
@@ -143,7 +148,7 @@ def chain_terms(chain, task, q, qd, ws, out):
     """All terms the controller and the plant need, from one pass over the chain.
 
     A forward pass carries the frame, the angular velocity and the accelerations (with
-    qdd = 0) of each link in registers and stores per link what the backward pass needs: joint
+    qdd = 0) of each body in registers and stores per body what the backward pass needs: joint
     axis z_i and origin o_i, COM c_i, inertial force F_i, moment N_i and world inertia I_i.
     The backward pass accumulates moments about each joint axis (Coriolis and gravity torques
     in O(n)) and composite bodies for the inertia matrix: with C_j the links j..n (mass m_j,
@@ -151,9 +156,9 @@ def chain_terms(chain, task, q, qd, ws, out):
     (c_j - o_j))`` for i <= j, in O(n^2).
 
     Args:
-        chain: the chain data, :class:`varigain.bundles.ChainData` (dh, mass, com, inertia,
-            armature, gravity, tool as in the module doc; ``dh`` as extended by
-            :func:`kernel_dh`).
+        chain: the chain data, :class:`varigain.bundles.ChainData` (joints, mass, com,
+            inertia, armature, gravity, tool as in the module doc; ``joints`` as made by
+            :func:`kernel_joints`).
         task: :class:`varigain.bundles.TaskData`; its rows pick the task coordinates.
         q, qd: joint positions [rad] and velocities [rad/s], shape (n,).
         ws: scratch from :func:`workspace`.
@@ -162,7 +167,7 @@ def chain_terms(chain, task, q, qd, ws, out):
             g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
             (linear) Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2].
     """
-    dh, mass, com, inertia, armature, gravity, tool = chain
+    joints, mass, com, inertia, armature, gravity, tool = chain
     rows = task.rows
     M, c, g, p, J, jdqd = out
     n = q.shape[0]
@@ -174,6 +179,10 @@ def chain_terms(chain, task, q, qd, ws, out):
     ao = zero
     for i in range(n):
         b = i * STRIDE
+        # joint i's placement on body i-1, which carries it rigidly
+        R, r = _place(joints, i, R)
+        o = _add(o, r)
+        ao = _add(ao, _add(_cr(al, r), _cr(w, _cr(w, r))))
         z = (R[2], R[5], R[8])
         ws[b] = z[0]
         ws[b + 1] = z[1]
@@ -184,9 +193,7 @@ def chain_terms(chain, task, q, qd, ws, out):
         qz = _sc(qd[i], z)
         al = _add(al, _cr(w, qz))
         w = _add(w, qz)
-        R, r = _dh_step(dh, i, q[i], R)
-        o = _add(o, r)
-        ao = _add(ao, _add(_cr(al, r), _cr(w, _cr(w, r))))
+        R = _turn(R, q[i])
         # link i
         rc = _rv(R, (com[i, 0], com[i, 1], com[i, 2]))
         ci = _add(o, rc)
@@ -290,21 +297,22 @@ def chain_terms(chain, task, q, qd, ws, out):
 
 
 @njit(cache=True)
-def inertia_derivatives(dh, mass, com, inertia, q):
+def inertia_derivatives(joints, mass, com, inertia, q):
     """``dM[l] = dM/dq_l`` [kg m^2/rad], shape (n, n, n), from the kinematic Hessian.
 
-    Uses ``dz_{i-1}/dq_l = z_{l-1} x z_{i-1}`` (l < i), ``dc_k/dq_l = z_{l-1} x (c_k - o_{l-1})``
-    (l <= k) and ``dI_k/dq_l = [z_{l-1}]x I_k - I_k [z_{l-1}]x`` (l <= k), all exact.
+    With joint axes z_i through o_i: ``dz_i/dq_l = z_l x z_i`` (l < i),
+    ``dc_k/dq_l = z_l x (c_k - o_l)`` (l <= k) and ``dI_k/dq_l = [z_l]x I_k - I_k [z_l]x``
+    (l <= k), all exact.
     """
     n = q.shape[0]
-    R = np.zeros((n + 1, 3, 3))
-    o = np.zeros((n + 1, 3))
-    frames(dh, q, R, o)
+    R = np.zeros((n, 3, 3))
+    o = np.zeros((n, 3))
+    frames(joints, q, R, o)
     cw = np.zeros((n, 3))
     Iw = np.zeros((n, 3, 3))
     for k in range(n):
-        cw[k] = o[k + 1] + R[k + 1] @ com[k]
-        Iw[k] = R[k + 1] @ inertia[k] @ R[k + 1].T
+        cw[k] = o[k] + R[k] @ com[k]
+        Iw[k] = R[k] @ inertia[k] @ R[k].T
     z = np.zeros((n, 3))
     for i in range(n):
         z[i] = R[i, :, 2]
@@ -339,14 +347,14 @@ def inertia_derivatives(dh, mass, com, inertia, q):
 
 
 @njit(cache=True)
-def coriolis_matrix(dh, mass, com, inertia, q, qd):
+def coriolis_matrix(joints, mass, com, inertia, q, qd):
     """Christoffel-symbol Coriolis matrix ``C(q, qd)`` [N m s/rad], shape (n, n).
 
     ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``, so that ``Mdot - 2C`` is
     skew-symmetric and ``C qd`` equals the Coriolis vector of :func:`chain_terms`.
     """
     n = q.shape[0]
-    dM = inertia_derivatives(dh, mass, com, inertia, q)
+    dM = inertia_derivatives(joints, mass, com, inertia, q)
     C = np.zeros((n, n))
     for i in range(n):
         for j in range(n):

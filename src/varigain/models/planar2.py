@@ -68,10 +68,17 @@ def _planar_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> np.nd
     """Closed-form IK; ``elbow`` "up" takes q2 < 0, "down" q2 > 0; ``arm`` is ignored."""
     if elbow not in ("up", "down"):
         raise ConfigError(f"elbow must be 'up' or 'down'; got {elbow!r}")
-    l1, l2 = chain.dh[0, 2], chain.dh[1, 2]
+    l1, l2 = _dh(chain)[0, 2], _dh(chain)[1, 2]
     c2 = (x[0] ** 2 + x[1] ** 2 - l1**2 - l2**2) / (2 * l1 * l2)
     if not -1.0 <= c2 <= 1.0:
         raise chain.unreachable(x, "the distance from the base is outside |l1 - l2| .. l1 + l2")
     q2 = np.arccos(c2) * (-1.0 if elbow == "up" else 1.0)
     q1 = np.arctan2(x[1], x[0]) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
     return np.array([q1, q2])
+
+
+def _dh(chain: SerialChain) -> np.ndarray:
+    """The chain's DH rows (its closed-form IK is written in them)."""
+    if chain.dh is None:
+        raise ConfigError(f"{chain.name}: the closed-form inverse kinematics needs DH rows")
+    return chain.dh

@@ -64,6 +64,13 @@ VISCOUS3 = np.array([1.48e-3, 0.817e-3, 1.38e-3])
 COULOMB3 = np.array([[0.395, -0.435], [0.126, -0.071], [0.132, -0.105]])
 # Joint limits [rad] (S2).
 LIMITS3 = np.array([[-160.0, 160.0], [-45.0, 225.0], [-225.0, 45.0]]) * _DEG
+# The wrist's motor side data, joints 4..6 (S1), as JM3 .. COULOMB3 above.
+JM_WRIST = np.array([33e-6, 33e-6, 33e-6])
+GEAR_WRIST = np.array([76.0364, 71.923, 76.686])
+VISCOUS_WRIST = np.array([71.2e-6, 82.6e-6, 36.7e-6])
+COULOMB_WRIST = np.array([[11.2e-3, -16.9e-3], [9.26e-3, -14.5e-3], [3.96e-3, -10.5e-3]])
+# Wrist joint limits [rad] (S1 qlim).
+LIMITS_WRIST = np.array([[-110.0, 170.0], [-100.0, 100.0], [-266.0, 266.0]]) * _DEG
 # Drives: Km (S3, assumed equal for joints 1..3), R (assumed), i_max = 0.9 N m / Km (S3),
 # V_max (assumed 40 V supply; S3 back-EMF at the 165 rad/s motor speed limit is 37.6 V).
 KM = 0.228
@@ -127,8 +134,8 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
         raise ConfigError(f"arm must be 'right' or 'left'; got {arm!r}")
     if elbow not in ("up", "down"):
         raise ConfigError(f"elbow must be 'up' or 'down'; got {elbow!r}")
-    d1, a2 = chain.dh[0, 1], chain.dh[1, 2]
-    d3, a3 = chain.dh[2, 1], chain.dh[2, 2]
+    d1, a2 = _dh(chain)[0, 1], _dh(chain)[1, 2]
+    d3, a3 = _dh(chain)[2, 1], _dh(chain)[2, 2]
     d4 = chain.tool[2]
     px, py, pz = x[0], x[1], x[2] - d1
     r = np.hypot(px, py)
@@ -184,4 +191,43 @@ def puma560() -> SerialChain:
         ik=wrist_centre_ik,
         description="PUMA 560, waist/shoulder/elbow, wrist locked and lumped into link 3, "
         "base frame on the shoulder axis",
+    )
+
+
+def _dh(chain: SerialChain) -> np.ndarray:
+    """The chain's DH rows (its closed-form IK is written in them)."""
+    if chain.dh is None:
+        raise ConfigError(f"{chain.name}: the closed-form inverse kinematics needs DH rows")
+    return chain.dh
+
+
+def puma560_6() -> SerialChain:
+    """The PUMA 560 with all six joints, its wrist included (``docs/modelling.md`` §4).
+
+    Links, motors and limits of joints 4..6 from S1; the tool point is the wrist centre's
+    flange offset, the origin of frame 6. The wrist motors' electrical data are not in
+    S1..S3: their drives are assumed to be the arm's (K_m, R, i_max, V_max), an assumption
+    that matters little (the wrist carries 1.25 kg and its gears are about 75:1).
+    """
+    return SerialChain(
+        name="puma560-6",
+        dh=DH6,
+        mass=MASS6,
+        com=COM6,
+        link_inertia=np.array([np.diag(d) for d in INERTIA_DIAG6]),
+        motor_inertia=np.concatenate([JM3, JM_WRIST]),
+        gear=np.concatenate([GEAR3, GEAR_WRIST]),
+        viscous=np.concatenate([VISCOUS3, VISCOUS_WRIST]),
+        coulomb=np.concatenate([COULOMB3, COULOMB_WRIST]),
+        joint_limits=np.concatenate([LIMITS3, LIMITS_WRIST]),
+        gravity_vector=np.array([0.0, 0.0, -9.81]),
+        tool=np.zeros(3),
+        task_axes=(0, 1, 2),
+        drives=Drives(
+            torque_constant=np.full(6, KM),
+            resistance=np.full(6, RESISTANCE),
+            current_limit=np.full(6, CURRENT_LIMIT),
+            voltage_limit=np.full(6, VOLTAGE_LIMIT),
+        ),
+        description="PUMA 560, all six joints (wrist active), base frame on the shoulder axis",
     )

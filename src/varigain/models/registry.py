@@ -3,13 +3,30 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 from varigain.errors import ConfigError
 from varigain.models.chain import SerialChain
 from varigain.models.planar2 import planar2
-from varigain.models.puma560 import puma560
+from varigain.models.puma560 import puma560, puma560_6
 
-MODELS: dict[str, Callable[[], SerialChain]] = {"puma560": puma560, "planar2": planar2}
+
+def _packaged(robot: str, tip: str) -> SerialChain:
+    from varigain.models.urdf import load_urdf, packaged_urdf
+
+    return load_urdf(packaged_urdf(robot), tip, name=robot)
+
+
+#: Robots from the example-robot-data package's URDFs (the robots extra): name -> the link
+#: whose origin is the tool point. The Franka Emika Panda to its hand's tool centre point (the
+#: fingers held), the UR5 to its tool flange.
+URDF_MODELS = {"panda": "panda_hand_tcp", "ur5": "tool0"}
+MODELS: dict[str, Callable[[], SerialChain]] = {
+    "puma560": puma560,
+    "puma560-6": puma560_6,
+    "planar2": planar2,
+    **{name: partial(_packaged, name, tip) for name, tip in URDF_MODELS.items()},
+}
 
 
 def model(name: str) -> SerialChain:

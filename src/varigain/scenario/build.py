@@ -85,7 +85,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"(registered robot); got {_describe(name)}"
         )
     robot = model(name)
-    n = m = robot.dof
+    n, m = robot.dof, len(robot.task_axes)
     checked = _check_table(SCHEMA, doc, "", m, n)
     for section in REQUIRED:
         if section not in checked:

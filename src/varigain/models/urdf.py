@@ -1,0 +1,228 @@
+"""Robots from URDF: any serial chain of revolute joints, parsed by Pinocchio.
+
+:func:`load_urdf` reads a URDF with Pinocchio (``pin``, the project's trusted rigid-body
+library; no XML is parsed here) and turns the chain from its root (or ``base``) to the link
+``tip`` into a :class:`varigain.models.SerialChain`:
+
+* Joints off that chain (a gripper's fingers) and joints named in ``locked`` are held at a
+  fixed value (their neutral value unless ``locked`` gives one). Pinocchio's
+  ``buildReducedModel`` folds their bodies into the links that carry them.
+* Each remaining joint becomes a placement on its parent body and a turn about the z axis of
+  its frame (:mod:`varigain.models.kernels`): a URDF joint turning about the unit axis a of
+  its frame is written with a rotation Q that takes z to a (``Rz(q) = Q^T Rot(a, q) Q``), so
+  the kernel body frame is the URDF child link's frame times Q. The link data stay in the
+  URDF's link frames (``SerialChain.frames`` holds Q^T).
+* Inertias, position limits, and where the URDF has them armature (as the rotor inertia
+  with a gear of 1), viscous damping and Coulomb friction. The tool point is the tip's origin.
+* Drives: a URDF has no motor data, only effort limits. The drive model then clips the torque
+  at the effort limit and has no voltage limit (:meth:`varigain.models.Drives.torque_limits`);
+  the report says so.
+
+Only revolute joints are supported; a prismatic or a floating joint on the chain is an error
+naming it.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain.errors import ConfigError
+from varigain.models.chain import Drives, SerialChain
+
+
+def need_pinocchio() -> Any:
+    """The pinocchio module, or a clear message saying what to install."""
+    try:
+        import pinocchio
+    except ImportError:
+        raise ConfigError(
+            "robots from URDF need Pinocchio: pip install 'varigain[robots]'"
+        ) from None
+    return pinocchio
+
+
+def _align_z(axis: np.ndarray) -> np.ndarray:
+    """A rotation Q with Q e_z = axis, exact (no rounding) for the coordinate axes."""
+    a = axis / np.linalg.norm(axis)
+    for k in range(3):
+        if abs(abs(a[k]) - 1.0) < 1e-12:
+            sign = float(np.sign(a[k]))
+            if k == 2:
+                return np.diag([1.0, sign, sign])  # the identity, or a half turn about x
+            e = np.eye(3)
+            first, third = e[:, (k + 1) % 3], sign * e[:, k]
+            return np.column_stack([first, np.cross(third, first), third])
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, a)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + float(z @ a))  # Rodrigues; a != -z here
+
+
+def _frame_id(pin: Any, model: Any, name: str, key: str) -> int:
+    if not model.existFrame(name):
+        links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+        more = " ..." if len(links) > 12 else ""
+        raise ConfigError(f"{key}: the URDF has no link {name!r}; its links are "
+                          f"{', '.join(links[:12])}{more}")  # fmt: skip
+    return int(model.getFrameId(name))
+
+
+def load_urdf(
+    path: str | Path,
+    tip: str,
+    base: str | None = None,
+    locked: dict[str, float] | None = None,
+    name: str | None = None,
+    task_axes: tuple[int, ...] = (0, 1, 2),
+) -> SerialChain:
+    """The serial chain of the URDF at ``path`` from ``base`` (default its root) to ``tip``.
+
+    Args:
+        path: the URDF file.
+        tip: the link whose origin is the tool point.
+        base: the link whose frame is the base frame (default the URDF's root); the joints
+            between the root and it must be held by ``locked``.
+        locked: joint name -> value [rad] for joints held fixed (others off the chain are
+            held at their neutral value).
+        name: the robot's name (default the URDF's).
+        task_axes: the base-frame coordinates of the position task.
+
+    Raises:
+        ConfigError: the file is missing or not a URDF Pinocchio reads, a link or joint name
+            is unknown, a joint on the chain is not revolute, or a locked value lies outside
+            its joint's limits (each message names which).
+    """
+    pin = need_pinocchio()
+    file = Path(path)
+    if not file.is_file():
+        raise ConfigError(f"robot.urdf: {file}: no such file")
+    try:
+        full = pin.buildModelFromUrdf(str(file))
+    except (ValueError, RuntimeError) as exc:
+        raise ConfigError(f"robot.urdf: {file} is not a URDF Pinocchio can read: {exc}") from None
+    locked = dict(locked or {})
+    q_ref = pin.neutral(full)
+    for joint, value in locked.items():
+        if not full.existJointName(joint):
+            raise ConfigError(f"robot.locked: the URDF has no joint {joint!r}; its joints are "
+                              f"{', '.join(list(full.names)[1:])}")  # fmt: skip
+        jid = full.getJointId(joint)
+        if full.nqs[jid] != 1:
+            raise ConfigError(f"robot.locked.{joint}: only a one-angle joint can be held here")
+        at = full.idx_qs[jid]
+        lo, hi = full.lowerPositionLimit[at], full.upperPositionLimit[at]
+        if not lo <= value <= hi:
+            raise ConfigError(f"robot.locked.{joint}: expected a value within its limits "
+                              f"[{lo:.6g}, {hi:.6g}] rad; got {value!r}")  # fmt: skip
+        q_ref[at] = value
+    tip_id = _frame_id(pin, full, tip, "robot.tip")
+    chain, j = [], int(full.frames[tip_id].parentJoint)
+    while j > 0:
+        chain.append(j)
+        j = int(full.parents[j])
+    chain.reverse()
+    first = 0
+    if base is not None:
+        base_id = _frame_id(pin, full, base, "robot.base")
+        jb = int(full.frames[base_id].parentJoint)
+        if jb and jb not in chain:
+            raise ConfigError(f"robot.base: link {base!r} is not on the chain from the root to "
+                              f"{tip!r}")  # fmt: skip
+        first = chain.index(jb) + 1 if jb else 0
+        held = [full.names[k] for k in chain[:first] if full.names[k] not in locked]
+        if held:
+            free = ", ".join(held)
+            raise ConfigError(f"robot.base: the joints between the URDF's root and {base!r} "
+                              f"must be held (robot.locked); {free} are not")  # fmt: skip
+    moving = [k for k in chain[first:] if full.names[k] not in locked]
+    for k in moving:
+        kind = full.joints[k].shortname()
+        if full.nvs[k] != 1 or "Prismatic" in kind or kind.startswith("JointModelP"):
+            raise ConfigError(f"robot.urdf: joint {full.names[k]!r} ({kind}) is not revolute; "
+                              "only revolute joints are supported")  # fmt: skip
+        if full.nqs[k] != 1:
+            raise ConfigError(f"robot.urdf: joint {full.names[k]!r} is continuous (no limits); "
+                              "give it limits in the URDF")  # fmt: skip
+    if not moving:
+        raise ConfigError(f"robot.tip: no moving joint between the base and {tip!r}")
+    lock_ids = [k for k in range(1, full.njoints) if k not in moving]
+    model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+    data = model.createData()
+    q0 = pin.neutral(model)
+    pin.forwardKinematics(model, data, q0)
+    pin.updateFramePlacements(model, data)
+    n = model.njoints - 1
+    if n != len(moving):  # pragma: no cover -- buildReducedModel keeps exactly the others
+        raise ConfigError("robot.urdf: the reduced model does not have the chain's joints")
+    # the base frame's pose in the reduced model's world (the root's, unless base is given)
+    world_base = data.oMf[model.getFrameId(base)] if base is not None else pin.SE3.Identity()
+    joints, frames, com, inertia, mass = [], [], [], [], []
+    previous_q = None  # Q of the parent joint; the base for the first
+    for k in range(1, n + 1):
+        axis = np.asarray(data.joints[k].S).reshape(6, -1)[3:, 0]  # motion subspace: angular
+        if np.linalg.norm(axis) < 0.5:  # pragma: no cover -- revolute joints were checked
+            raise ConfigError(f"robot.urdf: joint {model.names[k]!r} does not turn")
+        Q = _align_z(axis)
+        place = model.jointPlacements[k]
+        if previous_q is None:
+            place = world_base.inverse() * place
+            left = np.eye(3)
+        else:
+            left = previous_q.T
+        joints.append(np.column_stack([left @ place.rotation @ Q, left @ place.translation]))
+        frames.append(np.column_stack([Q.T, np.zeros(3)]))
+        body = model.inertias[k]
+        mass.append(float(body.mass))
+        com.append(np.array(body.lever))
+        inertia.append(np.array(body.inertia))
+        previous_q = Q
+    tool_frame = model.frames[model.getFrameId(tip)]
+    if int(tool_frame.parentJoint) != n:  # pragma: no cover -- the tip ends the chain
+        raise ConfigError(f"robot.tip: {tip!r} is not carried by the chain's last joint")
+    idx = [model.idx_qs[k] for k in range(1, n + 1)]
+    limits = np.column_stack([model.lowerPositionLimit[idx], model.upperPositionLimit[idx]])
+    effort = np.asarray(model.effortLimit[idx], dtype=float)
+    friction = np.asarray(model.friction[idx], dtype=float)
+    g = world_base.rotation.T @ np.asarray(model.gravity.linear)
+    return SerialChain(
+        name=name or str(full.name or file.stem),
+        dh=None,
+        mass=np.array(mass),
+        com=np.array(com),
+        link_inertia=np.array(inertia),
+        motor_inertia=np.asarray(model.armature[idx], dtype=float),
+        gear=np.ones(n),
+        viscous=np.asarray(model.damping[idx], dtype=float),
+        coulomb=np.column_stack([friction, -friction]),
+        joint_limits=limits,
+        gravity_vector=g,
+        tool=np.array(tool_frame.placement.translation),
+        task_axes=task_axes,
+        drives=Drives.torque_limits(effort) if np.all(effort > 0) else None,
+        description=f"{file.name}: {n} joints from {base or 'the root'} to {tip}",
+        joints=np.array(joints),
+        frames=np.array(frames),
+        joint_names=tuple(str(model.names[k]) for k in range(1, n + 1)),
+    )
+
+
+def packaged_urdf(robot: str) -> Path:
+    """The URDF of ``robot`` ("panda", "ur5") shipped by the example-robot-data package."""
+    files = {"panda": "panda_description/urdf/panda.urdf",
+             "ur5": "ur_description/urdf/ur5_robot.urdf"}  # fmt: skip
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise ConfigError(
+            f"robot {robot!r} comes from the example-robot-data package: "
+            "pip install 'varigain[robots]'"
+        ) from None
+    want = files[robot]
+    for f in dist.files or ():
+        if str(f).endswith(want):
+            return Path(str(dist.locate_file(f)))
+    raise ConfigError(f"example-robot-data {dist.version} does not ship {want}")
