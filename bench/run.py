@@ -185,6 +185,12 @@ def main() -> int:
                 "builtin_faster": ours / (h / wall)}  # fmt: skip
     except ImportError as exc:
         out["varigain"]["mujoco_plant"] = {"skipped": f"not installed ({exc.name})"}
+    # 5. another arm: the Panda (7 dof, redundant) scenario, varigain's loop against the same
+    # loop written over Pinocchio (the NumpyLoop with its terms and ABA), median of 7
+    try:
+        out["other_arms"] = {"panda": panda_row(smoke, 3 if smoke else 7)}
+    except ImportError as exc:
+        out["other_arms"] = {"panda": {"skipped": f"not installed ({exc.name})"}}
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print_table(out)
     print(f"written {args.out}")
@@ -194,6 +200,38 @@ def main() -> int:
         print(f"peers that do not compute the same loop: {sorted(set(bad))}")
         return 1
     return 0
+
+
+def panda_row(smoke: bool, repeats: int) -> dict:
+    """The panda scenario's variable law: varigain's real-time factor beside Pinocchio's."""
+    import peers
+
+    from varigain.models.urdf import packaged_urdf
+
+    packaged_urdf("panda")  # the robots extra, or a ConfigError naming it
+    doc, _ = scenario.load_document("panda")
+    horizon = 1.0 if smoke else 20.0
+    exp = scenario.build(scenario.apply_overrides(doc, [f"simulation.horizon={horizon}",
+                                                        "metrics.steady_start=0.5"]))  # fmt: skip
+    i = [c.name for c in exp.controllers].index("variable")
+    c = exp.controllers[i]
+
+    def run():
+        return simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+
+    ref = run()  # warm-up (compiles the Panda's loop)
+    wall = median_time(run, repeats)
+    h = 0.2 if smoke else 2.0
+    short = replace(exp, settings=replace(exp.settings, horizon=h))
+    t0 = time.perf_counter()
+    errors = peers.pinocchio_loop(short, i, h)
+    peer_wall = time.perf_counter() - t0
+    diff = float(np.abs(errors - ref.error[: errors.shape[0]]).max())
+    ours = horizon / wall
+    return {"horizon_s": horizon, "wall_s": wall, "real_time_factor": ours,
+            "pinocchio": {"horizon_s": h, "wall_s": peer_wall, "real_time_factor": h / peer_wall,
+                          "max_error_difference_m": diff},
+            "varigain_speedup": ours / (h / peer_wall)}  # fmt: skip
 
 
 def print_table(out: dict) -> None:
@@ -222,6 +260,13 @@ def print_table(out: dict) -> None:
         if isinstance(r, dict):
             print(f"{'varigain, MuJoCo plant':<28} {c:<10} {r['real_time_factor']:>12.1f} "
                   f"{r['builtin_faster']:>15.0f}x (the built-in plant's)")  # fmt: skip
+    panda = out.get("other_arms", {}).get("panda", {})
+    if "real_time_factor" in panda:
+        p = panda["pinocchio"]
+        ours, faster = panda["real_time_factor"], panda["varigain_speedup"]
+        print(f"{'varigain, panda (7 dof)':<28} {'variable':<10} {ours:>12.0f}")
+        print(f"{'pinocchio, panda':<28} {'variable':<10} {p['real_time_factor']:>12.1f} "
+              f"{faster:>15.0f}x {p['max_error_difference_m']:>13.2e}")  # fmt: skip
     print(f"\nsingle step (Python call): {v['step_latency_us']:.2f} us median")
     if "paper_cli_warm_s" in v:
         print(f"varigain paper end to end: warm {v['paper_cli_warm_s']:.1f} s, "

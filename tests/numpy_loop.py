@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from varigain.control.law import NULL_SPACE_DAMPING
 from varigain.scenario import Experiment
 
 
@@ -71,7 +72,14 @@ class NumpyLoop:
         e, ed = xo - x, xdo - xdot
         kp, kv = self.gains(e, ed)
         a = xddo + kv * ed + kp * e
-        tau = M @ np.linalg.solve(J, a - jdqd) + c + g + J.T @ f
+        if J.shape[0] == J.shape[1]:
+            y = np.linalg.solve(J, a - jdqd)
+        else:  # a redundant arm: the dynamically consistent inverse, the self-motion damped
+            Minv_Jt = np.linalg.solve(M, J.T)
+            Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt)
+            null = np.eye(J.shape[1]) - Jsharp @ J
+            y = Jsharp @ (a - jdqd) - null @ (NULL_SPACE_DAMPING * qd)
+        tau = M @ y + c + g + J.T @ f
         self.state = self.phi @ self.state + self.gamma @ f
         return tau, e
 

@@ -23,6 +23,7 @@ ORDER = [
     "design",
     "metrics",
     "plots",
+    "pictures",
     "scenario",
     "sweep",
     "checks",

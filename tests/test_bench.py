@@ -15,6 +15,8 @@ def test_bench_smoke_runs_and_the_pinocchio_peer_computes_the_same_loop(tmp_path
     assert proc.returncode == 0, proc.stdout + proc.stderr
     data = json.loads(out.read_text())
     assert set(data["varigain"]) >= {"constant", "variable", "step_latency_us"}
+    panda = data["other_arms"]["panda"]  # so is the robots extra
+    assert panda["pinocchio"]["max_error_difference_m"] < 1e-9 and panda["varigain_speedup"] > 0
     for c in ("constant", "variable"):
         mj = data["varigain"]["mujoco_plant"][c]  # the mujoco extra is part of the tests'
         assert mj["real_time_factor"] > 0 and mj["builtin_faster"] > 0

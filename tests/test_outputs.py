@@ -364,9 +364,9 @@ def test_the_command_says_where_the_results_went_when_the_folder_appeared(tmp_pa
     out = tmp_path / "r"
     real_draw = runner.figures.draw
 
-    def draw_while_the_user_makes_the_folder(exp, results, sweep, folder):
+    def draw_while_the_user_makes_the_folder(exp, results, sweep, folder, *rest):
         victim(out)
-        return real_draw(exp, results, sweep, folder)
+        return real_draw(exp, results, sweep, folder, *rest)
 
     monkeypatch.setattr(runner.figures, "draw", draw_while_the_user_makes_the_folder)
     assert main(["paper", "--out", str(out), *FAST]) == 2

@@ -84,7 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     outcome = runner.run(exp, out, force=args.force, csv=args.csv, progress=say,
                          command=" ".join(words), checks_on=not args.no_checks,
                          source=scenario.describe_source(args.scenario),
-                         design_check=design_check)  # fmt: skip
+                         design_check=design_check, animate=args.animate)  # fmt: skip
     if outcome.note:
         print(f"varigain: {outcome.note}", file=sys.stderr)
         if outcome.elsewhere:
@@ -226,6 +226,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace an existing results folder that varigain wrote")  # fmt: skip
     p.add_argument("--csv", action="store_true", help="also write one CSV per controller")
+    p.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write animation.gif, the runs animated (a few seconds, < 2 MB)",
+    )
     p.add_argument("--no-checks", action="store_true",
                    help="skip the exact-model and plane-above-path checks")  # fmt: skip
 

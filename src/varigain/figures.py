@@ -28,7 +28,9 @@ def _render(index: int) -> None:
     from varigain import plots
 
     path, make = _FIGURE_JOBS[index]
-    plots.save(make(), path)
+    fig = make()
+    if fig is not None:  # an animation writes its own file
+        plots.save(fig, path)
 
 
 def _quiet_worker() -> None:
@@ -38,12 +40,19 @@ def _quiet_worker() -> None:
 
 
 def draw(
-    exp: Experiment, results: dict[str, Result], sweep: dict[str, Any], folder: Path
+    exp: Experiment,
+    results: dict[str, Result],
+    sweep: dict[str, Any],
+    folder: Path,
+    animate: bool = False,
 ) -> dict[str, str]:
-    """Draw every figure into ``folder``; returns {figure key: file name}."""
+    """Draw every figure into ``folder``; returns {figure key: file name}.
+
+    ``animate``: also an animation of the runs, ``animation.gif`` (:func:`pictures.animate`).
+    """
     import multiprocessing
 
-    from varigain import plots
+    from varigain import pictures, plots
 
     drives = exp.plant.robot.drives
     assert drives is not None
@@ -59,12 +68,18 @@ def draw(
         label = c.gains.label
         keep(f"errors/{name}", f"errors_{name}.png", partial(
             plots.errors_figure, res, f"Position errors, {label}", exp.steady_start))  # fmt: skip
-        keep(f"voltages/{name}", f"voltages_{name}.png", partial(
-            plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",
-            f"Armature voltages, {label}"))  # fmt: skip
-        keep(f"currents/{name}", f"currents_{name}.png", partial(
-            plots.joint_figure, res, "current", drives.current_limit, "i [A]",
-            f"Armature currents, {label}"))  # fmt: skip
+        if drives.torque_only:  # a URDF's effort limits: the torques are what is limited
+            effort = drives.current_limit * drives.torque_constant * np.abs(exp.robot.gear)
+            keep(f"torques/{name}", f"torques_{name}.png", partial(
+                plots.joint_figure, res, "tau", effort, "τ [N m]",
+                f"Joint torques, {label}"))  # fmt: skip
+        else:
+            keep(f"voltages/{name}", f"voltages_{name}.png", partial(
+                plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",
+                f"Armature voltages, {label}"))  # fmt: skip
+            keep(f"currents/{name}", f"currents_{name}.png", partial(
+                plots.joint_figure, res, "current", drives.current_limit, "i [A]",
+                f"Armature currents, {label}"))  # fmt: skip
         if c.gains.kind == SATURATING:
             keep(f"kp/{name}", f"kp_{name}.png", partial(
                 plots.gains_figure, res, list(c.gains.params[0]),
@@ -78,6 +93,14 @@ def draw(
                  for c in exp.controllers) if env.enabled else 0.0  # fmt: skip
     keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force",
                                                target, exp.steady_start, normal))  # fmt: skip
+    keep("arm", "arm.png", partial(pictures.arm_figure, exp.robot, listed, env,
+                                   f"The arm, {exp.robot.name}"))  # fmt: skip
+    if animate:
+
+        def animation() -> None:
+            pictures.animate(exp.robot, listed, env, folder / "animation.gif")
+
+        keep("animation", "animation.gif", animation)
     if sweep:
         keep("sweep", "coulomb_sweep.png", partial(
             plots.sweep_figure, sweep["coulomb_scales"], sweep["controllers"],

@@ -30,6 +30,14 @@ def pyplot() -> Any:
     return _plt()
 
 
+def animation_classes() -> tuple[Any, Any]:
+    """The animation classes: FuncAnimation and PillowWriter (GIFs, no program to install)."""
+    _plt()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    return FuncAnimation, PillowWriter
+
+
 #: Time series longer than this are drawn as their per-bucket min/max envelope (below).
 MAX_POINTS = 4000
 

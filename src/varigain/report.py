@@ -289,10 +289,14 @@ def render(
         "errors": "Position errors x̃: the whole run and the steady window",
         "voltages": "Armature voltages with the ±limit",
         "currents": "Armature currents with the ±limit",
+        "torques": "Joint torques with the ±effort limit (the URDF's)",
         "kp": "Variable proportional gains K_p",
         "path": "End-effector path in the x-y plane",
         "force": "Contact force magnitude against time and along the path",
         "sweep": "Coulomb-friction sweep",
+        "arm": "The arm at the start, mid-run and at the end, with the desired path (dashed), "
+        "the plane (grey, where there is one) and the tool frame (x, y, z: red, green, blue)",
+        "animation": "The runs animated",
     }
     paper_fig = {"errors/variable": 3, "errors/constant": 4, "voltages/constant": 5,
                  "voltages/variable": 6, "kp/variable": 7}  # fmt: skip
@@ -681,6 +685,18 @@ def _pressing_section(p: dict[str, Any]) -> list[str]:
     return out
 
 
+def _drives_line(d: Any, gear: np.ndarray) -> str:
+    if d.torque_only:
+        effort = np.asarray(d.current_limit) * np.asarray(d.torque_constant) * np.abs(gear)
+        return (f"- Drives: the robot's data have only effort limits ({_vec(list(effort))} N·m): "
+                "the drive model clips the joint torque there and has no voltage limit (its "
+                "voltages and currents are not a motor's).")  # fmt: skip
+    return (f"- Drives: Km = {_vec(list(d.torque_constant))} N·m/A, R = "
+            f"{_vec(list(d.resistance))} Ω (assumed), current limit "
+            f"{_vec(list(d.current_limit))} A, voltage limit {_vec(list(d.voltage_limit))} V; "
+            "inductance neglected.")  # fmt: skip
+
+
 def _choices(exp: Experiment) -> list[str]:
     d = exp.plant.robot.drives
     assert d is not None
@@ -698,7 +714,9 @@ def _choices(exp: Experiment) -> list[str]:
         "",
         f"- Robot: {exp.robot.description}; gravity {exp.robot.gravity_vector.tolist()} m/s²; "
         "motor armature G²·Jm in M.",
-        f"- Start q0 = ({_vec(list(q0), 1, 5)}) deg (closed-form IK), at rest.",
+        f"- Start q0 = ({_vec(list(q0), 1, 5)}) deg ("
+        f"{'closed-form' if exp.robot.ik is not None else 'numerical, damped least-squares'} "
+        "IK), at rest.",
         "- Eq. (10) read as K_v,i = 2·sqrt(k_p,i·P_i(x̃_i))·σ(ẋ̃_i/v_0)/(ẋ̃_i/v_0): as printed it "
         "is dimensionally inconsistent and singular at x̃_i = 0.",
         "- Controller: eq. (4) in joint form τ = M J⁻¹(a − J̇q̇) + C q̇ + g + Jᵀ f_m; no friction "
@@ -709,9 +727,7 @@ def _choices(exp: Experiment) -> list[str]:
         f"Tc+ or Tc− picked by the {exp.plant.friction.direction}'s direction of motion.",
         "- Variable gains: v_0 of eq. (10) is √(k_max/k_p) unless the scenario gives it, so that "
         "|a − ẍ_o| ≤ k_max + 2√k_max = a_max − ẍ_0 for every state (eq. 11).",
-        f"- Drives: Km = {_vec(list(d.torque_constant))} N·m/A, R = "
-        f"{_vec(list(d.resistance))} Ω (assumed), current limit {_vec(list(d.current_limit))} A,"
-        f" voltage limit {_vec(list(d.voltage_limit))} V; inductance neglected.",
+        _drives_line(d, exp.robot.gear),
         f"- Integration: classical Runge-Kutta 4, {exp.settings.plant_substeps} step(s) per "
         f"control period of {exp.settings.control_period:g} s, torque held between samples.",
         "",

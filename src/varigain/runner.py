@@ -129,12 +129,13 @@ def run(
     checks_on: bool = True,
     source: str = "",
     design_check: Callable[[Experiment, Progress], dict[str, Any]] | None = None,
+    animate: bool = False,
 ) -> Outcome:
     """Simulate every controller and the checks, and write the results folder ``out``.
 
     ``design_check``: one more check (the paper's a_max against one designed from the drives,
     :func:`varigain.auto_design.designed_check`, which lies above this module); what it
-    returns joins ``exp.designs`` for the report.
+    returns joins ``exp.designs`` for the report. ``animate``: also ``animation.gif``.
 
     Raises:
         ConfigError: the estimated memory exceeds the budget.
@@ -189,7 +190,7 @@ def run(
             exp = replace(exp, designs={**exp.designs, **designed})
         progress("  writing figures and report ...")
         try:
-            figs = figures.draw(exp, results, sweep, claim.tmp)
+            figs = figures.draw(exp, results, sweep, claim.tmp, animate)
             for name, res in results.items():
                 res.save(claim.tmp / f"{name}.npz")
                 if csv:

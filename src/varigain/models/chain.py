@@ -144,6 +144,8 @@ class SerialChain:
         frames: (n, 3, 4) each link frame in its body's frame; derived from ``dh``, else the
             identity (the link data are in the body frames).
         joint_names: one name per joint (a URDF's), for messages and listings.
+        posture: (n,) a home posture [rad] where numerical IK starts (and a redundant arm's
+            null-space posture); None: the middle of the joint limits.
     """
 
     name: str
@@ -166,6 +168,7 @@ class SerialChain:
     joints: np.ndarray = None  # type: ignore[assignment]
     frames: np.ndarray = None  # type: ignore[assignment]
     joint_names: tuple[str, ...] = ()
+    posture: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         """Validate shapes and physics (positive masses, SPD inertias, square task)."""
@@ -219,6 +222,8 @@ class SerialChain:
             object.__setattr__(self, name, _array(name, getattr(self, name), shape))
         if self.dh is not None:
             object.__setattr__(self, "dh", _array("dh", self.dh, (n, 4)))
+        if self.posture is not None:
+            object.__setattr__(self, "posture", _array("posture", self.posture, (n,)))
         if np.any(self.mass < 0):
             raise ConfigError(f"mass must be >= 0 kg; got {self.mass.tolist()}")
         for k in range(n):
@@ -246,6 +251,13 @@ class SerialChain:
     def dof(self) -> int:
         """Number of joints."""
         return int(np.shape(self.joints)[0])
+
+    @property
+    def home(self) -> np.ndarray:
+        """The posture numerical IK starts from [rad]: :attr:`posture`, else mid-limits."""
+        if self.posture is not None:
+            return np.array(self.posture)
+        return self.joint_limits.mean(axis=1)
 
     @property
     def armature(self) -> np.ndarray:
@@ -419,23 +431,46 @@ class SerialChain:
         mu = Jinv.T @ (t.c - t.M @ Jinv @ t.jdqd)
         return OperationalSpaceTerms(H=0.5 * (H + H.T), coriolis=mu, gravity=Jinv.T @ t.g)
 
-    def inverse_kinematics(self, x: object, arm: str = "right", elbow: str = "up") -> np.ndarray:
-        """Joint angles [rad] that put the end effector at the task position ``x`` [m]."""
-        xv = self._vector("x", x)
-        if self.ik is None:
-            raise ConfigError(f"robot {self.name!r} has no closed-form inverse kinematics")
+    def inverse_kinematics(
+        self, x: object, arm: str = "right", elbow: str = "up", seed: object | None = None
+    ) -> np.ndarray:
+        """Joint angles [rad] that put the end effector at the task position ``x`` [m].
+
+        The closed form where the robot has one (``arm``, ``elbow`` pick its branch); else
+        numerical IK within the joint limits (:mod:`varigain.models.ik`) from ``seed``
+        [rad] (default the robot's :attr:`home`).
+
+        Raises:
+            UnreachableError: beyond the reach bound, or no posture within the limits found.
+        """
+        xv = np.asarray(x, dtype=float)
+        m = len(self.task_axes)
+        if xv.shape != (m,):
+            raise ConfigError(f"x must have shape ({m},); got shape {xv.shape}")
         # a point beyond the reach bound cannot be reached on any branch; refusing it here
         # also keeps absurd coordinates (1e308 m) out of the closed forms' squares
         if not np.all(np.isfinite(xv)) or np.abs(xv).max() > self.reach():
             raise self.unreachable(xv, "it lies beyond the arm's reach")
-        return self.ik(self, xv, arm, elbow)
+        if self.ik is not None:
+            return self.ik(self, xv, arm, elbow)
+        from varigain.models.ik import TOLERANCE, numerical_ik
+
+        q, err = numerical_ik(self, xv, None if seed is None else self._vector("seed", seed))
+        if err >= TOLERANCE:
+            raise self.unreachable(xv, f"no posture within the joint limits reaches it (the "
+                                       f"closest found is {1e3 * err:.3g} mm away)")  # fmt: skip
+        return q
 
     def reach(self) -> float:
-        """Upper bound on the distance from joint 1's axis origin to the end effector [m]."""
+        """Upper bound on the distance from the base origin to the end effector [m].
+
+        For a DH chain (joint 1 at the base origin) the sum of |d| + |a| and the tool's
+        offset; for placements, the sum of their offsets and the tool's.
+        """
         if self.dh is not None:
             return float(np.sum(np.abs(self.dh[:, 1:3]).sum(axis=1)) + np.linalg.norm(self.tool))
         tool = self.kernel_args()[-1]
-        offsets = np.linalg.norm(np.asarray(self.joints)[1:, :, 3], axis=1)
+        offsets = np.linalg.norm(np.asarray(self.joints)[:, :, 3], axis=1)
         return float(offsets.sum() + np.linalg.norm(tool))
 
     def _vector(self, name: str, value: object) -> np.ndarray:

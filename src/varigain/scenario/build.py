@@ -78,15 +78,12 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     robot_doc = doc.get("robot", {})
     if not isinstance(robot_doc, dict):
         raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
-    name = robot_doc.get("model", "puma560")
-    if not isinstance(name, str) or name not in MODELS:
-        raise ConfigError(
-            f"robot.model: expected one of {', '.join(repr(k) for k in MODELS)} "
-            f"(registered robot); got {_describe(name)}"
-        )
-    robot = model(name)
+    robot = _robot(robot_doc)
+    name = robot.name
     n, m = robot.dof, len(robot.task_axes)
     checked = _check_table(SCHEMA, doc, "", m, n)
+    if "posture" in checked["robot"]:
+        robot = replace(robot, posture=np.array(checked["robot"]["posture"]))
     for section in REQUIRED:
         if section not in checked:
             raise ConfigError(f"[{section}] is required; it is missing")
@@ -180,6 +177,39 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         engine=engine,
         mjcf=mjcf,
     )
+
+
+def _robot(doc: dict[str, Any]) -> SerialChain:
+    """The robot of ``[robot]``: a registered one (``model``) or one from a URDF (``urdf``)."""
+    if "urdf" in doc:
+        if "model" in doc:
+            raise ConfigError("robot: give model (a registered robot) or urdf, not both")
+        for key in ("urdf", "tip", "base"):
+            if key in doc and not isinstance(doc[key], str):
+                raise ConfigError(f"robot.{key}: expected a string; got {_describe(doc[key])}")
+        if "tip" not in doc:
+            raise ConfigError("robot.tip is required with robot.urdf (the link whose origin "
+                              "is the tool point); it is missing")  # fmt: skip
+        from varigain.models.urdf import load_urdf
+
+        locked = doc.get("locked", {})
+        if not isinstance(locked, dict) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+            for v in locked.values()
+        ):
+            raise ConfigError(f"robot.locked: expected a table of joint names and angles "
+                              f"[rad]; got {_describe(locked)}")  # fmt: skip
+        return load_urdf(doc["urdf"], doc["tip"], doc.get("base"), locked)
+    name = doc.get("model")
+    if name is None:
+        raise ConfigError("robot.model (a registered robot, varigain models) or robot.urdf "
+                          "is required; both are missing")  # fmt: skip
+    if not isinstance(name, str) or name not in MODELS:
+        raise ConfigError(
+            f"robot.model: expected one of {', '.join(repr(k) for k in MODELS)} "
+            f"(registered robot); got {_describe(name)}"
+        )
+    return model(name)
 
 
 def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str, str | None]:

@@ -30,9 +30,12 @@ def start_and_path(
     arm, elbow = r.get("arm", "right"), r.get("elbow", "up")
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
 
+    previous: list[np.ndarray] = []  # numerical IK follows the path from the last point
+
     def solve(x: np.ndarray, what: str) -> np.ndarray:
         try:
-            q = robot.inverse_kinematics(x, arm, elbow)
+            seed = previous[-1] if previous else r.get("posture")
+            q = robot.inverse_kinematics(x, arm, elbow, seed=seed)
         except UnreachableError as exc:
             raise ConfigError(f"{what}: {exc}") from None
         bad = np.flatnonzero((q < lo) | (q > hi))
@@ -43,12 +46,14 @@ def start_and_path(
                 f"{np.degrees(q[j]):.2f} deg, outside its limits [{np.degrees(lo[j]):.1f}, "
                 f"{np.degrees(hi[j]):.1f}] deg ({arm} arm, elbow {elbow})"
             )
-        cond = np.linalg.cond(robot.jacobian(q), "fro")
+        J = robot.jacobian(q)
+        cond = np.linalg.cond(J, "fro" if J.shape[0] == J.shape[1] else None)
         if cond > 1e4:
             raise ConfigError(
                 f"{what}: x = {rounded(x)} m is too close to a singularity "
                 f"(condition number of J {cond:.3g} > 1e4)"
             )
+        previous[:] = [q]
         return q
 
     q0 = solve(np.array(start, dtype=float), "robot.start")

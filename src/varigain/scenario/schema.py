@@ -30,6 +30,11 @@ SCHEMA: dict[str, Any] = {
     "description": ("str", _ANY, "one line"),
     "robot": {
         "model": ("choice", tuple(MODELS), "registered robot"),
+        "urdf": ("str", _ANY, "a URDF file, instead of a registered robot"),
+        "tip": ("str", _ANY, "the URDF link whose origin is the tool point"),
+        "base": ("str", _ANY, "the URDF link whose frame is the base frame"),
+        "locked": ("floats", _ANY, "URDF joints held fixed: name = value [rad]"),
+        "posture": ("jvector", _ANY, "home posture [rad] where numerical IK starts"),
         "start": ("vector", _ANY, "start position [m]"),
         "arm": ("choice", ("right", "left"), "IK branch"),
         "elbow": ("choice", ("up", "down"), "IK branch"),
@@ -151,7 +156,7 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "force_feedforward": ("bool", _ANY, "add J^T f_m"),
 }
 REQUIRED = {
-    "robot": ("model", "start"),
+    "robot": ("start",),
     "trajectory": ("kind",),
     "simulation": ("horizon", "control_period"),
 }
@@ -235,6 +240,12 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
         if any(0 < abs(v) < sys.float_info.min for v in value):
             raise fail(f"finite numbers{word} of normal size (one is subnormal)")
         return [float(v) for v in value]
+    if kind == "floats":
+        if not isinstance(value, dict) or not all(
+            isinstance(k, str) and _finite(v) for k, v in value.items()
+        ):
+            raise fail("a table of names and finite numbers")
+        return {k: float(v) for k, v in value.items()}
     if kind == "list":
         if not isinstance(value, list) or not all(_finite(v) and bound(v) for v in value):
             raise fail(f"a list of finite numbers{word} (empty: no sweep)")

@@ -1,0 +1,193 @@
+"""Any arm (#13): robots from URDF, numerical IK, the embedded scenarios, pictures of the arm."""
+
+import json
+
+import numpy as np
+import pytest
+
+from varigain import scenario
+from varigain.cli import main
+from varigain.errors import ConfigError, UnreachableError
+from varigain.models.registry import MODELS, model
+
+pytest.importorskip("pinocchio")
+urdf = pytest.importorskip("varigain.models.urdf")
+
+
+def _packaged(name):
+    try:
+        return urdf.packaged_urdf(name)
+    except ConfigError:
+        pytest.skip("example-robot-data is not installed")
+
+
+def test_models_lists_every_robot_with_its_joints(capsys):
+    assert main(["models"]) == 0
+    rows = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines()[1:]}
+    assert rows == {"panda": "7", "planar2": "2", "puma560": "3", "puma560-6": "6", "ur5": "6"}
+
+
+def test_without_example_robot_data_the_message_says_what_to_install(monkeypatch):
+    import importlib.metadata
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    with pytest.raises(ConfigError, match=r"pip install 'varigain\[robots\]'"):
+        model("panda")
+
+
+def test_a_urdf_in_a_scenario_is_the_named_robot_bit_for_bit():
+    """robot.urdf and robot.tip on the Panda's file give the registry's panda: the fingers
+    off the chain are held either way."""
+    path = _packaged("panda")
+    mine = urdf.load_urdf(path, "panda_hand_tcp")
+    assert mine.same_data(model("panda")) and mine.dof == 7
+    assert mine.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+    # the URDF's effort limits are torque-limited drives: no voltage limit
+    assert mine.drives.torque_only
+    assert np.array_equal(mine.drives.current_limit, [87.0] * 4 + [12.0] * 3)
+
+
+def test_a_base_link_and_held_joints_cut_the_chain_where_asked():
+    """The UR5 from its shoulder link, the pan joint held at 0.3 rad: the same tool positions
+    as the whole arm with q1 = 0.3, in the shoulder link's frame."""
+    path = _packaged("ur5")
+    whole = urdf.load_urdf(path, "tool0")
+    cut = urdf.load_urdf(path, "tool0", base="shoulder_link",
+                         locked={"shoulder_pan_joint": 0.3})  # fmt: skip
+    assert cut.dof == 5 and "shoulder_pan_joint" not in cut.joint_names
+    import pinocchio as pin
+
+    full = pin.buildModelFromUrdf(str(path))
+    data = full.createData()
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 5)
+        qa = np.concatenate([[0.3], q])
+        pin.framesForwardKinematics(full, data, qa)
+        base = data.oMf[full.getFrameId("shoulder_link")]
+        expected = base.actInv(whole.position(qa))
+        assert np.abs(cut.position(q) - expected).max() < 1e-12
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["robot.urdf='missing.urdf'", "robot.tip='tool0'"], "missing.urdf: no such file"),
+        (["robot.tip='tool0'"], "give model (a registered robot) or urdf, not both"),
+        (["robot.tip='nowhere'"], "robot.tip: the URDF has no link 'nowhere'"),
+        (
+            ["robot.tip='panda_hand_tcp'", "robot.locked={elbow = 0.0}"],
+            "robot.locked: the URDF has no joint 'elbow'",
+        ),
+        (
+            ["robot.tip='panda_hand_tcp'", "robot.locked={panda_joint4 = 1.0}"],
+            "robot.locked.panda_joint4: expected a value within its limits",
+        ),
+        (["robot.tip='panda_leftfinger'"], "'panda_finger_joint1' (JointModelPY) is not revolute"),
+        ([], "robot.tip is required with robot.urdf"),
+        (
+            ["robot.tip='panda_hand_tcp'", "robot.base='panda_link3'"],
+            "robot.base: the joints between the URDF's root and 'panda_link3' must be held",
+        ),
+    ],
+)
+def test_bad_urdf_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message):
+    path = _packaged("panda")
+    doc, _ = scenario.load_document("panda")
+    del doc["robot"]["model"]
+    doc["robot"]["urdf"] = str(path)
+    if any(s.startswith("robot.tip='tool0'") for s in sets) and len(sets) == 1:
+        doc["robot"]["model"] = "panda"  # both model and urdf
+    file = tmp_path / "arm.toml"
+    file.write_text(_toml(doc))
+    out = tmp_path / "r"
+    args = ["run", str(file), "--out", str(out), "--no-checks"]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def _toml(doc, prefix=""):
+    """A minimal TOML writer for the scenario documents of these tests."""
+    lines, tables = [], []
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key} = {json.dumps(value)}")
+    text = "\n".join(lines) + "\n"
+    for key, value in tables:
+        name = f"{prefix}{key}"
+        text += f"\n[{name}]\n" + _toml(value, name + ".")
+    return text
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "puma560-6"])
+def test_numerical_ik_reaches_points_within_the_limits(name):
+    """Points the arm reaches (forward kinematics of random postures within the limits): IK
+    puts the tool within 1e-10 m of each, inside the joint limits."""
+    robot = MODELS[name]()
+    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        x = robot.position(rng.uniform(lo, hi))
+        q = robot.inverse_kinematics(x)
+        assert np.all((q >= lo) & (q <= hi))
+        assert np.linalg.norm(robot.position(q) - x) < 1e-10
+
+
+def test_an_unreachable_point_names_the_point():
+    robot = MODELS["ur5"]()
+    with pytest.raises(UnreachableError, match=r"point \[0\.0, 0\.0, 1\.5\] m is out of reach"):
+        robot.inverse_kinematics([0.0, 0.0, 1.5])
+
+
+def test_a_start_out_of_reach_is_exit_2_naming_robot_start(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["run", "ur5", "--out", str(out), "--no-checks", "--set",
+                 "robot.start=[0.0, 0.0, 1.5]"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "robot.start: point [0.0, 0.0, 1.5] m is out of reach of ur5" in err, err
+
+
+@pytest.mark.parametrize("name", ["puma6", "panda", "ur5"])
+def test_the_embedded_arms_run_and_the_variable_law_tracks_closer(tmp_path, name):
+    """Each embedded arm's report: both laws, the arm's picture; the variable law's steady
+    error below the constant one's on every axis (as on the paper's PUMA)."""
+    out = tmp_path / "r"
+    assert main(["run", name, "--out", str(out), "--no-checks", "--set",
+                 "simulation.horizon=6.0", "--set", "metrics.steady_start=4.0"]) == 0  # fmt: skip
+    ms = json.loads((out / "metrics.json").read_text())["controllers"]
+    assert np.all(np.array(ms["variable"]["steady_rms_error_m"])
+                  < np.array(ms["constant"]["steady_rms_error_m"]))  # fmt: skip
+    report = (out / "report.md").read_text()
+    assert "![arm](arm.png)" in report and (out / "arm.png").stat().st_size > 10_000
+    assert not (out / "animation.gif").exists()  # only when asked
+
+
+def test_the_stick_figure_ends_at_the_tool_point():
+    from varigain.pictures import skeleton
+
+    for name in ("puma560", "puma560-6", "panda"):
+        robot = MODELS[name]()
+        q = robot.home
+        points, rot = skeleton(robot, q)
+        assert points.shape == (robot.dof + 2, 3)
+        assert np.allclose(points[-1][list(robot.task_axes)], robot.position(q), atol=1e-12)
+        assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-12)
+
+
+def test_animate_writes_a_small_gif_the_report_shows(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "planar", "--out", str(out), "--no-checks", "--animate", "--set",
+                 "simulation.horizon=6.0", "--set", "metrics.steady_start=4.0"]) == 0  # fmt: skip
+    gif = out / "animation.gif"
+    assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert 10_000 < gif.stat().st_size < 2_000_000
+    assert "![animation](animation.gif)" in (out / "report.md").read_text()
