@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from expect import exit_2
 
 from varigain import scenario
 from varigain.cli import main
@@ -106,11 +107,8 @@ def test_streamed_interaction_metrics_equal_those_of_the_full_records():
 )
 def test_bad_interaction_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message):
     out = tmp_path / "r"
-    args = ["run", "polish", "--out", str(out), "--no-checks"]
-    for s in [*POLISH, *sets]:
-        args += ["--set", s]
-    assert main(args) == 2
-    assert message in capsys.readouterr().err and not out.exists()
+    exit_2(["run", "polish", "--out", str(out), "--no-checks"], [*POLISH, *sets], capsys,
+           message, out)  # fmt: skip
 
 
 def test_the_polish_report_says_what_each_law_achieves_against_the_target(tmp_path):

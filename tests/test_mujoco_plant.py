@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from expect import exit_2
 
 from varigain import scenario
 from varigain.cli import main
@@ -145,12 +146,7 @@ def test_a_bad_mujoco_model_is_exit_2_naming_the_key(tmp_path, capsys, sets, tex
         model.write_text(text)
     out = tmp_path / "r"
     args = ["run", "paper", "--out", str(out), "--no-checks", "--set", f"plant.mjcf={model}"]
-    for s in sets:
-        args += ["--set", s]
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert message in err and "Traceback" not in err, err
-    assert not out.exists()
+    exit_2(args, sets, capsys, message, out)
 
 
 def test_an_mjcf_of_your_own_runs_the_same_controller(paper, tmp_path):

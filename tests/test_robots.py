@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from expect import exit_2
 
 from varigain import scenario
 from varigain.cli import main
@@ -104,13 +105,7 @@ def test_bad_urdf_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, message
     file = tmp_path / "arm.toml"
     file.write_text(_toml(doc))
     out = tmp_path / "r"
-    args = ["run", str(file), "--out", str(out), "--no-checks"]
-    for s in sets:
-        args += ["--set", s]
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert message in err and "Traceback" not in err, err
-    assert not out.exists()
+    exit_2(["run", str(file), "--out", str(out), "--no-checks"], sets, capsys, message, out)
 
 
 def _toml(doc, prefix=""):

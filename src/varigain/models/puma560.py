@@ -163,6 +163,13 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
     return _wrap(np.array([q1, q2, q3]))
 
 
+def _drives(n: int) -> Drives:
+    """``n`` of the arm's DC drives (KM, RESISTANCE, CURRENT_LIMIT, VOLTAGE_LIMIT above)."""
+    return Drives(torque_constant=np.full(n, KM), resistance=np.full(n, RESISTANCE),
+                  current_limit=np.full(n, CURRENT_LIMIT),
+                  voltage_limit=np.full(n, VOLTAGE_LIMIT))  # fmt: skip
+
+
 def puma560() -> SerialChain:
     """The 3-dof PUMA 560 of ``docs/modelling.md`` §4 (links 4-6 lumped into link 3)."""
     m3, c3, inertia3 = lumped_link3()
@@ -182,12 +189,7 @@ def puma560() -> SerialChain:
         # wrist centre: origin of frame 4 = frame 3 shifted by d4 along z3 (S1 DH row 4)
         tool=np.array([0.0, 0.0, DH6[3, 1]]),
         task_axes=(0, 1, 2),
-        drives=Drives(
-            torque_constant=np.full(3, KM),
-            resistance=np.full(3, RESISTANCE),
-            current_limit=np.full(3, CURRENT_LIMIT),
-            voltage_limit=np.full(3, VOLTAGE_LIMIT),
-        ),
+        drives=_drives(3),
         ik=wrist_centre_ik,
         description="PUMA 560, waist/shoulder/elbow, wrist locked and lumped into link 3, "
         "base frame on the shoulder axis",
@@ -223,11 +225,6 @@ def puma560_6() -> SerialChain:
         gravity_vector=np.array([0.0, 0.0, -9.81]),
         tool=np.zeros(3),
         task_axes=(0, 1, 2),
-        drives=Drives(
-            torque_constant=np.full(6, KM),
-            resistance=np.full(6, RESISTANCE),
-            current_limit=np.full(6, CURRENT_LIMIT),
-            voltage_limit=np.full(6, VOLTAGE_LIMIT),
-        ),
+        drives=_drives(6),  # the wrist's assumed the arm's (docstring)
         description="PUMA 560, all six joints (wrist active), base frame on the shoulder axis",
     )
