@@ -34,9 +34,15 @@ def test_without_example_robot_data_the_message_says_what_to_install(monkeypatch
     def missing(name):
         raise importlib.metadata.PackageNotFoundError(name)
 
+    from varigain.models import registry
+
+    registry._packaged.cache_clear()  # a robot already parsed is remembered
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
-    with pytest.raises(ConfigError, match=r"pip install 'varigain\[robots\]'"):
-        model("panda")
+    try:
+        with pytest.raises(ConfigError, match=r"pip install 'varigain\[robots\]'"):
+            model("panda")
+    finally:
+        registry._packaged.cache_clear()
 
 
 def test_a_urdf_in_a_scenario_is_the_named_robot_bit_for_bit():

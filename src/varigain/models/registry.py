@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import partial
+from functools import lru_cache, partial
 
 from varigain.errors import ConfigError
 from varigain.models.chain import SerialChain
@@ -11,7 +11,12 @@ from varigain.models.planar2 import planar2
 from varigain.models.puma560 import puma560, puma560_6
 
 
+@lru_cache(maxsize=8)
 def _packaged(robot: str, tip: str) -> SerialChain:
+    """A packaged URDF robot, parsed once per process.
+
+    A chain is frozen, so it is safe to share; a sweep builds its scenario for every point.
+    """
     from varigain.models.urdf import load_urdf, packaged_urdf
 
     return load_urdf(packaged_urdf(robot), tip, name=robot)

@@ -25,6 +25,7 @@ naming it.
 from __future__ import annotations
 
 import importlib.metadata
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -91,11 +92,46 @@ def load_urdf(
         name: the robot's name (default the URDF's).
         task_axes: the base-frame coordinates of the position task.
 
+    The chain is remembered per file version (path, size, modification time) and arguments:
+    a sweep builds its scenario for every point.
+
     Raises:
         ConfigError: the file is missing or not a URDF Pinocchio reads, a link or joint name
             is unknown, a joint on the chain is not revolute, or a locked value lies outside
             its joint's limits (each message names which).
     """
+    file = Path(path)
+    try:
+        stat = file.stat()
+        version: tuple[int, int] = (stat.st_size, stat.st_mtime_ns)
+    except OSError:
+        version = (-1, -1)  # _load_urdf says what is wrong with it
+    held = tuple(sorted((locked or {}).items()))
+    return _remembered(str(file.resolve()), version, tip, base, held, name, task_axes)
+
+
+@lru_cache(maxsize=16)
+def _remembered(
+    path: str,
+    version: tuple[int, int],  # noqa: ARG001 -- part of the cache's key only
+    tip: str,
+    base: str | None,
+    held: tuple[tuple[str, float], ...],
+    name: str | None,
+    task_axes: tuple[int, ...],
+) -> SerialChain:
+    return _load_urdf(path, tip, base, dict(held), name, task_axes)
+
+
+def _load_urdf(
+    path: str | Path,
+    tip: str,
+    base: str | None = None,
+    locked: dict[str, float] | None = None,
+    name: str | None = None,
+    task_axes: tuple[int, ...] = (0, 1, 2),
+) -> SerialChain:
+    """:func:`load_urdf`, read from the file (not remembered)."""
     pin = need_pinocchio()
     file = Path(path)
     if not file.is_file():
