@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from functools import lru_cache, partial
 
 from varigain.errors import ConfigError
@@ -19,13 +20,19 @@ def _packaged(robot: str, tip: str) -> SerialChain:
     """
     from varigain.models.urdf import load_urdf, packaged_urdf
 
-    return load_urdf(packaged_urdf(robot), tip, name=robot)
+    chain = load_urdf(packaged_urdf(robot), tip, name=robot)
+    return replace(chain, description=_DESCRIPTIONS[robot])
 
 
 #: Robots from the example-robot-data package's URDFs (the robots extra): name -> the link
 #: whose origin is the tool point. The Franka Emika Panda to its hand's tool centre point (the
 #: fingers held), the UR5 to its tool flange.
 URDF_MODELS = {"panda": "panda_hand_tcp", "ur5": "tool0"}
+_DESCRIPTIONS = {
+    "panda": "Franka Emika Panda to its hand's tool centre point, fingers held (URDF of "
+    "example-robot-data)",
+    "ur5": "Universal Robots UR5 to its tool flange (URDF of example-robot-data)",
+}
 MODELS: dict[str, Callable[[], SerialChain]] = {
     "puma560": puma560,
     "puma560-6": puma560_6,
