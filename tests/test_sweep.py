@@ -230,9 +230,16 @@ def test_the_shipped_robustness_study_crosses_friction_payload_and_two_a_max():
 
 
 def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
-    """Memory stays flat in the points: over the run phase of 2000 short points the client's
-    traced memory grows by less than half of what holding their rows would take (that is
-    measured here too, on rows of the same sweep)."""
+    """Memory stays flat in the points: over the run phase of 2000 short points, what the
+    client's own code allocates grows by less than half of what holding their rows would take
+    (a deep copy of rows of the same sweep, measured here).
+
+    Dask's in-process scheduler keeps about 1 kB of bookkeeping per task (its traces are in
+    distributed's and dask's modules) and is left out: it is Dask's, not the results.
+    (Before, the rows were measured by the growth around a first run_batch call, which is
+    dominated by one-time allocations: 350 kB "per row" on one machine, a negative number on
+    another, a check that could not fail or failed at random.)"""
+    import copy
     import tracemalloc
 
     from varigain import scenario
@@ -250,22 +257,25 @@ def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
         workers=1,
         progress=lambda _: None,
     )  # fmt: skip (imports and compiled code loaded)
+    dask = [tracemalloc.Filter(False, pattern) for pattern in
+            ("*/distributed/*", "*/dask/*", "*/tornado/*", tracemalloc.__file__)]  # fmt: skip
     marks = {}
 
     def mark(message):
         if "to run" in message or "points run" in message:
-            marks["run" if "to run" in message else "done"] = tracemalloc.get_traced_memory()[0]
+            own = tracemalloc.take_snapshot().filter_traces(dask)
+            marks["run" if "to run" in message else "done"] = sum(t.size for t in own.traces)
 
+    rows = run_batch(doc, expand(doc, ["plant.friction.coulomb_scale=0:0.3:20"], [], 0, 0,
+                                 None))  # fmt: skip
     tracemalloc.start()
     try:
         res = sweep(doc, tmp_path / "s", grid, workers=1, progress=mark)
-        tracemalloc.reset_peak()
         before = tracemalloc.get_traced_memory()[0]
-        rows = run_batch(doc, expand(doc, ["plant.friction.coulomb_scale=0:0.3:20"], [], 0, 0,
-                                     None))  # fmt: skip
-        per_row = (tracemalloc.get_traced_memory()[0] - before) / len(rows)
+        kept = copy.deepcopy(rows)
+        per_row = (tracemalloc.get_traced_memory()[0] - before) / len(kept)
     finally:
         tracemalloc.stop()
-    assert res.ran == 2000 and per_row > 1000, per_row
+    assert res.ran == 2000 and per_row > 500, per_row
     grew = marks["done"] - marks["run"]
     assert grew < 0.5 * per_row * res.ran, (grew, per_row)
