@@ -45,6 +45,26 @@ def test_without_example_robot_data_the_message_says_what_to_install(monkeypatch
         registry._packaged.cache_clear()
 
 
+def test_without_example_robot_data_the_paper_still_runs_its_own_loop(monkeypatch, paper):
+    """The quick start installs no extra: knowing which robots are shipped (for their
+    generated loops) must not need the robots of an extra that is missing."""
+    import importlib.metadata
+
+    from varigain import simulate as sim
+    from varigain.models import registry
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    registry._packaged.cache_clear()
+    monkeypatch.setattr(importlib.metadata, "distribution", missing)
+    monkeypatch.setattr(sim, "_SHIPPED", set())
+    try:
+        assert sim.shipped(paper.plant.robot)
+    finally:
+        registry._packaged.cache_clear()
+
+
 def test_a_urdf_in_a_scenario_is_the_named_robot_bit_for_bit():
     """robot.urdf and robot.tip on the Panda's file give the registry's panda: the fingers
     off the chain are held either way."""

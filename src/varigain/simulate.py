@@ -475,7 +475,11 @@ def shipped(robot: SerialChain) -> bool:
 
     with _LOOPS_LOCK:
         if not _SHIPPED:
-            _SHIPPED.update(_data_key(make()) for make in MODELS.values())
+            for make in MODELS.values():
+                try:
+                    _SHIPPED.add(_data_key(make()))
+                except ConfigError:  # a robot of an extra that is not installed
+                    continue
     return _data_key(robot) in _SHIPPED
 
 
