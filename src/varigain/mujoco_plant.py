@@ -234,14 +234,14 @@ class MujocoPlant:
                                   f"{plant.robot.name!r} has {n} joints")  # fmt: skip
             self.model.opt.timestep = settings.control_period / settings.plant_substeps
         try:
-            self._site = self.model.site("tool").id
+            site = self.model.site("tool").id
         except KeyError:
             raise ConfigError(f"{mjcf or 'the model'} has no site named 'tool' (the task "
                               "point; its body's contacts are f_m)") from None  # fmt: skip
         self.data = mujoco.MjData(self.model)  # type: ignore[attr-defined]
         self._substeps = int(settings.plant_substeps)
         self._rows = list(plant.robot.task_axes)
-        self._body = int(self.model.site_bodyid[self._site])
+        self._body = int(self.model.site_bodyid[site])
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
         """Start at (q0, qd0); the contact force there [N]."""

@@ -65,8 +65,7 @@ def _scene(robot: SerialChain, results: Sequence[Result]) -> tuple[np.ndarray, f
 def _plane(ax: Any, contact: PlaneContact, robot: SerialChain, centre: np.ndarray,
            half: float) -> None:  # fmt: skip
     """The plane n . x = h as a translucent square around the scene's centre."""
-    n = np.zeros(3)
-    n[list(robot.task_axes)] = contact.normal
+    n = _task3(robot, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
     n /= np.linalg.norm(n)
     p0 = centre - (centre @ n - contact.height) * n
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])

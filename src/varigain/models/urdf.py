@@ -107,11 +107,11 @@ def load_urdf(
     except OSError:
         version = (-1, -1)  # _load_urdf says what is wrong with it
     held = tuple(sorted((locked or {}).items()))
-    return _remembered(str(file.resolve()), version, tip, base, held, name, task_axes)
+    return _load_urdf(str(file.resolve()), version, tip, base, held, name, task_axes)
 
 
 @lru_cache(maxsize=16)
-def _remembered(
+def _load_urdf(
     path: str,
     version: tuple[int, int],  # noqa: ARG001 -- part of the cache's key only
     tip: str,
@@ -120,18 +120,7 @@ def _remembered(
     name: str | None,
     task_axes: tuple[int, ...],
 ) -> SerialChain:
-    return _load_urdf(path, tip, base, dict(held), name, task_axes)
-
-
-def _load_urdf(
-    path: str | Path,
-    tip: str,
-    base: str | None = None,
-    locked: dict[str, float] | None = None,
-    name: str | None = None,
-    task_axes: tuple[int, ...] = (0, 1, 2),
-) -> SerialChain:
-    """:func:`load_urdf`, read from the file (not remembered)."""
+    """:func:`load_urdf`, read from the file once per version and arguments."""
     pin = need_pinocchio()
     file = Path(path)
     if not file.is_file():
@@ -140,7 +129,7 @@ def _load_urdf(
         full = pin.buildModelFromUrdf(str(file))
     except (ValueError, RuntimeError) as exc:
         raise ConfigError(f"robot.urdf: {file} is not a URDF Pinocchio can read: {exc}") from None
-    locked = dict(locked or {})
+    locked = dict(held)
     q_ref = pin.neutral(full)
     for joint, value in locked.items():
         if not full.existJointName(joint):
@@ -169,9 +158,9 @@ def _load_urdf(
             raise ConfigError(f"robot.base: link {base!r} is not on the chain from the root to "
                               f"{tip!r}")  # fmt: skip
         first = chain.index(jb) + 1 if jb else 0
-        held = [full.names[k] for k in chain[:first] if full.names[k] not in locked]
-        if held:
-            free = ", ".join(held)
+        loose = [full.names[k] for k in chain[:first] if full.names[k] not in locked]
+        if loose:
+            free = ", ".join(loose)
             raise ConfigError(f"robot.base: the joints between the URDF's root and {base!r} "
                               f"must be held (robot.locked); {free} are not")  # fmt: skip
     moving = [k for k in chain[first:] if full.names[k] not in locked]
