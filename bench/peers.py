@@ -213,7 +213,7 @@ def mujoco_loop(exp: Experiment, controller_index: int, horizon: float) -> np.nd
         force = loop.contact(x, J @ qd)
         # qM includes the armature; qfrc_bias is C qd + g, so g is folded into c here
         tau_cmd, errors[k] = loop.control(k * loop.dt, M, bias, np.zeros(n), x, J, jd, qd,
-                                          force)  # fmt: skip
+                                          force, data.qpos.copy())  # fmt: skip
         if k == steps:
             break
         tau = loop.drive(tau_cmd, qd)

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from varigain.control.law import NULL_SPACE_DAMPING
 from varigain.scenario import Experiment
+from varigain.simulate import posture_rows
 
 
 class NumpyLoop:
@@ -39,6 +39,7 @@ class NumpyLoop:
         c = exp.plant.contact
         self.n_, self.h, self.km_env = c.normal, c.height, c.stiffness
         self.contact_on = c.enabled
+        self.posture_rows = posture_rows(self.ctrl, robot, exp.q0)
 
     def contact(self, x, xd):
         delta = self.n_ @ x - self.h
@@ -62,7 +63,17 @@ class NumpyLoop:
         Q = np.where(np.abs(w) < 1e-4, 1 - w * w / 3, np.tanh(w) / np.where(w == 0, 1, w))
         return kp * P, 2 * np.sqrt(kp * P) * Q
 
-    def control(self, t, M, c, g, x, J, jdqd, qd, f):
+    def posture(self, q, qd):
+        """qdd_n of the null-space posture, eqs. (7)-(10) per joint (control.posture)."""
+        kp, kmax, v0, target = self.posture_rows
+        e, ed = target - q, -qd
+        u = kp / kmax * e
+        P = np.where(np.abs(u) < 1e-4, 1 - u * u / 3, np.tanh(u) / np.where(u == 0, 1, u))
+        w = ed / v0
+        Q = np.where(np.abs(w) < 1e-4, 1 - w * w / 3, np.tanh(w) / np.where(w == 0, 1, w))
+        return kp * P * e + 2 * np.sqrt(kp * P) * Q * ed
+
+    def control(self, t, M, c, g, x, J, jdqd, qd, f, q=None):
         m = self.m
         xa, xda = self.state[:m], self.state[m:]
         xdda = self.ainv @ (f - self.B @ xda - self.K @ xa)
@@ -74,11 +85,11 @@ class NumpyLoop:
         a = xddo + kv * ed + kp * e
         if J.shape[0] == J.shape[1]:
             y = np.linalg.solve(J, a - jdqd)
-        else:  # a redundant arm: the dynamically consistent inverse, the self-motion damped
+        else:  # a redundant arm: the dynamically consistent inverse, the posture projected
             Minv_Jt = np.linalg.solve(M, J.T)
             Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt)
             null = np.eye(J.shape[1]) - Jsharp @ J
-            y = Jsharp @ (a - jdqd) - null @ (NULL_SPACE_DAMPING * qd)
+            y = Jsharp @ (a - jdqd) + null @ self.posture(q, qd)
         tau = M @ y + c + g + J.T @ f
         self.state = self.phi @ self.state + self.gamma @ f
         return tau, e
@@ -109,7 +120,7 @@ class NumpyLoop:
         for k in range(steps + 1):
             M, c, g, x, J, jdqd = terms(q, qd)
             force = self.contact(x, J @ qd)
-            tau_cmd, errors[k] = self.control(k * h, M, c, g, x, J, jdqd, qd, force)
+            tau_cmd, errors[k] = self.control(k * h, M, c, g, x, J, jdqd, qd, force, q)
             if k == steps:
                 break
             tau = self.drive(tau_cmd, qd)

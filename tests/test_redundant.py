@@ -1,4 +1,4 @@
-"""More joints than task rows: the dynamically consistent inverse and the null-space damping.
+"""More joints than task rows: the dynamically consistent inverse and the null-space posture.
 
 The PUMA's three joints on a task of two rows (x and y of the wrist centre): one joint of
 self-motion. The law must realise the commanded task acceleration exactly, whatever the
@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain.control import law
+from varigain.control import law, posture
 from varigain.control.gains import saturating_gains
 from varigain.control.impedance import Impedance
 from varigain.models import kernels, puma560
@@ -52,12 +52,60 @@ def test_the_task_acceleration_is_the_commanded_one_whatever_the_null_space_does
         qdd = np.linalg.solve(t.M, tau - t.c - t.g)
         a = step.cart[law.ACC]
         assert np.allclose(t.J @ qdd + t.jdqd, a, rtol=1e-9, atol=1e-9 * max(1, np.abs(a).max()))
-        # and in the null space the law asks exactly for the damping of the self-motion
+        # and in the null space the law asks exactly for the posture's projected PD
         Jsharp = np.zeros((3, 2))
         kernels.task_inverse(t.J, t.M, Jsharp)
         N = np.eye(3) - Jsharp @ t.J
+        z = _posture_pd(q, qd, ROBOT.home)
         scale = max(1.0, np.abs(qdd).max())  # near-singular states ask for large qdd
-        assert np.allclose(N @ qdd, -law.NULL_SPACE_DAMPING * N @ qd, atol=1e-9 * scale)
+        assert np.allclose(N @ qdd, N @ z, atol=1e-9 * scale)
+
+
+def _posture_pd(q, qd, target, kp=posture.DEFAULT_KP, kmax=posture.DEFAULT_KMAX):
+    """Eqs. (7)-(10) per joint, written out: the posture's joint acceleration [rad/s^2]."""
+    e, v0 = target - q, np.sqrt(kmax / kp)
+    u, w = kp / kmax * e, -qd / v0
+    P = np.where(u == 0, 1.0, np.tanh(u) / np.where(u == 0, 1, u))
+    Q = np.where(w == 0, 1.0, np.tanh(w) / np.where(w == 0, 1, w))
+    return kp * P * e - 2 * np.sqrt(kp * P) * Q * qd
+
+
+def test_the_posture_term_changes_no_task_acceleration_and_is_bounded():
+    """Against the same sample without a posture: J y differs by < 1e-9 of its size."""
+    x0 = ROBOT.terms(Q0).p
+    far = np.array([3.0, -1.0, 2.5])  # a posture far away: the saturated gains act
+    held = ControllerStep(ROBOT, replace(_controller(), posture=posture.Posture(target=far)),
+                          hold(x0 + [0.02, -0.01]))  # fmt: skip
+    free = ControllerStep(ROBOT, replace(_controller(), posture=posture.Posture(kp=1e-9,
+                          kmax=1e-12, target=far)), hold(x0 + [0.02, -0.01]))  # fmt: skip
+    rng = np.random.default_rng(5)
+    bound = posture.DEFAULT_KMAX + 2 * np.sqrt(posture.DEFAULT_KMAX)
+    moved = 0.0
+    for k in range(200):
+        q, qd = Q0 + rng.normal(0, 0.3, 3), rng.normal(0, 2.0, 3)
+        t = ROBOT.terms(q, qd)
+        qdd = [np.linalg.solve(t.M, s.step(0.001 * k, q, qd, np.zeros(2)).copy() - t.c - t.g)
+               for s in (held, free)]  # fmt: skip
+        task = [t.J @ a for a in qdd]
+        assert np.allclose(task[0], task[1], rtol=0, atol=1e-9 * max(1, np.abs(task[1]).max()))
+        z = _posture_pd(q, qd, far)
+        assert np.all(np.abs(z) <= bound)
+        moved = max(moved, np.abs(qdd[0] - qdd[1]).max())
+    assert moved > 1.0  # the posture did act, in the null space [rad/s^2]
+
+
+def test_a_redundant_arm_settles_in_its_posture():
+    """Started off its posture on the self-motion, the arm holds the point and returns to it."""
+    x0 = ROBOT.terms(Q0).p
+    t = ROBOT.terms(Q0)
+    null = np.linalg.svd(t.J)[2][-1]  # J's null direction at Q0
+    start = Q0 + 0.2 * null
+    ctrl = replace(_controller(), posture=posture.Posture(target=Q0))
+    plant = Plant(ROBOT, contact=PlaneContact(enabled=False, normal=np.array([0.0, 1.0])))
+    res = simulate(plant, ctrl, hold(x0), start, Settings(horizon=4.0))
+    assert res.complete
+    assert np.abs(res.error[res.t >= 3.0]).max() < 1e-3
+    assert np.abs(res.q[-1] - Q0).max() < 0.01  # 0.2 rad off at the start
 
 
 def test_a_redundant_arm_tracks_in_closed_loop():

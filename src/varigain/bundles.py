@@ -102,6 +102,9 @@ class LawData(NamedTuple):
     feedforward: bool  # add J^T f_m (eq. 4)
     task_kind: int  # the task's kind (models.task), for its error
     force_target: np.ndarray  # (m,) f_d of the impedance filter [N]
+    # (4, n) the null-space posture (control.posture): rows k_p,n, k_max,n, v_0,n and q_n
+    # [rad]; (4, 0) for an arm with as many joints as task rows, which has no null space
+    posture: np.ndarray
 
 
 class ControlData(NamedTuple):

@@ -89,7 +89,7 @@ def simulate_external(
     s_state, s_rng = sensor.initial_state(m, settings.control_period)
     sensed = np.zeros(m)
     step = ControllerStep(model, controller, trajectory, settings.control_period,
-                          settings.max_condition)  # fmt: skip
+                          settings.max_condition, np.asarray(q0, dtype=float))  # fmt: skip
     samples = settings.steps + 1
     out = {k: np.zeros(s, dtype=np.uint8 if k == "saturation" else float)
            for k, s in record_shapes(samples, n, m).items()}  # fmt: skip

@@ -65,9 +65,10 @@ STEP_VECTORS = 19
 #: Slots of the single step's matrix stack, with how many matrices each holds: constants
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
-MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1, "M_": 1,
-                "J_": 1, "LU": 1, "JINV": 1, "CART": 1, "DES": 1}  # fmt: skip
-JOINTS, COM, GAINS, IMP, PHI, GAMMA, M_, J_, LU, JINV, CART, DES = tuple(
+MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1,
+                "POSTURE": 1, "M_": 1, "J_": 1, "LU": 1, "JINV": 1, "CART": 1,
+                "DES": 1}  # fmt: skip
+JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, M_, J_, LU, JINV, CART, DES = tuple(
     accumulate(MATRIX_SLOTS.values(), initial=0)
 )[:-1]
 
@@ -228,7 +229,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             plant_terms(pchain, task, q, qd, ws, pterms)
         _contact(env, pp, pJ, qd, xdot, f)
         sense(sensor, sensor_state, rng, f, fs)
-        cond = law.control_sample(law_data, state, qd, fs, ref, terms, work)
+        cond = law.control_sample(law_data, state, q, qd, fs, ref, terms, work)
         drive_output(drives, gear, limits_on, tcmd, qd, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
         # of a record's row costs two atomic reference-count updates each time it is made
@@ -339,14 +340,15 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     task = TaskData(int(head[7]), rows)
     law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
                        mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
-                       task.kind, _vector(vec, table, V_FD))  # fmt: skip
+                       task.kind, _vector(vec, table, V_FD),
+                       mats[POSTURE, :4, :n])  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD))  # fmt: skip
     model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
     work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
                    mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
-    cond = law.control_sample(law_data, imp, qd, f, des, terms, work)
+    cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip
     fi = _vector(vec, table, V_FI)

@@ -29,6 +29,7 @@ from varigain.bundles import (
     IntegratorData,
     LawData,
     LoopState,
+    ModelTerms,
     PlantData,
     Records,
     ReferenceData,
@@ -37,8 +38,9 @@ from varigain.bundles import (
 from varigain.control import law
 from varigain.control.gains import Gains
 from varigain.control.impedance import Impedance
+from varigain.control.posture import Posture
 from varigain.errors import ConfigError, SimulationError
-from varigain.models import SerialChain, codegen
+from varigain.models import SerialChain, codegen, kernels
 from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
@@ -103,6 +105,18 @@ def check_records_fit(settings: Settings, n: int, m: int) -> None:
         )
 
 
+def posture_rows(controller: Controller, robot: SerialChain, q0: np.ndarray) -> np.ndarray:
+    """The law's posture rows (k_p,n, k_max,n, v_0,n, q_n), (4, n); (4, 0) without null space.
+
+    q_n is the controller's posture target, else the robot's posture, else ``q0``.
+    """
+    n, m = robot.dof, len(robot.task_axes)
+    if n == m:
+        return np.zeros((4, 0))
+    posture = controller.posture
+    return np.vstack([posture.gains(n).params, posture.resolve(n, robot.posture, q0)])
+
+
 @dataclass(frozen=True)
 class Controller:
     """The paper's controller: gains of eq. (6) and the impedance of eq. (5).
@@ -114,6 +128,8 @@ class Controller:
         force_feedforward: add the measured force J^T f_m to the torque (eq. 4).
         model: the rigid-body model the law inverts; None: the plant's robot itself (the
             model is exact). A different chain (same joints and task) is a model mismatch.
+        posture: the null-space posture of an arm with more joints than task rows
+            (:mod:`varigain.control.posture`); unused when they are as many.
     """
 
     name: str
@@ -121,6 +137,7 @@ class Controller:
     impedance: Impedance
     force_feedforward: bool = True
     model: SerialChain | None = None
+    posture: Posture = field(default_factory=Posture)
 
 
 @dataclass(frozen=True)
@@ -273,7 +290,8 @@ def _prepare(
         ControlData(model_chain, task, shared,
                     LawData(controller.gains.kind, controller.gains.shape_code,
                             controller.gains.params, disc.maps, disc.bound,
-                            controller.force_feedforward, task.kind, disc.force_target),
+                            controller.force_feedforward, task.kind, disc.force_target,
+                            posture_rows(controller, model, q_init)),
                     disc.phi, disc.gamma),
         ReferenceData(trajectory.kind, trajectory.params),
         IntegratorData(settings.control_period, int(settings.plant_substeps),
@@ -302,7 +320,7 @@ def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
     status, count = run_loop(*prep.bundles, prep.state, (k0, prep.samples - 1),
                              Records(*out.values()))  # fmt: skip
     wall = time.perf_counter() - wall
-    message = _message(status, out, count, prep.settings)
+    message = _message(status, out, count, prep)
     result = Result.from_loop(
         out, count, prep.controller, wall, complete=status == Status.OK, message=message
     )
@@ -423,7 +441,7 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     return out
 
 
-def _message(status: int, out: dict[str, np.ndarray], count: int, settings: Settings) -> str:
+def _message(status: int, out: dict[str, np.ndarray], count: int, prep: _Prepared) -> str:
     """Why the loop stopped, in words, from its status and the last recorded state."""
     reason = Status(status)
     if reason == Status.DIVERGED:
@@ -431,9 +449,26 @@ def _message(status: int, out: dict[str, np.ndarray], count: int, settings: Sett
         j = int(np.argmax(np.abs(qd)))
         return (
             f"{reason.message} (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds max_joint_speed "
-            f"= {settings.max_joint_speed:g} rad/s)"
+            f"= {prep.settings.max_joint_speed:g} rad/s)"
+        )
+    if reason == Status.SINGULAR:
+        cond = _condition(prep.bundles[1], out["q"][count - 1])
+        return (
+            f"{reason.message} (condition number cond_F(J) = {cond:.3g} exceeds "
+            f"max_condition = {prep.settings.max_condition:.3g})"
         )
     return reason.message
+
+
+def _condition(control: ControlData, q: np.ndarray) -> float:
+    """The law's cond_F of J at q: |J|_F |J^-1|_F, or |J|_F |J#|_F for a redundant arm."""
+    n, m = q.shape[0], control.task.rows.shape[0]
+    terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
+                       np.zeros((m, n)), np.zeros(m))  # fmt: skip
+    kernels.chain_terms(control.model, control.task, q, np.zeros(n), kernels.workspace(n), terms)
+    if n == m:
+        return float(kernels.invert(terms.J, np.zeros((n, 2 * n)), np.zeros((n, n))))
+    return float(kernels.task_inverse(terms.J, terms.M, np.zeros((n, m))))
 
 
 #: The compiled loops :func:`simulate` can run (its ``kernel`` argument).

@@ -19,13 +19,13 @@ from varigain.control import law
 from varigain.errors import ConfigError, SingularityError
 from varigain.loop import BAD_SHAPE, CART, M_
 from varigain.models import SerialChain, kernels
-from varigain.simulate import Controller, loop_module
+from varigain.simulate import Controller, loop_module, posture_rows
 from varigain.trajectories import Trajectory
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
     return [(n, 12), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
-            (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
+            (4, n), (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
 def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:
@@ -60,7 +60,11 @@ _CONSTANTS = ("V_HEAD", "V_MASS", "V_INERTIA", "V_ARMATURE", "V_GRAVITY", "V_TOO
 
 
 def _pack(
-    robot: SerialChain, controller: Controller, trajectory: Trajectory, dt: float
+    robot: SerialChain,
+    controller: Controller,
+    trajectory: Trajectory,
+    dt: float,
+    fallback_posture: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The flat vectors (constants, state, scratch), their table and the stack of matrices.
 
@@ -84,7 +88,9 @@ def _pack(
     if len(shapes) != sum(loop.MATRIX_SLOTS.values()):
         raise AssertionError("the step's matrix shapes do not match loop.MATRIX_SLOTS")
     mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
-    for slot, value in enumerate((joints, com, g.params, *disc.maps, disc.phi, disc.gamma)):
+    posture = posture_rows(controller, robot, fallback_posture)
+    constants = (joints, com, g.params, *disc.maps, disc.phi, disc.gamma, posture)
+    for slot, value in enumerate(constants):
         mats[slot, : value.shape[0], : value.shape[1]] = value
     return vec, table, mats
 
@@ -99,6 +105,9 @@ class ControllerStep:
         control_period: the sample time dt [s] the impedance filter is discretised for; call
             :meth:`step` once per period.
         max_condition: :meth:`step` raises when cond_F(J) exceeds it.
+        start: the null-space posture of a redundant arm when neither the controller nor the
+            robot gives one (:mod:`varigain.control.posture`) [rad]; None: the middle of the
+            joint limits.
     """
 
     def __init__(
@@ -108,6 +117,7 @@ class ControllerStep:
         trajectory: Trajectory,
         control_period: float = 1e-3,
         max_condition: float = 1e6,
+        start: np.ndarray | None = None,
     ) -> None:
         """Pack the data and allocate every buffer once."""
         if not np.isfinite(control_period) or control_period <= 0:
@@ -117,7 +127,9 @@ class ControllerStep:
         self.robot = robot
         self.n, self.m = robot.dof, len(robot.task_axes)
         self.max_condition = float(max_condition)
-        self._vec, self._table, self._mats = _pack(robot, controller, trajectory, control_period)
+        self._vec, self._table, self._mats = _pack(
+            robot, controller, trajectory, control_period, robot.home if start is None else start
+        )
         self._rows = robot.task.data().rows
         self._kernel = loop_module("auto", robot, robot).controller_step
         tau_at, size = self._table[loop.V_TAU]

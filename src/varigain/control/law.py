@@ -12,38 +12,37 @@ Per control sample, from the measured joint state (q, qd) and contact force f_m:
 The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. The controller has no
 friction term: friction is the paper's unmodelled dynamics. For an arm with more joints than
 task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1 J^T)^-1
-(:func:`varigain.models.kernels.task_inverse`), with a damping term in J's null space
-(:data:`NULL_SPACE_DAMPING`); the square case is the paper's law unchanged.
+(:func:`varigain.models.kernels.task_inverse`), and J's null space holds a posture with
+saturating joint gains of its own (:mod:`varigain.control.posture`); the square case is the
+paper's law unchanged. Near a singularity either inverse becomes a damped one
+(:mod:`varigain.control.singular`).
 """
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from varigain.control import gains as gains_kernels
+from varigain.control import singular
 from varigain.control.impedance import clip_acceleration, impedance_output
 from varigain.models import kernels
 from varigain.models.task import task_error
 
-#: k_n [1/s]: for an arm with more joints than task rows (n > m), the law adds the joint
-#: acceleration -(I - J# J) k_n qd, which damps the self-motion the task leaves free and does
-#: not disturb the task (J (I - J# J) = 0). A posture task with its own saturating gains is
-#: the next step; this keeps a redundant arm from drifting meanwhile.
-NULL_SPACE_DAMPING = 10.0
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS = range(14)
 CART_ROWS = 14
 
 
 @njit(cache=True, inline="always")
-def control_sample(law, imp_state, qd, f, ref, terms, work):
+def control_sample(law, imp_state, q, qd, f, ref, terms, work):
     """One evaluation of the control law; fills ``work.cart`` and ``work.tau``.
 
     Args:
         law: :class:`varigain.bundles.LawData`: the gains, the impedance filter's output map,
             the feedforward flag and the task's kind (the model terms come in ``terms``).
         imp_state: the impedance filter's state (x_a, xd_a), (2m,).
-        qd: measured joint velocity [rad/s], (n,).
+        q, qd: measured joint position [rad] and velocity [rad/s], (n,).
         f: measured contact force f_m [N], (m,).
         ref: (3, m) desired trajectory rows x_d [m], xd_d [m/s], xdd_d [m/s^2].
         terms: :class:`varigain.bundles.ModelTerms` at the measured state.
@@ -82,6 +81,9 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
         cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
     if n == m:
         cond = kernels.invert(J, lu, Jinv)
+        lam2 = singular.damping_squared(J, cond)
+        if lam2 > 0.0:  # near a singularity: the damped inverse (control.singular)
+            singular.damped_inverse(J, M, False, lam2, Jinv)
         for j in range(n):
             # the joint acceleration the law asks for: J^-1 (a - Jdot qd)
             v = 0.0
@@ -89,7 +91,7 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
                 v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
             y[j] = v
     else:  # a redundant arm, in a kernel of its own: inlined, it would cost every loop's compile
-        cond = redundant_acceleration(J, M, cart[ACC], jdqd, qd, Jinv, y)
+        cond = redundant_acceleration(law, terms, cart[ACC], q, qd, Jinv, y)
     feedforward = law.feedforward
     for i in range(n):
         acc = c[i] + g[i]
@@ -103,23 +105,42 @@ def control_sample(law, imp_state, qd, f, ref, terms, work):
 
 
 @njit(cache=True)
-def redundant_acceleration(J, M, a, jdqd, qd, Jinv, y):
-    """The joint acceleration for n > m: y = J# (a - Jdot qd) - (I - J# J) k_n qd.
+def redundant_acceleration(law, terms, a, q, qd, Jinv, y):
+    """The joint acceleration for n > m: y = J# (a - Jdot qd) + (I - J# J) qdd_n.
 
-    J# is the dynamically consistent inverse (into ``Jinv``); the second term damps the
-    self-motion in J's null space and leaves the task acceleration as it is (J (I - J# J) = 0).
-    Returns the condition of :func:`kernels.task_inverse`.
+    J# is the dynamically consistent inverse (into ``Jinv``); qdd_n is the posture's
+    saturating PD (:func:`posture_acceleration`), which the projection keeps out of the task
+    (J (I - J# J) = 0). Returns the condition of :func:`kernels.task_inverse`.
     """
+    J, jdqd = terms.J, terms.jdqd
     n, m = qd.shape[0], a.shape[0]
-    cond = kernels.task_inverse(J, M, Jinv)
+    cond = kernels.task_inverse(J, terms.M, Jinv)
+    lam2 = singular.damping_squared(J, cond)
+    if lam2 > 0.0:
+        singular.damped_inverse(J, terms.M, True, lam2, Jinv)
+    z = np.zeros(n)
+    posture_acceleration(law.shape, law.posture, q, qd, z)
     for j in range(n):
-        v = -NULL_SPACE_DAMPING * qd[j]
+        v = z[j]
         for r in range(m):
             v += Jinv[j, r] * (a[r] - jdqd[r])
         for k in range(n):
             jsj = 0.0
             for r in range(m):
                 jsj += Jinv[j, r] * J[r, k]
-            v += jsj * NULL_SPACE_DAMPING * qd[k]
+            v -= jsj * z[k]
         y[j] = v
     return cond
+
+
+@njit(cache=True)
+def posture_acceleration(shape, posture, q, qd, out):
+    """qdd_n = K_p,n(e) e + K_v,n(e, -qd) (-qd), e = q_n - q [rad/s^2] (control.posture)."""
+    n = q.shape[0]
+    e, ed, kp, kv = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    for i in range(n):
+        e[i] = posture[3, i] - q[i]
+        ed[i] = -qd[i]
+    gains_kernels.gain_diagonals(gains_kernels.SATURATING, shape, posture, e, ed, kp, kv)
+    for i in range(n):
+        out[i] = kp[i] * e[i] + kv[i] * ed[i]

@@ -13,6 +13,7 @@ import numpy as np
 from varigain import metrics
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
+from varigain.control.posture import Posture
 from varigain.errors import ConfigError
 from varigain.models import SerialChain
 from varigain.models.registry import MODELS, model
@@ -144,10 +145,12 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     known = None if plant.robot.same_data(robot) else robot
     kmax: dict[str, list[float]] = {}
     controllers = []
+    posture = _posture(checked.get("null_space", {}), n, m)
     for cname, c in ctrl_checked.items():
         gains = _gains(cname, c, xdd0, m, kmax)
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
-        controllers.append(Controller(cname, gains, impedance, model=known, **extra))
+        controllers.append(Controller(cname, gains, impedance, model=known, posture=posture,
+                                      **extra))  # fmt: skip
     start = robot_doc["start"]
     q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
@@ -335,6 +338,16 @@ def _checked_path(name: str, robot: SerialChain, checked: dict[str, Any],
             _PATHS.pop(next(iter(_PATHS)))
         _PATHS[key] = q0
     return _PATHS[key].copy()
+
+
+def _posture(table: dict[str, Any], n: int, m: int) -> Posture:
+    """The null-space posture's gains; refused for an arm that has no null space."""
+    if table and n == m:
+        raise ConfigError(
+            f"null_space: expected no table for an arm with as many joints as task rows ({n}); "
+            f"got {', '.join(f'null_space.{k}' for k in table)}"
+        )
+    return Posture(**{k: np.array(v) for k, v in table.items()})
 
 
 def _gains(

@@ -121,6 +121,10 @@ SCHEMA: dict[str, Any] = {
         "delay": ("float", _NONNEG, "sample delay [s], whole control periods"),
         "seed": ("int", _NONNEG, "seed of the noise"),
     },
+    "null_space": {  # an arm with more joints than task rows (varigain.control.posture)
+        "kp": ("jvector", _POS, "k_p,n of the posture's saturating gains [1/s^2]"),
+        "kmax": ("jvector", _POS, "k_max,n of the posture's saturating gains [rad/s^2]"),
+    },
     "metrics": {
         "steady_start": ("float", _NONNEG, "start of the steady window [s]"),
         "settling_band": ("float", _POS, "settling band [m]"),
