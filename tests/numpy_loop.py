@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from varigain.control import singular
 from varigain.scenario import Experiment
 from varigain.simulate import posture_rows
 
@@ -73,6 +74,14 @@ class NumpyLoop:
         Q = np.where(np.abs(w) < 1e-4, 1 - w * w / 3, np.tanh(w) / np.where(w == 0, 1, w))
         return kp * P * e + 2 * np.sqrt(kp * P) * Q * ed
 
+    @staticmethod
+    def damping(Jinv):
+        """Chiaverini's schedule on s = 1 / |J^-1|_F (docs/modelling.md, redundant arms)."""
+        s = 1.0 / np.linalg.norm(Jinv)
+        if s >= singular.ONSET:
+            return 0.0
+        return singular.MAX_DAMPING**2 * (1.0 - (s / singular.ONSET) ** 2)
+
     def control(self, t, M, c, g, x, J, jdqd, qd, f, q=None):
         m = self.m
         xa, xda = self.state[:m], self.state[m:]
@@ -83,12 +92,21 @@ class NumpyLoop:
         e, ed = xo - x, xdo - xdot
         kp, kv = self.gains(e, ed)
         a = xddo + kv * ed + kp * e
-        if J.shape[0] == J.shape[1]:
-            y = np.linalg.solve(J, a - jdqd)
+        m = J.shape[0]
+        if m == J.shape[1]:
+            Jinv = np.linalg.inv(J)
+            lam2 = self.damping(Jinv)
+            if lam2 > 0:  # near a singularity: damped least squares
+                Jinv = J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(m))
+            y = Jinv @ (a - jdqd)
         else:  # a redundant arm: the dynamically consistent inverse, the posture projected
             Minv_Jt = np.linalg.solve(M, J.T)
             Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt)
             null = np.eye(J.shape[1]) - Jsharp @ J
+            lam2 = self.damping(Jsharp)
+            if lam2 > 0:
+                mu = np.trace(J @ Minv_Jt) / np.sum(J * J)
+                Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt + lam2 * mu * np.eye(m))
             y = Jsharp @ (a - jdqd) + null @ self.posture(q, qd)
         tau = M @ y + c + g + J.T @ f
         self.state = self.phi @ self.state + self.gamma @ f
