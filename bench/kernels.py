@@ -73,7 +73,7 @@ def _chain_generic(args, q, qd, count):
     n = q.shape[0]
     ws = kernels.workspace(n)
     out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros((3, n)),
-                     np.zeros(3))  # fmt: skip
+                     np.zeros(3), np.eye(3))  # fmt: skip
     for _ in range(count):
         kernels.chain_terms(chain, task, q, qd, ws, out)
         q[0] = 0.3 + 1e-6 * out.M[0, 0]
@@ -87,7 +87,7 @@ def _chain_generated(model):
         n = q.shape[0]
         ws = np.zeros(1)
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3),
-                         np.zeros((3, n)), np.zeros(3))  # fmt: skip
+                         np.zeros((3, n)), np.zeros(3), np.eye(3))  # fmt: skip
         for _ in range(count):
             model(chain, task, q, qd, ws, out)
             q[0] = 0.3 + 1e-6 * out.M[0, 0]

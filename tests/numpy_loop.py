@@ -104,7 +104,7 @@ class NumpyLoop:
             Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt)
             null = np.eye(J.shape[1]) - Jsharp @ J
             lam2 = self.damping(Jsharp)
-            if lam2 > 0:
+            if lam2 > 0:  # the task's inverse damped; the projection keeps the exact one
                 mu = np.trace(J @ Minv_Jt) / np.sum(J * J)
                 Jsharp = Minv_Jt @ np.linalg.inv(J @ Minv_Jt + lam2 * mu * np.eye(m))
             y = Jsharp @ (a - jdqd) + null @ self.posture(q, qd)

@@ -19,7 +19,7 @@ ROBOTS = {"puma560": puma560(), "planar2": planar2()}
 def _terms(fn, robot, q, qd):
     n, m = robot.dof, len(robot.task_axes)
     out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros((m, n)),
-                     np.zeros(m))  # fmt: skip
+                     np.zeros(m), np.eye(3))  # fmt: skip
     fn(robot.kernel_data(), robot.task.data(), q, qd, kernels.workspace(n), out)
     return out
 

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain.control import law, posture
+from varigain.control import law, posture, singular
 from varigain.control.gains import saturating_gains
 from varigain.control.impedance import Impedance
 from varigain.models import kernels, puma560
@@ -45,20 +45,25 @@ def test_the_task_acceleration_is_the_commanded_one_whatever_the_null_space_does
     x0 = ROBOT.terms(Q0).p
     step = ControllerStep(ROBOT, _controller(), hold(x0 + [0.02, -0.01]))
     rng = np.random.default_rng(9)
+    damped = 0
     for k in range(100):
         q, qd = Q0 + rng.normal(0, 0.2, 3), rng.normal(0, 0.5, 3)
         tau = step.step(0.001 * k, q, qd, np.zeros(2))
         t = ROBOT.terms(q, qd)
         qdd = np.linalg.solve(t.M, tau - t.c - t.g)
         a = step.cart[law.ACC]
-        assert np.allclose(t.J @ qdd + t.jdqd, a, rtol=1e-9, atol=1e-9 * max(1, np.abs(a).max()))
-        # and in the null space the law asks exactly for the posture's projected PD
         Jsharp = np.zeros((3, 2))
         kernels.task_inverse(t.J, t.M, Jsharp)
+        if 1.0 / np.linalg.norm(Jsharp) < singular.ONSET:
+            damped += 1  # near a singularity the inverse is damped: a is not met exactly
+            continue
+        assert np.allclose(t.J @ qdd + t.jdqd, a, rtol=1e-9, atol=1e-9 * max(1, np.abs(a).max()))
+        # and in the null space the law asks exactly for the posture's projected PD
         N = np.eye(3) - Jsharp @ t.J
         z = _posture_pd(q, qd, ROBOT.home)
         scale = max(1.0, np.abs(qdd).max())  # near-singular states ask for large qdd
         assert np.allclose(N @ qdd, N @ z, atol=1e-9 * scale)
+    assert damped < 10  # the states are mostly regular ones
 
 
 def _posture_pd(q, qd, target, kp=posture.DEFAULT_KP, kmax=posture.DEFAULT_KMAX):

@@ -183,8 +183,9 @@ CASES = [
     (
         ["simulation.max_condition=2"],
         3,
-        "constant: the task Jacobian became near-singular at t = 0.0000 s, q = [2.321352, "
-        "0.459656, 0.137722] rad, x = [0.0, 0.22, 0.56] m (sample 0)",
+        "constant: the task Jacobian became near-singular (condition number cond_F(J) = 5.66 "
+        "exceeds max_condition = 2) at t = 0.0000 s, q = [2.321352, 0.459656, 0.137722] rad, "
+        "x = [0.0, 0.22, 0.56] m (sample 0)",
     ),
     (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.8010 s"),
     (

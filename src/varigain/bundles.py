@@ -34,10 +34,11 @@ class ChainData(NamedTuple):
 
 
 class TaskData(NamedTuple):
-    """The task as the kernels read it (:class:`varigain.models.task.PositionTask`)."""
+    """The task as the kernels read it (:mod:`varigain.models.task`)."""
 
-    kind: int  # task.POSITION
-    rows: np.ndarray  # (m,) int64: the base-frame coordinates of the task rows
+    kind: int  # task.POSITION or task.POSE
+    rows: np.ndarray  # (m,) int64: 0-2 base-frame position, 3-5 orientation (a pose's last)
+    frame: np.ndarray  # (3, 3) the task frame R_f of a pose's orientation rows
 
 
 class ModelTerms(NamedTuple):
@@ -46,9 +47,10 @@ class ModelTerms(NamedTuple):
     M: np.ndarray  # (n, n) joint inertia [kg m^2]
     c: np.ndarray  # (n,) C(q, qd) qd [N m]
     g: np.ndarray  # (n,) gravity torque [N m]
-    p: np.ndarray  # (m,) task position [m]
-    J: np.ndarray  # (m, n) task Jacobian [m/rad]
-    jdqd: np.ndarray  # (m,) Jdot qd [m/s^2]
+    p: np.ndarray  # (m,) task position [m] (a pose's orientation rows: 0, see R)
+    J: np.ndarray  # (m, n) task Jacobian [m/rad; orientation rows 1]
+    jdqd: np.ndarray  # (m,) Jdot qd [m/s^2; orientation rows rad/s^2]
+    R: np.ndarray  # (3, 3) the tool's orientation in the task frame, R_f^T R (a pose's only)
 
 
 class LawWork(NamedTuple):

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from varigain.control.gains import SATURATING
+from varigain.models.task import POSE
 from varigain.result import Result
 from varigain.scenario import Experiment
 
@@ -63,11 +64,14 @@ def draw(
         jobs.append((str(folder / filename), make))
         figs[key] = filename
 
+    labels = exp.robot.task.labels
+    what = "Pose" if exp.robot.task.kind == POSE else "Position"
     for name, res in results.items():
         c = next(c for c in exp.controllers if c.name == name)
         label = c.gains.label
         keep(f"errors/{name}", f"errors_{name}.png", partial(
-            plots.errors_figure, res, f"Position errors, {label}", exp.steady_start))  # fmt: skip
+            plots.errors_figure, res, f"{what} errors, {label}", exp.steady_start,
+            labels))  # fmt: skip
         if drives.torque_only:  # a URDF's effort limits: the torques are what is limited
             effort = drives.current_limit * drives.torque_constant * np.abs(exp.robot.gear)
             keep(f"torques/{name}", f"torques_{name}.png", partial(
@@ -83,7 +87,7 @@ def draw(
         if c.gains.kind == SATURATING:
             keep(f"kp/{name}", f"kp_{name}.png", partial(
                 plots.gains_figure, res, list(c.gains.params[0]),
-                f"Proportional gains K_p, {label}"))  # fmt: skip
+                f"Proportional gains K_p, {label}", labels))  # fmt: skip
     listed = list(results.values())
     keep("path", "path_xy.png",
          partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip

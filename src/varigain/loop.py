@@ -66,9 +66,9 @@ STEP_VECTORS = 19
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
 MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1,
-                "POSTURE": 1, "M_": 1, "J_": 1, "LU": 1, "JINV": 1, "CART": 1,
-                "DES": 1}  # fmt: skip
-JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, M_, J_, LU, JINV, CART, DES = tuple(
+                "POSTURE": 1, "FRAME": 1, "M_": 1, "J_": 1, "R_": 1, "LU": 1, "JINV": 1,
+                "CART": 1, "DES": 1}  # fmt: skip
+(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, M_, J_, R_, LU, JINV, CART, DES) = tuple(
     accumulate(MATRIX_SLOTS.values(), initial=0)
 )[:-1]
 
@@ -182,14 +182,14 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     steps = t_out.shape[0] - 1  # the window's last row
     ws = kernels.workspace(n)
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                       np.zeros((m, n)), np.zeros(m))  # fmt: skip
+                       np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
     # the plant's terms: the controller's arrays themselves when its model is the plant's, so
     # that the sampled terms serve the first Runge-Kutta stage too
     if shared:
         pterms = terms
     else:
         pterms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                            np.zeros((m, n)), np.zeros(m))  # fmt: skip
+                            np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
     pp, pJ = pterms.p, pterms.J
     work = LawWork(np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n),
                    np.zeros((law.CART_ROWS, m)), np.zeros(n))  # fmt: skip
@@ -337,14 +337,14 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                       _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
                       _vector(vec, table, V_TOOL))  # fmt: skip
-    task = TaskData(int(head[7]), rows)
+    task = TaskData(int(head[7]), rows, mats[FRAME, :3, :3])
     law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
                        mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
                        task.kind, _vector(vec, table, V_FD),
                        mats[POSTURE, :4, :n])  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
-                       _vector(vec, table, V_JDQD))  # fmt: skip
+                       _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip
     model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
     work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
                    mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip

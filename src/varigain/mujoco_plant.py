@@ -49,6 +49,7 @@ import numpy as np
 from varigain.errors import ConfigError
 from varigain.external import simulate_external
 from varigain.models import SerialChain
+from varigain.models.task import POSE
 from varigain.result import Result
 from varigain.simulate import Controller, Plant, Settings
 from varigain.trajectories import Trajectory
@@ -193,9 +194,9 @@ def contact_reference(model: object, plant: Plant, force: float) -> None:
 
 def _normal3(plant: Plant) -> np.ndarray:
     """The plane's normal in the base frame (the task's axes are base coordinates)."""
-    rows = list(plant.robot.task_axes)
+    mp = plant.robot.task.position_rows
     n = np.zeros(3)
-    n[rows] = plant.contact.normal
+    n[list(plant.robot.task_axes[:mp])] = plant.contact.normal[:mp]
     return n
 
 
@@ -240,7 +241,10 @@ class MujocoPlant:
                               "point; its body's contacts are f_m)") from None  # fmt: skip
         self.data = mujoco.MjData(self.model)  # type: ignore[attr-defined]
         self._substeps = int(settings.plant_substeps)
-        self._rows = list(plant.robot.task_axes)
+        task = plant.robot.task
+        self._rows = list(plant.robot.task_axes[: task.position_rows])
+        self._frame = task.data().frame if task.kind == POSE else None
+        self._site = site
         self._body = int(self.model.site_bodyid[site])
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
@@ -260,8 +264,13 @@ class MujocoPlant:
         return self.data.qpos.copy(), self.data.qvel.copy(), self.force()
 
     def force(self) -> np.ndarray:
-        """f_m [N]: the force the tool's body exerts on what it touches, in task coordinates."""
-        total = np.zeros(3)
+        """f_m: the force [N] the tool's body exerts on what it touches, in task coordinates.
+
+        A pose task's orientation rows get the moment [N m] about the tool point, in the task
+        frame: what J^T maps to the joints with the orientation rows' Jacobian.
+        """
+        total, moment = np.zeros(3), np.zeros(3)
+        tool = self.data.site_xpos[self._site]
         f6 = np.zeros(6)
         body = self.model.geom_bodyid
         for i in range(self.data.ncon):
@@ -271,8 +280,12 @@ class MujocoPlant:
                 continue
             self._mj.mj_contactForce(self.model, self.data, i, f6)  # type: ignore[attr-defined]
             world = c.frame.reshape(3, 3).T @ f6[:3]  # on geom2, from geom1
-            total += world if b1 == self._body else -world
-        return total[self._rows]
+            on_tool = world if b1 == self._body else -world
+            total += on_tool
+            moment += np.cross(c.pos - tool, on_tool)
+        if self._frame is None:
+            return total[self._rows]
+        return np.concatenate([total[self._rows], self._frame.T @ moment])
 
 
 def _load(mujoco: object, path: str) -> object:

@@ -44,9 +44,13 @@ def skeleton(robot: SerialChain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def _task3(robot: SerialChain, rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
-    """Task coordinates (k, m) as base-frame points (k, 3), other axes from ``fill``."""
+    """Task coordinates (k, m) as base-frame points (k, 3), other axes from ``fill``.
+
+    A pose's orientation rows are left out: the points are the position rows'.
+    """
+    mp = robot.task.position_rows
     out = np.repeat(fill[None, :], rows.shape[0], axis=0)
-    out[:, list(robot.task_axes)] = rows
+    out[:, list(robot.task_axes[:mp])] = rows[:, :mp]
     return out
 
 

@@ -12,7 +12,14 @@ from varigain.result import Result
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-AXES = ("x", "y", "z")
+AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def _unit(label: str) -> str:
+    """A task axis's error unit on the figures: mm for a position, mrad for an orientation."""
+    return "mrad" if label.startswith("r") else "mm"
+
+
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
 
 
@@ -82,14 +89,16 @@ def _stacked(rows: int, title: str) -> tuple[Figure, Any]:
     return fig, axes[:, 0]
 
 
-def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figure:
-    """Position errors x tilde per axis [mm] against time (the paper's Figs. 3, 4).
+def errors_figure(result: Result, title: str, steady_start: float = 5.0,
+                  labels: Sequence[str] | None = None) -> Figure:  # fmt: skip
+    """Task errors x tilde per axis [mm, mrad] against time (the paper's Figs. 3, 4).
 
     Left: the whole run, opening transient included. Right: the steady window, where the
     error band of the two controllers differs by an order of magnitude.
     """
     plt = _plt()
     rows = result.error.shape[1]
+    names = AXES[:rows] if labels is None else tuple(labels)
     height = 2.1 * rows + 0.8
     fig, axes = plt.subplots(rows, 2, figsize=(11, height), squeeze=False,
                              gridspec_kw={"width_ratios": [1, 1.4]})  # fmt: skip
@@ -103,7 +112,7 @@ def errors_figure(result: Result, title: str, steady_start: float = 5.0) -> Figu
                     color=COLOURS[i % 3], lw=1.0)  # fmt: skip
             ax.axhline(0.0, color="k", lw=0.5)
             ax.grid(alpha=0.3)
-        full.set_ylabel(f"error {AXES[i]} [mm]")
+        full.set_ylabel(f"error {names[i]} [{_unit(names[i])}]")
         if i == 0:
             full.set_title("whole run", fontsize=9)
             zoom.set_title(f"steady window t ≥ {steady_start:g} s", fontsize=9)
@@ -132,13 +141,15 @@ def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, tit
     return fig
 
 
-def gains_figure(result: Result, kp_nominal: Sequence[float], title: str) -> Figure:
+def gains_figure(result: Result, kp_nominal: Sequence[float], title: str,
+                 labels: Sequence[str] | None = None) -> Figure:  # fmt: skip
     """K_p per axis [1/s^2] against time, with the small-error value k_p (Fig. 7)."""
     fig, axes = _stacked(result.kp.shape[1], title)
+    names = AXES[: result.kp.shape[1]] if labels is None else tuple(labels)
     for i, ax in enumerate(axes):
         ax.plot(*_envelope(result.t, result.kp[:, i]), color=COLOURS[i % 3], lw=1.0)
         ax.axhline(kp_nominal[i], color="k", ls=":", lw=1.0, label=f"k_p = {kp_nominal[i]:g}")
-        ax.set_ylabel(f"K_p,{AXES[i]} [1/s²]")
+        ax.set_ylabel(f"K_p,{names[i]} [1/s²]")
         ax.set_ylim(0.0, 1.1 * kp_nominal[i])
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)

@@ -9,14 +9,30 @@ from typing import Any
 import numpy as np
 
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
+from varigain.models.task import AXES, POSE
 from varigain.scenario import Experiment
-
-AXES = ("x", "y", "z")
 
 
 def _axes(exp: Experiment) -> str:
-    """'(x, y, z)' for the task axes of the experiment's robot."""
-    return "(" + ", ".join(AXES[a] for a in exp.robot.task_axes) + ")"
+    """'(x, y, z)' for the task axes of the experiment's robot (a pose's: rx, ry, rz too)."""
+    return "(" + ", ".join(exp.robot.task.labels) + ")"
+
+
+def _task_lines(exp: Experiment) -> list[str]:
+    """For a pose task: what its orientation rows are, and the unit their columns are in."""
+    task = exp.robot.task
+    if task.kind != POSE:
+        return []
+    z = np.round(task.data().frame[:, 2], 4) + 0.0  # + 0.0: no "-0"
+    return [
+        f"Task: a pose, {_axes(exp)}. The last three axes are the tool's orientation, the "
+        "rotation vector of its frame relative to the task frame R_f (its z axis, the last "
+        f"joint's, held along ({_vec(list(z), 1, 4)}) in the base frame); their errors are "
+        "rotation vectors of the remaining rotation. In every table below their columns "
+        "marked mm are in mrad (mm s: mrad s; mm² s: mrad² s; m/s²: rad/s²), and the "
+        "settling band applies to them in mrad.",
+        "",
+    ]
 
 
 def _joints(exp: Experiment) -> str:
@@ -231,6 +247,7 @@ def render(
         out += [f"Scenario: {source}.", ""]
     if command:
         out += [f"Produced by `{command}`.", ""]
+    out += _task_lines(exp)
     if found.failed:
         out += ["## Checks that could not be completed", "",
                 "The main runs below are complete; these checks are missing from the report:",

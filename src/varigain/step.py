@@ -25,7 +25,8 @@ from varigain.trajectories import Trajectory
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
     return [(n, 12), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
-            (4, n), (n, n), (m, n), (n, 2 * n), (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
+            (4, n), (3, 3), (n, n), (m, n), (3, 3), (n, 2 * n), (n, m), (law.CART_ROWS, m),
+            (3, m)]  # fmt: skip
 
 
 def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:
@@ -89,7 +90,16 @@ def _pack(
         raise AssertionError("the step's matrix shapes do not match loop.MATRIX_SLOTS")
     mats = np.zeros((len(shapes), max(r for r, _ in shapes), max(c for _, c in shapes)))
     posture = posture_rows(controller, robot, fallback_posture)
-    constants = (joints, com, g.params, *disc.maps, disc.phi, disc.gamma, posture)
+    constants = (
+        joints,
+        com,
+        g.params,
+        *disc.maps,
+        disc.phi,
+        disc.gamma,
+        posture,
+        robot.task.data().frame,
+    )
     for slot, value in enumerate(constants):
         mats[slot, : value.shape[0], : value.shape[1]] = value
     return vec, table, mats

@@ -16,11 +16,49 @@ from numba import njit
 from varigain.errors import ConfigError
 
 HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
+#: Added to a position kind for a pose's trajectory: the position rows follow the kind, the
+#: three orientation rows a slerp (:func:`oriented`), whose 5 parameters end ``params``.
+ORIENTED = 16
 
 
 @njit(cache=True)
 def reference_at(kind, params, m, t, x, xd, xdd):
-    """Fill desired position [m], velocity [m/s] and acceleration [m/s^2] at time ``t`` [s]."""
+    """Fill desired position [m], velocity [m/s] and acceleration [m/s^2] at time ``t`` [s].
+
+    A pose's orientation rows (kind >= ORIENTED, the last three) get the rotation vector r
+    [rad] of the slerp R_f exp(s(t) w) in the task frame, and its rates w s' [rad/s] and
+    w s'' [rad/s^2]: along one axis w these are exactly the angular velocity and
+    acceleration in the task frame (d/dt exp(s w) = exp(s w) [w] s', and w is its own
+    image under exp(s w)).
+    """
+    if kind >= ORIENTED:
+        k = m - 3
+        _position_at(kind - ORIENTED, params, k, t, x, xd, xdd)
+        o = params.shape[0] - 5
+        s, sd, sdd = _quintic(t, params[o + 3], params[o + 4])
+        for a in range(3):
+            w = params[o + a]
+            x[k + a] = w * s
+            xd[k + a] = w * sd
+            xdd[k + a] = w * sdd
+    else:
+        _position_at(kind, params, m, t, x, xd, xdd)
+
+
+@njit(cache=True, inline="always")
+def _quintic(t, t0, T):
+    """The minimum-jerk time law s(t) from 0 at t0 to 1 at t0 + T, and its two rates."""
+    tau = min(max((t - t0) / T, 0.0), 1.0)
+    inside = 1.0 if 0.0 < (t - t0) < T else 0.0
+    s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+    sd = inside * 30.0 * tau * tau * (1.0 - tau) ** 2 / T
+    sdd = inside * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+    return s, sd, sdd
+
+
+@njit(cache=True, inline="always")
+def _position_at(kind, params, m, t, x, xd, xdd):
+    """The position rows of :func:`reference_at` (the first m)."""
     if kind == HOLD:
         for i in range(m):
             x[i] = params[i]
@@ -49,13 +87,7 @@ def reference_at(kind, params, m, t, x, xd, xdd):
             xdd[i] = params[m + i] * fdd
     elif kind == MIN_JERK:
         # quintic from x0 to x1 between t0 and t0 + T, at rest at both ends
-        t0 = params[2 * m]
-        T = params[2 * m + 1]
-        tau = min(max((t - t0) / T, 0.0), 1.0)
-        inside = 1.0 if 0.0 < (t - t0) < T else 0.0
-        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-        sd = inside * 30.0 * tau * tau * (1.0 - tau) ** 2 / T
-        sdd = inside * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T * T)
+        s, sd, sdd = _quintic(t, params[2 * m], params[2 * m + 1])
         for i in range(m):
             dx = params[m + i] - params[i]
             x[i] = params[i] + dx * s
@@ -122,6 +154,9 @@ class Trajectory:
         rate a^(1/p) times p; for a minimum-jerk move, 2 pi over its duration; 0 for a hold.
         """
         m, p = self.dim, self.params
+        if self.kind >= ORIENTED:
+            base = Trajectory(self.kind - ORIENTED, p[:-5], m - 3).bandwidth()
+            return max(base, float(2.0 * np.pi / p[-1]) if np.any(p[-5:-2]) else 0.0)
         if self.kind == ENVELOPED_SINE:
             a, power, w = p[2 * m], p[2 * m + 1], p[2 * m + 2]
             return float(abs(w) + power * a ** (1.0 / power))
@@ -221,3 +256,32 @@ def circle(
         raise ConfigError(f"radius must be a finite number > 0 m; got {radius!r}")
     params = np.concatenate([c, uu, vv, [radius, frequency, phase]])
     return Trajectory(CIRCLE, params, c.shape[0], "circle")
+
+
+def oriented(
+    position: Trajectory,
+    rotation: object = (0.0, 0.0, 0.0),
+    t0: float = 0.0,
+    duration: float = 1.0,
+) -> Trajectory:
+    """A pose's trajectory: ``position`` for the position rows, then the orientation's.
+
+    The orientation holds the task frame (``rotation`` zero, the default), or slerps from it
+    to R_f exp([rotation]) with the minimum-jerk time law between ``t0`` and ``t0 +
+    duration`` [s]; ``rotation`` is a rotation vector [rad] in the task frame, below pi.
+    """
+    w = _vec("rotation", rotation, 3)
+    if not np.linalg.norm(w) < np.pi:
+        raise ConfigError(
+            f"rotation must turn by less than pi rad (the rotation vector's norm); got "
+            f"{float(np.linalg.norm(w)):.6g} rad"
+        )
+    if not (np.isfinite(t0) and t0 >= 0):
+        raise ConfigError(f"t0 must be a finite number >= 0 s; got {t0!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ConfigError(f"duration must be a finite number > 0 s; got {duration!r}")
+    if position.kind >= ORIENTED:
+        raise ConfigError("the position trajectory is already a pose's")
+    params = np.concatenate([position.params, w, [float(t0), float(duration)]])
+    label = f"{position.label}, orientation {'held' if not np.any(w) else 'slerped'}"
+    return Trajectory(position.kind + ORIENTED, params, position.dim + 3, label)

@@ -2,17 +2,19 @@
 
 Per control sample, from the measured joint state (q, qd) and contact force f_m:
 
-    x = FK(q), xd = J qd                                      (task position, velocity)
+    x = FK(q), xd = J qd                                      (task coordinates, velocity)
     x_a, xd_a, xdd_a from the impedance filter, eq. (5)
     x_o = x_d - x_a  (and its derivatives)                    (modified reference)
     e = x_o - x, ed = xd_o - xd                               (x tilde and its rate)
     a = xdd_o + K_v(e, ed) ed + K_p(e) e                      eq. (6)
     tau = M J^-1 (a - Jdot qd) + C qd + g + J^T f_m           eq. (4) in joint form
 
-The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. The controller has no
-friction term: friction is the paper's unmodelled dynamics. For an arm with more joints than
-task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1 J^T)^-1
-(:func:`varigain.models.kernels.task_inverse`), and J's null space holds a posture with
+The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. For a pose task the
+orientation rows' x, x_o and e are rotation vectors and their rates angular velocities
+(:mod:`varigain.models.task`); the gains act on them per axis as on positions. The controller
+has no friction term: friction is the paper's unmodelled dynamics. For an arm with more joints
+than task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1
+J^T)^-1 (:func:`varigain.models.kernels.task_inverse`), and J's null space holds a posture with
 saturating joint gains of its own (:mod:`varigain.control.posture`); the square case is the
 paper's law unchanged. Near a singularity either inverse becomes a damped one
 (:mod:`varigain.control.singular`).
@@ -54,7 +56,7 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
     Returns:
         The Frobenius condition number of J (infinite when J is singular).
     """
-    M, c, g, p, J, jdqd = terms
+    M, c, g, p, J, jdqd = terms.M, terms.c, terms.g, terms.p, terms.J, terms.jdqd
     lu, Jinv, y, cart, tau = work
     n = qd.shape[0]
     m = p.shape[0]
@@ -74,7 +76,7 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         cart[XDO, i] = ref[1, i] - cart[XDA, i]
         cart[XDDO, i] = ref[2, i] - cart[XDDA, i]
         cart[ED, i] = cart[XDO, i] - v
-    task_error(law.task_kind, cart[XO], cart[X], cart[E])
+    task_error(law.task_kind, terms.R, cart[XO], cart[XA], cart[X], cart[E])
     gains_kernels.gain_diagonals(law.gain_kind, law.shape, law.gains, cart[E], cart[ED],
                                  cart[KP], cart[KV])  # fmt: skip
     for i in range(m):
@@ -110,25 +112,34 @@ def redundant_acceleration(law, terms, a, q, qd, Jinv, y):
 
     J# is the dynamically consistent inverse (into ``Jinv``); qdd_n is the posture's
     saturating PD (:func:`posture_acceleration`), which the projection keeps out of the task
-    (J (I - J# J) = 0). Returns the condition of :func:`kernels.task_inverse`.
+    (J (I - J# J) = 0). Near a singularity the task's inverse is damped
+    (:mod:`varigain.control.singular`), but the projection keeps the exact J#: a damped one
+    is no right inverse (J J# != I), and its projection would let the posture into the task.
+    Returns the condition of :func:`kernels.task_inverse`.
     """
     J, jdqd = terms.J, terms.jdqd
     n, m = qd.shape[0], a.shape[0]
     cond = kernels.task_inverse(J, terms.M, Jinv)
+    z = np.zeros(n)
+    posture_acceleration(law.shape, law.posture, q, qd, z)
+    Jz = np.zeros(m)
+    for r in range(m):
+        v = 0.0
+        for k in range(n):
+            v += J[r, k] * z[k]
+        Jz[r] = v
+    for j in range(n):  # the projected posture, z - J# (J z)
+        v = z[j]
+        for r in range(m):
+            v -= Jinv[j, r] * Jz[r]
+        y[j] = v
     lam2 = singular.damping_squared(J, cond)
     if lam2 > 0.0:
         singular.damped_inverse(J, terms.M, True, lam2, Jinv)
-    z = np.zeros(n)
-    posture_acceleration(law.shape, law.posture, q, qd, z)
     for j in range(n):
-        v = z[j]
+        v = y[j]
         for r in range(m):
             v += Jinv[j, r] * (a[r] - jdqd[r])
-        for k in range(n):
-            jsj = 0.0
-            for r in range(m):
-                jsj += Jinv[j, r] * J[r, k]
-            v -= jsj * z[k]
         y[j] = v
     return cond
 

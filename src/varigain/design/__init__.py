@@ -26,6 +26,7 @@ from varigain.design.certify import Certificate, certify
 from varigain.design.region import Region, build_region
 from varigain.errors import ConfigError
 from varigain.models import SerialChain
+from varigain.models.task import POSE
 from varigain.numerics import rounded
 from varigain.trajectories import Trajectory
 
@@ -222,6 +223,11 @@ def plan(
     if robot.drives is None:
         raise ConfigError(
             f"robot {robot.name!r} has no drive data: there is nothing to design for"
+        )
+    if robot.task.kind == POSE:
+        raise ConfigError(
+            "design: designs a position task's a_max; a pose task's orientation rows are not "
+            "covered yet (give a_max or kmax for them)"
         )
     if robot.dof != len(robot.task_axes):
         raise ConfigError(

@@ -74,7 +74,7 @@ def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
 def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
     n, m = robot.dof, len(robot.task_axes)
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
-                       ((n, n), n, n, m, (m, n), m)))  # fmt: skip
+                       ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
     codegen.chain_terms_twin()(robot.kernel_data(), robot.task.data(), q, qd, ws, out)
     return out
@@ -108,7 +108,10 @@ def _outputs(robot: SerialChain, boxes: np.ndarray) -> list[ModelTerms]:
             qd[j] = Interval(np.full(k, v[j]))
         over, at_c = _run_twin(robot, qb, qd), _run_twin(robot, qc, qd)
         fields = []
-        for a, c in zip(over, at_c, strict=True):
+        for key, a, c in zip(ModelTerms._fields, over, at_c, strict=True):
+            if key == "R":  # a pose's orientation, which the design does not cover
+                fields.append(a)
+                continue
             t = np.empty(a.shape, dtype=object)
             for idx in np.ndindex(a.shape):
                 t[idx] = MeanValue.of(a[idx], c[idx], radius)

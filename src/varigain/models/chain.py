@@ -10,7 +10,7 @@ import numpy as np
 from varigain.bundles import ChainData, ModelTerms
 from varigain.errors import ConfigError, SingularityError, UnreachableError
 from varigain.models import kernels
-from varigain.models.task import PositionTask
+from varigain.models.task import POSE, PositionTask, rotation_log, task_for
 from varigain.numerics import rounded
 
 
@@ -134,8 +134,9 @@ class SerialChain:
         joint_limits: (n, 2) lower and upper joint limits [rad].
         gravity_vector: (3,) gravitational acceleration in the base frame [m/s^2].
         tool: (3,) end-effector point in the last link frame [m].
-        task_axes: which base-frame coordinates (0 = x, 1 = y, 2 = z) form the task space;
-            at most as many as joints (fewer: a redundant arm, see :mod:`varigain.control.law`).
+        task_axes: which base-frame coordinates (0 = x, 1 = y, 2 = z) form the task space,
+            then 3, 4, 5 (rx, ry, rz) for a pose task's orientation (:mod:`.task`); at most
+            as many as joints (fewer: a redundant arm, see :mod:`varigain.control.law`).
         drives: the DC drives, or ``None`` for a robot driven by ideal torque sources.
         ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
         description: one line for listings.
@@ -146,6 +147,8 @@ class SerialChain:
         joint_names: one name per joint (a URDF's), for messages and listings.
         posture: (n,) a home posture [rad] where numerical IK starts (and a redundant arm's
             null-space posture); None: the middle of the joint limits.
+        task_frame: (3, 3) a pose task's frame R_f, the orientation its rotation rows are
+            measured from (:class:`.task.PoseTask`); None: the base frame's.
     """
 
     name: str
@@ -169,6 +172,7 @@ class SerialChain:
     frames: np.ndarray = None  # type: ignore[assignment]
     joint_names: tuple[str, ...] = ()
     posture: np.ndarray | None = None
+    task_frame: np.ndarray | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         """Validate shapes and physics (positive masses, SPD inertias, square task)."""
@@ -232,12 +236,13 @@ class SerialChain:
                 raise ConfigError(f"link_inertia[{k}] must be symmetric; got {tensor.tolist()}")
             if np.linalg.eigvalsh(tensor).min() < -1e-12:
                 raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
-        axes = PositionTask(self.task_axes).axes
+        task = task_for(self.task_axes, self.task_frame)
+        axes = tuple(int(a) for a in task.data().rows)
         # at most n task rows: a redundant arm (m < n) gets a generalised inverse in the law
         if len(axes) > n:
             raise ConfigError(
-                f"task_axes must be 1 to {min(n, 3)} distinct values among 0, 1, 2 (x, y, z); "
-                f"got {axes}"
+                f"task_axes must be at most {n} rows (the joints) of 0, 1, 2 (x, y, z) and "
+                f"3, 4, 5 (rx, ry, rz); got {axes}"
             )
         object.__setattr__(self, "task_axes", axes)
         if np.any(self.joint_limits[:, 0] >= self.joint_limits[:, 1]):
@@ -266,8 +271,8 @@ class SerialChain:
 
     @property
     def task(self) -> PositionTask:
-        """The task the robot is controlled in: its tool point along :attr:`task_axes`."""
-        return PositionTask(self.task_axes)
+        """The task the robot is controlled in: :attr:`task_axes` (and :attr:`task_frame`)."""
+        return task_for(self.task_axes, self.task_frame)
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
         """The chain data in the order of :class:`varigain.bundles.ChainData`.
@@ -366,8 +371,10 @@ class SerialChain:
         qv = self._vector("q", q)
         qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m))  # fmt: skip
+                         np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
         kernels.chain_terms(self.kernel_data(), task.data(), qv, qdv, kernels.workspace(n), out)
+        if task.kind == POSE:  # the orientation rows' coordinates, r = log(R_f^T R)
+            out.p[-3:] = rotation_log(out.R.ravel())
         return DynamicsTerms(*out)
 
     def inertia(self, q: object) -> np.ndarray:
@@ -449,9 +456,10 @@ class SerialChain:
             raise ConfigError(f"x must have shape ({m},); got shape {xv.shape}")
         # a point beyond the reach bound cannot be reached on any branch; refusing it here
         # also keeps absurd coordinates (1e308 m) out of the closed forms' squares
-        if not np.all(np.isfinite(xv)) or np.abs(xv).max() > self.reach():
+        position = xv[: self.task.position_rows]
+        if not np.all(np.isfinite(xv)) or np.abs(position).max() > self.reach():
             raise self.unreachable(xv, "it lies beyond the arm's reach")
-        if self.ik is not None:
+        if self.ik is not None and self.task.kind != POSE:
             return self.ik(self, xv, arm, elbow)
         from varigain.models.ik import TOLERANCE, numerical_ik
 
@@ -497,6 +505,7 @@ class DynamicsTerms:
     p: np.ndarray
     J: np.ndarray
     jdqd: np.ndarray
+    R: np.ndarray  # a pose task's tool orientation in its task frame (identity otherwise)
 
 
 @dataclass(frozen=True)

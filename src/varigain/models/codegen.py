@@ -43,6 +43,7 @@ from numba.core.dispatcher import Dispatcher
 
 from varigain.bundles import ChainData, ModelTerms, TaskData
 from varigain.models import kernels, polynomial
+from varigain.models.task import POSITION
 
 #: Arguments of every generated model function, as the loop calls it.
 SIGNATURE = "chain, task, q, qd, ws, out"
@@ -170,6 +171,8 @@ def model_source(
     The body is the shorter of the expanded polynomials (:mod:`.polynomial`) and the traced
     operations.
     """
+    if task.kind == POSITION:  # only a pose reads the tool's orientation
+        skip = (*skip, "R")
     chain_terms = _python_twin(kernels)["chain_terms"]
     bodies = [_traced_body(chain_terms, chain, task, skip)]
     try:
@@ -194,6 +197,7 @@ def _run(
     out = ModelTerms(
         np.zeros((n, n), dtype=object), np.zeros(n, dtype=object), np.zeros(n, dtype=object),
         np.zeros(m, dtype=object), np.zeros((m, n), dtype=object), np.zeros(m, dtype=object),
+        np.zeros((3, 3), dtype=object),
     )  # fmt: skip
     ws = np.zeros(kernels.STRIDE * n, dtype=object)
     chain_terms(chain, task, q, qd, ws, out)  # type: ignore[operator]

@@ -1,6 +1,7 @@
-"""Numerical inverse kinematics of the task position, for arms without a closed form.
+"""Numerical inverse kinematics of the task coordinates, for arms without a closed form.
 
-Damped least squares (Levenberg-Marquardt) on the task coordinates, with the joint limits
+Damped least squares (Levenberg-Marquardt) on the task's error (for a pose the rotation
+vector of the remaining rotation, :mod:`varigain.models.task`), with the joint limits
 as a clamp on every step: ``dq = J^T (J J^T + lambda^2 I)^-1 e``, lambda shrinking while the
 error falls and growing when a step fails. On a redundant arm the steps are the least-norm
 ones, so the answer stays close to where the search started: the ``seed`` (the previous point
@@ -21,7 +22,7 @@ import numpy as np
 if TYPE_CHECKING:
     from varigain.models.chain import SerialChain
 
-#: A solution puts the tool within this distance of the point [m].
+#: A solution puts the task coordinates within this distance of the target [m, rad].
 TOLERANCE = 1e-10
 #: Iterations of one search, and searches from random postures after the seed's.
 ITERATIONS = 200
@@ -32,8 +33,9 @@ def _search(robot: SerialChain, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarra
     """One damped least-squares search from ``q``: the posture reached and its error [m]."""
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     q = np.clip(q, lo, hi)
+    task = robot.task
     t = robot.terms(q)
-    e = x - t.p
+    e = task.compute_error(x, t.p)
     err = float(np.linalg.norm(e))
     lam = 1e-2
     m = x.shape[0]
@@ -44,7 +46,7 @@ def _search(robot: SerialChain, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarra
         dq = J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(m), e)
         trial = np.clip(q + dq, lo, hi)
         tt = robot.terms(trial)
-        e_new = x - tt.p
+        e_new = task.compute_error(x, tt.p)
         err_new = float(np.linalg.norm(e_new))
         if err_new < err:
             q, t, e, err = trial, tt, e_new, err_new

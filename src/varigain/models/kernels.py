@@ -165,11 +165,14 @@ def chain_terms(chain, task, q, qd, ws, out):
         out: :class:`varigain.bundles.ModelTerms`, filled: M (n, n) joint inertia [kg m^2],
             armature included; c (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m];
             g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
-            (linear) Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2].
+            Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2]. A pose task's orientation rows
+            (:mod:`varigain.models.task`) have J = R_f^T z_j, jdqd = R_f^T alpha (the tool's
+            angular acceleration at qdd = 0) [rad/s^2] and p = 0; R (3, 3) = R_f^T R_tool is
+            then filled, and left alone for a position task.
     """
     joints, mass, com, inertia, armature, gravity, tool = chain
     rows = task.rows
-    M, c, g, p, J, jdqd = out
+    M, c, g, p, J, jdqd = out.M, out.c, out.g, out.p, out.J, out.jdqd
     n = q.shape[0]
     R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     zero = (0.0, 0.0, 0.0)
@@ -236,10 +239,20 @@ def chain_terms(chain, task, q, qd, ws, out):
     rt = _rv(R, (tool[0], tool[1], tool[2]))
     pe = _add(o, rt)
     ae = _add(ao, _add(_cr(al, rt), _cr(w, _cr(w, rt))))
+    F = task.frame
     for a_ in range(rows.shape[0]):
         r_ = rows[a_]
-        p[a_] = pe[r_]
-        jdqd[a_] = ae[r_]
+        if r_ < 3:
+            p[a_] = pe[r_]
+            jdqd[a_] = ae[r_]
+        else:  # orientation: the angular acceleration in the task frame, R_f^T alpha
+            k_ = r_ - 3
+            p[a_] = 0.0
+            jdqd[a_] = F[0, k_] * al[0] + F[1, k_] * al[1] + F[2, k_] * al[2]
+    if task.kind == 1:  # a pose: the tool's orientation in the task frame, R_f^T R
+        for a_ in range(3):
+            for b_ in range(3):
+                out.R[a_, b_] = F[0, a_] * R[b_] + F[1, a_] * R[3 + b_] + F[2, a_] * R[6 + b_]
     # backward
     Nc = zero
     Fc = zero
@@ -293,7 +306,12 @@ def chain_terms(chain, task, q, qd, ws, out):
             M[j, i] = val
         col = _cr(z, _sub(pe, oj))
         for a_ in range(rows.shape[0]):
-            J[a_, j] = col[rows[a_]]
+            r_ = rows[a_]
+            if r_ < 3:
+                J[a_, j] = col[r_]
+            else:  # orientation: the joint's axis in the task frame, R_f^T z_j
+                k_ = r_ - 3
+                J[a_, j] = F[0, k_] * z[0] + F[1, k_] * z[1] + F[2, k_] * z[2]
 
 
 @njit(cache=True)

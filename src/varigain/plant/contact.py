@@ -34,6 +34,10 @@ class PlaneContact:
         slip_velocity: v_s of the smooth tangential direction [m/s].
         enabled: True for contact; False (the default) is free motion, as in a scenario
             that does not enable its environment.
+        linear_rows: how many of the task rows are positions (the first ones); None: all.
+            A pose task's orientation rows feel no force from the plane (it pushes on the
+            tool point, so it has no moment about it) and do not drag it: the normal is
+            zero there and the drag's tangential velocity leaves them out.
     """
 
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
@@ -43,6 +47,7 @@ class PlaneContact:
     friction: float = 0.0
     slip_velocity: float = 1e-3
     enabled: bool = False
+    linear_rows: int | None = None
 
     def __post_init__(self) -> None:
         """Validate and normalise the normal."""
@@ -53,6 +58,14 @@ class PlaneContact:
             )
         n = n / np.abs(n).max()  # first to order one, so that the norm cannot overflow
         n = n / np.linalg.norm(n)
+        if self.linear_rows is not None:
+            k = int(self.linear_rows)
+            if not 1 <= k <= n.shape[0] or np.any(n[k:]):
+                raise ConfigError(
+                    f"linear_rows must be 1 to {n.shape[0]} with the normal zero beyond them; "
+                    f"got {self.linear_rows!r} and normal {n.tolist()}"
+                )
+            object.__setattr__(self, "linear_rows", k)
         n.setflags(write=False)
         object.__setattr__(self, "normal", n)
         for name in ("height", "stiffness", "damping", "friction", "slip_velocity"):
@@ -67,9 +80,10 @@ class PlaneContact:
             raise ConfigError(f"slip_velocity must be > 0 m/s; got {self.slip_velocity!r}")
 
     def as_array(self) -> np.ndarray:
-        """(enabled, height, K_m, D_m, mu, v_s, n...) for the kernels."""
+        """(enabled, height, K_m, D_m, mu, v_s, n..., linear rows) for the kernels."""
         head = [float(self.enabled), self.height, self.stiffness, self.damping, self.friction]
-        return np.concatenate([np.array(head + [self.slip_velocity]), self.normal])
+        rows = self.normal.shape[0] if self.linear_rows is None else self.linear_rows
+        return np.concatenate([np.array(head + [self.slip_velocity]), self.normal, [rows]])
 
     def force(self, x: object, xd: object) -> np.ndarray:
         """Contact force f_m [N] at tool position x [m] and velocity xd [m/s]."""
@@ -102,9 +116,10 @@ def plane_force(env, x, xd, out):
         out[r] = fn * env[6 + r]
     if env[4] == 0.0:  # frictionless: skip the square root, on the loop's critical path
         return
+    linear = int(env[6 + m])  # the position rows; a pose's orientation rows do not drag
     vt2 = 0.0
-    for r in range(m):
+    for r in range(linear):
         vt2 += (xd[r] - ddelta * env[6 + r]) ** 2
     scale = env[4] * abs(fn) / np.sqrt(vt2 + env[5] ** 2)
-    for r in range(m):
+    for r in range(linear):
         out[r] += scale * (xd[r] - ddelta * env[6 + r])

@@ -14,9 +14,10 @@ from varigain import metrics
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.control.posture import Posture
-from varigain.errors import ConfigError
-from varigain.models import SerialChain
+from varigain.errors import ConfigError, UnreachableError
+from varigain.models import SerialChain, kernels
 from varigain.models.registry import MODELS, model
+from varigain.models.task import ORIENTATION, POSE, rotation_exp
 from varigain.plant import Friction, PlaneContact, Sensor
 from varigain.result import Result
 from varigain.scenario.path import start_and_path
@@ -31,7 +32,7 @@ from varigain.scenario.schema import (
     _wrap,
 )
 from varigain.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
-from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk
+from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk, oriented
 
 
 @dataclass(frozen=True)
@@ -79,12 +80,17 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     robot_doc = doc.get("robot", {})
     if not isinstance(robot_doc, dict):
         raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
-    robot = _robot(robot_doc)
+    given_robot = _robot(robot_doc)
+    robot, task = _task(given_robot, doc.get("task", {}))
     name = robot.name
-    n, m = robot.dof, len(robot.task_axes)
-    checked = _check_table(SCHEMA, doc, "", m, n)
+    n, m, mp = robot.dof, len(robot.task_axes), robot.task.position_rows
+    checked = _check_table(SCHEMA, doc, "", m, n, mp)
     if "posture" in checked["robot"]:
         robot = replace(robot, posture=np.array(checked["robot"]["posture"]))
+        given_robot = replace(given_robot, posture=robot.posture)
+    if robot.task.kind == POSE and "frame" not in task:
+        frame = _normal_frame(given_robot, checked)
+        robot = _wrap("task", lambda: replace(robot, task_frame=frame))
     for section in REQUIRED:
         if section not in checked:
             raise ConfigError(f"[{section}] is required; it is missing")
@@ -118,6 +124,10 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     )
     _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
     trajectory = _trajectory(checked["trajectory"])
+    if robot.task.kind == POSE:
+        trajectory = _wrap("task", lambda: oriented(
+            trajectory, task.get("rotation", (0.0, 0.0, 0.0)), task.get("rotation_start", 0.0),
+            task.get("rotation_duration", 1.0)))  # fmt: skip
     nyquist = np.pi / settings.control_period
     if trajectory.bandwidth() >= nyquist:
         raise ConfigError(
@@ -151,7 +161,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
         controllers.append(Controller(cname, gains, impedance, model=known, posture=posture,
                                       **extra))  # fmt: skip
-    start = robot_doc["start"]
+    start = list(robot_doc["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0) too
     q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
@@ -180,6 +190,50 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         engine=engine,
         mjcf=mjcf,
     )
+
+
+def _task(robot: SerialChain, doc: Any) -> tuple[SerialChain, dict[str, Any]]:
+    """The robot with the task of ``[task]``: its position rows, and a pose's orientation."""
+    task = _check_table(SCHEMA["task"], doc, "task", 0, 0)
+    if task.get("kind", "position") == "position":
+        if task.keys() - {"kind"}:
+            raise ConfigError(f"task.{sorted(task.keys() - {'kind'})[0]} applies to a pose task "
+                              "only; set task.kind = 'pose' or remove it")  # fmt: skip
+        return robot, task
+    frame = np.array(rotation_exp(*task.get("frame", (0.0, 0.0, 0.0)))).reshape(3, 3)
+    axes = (*robot.task_axes, *ORIENTATION)
+    return _wrap("task", lambda: replace(robot, task_axes=axes, task_frame=frame)), task
+
+
+def _normal_frame(robot: SerialChain, checked: dict[str, Any]) -> np.ndarray:
+    """A pose's default task frame: the tool normal to the plane, turned as little as can be.
+
+    The tool's orientation where the position task alone starts (``robot.start`` by IK from
+    the posture), turned by the least rotation that brings its z axis (the last joint's, the
+    flange's normal) along the plane's normal line, on the side it is nearer: so the frame
+    is one the arm holds near its posture, and the roll about the normal is the posture's.
+    """
+    r = checked["robot"]
+    try:
+        q = robot.inverse_kinematics(np.array(r["start"]), r.get("arm", "right"),
+                                     r.get("elbow", "up"), seed=r.get("posture"))  # fmt: skip
+    except UnreachableError as exc:
+        raise ConfigError(f"robot.start: {exc}") from None
+    R = np.zeros((robot.dof, 3, 3))
+    kernels.frames(robot.kernel_data().joints, q, R, np.zeros((robot.dof, 3)))
+    tool = R[-1]
+    mp = len(robot.task_axes)
+    normal = np.zeros(3)
+    normal[list(robot.task_axes)] = checked.get("environment", {}).get("normal", np.eye(mp)[-1])
+    normal /= np.linalg.norm(normal)
+    z = tool[:, 2]
+    target = normal if z @ normal >= 0 else -normal
+    axis = np.cross(z, target)
+    angle = np.arctan2(np.linalg.norm(axis), z @ target)
+    turn = np.eye(3)
+    if np.linalg.norm(axis) > 1e-12:
+        turn = np.array(rotation_exp(*(angle * axis / np.linalg.norm(axis)))).reshape(3, 3)
+    return turn @ tool
 
 
 def _robot(doc: dict[str, Any]) -> SerialChain:
@@ -300,9 +354,13 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     friction = Friction(**fr)  # the keys are its fields; its defaults are the scenario's
     env = checked.get("environment", {})
     # its keys are PlaneContact's fields and its defaults apply, but for the normal: along the
-    # last task axis (z for the PUMA), whatever the task's dimension
-    normal = list(np.eye(len(robot.task_axes))[-1])
-    contact = _wrap("environment", lambda: PlaneContact(**{"normal": normal, **env}))
+    # last position axis (z for the PUMA), whatever the task's dimension; a pose's orientation
+    # rows have none (PlaneContact.linear_rows)
+    m, mp = len(robot.task_axes), robot.task.position_rows
+    given = {k: v for k, v in env.items() if k != "normal"}
+    normal = np.zeros(m)
+    normal[:mp] = env.get("normal", np.eye(mp)[-1])
+    contact = _wrap("environment", lambda: PlaneContact(normal=normal, linear_rows=mp, **given))
     drives_doc = plant_doc.get("drives", {})
     if robot.drives is None:
         raise ConfigError(f"robot.model {robot.name!r} has no drive data")

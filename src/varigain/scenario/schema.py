@@ -16,8 +16,9 @@ from varigain.models.registry import MODELS
 
 # -- the schema --------------------------------------------------------------------------------
 # A leaf is (kind, constraint, help): kind in str, float, int, bool, vector, matrix, choice;
-# "vector" is one finite number per task axis (a scalar is broadcast); "matrix" is (m, m) or
-# its diagonal. Keys marked optional may be absent.
+# "vector" is one finite number per task axis (a scalar is broadcast), "pvector" one per
+# position axis (a pose task's rows without its orientation's); "matrix" is (m, m) or its
+# diagonal. Keys marked optional may be absent.
 _POS, _NONNEG, _ANY = "> 0", ">= 0", ""
 
 TRAJECTORY_KINDS = ("enveloped_sine", "hold", "min_jerk", "circle")
@@ -35,30 +36,47 @@ SCHEMA: dict[str, Any] = {
         "base": ("str", _ANY, "the URDF link whose frame is the base frame"),
         "locked": ("floats", _ANY, "URDF joints held fixed: name = value [rad]"),
         "posture": ("jvector", _ANY, "home posture [rad] where numerical IK starts"),
-        "start": ("vector", _ANY, "start position [m]"),
+        "start": ("pvector", _ANY, "start position [m]"),
         "arm": ("choice", ("right", "left"), "IK branch"),
         "elbow": ("choice", ("up", "down"), "IK branch"),
     },
+    "task": {  # what the law controls (varigain.models.task)
+        "kind": ("choice", ("position", "pose"), "the tool point, or the tool's pose"),
+        "frame": (
+            "xyz",
+            _ANY,
+            "a pose's task frame R_f, the orientation held, as a rotation vector in the "
+            "base frame [rad] (default: the tool at the start turned normal to the plane)",
+        ),
+        "rotation": (
+            "xyz",
+            _ANY,
+            "slerp of the orientation from R_f to R_f exp(rotation), a rotation vector "
+            "in R_f [rad] (default: held)",
+        ),
+        "rotation_start": ("float", _NONNEG, "start of the slerp [s]"),
+        "rotation_duration": ("float", _POS, "duration of the slerp [s]"),
+    },
     "trajectory": {
         "kind": ("choice", TRAJECTORY_KINDS, "trajectory kind"),
-        "centre": ("vector", _ANY, "centre [m]"),
-        "amplitude": ("vector", _ANY, "amplitude [m]"),
+        "centre": ("pvector", _ANY, "centre [m]"),
+        "amplitude": ("pvector", _ANY, "amplitude [m]"),
         "rate": ("float", _POS, "envelope rate"),
         "power": ("float", _POS, "envelope power"),
         "frequency": ("float", _ANY, "angular frequency [rad/s]"),
-        "point": ("vector", _ANY, "hold point [m]"),
-        "start": ("vector", _ANY, "start of the move [m]"),
-        "goal": ("vector", _ANY, "goal [m]"),
+        "point": ("pvector", _ANY, "hold point [m]"),
+        "start": ("pvector", _ANY, "start of the move [m]"),
+        "goal": ("pvector", _ANY, "goal [m]"),
         "duration": ("float", _POS, "move duration [s]"),
         "t0": ("float", _NONNEG, "move start [s]"),
         "radius": ("float", _POS, "radius [m]"),
-        "u": ("vector", _ANY, "first in-plane unit vector"),
-        "v": ("vector", _ANY, "second in-plane unit vector"),
+        "u": ("pvector", _ANY, "first in-plane unit vector"),
+        "v": ("pvector", _ANY, "second in-plane unit vector"),
         "phase": ("float", _ANY, "phase [rad]"),
     },
     "environment": {
         "enabled": ("bool", _ANY, "contact on"),
-        "normal": ("vector", _ANY, "outward normal"),
+        "normal": ("pvector", _ANY, "outward normal"),
         "height": ("float", _ANY, "plane offset along the normal [m]"),
         "stiffness": ("float", _NONNEG, "K_m [N/m]"),
         "damping": ("float", _NONNEG, "D_m [N s/m]"),
@@ -191,7 +209,9 @@ def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: int) -> Any:
+def _check_leaf(
+    spec: tuple[str, Any, str], value: Any, path: str, m: int, n: int, mp: int | None = None
+) -> Any:
     kind, constraint, help_ = spec
 
     def fail(expected: str) -> ConfigError:
@@ -231,8 +251,8 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
         if isinstance(value, str):
             raise fail(f"'auto' or a list of {m} finite numbers{word}")
         kind = "vector"
-    if kind in ("vector", "jvector", "xyz"):
-        size = {"vector": m, "jvector": n, "xyz": 3}[kind]
+    if kind in ("vector", "jvector", "xyz", "pvector"):
+        size = {"vector": m, "jvector": n, "xyz": 3, "pvector": m if mp is None else mp}[kind]
         if _finite(value):
             value = [value] * size
         if (
@@ -268,7 +288,9 @@ def _check_leaf(spec: tuple[str, Any, str], value: Any, path: str, m: int, n: in
     raise fail(f"a {m}x{m} matrix of finite numbers or its diagonal of {m}")
 
 
-def _check_table(schema: dict[str, Any], doc: Any, path: str, m: int, n: int) -> dict[str, Any]:
+def _check_table(
+    schema: dict[str, Any], doc: Any, path: str, m: int, n: int, mp: int | None = None
+) -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise ConfigError(f"{path or 'scenario'}: expected a table; got {_describe(doc)}")
     out: dict[str, Any] = {}
@@ -278,9 +300,9 @@ def _check_table(schema: dict[str, Any], doc: Any, path: str, m: int, n: int) ->
             continue
         spec = _lookup(schema, key, path)
         if isinstance(spec, dict):
-            out[key] = _check_table(spec, value, where, m, n)
+            out[key] = _check_table(spec, value, where, m, n, mp)
         else:
-            out[key] = _check_leaf(spec, value, where, m, n)
+            out[key] = _check_leaf(spec, value, where, m, n, mp)
     for key in REQUIRED.get(path, ()):
         if key not in out:
             raise ConfigError(f"{path}.{key} is required ({schema[key][2]}); it is missing")

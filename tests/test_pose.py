@@ -1,0 +1,208 @@
+"""Pose tasks: the orientation's rows, their error, trajectory, impedance and closed loop.
+
+Each orientation quantity is checked against an independent one: scipy's rotations for exp
+and log, Pinocchio's frame Jacobian and classical acceleration for the kernel's rows, finite
+differences of the slerp for its rates, and the closed loop's own records for the held tool.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from reference import pinocchio_arm, urdf_arm
+from scipy.spatial.transform import Rotation
+
+from varigain import scenario
+from varigain.control import law
+from varigain.control.gains import feedback_bound, saturating_gains
+from varigain.control.impedance import Impedance
+from varigain.errors import ConfigError
+from varigain.models import kernels
+from varigain.models.registry import URDF_MODELS, model
+from varigain.models.task import POSE, PoseTask, rotation_exp, rotation_log, task_for
+from varigain.plant import PlaneContact
+from varigain.simulate import Controller, simulate
+from varigain.step import ControllerStep
+from varigain.trajectories import hold, oriented
+
+FRAME = Rotation.from_rotvec([2.9, 0.3, -0.4]).as_matrix()  # a task frame near "tool down"
+
+
+def _pose(robot, frame=FRAME):
+    return replace(robot, task_axes=(*robot.task_axes[:3], 3, 4, 5), task_frame=frame)
+
+
+def test_exp_and_log_agree_with_scipy_across_the_angles():
+    rng = np.random.default_rng(1)
+    angles = np.r_[0.0, 1e-12, 1e-7, 1e-3, rng.uniform(0, np.pi, 200), np.pi - 1e-3,
+                   np.pi - 1e-7, np.pi]  # fmt: skip
+    for angle in angles:
+        axis = rng.normal(size=3)
+        r = angle * axis / np.linalg.norm(axis)
+        R = np.array(rotation_exp(*r)).reshape(3, 3)
+        assert np.allclose(R, Rotation.from_rotvec(r).as_matrix(), atol=1e-15, rtol=0)
+        back = np.array(rotation_log(R.ravel()))
+        if angle < np.pi - 1e-6:
+            assert np.allclose(back, r, atol=1e-12 if angle < np.pi - 1e-3 else 1e-9)
+        else:  # at pi, r and -r are the same rotation: compare the rotations
+            assert np.allclose(np.array(rotation_exp(*back)).reshape(3, 3), R, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["puma560-6", "panda", "ur5"])
+def test_the_orientation_rows_match_pinocchio(name):
+    """J's rows R_f^T z_j and Jdot qd's R_f^T alpha against Pinocchio's tool frame."""
+    if name in URDF_MODELS:
+        from varigain.models.urdf import packaged_urdf
+
+        robot = _pose(model(name))
+        ref = urdf_arm(robot, packaged_urdf(name), URDF_MODELS[name])
+    else:
+        robot = _pose(model(name))
+        ref = pinocchio_arm(robot)
+    rng = np.random.default_rng(2)
+    offsets = []
+    for _ in range(100):
+        q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3, 3, robot.dof)
+        t = robot.terms(q, qd)
+        Jp = pin.computeFrameJacobian(ref.model, ref.data, q, ref.tool,
+                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)  # fmt: skip
+        assert np.allclose(t.J[3:], FRAME.T @ Jp[3:], atol=1e-10)
+        assert np.allclose(t.J[:3], Jp[:3], atol=1e-10)
+        pin.forwardKinematics(ref.model, ref.data, q, qd, np.zeros_like(q))
+        pin.updateFramePlacements(ref.model, ref.data)
+        acc = pin.getFrameClassicalAcceleration(ref.model, ref.data, ref.tool,
+                                                pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)  # fmt: skip
+        scale = max(1.0, np.abs(acc.angular).max())
+        assert np.allclose(t.jdqd[3:], FRAME.T @ acc.angular, atol=1e-10 * scale)
+        # the tool frame: Pinocchio's is on the same body, a constant rotation away
+        offsets.append(t.R.T @ FRAME.T @ ref.data.oMf[ref.tool].rotation)
+        assert np.allclose(t.p[3:], Rotation.from_matrix(t.R).as_rotvec(), atol=1e-9)
+    assert np.allclose(offsets, offsets[0], atol=1e-10)
+    if name not in URDF_MODELS:  # a DH chain's tool frame is the last body's itself
+        assert np.allclose(offsets[0], np.eye(3), atol=1e-12)
+
+
+def test_the_error_is_the_remaining_rotation():
+    task = PoseTask((0, 1, 2), FRAME)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        target, x = rng.normal(0, 0.5, 6), rng.normal(0, 0.5, 6)
+        e = task.compute_error(target, x)
+        assert np.allclose(e[:3], target[:3] - x[:3], atol=1e-15)
+        Ro = Rotation.from_rotvec(target[3:])
+        R = Rotation.from_rotvec(x[3:])
+        assert np.allclose(e[3:], (Ro * R.inv()).as_rotvec(), atol=1e-12)
+
+
+def test_task_axes_refuse_a_partial_orientation():
+    with pytest.raises(ConfigError, match="all three orientation rows"):
+        task_for((0, 1, 2, 5), None)
+    with pytest.raises(ConfigError, match="rotation matrix"):
+        PoseTask((0, 1, 2), np.diag([1.0, 1.0, -1.0]))
+
+
+def test_the_slerp_rates_are_the_angular_velocity_and_acceleration():
+    """Finite differences of R(t) = R_f exp(r(t)): w_f = R_f^T w equals the xd rows."""
+    w = np.array([0.4, -0.9, 0.3])
+    traj = oriented(hold([0.1, 0.2, 0.3]), w, t0=0.5, duration=2.0)
+    assert traj.dim == 6
+    h = 1e-5
+
+    def rot(t):
+        return Rotation.from_rotvec(traj.at(t)[0][3:])
+
+    for t in (0.3, 0.7, 1.2, 1.9, 2.6):
+        x, xd, xdd = traj.at(t)
+        omega = (rot(t + h) * rot(t - h).inv()).as_rotvec() / (2 * h)  # R_f-frame rates
+        assert np.allclose(omega, xd[3:], atol=1e-8)
+        assert np.allclose((traj.at(t + h)[1] - traj.at(t - h)[1])[3:] / (2 * h), xdd[3:],
+                           atol=1e-5)  # fmt: skip
+        assert np.allclose(x[:3], [0.1, 0.2, 0.3]) and not np.any(xd[:3])
+    assert np.allclose(traj.at(2.5)[0][3:], w, atol=1e-15)
+    assert np.allclose(traj.at(0.0)[0][3:], 0.0)
+    with pytest.raises(ConfigError, match="less than pi"):
+        oriented(hold([0.0, 0.0, 0.0]), [0.0, 0.0, 3.2])
+
+
+def _step(robot, traj, gains=None, imp=None):
+    gains = gains or saturating_gains([180.0] * 6, [0.257, 5.2, 5.37, 5.37, 5.37, 5.37])
+    imp = imp or Impedance([1.0] * 6, [10.0] * 6, [25.0] * 6)
+    return ControllerStep(robot, Controller("variable", gains, imp), traj)
+
+
+def test_eq11_bounds_the_rotational_rows_too():
+    """|a - xdd_o| <= k_max + 2 sqrt(k_p) v_0 on every row, over random states."""
+    robot = _pose(model("puma560-6"))
+    q0 = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
+    x0 = robot.terms(q0).p
+    step = _step(robot, oriented(hold(x0[:3]), [0.3, 0.2, -0.1], duration=1.0))
+    bound = feedback_bound(
+        step_gains := saturating_gains([180.0] * 6, [0.257, 5.2, 5.37, 5.37, 5.37, 5.37])
+    )
+    assert step_gains is not None
+    rng = np.random.default_rng(4)
+    worst = np.zeros(6)
+    for k in range(300):
+        q, qd = q0 + rng.normal(0, 0.5, 6), rng.normal(0, 20.0, 6)
+        step.step(0.01 * k, q, qd, np.zeros(6))
+        fb = np.abs(step.cart[law.ACC] - step.cart[law.XDDO])
+        worst = np.maximum(worst, fb / bound)
+    assert np.all(worst <= 1.0 + 1e-12)
+    assert worst[3:].max() > 0.8  # the states did come near the rotational bound
+
+
+def test_the_compliant_frame_turns_by_the_filter_rotation():
+    """A constant moment m: x_a -> K^-1 m, and R_o = exp(-x_a) R_d (the target is turned)."""
+    robot = _pose(model("puma560-6"))
+    q = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
+    x = robot.terms(q).p
+    step = _step(robot, oriented(hold(x[:3])))
+    moment = np.array([0.0, 0.0, 0.0, 0.5, -0.25, 1.0])  # [N m], the K of 25 N m/rad
+    for k in range(5000):  # 5 s: the filter (A 1, B 10, K 25) settles in about 1 s
+        step.step(0.001 * k, q, np.zeros(6), moment)
+    xa = step.cart[law.XA][3:]
+    assert np.allclose(xa, moment[3:] / 25.0, rtol=1e-6)
+    Ro = Rotation.from_rotvec(step.cart[law.XO][3:])
+    assert np.allclose(Ro.as_matrix(), Rotation.from_rotvec(-xa).as_matrix(), atol=1e-12)
+
+
+def test_a_pose_start_is_found_by_ik_and_held():
+    robot = _pose(model("puma560-6"))
+    q0 = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
+    target = robot.terms(q0).p + np.r_[0.01, -0.02, 0.0, 0.05, -0.03, 0.02]
+    q = robot.inverse_kinematics(target, seed=q0)
+    assert np.abs(robot.task.compute_error(target, robot.terms(q).p)).max() < 1e-10
+
+
+def test_the_plane_neither_pushes_nor_drags_the_orientation_rows():
+    contact = PlaneContact(normal=np.r_[0.0, 0.0, 1.0, 0.0, 0.0, 0.0], height=0.5,
+                           friction=0.5, enabled=True, linear_rows=3)  # fmt: skip
+    position = PlaneContact(normal=[0.0, 0.0, 1.0], height=0.5, friction=0.5, enabled=True)
+    x, xd = np.r_[0.1, 0.2, 0.499, 0.3, 0.2, 0.1], np.r_[0.05, -0.02, 0.0, 3.0, -2.0, 1.0]
+    f = contact.force(x, xd)
+    assert not np.any(f[3:])
+    assert np.allclose(f[:3], position.force(x[:3], xd[:3]), rtol=1e-15)
+    with pytest.raises(ConfigError, match="linear_rows"):
+        PlaneContact(normal=np.r_[0.0, 0.0, 1.0, 0.0, 1.0, 0.0], linear_rows=3)
+
+
+def test_puma6_holds_its_tool_normal_to_the_plane():
+    """The embedded scenario's closed loop: the tool's z axis stays on the plane's normal."""
+    doc, _ = scenario.load_document("puma6")
+    doc["simulation"]["horizon"], doc["metrics"]["steady_start"] = 8.0, 5.0
+    exp = scenario.build(doc)
+    assert exp.robot.task.kind == POSE
+    results = {c.name: simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+               for c in exp.controllers}  # fmt: skip
+    n = exp.robot.dof
+    R, o = np.zeros((n, 3, 3)), np.zeros((n, 3))
+    worst = {}
+    for name, res in results.items():
+        tilt = 0.0
+        for q in res.q[res.t >= exp.steady_start][::50]:
+            kernels.frames(exp.robot.kernel_data().joints, q, R, o)
+            tilt = max(tilt, np.arccos(np.clip(R[-1][2, 2], -1, 1)))  # from the normal +z
+        worst[name] = tilt
+    assert worst["variable"] < 2e-3  # [rad]: about 0.1 degree
+    assert worst["variable"] < worst["constant"] / 3
