@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from varigain.models.task import POSE
 from varigain.scenario import Experiment
 
 # the NumPy loop is the tests' independent reference of the control law; the peers reuse it
@@ -35,8 +36,21 @@ def pinocchio_loop(exp: Experiment, controller_index: int, horizon: float) -> np
 
     arm = pinocchio_arm(exp.plant.robot)
     model, data, fid = arm.model, arm.data, arm.tool
-    rows = list(exp.plant.robot.task_axes)
+    task = exp.plant.robot.task
+    rows = list(exp.plant.robot.task_axes[: task.position_rows])
+    Rf = task.data().frame  # a pose's task frame (the tool frame is the last body's, as ours)
+    pose = task.kind == POSE
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def jacobian(q):
+        J6 = pin.computeFrameJacobian(model, data, q, fid, frame)
+        return np.vstack([J6[:3][rows], Rf.T @ J6[3:]]) if pose else J6[:3][rows]
+
+    def position(q):
+        p = data.oMf[fid].translation[rows]
+        if not pose:
+            return p.copy()
+        return np.concatenate([p, pin.log3(Rf.T @ data.oMf[fid].rotation)])
 
     def terms(q, qd):
         M = pin.crba(model, data, q)
@@ -45,14 +59,13 @@ def pinocchio_loop(exp: Experiment, controller_index: int, horizon: float) -> np
         c = pin.nonLinearEffects(model, data, q, qd) - g
         pin.forwardKinematics(model, data, q, qd, np.zeros_like(q))
         pin.updateFramePlacements(model, data)
-        x = data.oMf[fid].translation[rows].copy()
-        J = pin.computeFrameJacobian(model, data, q, fid, frame)[:3][rows]
-        jd = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear[rows]
-        return M, c, g, x, J, jd
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, frame)
+        jd = np.concatenate([acc.linear[rows], Rf.T @ acc.angular]) if pose else acc.linear[rows]
+        return M, c, g, position(q), jacobian(q), jd
 
     def plant_terms(q):
-        J = pin.computeFrameJacobian(model, data, q, fid, frame)[:3][rows]
-        return data.oMf[fid].translation[rows].copy(), J
+        J = jacobian(q)  # computeFrameJacobian updates the frames at q
+        return position(q), J
 
     def accel(q, qd, tau):
         return pin.aba(model, data, q, qd, tau).copy()

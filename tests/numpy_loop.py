@@ -8,6 +8,7 @@ and the benchmark (``bench/peers.py``) can wrap each peer library's model terms 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from varigain.control import singular
 from varigain.scenario import Experiment
@@ -41,6 +42,7 @@ class NumpyLoop:
         self.n_, self.h, self.km_env = c.normal, c.height, c.stiffness
         self.contact_on = c.enabled
         self.posture_rows = posture_rows(self.ctrl, robot, exp.q0)
+        self.pose = len(robot.task_axes) > robot.task.position_rows
 
     def contact(self, x, xd):
         delta = self.n_ @ x - self.h
@@ -90,6 +92,10 @@ class NumpyLoop:
         xo, xdo, xddo = xd_ - xa, xdd_ - xda, xddd_ - xdda
         xdot = J @ qd
         e, ed = xo - x, xdo - xdot
+        if self.pose:  # the orientation rows: R_o = exp(-x_a) exp(r_d), e = log(R_o R^T)
+            k = m - 3
+            Ro = pin.exp3(-xa[k:]) @ pin.exp3(xd_[k:])
+            e[k:] = pin.log3(Ro @ pin.exp3(x[k:]).T)
         kp, kv = self.gains(e, ed)
         a = xddo + kv * ed + kp * e
         m = J.shape[0]

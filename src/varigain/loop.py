@@ -191,7 +191,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         pterms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                             np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
     pp, pJ = pterms.p, pterms.J
-    work = LawWork(np.zeros((n, 2 * n)), np.zeros((n, m)), np.zeros(n),
+    work = LawWork(np.zeros((n, law.work_columns(n, m))), np.zeros((n, m)), np.zeros(n),
                    np.zeros((law.CART_ROWS, m)), np.zeros(n))  # fmt: skip
     cart, tcmd = work.cart, work.tau
     imp_maps, imp_bound = law_data.impedance, law_data.accel_bound
@@ -346,7 +346,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip
     model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
-    work = LawWork(mats[LU, :n, : 2 * n], mats[JINV, :n, :m], _vector(vec, table, V_Y),
+    work = LawWork(mats[LU, :n, :], mats[JINV, :n, :m], _vector(vec, table, V_Y),
                    mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(

@@ -22,7 +22,6 @@ paper's law unchanged. Near a singularity either inverse becomes a damped one
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from varigain.control import gains as gains_kernels
@@ -93,7 +92,7 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
                 v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
             y[j] = v
     else:  # a redundant arm, in a kernel of its own: inlined, it would cost every loop's compile
-        cond = redundant_acceleration(law, terms, cart[ACC], q, qd, Jinv, y)
+        cond = redundant_acceleration(law, terms, cart[ACC], q, qd, work)
     feedforward = law.feedforward
     for i in range(n):
         acc = c[i] + g[i]
@@ -107,22 +106,34 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
 
 
 @njit(cache=True)
-def redundant_acceleration(law, terms, a, q, qd, Jinv, y):
+def work_columns(n, m):
+    """Columns of the law's (n, .) scratch ``LawWork.lu``.
+
+    The elimination's 2n, or for a redundant arm what :func:`redundant_acceleration` keeps
+    there: n + 3m + 2 for the task's inverse, then 7 joint vectors.
+    """
+    return max(2 * n, n + 3 * m + 9) if n > m else 2 * n
+
+
+@njit(cache=True)
+def redundant_acceleration(law, terms, a, q, qd, work):
     """The joint acceleration for n > m: y = J# (a - Jdot qd) + (I - J# J) qdd_n.
 
-    J# is the dynamically consistent inverse (into ``Jinv``); qdd_n is the posture's
+    J# is the dynamically consistent inverse (into ``work.Jinv``); qdd_n is the posture's
     saturating PD (:func:`posture_acceleration`), which the projection keeps out of the task
     (J (I - J# J) = 0). Near a singularity the task's inverse is damped
     (:mod:`varigain.control.singular`), but the projection keeps the exact J#: a damped one
     is no right inverse (J J# != I), and its projection would let the posture into the task.
+    Everything lives in ``work``'s arrays (:func:`work_columns`): nothing is allocated.
     Returns the condition of :func:`kernels.task_inverse`.
     """
     J, jdqd = terms.J, terms.jdqd
+    W, Jinv, y = work.lu, work.Jinv, work.y
     n, m = qd.shape[0], a.shape[0]
-    cond = kernels.task_inverse(J, terms.M, Jinv)
-    z = np.zeros(n)
-    posture_acceleration(law.shape, law.posture, q, qd, z)
-    Jz = np.zeros(m)
+    cond = kernels.task_inverse_in(J, terms.M, Jinv, W)
+    c0 = n + 3 * m + 2
+    z, Jz = W[:, c0], W[:m, c0 + 1]
+    posture_acceleration(law.shape, law.posture, q, qd, z, W[:, c0 + 2 : c0 + 7])
     for r in range(m):
         v = 0.0
         for k in range(n):
@@ -145,10 +156,13 @@ def redundant_acceleration(law, terms, a, q, qd, Jinv, y):
 
 
 @njit(cache=True)
-def posture_acceleration(shape, posture, q, qd, out):
-    """qdd_n = K_p,n(e) e + K_v,n(e, -qd) (-qd), e = q_n - q [rad/s^2] (control.posture)."""
+def posture_acceleration(shape, posture, q, qd, out, scratch):
+    """qdd_n = K_p,n(e) e + K_v,n(e, -qd) (-qd), e = q_n - q [rad/s^2] (control.posture).
+
+    ``scratch`` is (n, >= 4): the columns hold e, -qd and the two gains.
+    """
     n = q.shape[0]
-    e, ed, kp, kv = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    e, ed, kp, kv = scratch[:, 0], scratch[:, 1], scratch[:, 2], scratch[:, 3]
     for i in range(n):
         e[i] = posture[3, i] - q[i]
         ed[i] = -qd[i]

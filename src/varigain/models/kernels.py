@@ -393,7 +393,16 @@ def ldl_solve(A, b, L, x):
     (Cholesky needs n of each). Returns False if a pivot d_j is not positive (``A`` not
     numerically positive definite, or not finite).
     """
-    n = b.shape[0]
+    if not ldl_factor(A, L):
+        return False
+    ldl_back(L, b, x, b.shape[0])
+    return True
+
+
+@njit(cache=True, inline="always")
+def ldl_factor(A, L):
+    """The factor of :func:`ldl_solve` into ``L``; False if a pivot is not positive."""
+    n = A.shape[0]
     for j in range(n):
         d = A[j, j]
         for k in range(j):
@@ -408,6 +417,12 @@ def ldl_solve(A, b, L, x):
                 u -= L[i, k] * L[k, j]
             L[j, i] = u
             L[i, j] = u * r
+    return True
+
+
+@njit(cache=True, inline="always")
+def ldl_back(L, b, x, n):
+    """X = A^-1 b from :func:`ldl_factor`'s ``L``, on the first n entries of b and x."""
     for i in range(n):
         z = b[i]
         for k in range(i):
@@ -418,7 +433,6 @@ def ldl_solve(A, b, L, x):
         for k in range(i + 1, n):
             v -= L[k, i] * x[k]
         x[i] = v
-    return True
 
 
 @njit(cache=True, inline="always")
@@ -541,26 +555,54 @@ def task_inverse(J, M, out):
     joint accelerations J# (a - Jdot qd) realise the task acceleration a with the least
     kinetic energy; N = I - J# J projects onto the motions that leave the task alone. ``out``
     is (n, m). Returns ``|J|_F |J#|_F`` (infinite when J M^-1 J^T is singular), the condition
-    the loop's guard reads.
+    the loop's guard reads. :func:`task_inverse_in` is the same in caller-given scratch.
     """
     m, n = J.shape
-    L = np.zeros((n, n))
-    col, x = np.zeros(n), np.zeros(n)
-    X = np.zeros((n, m))  # M^-1 J^T, column by column
+    return task_inverse_in(J, M, out, np.zeros((n, n + 3 * m + 2)))
+
+
+@njit(cache=True)
+def task_inverse_in(J, M, out, W):
+    """:func:`task_inverse` with its scratch in the columns of ``W`` (n, >= n + 3m + 2).
+
+    M is factored once (LDL^T) for the m columns of M^-1 J^T, and J M^-1 J^T, positive
+    definite for a J of full rank, by LDL^T too: no allocation, which the loop pays per
+    sample (measured on the Panda: the six factorisations and eleven allocations of the
+    first version cost a third of its sample).
+    """
+    m, n = J.shape
+    L = W[:, :n]
+    X = W[:, n : n + m]  # M^-1 J^T
+    A = W[:m, n + m : n + 2 * m]  # J M^-1 J^T
+    La = W[:m, n + 2 * m : n + 3 * m]
+    b = W[:, n + 3 * m]
+    x = W[:, n + 3 * m + 1]
+    if not ldl_factor(M, L):
+        return np.inf
     for r in range(m):
         for i in range(n):
-            col[i] = J[r, i]
-        if not spd_solve(M, col, L, x):
-            return np.inf
+            b[i] = J[r, i]
+        ldl_back(L, b, x, n)
         for i in range(n):
             X[i, r] = x[i]
-    lam_inv = np.zeros((m, m))
-    _matmul(J, X, lam_inv)  # J M^-1 J^T, the inverse of the task-space inertia
-    lam = np.zeros((m, m))
-    if not np.isfinite(invert(lam_inv, np.zeros((m, 2 * m)), lam)):
+    _matmul(J, X, A)
+    if not ldl_factor(A, La):
         return np.inf
-    _matmul(X, lam, out)
-    return np.sqrt(np.sum(J * J) * np.sum(out * out))
+    norm_j, norm_o = 0.0, 0.0
+    for c in range(m):  # column c of (J M^-1 J^T)^-1, then of X times it
+        for r in range(m):
+            b[r] = 1.0 if r == c else 0.0
+        ldl_back(La, b, x, m)
+        for i in range(n):
+            v = 0.0
+            for r in range(m):
+                v += X[i, r] * x[r]
+            out[i, c] = v
+            norm_o += v * v
+    for r in range(m):
+        for i in range(n):
+            norm_j += J[r, i] * J[r, i]
+    return np.sqrt(norm_j * norm_o)
 
 
 @njit(cache=True, inline="always")
