@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 import pytest
+from expect import exit_2
 from reference import pinocchio_arm, urdf_arm
 from scipy.spatial.transform import Rotation
 
@@ -206,3 +207,34 @@ def test_puma6_holds_its_tool_normal_to_the_plane():
         worst[name] = tilt
     assert worst["variable"] < 2e-3  # [rad]: about 0.1 degree
     assert worst["variable"] < worst["constant"] / 3
+
+
+@pytest.mark.parametrize(
+    ("name", "sets", "message"),
+    [
+        ("puma6", ["controllers.constant.kp=[20.0, 20.0, 20.0]"],
+         "controllers.constant.kp: expected a list of 6 finite numbers"),
+        ("paper", ["task.frame=[0.0, 0.0, 1.0]"], "task.frame applies to a pose task only"),
+        ("puma6", ["task.rotation=[0.0, 0.0, 3.2]"], "rotation must turn by less than pi rad"),
+        ("puma6", ["task.kind='orientation'"], "task.kind: expected one of"),
+        ("paper", ["null_space.kp=5.0"], "null_space: expected no table for an arm with as many"),
+        ("puma6", ["task.rotation_duration=0.0"], "task.rotation_duration: expected"),
+    ],
+)  # fmt: skip
+def test_bad_pose_input_is_exit_2_naming_the_key(tmp_path, capsys, name, sets, message):
+    out = tmp_path / "r"
+    exit_2(["run", name, "--out", str(out), "--no-checks"], sets, capsys, message, out)
+
+
+def test_a_slerped_orientation_is_tracked(tmp_path):
+    """The PUMA turns its tool by 0.3 rad about x while tracing the segment: both laws follow."""
+    doc, _ = scenario.load_document("puma6")
+    doc["task"].update(rotation=[0.3, 0.0, 0.0], rotation_start=6.0, rotation_duration=2.0)
+    doc["simulation"]["horizon"], doc["metrics"]["steady_start"] = 10.0, 5.0
+    exp = scenario.build(doc)
+    res = simulate(exp.plant, exp.controllers[1], exp.trajectory, exp.q0, exp.settings)
+    assert res.complete
+    end = res.t >= 9.0
+    assert np.allclose(res.x_des[end][:, 3], 0.3)
+    assert np.abs(res.error[end][:, 3:]).max() < 5e-3  # [rad]
+    assert np.abs(res.error[res.t >= 5.0][:, 3:]).max() < 2e-2

@@ -377,7 +377,7 @@ def _numeric_keys(schema, prefix=""):
         path = f"{prefix}.{key}" if prefix else key
         if isinstance(spec, dict):
             yield from _numeric_keys(spec, path)
-        elif spec[0] in ("float", "vector", "jvector", "int"):
+        elif spec[0] in ("float", "vector", "pvector", "jvector", "int"):
             yield path, spec[0]
 
 

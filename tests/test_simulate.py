@@ -63,7 +63,8 @@ def test_joint_limit_guard_stops_and_keeps_the_partial_result(paper):
 
 def test_singularity_guard(paper):
     settings = replace(paper.settings, max_condition=2.0)
-    with pytest.raises(SimulationError, match="near-singular at t = 0.0000 s"):
+    with pytest.raises(SimulationError, match=r"near-singular \(condition number cond_F\(J\) = "
+                       r"5.66 exceeds max_condition = 2\) at t = 0.0000 s"):  # fmt: skip
         simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, settings)
 
 

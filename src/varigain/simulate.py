@@ -494,17 +494,25 @@ def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.Mo
 _SHIPPED: set[str] = set()
 
 
-def _data_key(*robots: SerialChain) -> str:
-    return hashlib.sha256(
-        b"".join(a.tobytes() for r in robots for a in (*r.kernel_data(), r.task.data().rows))
-    ).hexdigest()
+def _data_key(*robots: SerialChain, task: bool = True) -> str:
+    """A digest of the robots' chain data, and of their tasks (kind, rows, frame) if ``task``."""
+    parts = []
+    for r in robots:
+        parts += [a.tobytes() for a in r.kernel_data()]
+        if task:
+            t = r.task.data()
+            parts += [bytes([t.kind]), t.rows.tobytes(), t.frame.tobytes()]
+    return hashlib.sha256(b"".join(parts)).hexdigest()
 
 
 def shipped(robot: SerialChain) -> bool:
-    """True when ``robot`` has the data of a registered robot as shipped (``varigain models``).
+    """True when ``robot`` has the data and task of a registered robot as shipped.
 
     Only those get a loop generated for their data: a study that varies a robot's data would
-    otherwise generate and compile a new module per variant.
+    otherwise generate and compile a new module per variant. A pose task is not a registered
+    robot's: it runs the loop for its shape (measured on the Panda, 131x real time against
+    84x for a loop generated with its frame, whose traced model is longer than the loops it
+    unrolls).
     """
     from varigain.models.registry import MODELS
 
