@@ -506,13 +506,13 @@ def _data_key(*robots: SerialChain, task: bool = True) -> str:
 
 
 def shipped(robot: SerialChain) -> bool:
-    """True when ``robot`` has the data and task of a registered robot as shipped.
+    """True when ``robot`` has the chain data of a registered robot as shipped (any task).
 
     Only those get a loop generated for their data: a study that varies a robot's data would
-    otherwise generate and compile a new module per variant. A pose task is not a registered
-    robot's: it runs the loop for its shape (measured on the Panda, 131x real time against
-    84x for a loop generated with its frame, whose traced model is longer than the loops it
-    unrolls).
+    otherwise generate and compile a new module per variant. The task may be any: a pose
+    task's frame is a scenario's choice, and its loop is generated with it (measured, an
+    interleaved A/B of 5 runs each: 186x against 130x real time for the loop of the shape on
+    the panda scenario, 335x against 181x on ur5, 329x against 181x on puma6).
     """
     from varigain.models.registry import MODELS
 
@@ -520,10 +520,10 @@ def shipped(robot: SerialChain) -> bool:
         if not _SHIPPED:
             for make in MODELS.values():
                 try:
-                    _SHIPPED.add(_data_key(make()))
+                    _SHIPPED.add(_data_key(make(), task=False))
                 except ConfigError:  # a robot of an extra that is not installed
                     continue
-    return _data_key(robot) in _SHIPPED
+    return _data_key(robot, task=False) in _SHIPPED
 
 
 def structural_loop(n: int, m: int) -> types.ModuleType:
