@@ -45,10 +45,11 @@ def damping_squared(J, cond):
     for i in range(J.shape[0]):
         for j in range(J.shape[1]):
             norm2 += J[i, j] * J[i, j]
-    s = np.sqrt(norm2) / cond  # 1 / |J^-1|_F; 0 when J is singular (cond infinite)
-    if s >= ONSET:
+    # s = |J|_F / cond = 1 / |J^-1|_F, 0 when J is singular (cond infinite); compared
+    # squared, so that the loop's usual case costs no square root or division
+    if norm2 >= (ONSET * cond) ** 2:
         return 0.0
-    r = s / ONSET
+    r = np.sqrt(norm2) / (cond * ONSET)
     return MAX_DAMPING * MAX_DAMPING * (1.0 - r * r)
 
 
@@ -70,13 +71,9 @@ def damped_inverse(J, M, weighted, lam2, out):
             for i in range(n):
                 X[i, r] = J[r, i]
     A = np.zeros((m, m))
+    kernels.matmul(J, X, A)
     trace, norm2 = 0.0, 0.0
     for r in range(m):
-        for c in range(m):
-            v = 0.0
-            for i in range(n):
-                v += J[r, i] * X[i, c]
-            A[r, c] = v
         trace += A[r, r]
         for i in range(n):
             norm2 += J[r, i] * J[r, i]
@@ -88,9 +85,4 @@ def damped_inverse(J, M, weighted, lam2, out):
         A[r, r] += lam2 * mu
     Ainv = np.zeros((m, m))
     kernels.invert(A, np.zeros((m, 2 * m)), Ainv)  # A is positive definite: lam2 > 0
-    for i in range(n):
-        for c in range(m):
-            v = 0.0
-            for r in range(m):
-                v += X[i, r] * Ainv[r, c]
-            out[i, c] = v
+    kernels.matmul(X, Ainv, out)

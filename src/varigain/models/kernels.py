@@ -585,7 +585,7 @@ def task_inverse_in(J, M, out, W):
         ldl_back(L, b, x, n)
         for i in range(n):
             X[i, r] = x[i]
-    _matmul(J, X, A)
+    matmul(J, X, A)
     if not ldl_factor(A, La):
         return np.inf
     norm_j, norm_o = 0.0, 0.0
@@ -606,7 +606,7 @@ def task_inverse_in(J, M, out, W):
 
 
 @njit(cache=True, inline="always")
-def _matmul(A, B, out):
+def matmul(A, B, out):
     """The product A B, written into ``out``."""
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
