@@ -15,6 +15,7 @@ from reference import pinocchio_arm, urdf_arm
 from scipy.spatial.transform import Rotation
 
 from varigain import scenario
+from varigain.cli import main
 from varigain.control import law
 from varigain.control.gains import feedback_bound, saturating_gains
 from varigain.control.impedance import Impedance
@@ -238,3 +239,13 @@ def test_a_slerped_orientation_is_tracked(tmp_path):
     assert np.allclose(res.x_des[end][:, 3], 0.3)
     assert np.abs(res.error[end][:, 3:]).max() < 5e-3  # [rad]
     assert np.abs(res.error[res.t >= 5.0][:, 3:]).max() < 2e-2
+
+
+def test_a_failed_pose_run_says_its_x_is_metres_then_radians(tmp_path, capsys):
+    """The Panda with the base frame as its task frame runs its wrist into a limit: exit 3."""
+    out = tmp_path / "r"
+    assert main(["run", "panda", "--set", "task.frame=[0.0, 0.0, 0.0]", "--out", str(out),
+                 "--no-checks"]) == 3  # fmt: skip
+    err = capsys.readouterr().err
+    assert "a joint left its limits" in err and "] m, then rad" in err, err
+    assert not out.exists()

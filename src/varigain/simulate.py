@@ -41,6 +41,7 @@ from varigain.control.impedance import Impedance
 from varigain.control.posture import Posture
 from varigain.errors import ConfigError, SimulationError
 from varigain.models import SerialChain, codegen, kernels
+from varigain.models.task import POSITION
 from varigain.numerics import rounded
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
@@ -325,9 +326,10 @@ def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
         out, count, prep.controller, wall, complete=status == Status.OK, message=message
     )
     if status != Status.OK:
+        unit = "m" if prep.bundles[1].task.kind == POSITION else "m, then rad"
         where = (
             f"at t = {result.t[-1]:.4f} s, q = {rounded(result.q[-1])} rad, "
-            f"x = {rounded(result.x[-1])} m"
+            f"x = {rounded(result.x[-1])} {unit}"
         )
         raise SimulationError(
             f"{prep.controller}: {message} {where} (sample {k0 + count - 1})", result
