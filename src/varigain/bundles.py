@@ -56,7 +56,7 @@ class ModelTerms(NamedTuple):
 class LawWork(NamedTuple):
     """The control law's scratch and outputs (:func:`varigain.control.law.control_sample`)."""
 
-    lu: np.ndarray  # (n, 2n) elimination scratch
+    lu: np.ndarray  # (n, law.work_columns(n, m)): elimination and redundant-law scratch
     Jinv: np.ndarray  # (n, m) J^-1 or the generalised inverse
     y: np.ndarray  # (n,) the joint acceleration the law asks for [rad/s^2]
     cart: np.ndarray  # (CART_ROWS, m) out: the task-space quantities
