@@ -161,7 +161,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
         controllers.append(Controller(cname, gains, impedance, model=known, posture=posture,
                                       **extra))  # fmt: skip
-    start = list(robot_doc["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0) too
+    start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
     q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
