@@ -151,9 +151,12 @@ def chain_terms(chain, task, q, qd, ws, out):
     qdd = 0) of each body in registers and stores per body what the backward pass needs: joint
     axis z_i and origin o_i, COM c_i, inertial force F_i, moment N_i and world inertia I_i.
     The backward pass accumulates moments about each joint axis (Coriolis and gravity torques
-    in O(n)) and composite bodies for the inertia matrix: with C_j the links j..n (mass m_j,
-    COM c_j, inertia I_j about c_j), ``M_ij = z_i^T I_j z_j + m_j (z_i x (c_j - o_i)).(z_j x
-    (c_j - o_j))`` for i <= j, in O(n^2).
+    in O(n)) and composite bodies for the inertia matrix, in O(n^2): with C_j the links j..n
+    (mass m_j, first moment h_j = sum m_k c_k, inertia I_j about the base origin) and joint i's
+    axis in Pluecker coordinates (z_i, u_i = o_i x z_i), C_j turning at unit rate about axis
+    j has the linear momentum ``h = z_j x h_j + m_j u_j`` and the angular momentum about the
+    origin ``L = I_j z_j + h_j x u_j``, and ``M_ij = z_i . L + u_i . h`` for i <= j (Featherstone's
+    composite-rigid-body algorithm in base coordinates: 11 operations per entry, no division).
 
     Args:
         chain: the chain data, :class:`varigain.bundles.ChainData` (joints, mass, com,
@@ -193,6 +196,10 @@ def chain_terms(chain, task, q, qd, ws, out):
         ws[b + 3] = o[0]
         ws[b + 4] = o[1]
         ws[b + 5] = o[2]
+        u = _cr(o, z)  # the axis's moment about the base origin: its Pluecker coordinates (z, u)
+        ws[b + 21] = u[0]
+        ws[b + 22] = u[1]
+        ws[b + 23] = u[2]
         qz = _sc(qd[i], z)
         al = _add(al, _cr(w, qz))
         w = _add(w, qz)
@@ -209,13 +216,12 @@ def chain_terms(chain, task, q, qd, ws, out):
         a10 = R[3] * I00 + R[4] * I01 + R[5] * I02
         a11 = R[3] * I01 + R[4] * I11 + R[5] * I12
         a12 = R[3] * I02 + R[4] * I12 + R[5] * I22
-        a20 = R[6] * I00 + R[7] * I01 + R[8] * I02
-        a21 = R[6] * I01 + R[7] * I11 + R[8] * I12
-        a22 = R[6] * I02 + R[7] * I12 + R[8] * I22
+        w00 = a00 * R[0] + a01 * R[1] + a02 * R[2]
+        w11 = a10 * R[3] + a11 * R[4] + a12 * R[5]
         Iw = (
-            a00 * R[0] + a01 * R[1] + a02 * R[2],
-            a10 * R[3] + a11 * R[4] + a12 * R[5],
-            a20 * R[6] + a21 * R[7] + a22 * R[8],
+            w00,
+            w11,
+            (I00 + I11 + I22) - w00 - w11,  # a rotation keeps the trace: one row of R I less
             a00 * R[3] + a01 * R[4] + a02 * R[5],
             a10 * R[6] + a11 * R[7] + a12 * R[8],
             a00 * R[6] + a01 * R[7] + a02 * R[8],
@@ -291,15 +297,16 @@ def chain_terms(chain, task, q, qd, ws, out):
         C3 += ws[b + 18] - mk * cj[0] * cj[1]
         C4 += ws[b + 19] - mk * cj[1] * cj[2]
         C5 += ws[b + 20] - mk * cj[0] * cj[2]
-        cc = _sc(1.0 / mc, hc) if mc > 0.0 else zero
-        t = _sv((C0, C1, C2, C3, C4, C5), z)
-        t = _sub(t, _sc(mc, _sub(_sc(_dt(cc, cc), z), _sc(_dt(cc, z), cc))))
-        arm = _cr(z, _sub(cc, oj))
+        # the momentum of C_j turning at unit rate about axis j: angular about the base
+        # origin L0 = C z_j + h_c x u_j, linear h = z_j x h_c + m_c u_j (h_c = sum m_k c_k)
+        uj = (ws[b + 21], ws[b + 22], ws[b + 23])
+        L0 = _add(_sv((C0, C1, C2, C3, C4, C5), z), _cr(hc, uj))
+        h = _add(_cr(z, hc), _sc(mc, uj))
         for i in range(j + 1):
             bi = i * STRIDE
             zi = (ws[bi], ws[bi + 1], ws[bi + 2])
-            oi = (ws[bi + 3], ws[bi + 4], ws[bi + 5])
-            val = _dt(zi, t) + mc * _dt(_cr(zi, _sub(cc, oi)), arm)
+            ui = (ws[bi + 21], ws[bi + 22], ws[bi + 23])
+            val = _dt(zi, L0) + _dt(ui, h)  # M_ij: axis i's share of that momentum
             if i == j:
                 val += armature[j]
             M[i, j] = val
