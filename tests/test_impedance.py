@@ -17,16 +17,17 @@ def _run(imp, force, dt, steps):
     d = imp.discretise(dt)
     m = imp.dim
     state, scratch = np.zeros(2 * m), np.zeros(5 * m)
-    xa, xda, xdda = np.zeros(m), np.zeros(m), np.zeros(m)
+    rows = np.zeros((3, m))  # x_a, xd_a, xdd_a
+    xa, xda, xdda = rows
     out = []
     for k in range(steps):
         f = force(k * dt) if callable(force) else force
-        impedance_output(d.maps, state, f, d.force_target, xa, xda, xdda)
+        impedance_output(d.maps, state, f, d.force_target, m, rows, 0)
         if d.bound.size:
             clip_acceleration(d.bound, xdda)
             bounded_update(d.phi, d.gamma, d.maps, d.bound, state, f, scratch)
         else:
-            impedance_update(d.phi, d.gamma, state, f, scratch)
+            impedance_update(d.phi, d.gamma, state, f, scratch, m)
         out.append((xa.copy(), xda.copy(), xdda.copy()))
     return [np.array(v) for v in zip(*out, strict=True)]
 

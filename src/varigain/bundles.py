@@ -54,9 +54,17 @@ class ModelTerms(NamedTuple):
 
 
 class LawWork(NamedTuple):
-    """The control law's scratch and outputs (:func:`varigain.control.law.control_sample`)."""
+    """The control law's sizes, scratch and outputs (:func:`varigain.control.law.control_sample`).
 
-    lu: np.ndarray  # (n, law.work_columns(n, m)): elimination and redundant-law scratch
+    The sizes are the loop's: constants where it is compiled for a robot, so that the law's
+    loops unroll (measured on the Panda: 5.1 against 3.4 us per sample with the law's other
+    changes of that commit).
+    """
+
+    n: int  # joints
+    m: int  # task rows
+    lu: np.ndarray  # (n, 2n): the elimination of a square J's inverse
+    scratch: np.ndarray  # (law.SCRATCH_SLOTS, n, n): the redundant law's matrices and vectors
     Jinv: np.ndarray  # (n, m) J^-1 or the generalised inverse
     y: np.ndarray  # (n,) the joint acceleration the law asks for [rad/s^2]
     cart: np.ndarray  # (CART_ROWS, m) out: the task-space quantities
@@ -81,6 +89,7 @@ class PlantData(NamedTuple):
     viscous: np.ndarray  # (n,) motor-side viscous friction [N m s/rad]
     coulomb: np.ndarray  # (n, 2) motor-side Coulomb friction Tc+, Tc- [N m]
     friction: np.ndarray  # Friction.as_array()
+    friction_acts: bool  # Friction.acts: False when every coefficient it scales is zero
     drives: np.ndarray  # Drives.as_array(): (4, n) Km, R, i_max, V_max
     limits_on: bool  # the drives clip current and voltage
     contact: np.ndarray  # PlaneContact.as_array()

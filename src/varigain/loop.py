@@ -46,7 +46,7 @@ from varigain.numerics import FASTMATH
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
-from varigain.plant.sensor import sense
+from varigain.plant.sensor import read
 from varigain.trajectories import reference_at
 
 #: Stop reasons of a run, as plain ints for the kernels (:class:`varigain.bundles.Status`
@@ -66,11 +66,10 @@ STEP_VECTORS = 19
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
 MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1,
-                "POSTURE": 1, "FRAME": 1, "M_": 1, "J_": 1, "R_": 1, "LU": 1, "JINV": 1,
-                "CART": 1, "DES": 1}  # fmt: skip
-(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, M_, J_, R_, LU, JINV, CART, DES) = tuple(
-    accumulate(MATRIX_SLOTS.values(), initial=0)
-)[:-1]
+                "POSTURE": 1, "FRAME": 1, "M_": 1, "J_": 1, "R_": 1, "LU": 1,
+                "SCRATCH": law.SCRATCH_SLOTS, "JINV": 1, "CART": 1, "DES": 1}  # fmt: skip
+(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, M_, J_, R_, LU, SCRATCH, JINV, CART,
+ DES) = tuple(accumulate(MATRIX_SLOTS.values(), initial=0))[:-1]  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -170,6 +169,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     chain, pchain, task = control.model, plant.model, control.task
     gear, viscous, coulomb = plant.gear, plant.viscous, plant.coulomb
     fparams, drives, limits_on, env = plant.friction, plant.drives, plant.limits_on, plant.contact
+    friction_acts = plant.friction_acts
     law_data, phi, gamma = control.law, control.phi, control.gamma
     shared = control.model_is_plant
     traj_kind, traj_params = reference.kind, reference.params
@@ -191,8 +191,9 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         pterms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                             np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
     pp, pJ = pterms.p, pterms.J
-    work = LawWork(np.zeros((n, law.work_columns(n, m))), np.zeros((n, m)), np.zeros(n),
-                   np.zeros((law.CART_ROWS, m)), np.zeros(n))  # fmt: skip
+    work = LawWork(n, m, np.zeros((n, 2 * n)), np.zeros((law.SCRATCH_SLOTS, n, n)),
+                   np.zeros((n, m)), np.zeros(n), np.zeros((law.CART_ROWS, m)),
+                   np.zeros(n))  # fmt: skip
     cart, tcmd = work.cart, work.tau
     imp_maps, imp_bound = law_data.impedance, law_data.accel_bound
     bounded = imp_bound.shape[0] > 0
@@ -228,7 +229,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         if not shared:
             plant_terms(pchain, task, q, qd, ws, pterms)
         _contact(env, pp, pJ, qd, xdot, f)
-        sense(sensor, sensor_state, rng, f, fs)
+        read(sensor, sensor_state, rng, f, fs)
         cond = law.control_sample(law_data, state, q, qd, fs, ref, terms, work)
         drive_output(drives, gear, limits_on, tcmd, qd, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
@@ -267,7 +268,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         if bounded:
             bounded_update(phi, gamma, imp_maps, imp_bound, state, fi, scratch)
         else:
-            impedance_update(phi, gamma, state, fi, scratch)
+            impedance_update(phi, gamma, state, fi, scratch, m)
         for sub in range(nsub):
             # classical RK4; stage s starts from q + a_s h kq[s-1], qd + a_s h kv[s-1]. One
             # call site per kernel: they are inlined, and each copy costs compile time.
@@ -278,7 +279,8 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
                     vs[i] = qd[i] + a * kv[st - 1, i] if st > 0 else qd[i]
                     kq[st, i] = vs[i]
                 # friction first: it needs only vs, so the CPU overlaps it with the model
-                friction_torque(gear, viscous, coulomb, fparams, vs, fric)
+                if friction_acts:  # else fric stays zero
+                    friction_torque(gear, viscous, coulomb, fparams, vs, fric)
                 if sub > 0 or st > 0:
                     plant_terms(pchain, task, qs, vs, ws, pterms)
                     _contact(env, pp, pJ, vs, xdot, fenv)
@@ -346,8 +348,10 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip
     model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
-    work = LawWork(mats[LU, :n, :], mats[JINV, :n, :m], _vector(vec, table, V_Y),
-                   mats[CART, : law.CART_ROWS, :m], _vector(vec, table, V_TAU))  # fmt: skip
+    work = LawWork(n, m, mats[LU, :n, : 2 * n],
+                   mats[SCRATCH : SCRATCH + law.SCRATCH_SLOTS, :n, :n], mats[JINV, :n, :m],
+                   _vector(vec, table, V_Y), mats[CART, : law.CART_ROWS, :m],
+                   _vector(vec, table, V_TAU))  # fmt: skip
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip
@@ -357,5 +361,5 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     if law_data.accel_bound.shape[0] > 0:
         bounded_update(phi, gamma, law_data.impedance, law_data.accel_bound, imp, fi, scratch)
     else:
-        impedance_update(phi, gamma, imp, fi, scratch)
+        impedance_update(phi, gamma, imp, fi, scratch, m)
     return cond

@@ -286,7 +286,8 @@ def _prepare(
     task = robot.task.data()
     bundles = (
         PlantData(plant_chain, task, robot.gear, robot.viscous, robot.coulomb,
-                  plant.friction.as_array(), robot.drives.as_array(), plant.drive_limits,
+                  plant.friction.as_array(), plant.friction.acts(robot.viscous, robot.coulomb),
+                  robot.drives.as_array(), plant.drive_limits,
                   plant.contact.as_array(), plant.sensor.as_array(m, settings.control_period)),
         ControlData(model_chain, task, shared,
                     LawData(controller.gains.kind, controller.gains.shape_code,
@@ -420,23 +421,26 @@ def _windows(prep: _Prepared, window: int = WINDOW) -> Iterator[tuple[int, Resul
 
 
 def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
-    """The loop's output arrays, zeroed: the float ones as views of one block.
+    """The loop's output arrays, not zeroed: the float ones as views of one block.
 
     The block (about 0.6 kB per sample) starts on a 2 MB boundary and is large enough for
     numpy to ask the kernel for huge pages, so that the loop's first writes fault a few pages
     in, not thousands: measured, separate arrays cost up to 1700 page faults per 20 s run.
+    The loop writes every entry of each sample it runs, and a Result keeps only those, so
+    nothing needs zeros; zeroing cost a memset of the whole block per run once glibc serves
+    blocks of that size from its heap (measured: 2.4 ms of a 20 s Panda run's 79 ms).
     """
     floats = {k: v for k, v in shapes.items() if k != "saturation"}
     sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in floats.items()}  # 64-byte multiples
     total = sum(sizes.values())
-    raw = np.zeros(total + _HUGE_PAGE // 8)
+    raw = np.empty(total + _HUGE_PAGE // 8)
     shift = (-raw.ctypes.data % _HUGE_PAGE) // 8
     block = raw[shift : shift + total]
     out: dict[str, np.ndarray] = {}
     start = 0
     for key, shape in shapes.items():
         if key == "saturation":
-            out[key] = np.zeros(shape, dtype=np.uint8)
+            out[key] = np.empty(shape, dtype=np.uint8)
         else:
             out[key] = block[start : start + int(np.prod(shape))].reshape(shape)
             start += sizes[key]

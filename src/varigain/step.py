@@ -25,8 +25,8 @@ from varigain.trajectories import Trajectory
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
     return [(n, 12), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
-            (4, n), (3, 3), (n, n), (m, n), (3, 3), (n, law.work_columns(n, m)), (n, m),
-            (law.CART_ROWS, m), (3, m)]  # fmt: skip
+            (4, n), (3, 3), (n, n), (m, n), (3, 3), (n, 2 * n),
+            *[(n, n)] * law.SCRATCH_SLOTS, (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 
 
 def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:

@@ -83,15 +83,17 @@ def gain_diagonals(kind, shape, params, e, ed, kp_out, kv_out):
         kp_out, kv_out: outputs, (m,).
     """
     for i in range(e.shape[0]):
-        if kind == CONSTANT:
-            kp_out[i] = params[0, i]
-            kv_out[i] = params[1, i]
-        else:
-            kp = params[0, i]
-            r = kp / params[1, i]
-            p = shape_ratio(shape, r * e[i])
-            kp_out[i] = kp * p
-            kv_out[i] = 2.0 * np.sqrt(kp * p) * shape_ratio(shape, ed[i] / params[2, i])
+        kp_out[i], kv_out[i] = axis_gains(kind, shape, params, i, e[i], ed[i])
+
+
+@njit(cache=True, inline="always")
+def axis_gains(kind, shape, params, i, e, ed):
+    """(K_p,i, K_v,i) of :func:`gain_diagonals` for axis i at its error e and rate ed."""
+    if kind == CONSTANT:
+        return params[0, i], params[1, i]
+    kp = params[0, i]
+    p = shape_ratio(shape, kp / params[1, i] * e)
+    return kp * p, 2.0 * np.sqrt(kp * p) * shape_ratio(shape, ed / params[2, i])
 
 
 @njit(cache=True)

@@ -163,34 +163,31 @@ class DiscreteImpedance:
 
 
 @njit(cache=True, inline="always")
-def impedance_output(maps, state, f, fd, xa, xda, xdda):
+def impedance_output(maps, state, f, fd, m, out, row):
     """X_a [m], xd_a [m/s], xdd_a [m/s^2] from the state, the measured force f and f_d [N].
 
-    ``maps`` as :class:`DiscreteImpedance` holds them. A bound on xdd_a is applied after, by
-    :func:`clip_acceleration`.
+    They go to rows ``row``, ``row + 1`` and ``row + 2`` of ``out`` (m columns): the law's
+    record of a sample is one array, and a view of each of its rows would cost the loop
+    reference counting. ``maps`` as :class:`DiscreteImpedance` holds them. A bound on xdd_a
+    is applied after, by :func:`clip_acceleration`.
     """
-    m = f.shape[0]
     for i in range(m):
-        xa[i] = state[i]
-        xda[i] = state[m + i]
+        out[row, i] = state[i]
+        out[row + 1, i] = state[m + i]
     for j in range(m):  # the force left after damping and stiffness, f - f_d - B xd_a - K x_a
-        xdda[j] = f[j] - fd[j] - sum_row(maps, DAMPING, j, xda) - sum_row(maps, STIFFNESS, j, xa)
-    for i in range(m):
-        xa[i] = 0.0  # scratch for A^-1 (f - B xd_a - K x_a); x_a is restored below
+        b, k_ = 0.0, 0.0
+        for k in range(m):
+            b += maps[DAMPING, j, k] * state[m + k]
+            k_ += maps[STIFFNESS, j, k] * state[k]
+        out[row + 2, j] = f[j] - fd[j] - b - k_
+    for i in range(m):  # A^-1 times it, x_a's row the scratch; x_a is restored below
+        v = 0.0
         for j in range(m):
-            xa[i] += maps[AINV, i, j] * xdda[j]
+            v += maps[AINV, i, j] * out[row + 2, j]
+        out[row, i] = v
     for i in range(m):
-        xdda[i] = xa[i]
-        xa[i] = state[i]
-
-
-@njit(cache=True, inline="always")
-def sum_row(maps, slot, j, v):
-    """(A v)_j for the matrix A = maps[slot] (scalar reads: a view would cost reference counts)."""
-    s = 0.0
-    for k in range(v.shape[0]):
-        s += maps[slot, j, k] * v[k]
-    return s
+        out[row + 2, i] = out[row, i]
+        out[row, i] = state[i]
 
 
 # The bounded filter's kernels are called only when there is a bound, and never inlined: code
@@ -206,18 +203,21 @@ def clip_acceleration(bound, xdda):
             xdda[i] = -bound[i]
 
 
-@njit(cache=True, fastmath=FASTMATH)
-def impedance_update(phi, gamma, state, f, scratch):
-    """S <- Phi s + Gamma f, in place (``scratch`` at least the size of ``state``)."""
-    n = state.shape[0]
-    for i in range(n):
+@njit(cache=True, inline="always", fastmath=FASTMATH)  # the flags of its callers, called alone
+def impedance_update(phi, gamma, state, f, scratch, m):
+    """S <- Phi s + Gamma f, in place, for m task rows (``scratch`` at least 2m long).
+
+    m is given, not read from the arrays: the loop compiled for a robot passes its constant,
+    and the 2m-by-3m product unrolls (measured on the Panda: 3 % of its sample).
+    """
+    for i in range(2 * m):
         acc = 0.0
-        for j in range(n):
+        for j in range(2 * m):
             acc += phi[i, j] * state[j]
-        for j in range(f.shape[0]):
+        for j in range(m):
             acc += gamma[i, j] * f[j]
         scratch[i] = acc
-    for i in range(n):
+    for i in range(2 * m):
         state[i] = scratch[i]
 
 
@@ -248,4 +248,4 @@ def bounded_update(phi, gamma, maps, bound, state, f, scratch):
         for k in range(m):
             v += maps[INERTIA, j, k] * (clipped[k] - xdda[k])
         f_in[j] = v
-    impedance_update(phi, gamma, state, f_in, scratch[:n])
+    impedance_update(phi, gamma, state, f_in, scratch, m)

@@ -31,8 +31,17 @@ from varigain.models import kernels
 from varigain.models.task import task_error
 
 #: Rows of the Cartesian record filled by :func:`control_sample`.
+#: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).
 X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS = range(14)
 CART_ROWS = 14
+
+
+#: Slot of the law's scratch ``LawWork.scratch`` after the task inverse's
+#: (:data:`kernels.TASK_INVERSE_SLOTS`): rows of joint vectors, the posture's acceleration
+#: (POSTURE_ROW), then J times it (TASK_ROW).
+VECTORS = kernels.TASK_INVERSE_SLOTS
+POSTURE_ROW, TASK_ROW = 0, 1
+SCRATCH_SLOTS = VECTORS + 1
 
 
 @njit(cache=True, inline="always")
@@ -47,23 +56,21 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         f: measured contact force f_m [N], (m,).
         ref: (3, m) desired trajectory rows x_d [m], xd_d [m/s], xdd_d [m/s^2].
         terms: :class:`varigain.bundles.ModelTerms` at the measured state.
-        work: :class:`varigain.bundles.LawWork`: scratch (lu, Jinv, y) and outputs (cart:
-            rows X .. FS of the task-space quantities, (CART_ROWS, m), FS the force the law
-            read; tau: the commanded
-            joint torque [N m], (n,)).
+        work: :class:`varigain.bundles.LawWork`: the sizes n and m (constants in a loop
+            compiled for a robot, so that every loop here unrolls), scratch (lu, scratch, Jinv,
+            y) and outputs (cart: rows X .. FS of the task-space quantities, (CART_ROWS, m), FS
+            the force the law read; tau: the commanded joint torque [N m], (n,)).
 
     Returns:
         The Frobenius condition number of J (infinite when J is singular).
     """
     M, c, g, p, J, jdqd = terms.M, terms.c, terms.g, terms.p, terms.J, terms.jdqd
-    lu, Jinv, y, cart, tau = work
-    n = qd.shape[0]
-    m = p.shape[0]
+    n, m = work.n, work.m
+    Jinv, y, cart, tau = work.Jinv, work.y, work.cart, work.tau
     for i in range(m):
         cart[X, i] = p[i]
         cart[FS, i] = f[i]
-    impedance_output(law.impedance, imp_state, f, law.force_target, cart[XA], cart[XDA],
-                     cart[XDDA])  # fmt: skip
+    impedance_output(law.impedance, imp_state, f, law.force_target, m, cart, XA)  # XDA, XDDA next
     if law.accel_bound.shape[0] > 0:
         clip_acceleration(law.accel_bound, cart[XDDA])
     for i in range(m):
@@ -75,13 +82,15 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         cart[XDO, i] = ref[1, i] - cart[XDA, i]
         cart[XDDO, i] = ref[2, i] - cart[XDDA, i]
         cart[ED, i] = cart[XDO, i] - v
-    task_error(law.task_kind, terms.R, cart[XO], cart[XA], cart[X], cart[E])
-    gains_kernels.gain_diagonals(law.gain_kind, law.shape, law.gains, cart[E], cart[ED],
-                                 cart[KP], cart[KV])  # fmt: skip
+    task_error(law.task_kind, terms.R, m, cart, XO, XA, X, E)
     for i in range(m):
-        cart[ACC, i] = cart[XDDO, i] + cart[KV, i] * cart[ED, i] + cart[KP, i] * cart[E, i]
+        kp, kv = gains_kernels.axis_gains(law.gain_kind, law.shape, law.gains, i, cart[E, i],
+                                          cart[ED, i])  # fmt: skip
+        cart[KP, i] = kp
+        cart[KV, i] = kv
+        cart[ACC, i] = cart[XDDO, i] + kv * cart[ED, i] + kp * cart[E, i]
     if n == m:
-        cond = kernels.invert(J, lu, Jinv)
+        cond = kernels.invert(J, work.lu, Jinv)
         lam2 = singular.damping_squared(J, cond)
         if lam2 > 0.0:  # near a singularity: the damped inverse (control.singular)
             singular.damped_inverse(J, M, False, lam2, Jinv)
@@ -91,8 +100,8 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
             for r in range(m):
                 v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
             y[j] = v
-    else:  # a redundant arm, in a kernel of its own: inlined, it would cost every loop's compile
-        cond = redundant_acceleration(law, terms, cart[ACC], q, qd, work)
+    else:
+        cond = redundant_acceleration(law, terms, cart, q, qd, work)
     feedforward = law.feedforward
     for i in range(n):
         acc = c[i] + g[i]
@@ -105,67 +114,50 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
     return cond
 
 
-@njit(cache=True)
-def work_columns(n, m):
-    """Columns of the law's (n, .) scratch ``LawWork.lu``.
-
-    The elimination's 2n, or for a redundant arm what :func:`redundant_acceleration` keeps
-    there: n + 3m + 2 for the task's inverse, then 7 joint vectors.
-    """
-    return max(2 * n, n + 3 * m + 9) if n > m else 2 * n
-
-
-@njit(cache=True)
-def redundant_acceleration(law, terms, a, q, qd, work):
-    """The joint acceleration for n > m: y = J# (a - Jdot qd) + (I - J# J) qdd_n.
+@njit(cache=True, inline="always")
+def redundant_acceleration(law, terms, cart, q, qd, work):
+    """The joint acceleration for n > m: y = J# (a - Jdot qd) + (I - J# J) qdd_n, a = cart[ACC].
 
     J# is the dynamically consistent inverse (into ``work.Jinv``); qdd_n is the posture's
-    saturating PD (:func:`posture_acceleration`), which the projection keeps out of the task
-    (J (I - J# J) = 0). Near a singularity the task's inverse is damped
+    saturating PD (:mod:`varigain.control.posture`: eqs. 7-10 per joint toward q_n), which
+    the projection keeps out of the task (J (I - J# J) = 0). Away from singularities
+    y = qdd_n + J# (a - Jdot qd - J qdd_n). Near one the task's inverse is damped
     (:mod:`varigain.control.singular`), but the projection keeps the exact J#: a damped one
     is no right inverse (J J# != I), and its projection would let the posture into the task.
-    Everything lives in ``work``'s arrays (:func:`work_columns`): nothing is allocated.
-    Returns the condition of :func:`kernels.task_inverse`.
+    Everything lives in ``work.scratch`` (:data:`SCRATCH_SLOTS`): nothing is allocated.
+    Inlined, so that n and m are the loop's constants. Returns the condition of
+    :func:`kernels.task_inverse`.
     """
-    J, jdqd = terms.J, terms.jdqd
-    W, Jinv, y = work.lu, work.Jinv, work.y
-    n, m = qd.shape[0], a.shape[0]
-    cond = kernels.task_inverse_in(J, terms.M, Jinv, W)
-    c0 = n + 3 * m + 2
-    z, Jz = W[:, c0], W[:m, c0 + 1]
-    posture_acceleration(law.shape, law.posture, q, qd, z, W[:, c0 + 2 : c0 + 7])
+    J, M, jdqd, posture = terms.J, terms.M, terms.jdqd, law.posture
+    S, Jinv, y = work.scratch, work.Jinv, work.y
+    n, m = work.n, work.m
+    cond = kernels.task_inverse_in(J, M, Jinv, S, n, m)
+    for i in range(n):  # qdd_n, with e = q_n - q and its rate -qd
+        e, ed = posture[3, i] - q[i], -qd[i]
+        kp, kv = gains_kernels.axis_gains(gains_kernels.SATURATING, law.shape, posture, i, e, ed)
+        S[VECTORS, POSTURE_ROW, i] = kp * e + kv * ed
     for r in range(m):
         v = 0.0
         for k in range(n):
-            v += J[r, k] * z[k]
-        Jz[r] = v
-    for j in range(n):  # the projected posture, z - J# (J z)
-        v = z[j]
-        for r in range(m):
-            v -= Jinv[j, r] * Jz[r]
-        y[j] = v
+            v += J[r, k] * S[VECTORS, POSTURE_ROW, k]
+        S[VECTORS, TASK_ROW, r] = v
     lam2 = singular.damping_squared(J, cond)
     if lam2 > 0.0:
-        singular.damped_inverse(J, terms.M, True, lam2, Jinv)
+        for j in range(n):  # the projected posture with the exact J#, then the damped task
+            v = S[VECTORS, POSTURE_ROW, j]
+            for r in range(m):
+                v -= Jinv[j, r] * S[VECTORS, TASK_ROW, r]
+            y[j] = v
+        singular.damped_inverse(J, M, True, lam2, Jinv)
+        for j in range(n):
+            v = y[j]
+            for r in range(m):
+                v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
+            y[j] = v
+        return cond
     for j in range(n):
-        v = y[j]
+        v = S[VECTORS, POSTURE_ROW, j]
         for r in range(m):
-            v += Jinv[j, r] * (a[r] - jdqd[r])
+            v += Jinv[j, r] * (cart[ACC, r] - jdqd[r] - S[VECTORS, TASK_ROW, r])
         y[j] = v
     return cond
-
-
-@njit(cache=True)
-def posture_acceleration(shape, posture, q, qd, out, scratch):
-    """qdd_n = K_p,n(e) e + K_v,n(e, -qd) (-qd), e = q_n - q [rad/s^2] (control.posture).
-
-    ``scratch`` is (n, >= 4): the columns hold e, -qd and the two gains.
-    """
-    n = q.shape[0]
-    e, ed, kp, kv = scratch[:, 0], scratch[:, 1], scratch[:, 2], scratch[:, 3]
-    for i in range(n):
-        e[i] = posture[3, i] - q[i]
-        ed[i] = -qd[i]
-    gains_kernels.gain_diagonals(gains_kernels.SATURATING, shape, posture, e, ed, kp, kv)
-    for i in range(n):
-        out[i] = kp[i] * e[i] + kv[i] * ed[i]

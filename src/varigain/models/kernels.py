@@ -554,6 +554,12 @@ def invert(A, W, out):
     return np.sqrt(norm_a * norm_i)
 
 
+#: Slots of :func:`task_inverse_in`'s scratch, each (>= n, >= n): M's factor, X = M^-1 J^T
+#: (n, m), J X and its factor (m, m), and J#^T = (J X)^-1 X^T (m, n).
+FACTOR, MINV_JT, GRAM, INVERSE_T = range(4)
+TASK_INVERSE_SLOTS = 4
+
+
 @njit(cache=True)
 def task_inverse(J, M, out):
     """The dynamically consistent inverse J# = M^-1 J^T (J M^-1 J^T)^-1 of a wide J (m < n).
@@ -565,51 +571,94 @@ def task_inverse(J, M, out):
     the loop's guard reads. :func:`task_inverse_in` is the same in caller-given scratch.
     """
     m, n = J.shape
-    return task_inverse_in(J, M, out, np.zeros((n, n + 3 * m + 2)))
+    return task_inverse_in(J, M, out, np.zeros((TASK_INVERSE_SLOTS, n, n)), n, m)
 
 
-@njit(cache=True)
-def task_inverse_in(J, M, out, W):
-    """:func:`task_inverse` with its scratch in the columns of ``W`` (n, >= n + 3m + 2).
+@njit(cache=True, inline="always")
+def task_inverse_in(J, M, out, S, n, m):
+    """:func:`task_inverse` with its scratch in the slots of ``S`` (FACTOR .. INVERSE_T).
 
-    M is factored once (LDL^T) for the m columns of M^-1 J^T, and J M^-1 J^T, positive
-    definite for a J of full rank, by LDL^T too: no allocation, which the loop pays per
-    sample (measured on the Panda: the six factorisations and eleven allocations of the
-    first version cost a third of its sample).
+    Inlined where n and m are constants (the loop compiled for a robot), its loops unroll;
+    every matrix is a slot of one array, indexed in place, as a view would cost reference
+    counting, and the right-hand sides of each solve are eliminated together, so the CPU
+    overlaps their chains (measured on the Panda: 1150 ns per call as one out-of-line kernel
+    on views, one right-hand side at a time; 430 ns so). M is factored once (LDL^T) for the m
+    columns of X, and J X, positive definite for a J of full rank, by LDL^T too; nothing is
+    allocated.
     """
-    m, n = J.shape
-    L = W[:, :n]
-    X = W[:, n : n + m]  # M^-1 J^T
-    A = W[:m, n + m : n + 2 * m]  # J M^-1 J^T
-    La = W[:m, n + 2 * m : n + 3 * m]
-    b = W[:, n + 3 * m]
-    x = W[:, n + 3 * m + 1]
-    if not ldl_factor(M, L):
+    for i in range(n):
+        for j in range(i + 1):
+            S[FACTOR, i, j] = M[i, j]
+    if not ldl_in_place(S, FACTOR, n):
         return np.inf
-    for r in range(m):
-        for i in range(n):
-            b[i] = J[r, i]
-        ldl_back(L, b, x, n)
-        for i in range(n):
-            X[i, r] = x[i]
-    matmul(J, X, A)
-    if not ldl_factor(A, La):
-        return np.inf
-    norm_j, norm_o = 0.0, 0.0
-    for c in range(m):  # column c of (J M^-1 J^T)^-1, then of X times it
+    for i in range(n):
         for r in range(m):
-            b[r] = 1.0 if r == c else 0.0
-        ldl_back(La, b, x, m)
-        for i in range(n):
+            S[MINV_JT, i, r] = J[r, i]
+    ldl_back_all(S, FACTOR, MINV_JT, n, m)
+    for i in range(m):  # J X, lower triangle: the factor reads no more
+        for j in range(i + 1):
             v = 0.0
-            for r in range(m):
-                v += X[i, r] * x[r]
-            out[i, c] = v
-            norm_o += v * v
+            for k in range(n):
+                v += J[i, k] * S[MINV_JT, k, j]
+            S[GRAM, i, j] = v
+    if not ldl_in_place(S, GRAM, m):
+        return np.inf
     for r in range(m):
         for i in range(n):
+            S[INVERSE_T, r, i] = S[MINV_JT, i, r]
+    ldl_back_all(S, GRAM, INVERSE_T, m, n)
+    norm_j, norm_o = 0.0, 0.0
+    for r in range(m):
+        for i in range(n):
+            v = S[INVERSE_T, r, i]
+            out[i, r] = v
+            norm_o += v * v
             norm_j += J[r, i] * J[r, i]
     return np.sqrt(norm_j * norm_o)
+
+
+@njit(cache=True, inline="always")
+def ldl_in_place(S, s, n):
+    """:func:`ldl_factor` of the symmetric matrix in the lower triangle of S[s, :n, :n].
+
+    The factor replaces it, laid out as :func:`ldl_factor`'s ``L``. Right-looking: after
+    column j, every entry below is updated by it, the same products in the same order as the
+    left-looking :func:`ldl_factor`, but independent of one another. False if a pivot is not
+    positive.
+    """
+    for j in range(n):
+        d = S[s, j, j]
+        if not d > 0.0:
+            return False
+        r = 1.0 / d
+        S[s, j, j] = r
+        for i in range(j + 1, n):
+            u = S[s, i, j]
+            S[s, j, i] = u
+            S[s, i, j] = u * r
+        for i in range(j + 1, n):
+            lij = S[s, i, j]
+            for k in range(j + 1, i + 1):
+                S[s, i, k] -= lij * S[s, j, k]
+    return True
+
+
+@njit(cache=True, inline="always")
+def ldl_back_all(S, s, t, n, cols):
+    """S[t, :n, :cols] <- A^-1 S[t, :n, :cols], A's factor in slot s: all columns at once."""
+    for i in range(n):
+        for k in range(i):
+            lik = S[s, i, k]
+            for c in range(cols):
+                S[t, i, c] -= lik * S[t, k, c]
+    for i in range(n - 1, -1, -1):
+        d = S[s, i, i]
+        for c in range(cols):
+            S[t, i, c] *= d
+        for k in range(i + 1, n):
+            lki = S[s, k, i]
+            for c in range(cols):
+                S[t, i, c] -= lki * S[t, k, c]
 
 
 @njit(cache=True, inline="always")

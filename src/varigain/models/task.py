@@ -105,30 +105,32 @@ def _mul(A, B):
 
 
 @njit(cache=True, inline="always")
-def task_error(kind, R, xo, xa, x, e):
-    """The error e = x_o - x of the task's coordinates (module doc); fills e.
+def task_error(kind, R, m, rows, xo, xa, x, e):
+    """The error e = x_o - x of the task's coordinates (module doc), in rows of ``rows``.
 
-    For a position, a difference [m]. For a pose's orientation rows (the last three) it also
-    forms the compliant target from the desired r_d = xo + xa and the impedance filter's
-    rotation x_a, R_o = exp(-x_a) exp(r_d) (the filter's small rotation applied in the task
-    frame, first order in x_a as the filter is linear), and writes log(R_o) into ``xo`` and
-    the measured log(R) into ``x``; ``R`` is the tool's orientation in the task frame
-    (:class:`varigain.bundles.ModelTerms`), row-major (3, 3).
+    ``xo``, ``xa``, ``x`` and ``e`` are row indices of the (., m) array ``rows`` (the law's
+    record of a sample, whose rows would each cost the loop reference counting as a view);
+    row e is filled. For a position, a difference [m]. For a pose's orientation rows (the
+    last three) it also forms the compliant target from the desired r_d = xo + xa and the
+    impedance filter's rotation x_a, R_o = exp(-x_a) exp(r_d) (the filter's small rotation
+    applied in the task frame, first order in x_a as the filter is linear), and writes
+    log(R_o) into row xo and the measured log(R) into row x; ``R`` is the tool's orientation
+    in the task frame (:class:`varigain.bundles.ModelTerms`), row-major (3, 3).
     """
-    m = x.shape[0]
     k = m - 3 if kind == POSE else m
     for r in range(k):
-        e[r] = xo[r] - x[r]
+        rows[e, r] = rows[xo, r] - rows[x, r]
     if kind == POSE:
-        Rd = rotation_exp(xo[k] + xa[k], xo[k + 1] + xa[k + 1], xo[k + 2] + xa[k + 2])
-        Ro = _mul(rotation_exp(-xa[k], -xa[k + 1], -xa[k + 2]), Rd)
+        Rd = rotation_exp(rows[xo, k] + rows[xa, k], rows[xo, k + 1] + rows[xa, k + 1],
+                          rows[xo, k + 2] + rows[xa, k + 2])  # fmt: skip
+        Ro = _mul(rotation_exp(-rows[xa, k], -rows[xa, k + 1], -rows[xa, k + 2]), Rd)
         Rm = (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2])
         Rt = (Rm[0], Rm[3], Rm[6], Rm[1], Rm[4], Rm[7], Rm[2], Rm[5], Rm[8])
         ro, rm, er = rotation_log(Ro), rotation_log(Rm), rotation_log(_mul(Ro, Rt))
         for a in range(3):
-            xo[k + a] = ro[a]
-            x[k + a] = rm[a]
-            e[k + a] = er[a]
+            rows[xo, k + a] = ro[a]
+            rows[x, k + a] = rm[a]
+            rows[e, k + a] = er[a]
 
 
 @dataclass(frozen=True)
@@ -189,12 +191,12 @@ class PositionTask:
             raise ConfigError(
                 f"target and x must have shape ({self.dimension},); got {t.shape}, {xv.shape}"
             )
-        out = np.zeros(self.dimension)
         R = np.eye(3)
         if self.kind == POSE:
             R = np.array(rotation_exp(*xv[-3:])).reshape(3, 3)
-        task_error(self.kind, R, t, np.zeros(self.dimension), xv, out)
-        return out
+        rows = np.stack([t, np.zeros(self.dimension), xv, np.zeros(self.dimension)])
+        task_error(self.kind, R, self.dimension, rows, 0, 1, 2, 3)
+        return rows[3]
 
 
 @dataclass(frozen=True, eq=False)

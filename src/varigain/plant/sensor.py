@@ -120,6 +120,19 @@ def normal(rng):
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
+@njit(cache=True, inline="always")
+def read(params, state, rng, f, out):
+    """:func:`sense`, with the ideal sensor's copy inline: the call costs the loop more than it.
+
+    (Measured on the Panda: the out-of-line call of an ideal sensor took 3 % of its sample.)
+    """
+    if params[ON] == 0.0:
+        for r in range(f.shape[0]):
+            out[r] = f[r]
+    else:
+        sense(params, state, rng, f, out)
+
+
 @njit(cache=True)
 def sense(params, state, rng, f, out):
     """What the controller reads (into ``out``) when the true force is ``f`` (module doc)."""
