@@ -37,7 +37,9 @@ def _pose(robot, frame=FRAME):
 
 def test_exp_and_log_agree_with_scipy_across_the_angles():
     rng = np.random.default_rng(1)
-    angles = np.r_[0.0, 1e-12, 1e-7, 1e-3, rng.uniform(0, np.pi, 200), np.pi - 1e-3,
+    # 1e-2: where exp and log leave their series (task._SERIES) for sin, cos and atan2
+    angles = np.r_[0.0, 1e-12, 1e-7, 1e-3, 5e-3, 1e-2 * (1 - 1e-12), 1e-2, 1e-2 * (1 + 1e-12),
+                   2e-2, rng.uniform(0, np.pi, 200), np.pi - 1e-3,
                    np.pi - 1e-7, np.pi]  # fmt: skip
     for angle in angles:
         axis = rng.normal(size=3)
@@ -45,7 +47,9 @@ def test_exp_and_log_agree_with_scipy_across_the_angles():
         R = np.array(rotation_exp(*r)).reshape(3, 3)
         assert np.allclose(R, Rotation.from_rotvec(r).as_matrix(), atol=1e-15, rtol=0)
         back = np.array(rotation_log(R.ravel()))
-        if angle < np.pi - 1e-6:
+        if angle < 0.1:  # the series' side of the threshold too: relative to the angle
+            assert np.allclose(back, r, rtol=1e-14, atol=1e-300)
+        elif angle < np.pi - 1e-6:
             assert np.allclose(back, r, atol=1e-12 if angle < np.pi - 1e-3 else 1e-9)
         else:  # at pi, r and -r are the same rotation: compare the rotations
             assert np.allclose(np.array(rotation_exp(*back)).reshape(3, 3), R, atol=1e-9)

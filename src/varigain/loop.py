@@ -12,9 +12,10 @@ once per sample.
 
 This module is also the template of the kernels compiled per robot (:mod:`varigain.simulate`):
 its source followed by the robot's generated ``model_terms`` and ``plant_terms``
-(:mod:`varigain.models.codegen`) and its ``dimensions``, which then replace the generic ones
-below. So it imports only absolute names and keeps every robot-dependent call behind those
-three. The single-step controller's kernel lives here for the same reason.
+(:mod:`varigain.models.codegen`), its ``inertia_solve``, ``task_inverse`` and ``dimensions``,
+which then replace the generic ones below. So it imports only absolute names and keeps every
+robot-dependent call behind those five. The single-step controller's kernel lives here for
+the same reason.
 
 Per sample the loop is one chain of dependent operations (state, model, solve, next stage),
 so its cost is latency: work that does not depend on the chain is started early (the friction
@@ -85,6 +86,26 @@ def plant_terms(chain, task, q, qd, ws, out):
 
 
 @njit(cache=True, inline="always")
+def inertia_solve(M, b, L, x):
+    """Qdd from M qdd = b (:func:`kernels.spd_solve`).
+
+    The loop compiled for a robot or a shape replaces it with the same solve traced for its n
+    (:func:`codegen.solver_source`).
+    """
+    return kernels.spd_solve(M, b, L, x)
+
+
+@njit(cache=True, inline="always")
+def task_inverse(terms, work):
+    """J's inverse for the law (:func:`law.task_inverse`).
+
+    The loop compiled for a robot with more joints than task rows replaces it with the same
+    elimination traced for its n and m (:func:`codegen.inverse_source`).
+    """
+    law.task_inverse(terms, work)
+
+
+@njit(cache=True, inline="always")
 def dimensions(q0, task):
     """(n, m): the joints and the task rows of a run.
 
@@ -110,7 +131,7 @@ def _accel_from_terms(tau, fric, terms, fenv, rhs, L, qdd):
         for r in range(m):
             v -= J[r, i] * fenv[r]
         rhs[i] = v
-    if not kernels.spd_solve(M, rhs, L, qdd):
+    if not inertia_solve(M, rhs, L, qdd):
         for i in range(n):
             qdd[i] = np.nan
 
@@ -230,6 +251,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             plant_terms(pchain, task, q, qd, ws, pterms)
         _contact(env, pp, pJ, qd, xdot, f)
         read(sensor, sensor_state, rng, f, fs)
+        task_inverse(terms, work)
         cond = law.control_sample(law_data, state, q, qd, fs, ref, terms, work)
         drive_output(drives, gear, limits_on, tcmd, qd, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
@@ -352,6 +374,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                    mats[SCRATCH : SCRATCH + law.SCRATCH_SLOTS, :n, :n], mats[JINV, :n, :m],
                    _vector(vec, table, V_Y), mats[CART, : law.CART_ROWS, :m],
                    _vector(vec, table, V_TAU))  # fmt: skip
+    task_inverse(terms, work)
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip

@@ -22,6 +22,7 @@ paper's law unchanged. Near a singularity either inverse becomes a damped one
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from varigain.control import gains as gains_kernels
@@ -47,6 +48,9 @@ SCRATCH_SLOTS = VECTORS + 1
 @njit(cache=True, inline="always")
 def control_sample(law, imp_state, q, qd, f, ref, terms, work):
     """One evaluation of the control law; fills ``work.cart`` and ``work.tau``.
+
+    ``work.Jinv`` holds J's inverse at the measured state on entry (:func:`task_inverse`, which
+    the loop calls first, so that a loop compiled for a robot can trace it).
 
     Args:
         law: :class:`varigain.bundles.LawData`: the gains, the impedance filter's output map,
@@ -89,9 +93,14 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         cart[KP, i] = kp
         cart[KV, i] = kv
         cart[ACC, i] = cart[XDDO, i] + kv * cart[ED, i] + kp * cart[E, i]
+    norm_j, norm_i = 0.0, 0.0
+    for i in range(m):
+        for j in range(n):
+            norm_j += J[i, j] * J[i, j]
+            norm_i += Jinv[j, i] * Jinv[j, i]
+    cond = np.sqrt(norm_j * norm_i)
+    lam2 = singular.damping_squared(J, cond)
     if n == m:
-        cond = kernels.invert(J, work.lu, Jinv)
-        lam2 = singular.damping_squared(J, cond)
         if lam2 > 0.0:  # near a singularity: the damped inverse (control.singular)
             singular.damped_inverse(J, M, False, lam2, Jinv)
         for j in range(n):
@@ -101,7 +110,7 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
                 v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
             y[j] = v
     else:
-        cond = redundant_acceleration(law, terms, cart, q, qd, work)
+        redundant_acceleration(law, terms, cart, q, qd, work, lam2)
     feedforward = law.feedforward
     for i in range(n):
         acc = c[i] + g[i]
@@ -115,23 +124,21 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
 
 
 @njit(cache=True, inline="always")
-def redundant_acceleration(law, terms, cart, q, qd, work):
+def redundant_acceleration(law, terms, cart, q, qd, work, lam2):
     """The joint acceleration for n > m: y = J# (a - Jdot qd) + (I - J# J) qdd_n, a = cart[ACC].
 
-    J# is the dynamically consistent inverse (into ``work.Jinv``); qdd_n is the posture's
-    saturating PD (:mod:`varigain.control.posture`: eqs. 7-10 per joint toward q_n), which
-    the projection keeps out of the task (J (I - J# J) = 0). Away from singularities
-    y = qdd_n + J# (a - Jdot qd - J qdd_n). Near one the task's inverse is damped
-    (:mod:`varigain.control.singular`), but the projection keeps the exact J#: a damped one
-    is no right inverse (J J# != I), and its projection would let the posture into the task.
-    Everything lives in ``work.scratch`` (:data:`SCRATCH_SLOTS`): nothing is allocated.
-    Inlined, so that n and m are the loop's constants. Returns the condition of
-    :func:`kernels.task_inverse`.
+    J# is the dynamically consistent inverse in ``work.Jinv`` (:func:`task_inverse`); qdd_n is
+    the posture's saturating PD (:mod:`varigain.control.posture`: eqs. 7-10 per joint toward
+    q_n), which the projection keeps out of the task (J (I - J# J) = 0). Away from
+    singularities (``lam2`` = 0) y = qdd_n + J# (a - Jdot qd - J qdd_n). Near one the task's
+    inverse is damped (:mod:`varigain.control.singular`, lambda^2 = ``lam2``), but the
+    projection keeps the exact J#: a damped one is no right inverse (J J# != I), and its
+    projection would let the posture into the task. Its vectors live in ``work.scratch``'s
+    VECTORS slot: nothing is allocated. Inlined, so that n and m are the loop's constants.
     """
     J, M, jdqd, posture = terms.J, terms.M, terms.jdqd, law.posture
     S, Jinv, y = work.scratch, work.Jinv, work.y
     n, m = work.n, work.m
-    cond = kernels.task_inverse_in(J, M, Jinv, S, n, m)
     for i in range(n):  # qdd_n, with e = q_n - q and its rate -qd
         e, ed = posture[3, i] - q[i], -qd[i]
         kp, kv = gains_kernels.axis_gains(gains_kernels.SATURATING, law.shape, posture, i, e, ed)
@@ -141,7 +148,6 @@ def redundant_acceleration(law, terms, cart, q, qd, work):
         for k in range(n):
             v += J[r, k] * S[VECTORS, POSTURE_ROW, k]
         S[VECTORS, TASK_ROW, r] = v
-    lam2 = singular.damping_squared(J, cond)
     if lam2 > 0.0:
         for j in range(n):  # the projected posture with the exact J#, then the damped task
             v = S[VECTORS, POSTURE_ROW, j]
@@ -154,10 +160,37 @@ def redundant_acceleration(law, terms, cart, q, qd, work):
             for r in range(m):
                 v += Jinv[j, r] * (cart[ACC, r] - jdqd[r])
             y[j] = v
-        return cond
+        return
     for j in range(n):
         v = S[VECTORS, POSTURE_ROW, j]
         for r in range(m):
             v += Jinv[j, r] * (cart[ACC, r] - jdqd[r] - S[VECTORS, TASK_ROW, r])
         y[j] = v
-    return cond
+
+
+@njit(cache=True, inline="always")
+def task_inverse(terms, work):
+    """J's inverse at the model's state into ``work.Jinv``, for :func:`control_sample`.
+
+    J^-1 for a square J (:func:`kernels.invert`); for n > m the dynamically consistent
+    inverse J# (:func:`kernels.task_inverse_in`, in ``work.scratch``). Where it does not exist
+    (J or J M^-1 J^T singular, M not positive definite) the matrix is infinite, and so is the
+    condition number the law computes from it (the loop's guard stops there). The loop
+    compiled for a redundant robot replaces this with the same elimination traced for its
+    n and m (:func:`varigain.models.codegen.inverse_source`).
+    """
+    n, m, Jinv = work.n, work.m, work.Jinv
+    if n == m:
+        ok = kernels.invert(terms.J, work.lu, Jinv) < np.inf
+    else:
+        ok = kernels.task_inverse_in(terms.J, terms.M, Jinv, work.scratch, n, m) < np.inf
+    if not ok:
+        singular_inverse(Jinv)
+
+
+@njit(cache=True, inline="always")
+def singular_inverse(Jinv):
+    """Mark the task's inverse as not existing: every entry infinite."""
+    for i in range(Jinv.shape[0]):
+        for j in range(Jinv.shape[1]):
+            Jinv[i, j] = np.inf

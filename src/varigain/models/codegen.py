@@ -50,7 +50,12 @@ SIGNATURE = "chain, task, q, qd, ws, out"
 
 
 class _Tape:
-    """The recorded operations: name, expression and operands of each, in order."""
+    """The recorded operations: name, expression and operands of each, in order.
+
+    A guard (a comparison the kernel branches on) is recorded with the name "": the traced
+    code takes the branch where it holds, and the generated code returns early where it does
+    not (:func:`_live_body`).
+    """
 
     def __init__(self) -> None:
         self.ops: list[tuple[str, str, tuple[str, ...]]] = []
@@ -63,6 +68,34 @@ class _Tape:
         self.ops.append((sym.name, expr, tuple(o.name for o in operands if isinstance(o, _Sym))))
         self.seen[expr] = sym
         return sym
+
+    def guard(self, expr: str, operands: tuple[object, ...]) -> bool:
+        self.ops.append(("", expr, tuple(o.name for o in operands if isinstance(o, _Sym))))
+        return True
+
+
+def _live_body(
+    tape: _Tape, stores: list[tuple[str, object]], fail: str | None = None
+) -> list[str]:
+    """The recorded operations an output or a guard needs, in order, then the stores.
+
+    A guard becomes ``if not (condition): return fail``, where it was recorded: right only for
+    a kernel whose every comparison on the state guards a return of ``fail`` (the solves).
+    A kernel without one (``fail`` None) must not compare.
+    """
+    live = {v.name for _, v in stores if isinstance(v, _Sym)}
+    body = []
+    for sym, expr, operands in reversed(tape.ops):
+        if sym == "":
+            if fail is None:
+                raise AssertionError(f"the traced kernel branches on its state: {expr}")
+            live.update(operands)
+            body.append(f"if not ({expr}): return {fail}")
+        elif sym in live:
+            live.update(operands)
+            body.append(f"{sym} = {expr}")
+    body.reverse()
+    return body + [f"{target} = {_text(value)}" for target, value in stores]
 
 
 def _text(x: object) -> str:
@@ -123,6 +156,12 @@ class _Sym:
 
     def __neg__(self) -> _Sym:
         return self._neg(self)
+
+    def __gt__(self, b: object) -> bool:
+        return self.tape.guard(f"{self.name} > {_text(b)}", (self, b))
+
+    def sqrt(self) -> _Sym:  # np.sqrt of an object calls it
+        return self.tape.emit(f"np.sqrt({self.name})", (self,))
 
     def sincos(self) -> tuple[_Sym, _Sym]:
         pair = self.tape.emit(f"kernels.sincos({self.name})", (self,))
@@ -189,6 +228,53 @@ def model_source(
     return "\n".join(lines) + "\n"
 
 
+def solver_source(n: int, name: str = "inertia_solve") -> str:
+    """Source of ``name(A, b, L, x)``: :func:`kernels.spd_solve` for n unknowns, traced.
+
+    The same operations on A's and b's entries in the same order, written out: no loop, no
+    index arithmetic, no scratch (``L`` is ignored), and a pivot that is not positive
+    returns False where the kernel would (measured for n = 7: 42 ns per solve against 145 ns
+    for the kernel's loops).
+    """
+    tape = _Tape()
+    A = np.array([[_Sym(tape, f"A[{i}, {j}]") for j in range(n)] for i in range(n)], dtype=object)
+    b = np.array([_Sym(tape, f"b[{i}]") for i in range(n)], dtype=object)
+    x = np.zeros(n, dtype=object)
+    _python_twin(kernels)["spd_solve"](A, b, np.zeros((n, n), dtype=object), x)  # type: ignore[operator]
+    lines = [
+        "@njit(cache=True, inline='always')",
+        f"def {name}(A, b, L, x):  # noqa: ARG001 -- L: the generic solve's scratch",
+        *(f"    {line}" for line in _live_body(tape, [(f"x[{i}]", x[i]) for i in range(n)],
+                                                "False")),
+        "    return True",
+    ]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def inverse_source(n: int, m: int, name: str = "task_inverse") -> str:
+    """Source of ``name(terms, work)``: :func:`kernels.task_inverse_in` for n > m, traced.
+
+    It fills ``work.Jinv`` with J# from ``terms.J`` and ``terms.M`` as
+    :func:`varigain.control.law.task_inverse` does, by the same operations in the same order,
+    written out (measured on the Panda: 3.41 against 3.28 us per loop sample); a pivot that is
+    not positive marks the inverse as not existing (:func:`law.singular_inverse`).
+    """
+    tape = _Tape()
+    J = np.array([[_Sym(tape, f"J[{r}, {i}]") for i in range(n)] for r in range(m)], dtype=object)
+    M = np.array([[_Sym(tape, f"M[{i}, {j}]") for j in range(n)] for i in range(n)], dtype=object)
+    out = np.zeros((n, m), dtype=object)
+    scratch = np.zeros((kernels.TASK_INVERSE_SLOTS, n, n), dtype=object)
+    _python_twin(kernels)["task_inverse_in"](J, M, out, scratch, n, m)  # type: ignore[operator]
+    stores = [(f"out[{i}, {r}]", out[i, r]) for i in range(n) for r in range(m)]
+    lines = [
+        "@njit(cache=True, inline='always')",
+        f"def {name}(terms, work):",
+        "    J, M, out = terms.J, terms.M, work.Jinv",
+        *(f"    {line}" for line in _live_body(tape, stores, "law.singular_inverse(out)")),
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def _run(
     chain_terms: object, chain: ChainData, task: TaskData, q: np.ndarray, qd: np.ndarray
 ) -> dict[str, np.ndarray]:
@@ -221,16 +307,7 @@ def _traced_body(
     tape = _Tape()
     q = np.array([_Sym(tape, f"q[{i}]") for i in range(n)], dtype=object)
     qd = np.array([_Sym(tape, f"qd[{i}]") for i in range(n)], dtype=object)
-    stores = _stores(_run(chain_terms, chain, task, q, qd), skip)
-    # keep only what an output needs
-    live = {v.name for _, v in stores if isinstance(v, _Sym)}
-    body = []
-    for sym, expr, operands in reversed(tape.ops):
-        if sym in live:
-            live.update(operands)
-            body.append(f"{sym} = {expr}")
-    body.reverse()
-    return body + [f"{target} = {_text(value)}" for target, value in stores]
+    return _live_body(tape, _stores(_run(chain_terms, chain, task, q, qd), skip))
 
 
 def _polynomial_body(

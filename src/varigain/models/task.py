@@ -38,6 +38,7 @@ from numba import njit
 
 from varigain.bundles import TaskData
 from varigain.errors import ConfigError
+from varigain.numerics import sincos
 
 if TYPE_CHECKING:
     from varigain.models.chain import SerialChain
@@ -50,15 +51,23 @@ AXES = ("x", "y", "z", "rx", "ry", "rz")
 ORIENTATION = (3, 4, 5)
 
 
+#: Below this angle [rad] exp and log use their Taylor series, whose first omitted terms
+#: (t^10 / 4e7, 35 s^8 / 1152) are below 1e-17 there: the tracking errors and the held
+#: orientations of a run stay below it, and libm's sin, cos and atan2 cost the loop 3 %.
+_SERIES = 1e-2
+
+
 @njit(cache=True, inline="always")
 def rotation_exp(r0, r1, r2):
     """exp([r]): the rotation of angle |r| [rad] about r's direction (Rodrigues), row-major."""
     t2 = r0 * r0 + r1 * r1 + r2 * r2
-    if t2 < 1e-16:  # series to the order that is exact in double precision here
-        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    if t2 < _SERIES * _SERIES:  # a = sin t / t, b = (1 - cos t) / t^2: Taylor, no libm call
+        a = 1.0 + t2 * (-1.0 / 6.0 + t2 * (1.0 / 120.0 + t2 * (-1.0 / 5040.0 + t2 / 362880.0)))
+        b = 0.5 + t2 * (-1.0 / 24.0 + t2 * (1.0 / 720.0 + t2 * (-1.0 / 40320.0 + t2 / 3628800.0)))
     else:
         t = np.sqrt(t2)
-        a, b = np.sin(t) / t, (1.0 - np.cos(t)) / t2
+        s, c = sincos(t)
+        a, b = s / t, (1.0 - c) / t2
     return (
         1.0 - b * (r1 * r1 + r2 * r2), b * r0 * r1 - a * r2, b * r0 * r2 + a * r1,
         b * r0 * r1 + a * r2, 1.0 - b * (r0 * r0 + r2 * r2), b * r1 * r2 - a * r0,
@@ -72,10 +81,14 @@ def rotation_log(R):
     w0, w1, w2 = 0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])
     s = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)  # sin(angle)
     c = 0.5 * (R[0] + R[4] + R[8] - 1.0)  # cos(angle)
-    angle = np.arctan2(s, c)
     if c > -0.99:  # away from pi the skew part gives the axis well
-        k = 1.0 + s * s / 6.0 if s < 1e-8 else angle / s
+        if s < _SERIES:  # angle / sin(angle) = asin(s) / s for the small angles a loop keeps
+            s2 = s * s
+            k = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0)))
+        else:
+            k = np.arctan2(s, c) / s
         return (k * w0, k * w1, k * w2)
+    angle = np.arctan2(s, c)
     # near pi, from the symmetric part: (R + R^T)/2 - c I = (1 - c) a a^T
     d = (R[0] - c, R[4] - c, R[8] - c)
     i = 0 if d[0] >= d[1] and d[0] >= d[2] else (1 if d[1] >= d[2] else 2)
