@@ -286,20 +286,24 @@ def chain_terms(chain, task, q, qd, ws, out):
         hold = _sc(-mk, gv)
         Gm = _add(Gm, _cr(cj, hold))
         Gf = _add(Gf, hold)
-        c[j] = _dt(z, _sub(Nc, _cr(oj, Fc)))
-        g[j] = _dt(z, _sub(Gm, _cr(oj, Gf)))
+        # joint j's share of the links' wrench about the base origin (moment N, force F) is
+        # z_j . (N - o_j x F) = z_j . N + u_j . F, with the axis's moment u_j = o_j x z_j
+        uj = (ws[b + 21], ws[b + 22], ws[b + 23])
+        c[j] = _dt(z, Nc) + _dt(uj, Fc)
+        g[j] = _dt(z, Gm) + _dt(uj, Gf)
         mc += mk
-        hc = _add(hc, _sc(mk, cj))
-        c2 = _dt(cj, cj)
-        C0 += ws[b + 15] + mk * (c2 - cj[0] * cj[0])
-        C1 += ws[b + 16] + mk * (c2 - cj[1] * cj[1])
-        C2 += ws[b + 17] + mk * (c2 - cj[2] * cj[2])
-        C3 += ws[b + 18] - mk * cj[0] * cj[1]
-        C4 += ws[b + 19] - mk * cj[1] * cj[2]
-        C5 += ws[b + 20] - mk * cj[0] * cj[2]
+        s = _sc(mk, cj)  # link j's first moment about the base origin
+        hc = _add(hc, s)
+        x0, x1, x2 = s[0] * cj[0], s[1] * cj[1], s[2] * cj[2]
+        # the parallel-axis term m (|c|^2 1 - c c^T), entry by entry
+        C0 += ws[b + 15] + (x1 + x2)
+        C1 += ws[b + 16] + (x0 + x2)
+        C2 += ws[b + 17] + (x0 + x1)
+        C3 += ws[b + 18] - s[0] * cj[1]
+        C4 += ws[b + 19] - s[1] * cj[2]
+        C5 += ws[b + 20] - s[0] * cj[2]
         # the momentum of C_j turning at unit rate about axis j: angular about the base
         # origin L0 = C z_j + h_c x u_j, linear h = z_j x h_c + m_c u_j (h_c = sum m_k c_k)
-        uj = (ws[b + 21], ws[b + 22], ws[b + 23])
         L0 = _add(_sv((C0, C1, C2, C3, C4, C5), z), _cr(hc, uj))
         h = _add(_cr(z, hc), _sc(mc, uj))
         for i in range(j + 1):
