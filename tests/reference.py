@@ -3,11 +3,22 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from varigain.models import SerialChain
+
+#: A test arm of two revolute and two prismatic joints (its data are made up, see the file).
+SLIDER3 = Path(__file__).parent / "data" / "slider3.urdf"
+
+
+def slider3() -> SerialChain:
+    """The chain of :data:`SLIDER3` from its base to its tool link."""
+    from varigain.models.urdf import load_urdf
+
+    return load_urdf(SLIDER3, "tool")
 
 
 @dataclass
@@ -58,14 +69,14 @@ class PinArm:
 
 
 def pinocchio_arm(chain: SerialChain) -> PinArm:
-    """Pinocchio model of ``chain``: revolute-z joints at the chain's joint placements."""
+    """Pinocchio model of ``chain``: revolute-z (or prismatic-z) joints at its joint placements."""
     _, mass, com, inertia, _, _, tool = chain.kernel_args()  # link data in the body frames
     model = pin.Model()
     parent = 0
     for i in range(chain.dof):
         place = chain.joints[i]
-        jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(place[:, :3], place[:, 3]),
-                             f"joint{i + 1}")  # fmt: skip
+        kind = pin.JointModelPZ() if chain.prismatic[i] else pin.JointModelRZ()
+        jid = model.addJoint(parent, kind, pin.SE3(place[:, :3], place[:, 3]), f"joint{i + 1}")
         model.appendBodyToJoint(jid, pin.Inertia(mass[i], com[i], inertia[i]), pin.SE3.Identity())
         parent = jid
     fid = model.addFrame(pin.Frame("tool", parent, pin.SE3(np.eye(3), tool),

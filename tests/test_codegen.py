@@ -1,5 +1,6 @@
 """The generated per-robot kernels compute what the generic ones do; their cache is safe."""
 
+import importlib.util
 import os
 from dataclasses import replace
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference import slider3
 
 from varigain.bundles import ModelTerms
 from varigain.models import codegen, kernels, planar2, polynomial, puma560
@@ -14,6 +16,8 @@ from varigain.numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
+if importlib.util.find_spec("pinocchio"):  # the URDF parser of the prismatic test arm
+    ROBOTS["slider3"] = slider3()
 
 
 def _terms(fn, robot, q, qd):

@@ -5,11 +5,11 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from reference import pinocchio_arm
+from reference import pinocchio_arm, slider3
 
 from varigain.models.registry import MODELS
 
-ROBOTS = {name: factory() for name, factory in MODELS.items()}
+ROBOTS = {name: factory() for name, factory in MODELS.items()} | {"slider3": slider3()}
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
 speed = st.floats(-3.0, 3.0, allow_nan=False)
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from reference import pinocchio_arm, urdf_arm
+from reference import SLIDER3, pinocchio_arm, slider3, urdf_arm
 
 from varigain.models import puma560
 from varigain.models.registry import MODELS, URDF_MODELS
@@ -22,6 +22,9 @@ def _states(n, seed):
 def _reference(name):
     """Pinocchio's model of a named robot: parsed from its URDF by Pinocchio itself, or built
     from the chain's placements for a robot varigain writes in DH."""
+    if name == "slider3":  # prismatic joints: no named robot has one
+        robot = slider3()
+        return robot, urdf_arm(robot, SLIDER3, "tool")
     robot = MODELS[name]()
     if name in URDF_MODELS:
         from varigain.models.urdf import packaged_urdf
@@ -30,7 +33,7 @@ def _reference(name):
     return robot, pinocchio_arm(robot)
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
+@pytest.mark.parametrize("name", [*sorted(MODELS), "slider3"])
 def test_every_term_matches_pinocchio(name):
     robot, ref = _reference(name)
     worst: dict[str, float] = {}

@@ -113,7 +113,6 @@ def test_a_base_link_and_held_joints_cut_the_chain_where_asked():
             ["robot.tip='panda_hand_tcp'", "robot.locked={panda_joint4 = 1.0}"],
             "robot.locked.panda_joint4: expected a value within its limits",
         ),
-        (["robot.tip='panda_leftfinger'"], "'panda_finger_joint1' (JointModelPY) is not revolute"),
         ([], "robot.tip is required with robot.urdf"),
         (
             ["robot.tip='panda_hand_tcp'", "robot.base='panda_link3'"],

@@ -74,9 +74,11 @@ def draw(
             labels))  # fmt: skip
         if drives.torque_only:  # a URDF's effort limits: the torques are what is limited
             effort = drives.current_limit * drives.torque_constant * np.abs(exp.robot.gear)
+            units = ["f [N]" if p else "τ [N m]" for p in exp.robot.prismatic]
+            efforts = "torques and forces" if any(exp.robot.prismatic) else "torques"
             keep(f"torques/{name}", f"torques_{name}.png", partial(
-                plots.joint_figure, res, "tau", effort, "τ [N m]",
-                f"Joint torques, {label}"))  # fmt: skip
+                plots.joint_figure, res, "tau", effort, units,
+                f"Joint {efforts}, {label}"))  # fmt: skip
         else:
             keep(f"voltages/{name}", f"voltages_{name}.png", partial(
                 plots.joint_figure, res, "voltage", drives.voltage_limit, "V [V]",

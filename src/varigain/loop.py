@@ -357,7 +357,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     imp = _vector(vec, table, V_IMP)
     des = mats[DES, :3, :m]
     reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
-    chain = ChainData(mats[JOINTS, :n, :12], _vector(vec, table, V_MASS), mats[COM, :n, :3],
+    chain = ChainData(mats[JOINTS, :n, :13], _vector(vec, table, V_MASS), mats[COM, :n, :3],
                       _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
                       _vector(vec, table, V_TOOL))  # fmt: skip

@@ -7,11 +7,12 @@ reports are the built-in plant's.
 
 What MuJoCo models in its own way, and so where the two plants differ by design:
 
-* **Bodies.** Hinge joints on the DH axes, each link's mass, centre of mass and inertia
-  tensor, the motors' armature G^2 J_m on the joints. MuJoCo refuses inertias that break the
-  triangle inequality of principal moments, and the PUMA's data-sheet link 3 does (0.066 +
-  0.0125 < 0.086 kg m^2). :func:`balanced` raises each offending moment just enough. The
-  MuJoCo plant, and the built-in plant it is compared with, run on that balanced copy.
+* **Bodies.** Hinge (and slide) joints on the joint axes, each link's mass, centre of mass
+  and inertia tensor, the motors' armature G^2 J_m on the joints. MuJoCo refuses inertias
+  that break the triangle inequality of principal moments, and the PUMA's data-sheet link 3
+  does (0.066 + 0.0125 < 0.086 kg m^2). :func:`balanced` raises each offending moment just
+  enough. The MuJoCo plant, and the built-in plant it is compared with, run on that balanced
+  copy.
 * **Friction.** MuJoCo's ``frictionloss`` is a dry-friction constraint of the joint-side
   Coulomb level coulomb_scale G (|Tc+| + |Tc-|) / 2, not varigain's smoothed sign with its
   direction-dependent levels; ``damping`` is the viscous G^2 B_m, times viscous_scale.
@@ -128,16 +129,17 @@ def mjcf_text(plant: Plant, settings: Settings) -> str:
 
     _, _, com_b, inertia_b, _, _, tool = chain.kernel_args()  # in the bodies' frames
     body, closing = "", ""
+    kind = ["slide" if p else "hinge" for p in chain.prismatic]
     for i in range(chain.dof):
         place = np.asarray(chain.joints)[i]
         inertia = inertia_b[i]
-        if i == 0:  # turns only about its axis (z here): pad the moments that never enter
+        if i == 0 and not chain.prismatic[0]:  # turns about z only: pad what never enters
             pad = max(0.0, inertia[2, 2] - inertia[0, 0] - inertia[1, 1]) / 2 + 1e-6
             inertia = inertia + np.diag([pad, pad, 0.0])
         full = vec([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
                     inertia[1, 2]])  # fmt: skip
         body += (f'<body name="l{i}" pos="{vec(place[:, 3])}" quat="{quat(place[:, :3])}">'
-                 f'<joint name="j{i}" type="hinge" axis="0 0 1" '
+                 f'<joint name="j{i}" type="{kind[i]}" axis="0 0 1" '
                  f'armature="{chain.armature[i]:.17g}" frictionloss="{loss[i]:.17g}" '
                  f'damping="{damping[i]:.17g}"/>'
                  f'<inertial pos="{vec(com_b[i])}" mass="{max(chain.mass[i], 1e-9):.17g}" '

@@ -121,8 +121,13 @@ def errors_figure(result: Result, title: str, steady_start: float = 5.0,
     return fig
 
 
-def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, title: str) -> Figure:
-    """A per-joint signal (voltage or current) with its +- limit lines (Figs. 5, 6)."""
+def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str | Sequence[str],
+                 title: str) -> Figure:  # fmt: skip
+    """A per-joint signal (voltage or current) with its +- limit lines (Figs. 5, 6).
+
+    ``ylabel`` is the signal's name and unit, or one per joint (a prismatic joint's effort
+    is a force in N where a revolute one's is a torque in N m).
+    """
     data = getattr(result, field)
     fig, axes = _stacked(data.shape[1], title)
     for j, ax in enumerate(axes):
@@ -133,7 +138,7 @@ def joint_figure(result: Result, field: str, limit: np.ndarray, ylabel: str, tit
         sat = result.saturated[:, j]
         if sat.any():
             ax.plot(result.t[sat], data[sat, j], "r.", ms=2, label="saturated")
-        ax.set_ylabel(f"joint {j + 1} {ylabel}")
+        ax.set_ylabel(f"joint {j + 1} {ylabel if isinstance(ylabel, str) else ylabel[j]}")
         ax.set_ylim(-1.15 * limit[j], 1.15 * limit[j])
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)

@@ -24,7 +24,7 @@ from varigain.trajectories import Trajectory
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
-    return [(n, 12), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
+    return [(n, 13), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
             (4, n), (3, 3), (n, n), (m, n), (3, 3), (n, 2 * n),
             *[(n, n)] * law.SCRATCH_SLOTS, (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
 

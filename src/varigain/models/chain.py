@@ -112,7 +112,7 @@ def dh_placements(dh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class SerialChain:
-    """A serial arm of revolute joints: joint placements and inertial data.
+    """A serial arm of revolute and prismatic joints: joint placements and inertial data.
 
     A chain is written either in standard DH (``dh``), or as joint placements (``joints``,
     what a URDF gives, :mod:`varigain.models.urdf`); the kernels read placements
@@ -141,7 +141,8 @@ class SerialChain:
         ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
         description: one line for listings.
         joints: (n, 3, 4) placements ``[R | p]`` of joint i's frame in body i-1's [m]; the
-            joint turns about its frame's z axis. Derived from ``dh`` when that is given.
+            joint turns about its frame's z axis, or slides along it (``prismatic``). Derived
+            from ``dh`` when that is given.
         frames: (n, 3, 4) each link frame in its body's frame; derived from ``dh``, else the
             identity (the link data are in the body frames).
         joint_names: one name per joint (a URDF's), for messages and listings.
@@ -149,6 +150,9 @@ class SerialChain:
             null-space posture); None: the middle of the joint limits.
         task_frame: (3, 3) a pose task's frame R_f, the orientation its rotation rows are
             measured from (:class:`.task.PoseTask`); None: the base frame's.
+        prismatic: (n,) True for a joint that slides (a URDF's prismatic joint); () for a
+            chain of revolute joints. A prismatic joint's position, speed, limits and force
+            are in m, m/s and N where a revolute one's are in rad, rad/s and N m.
     """
 
     name: str
@@ -173,6 +177,7 @@ class SerialChain:
     joint_names: tuple[str, ...] = ()
     posture: np.ndarray | None = None
     task_frame: np.ndarray | None = field(default=None, compare=False)
+    prismatic: tuple[bool, ...] = ()
 
     def __post_init__(self) -> None:
         """Validate shapes and physics (positive masses, SPD inertias, square task)."""
@@ -206,6 +211,13 @@ class SerialChain:
             ):
                 raise ConfigError(f"{name}: each placement's rotation must be orthonormal")
             object.__setattr__(self, name, arr)
+        if not self.prismatic:
+            object.__setattr__(self, "prismatic", (False,) * n)
+        elif len(self.prismatic) != n or (self.dh is not None and any(self.prismatic)):
+            raise ConfigError(f"prismatic must flag each of the {n} joints of a chain given "
+                              f"by joints (DH rows turn); got {self.prismatic!r}")  # fmt: skip
+        else:
+            object.__setattr__(self, "prismatic", tuple(bool(p) for p in self.prismatic))
         if not self.joint_names:
             object.__setattr__(self, "joint_names", tuple(f"joint {i + 1}" for i in range(n)))
         elif len(self.joint_names) != n:
@@ -290,7 +302,7 @@ class SerialChain:
             inertia = np.einsum("kab,kbc,kdc->kad", rot, self.link_inertia, rot)
             tool = rot[-1] @ self.tool + off[-1]
         return (
-            kernels.kernel_joints(np.asarray(self.joints)),
+            kernels.kernel_joints(np.asarray(self.joints), self.prismatic),
             self.mass,
             com,
             inertia,
@@ -473,13 +485,15 @@ class SerialChain:
         """Upper bound on the distance from the base origin to the end effector [m].
 
         For a DH chain (joint 1 at the base origin) the sum of |d| + |a| and the tool's
-        offset; for placements, the sum of their offsets and the tool's.
+        offset; for placements, the sum of their offsets and the tool's, and each prismatic
+        joint's farthest travel.
         """
         if self.dh is not None:
             return float(np.sum(np.abs(self.dh[:, 1:3]).sum(axis=1)) + np.linalg.norm(self.tool))
         tool = self.kernel_args()[-1]
         offsets = np.linalg.norm(np.asarray(self.joints)[:, :, 3], axis=1)
-        return float(offsets.sum() + np.linalg.norm(tool))
+        travel = np.abs(self.joint_limits[np.array(self.prismatic)]).max(axis=1, initial=0.0)
+        return float(offsets.sum() + travel.sum() + np.linalg.norm(tool))
 
     def _vector(self, name: str, value: object) -> np.ndarray:
         arr = np.asarray(value, dtype=float)

@@ -1,15 +1,20 @@
-"""Compiled kinematics and dynamics of a serial chain of revolute joints.
+"""Compiled kinematics and dynamics of a serial chain of revolute and prismatic joints.
 
 One implementation of each equation, used by the Python API, the single-step controller and
 the compiled simulation loop alike.
 
 Conventions (SI units):
     * joint ``i`` sits at a fixed placement ``P_i = (R_i, p_i)`` in the frame of body ``i-1``
-      (the base's for the first joint) and turns about that frame's z axis: body ``i``'s frame
-      is ``B_i = B_(i-1) P_i Rz(q_i)``. Any revolute chain takes this form (a URDF joint's
-      axis is folded into its placement, :mod:`varigain.models.chain`); standard DH is the
-      case ``P_i = Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)``.
-    * ``joints`` rows are ``(R_i row-major (9), p_i (3))``, as :func:`kernel_joints` makes them.
+      (the base's for the first joint) and moves along that frame's z axis: a revolute joint
+      turns about it, body ``i``'s frame is ``B_i = B_(i-1) P_i Rz(q_i)`` (q_i [rad]); a
+      prismatic joint slides along it, ``B_i = B_(i-1) P_i Tz(q_i)`` (q_i [m]). Any such
+      chain takes this form (a URDF joint's axis is folded into its placement,
+      :mod:`varigain.models.chain`); standard DH is the revolute case
+      ``P_i = Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)``.
+    * ``joints`` rows are ``(R_i row-major (9), p_i (3), kind)``, kind 0 for a revolute joint
+      and 1 for a prismatic one, as :func:`kernel_joints` makes them.
+    * a joint's torque, velocity and limits are a force [N], a speed [m/s] and positions [m]
+      for a prismatic joint: every "[N m]" and "[rad]" below reads so on its entries.
     * ``com[i]`` [m] and ``inertia[i]`` [kg m^2] (about the COM) are in body ``i``'s frame.
     * ``armature[i] = G_i^2 Jm_i`` [kg m^2] is added to ``M_ii`` (motor rotor inertia).
     * ``g(q)`` is the holding torque: ``tau = M qdd + C qd + g``.
@@ -37,8 +42,11 @@ def workspace(n):
     return np.zeros(STRIDE * n)
 
 
-def kernel_joints(placements: np.ndarray) -> np.ndarray:
-    """Joint placements (n, 3, 4) ``[R | p]`` as the kernels read them: shape (n, 12).
+def kernel_joints(placements: np.ndarray, prismatic: object = None) -> np.ndarray:
+    """Joint placements (n, 3, 4) ``[R | p]`` as the kernels read them: shape (n, 13).
+
+    ``prismatic`` (n,) flags the joints that slide (None: every joint turns); it is the last
+    column, 1.0 for a prismatic joint.
 
     Rotation entries within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double,
     and cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
@@ -48,7 +56,8 @@ def kernel_joints(placements: np.ndarray) -> np.ndarray:
     rot = np.array(placements[:, :, :3], dtype=float).reshape(n, 9)
     for exact in (0.0, 1.0, -1.0):
         rot[np.abs(rot - exact) <= 4 * np.finfo(float).eps] = exact
-    return np.ascontiguousarray(np.column_stack([rot, placements[:, :, 3]]))
+    kind = np.zeros(n) if prismatic is None else np.asarray(prismatic, dtype=float)
+    return np.ascontiguousarray(np.column_stack([rot, placements[:, :, 3], kind]))
 
 
 @njit(cache=True, inline="always")
@@ -64,11 +73,6 @@ def _dt(a, b):
 @njit(cache=True, inline="always")
 def _add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-@njit(cache=True, inline="always")
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
 @njit(cache=True, inline="always")
@@ -126,17 +130,20 @@ def _turn(R, qi):
 
 @njit(cache=True)
 def frames(joints, q, R, o):
-    """Fill body rotations ``R[i]`` (n, 3, 3) and joint origins ``o[i]`` (n, 3), base frame.
+    """Fill body rotations ``R[i]`` (n, 3, 3) and origins ``o[i]`` (n, 3), base frame.
 
-    Joint i turns about ``R[i][:, 2]`` through ``o[i]``; body i's frame has that origin.
-    ``joints`` is the (n, 12) array of :func:`kernel_joints`.
+    A revolute joint i turns about ``R[i][:, 2]`` through ``o[i]``, a prismatic one slides
+    body i's origin ``o[i]`` along it. ``joints`` is the (n, 13) array of :func:`kernel_joints`.
     """
     Rt = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     ot = (0.0, 0.0, 0.0)
     for i in range(q.shape[0]):
         Rt, r = _place(joints, i, Rt)
         ot = _add(ot, r)
-        Rt = _turn(Rt, q[i])
+        if joints[i, 12] == 0.0:
+            Rt = _turn(Rt, q[i])
+        else:
+            ot = _add(ot, _sc(q[i], (Rt[2], Rt[5], Rt[8])))
         for a in range(3):
             o[i, a] = ot[a]
             for b in range(3):
@@ -148,15 +155,18 @@ def chain_terms(chain, task, q, qd, ws, out):
     """All terms the controller and the plant need, from one pass over the chain.
 
     A forward pass carries the frame, the angular velocity and the accelerations (with
-    qdd = 0) of each body in registers and stores per body what the backward pass needs: joint
-    axis z_i and origin o_i, COM c_i, inertial force F_i, moment N_i and world inertia I_i.
-    The backward pass accumulates moments about each joint axis (Coriolis and gravity torques
-    in O(n)) and composite bodies for the inertia matrix, in O(n^2): with C_j the links j..n
-    (mass m_j, first moment h_j = sum m_k c_k, inertia I_j about the base origin) and joint i's
-    axis in Pluecker coordinates (z_i, u_i = o_i x z_i), C_j turning at unit rate about axis
-    j has the linear momentum ``h = z_j x h_j + m_j u_j`` and the angular momentum about the
-    origin ``L = I_j z_j + h_j x u_j``, and ``M_ij = z_i . L + u_i . h`` for i <= j (Featherstone's
-    composite-rigid-body algorithm in base coordinates: 11 operations per entry, no division).
+    qdd = 0) of each body in registers and stores per body what the backward pass needs: the
+    joint's motion in Pluecker coordinates about the base origin (w_i, u_i) (a revolute joint
+    about the axis z_i through o_i: (z_i, o_i x z_i); a prismatic one along z_i: (0, z_i)),
+    COM c_i, inertial force F_i, moment N_i and world inertia I_i. The backward pass
+    accumulates the links' wrenches (Coriolis and gravity torques in O(n): joint j's share of
+    a wrench (N about the origin, F) is w_j . N + u_j . F) and composite bodies for the
+    inertia matrix, in O(n^2): with C_j the links j..n (mass m_j, first moment
+    h_j = sum m_k c_k, inertia I_j about the base origin), C_j moving at unit rate with joint j
+    has the linear momentum ``h = w_j x h_j + m_j u_j`` and the angular momentum about the
+    origin ``L = I_j w_j + h_j x u_j``, and ``M_ij = w_i . L + u_i . h`` for i <= j
+    (Featherstone's composite-rigid-body algorithm in base coordinates: 11 operations per
+    entry, no division).
 
     Args:
         chain: the chain data, :class:`varigain.bundles.ChainData` (joints, mass, com,
@@ -169,7 +179,7 @@ def chain_terms(chain, task, q, qd, ws, out):
             armature included; c (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m];
             g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
             Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2]. A pose task's orientation rows
-            (:mod:`varigain.models.task`) have J = R_f^T z_j, jdqd = R_f^T alpha (the tool's
+            (:mod:`varigain.models.task`) have J = R_f^T w_j, jdqd = R_f^T alpha (the tool's
             angular acceleration at qdd = 0) [rad/s^2] and p = 0; R (3, 3) = R_f^T R_tool is
             then filled, and left alone for a position task.
     """
@@ -190,20 +200,27 @@ def chain_terms(chain, task, q, qd, ws, out):
         o = _add(o, r)
         ao = _add(ao, _add(_cr(al, r), _cr(w, _cr(w, r))))
         z = (R[2], R[5], R[8])
-        ws[b] = z[0]
-        ws[b + 1] = z[1]
-        ws[b + 2] = z[2]
-        ws[b + 3] = o[0]
-        ws[b + 4] = o[1]
-        ws[b + 5] = o[2]
-        u = _cr(o, z)  # the axis's moment about the base origin: its Pluecker coordinates (z, u)
+        if joints[i, 12] == 0.0:  # revolute: the motion (z, o x z), the axis's moment
+            u = _cr(o, z)
+            ws[b] = z[0]
+            ws[b + 1] = z[1]
+            ws[b + 2] = z[2]
+            qz = _sc(qd[i], z)
+            al = _add(al, _cr(w, qz))
+            w = _add(w, qz)
+            R = _turn(R, q[i])
+        else:  # prismatic: the motion (0, z); the body slides by d = q z at the rate qd z
+            u = z
+            ws[b] = 0.0
+            ws[b + 1] = 0.0
+            ws[b + 2] = 0.0
+            d = _sc(q[i], z)
+            o = _add(o, d)
+            # the slid origin's acceleration at qdd = 0: a rigid offset's, and Coriolis
+            ao = _add(_add(ao, _cr(al, d)), _add(_cr(w, _cr(w, d)), _sc(2.0 * qd[i], _cr(w, z))))
         ws[b + 21] = u[0]
         ws[b + 22] = u[1]
         ws[b + 23] = u[2]
-        qz = _sc(qd[i], z)
-        al = _add(al, _cr(w, qz))
-        w = _add(w, qz)
-        R = _turn(R, q[i])
         # link i
         rc = _rv(R, (com[i, 0], com[i, 1], com[i, 2]))
         ci = _add(o, rc)
@@ -275,8 +292,7 @@ def chain_terms(chain, task, q, qd, ws, out):
     gv = (gravity[0], gravity[1], gravity[2])
     for j in range(n - 1, -1, -1):
         b = j * STRIDE
-        z = (ws[b], ws[b + 1], ws[b + 2])
-        oj = (ws[b + 3], ws[b + 4], ws[b + 5])
+        z = (ws[b], ws[b + 1], ws[b + 2])  # w_j, the joint's angular part (0 if it slides)
         cj = (ws[b + 6], ws[b + 7], ws[b + 8])
         Fj = (ws[b + 9], ws[b + 10], ws[b + 11])
         Nj = (ws[b + 12], ws[b + 13], ws[b + 14])
@@ -286,8 +302,7 @@ def chain_terms(chain, task, q, qd, ws, out):
         hold = _sc(-mk, gv)
         Gm = _add(Gm, _cr(cj, hold))
         Gf = _add(Gf, hold)
-        # joint j's share of the links' wrench about the base origin (moment N, force F) is
-        # z_j . (N - o_j x F) = z_j . N + u_j . F, with the axis's moment u_j = o_j x z_j
+        # joint j's share of the links' wrench about the base origin (moment N, force F)
         uj = (ws[b + 21], ws[b + 22], ws[b + 23])
         c[j] = _dt(z, Nc) + _dt(uj, Fc)
         g[j] = _dt(z, Gm) + _dt(uj, Gf)
@@ -315,12 +330,12 @@ def chain_terms(chain, task, q, qd, ws, out):
                 val += armature[j]
             M[i, j] = val
             M[j, i] = val
-        col = _cr(z, _sub(pe, oj))
+        col = _add(_cr(z, pe), uj)  # the tool point's velocity, w_j x p + u_j
         for a_ in range(rows.shape[0]):
             r_ = rows[a_]
             if r_ < 3:
                 J[a_, j] = col[r_]
-            else:  # orientation: the joint's axis in the task frame, R_f^T z_j
+            else:  # orientation: the joint's angular motion in the task frame, R_f^T w_j
                 k_ = r_ - 3
                 J[a_, j] = F[0, k_] * z[0] + F[1, k_] * z[1] + F[2, k_] * z[2]
 
@@ -329,9 +344,12 @@ def chain_terms(chain, task, q, qd, ws, out):
 def inertia_derivatives(joints, mass, com, inertia, q):
     """``dM[l] = dM/dq_l`` [kg m^2/rad], shape (n, n, n), from the kinematic Hessian.
 
-    With joint axes z_i through o_i: ``dz_i/dq_l = z_l x z_i`` (l < i),
-    ``dc_k/dq_l = z_l x (c_k - o_l)`` (l <= k) and ``dI_k/dq_l = [z_l]x I_k - I_k [z_l]x``
-    (l <= k), all exact.
+    With revolute axes z_i through o_i and joint l turning: ``dz_i/dq_l = z_l x z_i``
+    (l < i), ``dp/dq_l = z_l x (p - o_l)`` for a point p it carries (COMs c_k, l <= k, and
+    the origins o_i, l < i) and ``dI_k/dq_l = [z_l]x I_k - I_k [z_l]x`` (l <= k); joint l
+    sliding moves those points by z_l and turns nothing. Joint i's column of the Jacobian of
+    c_k is z_i x (c_k - o_i) (revolute) or z_i (prismatic), its angular column z_i or 0.
+    All exact.
     """
     n = q.shape[0]
     R = np.zeros((n, 3, 3))
@@ -343,34 +361,51 @@ def inertia_derivatives(joints, mass, com, inertia, q):
         cw[k] = o[k] + R[k] @ com[k]
         Iw[k] = R[k] @ inertia[k] @ R[k].T
     z = np.zeros((n, 3))
+    om = np.zeros((n, 3))  # the angular columns
+    slide = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         z[i] = R[i, :, 2]
+        slide[i] = joints[i, 12] != 0.0
+        if not slide[i]:
+            om[i] = z[i]
     dM = np.zeros((n, n, n))
     Jv = np.zeros((n, 3))  # row i: column i of the COM Jacobian of link k
     dJv = np.zeros((n, 3))
     dz = np.zeros((n, 3))
+    dom = np.zeros((n, 3))
+    zero = np.zeros(3)
     for l_ in range(n):
         zl = z[l_]
-        S = np.array([[0.0, -zl[2], zl[1]], [zl[2], 0.0, -zl[0]], [-zl[1], zl[0], 0.0]])
+        turns = not slide[l_]
+        S = np.zeros((3, 3))
+        if turns:
+            S = np.array([[0.0, -zl[2], zl[1]], [zl[2], 0.0, -zl[0]], [-zl[1], zl[0], 0.0]])
         for i in range(n):
-            dz[i] = np.cross(zl, z[i]) if l_ < i else np.zeros(3)
+            dz[i] = np.cross(zl, z[i]) if turns and l_ < i else zero
+            dom[i] = zero if slide[i] else dz[i]
         for k in range(n):
             Jv[:] = 0.0
             dJv[:] = 0.0
             for i in range(k + 1):
+                if slide[i]:
+                    Jv[i] = z[i]
+                    dJv[i] = dz[i]
+                    continue
                 rk = cw[k] - o[i]
                 Jv[i] = np.cross(z[i], rk)
-                if l_ < i:
-                    # both z_i and (c_k - o_i) turn with joint l
-                    dJv[i] = np.cross(dz[i], rk) + np.cross(z[i], np.cross(zl, rk))
-                elif l_ <= k:
-                    dJv[i] = np.cross(z[i], np.cross(zl, cw[k] - o[l_]))
-            dI = S @ Iw[k] - Iw[k] @ S if l_ <= k else np.zeros((3, 3))
+                if l_ < i:  # joint l moves c_k and o_i alike: rk turns with it, or stays
+                    drk = np.cross(zl, rk) if turns else zero
+                elif l_ <= k:  # it moves c_k only
+                    drk = np.cross(zl, cw[k] - o[l_]) if turns else zl
+                else:
+                    drk = zero
+                dJv[i] = np.cross(dz[i], rk) + np.cross(z[i], drk)
+            dI = S @ Iw[k] - Iw[k] @ S if turns and l_ <= k else np.zeros((3, 3))
             for i in range(k + 1):
                 for j in range(k + 1):
                     val = mass[k] * (_dt(dJv[i], Jv[j]) + _dt(Jv[i], dJv[j]))
-                    val += _dt(dz[i], Iw[k] @ z[j]) + _dt(z[i], Iw[k] @ dz[j])
-                    val += _dt(z[i], dI @ z[j])
+                    val += _dt(dom[i], Iw[k] @ om[j]) + _dt(om[i], Iw[k] @ dom[j])
+                    val += _dt(om[i], dI @ om[j])
                     dM[l_, i, j] += val
     return dM
 

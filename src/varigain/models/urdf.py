@@ -1,4 +1,4 @@
-"""Robots from URDF: any serial chain of revolute joints, parsed by Pinocchio.
+"""Robots from URDF: any serial chain of revolute and prismatic joints, parsed by Pinocchio.
 
 :func:`load_urdf` reads a URDF with Pinocchio (``pin``, the project's trusted rigid-body
 library; no XML is parsed here) and turns the chain from its root (or ``base``) to the link
@@ -7,10 +7,11 @@ library; no XML is parsed here) and turns the chain from its root (or ``base``) 
 * Joints off that chain (a gripper's fingers) and joints named in ``locked`` are held at a
   fixed value (their neutral value unless ``locked`` gives one). Pinocchio's
   ``buildReducedModel`` folds their bodies into the links that carry them.
-* Each remaining joint becomes a placement on its parent body and a turn about the z axis of
-  its frame (:mod:`varigain.models.kernels`): a URDF joint turning about the unit axis a of
-  its frame is written with a rotation Q that takes z to a (``Rz(q) = Q^T Rot(a, q) Q``), so
-  the kernel body frame is the URDF child link's frame times Q. The link data stay in the
+* Each remaining joint becomes a placement on its parent body and a turn about (revolute) or
+  a slide along (prismatic) the z axis of its frame (:mod:`varigain.models.kernels`): a URDF
+  joint moving about or along the unit axis a of its frame is written with a rotation Q that
+  takes z to a (``Rz(q) = Q^T Rot(a, q) Q``, ``Tz(q) = Q^T Trans(q a) Q``), so the kernel
+  body frame is the URDF child link's frame times Q. The link data stay in the
   URDF's link frames (``SerialChain.frames`` holds Q^T).
 * Inertias, position limits, and where the URDF has them armature (as the rotor inertia
   with a gear of 1), viscous damping and Coulomb friction. The tool point is the tip's origin.
@@ -18,8 +19,9 @@ library; no XML is parsed here) and turns the chain from its root (or ``base``) 
   at the effort limit and has no voltage limit (:meth:`varigain.models.Drives.torque_limits`);
   the report says so.
 
-Only revolute joints are supported; a prismatic or a floating joint on the chain is an error
-naming it.
+Revolute and prismatic joints are supported (a prismatic joint's position is in m, its
+effort limit a force in N); a continuous, floating, planar or spherical joint on the chain is
+an error naming it.
 """
 
 from __future__ import annotations
@@ -97,7 +99,8 @@ def load_urdf(
 
     Raises:
         ConfigError: the file is missing or not a URDF Pinocchio reads, a link or joint name
-            is unknown, a joint on the chain is not revolute, or a locked value lies outside
+            is unknown, a joint on the chain is neither revolute nor prismatic, or a locked
+            value lies outside
             its joint's limits (each message names which).
     """
     file = Path(path)
@@ -142,7 +145,8 @@ def _load_urdf(
         lo, hi = full.lowerPositionLimit[at], full.upperPositionLimit[at]
         if not lo <= value <= hi:
             raise ConfigError(f"robot.locked.{joint}: expected a value within its limits "
-                              f"[{lo:.6g}, {hi:.6g}] rad; got {value!r}")  # fmt: skip
+                              f"[{lo:.6g}, {hi:.6g}] (rad, or m if it slides); "
+                              f"got {value!r}")  # fmt: skip
         q_ref[at] = value
     tip_id = _frame_id(pin, full, tip, "robot.tip")
     chain, j = [], int(full.frames[tip_id].parentJoint)
@@ -166,12 +170,12 @@ def _load_urdf(
     moving = [k for k in chain[first:] if full.names[k] not in locked]
     for k in moving:
         kind = full.joints[k].shortname()
-        if full.nvs[k] != 1 or "Prismatic" in kind or kind.startswith("JointModelP"):
-            raise ConfigError(f"robot.urdf: joint {full.names[k]!r} ({kind}) is not revolute; "
-                              "only revolute joints are supported")  # fmt: skip
-        if full.nqs[k] != 1:
+        if full.nvs[k] == 1 and full.nqs[k] != 1:
             raise ConfigError(f"robot.urdf: joint {full.names[k]!r} is continuous (no limits); "
                               "give it limits in the URDF")  # fmt: skip
+        if full.nvs[k] != 1 or not (_slides(kind) or _turns(kind)):
+            raise ConfigError(f"robot.urdf: joint {full.names[k]!r} ({kind}) is neither "
+                              "revolute nor prismatic; only those are supported")  # fmt: skip
     if not moving:
         raise ConfigError(f"robot.tip: no moving joint between the base and {tip!r}")
     lock_ids = [k for k in range(1, full.njoints) if k not in moving]
@@ -186,11 +190,14 @@ def _load_urdf(
     # the base frame's pose in the reduced model's world (the root's, unless base is given)
     world_base = data.oMf[model.getFrameId(base)] if base is not None else pin.SE3.Identity()
     joints, frames, com, inertia, mass = [], [], [], [], []
+    prismatic = tuple(_slides(model.joints[k].shortname()) for k in range(1, n + 1))
     previous_q = None  # Q of the parent joint; the base for the first
     for k in range(1, n + 1):
-        axis = np.asarray(data.joints[k].S).reshape(6, -1)[3:, 0]  # motion subspace: angular
-        if np.linalg.norm(axis) < 0.5:  # pragma: no cover -- revolute joints were checked
-            raise ConfigError(f"robot.urdf: joint {model.names[k]!r} does not turn")
+        # the motion subspace (linear; angular): a slide's axis is linear, a turn's angular
+        motion = np.asarray(data.joints[k].S).reshape(6, -1)[:, 0]
+        axis = motion[:3] if prismatic[k - 1] else motion[3:]
+        if np.linalg.norm(axis) < 0.5:  # pragma: no cover -- the joint types were checked
+            raise ConfigError(f"robot.urdf: joint {model.names[k]!r} has no axis")
         Q = _align_z(axis)
         place = model.jointPlacements[k]
         if previous_q is None:
@@ -232,6 +239,19 @@ def _load_urdf(
         joints=np.array(joints),
         frames=np.array(frames),
         joint_names=tuple(str(model.names[k]) for k in range(1, n + 1)),
+        prismatic=prismatic,
+    )
+
+
+def _slides(kind: str) -> bool:
+    """True for Pinocchio's prismatic joint models (PX, PY, PZ, PrismaticUnaligned)."""
+    return kind in ("JointModelPX", "JointModelPY", "JointModelPZ") or "Prismatic" in kind
+
+
+def _turns(kind: str) -> bool:
+    """True for its bounded revolute ones (RX, RY, RZ, RevoluteUnaligned)."""
+    return kind in ("JointModelRX", "JointModelRY", "JointModelRZ") or kind == (
+        "JointModelRevoluteUnaligned"
     )
 
 
