@@ -116,8 +116,10 @@ def dimensions(q0, task):
 
 
 @njit(cache=True, inline="always")
-def _accel_from_terms(tau, fric, terms, fenv, rhs, L, qdd):
+def _accel_from_terms(tau, fric, terms, fenv, rhs, L, qdd, touching):
     """Qdd of eq. (1) from the model terms, the friction and the contact force at one state.
+
+    ``touching`` False: there is no environment, and J^T f_m (zero) is not formed.
 
     M is positive definite at every finite state; when the solve fails (a non-finite state or
     torque reached it) qdd is NaN, so that the state becomes non-finite and the next sample's
@@ -128,8 +130,9 @@ def _accel_from_terms(tau, fric, terms, fenv, rhs, L, qdd):
     m = J.shape[0]
     for i in range(n):
         v = tau[i] - c[i] - g[i] - fric[i]
-        for r in range(m):
-            v -= J[r, i] * fenv[r]
+        if touching:
+            for r in range(m):
+                v -= J[r, i] * fenv[r]
         rhs[i] = v
     if not inertia_solve(M, rhs, L, qdd):
         for i in range(n):
@@ -231,6 +234,9 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     ref = np.zeros((3, m))  # the reference at the sample, as the law reads it
     acc = np.zeros(n)  # a stage's accelerations
     h = dt / nsub
+    # free motion (the environment disabled): no contact force at any stage, so the stages skip
+    # the tool's velocity and the plane (measured on the panda scenario: 4 % of the loop)
+    touching = env[0] != 0.0
     # the reference needs only t: computed for all samples first, where its libm calls do not
     # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
     for k in range(steps + 1):
@@ -305,11 +311,12 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
                     friction_torque(gear, viscous, coulomb, fparams, vs, fric)
                 if sub > 0 or st > 0:
                     plant_terms(pchain, task, qs, vs, ws, pterms)
-                    _contact(env, pp, pJ, vs, xdot, fenv)
+                    if touching:  # else fenv stays zero, as f is
+                        _contact(env, pp, pJ, vs, xdot, fenv)
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(tau, fric, pterms, fenv, rhs, L, acc)
+                _accel_from_terms(tau, fric, pterms, fenv, rhs, L, acc, touching)
                 for i in range(n):
                     kv[st, i] = acc[i]
             for i in range(n):
