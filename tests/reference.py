@@ -14,6 +14,18 @@ from varigain.models import SerialChain
 SLIDER3 = Path(__file__).parent / "data" / "slider3.urdf"
 
 
+def rk4_step(accel, q, qd, tau, h):
+    """One classical Runge-Kutta step of qdd = accel(q, qd, tau) over h [s], tau held."""
+    a1 = accel(q, qd, tau)
+    v2 = qd + h / 2 * a1
+    a2 = accel(q + h / 2 * qd, v2, tau)
+    v3 = qd + h / 2 * a2
+    a3 = accel(q + h / 2 * v2, v3, tau)
+    v4 = qd + h * a3
+    a4 = accel(q + h * v3, v4, tau)
+    return q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4), qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+
+
 def slider3() -> SerialChain:
     """The chain of :data:`SLIDER3` from its base to its tool link."""
     from varigain.models.urdf import load_urdf

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from numpy_loop import NumpyLoop
+from reference import rk4_step
 
 from varigain.errors import ConfigError, SimulationError
 from varigain.external import simulate_external
@@ -40,15 +41,7 @@ class PythonPlant:
         h = dt / self.substeps
         q, qd = self.q, self.qd
         for _ in range(self.substeps):
-            a1 = self._accel(q, qd, tau)
-            v2 = qd + h / 2 * a1
-            a2 = self._accel(q + h / 2 * qd, v2, tau)
-            v3 = qd + h / 2 * a2
-            a3 = self._accel(q + h / 2 * v2, v3, tau)
-            v4 = qd + h * a3
-            a4 = self._accel(q + h * v3, v4, tau)
-            q = q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-            qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            q, qd = rk4_step(self._accel, q, qd, tau, h)
         self.q, self.qd = q, qd
         return q, qd, self._force(q, qd)[0]
 

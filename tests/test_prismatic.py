@@ -14,7 +14,7 @@ import pytest
 pin = pytest.importorskip("pinocchio")
 
 from expect import exit_2  # noqa: E402
-from reference import SLIDER3, slider3, urdf_arm  # noqa: E402
+from reference import SLIDER3, rk4_step, slider3, urdf_arm  # noqa: E402
 
 from varigain import scenario  # noqa: E402
 from varigain.cli import main  # noqa: E402
@@ -71,16 +71,7 @@ class PinocchioPlant:
         return pin.aba(self.arm.model, self.arm.data, q, qd, tau).copy()
 
     def step(self, tau, dt):
-        q, qd = self.q, self.qd
-        a1 = self._accel(q, qd, tau)
-        v2 = qd + dt / 2 * a1
-        a2 = self._accel(q + dt / 2 * qd, v2, tau)
-        v3 = qd + dt / 2 * a2
-        a3 = self._accel(q + dt / 2 * v2, v3, tau)
-        v4 = qd + dt * a3
-        a4 = self._accel(q + dt * v3, v4, tau)
-        self.q = q + dt / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-        self.qd = qd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        self.q, self.qd = rk4_step(self._accel, self.q, self.qd, tau, dt)
         return self.q, self.qd, np.zeros(self.m)
 
 
