@@ -32,8 +32,9 @@ from numba import njit
 
 from varigain.numerics import sincos
 
-#: Workspace floats per link used by :func:`chain_terms`.
-STRIDE = 24
+#: Workspace floats per link used by :func:`chain_terms`: the motion (w, u), COM, force,
+#: moment and world inertia (6), in that order.
+STRIDE = 21
 
 
 @njit(cache=True)
@@ -218,9 +219,9 @@ def chain_terms(chain, task, q, qd, ws, out):
             o = _add(o, d)
             # the slid origin's acceleration at qdd = 0: a rigid offset's, and Coriolis
             ao = _add(_add(ao, _cr(al, d)), _add(_cr(w, _cr(w, d)), _sc(2.0 * qd[i], _cr(w, z))))
-        ws[b + 21] = u[0]
-        ws[b + 22] = u[1]
-        ws[b + 23] = u[2]
+        ws[b + 3] = u[0]
+        ws[b + 4] = u[1]
+        ws[b + 5] = u[2]
         # link i
         rc = _rv(R, (com[i, 0], com[i, 1], com[i, 2]))
         ci = _add(o, rc)
@@ -303,7 +304,7 @@ def chain_terms(chain, task, q, qd, ws, out):
         Gm = _add(Gm, _cr(cj, hold))
         Gf = _add(Gf, hold)
         # joint j's share of the links' wrench about the base origin (moment N, force F)
-        uj = (ws[b + 21], ws[b + 22], ws[b + 23])
+        uj = (ws[b + 3], ws[b + 4], ws[b + 5])
         c[j] = _dt(z, Nc) + _dt(uj, Fc)
         g[j] = _dt(z, Gm) + _dt(uj, Gf)
         mc += mk
@@ -324,7 +325,7 @@ def chain_terms(chain, task, q, qd, ws, out):
         for i in range(j + 1):
             bi = i * STRIDE
             zi = (ws[bi], ws[bi + 1], ws[bi + 2])
-            ui = (ws[bi + 21], ws[bi + 22], ws[bi + 23])
+            ui = (ws[bi + 3], ws[bi + 4], ws[bi + 5])
             val = _dt(zi, L0) + _dt(ui, h)  # M_ij: axis i's share of that momentum
             if i == j:
                 val += armature[j]
