@@ -250,9 +250,7 @@ def _slides(kind: str) -> bool:
 
 def _turns(kind: str) -> bool:
     """True for its bounded revolute ones (RX, RY, RZ, RevoluteUnaligned)."""
-    return kind in ("JointModelRX", "JointModelRY", "JointModelRZ") or kind == (
-        "JointModelRevoluteUnaligned"
-    )
+    return kind in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
 def packaged_urdf(robot: str) -> Path:
