@@ -7,6 +7,7 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
+    "files",
     "outputs",
     "bundles",
     "numerics",

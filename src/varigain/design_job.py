@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import outputs, plots
+from varigain import files, outputs, plots
 from varigain.control.gains import SATURATING
 from varigain.design import Design, DesignSpec, Plan, design, plan
 from varigain.errors import ConfigError, OutputError
@@ -177,14 +177,14 @@ def write(
     """design.json, design.md and utilisation.png into a claimed results folder, committed."""
     try:
         doc = {"scenario": exp.name, **d.as_dict(), "check": check}
-        (claim.tmp / "design.json").write_text(outputs.strict_json(doc))
+        files.create(claim.tmp / "design.json", outputs.strict_json(doc))
         drives = exp.robot.drives
         assert drives is not None  # the design refused a robot without drives
         limits = np.vstack([drives.current_limit, drives.voltage_limit])
         title = f"{exp.name}: drive utilisation with the designed a_max"
         fig = plots.utilisation_figure(res, d.current, d.voltage, limits, title)
         plots.save(fig, claim.tmp / "utilisation.png")
-        (claim.tmp / "design.md").write_text(summary(exp, d, check, command))
+        files.create(claim.tmp / "design.md", summary(exp, d, check, command))
         return claim.commit({"scenario": exp.name, "command": command})
     except OSError as exc:
         raise OutputError(f"cannot write the design to {claim.out}: "

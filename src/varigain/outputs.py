@@ -23,7 +23,6 @@ moved in, and then only the files the old manifest lists are deleted, one by one
 
 from __future__ import annotations
 
-import fcntl
 import json
 import math
 import os
@@ -33,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from varigain import files
 from varigain.errors import OutputError
 
 #: The manifest a results folder carries: what varigain wrote there, and which version.
@@ -237,27 +237,18 @@ class Claim:
 
     def _lock(self, parent: Path) -> None:
         path = parent / f".{self.out.name}{_LOCK_SUFFIX}"
-        while True:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                raise OutputError(
-                    f"{self.out} is being written by another varigain run (lock {path}); "
-                    "wait for it to finish or choose another --out"
-                ) from None
-            # the holder before us may have unlinked the file between our open and our lock
-            try:
-                same = os.stat(path).st_ino == os.fstat(fd).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                self._lock_fd, self._lock_path = fd, path
-                os.ftruncate(fd, 0)
-                os.write(fd, f"{os.getpid()}\n".encode())
-                return
-            os.close(fd)
+        try:
+            self._lock_fd, self._lock_path = files.lock(path), path
+        except files.Locked:
+            raise OutputError(
+                f"{self.out} is being written by another varigain run (lock {path}); "
+                "wait for it to finish or choose another --out"
+            ) from None
+        except files.NotALock as exc:
+            raise OutputError(
+                f"cannot take {self.out}: the lock's name is taken: {exc}; varigain leaves it "
+                "alone (move it away, or choose another --out)"
+            ) from None
 
     def _make_tmp(self, parent: Path) -> Path:
         while True:
@@ -292,11 +283,7 @@ class Claim:
 
     def _release(self) -> None:
         if self._lock_fd is not None:
-            try:
-                os.unlink(self._lock_path)
-            except OSError:
-                pass
-            os.close(self._lock_fd)
+            files.unlock(self._lock_fd, self._lock_path)
             self._lock_fd = None
 
     def commit(self, meta: dict[str, Any]) -> Path:
@@ -304,10 +291,10 @@ class Claim:
 
         Sets :attr:`note` when they went elsewhere or an old folder was kept.
         """
-        files = sorted(p.name for p in self.tmp.iterdir())
-        doc = {"varigain": meta.pop("varigain", ""), "files": files, "written": time.strftime(
+        names = sorted(p.name for p in self.tmp.iterdir())
+        doc = {"varigain": meta.pop("varigain", ""), "files": names, "written": time.strftime(
             "%Y-%m-%dT%H:%M:%S%z"), **meta}  # fmt: skip
-        (self.tmp / MANIFEST).write_text(strict_json(doc))
+        files.create(self.tmp / MANIFEST, strict_json(doc))
         self._committed = True  # from here on the results are kept, wherever they land
         if self._old is not None:
             return self._replace()
@@ -327,8 +314,9 @@ class Claim:
         if not unchanged:
             return self._elsewhere(f"{self.out} changed during the run")
         aside = self.out.parent / f".{self.out.name}.old-{secrets.token_hex(_TOKEN // 2)}"
-        os.rename(self.out, aside)
-        os.rename(self.tmp, self.out)
+        with files.signals_held():  # never the old folder aside and the new one not in place
+            os.rename(self.out, aside)
+            os.rename(self.tmp, self.out)
         for name in [*manifest["files"], MANIFEST]:
             try:
                 (aside / name).unlink()

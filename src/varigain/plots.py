@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from varigain import files
 from varigain.result import Result
 
 if TYPE_CHECKING:
@@ -287,6 +288,7 @@ def utilisation_figure(
 
 
 def save(fig: Figure, path: Any) -> None:
-    """Write a PNG and release the figure."""
-    fig.savefig(path, dpi=110)
+    """Write a PNG as a new file (never through a link or over a file) and release the figure."""
+    with files.open_new(path) as fh:
+        fig.savefig(fh, dpi=110, format="png")
     _plt().close(fig)

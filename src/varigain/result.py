@@ -218,7 +218,7 @@ class Result:
             message=str(meta["message"]),
         )
 
-    def to_csv(self, path: str | Path) -> None:
+    def to_csv(self, path: str | Path | BinaryIO) -> None:
         """One row per sample, one column per component, units in the header."""
         columns, header = [], []
         for name, (unit, _) in ARRAYS.items():

@@ -18,7 +18,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from varigain import __version__, checks, figures, outputs, report
+from varigain import __version__, checks, figures, files, outputs, report
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.mujoco_plant import simulate_mujoco
 from varigain.result import ARRAYS, Result
@@ -192,19 +192,21 @@ def run(
         try:
             figs = figures.draw(exp, results, sweep, claim.tmp, animate)
             for name, res in results.items():
-                res.save(claim.tmp / f"{name}.npz")
+                with files.open_new(claim.tmp / f"{name}.npz") as fh:
+                    res.save(fh)
                 if csv:
-                    res.to_csv(claim.tmp / f"{name}.csv")
-            (claim.tmp / "metrics.json").write_text(outputs.strict_json(summary))
+                    with files.open_new(claim.tmp / f"{name}.csv") as fh:
+                        res.to_csv(fh)
+            files.create(claim.tmp / "metrics.json", outputs.strict_json(summary))
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
                                   plants)  # fmt: skip
-            (claim.tmp / "checks.json").write_text(outputs.strict_json({
+            files.create(claim.tmp / "checks.json", outputs.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
                 "raised_gains": raised, "friction_smoothing": smoothing,
                 "sensitivity": sensitivity, "plants": plants,
                 "failed_checks": failed}))  # fmt: skip
             text = report.render(exp, summary, found, figs, command, source=source)
-            (claim.tmp / "report.md").write_text(text)
+            files.create(claim.tmp / "report.md", text)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
                                   "source": source, "command": command})  # fmt: skip
         except OSError as exc:

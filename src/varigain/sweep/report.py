@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from varigain import files
 from varigain.errors import OutputError
 from varigain.sweep.store import MANIFEST, SIGNATURE, Store
 
@@ -84,9 +85,7 @@ def redraw(path: str | Path) -> Path:
         lines += [f"- {p['values']} ({p['controller']}): {p['error']}" for p in invalid]
         lines.append("")
     out = path / "report.md"
-    tmp = path / ".report.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(out)
+    files.replace(out, "\n".join(lines) + "\n")
     return out
 
 

@@ -1,6 +1,7 @@
 """A sweep's store: a folder of Parquet chunks, one per finished task, and a manifest.
 
-Each chunk is written whole (a temporary name, then renamed), so a reader never sees half a
+Each chunk is written whole (a new temporary file that no link or planted file can divert,
+:mod:`varigain.files`, then renamed), so a reader never sees half a
 chunk and an interrupted sweep leaves only complete ones. A folder is a store only if it holds
 the manifest ``sweep.json`` that :meth:`Store.open` wrote; any other non-empty folder is
 refused. Chunks are never deleted or rewritten (a point retried after a failure adds a row;
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from varigain import files
 from varigain.errors import OutputError
 
 MANIFEST = "sweep.json"
@@ -56,7 +58,9 @@ class Store:
         if not cls.check(path):
             try:
                 (path / "rows").mkdir(parents=True, exist_ok=True)
-                (path / MANIFEST).write_text(json.dumps({"store": SIGNATURE, "command": command}))
+                files.replace(
+                    path / MANIFEST, json.dumps({"store": SIGNATURE, "command": command})
+                )
             except OSError as exc:
                 raise OutputError(f"--out {path}: cannot create the store: "
                                   f"{exc.strerror or exc}") from None  # fmt: skip
@@ -79,12 +83,12 @@ class Store:
             data = r.pop("npz", None)
             if data is not None:
                 self.write_records(r["key"], data)
-        name = f"part-{uuid.uuid4().hex}"
-        tmp = self.path / "rows" / f".{name}.tmp"
+        final = self.path / "rows" / f"part-{uuid.uuid4().hex}.parquet"
+        tmp = files.temporary_name(final)
         # by columns: 0.6 ms for a task's 66 rows, against 8.5 ms for Table.from_pylist
         columns = list(dict.fromkeys(k for r in rows for k in r))
-        pq.write_table(pa.table({k: [r.get(k) for r in rows] for k in columns}), tmp)
-        final = tmp.with_name(f"{name}.parquet")
+        with files.open_new(tmp) as fh:
+            pq.write_table(pa.table({k: [r.get(k) for r in rows] for k in columns}), fh)
         os.replace(tmp, final)
         return final
 
@@ -137,14 +141,10 @@ class Store:
         """The records of ``key``, written whole (a temporary name, then renamed)."""
         final = self.records(key)
         final.parent.mkdir(exist_ok=True)
-        tmp = final.with_name(f".{final.name}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, final)
+        files.replace(final, data)
 
     def write_invalid(self, points: list[Any]) -> None:
         """The invalid points of the last run, with their messages (invalid.json)."""
         doc = [{"values": p.values, "controller": p.controller, "error": p.invalid}
                for p in points]  # fmt: skip
-        tmp = self.path / ".invalid.json.tmp"
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, self.path / "invalid.json")
+        files.replace(self.path / "invalid.json", json.dumps(doc, indent=1))
