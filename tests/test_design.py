@@ -1,12 +1,15 @@
 """The design's parts: interval enclosures are sound, the torque bound is the box's worst vertex,
 and the region holds the states the loop visits."""
 
+import copy
 import itertools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from varigain import outputs
 from varigain.design import bounds
 from varigain.design.interval import Interval
 from varigain.design.region import build_region
@@ -260,9 +263,109 @@ def test_a_changed_scenario_is_designed_afresh():
     doc, _ = scenario.load_document("planar")
     same, _ = scenario.load_document("planar")
     moved = scenario.apply_overrides(doc, ["plant.friction.coulomb_scale=0.2"])
-    assert auto_design._key(doc, "variable") == auto_design._key(same, "variable")
-    assert auto_design._key(doc, "variable") != auto_design._key(moved, "variable")
-    assert auto_design._key(doc, "variable") != auto_design._key(doc, "constant")
+    key = auto_design._key
+    assert key(doc, {}, "variable") == key(same, {}, "variable")
+    assert key(doc, {}, "variable") != key(moved, {}, "variable")
+    assert key(doc, {}, "variable") != key(doc, {}, "constant")
+    assert key(doc, {}, "variable") != key(doc, {"variable": [1.0, 2.0]}, "variable")
+
+
+def test_a_changed_robot_file_changes_the_design_key_and_voids_a_cached_design(tmp_path):
+    """The critical case: the key hashed the document, which holds only the URDF's path, so a
+    design stayed 'certified (from the cache)' after the file's effort limits were lowered.
+    The key and the record now carry the file's contents hash."""
+    from varigain import auto_design, scenario
+
+    urdf = tmp_path / "arm.urdf"
+    text = (Path(__file__).parent / "data" / "slider3.urdf").read_text()
+    urdf.write_text(text)
+    doc = {"robot": {"urdf": str(urdf), "tip": "tool"}, "plant": {"mjcf": str(urdf)}}
+    files = scenario.file_fingerprints(doc)
+    assert set(files) == {"robot.urdf", "plant.mjcf"} and files["robot.urdf"].startswith("sha256:")
+    before = auto_design._key(doc, {}, "variable")
+    urdf.write_text(text)  # rewritten, the same bytes: the same design
+    assert auto_design._key(doc, {}, "variable") == before
+    urdf.write_text(text.replace('effort="120"', 'effort="12"'))
+    assert auto_design._key(doc, {}, "variable") != before
+    assert scenario.file_fingerprints(doc)["robot.urdf"] != files["robot.urdf"]
+    urdf.unlink()
+    assert scenario.file_fingerprints(doc)["robot.urdf"].startswith("unreadable:")
+
+
+def _seal(record):
+    from varigain import auto_design
+
+    record = {k: v for k, v in record.items() if k != "cached"}
+    record["integrity"] = auto_design._integrity(record)
+    return record
+
+
+def _forged(record, change):
+    record = copy.deepcopy(record)
+    change(record)
+    return record
+
+
+def test_a_forged_or_damaged_cached_design_is_ignored_with_a_warning_and_redesigned(tmp_path):
+    """The critical case: a hand-edited entry (a_max = 50 m/s^2) was served as certified. Every
+    entry is now checked before it is served: integrity, key, files, and the consistency of
+    a_max, k_max, the scale and xdd_0 with each other and with the scenario; a bad one is
+    ignored with a warning naming the file and designed again, never an internal error."""
+    from varigain import auto_design, scenario
+
+    f = _auto_planar(tmp_path)
+    doc, _ = scenario.load_document(str(f))
+    said: list[str] = []
+    _, first = auto_design.resolve(doc, said.append)  # designed, or the session's cached one
+    (d,) = first.values()
+    assert auto_design._integrity({k: v for k, v in d.items() if k != "cached"}) == d["integrity"]
+    exp = scenario.build(auto_design.placeholders(doc))
+    key = d["key"]
+    good = _seal(d)
+    assert auto_design.inconsistency(good, key, doc, exp) == ""
+
+    def a_max_50(r):
+        r["a_max_m_s2"] = [50.0, 50.0]
+
+    cases = {
+        "integrity hash does not match": _forged(good, a_max_50),
+        "not xdd_0 plus its scale": _seal(_forged(good, a_max_50)),
+        "does not follow from its a_max by eq. (11)": _seal(_forged(
+            good, lambda r: r["k_max_m_s2"].__setitem__(0, 2 * r["k_max_m_s2"][0]))),
+        "is not within (0, the certified": _seal(_forged(
+            good, lambda r: r["scale"].__setitem__("used", 3 * r["scale"]["certified"]))),
+        "not the scenario's bound": _seal(_forged(
+            good, lambda r: r["xdd0_m_s2"].__setitem__(0, 0.0))),
+        "design inputs ([design]) are not the scenario's": _seal(_forged(
+            good, lambda r: r["spec"].__setitem__("utilisation", 1.0))),
+        "written for another scenario": _seal(_forged(good, lambda r: r.update(key="0" * 32))),
+        "files it was designed from": _seal(_forged(
+            good, lambda r: r.update(files={"robot.urdf": "sha256:0"}))),
+        "malformed (a_max_m_s2 is not a list of 2 numbers)": _seal(_forged(
+            good, lambda r: r.update(a_max_m_s2="fast"))),
+        "malformed": _seal(_forged(good, lambda r: r.pop("scale"))),
+        "no check by simulation": _seal(_forged(good, lambda r: r.pop("check"))),
+    }  # fmt: skip
+    for why, record in cases.items():
+        assert why in auto_design.inconsistency(record, key, doc, exp), why
+    assert "not a JSON object" in auto_design.inconsistency([1, 2], key, doc, exp)
+
+    path = auto_design.cache_dir() / f"{key}.json"
+    for text in ("{not json", "", outputs.strict_json(cases["not xdd_0 plus its scale"])):
+        path.write_text(text)
+        said.clear()
+        assert auto_design._read(path, key, doc, exp, said.append) is None
+        (warning,) = said
+        assert warning.startswith("warning:") and str(path) in warning
+        assert "designing afresh" in warning
+    said.clear()
+    resolved, again = auto_design.resolve(doc, said.append)  # the forged a_max = 50 entry
+    assert any(s.startswith(f"warning: the cached design {path} is ignored") for s in said)
+    assert not again["variable"]["cached"]
+    assert resolved["controllers"]["variable"]["a_max"] == d["a_max_m_s2"]
+    said.clear()
+    _, served = auto_design.resolve(doc, said.append)  # the redesign was cached again
+    assert served["variable"]["cached"] and not any("warning" in s for s in said)
 
 
 @pytest.mark.parametrize(

@@ -3,8 +3,12 @@
 :func:`resolve` returns the scenario document with every such a_max replaced by the designed
 value, and what each design found (for the report and ``scenario show``). Designs are cached
 by the scenario's values: the key is a hash of the whole document (the controller's a_max
-still "auto"), the controller's name, the package version and :data:`FORMAT`, so any change of
-robot, path, drives, gains or design inputs designs afresh. The cache is varigain's own folder
+still "auto"), of the contents of every file it refers to (a URDF, an MJCF), the controller's
+name, the package version and :data:`FORMAT`, so any change of robot, path, drives, gains,
+design inputs or robot file designs afresh. An entry is served only after it has been checked
+(:func:`inconsistency`: its integrity hash, its key, its files, and a_max, k_max, the scale and
+xdd_0 consistent with each other and with the scenario); any other is ignored with a warning
+that names the file, and designed again. The cache is varigain's own folder
 (``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder of varigain's generated code,
 :func:`varigain.models.codegen.cache_dir`): one JSON file per design, written whole (a
 temporary file, then renamed); nothing else is touched.
@@ -22,15 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from varigain import __version__, checks, outputs
+from varigain import __version__, checks, files, outputs
+from varigain.control.gains import kmax_from_eq11
 from varigain.design_job import run_design, spec_of, with_a_max
 from varigain.errors import ConfigError
 from varigain.models import codegen
-from varigain.scenario import Experiment, build
+from varigain.scenario import Experiment, build, file_fingerprints
 from varigain.simulate import simulate
 
 #: Bumped whenever a cached design's meaning or content changes.
-FORMAT = 1
+FORMAT = 2
 #: The a_max an "auto" controller is built with while another one is designed: any value
 #: above xdd_0 lets the scenario build; the balanced objective does not read it.
 PLACEHOLDER = 1.0e6
@@ -62,26 +67,105 @@ def placeholders(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _key(doc: dict[str, Any], name: str) -> str:
-    text = json.dumps({"doc": doc, "controller": name, "version": __version__,
-                       "format": FORMAT}, sort_keys=True, default=str)  # fmt: skip
+def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str) -> str:
+    text = json.dumps({"doc": {"doc": doc, "given": given}, "files": file_fingerprints(doc),
+                       "controller": name,
+                       "version": __version__, "format": FORMAT}, sort_keys=True,
+                      default=str)  # fmt: skip
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def _read(path: Path) -> dict[str, Any] | None:
+def _canonical(record: dict[str, Any]) -> str:
+    """The record as the cache file holds it (non-finite numbers null), keys sorted."""
+    return json.dumps(json.loads(outputs.strict_json(record)), sort_keys=True)
+
+
+def _integrity(record: dict[str, Any]) -> str:
+    body = {k: v for k, v in record.items() if k != "integrity"}
+    return "sha256:" + hashlib.sha256(_canonical(body).encode()).hexdigest()
+
+
+def _vector(record: dict[str, Any], key: str, m: int) -> np.ndarray:
+    value = record.get(key)
+    if not (
+        isinstance(value, list)
+        and len(value) == m
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        raise ValueError(f"{key} is not a list of {m} numbers")  # fmt: skip
+    arr = np.asarray(value, float)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{key} is not finite")
+    return arr
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.allclose(a, b, rtol=1e-9, atol=1e-12))
+
+
+def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment) -> str:
+    """Why a cached design may not be served for ``doc`` ("" when it may).
+
+    The entry must be intact (its integrity hash over its own content), made for this key and
+    these files, and self-consistent: xdd_0 the scenario's, a_max = xdd_0 + s (1, .., 1) with
+    0 < s <= the certified scale, k_max from eq. (11), the design inputs the scenario's.
+    """
+    if not isinstance(record, dict):
+        return "it is not a JSON object"
+    if record.get("integrity") != _integrity(record):
+        return "its integrity hash does not match its content (edited or damaged)"
+    if record.get("key") != key:
+        return "it was written for another scenario (its key differs from its file name)"
+    if record.get("files") != file_fingerprints(doc):
+        return "the files it was designed from (URDF, MJCF) have changed since"
+    m = exp.xdd0.shape[0]
+    try:
+        a_max, k_max = _vector(record, "a_max_m_s2", m), _vector(record, "k_max_m_s2", m)
+        xdd0, ratio = _vector(record, "xdd0_m_s2", m), _vector(record, "ratio", m)
+        used, certified = (float(record["scale"][k]) for k in ("used", "certified"))
+        spec = record["spec"]
+    except (ValueError, TypeError, KeyError) as exc:
+        return f"it is malformed ({str(exc) or type(exc).__name__})"
+    want = spec_of(doc)
+    inputs = {"margin_m": want.margin, "utilisation": want.utilisation,
+              "max_force_N": want.max_force, "friction_allowance_N_m": want.friction_allowance,
+              "tolerance": want.tolerance}  # fmt: skip
+    if not isinstance(spec, dict) or any(spec.get(k) != v for k, v in inputs.items()):
+        return "its design inputs ([design]) are not the scenario's"
+    if not _close(xdd0, exp.xdd0):
+        return "its xdd_0 is not the scenario's bound on the reference acceleration"
+    if not (np.isfinite(used) and 0 < used <= certified * (1 + 1e-12)):
+        return f"its scale {used!r} is not within (0, the certified {certified!r}]"
+    if not (_close(ratio, np.ones(m)) and _close(a_max, xdd0 + used * ratio)):
+        return "its a_max is not xdd_0 plus its scale on every axis"
+    if not _close(k_max, kmax_from_eq11(a_max, xdd0)):
+        return "its k_max does not follow from its a_max by eq. (11)"
+    if not isinstance(record.get("check"), dict):
+        return "it has no check by simulation"
+    return ""
+
+
+def _read(path: Path, key: str, doc: dict[str, Any], exp: Experiment,
+          progress: Callable[[str], None]) -> dict[str, Any] | None:  # fmt: skip
+    """The cached design at ``path`` if it may be served; None (with a warning) if not."""
     try:
         found = json.loads(path.read_text())
-    except (OSError, ValueError):
+    except FileNotFoundError:
         return None
-    return found if isinstance(found, dict) and "a_max_m_s2" in found else None
+    except (OSError, ValueError) as exc:
+        why = f"it cannot be read as JSON ({getattr(exc, 'strerror', None) or exc})"
+    else:
+        why = inconsistency(found, key, doc, exp)
+        if not why:
+            return dict(found)
+    progress(f"warning: the cached design {path} is ignored: {why}; designing afresh")
+    return None
 
 
 def _write(path: Path, record: dict[str, Any], progress: Callable[[str], None]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(outputs.strict_json(record))
-        os.replace(tmp, path)
+        files.replace(path, outputs.strict_json(record))
     except OSError as exc:  # a read-only home: the design stands, uncached
         progress(f"  (the design is not cached: {exc.strerror or exc})")
 
@@ -95,15 +179,17 @@ def resolve(
     """``doc`` with each "auto" a_max (of the controllers in ``only``) designed, and the designs.
 
     Each design is what ``varigain design`` writes to design.json, with ``cached`` saying
-    whether it came from the cache. The other saturating controllers' a_max (or ``given``,
-    by name) are judged on the same certificate, so that the report can set them side by
-    side.
+    whether it came from the cache (served only after :func:`inconsistency` found nothing
+    wrong with it), ``files`` the hashes of the files it was designed from. The other
+    saturating controllers' a_max (or ``given``, by name) are judged on the same certificate,
+    so that the report can set them side by side.
     """
     names = autos(doc, only)
     if not names:
         return doc, {}
     out = copy.deepcopy(doc)
     designs: dict[str, dict[str, Any]] = {}
+    exp = build(placeholders(doc))
     for name in names:
         if spec_of(doc).objective != "balanced":
             raise ConfigError(
@@ -111,12 +197,15 @@ def resolve(
                 f"'balanced'; 'ratio' needs a_max's ratio, which 'auto' does not give"
             )
         judged = {k: np.asarray(v, float).tolist() for k, v in (given or {}).items()}
-        path = cache_dir() / f"{_key({'doc': doc, 'given': judged}, name)}.json"
-        record = _read(path)
+        key = _key(doc, judged, name)
+        path = cache_dir() / f"{key}.json"
+        record = _read(path, key, doc, exp, progress)
         if record is None:
             progress(f"designing controllers.{name}.a_max from the drives (cached afterwards)")
-            d, check, _ = run_design(build(placeholders(doc)), name, progress, given)
-            record = {**d.as_dict(), "check": check}
+            d, check, _ = run_design(exp, name, progress, given)
+            record = {**d.as_dict(), "check": check, "key": key,
+                      "files": file_fingerprints(doc)}  # fmt: skip
+            record["integrity"] = _integrity(record)
             _write(path, record, progress)
             record = {**record, "cached": False}
         else:

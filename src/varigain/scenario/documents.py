@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tomllib
 from importlib import resources
@@ -71,3 +72,28 @@ def parse(text: str, source: str = "<scenario>") -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source} is not valid TOML: {exc}") from None
+
+
+#: The keys whose value names a file the scenario's results depend on.
+REFERENCED_FILES = (("robot", "urdf"), ("plant", "mjcf"))
+
+
+def file_fingerprints(doc: dict[str, Any]) -> dict[str, str]:
+    """The SHA-256 of every file ``doc`` refers to, by key (``robot.urdf``, ``plant.mjcf``).
+
+    What a result depends on is in its identity: a design cached for a URDF, or a sweep's
+    stored point, is found again only while the file's contents are the same. A file that
+    cannot be read has its reason in place of a hash (the build then names the fault).
+    """
+    found: dict[str, str] = {}
+    for table, key in REFERENCED_FILES:
+        section = doc.get(table)
+        value = section.get(key) if isinstance(section, dict) else None
+        if not isinstance(value, str):
+            continue
+        try:
+            digest = "sha256:" + hashlib.sha256(Path(value).read_bytes()).hexdigest()
+        except OSError as exc:
+            digest = f"unreadable: {exc.strerror or exc}"
+        found[f"{table}.{key}"] = digest
+    return found
