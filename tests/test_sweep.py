@@ -11,7 +11,7 @@ import pytest
 
 from varigain.cli import main
 from varigain.sweep import Store
-from varigain.sweep.points import grid_values, random_values
+from varigain.sweep.points import combine, grid_values, identity, random_values
 
 SHORT = ["--set", "simulation.horizon=1.0", "--set", "metrics.steady_start=0.5"]
 
@@ -22,6 +22,32 @@ def test_grid_specs_give_lists_linear_and_log_ranges():
     assert key == "a.b" and np.allclose(lin, np.linspace(0, 0.1, 11))
     _, log = grid_values("a.b=log:1e-3:1:7")
     assert np.allclose(log, np.logspace(-3, 0, 7))
+
+
+def test_a_points_identity_holds_the_contents_of_its_robot_file(tmp_path):
+    """A resumed sweep runs a point again once the URDF it names has changed: the identity
+    hashes the file's contents, not only its path; a scenario naming no file keeps its old
+    identity."""
+    from pathlib import Path
+
+    from varigain import scenario
+
+    urdf = tmp_path / "arm.urdf"
+    text = (Path(__file__).parent / "data" / "slider3.urdf").read_text()
+    urdf.write_text(text)
+    base = {"robot": {"urdf": str(urdf), "tip": "tool"}, "controllers": {"c": {}}}
+    axes = [("plant.friction.coulomb_scale", [0.0, 0.1])]
+
+    def keys():
+        return [p.key for p in combine(base, axes, [], None, validate=False)]
+
+    before = keys()
+    assert len(set(before)) == 2 and keys() == before
+    urdf.write_text(text.replace('effort="120"', 'effort="12"'))
+    after = keys()
+    assert not set(after) & set(before)
+    doc, _ = scenario.load_document("planar")
+    assert identity(doc, "variable") == identity(doc, "variable", {})
 
 
 def test_random_specs_are_reproducible_from_the_seed():

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError, VarigainError
-from varigain.scenario import apply_overrides, build
+from varigain.scenario import apply_overrides, build, file_fingerprints
+from varigain.scenario.documents import REFERENCED_FILES
 
 
 @dataclass(frozen=True)
@@ -114,9 +115,18 @@ def document(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     return apply_overrides(base, [f"{k}={v!r}" for k, v in values.items()])
 
 
-def identity(doc: dict[str, Any], controller: str) -> str:
-    """A point's identity: a hash of its scenario document and its controller."""
-    text = json.dumps({"doc": doc, "controller": controller}, sort_keys=True, default=str)
+def identity(doc: dict[str, Any], controller: str, files: dict[str, str] | None = None) -> str:
+    """A point's identity: a hash of its scenario document, its files and its controller.
+
+    ``files``: the contents' hashes of the files the document names
+    (:func:`varigain.scenario.file_fingerprints`, computed if not given), so that a resumed
+    sweep runs a point again once its URDF or MJCF has changed.
+    """
+    found = file_fingerprints(doc) if files is None else files
+    body = {"doc": doc, "controller": controller}
+    if found:  # a scenario that names no file keeps the identity it always had
+        body["files"] = found
+    text = json.dumps(body, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -179,6 +189,7 @@ def combine(
     random_rows = list(zip(*[v for _, v in draws], strict=True)) if draws else [()]
     names = controllers or list(base.get("controllers", {}))
     points = []
+    hashed: dict[str, dict[str, str]] = {}  # each file read once, not once a point
     for g in combos:
         for r in random_rows:
             values = dict(zip(keys, [*g, *r], strict=True))
@@ -188,6 +199,10 @@ def combine(
                 why, doc = str(exc), {"unset": values}
             else:
                 why = invalid_reason(base, values, names) if validate else ""
+            named = json.dumps([doc.get(t, {}).get(k) if isinstance(doc.get(t), dict) else None
+                                for t, k in REFERENCED_FILES])  # fmt: skip
+            if named not in hashed:
+                hashed[named] = file_fingerprints(doc)
             for name in names:
-                points.append(Point(values, name, identity(doc, name), why))
+                points.append(Point(values, name, identity(doc, name, hashed[named]), why))
     return points
