@@ -282,3 +282,25 @@ def test_the_cache_keeps_a_bounded_number_of_generated_modules(tmp_path, monkeyp
     kept = sorted(tmp_path.glob("bounded_*.py"))
     assert len(kept) == codegen.KEEP_GENERATED
     assert mine.read_text().startswith("# a file of the user's")  # only its own files go
+
+
+def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_else():
+    """Editing the report must not recompile every loop; editing a kernel the loop calls must."""
+    from pathlib import Path
+
+    import varigain.loop
+
+    src = Path(varigain.loop.__file__).read_text()
+    closure = {p.relative_to(p.parents[1]).as_posix() if p.parent.name == "varigain"
+               else p.relative_to(p.parents[2]).as_posix() for p in codegen.import_closure(src)}  # fmt: skip
+    for needed in ("varigain/bundles.py", "varigain/numerics.py", "varigain/trajectories.py",
+                   "varigain/control/law.py", "varigain/models/kernels.py",
+                   "varigain/plant/drives.py", "varigain/__init__.py"):  # fmt: skip
+        assert needed in closure, needed
+    for apart in ("varigain/report.py", "varigain/cli.py", "varigain/runner.py",
+                  "varigain/checks.py", "varigain/sweep/store.py", "varigain/design/bounds.py"):  # fmt: skip
+        assert apart not in closure, apart
+    # the scan follows `from varigain.x import y` to y when y is a module, and plain imports
+    assert codegen._imported("from varigain.models import kernels\nimport varigain.numerics\n"
+                             "import numpy\n", "varigain") == {
+        "varigain.models", "varigain.models.kernels", "varigain.numerics"}  # fmt: skip

@@ -26,6 +26,7 @@ specialises it.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
 import os
@@ -355,7 +356,7 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
     a hash of the source, so different robots or versions never share a cache entry, and an
     existing file is not rewritten (its time stamp is part of numba's cache key).
     """
-    digest = hashlib.sha256(source.encode() + _package_fingerprint()).hexdigest()[:20]
+    digest = hashlib.sha256(source.encode() + _package_fingerprint(source)).hexdigest()[:20]
     stem = f"{prefix}_{digest}"
     with _LOCK:
         if stem in _MODULES:
@@ -399,15 +400,57 @@ def _prune(folder: Path, prefix: str, keep: str) -> None:
             continue
 
 
-def _package_fingerprint() -> bytes:
-    """Hash of every varigain source file.
+def _imported(source: str, package: str) -> set[str]:
+    """The varigain modules ``source`` imports, by name.
+
+    ``from varigain.x import y`` gives ``varigain.x`` and ``varigain.x.y`` (a file only when
+    ``y`` is a module).
+    """
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        else:
+            continue
+        found.update(n for n in names if n == package or n.startswith(package + "."))
+    return found
+
+
+def import_closure(source: str) -> list[Path]:
+    """The varigain source files that code ``source`` runs can reach by imports, sorted.
+
+    A package's ``__init__.py`` counts, as importing from the package runs it.
+    """
+    root = Path(__file__).resolve().parents[1]
+    package = root.name
+    seen: set[Path] = set()
+    todo = [source]
+    while todo:
+        for name in _imported(todo.pop(), package):
+            parts = name.split(".")[1:]
+            for k in range(len(parts) + 1):  # the packages on the way are run too
+                base = root.joinpath(*parts[:k])
+                for path in (base / "__init__.py", base.with_suffix(".py")):
+                    if k and path == base / "__init__.py" and not base.is_dir():
+                        continue
+                    if path.is_file() and path not in seen:
+                        seen.add(path)
+                        todo.append(path.read_text())
+    return sorted(seen)
+
+
+def _package_fingerprint(source: str) -> bytes:
+    """Hash of the varigain source files the generated module can reach (its import closure).
 
     The generated module calls into them, and numba's cache only checks the time stamp of the
-    calling file, so any change of the package must give a new generated file.
+    calling file, so a change of any of them must give a new generated file; a change of any
+    other (the report, the CLI) must not recompile the loops.
     """
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in import_closure(source):
         h.update(path.relative_to(root).as_posix().encode())
         h.update(path.read_bytes())
     return h.digest()
