@@ -11,7 +11,7 @@ import pytest
 
 from varigain.cli import main
 from varigain.sweep import Store
-from varigain.sweep.points import combine, grid_values, identity, random_values
+from varigain.sweep.points import combine, grid_count, grid_values, identity, random_values
 
 SHORT = ["--set", "simulation.horizon=1.0", "--set", "metrics.steady_start=0.5"]
 
@@ -50,6 +50,12 @@ def test_a_points_identity_holds_the_contents_of_its_robot_file(tmp_path):
     assert identity(doc, "variable") == identity(doc, "variable", {})
 
 
+def test_a_value_given_twice_is_one_point():
+    assert grid_values("a.b=0.1,0.2,0.1")[1] == [0.1, 0.2]
+    assert grid_values("a.b=1:1:5")[1] == [1.0]
+    assert grid_count("a.b=0.1,0.2,0.1") == 2
+
+
 def test_random_specs_are_reproducible_from_the_seed():
     a = random_values("k.x=uniform:1:2", 50, np.random.default_rng(7))[1]
     b = random_values("k.x=uniform:1:2", 50, np.random.default_rng(7))[1]
@@ -67,6 +73,24 @@ def test_random_specs_are_reproducible_from_the_seed():
         (["--random", "plant.friction.coulomb_scale=gauss:0:1"], "expected uniform:a:b"),
         (["--grid", "simulation.horizon=-1,-2"], "every point of the sweep is invalid"),
         ([], "needs at least one --grid"),
+        (["--grid", "plant.friction.coulomb_scale=0:1:1e9"], "the sweep has 2e+09 points"),
+        (["--grid", "plant.friction.coulomb_scale=0:1:1e300"], "more than --max-points"),
+        (["--grid", "plant.friction.coulomb_scale=0:1:-3"], "a whole number >= 1"),
+        (["--grid", "a.b=0:1:1000", "--grid", "c.d=0:1:1000"], "(1,000 x 1,000 values x 2"),
+        (["--random", "a.b=uniform:0:1", "--samples", "5000000"], "more than --max-points"),
+        (["--grid", "a.b=0:1:11", "--max-points", "10"], "more than --max-points 10;"),
+        (["--grid", "a.b=0,1", "--max-points", "0"], "--max-points must be a whole number >= 1"),
+        (["--random", "a.b=uniform:0:1", "--samples", "-3"], "--samples must be a whole number"),
+        (
+            ["--random", "a.b=uniform:0:1", "--samples", "3", "--seed", "-1"],
+            "--seed must be a whole number >= 0; got -1",
+        ),
+        (["--grid", "a.b=0,1", "--workers", "0"], "--workers must be a whole number >= 1"),
+        (["--grid", "a.b=0,1", "--workers", "-2"], "--workers must be a whole number >= 1"),
+        (
+            ["--grid", "a.b=0,1", "--controller", "nope"],
+            "--controller nope: the scenario has no such controller; it has constant, variable",
+        ),
     ],
 )
 def test_a_bad_sweep_is_exit_2_naming_what_was_wrong(tmp_path, capsys, args, message):
@@ -305,3 +329,14 @@ def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
     assert res.ran == 2000 and per_row > 500, per_row
     grew = marks["done"] - marks["run"]
     assert grew < 0.5 * per_row * res.ran, (grew, per_row)
+
+
+def test_local_workers_are_capped_by_the_cores_and_the_memory():
+    from varigain.sweep import _workers
+
+    said = []
+    cores = os.cpu_count() or 1
+    assert _workers(None, said.append) <= cores and not said
+    assert _workers(10_000, said.append) <= cores
+    (line,) = said
+    assert line.startswith("--workers 10000: capped at") and "cores" in line

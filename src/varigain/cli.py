@@ -157,26 +157,7 @@ def _sweep(args: argparse.Namespace) -> int:
         words += [f"--samples {args.samples}", f"--seed {args.seed or 0}"]
     res = sweep.sweep(doc, out, grids, randoms, samples, seed, controllers, args.scheduler,
                       args.workers, args.retry_failed, " ".join(words), say, args.batch, axes,
-                      args.records)  # fmt: skip
-    for p in res.invalid:
-        print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
-    say(f"store in {res.store.path}: {res.total} points, {res.stored} already stored, "
-        f"{res.ran} run now ({res.failed} failed), {len(res.invalid)} invalid")  # fmt: skip
-    return EXIT_OK
-    if not args.scenario:
-        raise ConfigError("varigain sweep needs a SCENARIO (or --report DIR to redraw a store)")
-    doc, _ = scenario.load_document(args.scenario)
-    doc = scenario.apply_overrides(doc, args.set or [])
-    name = doc.get("name", "scenario")
-    out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")
-    words = ["varigain sweep", args.scenario, *[f"--set {s}" for s in args.set or []]]
-    words += [f"--grid {g}" for g in args.grid or []]
-    words += [f"--random {r}" for r in args.random or []]
-    if args.random:
-        words += [f"--samples {args.samples}", f"--seed {args.seed}"]
-    res = sweep.sweep(doc, out, args.grid or [], args.random or [], args.samples, args.seed,
-                      args.controller or None, args.scheduler, args.workers, args.retry_failed,
-                      " ".join(words), say, args.batch)  # fmt: skip
+                      args.records, args.max_points)  # fmt: skip
     for p in res.invalid:
         print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
     say(f"store in {res.store.path}: {res.total} points, {res.stored} already stored, "
@@ -284,6 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, metavar="N", help="local workers (default: cores)")
     p.add_argument("--retry-failed", action="store_true", help="run failed points again")
     p.add_argument("--batch", type=int, metavar="N", help="points per task (default: ~2 s)")
+    p.add_argument("--max-points", type=int, default=1_000_000, metavar="N",
+                   help="refuse sweeps of more points (default 1e6), counted before anything "
+                   "is built")  # fmt: skip
     p.add_argument("--report", metavar="DIR", help="redraw the report of a store, run nothing")
     p.add_argument(
         "--study",

@@ -20,7 +20,7 @@ from typing import Any
 
 from varigain.errors import ConfigError
 from varigain.sweep.evaluate import run_batch
-from varigain.sweep.points import Point, expand, validate_batch
+from varigain.sweep.points import MAX_POINTS, Point, expand, validate_batch
 from varigain.sweep.report import redraw
 from varigain.sweep.store import Store
 
@@ -59,6 +59,31 @@ def need_extra() -> None:
         )
 
 
+#: Memory a local worker may take [bytes]: a process with numpy, numba's compiled loops and a
+#: batch of runs' records (about 0.5 GB measured for the paper's points; 1 GiB of headroom).
+WORKER_BYTES = 1 << 30
+
+
+def _workers(workers: int | None, progress: Callable[[str], None]) -> int:
+    """The local workers to start: ``--workers`` checked, at most the cores and the memory."""
+    cores = os.cpu_count() or 1
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        memory = cores * WORKER_BYTES
+    cap = max(1, min(cores, memory // WORKER_BYTES))
+    if workers is None:
+        return cap
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers must be a whole number >= 1; got {workers!r}")
+    if workers > cap:
+        progress(f"--workers {workers}: capped at {cap} ({cores} cores, "
+                 f"{memory / 2**30:.0f} GiB of memory at {WORKER_BYTES / 2**30:.0f} GiB a "
+                 "worker)")  # fmt: skip
+        return cap
+    return workers
+
+
 def _client(scheduler: str | None, workers: int | None) -> Any:
     from distributed import Client, LocalCluster
 
@@ -92,6 +117,7 @@ def sweep(
     batch: int | None = None,
     axes: list[tuple[str, list[Any]]] | None = None,
     records: bool = False,
+    max_points: int = MAX_POINTS,
 ) -> Outcome:
     """Run the sweep of the module doc into the store at ``out``; see :class:`Outcome`.
 
@@ -101,11 +127,15 @@ def sweep(
     points not yet stored are validated on the cluster before any of them runs; the store is
     made only once one of them is valid. The store's report.md and figures are renewed at the
     end (:func:`redraw`); ``Outcome.store.frame()`` is the result as a pandas DataFrame.
+    ``max_points``: larger sweeps are refused from their counts, before anything is built.
+    Everything the user gave is checked before a cluster starts.
     """
     need_extra()
-    if batch is not None and batch < 1:
-        raise ConfigError(f"--batch must be a whole number >= 1; got {batch}")
-    points = expand(base, grids, randoms or [], samples, seed, controllers, False, axes)
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise ConfigError(f"--batch must be a whole number >= 1; got {batch!r}")
+    workers = _workers(workers, progress) if not scheduler else workers
+    points = expand(base, grids, randoms or [], samples, seed, controllers, False, axes,
+                    max_points)  # fmt: skip
     total, invalid = len(points), [p for p in points if p.invalid]
     path = Path(out)
     done = Store(path).keys(include_failed=not retry_failed) if Store.check(path) else set()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,6 +41,10 @@ class Point:
     invalid: str = ""
 
 
+#: The largest sweep varigain runs without being told otherwise (``--max-points``).
+MAX_POINTS = 1_000_000
+
+
 def _split(item: str, flag: str) -> tuple[str, str]:
     if "=" not in item:
         raise ConfigError(f"{flag} expects KEY=SPEC; got {item!r}")
@@ -62,8 +67,8 @@ def _numbers(text: str, what: str, count: int) -> list[float]:
     return values
 
 
-def grid_values(item: str) -> tuple[str, list[float]]:
-    """KEY and its values from ``KEY=a,b,c``, ``KEY=start:stop:count`` or ``KEY=log:a:b:count``."""
+def _grid_spec(item: str) -> tuple[str, str, list[float]]:
+    """KEY, the form ("log", "range" or "list") and its numbers, checked; nothing expanded."""
     key, spec = _split(item, "--grid")
     what = f"--grid {key}"
     if spec.startswith("log:"):
@@ -71,12 +76,12 @@ def grid_values(item: str) -> tuple[str, list[float]]:
         if lo <= 0 or hi <= 0 or n < 1 or n != int(n):
             raise ConfigError(f"{what}: a log range needs start, stop > 0 and a whole count "
                               f">= 1; got {spec!r}")  # fmt: skip
-        return key, np.logspace(np.log10(lo), np.log10(hi), int(n)).tolist()
+        return key, "log", [lo, hi, n]
     if ":" in spec:
         lo, hi, n = _numbers(spec, what + " (start:stop:count)", 3)
         if n < 1 or n != int(n):
             raise ConfigError(f"{what}: the count must be a whole number >= 1; got {spec!r}")
-        return key, np.linspace(lo, hi, int(n)).tolist()
+        return key, "range", [lo, hi, n]
     try:
         values = [float(v) for v in spec.split(",")]
     except ValueError:
@@ -84,7 +89,29 @@ def grid_values(item: str) -> tuple[str, list[float]]:
                           f"log:start:stop:count); got {spec!r}") from None  # fmt: skip
     if not all(np.isfinite(values)):
         raise ConfigError(f"{what}: expected finite numbers; got {spec!r}")
-    return key, values
+    return key, "list", values
+
+
+def grid_count(item: str) -> int:
+    """How many values ``KEY=SPEC`` gives at most, from the spec alone (nothing expanded)."""
+    _, form, numbers = _grid_spec(item)
+    return len(set(numbers)) if form == "list" else int(numbers[2])
+
+
+def grid_values(item: str) -> tuple[str, list[float]]:
+    """KEY and its values from ``KEY=a,b,c``, ``KEY=start:stop:count`` or ``KEY=log:a:b:count``.
+
+    A value given twice is one point: duplicates are dropped, the first kept in place.
+    """
+    key, form, numbers = _grid_spec(item)
+    if form == "list":
+        values = numbers
+    else:
+        lo, hi, n = numbers
+        space = np.logspace(np.log10(lo), np.log10(hi), int(n)) if form == "log" else (
+            np.linspace(lo, hi, int(n)))  # fmt: skip
+        values = space.tolist()
+    return key, list(dict.fromkeys(values))
 
 
 def random_values(item: str, samples: int, rng: np.random.Generator) -> tuple[str, list[float]]:
@@ -155,17 +182,62 @@ def expand(
     controllers: list[str] | None,
     validate: bool = True,
     axes: list[tuple[str, list[Any]]] | None = None,
+    max_points: int = MAX_POINTS,
 ) -> list[Point]:
     """Every point of the sweep given as ``--grid`` and ``--random`` specs; see :func:`combine`.
 
-    ``axes``: more grid keys with their values given whole (a study's ``[values]``).
+    ``axes``: more grid keys with their values given whole (a study's ``[values]``). The size
+    is checked from the counts alone before anything is expanded: more than ``max_points``
+    points is refused (:func:`size_check`).
     """
+    size_check(base, grids, randoms, samples, seed, controllers, axes, max_points)
     grid = [grid_values(g) for g in grids] + list(axes or [])
     rng = np.random.default_rng(seed)
     draws = [random_values(r, samples, rng) for r in randoms]
+    return combine(base, grid, draws, controllers, validate)
+
+
+def size_check(
+    base: dict[str, Any],
+    grids: list[str],
+    randoms: list[str],
+    samples: int,
+    seed: int,
+    controllers: list[str] | None,
+    axes: list[tuple[str, list[Any]]] | None,
+    max_points: int,
+) -> int:
+    """The number of points (with controllers) the specs give, or ConfigError saying why not.
+
+    Checks ``--samples``, ``--seed``, ``--max-points`` and ``--controller`` first, then
+    counts from the specs alone, so an absurd count (1e9, 1e300) is refused before a list of
+    that length is made.
+    """
+    for flag, value, least in (("--samples", samples, 0), ("--seed", seed, 0),
+                               ("--max-points", max_points, 1)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ConfigError(f"{flag} must be a whole number >= {least}; got {value!r}")
+    for r in randoms:  # each spec checked before the count
+        random_values(r, 0, np.random.default_rng(0))
     if randoms and samples < 1:
         raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
-    return combine(base, grid, draws, controllers, validate)
+    known = list(base.get("controllers", {}))
+    unknown = [c for c in controllers or [] if c not in known]
+    if unknown:
+        raise ConfigError(f"--controller {unknown[0]}: the scenario has no such controller; "
+                          f"it has {', '.join(known) or 'none'}")  # fmt: skip
+    counts = [grid_count(g) for g in grids] + [len(v) for _, v in axes or []]
+    counts += [samples] if randoms else []
+    names = len(controllers or known)
+    total = math.prod(counts) * names
+    if total > max_points:
+        shown = " x ".join(f"{c:,}" for c in counts)
+        raise ConfigError(
+            f"the sweep has {total:.3g} points ({shown} values x {names} controllers), more "
+            f"than --max-points {max_points:,}; sweep fewer values, or raise --max-points if "
+            "you mean it"
+        )
+    return total
 
 
 def combine(
