@@ -132,3 +132,22 @@ def test_one_bad_sample_does_not_poison_later_steps(paper):
             with pytest.raises(ValueError):
                 hit.step(t, res_q, qd, np.array([np.nan, 0.0, 0.0]))
         assert np.array_equal(hit.step(t, res_q, qd, f), clean.step(t, res_q, qd, f)), k
+
+
+def test_a_torque_that_comes_out_non_finite_raises_and_keeps_the_state(paper):
+    """Finite inputs whose torque overflows (a joint speed of 1e200 rad/s squares past the
+    largest double) raise SimulationError, never return inf or NaN; the next sample is as if
+    that one had never come."""
+    from varigain.errors import SimulationError
+
+    q, qd, f = paper.q0, np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.0, 3.0])
+    clean = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+    hit = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
+    for k in range(20):
+        t = k * 1e-3
+        if k == 10:
+            with pytest.raises(
+                SimulationError, match="commanded torque at t = 0.01 s is not finite"
+            ):
+                hit.step(t, q, np.full(3, 1e200), f)
+        assert np.array_equal(hit.step(t, q, qd, f), clean.step(t, q, qd, f)), k

@@ -326,8 +326,9 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
 
 
 #: What :func:`controller_step` returns, instead of cond_F(J) >= 0, for inputs it refused
-#: before touching any state.
-BAD_SHAPE, NOT_FINITE = -1.0, -2.0
+#: before touching any state, and for a torque that came out non-finite (the impedance's
+#: state then left as it was).
+BAD_SHAPE, NOT_FINITE, TORQUE_NOT_FINITE = -1.0, -2.0, -3.0
 
 
 @njit(cache=True, inline="always")
@@ -346,7 +347,8 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     :mod:`varigain.step` packs them. Here, not in :mod:`varigain.step`, so that it is compiled
     with the robot's model.
     Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
-    anything is read out of bounds or any state changes.
+    anything is read out of bounds or any state changes; a torque that is not finite (a
+    singular model, an overflow) returns TORQUE_NOT_FINITE before the impedance's update.
     """
     head = _vector(vec, table, V_HEAD)
     n = int(head[0])
@@ -383,6 +385,10 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                    _vector(vec, table, V_TAU))  # fmt: skip
     task_inverse(terms, work)
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
+    tau = _vector(vec, table, V_TAU)
+    for i in range(n):
+        if not np.isfinite(tau[i]):
+            return TORQUE_NOT_FINITE
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip
     fi = _vector(vec, table, V_FI)

@@ -16,8 +16,8 @@ import numpy as np
 
 from varigain import loop
 from varigain.control import law
-from varigain.errors import ConfigError, SingularityError
-from varigain.loop import BAD_SHAPE, CART, M_
+from varigain.errors import ConfigError, SimulationError, SingularityError
+from varigain.loop import BAD_SHAPE, CART, M_, TORQUE_NOT_FINITE
 from varigain.models import SerialChain, kernels
 from varigain.simulate import Controller, loop_module, posture_rows
 from varigain.trajectories import Trajectory
@@ -176,6 +176,8 @@ class ControllerStep:
             ConfigError: (a ValueError) an argument of the wrong shape or type, or not finite;
                 the controller's state is then as it was before the call.
             SingularityError: cond_F(J) exceeds ``max_condition`` (or J is singular).
+            SimulationError: the torque came out non-finite for finite inputs (a model that
+                overflows there); the controller's state is as it was.
         """
         try:
             cond = self._kernel(self._vec, self._table, self._mats, self._rows, t, q, qd, force)
@@ -184,6 +186,11 @@ class ControllerStep:
             cond = self._kernel(self._vec, self._table, self._mats, self._rows, t, q, qd, force)
         if 0.0 <= cond <= self.max_condition:
             return self.tau
+        if cond == TORQUE_NOT_FINITE:
+            raise SimulationError(
+                f"step(): the commanded torque at t = {t} s is not finite ({self.tau.tolist()} "
+                "N m) for finite inputs; the controller's state is as it was before the call"
+            )
         if cond < 0.0:
             raise self._refusal(cond, t, (q, qd, force))
         raise SingularityError(
