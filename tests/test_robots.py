@@ -1,6 +1,8 @@
 """Any arm (#13): robots from URDF, numerical IK, the embedded scenarios, pictures of the arm."""
 
 import json
+import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -211,3 +213,62 @@ def test_animate_writes_a_small_gif_the_report_shows(tmp_path):
     assert gif.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert 10_000 < gif.stat().st_size < 2_000_000
     assert "![animation](animation.gif)" in (out / "report.md").read_text()
+
+
+SLIDER = pathlib.Path(__file__).parent / "data" / "slider3.urdf"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            '<mass value="2.5"/>',
+            '<mass value="1,5"/>',
+            "link 'carriage': <mass value> = '1,5' is not a number",
+        ),
+        ('<mass value="2.5"/>', '<mass value="nan"/>', "<mass value> = 'nan' is not a number"),
+        ('<mass value="2.5"/>', '<mass value="-2.0"/>', "must be a finite number >= 0 kg"),
+        ('ixx="0.010"', 'ixx="0,010"', "<inertia ixx> = '0,010' is not a number"),
+        ('ixx="0.010"', "", "link 'carriage': <inertia ixx> is missing"),
+        ('ixx="0.010"', 'ixx="0.5"', "breaks the triangle inequality"),
+        ('ixx="0.010"', 'ixx="-0.5"', "is not positive semi-definite"),
+    ],
+)
+def test_inertial_data_urdfdom_would_misread_are_refused_naming_the_link(
+    tmp_path, old, new, message
+):
+    text = SLIDER.read_text()
+    assert old in text
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        urdf.load_urdf(bad, "tool")
+
+
+def test_a_directory_is_a_directory_and_urdfdoms_own_words_stay_in_the_message(tmp_path, capfd):
+    with pytest.raises(ConfigError, match="is a directory; expected a URDF file"):
+        urdf.load_urdf(tmp_path, "tool")
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(SLIDER.read_text().replace('<parent link="arm"/>',
+                                                 '<parent link="nowhere"/>', 1))  # fmt: skip
+    with pytest.raises(ConfigError, match="is not a URDF Pinocchio can read") as err:
+        urdf.load_urdf(broken, "tool")
+    out, raw = capfd.readouterr()
+    assert raw == "" and out == ""  # nothing printed behind varigain's back
+    assert "nowhere" in str(err.value)
+
+
+def test_a_relative_urdf_in_a_scenario_file_is_the_file_beside_it(tmp_path, monkeypatch):
+    folder = tmp_path / "project"
+    folder.mkdir()
+    (folder / "arm.urdf").write_text(SLIDER.read_text())
+    doc, _ = scenario.load_document("planar")
+    del doc["robot"]["model"]
+    doc["robot"].update(urdf="arm.urdf", tip="tool")
+    (folder / "arm.toml").write_text(_toml(doc))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    loaded, _ = scenario.load_document("../project/arm.toml")
+    assert pathlib.Path(loaded["robot"]["urdf"]).resolve() == (folder / "arm.urdf").resolve()
+    assert urdf.load_urdf(loaded["robot"]["urdf"], "tool").dof == 4

@@ -1,8 +1,9 @@
 """Robots from URDF: any serial chain of revolute and prismatic joints, parsed by Pinocchio.
 
 :func:`load_urdf` reads a URDF with Pinocchio (``pin``, the project's trusted rigid-body
-library; no XML is parsed here) and turns the chain from its root (or ``base``) to the link
-``tip`` into a :class:`varigain.models.SerialChain`:
+library; only the inertial values are read here first, by :mod:`.urdf_check`) and turns the
+chain from its root (or ``base``) to the link ``tip`` into a
+:class:`varigain.models.SerialChain`:
 
 * Joints off that chain (a gripper's fingers) and joints named in ``locked`` are held at a
   fixed value (their neutral value unless ``locked`` gives one). Pinocchio's
@@ -26,7 +27,12 @@ an error naming it.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -35,6 +41,28 @@ import numpy as np
 
 from varigain.errors import ConfigError
 from varigain.models.chain import Drives, SerialChain
+from varigain.models.urdf_check import check_inertials
+
+
+@contextlib.contextmanager
+def _captured_stderr() -> Iterator[list[str]]:
+    """Catch what C++ code writes to file descriptor 2 (urdfdom's diagnostics), as text.
+
+    The text goes into varigain's own message when the parse fails; it never reaches the
+    terminal raw.
+    """
+    said: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            said.append(sink.read(4000).decode(errors="replace"))
 
 
 def need_pinocchio() -> Any:
@@ -126,12 +154,26 @@ def _load_urdf(
     """:func:`load_urdf`, read from the file once per version and arguments."""
     pin = need_pinocchio()
     file = Path(path)
+    if file.is_dir():
+        raise ConfigError(f"robot.urdf: {file} is a directory; expected a URDF file")
     if not file.is_file():
         raise ConfigError(f"robot.urdf: {file}: no such file")
     try:
-        full = pin.buildModelFromUrdf(str(file))
-    except (ValueError, RuntimeError) as exc:
-        raise ConfigError(f"robot.urdf: {file} is not a URDF Pinocchio can read: {exc}") from None
+        text = file.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"robot.urdf: cannot read {file}: {exc}") from None
+    check_inertials(text, str(file))
+    with _captured_stderr() as said:
+        try:
+            full = pin.buildModelFromXML(text)
+        except (ValueError, RuntimeError) as exc:
+            failure: str | None = str(exc)
+        else:
+            failure = None
+    if failure is not None:
+        parser = f" (the parser said: {said[0].strip()})" if said and said[0].strip() else ""
+        raise ConfigError(f"robot.urdf: {file} is not a URDF Pinocchio can read: "
+                          f"{failure}{parser}")  # fmt: skip
     locked = dict(held)
     q_ref = pin.neutral(full)
     for joint, value in locked.items():

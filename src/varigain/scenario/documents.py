@@ -63,7 +63,22 @@ def load_document(source: str) -> tuple[dict[str, Any], str]:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read scenario file {source}: {exc}") from None
-    return parse(text, source), text
+    return _beside(parse(text, source), path.parent), text
+
+
+def _beside(doc: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``doc`` with the relative file paths it names taken from ``folder`` (the file's own).
+
+    A scenario file and its URDF or MJCF travel together, so ``urdf = "arm.urdf"`` means the
+    file beside the scenario, wherever the command runs (a path given by ``--set`` is the
+    command line's, relative to the current folder).
+    """
+    for table, key in REFERENCED_FILES:
+        section = doc.get(table)
+        value = section.get(key) if isinstance(section, dict) else None
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            section[key] = os.path.normpath(os.path.join(folder, value))  # type: ignore[index]
+    return doc
 
 
 def parse(text: str, source: str = "<scenario>") -> dict[str, Any]:

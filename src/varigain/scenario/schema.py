@@ -31,7 +31,11 @@ SCHEMA: dict[str, Any] = {
     "description": ("str", _ANY, "one line"),
     "robot": {
         "model": ("choice", tuple(MODELS), "registered robot"),
-        "urdf": ("str", _ANY, "a URDF file, instead of a registered robot"),
+        "urdf": (
+            "str",
+            _ANY,
+            "a URDF file, instead of a registered robot (relative: to the scenario file's folder)",
+        ),
         "tip": ("str", _ANY, "the URDF link whose origin is the tool point"),
         "base": ("str", _ANY, "the URDF link whose frame is the base frame"),
         "locked": ("floats", _ANY, "URDF joints held fixed: name = value [rad]"),
@@ -102,7 +106,7 @@ SCHEMA: dict[str, Any] = {
             "str",
             _ANY,
             "an MJCF file of your own for the MuJoCo plant (default: one "
-            "built from the robot's data)",
+            "built from the robot's data; relative: to the scenario file's folder)",
         ),
         "friction": {
             "coulomb_scale": ("float", _NONNEG, "Coulomb friction factor"),
