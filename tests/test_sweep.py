@@ -340,3 +340,93 @@ def test_local_workers_are_capped_by_the_cores_and_the_memory():
     assert _workers(10_000, said.append) <= cores
     (line,) = said
     assert line.startswith("--workers 10000: capped at") and "cores" in line
+
+
+def test_damaged_chunks_are_set_aside_and_their_points_run_again(tmp_path, capsys):
+    """A truncated, bit-flipped, empty or foreign chunk is named, moved into quarantine/ and
+    its points run again; --report works on the readable rest; a corrupt invalid.json is
+    rebuilt."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "s"
+    args = ["sweep", "planar", "--out", str(out), "--grid",
+            "plant.friction.coulomb_scale=0,0.1", "--workers", "1", "--batch", "1", *SHORT]  # fmt: skip
+    assert main(args) == 0
+    whole = Store(out).frame().sort_values("key").reset_index(drop=True)
+    chunks = Store(out).chunks()
+    assert len(chunks) == 4 and len(whole) == 4
+    data = chunks[0].read_bytes()
+    chunks[0].write_bytes(data[: len(data) // 2])  # truncated
+    data = bytearray(chunks[1].read_bytes())
+    data[len(data) // 3] ^= 0x10  # one bit flipped inside a data page
+    chunks[1].write_bytes(bytes(data))
+    chunks[2].write_bytes(b"")  # empty
+    foreign = out / "rows" / "part-foreign.parquet"
+    pq.write_table(pa.table({"x": [1, 2]}), foreign)
+    garbage = out / "rows" / "part-0123456789abcdef0123456789abcdef.parquet"  # an old name
+    garbage.write_bytes(b"PAR1 not a parquet file PAR1")
+    (out / "invalid.json").write_text("{not json")
+    capsys.readouterr()
+    assert main(["sweep", "--report", str(out)]) == 0
+    said = capsys.readouterr().out
+    for damaged in (*chunks[:3], foreign, garbage):
+        assert f"the store's chunk {damaged}" in said, damaged
+    assert said.count("does not match the hash in its name") == 2 and "is empty" in said
+    assert "not a chunk of" in said and "cannot be read whole" in said
+    assert "invalid.json is damaged; it is rebuilt empty" in said
+    kept_aside = sorted(p.name for p in (out / "quarantine").iterdir())
+    assert kept_aside == sorted(p.name for p in (*chunks[:3], foreign, garbage))
+    assert len(Store(out).frame()) == 1  # the readable rest
+    assert "1 stored points" in (out / "report.md").read_text()
+    assert main(args) == 0
+    assert "sweep: 4 points, 1 already stored, 3 to run" in capsys.readouterr().out
+    again = Store(out).frame().sort_values("key").reset_index(drop=True)
+    assert again[["key", "controller", "steady_rms_error_m_0"]].equals(
+        whole[["key", "controller", "steady_rms_error_m_0"]]
+    )
+
+
+def test_a_store_takes_a_lock_so_two_sweeps_do_not_share_it(tmp_path, capsys):
+    from varigain import files
+
+    out = tmp_path / "s"
+    lock = tmp_path / ".s.varigain-lock"
+    fd = files.lock(lock)  # another sweep holds it
+    try:
+        args = ["sweep", "planar", "--out", str(out), "--grid", "plant.friction.coulomb_scale=0"]
+        assert main(args) == 2
+        assert "another varigain sweep is writing this store" in capsys.readouterr().err
+        assert not out.exists()
+    finally:
+        files.unlock(fd, lock)
+
+
+def test_disk_full_while_storing_is_exit_2_naming_the_store_and_leaves_no_partial_file(
+        tmp_path, monkeypatch):  # fmt: skip
+    from varigain.errors import OutputError
+
+    store = Store.open(tmp_path / "s", "test")
+
+    def full(fd, data):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "write", full)
+    with pytest.raises(OutputError, match=r"No space left on device \(.*rows\)"):
+        store.append([{"key": "k", "status": "ok"}])
+    assert not list((tmp_path / "s" / "rows").iterdir())
+
+
+def test_records_that_would_not_fit_on_the_disk_are_refused_up_front(tmp_path, capsys,
+                                                                    monkeypatch):  # fmt: skip
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 10**6, 10**6))
+    out = tmp_path / "s"
+    args = ["sweep", "planar", "--out", str(out), "--grid", "plant.friction.coulomb_scale=0,0.1",
+            "--records"]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--records: 4 runs keep about" in err and "0.001 GB free" in err and not out.exists()

@@ -323,12 +323,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"varigain: error: {exc}", file=sys.stderr)
         return EXIT_INTERNAL
-    except KeyboardInterrupt:
-        print("varigain: interrupted; no results were written", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        kept = getattr(exc, "kept", "no results were written")
+        print(f"varigain: interrupted; {kept}", file=sys.stderr)
         return 128 + signal.SIGINT
     except Stopped as exc:
         name = signal.Signals(exc.signum).name
-        print(f"varigain: stopped by {name}; no results were written", file=sys.stderr)
+        kept = getattr(exc, "kept", "no results were written")
+        print(f"varigain: stopped by {name}; {kept}", file=sys.stderr)
         return 128 + exc.signum
     except Exception as exc:  # a bug: say so briefly, details with --debug
         if debug:

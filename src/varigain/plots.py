@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -288,7 +289,8 @@ def utilisation_figure(
 
 
 def save(fig: Figure, path: Any) -> None:
-    """Write a PNG as a new file (never through a link or over a file) and release the figure."""
-    with files.open_new(path) as fh:
-        fig.savefig(fh, dpi=110, format="png")
+    """Write a PNG whole (never through a link, :func:`varigain.files.replace`); release it."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=110, format="png")
+    files.replace(path, buffer.getvalue())
     _plt().close(fig)

@@ -9,6 +9,7 @@ flight, and running the same command again computes only the missing points.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -18,7 +19,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from varigain.errors import ConfigError
+from varigain import files
+from varigain.errors import ConfigError, OutputError
 from varigain.sweep.evaluate import run_batch
 from varigain.sweep.points import MAX_POINTS, Point, expand, validate_batch
 from varigain.sweep.report import redraw
@@ -136,11 +138,62 @@ def sweep(
     workers = _workers(workers, progress) if not scheduler else workers
     points = expand(base, grids, randoms or [], samples, seed, controllers, False, axes,
                     max_points)  # fmt: skip
-    total, invalid = len(points), [p for p in points if p.invalid]
     path = Path(out)
-    done = Store(path).keys(include_failed=not retry_failed) if Store.check(path) else set()
+    with _store_lock(path):
+        return _sweep_locked(base, path, points, controllers, scheduler, workers,
+                             retry_failed, command, progress, batch, records)  # fmt: skip
+
+
+@contextlib.contextmanager
+def _store_lock(path: Path) -> Iterator[None]:
+    """The store's lock (``.NAME.varigain-lock`` beside it): one sweep on a store at a time."""
+    made = not path.parent.exists()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = path.parent / f".{path.name}.varigain-lock"
+        fd = files.lock(lock)
+    except files.Locked:
+        raise OutputError(
+            f"--out {path}: another varigain sweep is writing this store (lock {lock}); wait "
+            "for it to finish or choose another --out"
+        ) from None
+    except files.NotALock as exc:
+        raise OutputError(f"--out {path}: the lock's name is taken: {exc}; varigain leaves it "
+                          "alone (move it away, or choose another --out)") from None  # fmt: skip
+    except OSError as exc:
+        raise OutputError(f"--out {path}: cannot take the store: {exc.strerror or exc}") from None
+    try:
+        yield
+    finally:
+        files.unlock(fd, lock)
+        if made:
+            with contextlib.suppress(OSError):
+                path.parent.rmdir()  # only if nothing was written there
+
+
+def _sweep_locked(
+    base: dict[str, Any],
+    path: Path,
+    points: list[Point],
+    controllers: list[str] | None,
+    scheduler: str | None,
+    workers: int | None,
+    retry_failed: bool,
+    command: str,
+    progress: Callable[[str], None],
+    batch: int | None,
+    records: bool,
+) -> Outcome:
+    """:func:`sweep` once the store's lock is held."""
+    total, invalid = len(points), [p for p in points if p.invalid]
+    done: set[str] = set()
+    if Store.check(path):
+        Store(path).set_aside_damaged(progress)
+        done = Store(path).keys(include_failed=not retry_failed)
     todo = [p for p in points if p.key not in done and not p.invalid]
     del points  # the client keeps one list of the points, however many there are
+    if records and todo:
+        _records_fit(base, path, len(todo))
     client = _client(scheduler, workers) if todo else None
     try:
         # one scattered copy for both phases: scattering it again would give the same key, and
@@ -171,11 +224,30 @@ def sweep(
     if closer is not None:
         closer.start()
     try:
-        redraw(store.path)
+        redraw(store.path, progress)
     finally:
         if closer is not None:
             closer.join()
     return Outcome(total, stored, len(todo), failed, invalid, store)
+
+
+def _records_fit(base: dict[str, Any], path: Path, points: int) -> None:
+    """Refuse ``--records`` when ``points`` runs of ``base`` keep more than the free disk."""
+    import shutil
+
+    from varigain.scenario import build
+    from varigain.simulate import record_bytes
+
+    exp = build(base)
+    each = record_bytes(exp.settings.steps, exp.robot.dof, len(exp.robot.task_axes))
+    where = path if path.exists() else path.parent
+    free = shutil.disk_usage(where).free
+    if points * each > free:
+        raise OutputError(
+            f"--records: {points} runs keep about {points * each / 1e9:.3g} GB of records "
+            f"({each / 1e6:.3g} MB each, at the base scenario's horizon), and {where} has "
+            f"{free / 1e9:.3g} GB free; sweep fewer points, a shorter horizon, or no --records"
+        )
 
 
 def _validate(
@@ -241,6 +313,7 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
     # a bounded window of tasks on the cluster, so that its memory (task specs and results
     # waiting to be read) does not grow with the number of points
     running = as_completed()
+    kept = 0
     try:
         for _ in range(IN_FLIGHT * cores):
             if not submit():
@@ -250,9 +323,14 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
             fut.release()
             submit()
             store.append(rows)
+            kept += len(rows)
             failed += sum(r["status"] == "failed" for r in rows)
             bar.update(len(rows))
             bar.set_postfix(failed=failed)
+    except BaseException as exc:  # an interrupt: what is kept, for the one line the CLI prints
+        exc.kept = (f"{kept} of the {len(todo)} points run are kept in the store "  # type: ignore[attr-defined]
+                    f"{store.path}; the same command runs the rest")  # fmt: skip
+        raise
     finally:
         bar.close()
     progress(f"sweep: {len(todo)} points run, {failed} failed")

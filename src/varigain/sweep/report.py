@@ -11,6 +11,7 @@ up to :data:`MAX_FACETS`; beyond that, the table only.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,19 +39,23 @@ def _rms_columns(df: Any) -> list[str]:
     return sorted(c for c in df.columns if c.startswith("steady_rms_error_m_"))
 
 
-def redraw(path: str | Path) -> Path:
-    """Write report.md (and its figures) into the store at ``path``; returns report.md."""
+def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
+    """Write report.md (and its figures) into the store at ``path``; returns report.md.
+
+    Damaged chunks are set aside first (:meth:`Store.set_aside_damaged`, with a warning
+    each), so the report is of the readable rest.
+    """
     from varigain.sweep import need_extra
 
     need_extra()
     path = Path(path)
     store = _store(path)
+    store.set_aside_damaged(progress)
     df = store.frame(lambda c: "." in c or c.startswith(("steady_rms_error_m_", "saturated_"))
                      or c in ("key", "controller", "status", "error"))  # fmt: skip
     keys = sorted(c for c in df.columns if "." in c) if not df.empty else []
     manifest = json.loads((path / MANIFEST).read_text())
-    invalid = json.loads((path / "invalid.json").read_text()) if (
-        path / "invalid.json").exists() else []  # fmt: skip
+    invalid = store.read_invalid(progress)
     lines = ["# varigain sweep", ""]
     if manifest.get("command"):
         lines += [f"Store made by `{manifest['command']}`.", ""]

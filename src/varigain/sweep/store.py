@@ -11,9 +11,11 @@ the store's own and are renewed by each run.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import io
 import json
 import os
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +25,10 @@ from varigain import files
 from varigain.errors import OutputError
 
 MANIFEST = "sweep.json"
+#: A chunk's name: this prefix, then the first 32 hex digits of its contents' SHA-256.
+CHUNK = "chunk-"
+#: Where damaged chunks are set aside, inside the store.
+QUARANTINE = "quarantine"
 #: The manifest's first key, so that a folder is recognised as a store.
 SIGNATURE = "varigain sweep store"
 
@@ -71,6 +77,28 @@ class Store:
         """The complete chunks, in name order."""
         return sorted((self.path / "rows").glob("*.parquet"))
 
+    def set_aside_damaged(self, progress: Callable[[str], None]) -> list[Path]:
+        """Move every chunk that cannot be read whole into ``quarantine/``; returns them.
+
+        A chunk is damaged when it is empty, its contents do not match the hash in its name
+        (a flipped bit, a truncation), it fails its page checksums, or it is no chunk of
+        varigain's (no ``key`` and ``status`` columns). Its points
+        are then not stored, so the next sweep runs them again; nothing is deleted.
+        """
+        moved = []
+        for chunk in self.chunks():
+            why = _damage(chunk)
+            if not why:
+                continue
+            folder = self.path / QUARANTINE
+            folder.mkdir(exist_ok=True)
+            target = folder / chunk.name
+            os.rename(chunk, target)
+            progress(f"warning: the store's chunk {chunk} {why}; it is set aside as {target} "
+                     "and its points run again")  # fmt: skip
+            moved.append(target)
+        return moved
+
     def append(self, rows: list[dict[str, Any]]) -> Path:
         """Write ``rows`` as one new chunk, whole; a row's ``"npz"`` (its records) beside it.
 
@@ -83,13 +111,26 @@ class Store:
             data = r.pop("npz", None)
             if data is not None:
                 self.write_records(r["key"], data)
-        final = self.path / "rows" / f"part-{uuid.uuid4().hex}.parquet"
-        tmp = files.temporary_name(final)
         # by columns: 0.6 ms for a task's 66 rows, against 8.5 ms for Table.from_pylist
         columns = list(dict.fromkeys(k for r in rows for k in r))
-        with files.open_new(tmp) as fh:
-            pq.write_table(pa.table({k: [r.get(k) for r in rows] for k in columns}), fh)
-        os.replace(tmp, final)
+        buffer = io.BytesIO()
+        pq.write_table(pa.table({k: [r.get(k) for r in rows] for k in columns}), buffer,
+                       write_page_checksum=True)  # fmt: skip
+        data = buffer.getvalue()
+        # named by its own hash, so that any changed byte is found (_damage)
+        final = self.path / "rows" / f"{CHUNK}{hashlib.sha256(data).hexdigest()[:32]}.parquet"
+        tmp = files.temporary_name(final)
+        try:
+            files.create(tmp, data)
+            os.replace(tmp, final)
+        except BaseException as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            if isinstance(exc, OSError):
+                raise OutputError(f"cannot write to the store: {exc.strerror or exc} "
+                                  f"({final.parent}); the points of this task run again "
+                                  "next time") from None  # fmt: skip
+            raise
         return final
 
     def table(self, columns: Callable[[str], bool] | None = None) -> Any:
@@ -101,9 +142,9 @@ class Store:
         import pyarrow.parquet as pq
 
         def read(p: Path) -> Any:
-            if columns is None:
-                return pq.read_table(p)
-            return pq.read_table(p, columns=[c for c in pq.read_schema(p).names if columns(c)])
+            names = None if columns is None else [c for c in pq.read_schema(p).names
+                                                  if columns(c)]  # fmt: skip
+            return pq.read_table(p, columns=names, page_checksum_verification=True)
 
         parts = [read(p) for p in self.chunks()]
         if not parts:
@@ -140,11 +181,53 @@ class Store:
     def write_records(self, key: str, data: bytes) -> None:
         """The records of ``key``, written whole (a temporary name, then renamed)."""
         final = self.records(key)
-        final.parent.mkdir(exist_ok=True)
-        files.replace(final, data)
+        try:
+            final.parent.mkdir(exist_ok=True)
+            files.replace(final, data)
+        except OSError as exc:
+            raise OutputError(f"cannot write the records of a point to the store: "
+                              f"{exc.strerror or exc} ({final.parent})") from None  # fmt: skip
+
+    def read_invalid(self, progress: Callable[[str], None]) -> list[dict[str, Any]]:
+        """invalid.json's points; a damaged file is rebuilt empty, with a warning."""
+        path = self.path / "invalid.json"
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            return []
+        except (OSError, ValueError):
+            doc = None
+        if isinstance(doc, list) and all(isinstance(p, dict) and {"values", "controller",
+                                          "error"} <= set(p) for p in doc):  # fmt: skip
+            return doc
+        progress(f"warning: the store's {path} is damaged; it is rebuilt empty (the next sweep "
+                 "lists its invalid points again)")  # fmt: skip
+        self.write_invalid([])
+        return []
 
     def write_invalid(self, points: list[Any]) -> None:
         """The invalid points of the last run, with their messages (invalid.json)."""
         doc = [{"values": p.values, "controller": p.controller, "error": p.invalid}
                for p in points]  # fmt: skip
         files.replace(self.path / "invalid.json", json.dumps(doc, indent=1))
+
+
+def _damage(chunk: Path) -> str:
+    """What is wrong with a chunk ("" when it reads whole, with its checksums)."""
+    import pyarrow.parquet as pq
+
+    try:
+        data = chunk.read_bytes()
+        if not data:
+            return "is empty"
+        if chunk.name.startswith(CHUNK) and not chunk.name.endswith(
+                f"{hashlib.sha256(data).hexdigest()[:32]}.parquet"):  # fmt: skip
+            return "does not match the hash in its name (a changed or truncated file)"
+        names = pq.read_schema(chunk).names
+        if "key" not in names or "status" not in names:
+            return "is not a chunk of varigain's (it has no key and status columns)"
+        pq.read_table(chunk, page_checksum_verification=True)
+    except Exception as exc:  # any reader failure means a damaged chunk
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"cannot be read whole ({first})"
+    return ""
