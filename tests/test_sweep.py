@@ -430,3 +430,76 @@ def test_records_that_would_not_fit_on_the_disk_are_refused_up_front(tmp_path, c
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "--records: 4 runs keep about" in err and "0.001 GB free" in err and not out.exists()
+
+
+def _silent_tcp_server():
+    """A server on loopback that accepts connections and never speaks."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    held = []
+
+    def accept():
+        while True:
+            try:
+                held.append(server.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+
+    def close():
+        server.close()
+        for conn in held:
+            conn.close()
+
+    return close, server.getsockname()[1]
+
+
+def _http_server():
+    import http.server
+    import threading
+
+    class Quiet(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), Quiet)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+
+    def close():
+        server.shutdown()
+        server.server_close()
+
+    return close, server.server_address[1]
+
+
+@pytest.mark.parametrize("kind", ["tcp", "http"])
+def test_a_scheduler_address_that_is_no_dask_scheduler_fails_within_15_s(tmp_path, capsys, kind):
+    close, port = _silent_tcp_server() if kind == "tcp" else _http_server()
+    out = tmp_path / "s"
+    start = time.monotonic()
+    try:
+        args = ["sweep", "planar", "--out", str(out), "--grid", "plant.friction.coulomb_scale=0",
+                "--scheduler", f"tcp://127.0.0.1:{port}"]  # fmt: skip
+        assert main(args) == 2
+    finally:
+        close()
+    assert time.monotonic() - start <= 15
+    err = capsys.readouterr().err
+    assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler answers there" in err
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0",
+                      silence_logs=50) as cluster:  # fmt: skip
+        out = tmp_path / "s"
+        args = ["sweep", "planar", "--out", str(out), "--grid", "plant.friction.coulomb_scale=0",
+                "--scheduler", cluster.scheduler_address]  # fmt: skip
+        assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "the Dask scheduler there has no workers" in err and not out.exists()

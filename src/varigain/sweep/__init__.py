@@ -86,10 +86,55 @@ def _workers(workers: int | None, progress: Callable[[str], None]) -> int:
     return workers
 
 
+#: Seconds to wait for a scheduler's answer, and for its first worker.
+PROBE_SECONDS = 10.0
+
+
+def _probe(address: str) -> None:
+    """Refuse ``--scheduler`` unless a Dask scheduler with a worker answers there in time.
+
+    A Dask client waits without end for a server that accepts the connection and never
+    speaks the protocol (a plain TCP or HTTP server), so the scheduler is asked for its
+    identity first, within :data:`PROBE_SECONDS`.
+    """
+    import asyncio
+    import time
+
+    from distributed.core import rpc
+
+    async def identity() -> Any:
+        r = rpc(address, timeout=PROBE_SECONDS / 2)
+        try:
+            return await r.identity()
+        finally:
+            await r.close_rpc()
+
+    deadline = time.monotonic() + PROBE_SECONDS
+    while True:
+        try:
+            who = asyncio.run(asyncio.wait_for(identity(), max(1.0, deadline - time.monotonic())))
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            why = f"{type(exc).__name__}: {exc or 'no answer in time'}"
+            raise ConfigError(
+                f"--scheduler {address}: no Dask scheduler answers there ({why})"
+            ) from None
+        if not isinstance(who, dict) or who.get("type") != "Scheduler":
+            raise ConfigError(f"--scheduler {address}: what answers there is not a Dask "
+                              "scheduler")  # fmt: skip
+        if who.get("workers"):
+            return
+        if time.monotonic() >= deadline:
+            raise ConfigError(f"--scheduler {address}: the Dask scheduler there has no workers "
+                              f"(none joined within {PROBE_SECONDS:g} s); start some with "
+                              f"`dask worker {address}`")  # fmt: skip
+        time.sleep(0.5)
+
+
 def _client(scheduler: str | None, workers: int | None) -> Any:
     from distributed import Client, LocalCluster
 
     if scheduler:
+        _probe(scheduler)
         try:
             return Client(scheduler, timeout=10)
         except (OSError, TimeoutError, ValueError) as exc:
