@@ -272,3 +272,16 @@ def test_a_relative_urdf_in_a_scenario_file_is_the_file_beside_it(tmp_path, monk
     loaded, _ = scenario.load_document("../project/arm.toml")
     assert pathlib.Path(loaded["robot"]["urdf"]).resolve() == (folder / "arm.urdf").resolve()
     assert urdf.load_urdf(loaded["robot"]["urdf"], "tool").dof == 4
+
+
+def test_a_chain_whose_inertia_matrix_is_singular_is_refused_at_load(tmp_path):
+    """The last link without mass or inertia: the slide that carries it moves nothing, M(q)
+    is singular, and the load says so instead of a run failing deep inside."""
+    text = SLIDER.read_text()
+    old = '<mass value="0.6"/>\n      <inertia ixx="0.0008" ixy="0.0" ixz="0.0" iyy="0.0008" iyz="0.0" izz="0.0002"/>'
+    assert old in text
+    bad = tmp_path / "massless.urdf"
+    bad.write_text(text.replace(old, '<mass value="0.0"/>\n      <inertia ixx="0" ixy="0" '
+                                     'ixz="0" iyy="0" iyz="0" izz="0"/>'))  # fmt: skip
+    with pytest.raises(ConfigError, match="not finite, symmetric and positive definite at q ="):
+        urdf.load_urdf(bad, "tool")

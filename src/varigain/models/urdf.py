@@ -262,7 +262,7 @@ def _load_urdf(
     effort = np.asarray(model.effortLimit[idx], dtype=float)
     friction = np.asarray(model.friction[idx], dtype=float)
     g = world_base.rotation.T @ np.asarray(model.gravity.linear)
-    return SerialChain(
+    robot = SerialChain(
         name=name or str(full.name or file.stem),
         dh=None,
         mass=np.array(mass),
@@ -283,6 +283,40 @@ def _load_urdf(
         joint_names=tuple(str(model.names[k]) for k in range(1, n + 1)),
         prismatic=prismatic,
     )
+    check_inertia_matrix(robot, file)
+    return robot
+
+
+#: States at which a loaded robot's M(q) is checked (seeded: the same states every time).
+CHECK_STATES = 16
+
+
+def check_inertia_matrix(chain: SerialChain, file: Path) -> None:
+    """Refuse a robot whose M(q) is not finite, symmetric and positive definite somewhere.
+
+    Checked at :data:`CHECK_STATES` states drawn within the joint limits (the limits of a
+    joint without any are taken as +-pi): the law inverts M, and a singular or indefinite one
+    (a massless chain end, a non-physical inertia) would fail deep inside a run instead.
+    """
+    rng = np.random.default_rng(0)
+    lo, hi = chain.joint_limits[:, 0], chain.joint_limits[:, 1]
+    lo, hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
+    for _ in range(CHECK_STATES):
+        q = rng.uniform(lo, hi)
+        M = chain.inertia(q)
+        ok = np.isfinite(M).all() and np.allclose(M, M.T, rtol=1e-9, atol=1e-12)
+        if ok:
+            try:
+                np.linalg.cholesky(M)
+            except np.linalg.LinAlgError:
+                ok = False
+        if not ok:
+            raise ConfigError(
+                f"robot.urdf: {file} gives an inertia matrix M(q) that is not finite, "
+                f"symmetric and positive definite at q = {np.round(q, 4).tolist()} "
+                "(rad, or m for a slide): a link's mass or inertia does not make a body the "
+                "joints can move (e.g. a last link without mass)"
+            )
 
 
 def _slides(kind: str) -> bool:
