@@ -132,7 +132,18 @@ TWO_JOINTS = _chain(2)
 @pytest.mark.parametrize(
     ("sets", "text", "message"),
     [
-        (["plant.engine=mujoco"], TWO_JOINTS, "has 2 degrees of freedom; the robot"),
+        (["plant.engine=mujoco"], TWO_JOINTS, "has 2 joints, nq = 2 and nv = 2; the robot"),
+        (
+            ["plant.engine=mujoco"],
+            _chain(3).replace('type="hinge"', 'type="slide"', 1),
+            "joint 1 of the robot 'puma560' is a revolute joint, a hinge in MJCF",
+        ),
+        (
+            ["plant.engine=mujoco"],
+            _chain(2).replace('<joint type="hinge" axis="0 1 0"/>', '<joint type="ball"/>', 1),
+            "has 2 joints, nq = 5 and nv = 4",
+        ),
+        (["plant.engine=mujoco"], "DIR", "is a directory; expected an MJCF file"),
         (["plant.engine=mujoco"], _chain(3, site=False), "has no site named 'tool'"),
         (["plant.engine=mujoco"], "<mujoco><worldbody>", "is not a MuJoCo model"),
         (["plant.engine=mujoco"], None, "no such file"),
@@ -142,7 +153,9 @@ TWO_JOINTS = _chain(2)
 )
 def test_a_bad_mujoco_model_is_exit_2_naming_the_key(tmp_path, capsys, sets, text, message):
     model = tmp_path / "model.xml"
-    if text is not None:
+    if text == "DIR":
+        model.mkdir()
+    elif text is not None:
         model.write_text(text)
     out = tmp_path / "r"
     args = ["run", "paper", "--out", str(out), "--no-checks", "--set", f"plant.mjcf={model}"]

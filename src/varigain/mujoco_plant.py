@@ -44,6 +44,7 @@ pressing force and its error; see the tests for the tolerances and ``docs/modell
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -222,7 +223,6 @@ class MujocoPlant:
         """
         mujoco = need_mujoco()
         self._mj = mujoco
-        n = plant.robot.dof
         if mjcf is None:
             robot, _ = balanced(plant.robot)
             self.plant = replace(plant, robot=robot)
@@ -232,9 +232,7 @@ class MujocoPlant:
         else:
             self.plant = plant
             self.model = _load(mujoco, mjcf)
-            if self.model.nv != n:
-                raise ConfigError(f"{mjcf} has {self.model.nv} degrees of freedom; the robot "
-                                  f"{plant.robot.name!r} has {n} joints")  # fmt: skip
+            _check_joints(mujoco, self.model, plant.robot, mjcf)
             self.model.opt.timestep = settings.control_period / settings.plant_substeps
         try:
             site = self.model.site("tool").id
@@ -290,10 +288,37 @@ class MujocoPlant:
         return np.concatenate([total[self._rows], self._frame.T @ moment])
 
 
+def _check_joints(mujoco: Any, model: Any, robot: Any, path: str) -> None:
+    """Refuse an MJCF whose joints are not the robot's: the count, nq = nv, each joint's type.
+
+    The loop writes q and qd straight into qpos and qvel, so a ball or free joint (more
+    coordinates than speeds), a slide for a turn, or one joint too many would silently run
+    another robot.
+    """
+    n = robot.dof
+    if model.nv != n or model.nq != n or model.njnt != n:
+        raise ConfigError(f"plant.mjcf: {path} has {model.njnt} joints, nq = {model.nq} and "
+                          f"nv = {model.nv}; the robot {robot.name!r} has {n} one-axis joints "
+                          f"(nq = nv = {n})")  # fmt: skip
+    kinds = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide"}
+    slides = getattr(robot, "prismatic", None) or (False,) * n
+    for j in range(n):
+        got = kinds.get(int(model.jnt_type[j]), "ball or free")
+        want = "slide" if slides[j] else "hinge"
+        if got != want:
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"#{j}"
+            raise ConfigError(f"plant.mjcf: {path}: joint {name!r} (joint {j + 1}) is a {got}; "
+                              f"joint {j + 1} of the robot {robot.name!r} is a "
+                              f"{'prismatic' if slides[j] else 'revolute'} joint, a {want} in "
+                              "MJCF")  # fmt: skip
+
+
 def _load(mujoco: object, path: str) -> object:
     """The MJCF file at ``path`` as a model, or a ConfigError saying why not."""
     from pathlib import Path
 
+    if Path(path).is_dir():
+        raise ConfigError(f"plant.mjcf: {path} is a directory; expected an MJCF file")
     if not Path(path).is_file():
         raise ConfigError(f"{path}: no such file")
     try:
