@@ -120,6 +120,31 @@ def test_loading_a_bad_result_file_names_the_file_and_the_fault(paper_runs, tmp_
     assert "allow_pickle" not in text and "pickle" not in text.lower()
 
 
+def test_a_small_archive_that_would_expand_to_gigabytes_is_refused_unread(tmp_path):
+    """A zip bomb: 200 MB of zeros in a member, a few hundred kB on disk, refused from the
+    archive's directory before anything is decompressed."""
+    import zipfile
+
+    path = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z, z.open("q.npy", "w",
+                                                                        force_zip64=True) as m:  # fmt: skip
+        np.lib.format.write_array_header_1_0(
+            m, {"descr": "<f8", "fortran_order": False, "shape": (25_000_000,)}
+        )
+        for _ in range(200):
+            m.write(bytes(1 << 20))
+    assert path.stat().st_size < 2e6
+    with pytest.raises(ResultFileError, match=r"its members would expand to 210 MB from"):
+        Result.load(path)
+
+
+def test_a_result_whose_headers_are_not_numbers_is_refused_unread(tmp_path):
+    path = tmp_path / "strings.npz"
+    np.savez(path, q=np.array(["a", "b"]), meta=np.array("{}"))
+    with pytest.raises(ResultFileError, match=r"its array q is <U1 of shape \(2,\)"):
+        Result.load(path)
+
+
 def test_a_result_with_arrays_of_different_lengths_is_refused(paper_runs, tmp_path):
     res = paper_runs["variable"]
     path = tmp_path / "odd.npz"

@@ -190,6 +190,8 @@ class Result:
             raise bad(exc.strerror or str(exc)) from None
         with fh:
             try:
+                _check_members(fh, bad)
+                fh.seek(0)
                 with np.load(fh, allow_pickle=False) as data:
                     missing = [k for k in ("meta", *ARRAYS) if k not in data.files]
                     if missing:
@@ -240,3 +242,40 @@ class Result:
             for f in fields(self)
             if f.name in ARRAYS
         )
+
+
+#: How much larger than the file its members may be once decompressed: :meth:`Result.save`
+#: stores them uncompressed, so a legitimate file is about its own size; a 3 MB archive that
+#: expands to gigabytes is refused before anything is decompressed.
+MAX_EXPANSION = 16
+
+
+def _check_members(fh: BinaryIO, bad: Any) -> None:
+    """Refuse an archive that is no Result's before anything is decompressed.
+
+    Its members may not expand far beyond the file (:data:`MAX_EXPANSION`), and its arrays'
+    headers (read without their data) must be numbers of at most three dimensions with one
+    row count.
+    """
+    size = os.fstat(fh.fileno()).st_size
+    with zipfile.ZipFile(fh) as archive:
+        infos = archive.infolist()
+        total = sum(i.file_size for i in infos)
+        if total > MAX_EXPANSION * size + (1 << 20):
+            raise bad(f"its members would expand to {total / 1e6:.0f} MB from "
+                      f"{size / 1e6:.2g} MB on disk")  # fmt: skip
+        rows = {}
+        for info in infos:
+            name = info.filename.removesuffix(".npy")
+            if name not in ARRAYS:
+                continue
+            with archive.open(info) as member:
+                fmt = np.lib.format
+                reader = (fmt.read_array_header_1_0 if fmt.read_magic(member) == (1, 0)
+                          else fmt.read_array_header_2_0)  # fmt: skip
+                shape, _, dtype = reader(member)
+            if dtype.kind not in "fbiu" or dtype.hasobject or len(shape) > 3:
+                raise bad(f"its array {name} is {dtype} of shape {shape}, not a Result's")
+            rows[name] = shape[0] if shape else -1
+        if len(set(rows.values())) > 1:
+            raise bad(f"its arrays have different numbers of rows ({rows})")
