@@ -246,3 +246,29 @@ def test_a_mismatch_from_a_scenario_reaches_the_plant_only(tmp_path):
         ConfigError, match=r"plant.mismatch.payload: expected a finite number >= 0"
     ):
         scenario.build(scenario.apply_overrides(doc, ["plant.mismatch.payload=-1"]))
+
+
+@pytest.mark.parametrize(
+    ("position", "value", "message"),
+    [
+        (0, 42, "simulate(): plant must be a varigain.simulate.Plant; got int"),
+        (1, "variable", "simulate(): controller must be a varigain.simulate.Controller; got str"),
+        (2, None, "simulate(): trajectory must be a varigain.trajectories.Trajectory"),
+        (3, "abc", "q0 and qd0 must be real numbers of shape (3,); got 'abc'"),
+        (4, {}, "simulate(): settings must be a varigain.simulate.Settings; got dict"),
+    ],
+)
+def test_simulate_refuses_wrong_types_with_config_error(paper, position, value, message):
+    args = [paper.plant, paper.controllers[0], paper.trajectory, paper.q0, paper.settings]
+    args[position] = value
+    with pytest.raises(ConfigError) as info:
+        simulate(*args)
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize("doc", [42, None, "paper", [1]])
+def test_build_refuses_a_document_that_is_not_a_table(doc):
+    from varigain import scenario
+
+    with pytest.raises(ConfigError, match="scenario: expected a table"):
+        scenario.build(doc)

@@ -77,7 +77,7 @@ def simulate_external(
         SimulationError: the state diverged, J became near-singular or a joint left its limits;
             ``error.result`` holds the samples up to the failure.
     """
-    settings = settings or Settings()
+    settings = Settings() if settings is None else settings
     model = controller.model or robot
     n, m = robot.dof, len(robot.task_axes)
     if robot.drives is None:

@@ -251,6 +251,12 @@ def _prepare(
     qd0: object | None,
     kernel: str,
 ) -> _Prepared:
+    for what, value, kind in (("plant", plant, Plant), ("controller", controller, Controller),
+                              ("trajectory", trajectory, Trajectory),
+                              ("settings", settings, Settings)):  # fmt: skip
+        if not isinstance(value, kind):
+            raise ConfigError(f"simulate(): {what} must be a {kind.__module__}.{kind.__name__}; "
+                              f"got {type(value).__name__}")  # fmt: skip
     robot = plant.robot
     model = controller.model or robot
     n, m = robot.dof, len(robot.task_axes)
@@ -269,8 +275,12 @@ def _prepare(
             raise ConfigError(
                 f"{what} has dimension {dim}; the task space of {robot.name} has {m}"
             )
-    q_init = np.array(q0, dtype=float).reshape(-1)
-    qd_init = np.zeros(n) if qd0 is None else np.array(qd0, dtype=float).reshape(-1)
+    try:
+        q_init = np.array(q0, dtype=float).reshape(-1)
+        qd_init = np.zeros(n) if qd0 is None else np.array(qd0, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError(f"q0 and qd0 must be real numbers of shape ({n},); got {q0!r}, "
+                          f"{qd0!r}") from None  # fmt: skip
     if q_init.shape != (n,) or qd_init.shape != (n,):
         raise ConfigError(
             f"q0 and qd0 must have shape ({n},); got {q_init.shape}, {qd_init.shape}"
@@ -364,7 +374,7 @@ def simulate(
         SimulationError: the state diverged, J became near-singular or a joint left its
             limits; ``error.result`` holds the samples up to the failure (``complete`` False).
     """
-    settings = settings or Settings()
+    settings = Settings() if settings is None else settings
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise ConfigError(f"every must be a whole number >= 1; got {every!r}")
     prep = _prepare(plant, controller, trajectory, q0, settings, qd0, kernel)
@@ -404,7 +414,7 @@ def windows(
     window's, whatever the horizon. Raises as :func:`simulate`, with the failing window's
     samples on the error.
     """
-    settings = settings or Settings()
+    settings = Settings() if settings is None else settings
     prep = _prepare(plant, controller, trajectory, q0, settings, qd0, kernel)
     for _, res in _windows(prep, window):
         yield res

@@ -76,7 +76,16 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     Args:
         doc: the parsed TOML document (after overrides).
         only: controller names to keep (``--controller``); all when None.
+
+    Raises:
+        ConfigError: anything not a valid scenario, ``doc`` not a table included.
     """
+    if not isinstance(doc, dict):
+        raise ConfigError(f"scenario: expected a table (a dict from the TOML document); got "
+                          f"{_describe(doc)}")  # fmt: skip
+    if only is not None and (not isinstance(only, list | tuple)
+                             or not all(isinstance(c, str) for c in only)):  # fmt: skip
+        raise ConfigError(f"only: expected a list of controller names; got {_describe(only)}")
     robot_doc = doc.get("robot", {})
     if not isinstance(robot_doc, dict):
         raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
