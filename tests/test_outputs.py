@@ -375,3 +375,15 @@ def test_the_command_says_where_the_results_went_when_the_folder_appeared(tmp_pa
     assert snapshot(out) == {"thesis.tex": "precious", "data/raw.csv": "1,2,3"}
     moved = [p for p in tmp_path.iterdir() if p.name.startswith("r-")]
     assert len(moved) == 1 and (moved[0] / "report.md").is_file()
+
+
+def test_the_manifest_and_report_give_the_command_that_ran_with_every_flag(tmp_path):
+    out = tmp_path / "my results"
+    args = ["run", "planar", "--out", str(out), "--no-checks", "--csv", "--set",
+            "simulation.horizon=0.2", "--set", "metrics.steady_start=0"]  # fmt: skip
+    assert main(args) == 0
+    import shlex
+
+    ran = "varigain " + shlex.join(args)
+    assert json.loads((out / outputs.MANIFEST).read_text())["command"] == ran
+    assert ran in (out / "report.md").read_text()

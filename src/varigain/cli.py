@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import signal
 import sys
 from collections.abc import Sequence
@@ -78,11 +79,8 @@ def _run(args: argparse.Namespace) -> int:
     # the paper's report sets its a_max beside one designed from the drives (a check)
     design_check = _paper_design if args.command == "paper" else None
     out = args.out if args.out is not None else os.path.join("results", exp.name)
-    words = ["varigain", args.command, *([args.scenario] if args.command == "run" else [])]
-    words += [f"--set {s}" for s in args.set or []]
-    words += [f"--controller {c}" for c in args.controller or []]
     outcome = runner.run(exp, out, force=args.force, csv=args.csv, progress=say,
-                         command=" ".join(words), checks_on=not args.no_checks,
+                         command=args.invocation, checks_on=not args.no_checks,
                          source=scenario.describe_source(args.scenario),
                          design_check=design_check, animate=args.animate)  # fmt: skip
     if outcome.note:
@@ -113,14 +111,12 @@ def _design(args: argparse.Namespace) -> int:
     doc = scenario.apply_overrides(doc, args.set or [])
     exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
-    words = ["varigain design", args.scenario, *[f"--set {s}" for s in args.set or []]]
-    words += [f"--controller {args.controller}"] if args.controller else []
     # the folder is claimed before anything is computed, as for a run
     with outputs.claim(out, args.force, DESIGN_BYTES) as claim:
         d, check, res = design_job.run_design(exp, args.controller, say)
         for line in design_job.table(d):
             say(line)
-        final = design_job.write(claim, exp, d, check, res, " ".join(words))
+        final = design_job.write(claim, exp, d, check, res, args.invocation)
     say(f"design in {final}")
     return EXIT_OK
 
@@ -148,15 +144,8 @@ def _sweep(args: argparse.Namespace) -> int:
     axes = auto_design.study_values(doc, plan.values, say) if plan else []
     name = (plan.name if plan and "/" not in plan.name else None) or doc.get("name", "scenario")
     out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")
-    words = ["varigain sweep", *([args.scenario] if args.scenario else [])]
-    words += [f"--study {args.study}"] if args.study else []
-    words += [f"--set {s}" for s in args.set or []]
-    words += [f"--grid {g}" for g in args.grid or []]
-    words += [f"--random {r}" for r in args.random or []]
-    if args.random:
-        words += [f"--samples {args.samples}", f"--seed {args.seed or 0}"]
     res = sweep.sweep(doc, out, grids, randoms, samples, seed, controllers, args.scheduler,
-                      args.workers, args.retry_failed, " ".join(words), say, args.batch, axes,
+                      args.workers, args.retry_failed, args.invocation, say, args.batch, axes,
                       args.records, args.max_points)  # fmt: skip
     for p in res.invalid:
         print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
@@ -305,6 +294,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage message
         return EXIT_OK if exc.code == 0 else EXIT_INPUT
     debug = bool(getattr(args, "debug", False))
+    # the command that ran, every flag included, for the manifests and reports
+    args.invocation = "varigain " + shlex.join(list(sys.argv[1:] if argv is None else argv))
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
     try:
         return int(args.func(args))
