@@ -387,3 +387,13 @@ def test_the_manifest_and_report_give_the_command_that_ran_with_every_flag(tmp_p
     ran = "varigain " + shlex.join(args)
     assert json.loads((out / outputs.MANIFEST).read_text())["command"] == ran
     assert ran in (out / "report.md").read_text()
+
+
+def test_a_horizon_too_short_for_a_claim_says_not_enough_samples(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "planar", "--out", str(out), "--no-checks", "--set",
+                 "simulation.horizon=0.2", "--set", "metrics.steady_start=0.1"]) == 0  # fmt: skip
+    report = (out / "report.md").read_text()
+    assert "Claim 1a" in report and "Claim 3" in report
+    assert "Verdict: **not enough samples** (a quarter of the steady window holds 25;" in report
+    assert "Verdict: **not enough samples** (the last 10 % of the run holds 20;" in report

@@ -80,6 +80,27 @@ def _yes(ok: bool) -> str:
     return "**yes**" if ok else "**no**"
 
 
+#: Samples a window must hold before a claim on it gets a verdict: a steady window's quarters
+#: and the run's last 10 % each need this many to say anything.
+MIN_CLAIM_SAMPLES = 40
+
+
+def _judged(ok: bool, samples: int, window: str) -> str:
+    """A verdict, or "not enough samples" when ``window`` holds too few to judge."""
+    if samples < MIN_CLAIM_SAMPLES:
+        return (f"**not enough samples** ({window} holds {samples}; a verdict needs at least "
+                f"{MIN_CLAIM_SAMPLES}: a longer simulation.horizon or an earlier "
+                "metrics.steady_start)")  # fmt: skip
+    return _yes(ok)
+
+
+def _window_samples(exp: Experiment) -> tuple[int, int]:
+    """Samples in the steady window's quarter and in the run's last 10 %."""
+    dt, horizon = exp.settings.control_period, exp.settings.horizon
+    steady = int(round((horizon - exp.steady_start) / dt))
+    return steady // 4, int(round(horizon / dt)) // 10
+
+
 def _saturation_words(exp: Experiment, m: dict[str, Any]) -> str:
     """Which limit saturated on which joint, with its fraction of the samples."""
     parts = []
@@ -97,6 +118,7 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
     const = [c for c in exp.controllers if c.gains.kind == CONSTANT]
     var = [c for c in exp.controllers if c.gains.kind == SATURATING]
     band = exp.settling_band
+    quarter, tail = _window_samples(exp)
     lines: list[str] = []
     for c in const:
         m = ms[c.name]
@@ -107,7 +129,8 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
             f"error ({_vec(m['steady_rms_error_m'], 1e3)}) mm on {_axes(exp)}; the largest "
             f"error of the steady window's last quarter over that of its first quarter is "
             f"({_vec(ratio, 1, 2)}). Criterion: above 0.5 on some axis (no decay). "
-            f"Verdict: {_yes(holds)}. Drives saturated in {100 * m['saturated_fraction']:.2f} % "
+            f"Verdict: {_judged(holds, quarter, 'a quarter of the steady window')}. "
+            f"Drives saturated in {100 * m['saturated_fraction']:.2f} % "
             f"of the samples ({_saturation_words(exp, m)})."
         )
         r = found.raised.get(c.name)
@@ -138,7 +161,9 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
             lines.append(
                 f"- **Claim 2b, {v.name} against {c.name}: a much smaller error.** Steady RMS "
                 f"ratio ({_vec(list(ratio), 1, 2)}) on {_axes(exp)}. Criterion: at most 1/3 on "
-                f"every axis. Verdict: {_yes(bool(np.all(ratio <= 1 / 3)))}. Over the whole run "
+                f"every axis. Verdict: "
+                f"{_judged(bool(np.all(ratio <= 1 / 3)), 4 * quarter, 'the steady window')}. "
+                f"Over the whole run "
                 f"(transient included) the IAE ratio is ({_vec(list(iae), 1, 2)}): "
                 + (f"{v.name} is also better in the transient"
                    if np.all(iae < 1) else f"{v.name} is slower in the transient on "
@@ -170,7 +195,7 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
             f"K_p at t = 0: ({_vec(m['kp_start_1_s2'], 1, 3)}) s⁻²; smallest K_p over the last "
             f"10 % of the run: ({_vec(m['kp_end_min_1_s2'], 1, 4)}) s⁻², k_p = ({_vec(list(kp))})"
             f". Criterion: below k_p/2 on some axis at the start, above 0.9 k_p on every axis at "
-            f"the end. Verdict: {_yes(low and high)}."
+            f"the end. Verdict: {_judged(low and high, tail, 'the last 10 % of the run')}."
         )
         bound = feedback_bound(v.gains)
         eq11 = eq11_bound(v.gains)
