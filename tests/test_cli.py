@@ -126,3 +126,56 @@ def test_the_planar_scenario_runs_another_robot_end_to_end(tmp_path, capsys):
     assert "coulomb_sweep.png" not in {p.name for p in out.iterdir()}  # empty sweep: none drawn
     assert "## The paper's claims, with verdicts" in report  # every scenario's report has them
     assert "Claim 2a, variable: the variable-gain PD never saturates." in report
+
+
+#: Every documented kind of bad input, each as the command a user would type, with what the
+#: message must say. All of them exit 2 (EXIT_INPUT), never 1 (an internal error).
+BAD_INPUT = [
+    (["run", "nosuch"], "unknown scenario 'nosuch'"),
+    (["run", "planar", "--set"], "usage: varigain run"),
+    (["run", "planar", "--set", "a"], "--set expects KEY=VALUE; got 'a'"),
+    (["run", "planar", "--set", "robot.model=nope"], "robot.model: expected one of"),
+    (["run", "planar", "--set", "simulation.horizon=-1"], "simulation.horizon: expected"),
+    (["run", "planar", "--set", "nosuch.key=1"], "unknown key 'nosuch'"),
+    (["run", "planar", "--set", "plant.friction.coulomb_scale=abc"], "coulomb_scale: expected"),
+    (["run", "planar", "--set", "controllers.variable.a_max=[1,2,3]"], "a_max: expected a list"),
+    (["run", "planar", "--controller", "nosuch"], "--controller 'nosuch' is not in the"),
+    (["run", "planar", "--out", ""], "--out: expected a folder path; got an empty string"),
+    (["run", "NOWHERE/nope.toml"], "does not exist; expected a TOML file"),
+    (["run", "TMP/"], "is a folder; expected a TOML file"),
+    (
+        [
+            "run",
+            "planar",
+            "--set",
+            "robot.urdf='TMP'",
+            "--set",
+            "robot.tip='tool'",
+            "--set",
+            "robot.model=planar2",
+        ],
+        "give model (a registered robot) or urdf, not both",
+    ),
+    (["paper", "--set", "simulation.control_period=0"], "simulation.control_period: expected"),
+    (["design", "planar", "--controller", "nosuch"], "needs a controller with saturating gains"),
+    (["scenario", "show", "nosuch"], "unknown scenario 'nosuch'"),
+    (["scenario", "check", "NOWHERE/x.toml"], "does not exist"),
+    (["sweep", "planar", "--grid", "x"], "--grid expects KEY=SPEC; got 'x'"),
+    (["sweep", "planar", "--grid", "a.b=0:1:1e300"], "more than --max-points"),
+    (["sweep", "planar", "--grid", "a.b=0,1", "--workers", "0"], "--workers must be"),
+    (["sweep", "planar", "--grid", "a.b=0,1", "--seed", "-1"], "--seed must be"),
+    (["sweep", "--report", "TMP"], "not a varigain sweep store"),
+    (["sweep", "--study", "nosuch"], "--study nosuch: unknown study"),
+    (["models", "extra"], "unrecognized arguments: extra"),
+]
+
+
+@pytest.mark.parametrize(("args", "message"), BAD_INPUT, ids=[" ".join(a) for a, _ in BAD_INPUT])
+def test_every_documented_bad_input_exits_2_never_1(tmp_path, capsys, args, message):
+    args = [a.replace("TMP", str(tmp_path)).replace("NOWHERE", str(tmp_path / "nowhere"))
+            for a in args]  # fmt: skip
+    before = sorted(tmp_path.iterdir())
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "internal error" not in err and "Traceback" not in err, err
+    assert sorted(tmp_path.iterdir()) == before  # nothing written
