@@ -158,3 +158,23 @@ def test_the_stores_writers_go_around_links_planted_at_their_names(tmp_path):
     assert (path / "records" / "k.npz").read_bytes() == b"records"
     assert not (path / "invalid.json").is_symlink() and not (path / "report.md").is_symlink()
     assert len(store.chunks()) == 1
+
+
+def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(tmp_path,
+                                                                               monkeypatch):  # fmt: skip
+    from varigain import auto_design
+    from varigain.models import codegen
+
+    victim = _victim(tmp_path)
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    entry = cache / "0123.json"
+    entry.symlink_to(victim)
+    auto_design._write(entry, {"a_max_m_s2": [1.0]}, print)
+    assert victim.read_text() == PRECIOUS and not entry.is_symlink()
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(cache))
+    module = cache / "loop_probe.py"
+    module.symlink_to(victim)
+    assert codegen._write_once("loop_probe", "X = 1\n") == module
+    assert victim.read_text() == PRECIOUS and module.read_text() == "X = 1\n"
+    assert not module.is_symlink()
