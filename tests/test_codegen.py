@@ -304,3 +304,31 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
     assert codegen._imported("from varigain.models import kernels\nimport varigain.numerics\n"
                              "import numpy\n", "varigain") == {
         "varigain.models", "varigain.models.kernels", "varigain.numerics"}  # fmt: skip
+
+
+def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame(tmp_path,
+                                                                                 monkeypatch):  # fmt: skip
+    """The generated model of a pose task does not fold its frame in: generated for one frame,
+    it computes the generic kernel's terms for another, and the loop key ignores the frame."""
+    from scipy.spatial.transform import Rotation
+
+    from varigain.simulate import _data_key
+
+    if "slider3" not in ROBOTS:
+        pytest.skip("needs pinocchio for the test arm")
+    one = Rotation.from_rotvec([2.9, 0.3, -0.4]).as_matrix()
+    other = Rotation.from_rotvec([-0.7, 1.9, 0.2]).as_matrix()
+    a = replace(ROBOTS["slider3"], task_axes=(0, 3, 4, 5), task_frame=one)
+    b = replace(a, task_frame=other)
+    assert _data_key(a) == _data_key(b)
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
+    src = codegen.model_source(a.kernel_data(), a.task.data())
+    assert "task.frame[" in src and f"{one[0, 0]!r}" not in src
+    header = "import numpy as np\nfrom numba import njit\nfrom varigain.models import kernels\n"
+    generated = codegen.load_generated(header + src, "pose_test").model_terms
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        q, qd = rng.uniform(-1.0, 1.0, b.dof), rng.uniform(-2.0, 2.0, b.dof)
+        x, y = _terms(generated, b, q, qd), _terms(kernels.chain_terms, b, q, qd)
+        for u, v in zip(x, y, strict=True):
+            assert np.allclose(u, v, rtol=1e-13, atol=1e-13 * max(np.abs(v).max(), 1.0))

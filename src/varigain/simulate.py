@@ -511,13 +511,17 @@ _SHIPPED: set[str] = set()
 
 
 def _data_key(*robots: SerialChain, task: bool = True) -> str:
-    """A digest of the robots' chain data, and of their tasks (kind, rows, frame) if ``task``."""
+    """A digest of the robots' chain data, and of their tasks (kind, rows) if ``task``.
+
+    Not the task's frame: the generated code reads it at run time
+    (:func:`varigain.models.codegen.model_source`).
+    """
     parts = []
     for r in robots:
         parts += [a.tobytes() for a in r.kernel_data()]
         if task:
             t = r.task.data()
-            parts += [bytes([t.kind]), t.rows.tobytes(), t.frame.tobytes()]
+            parts += [bytes([t.kind]), t.rows.tobytes()]
     return hashlib.sha256(b"".join(parts)).hexdigest()
 
 
@@ -526,7 +530,8 @@ def shipped(robot: SerialChain) -> bool:
 
     Only those get a loop generated for their data: a study that varies a robot's data would
     otherwise generate and compile a new module per variant. The task may be any: a pose
-    task's frame is a scenario's choice, and its loop is generated with it (measured, an
+    task's frame is a scenario's choice, read at run time by the generated code, so every
+    frame shares one module (measured before the frame became data, an
     interleaved A/B of 5 runs each: 186x against 130x real time for the loop of the shape on
     the panda scenario, 335x against 181x on ur5, 329x against 181x on puma6).
     """

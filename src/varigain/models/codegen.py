@@ -209,14 +209,17 @@ def model_source(
     :func:`kernels.chain_terms` and ignores ``chain``, ``task`` and ``ws``. Outputs named in
     ``skip`` (of M, c, g, p, J, jdqd) are left untouched, and what only they need is dropped.
     The body is the shorter of the expanded polynomials (:mod:`.polynomial`) and the traced
-    operations.
+    operations. A pose task's frame is not folded in: the code reads ``task.frame`` at run
+    time, so one module serves every frame (a scenario's choice), and a new frame compiles
+    nothing.
     """
     if task.kind == POSITION:  # only a pose reads the tool's orientation
         skip = (*skip, "R")
     chain_terms = _python_twin(kernels)["chain_terms"]
     bodies = [_traced_body(chain_terms, chain, task, skip)]
     try:
-        bodies.append(_polynomial_body(chain_terms, chain, task, skip))
+        if task.kind == POSITION:  # a pose's frame is read at run time: traced only
+            bodies.append(_polynomial_body(chain_terms, chain, task, skip))
     except (polynomial.NotPolynomial, TypeError):
         pass  # the chain's kernel leaves the polynomial form: keep the traced operations
     body = min(bodies, key=len)
@@ -308,6 +311,10 @@ def _traced_body(
     tape = _Tape()
     q = np.array([_Sym(tape, f"q[{i}]") for i in range(n)], dtype=object)
     qd = np.array([_Sym(tape, f"qd[{i}]") for i in range(n)], dtype=object)
+    if task.kind != POSITION:  # the task frame is data, read at run time: not in the code
+        frame = np.array([[_Sym(tape, f"task.frame[{i}, {j}]") for j in range(3)]
+                          for i in range(3)], dtype=object)  # fmt: skip
+        task = TaskData(task.kind, task.rows, frame)
     return _live_body(tape, _stores(_run(chain_terms, chain, task, q, qd), skip))
 
 
