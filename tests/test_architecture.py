@@ -34,6 +34,7 @@ ORDER = [
     "design_job",
     "auto_design",
     "cli",
+    "entry",
 ]
 # a module may import only those before it in ORDER (control and plant are siblings)
 SIBLINGS = {("control", "plant"), ("plant", "control")}

@@ -503,3 +503,21 @@ def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys):
         assert main(args) == 2
     err = capsys.readouterr().err
     assert "the Dask scheduler there has no workers" in err and not out.exists()
+
+
+@pytest.mark.parametrize("delay", [0.3, 1.0, 2.0, 6.0])
+def test_ctrl_c_at_any_stage_of_a_sweep_prints_one_line_and_no_dask_traceback(tmp_path, delay):
+    """Interrupted while importing, while the cluster starts, while points run: exit 130 and
+    one line on standard error (with the points kept, once some are), never a traceback."""
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "varigain.entry", "sweep", "planar", "--out", str(out), "--grid",
+           "plant.friction.coulomb_scale=0:0.3:400", "--workers", "1", "--batch", "1", "--set",
+           "simulation.horizon=5.0"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(("varigain: interrupted;", "varigain: stopped by SIGINT;"))

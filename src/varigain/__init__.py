@@ -12,9 +12,21 @@ from varigain.errors import (
     UnreachableError,
     VarigainError,
 )
-from varigain.models import SerialChain, model, planar2, puma560
 
 __version__ = "0.1.0"
+
+#: Names served from :mod:`varigain.models` on first use, so that importing the package (the
+#: command's entry point does) loads neither NumPy nor numba.
+_FROM_MODELS = ("SerialChain", "model", "planar2", "puma560")
+
+
+def __getattr__(name: str) -> object:
+    """The robots' API on first use (PEP 562)."""
+    if name in _FROM_MODELS:
+        from varigain import models
+
+        return getattr(models, name)
+    raise AttributeError(f"module 'varigain' has no attribute {name!r}")
 
 __all__ = [
     "ConfigError",

@@ -39,7 +39,18 @@ class Stopped(BaseException):
 
 
 def _stop(signum: int, _frame: object) -> None:
+    _RECEIVED.append(signum)
     raise Stopped(signum)
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt
+
+
+#: The stop signals this process received: a library that turns the interrupt into another
+#: error (an import cut short) is still reported as the interrupt it was.
+_RECEIVED: list[int] = []
 
 
 def say(text: str) -> None:
@@ -297,6 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # the command that ran, every flag included, for the manifests and reports
     args.invocation = "varigain " + shlex.join(list(sys.argv[1:] if argv is None else argv))
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
+    previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     try:
         return int(args.func(args))
     except (ConfigError, OutputError, ResultFileError) as exc:
@@ -324,6 +336,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"varigain: stopped by {name}; {kept}", file=sys.stderr)
         return 128 + exc.signum
     except Exception as exc:  # a bug: say so briefly, details with --debug
+        if _RECEIVED and not debug:  # the error an interrupt caused on its way out
+            name = signal.Signals(_RECEIVED[0]).name
+            print(f"varigain: stopped by {name}; no results were written", file=sys.stderr)
+            return 128 + _RECEIVED[0]
         if debug:
             raise
         print(f"varigain: internal error: {type(exc).__name__}: {exc} (rerun with --debug for "

@@ -239,7 +239,11 @@ def _sweep_locked(
     del points  # the client keeps one list of the points, however many there are
     if records and todo:
         _records_fit(base, path, len(todo))
-    client = _client(scheduler, workers) if todo else None
+    try:
+        client = _client(scheduler, workers) if todo else None
+    except BaseException:  # an interrupt while the cluster starts: no Dask traceback at exit
+        _abandon_clusters()
+        raise
     try:
         # one scattered copy for both phases: scattering it again would give the same key, and
         # releasing the first copy would then cancel the tasks of the second
@@ -330,6 +334,25 @@ def _values_id(values: dict[str, Any]) -> str:
 
 def _cores(client: Any) -> int:
     return sum(w["nthreads"] for w in client.scheduler_info()["workers"].values())
+
+
+def _abandon_clusters() -> None:
+    """Close the local clusters a start left half made, quietly, and drop Dask's exit hook.
+
+    An interrupt while ``LocalCluster`` starts leaves it registered for Dask's own clean-up
+    at exit, which then fails on its half-started workers with a traceback (measured: an
+    AssertionError on ``Status.init``).
+    """
+    import atexit
+    import logging
+
+    from distributed.deploy import spec
+
+    atexit.unregister(spec.close_clusters)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+    for cluster in list(spec.SpecCluster._instances):
+        with contextlib.suppress(BaseException):
+            cluster.close(timeout=2)
 
 
 def _close(client: Any, scheduler: str | None) -> None:
