@@ -28,6 +28,7 @@ def __getattr__(name: str) -> object:
         return getattr(models, name)
     raise AttributeError(f"module 'varigain' has no attribute {name!r}")
 
+
 __all__ = [
     "ConfigError",
     "SerialChain",
