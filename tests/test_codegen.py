@@ -267,7 +267,8 @@ def test_a_generator_failure_falls_back_to_the_structural_loop(paper, monkeypatc
 
     monkeypatch.setattr(sim, "compiled_loop", broken)
     short = replace(paper.settings, horizon=0.2)
-    a = simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, short)
+    with pytest.warns(sim.GeneratorFallback, match="the generator broke.*exact but slower"):
+        a = simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, short)
     b = simulate(paper.plant, paper.controllers[0], paper.trajectory, paper.q0, short,
                  kernel="structure")  # fmt: skip
     assert a.equal(b)

@@ -7,6 +7,7 @@ import os
 import shlex
 import signal
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -41,6 +42,11 @@ class Stopped(BaseException):
 def _stop(signum: int, _frame: object) -> None:
     _RECEIVED.append(signum)
     raise Stopped(signum)
+
+
+def _show_warning(message: Warning | str, *_: object, **__: object) -> None:
+    """A warning as one line of varigain's, not Python's file:line form."""
+    print(f"varigain: warning: {message}", file=sys.stderr)
 
 
 def _interrupt(signum: int, _frame: object) -> None:
@@ -309,6 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.invocation = "varigain " + shlex.join(list(sys.argv[1:] if argv is None else argv))
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
     previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         return int(args.func(args))
     except (ConfigError, OutputError, ResultFileError) as exc:
@@ -346,6 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "the traceback)", file=sys.stderr)  # fmt: skip
         return EXIT_INTERNAL
     finally:
+        warnings.showwarning = shown
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 

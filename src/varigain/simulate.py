@@ -17,6 +17,7 @@ import re
 import threading
 import time
 import types
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -502,9 +503,17 @@ def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.Mo
     if kernel == "robot":
         try:
             return compiled_loop(model, plant)
-        except Exception:  # noqa: BLE001 -- any generator failure: the structural loop is exact
-            pass
+        except Exception as exc:  # noqa: BLE001 -- any generator failure: the structural loop
+            warnings.warn(GeneratorFallback(
+                f"the loop for {model.name!r} could not be generated ({type(exc).__name__}: "
+                f"{exc}); it runs the loop for its shape instead, which is exact but slower "
+                "(bench/results.json: about a third of the generated loop's speed on the "
+                "paper's PUMA, half on the Panda)"), stacklevel=2)  # fmt: skip
     return structural_loop(model.dof, len(model.task_axes))
+
+
+class GeneratorFallback(UserWarning):
+    """The loop generated for a robot failed; the structural loop runs instead (slower)."""
 
 
 _SHIPPED: set[str] = set()
