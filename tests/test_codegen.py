@@ -333,3 +333,23 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
         x, y = _terms(generated, b, q, qd), _terms(kernels.chain_terms, b, q, qd)
         for u, v in zip(x, y, strict=True):
             assert np.allclose(u, v, rtol=1e-13, atol=1e-13 * max(np.abs(v).max(), 1.0))
+
+
+def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
+    """No loop is compiled for the size of a chain past the Panda's 7 joints (minutes of
+    compiling, growing with the chain): "auto" gives the generic loop, with a warning."""
+    import varigain.loop
+    from varigain import simulate as sim
+
+    n = sim.MAX_UNROLLED_JOINTS + 2
+    rod = np.diag([1e-3, 0.01, 0.01])
+    robot = replace(planar2(), name="long9", dh=np.tile([0.0, 0.0, 0.2, 0.0], (n, 1)),
+                    mass=np.ones(n), com=np.tile([-0.1, 0.0, 0.0], (n, 1)),
+                    link_inertia=np.array([rod] * n), motor_inertia=np.zeros(n), gear=np.ones(n),
+                    viscous=np.zeros(n), coulomb=np.zeros((n, 2)),
+                    joint_limits=np.tile([-np.pi, np.pi], (n, 1)), joints=None, frames=None,
+                    prismatic=(False,) * n, joint_names=tuple(f"j{k}" for k in range(n)),
+                    drives=None)  # fmt: skip
+    with pytest.warns(sim.GeneratorFallback, match="has 9 joints, more than the 7"):
+        assert sim.loop_module("auto", robot, robot) is varigain.loop
+    assert sim.loop_module("structure", robot, robot) is not varigain.loop  # still on request

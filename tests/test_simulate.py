@@ -167,7 +167,8 @@ def test_memory_is_checked_against_the_budget_before_a_run(paper):
     assert (
         record_bytes(20001, 3, 3)
         == sum(
-            int(np.prod(s)) * (1 if k == "saturation" else 8)
+            # a float record is laid out in 64-byte multiples (simulate._records)
+            int(np.prod(s)) if k == "saturation" else 64 * -(-int(np.prod(s)) // 8)
             for k, s in record_shapes(20001, 3, 3).items()
         )
         + 2**21
@@ -272,3 +273,15 @@ def test_build_refuses_a_document_that_is_not_a_table(doc):
 
     with pytest.raises(ConfigError, match="scenario: expected a table"):
         scenario.build(doc)
+
+
+@pytest.mark.parametrize("n", [3, 9, 30])
+def test_the_memory_estimate_holds_what_the_loop_allocates_for_long_chains(n):
+    """record_bytes (the budget check's estimate) is at least what a run's records take, for
+    chains far longer than any shipped arm."""
+    from varigain.simulate import _records, record_bytes, record_shapes
+
+    for samples, m in ((10, 3), (20_001, 3), (20_001, 6)):
+        out = _records(record_shapes(samples, n, m))
+        allocated = out["q"].base.nbytes + out["saturation"].nbytes
+        assert record_bytes(samples, n, m) >= allocated, (n, samples, m)

@@ -91,8 +91,14 @@ def record_bytes(samples: int, n: int, m: int) -> int:
     """Bytes of the records of one run (:func:`record_shapes`), about 0.6 kB per sample."""
     total = 0
     for key, shape in record_shapes(samples, n, m).items():
-        total += int(np.prod(shape)) * (1 if key == "saturation" else 8)
+        count = int(np.prod(shape))
+        total += count if key == "saturation" else 8 * _padded(count)
     return total + _HUGE_PAGE
+
+
+def _padded(count: int) -> int:
+    """Floats a record of ``count`` takes in :func:`_records`' block: 64-byte multiples."""
+    return -(-count // 8) * 8
 
 
 def check_records_fit(settings: Settings, n: int, m: int) -> None:
@@ -442,7 +448,7 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     blocks of that size from its heap (measured: 2.4 ms of a 20 s Panda run's 79 ms).
     """
     floats = {k: v for k, v in shapes.items() if k != "saturation"}
-    sizes = {k: -(-int(np.prod(v)) // 8) * 8 for k, v in floats.items()}  # 64-byte multiples
+    sizes = {k: _padded(int(np.prod(v))) for k, v in floats.items()}
     total = sum(sizes.values())
     raw = np.empty(total + _HUGE_PAGE // 8)
     shift = (-raw.ctypes.data % _HUGE_PAGE) // 8
@@ -498,6 +504,13 @@ def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.Mo
         raise ConfigError(f"kernel must be one of {', '.join(KERNELS)}; got {kernel!r}")
     if kernel == "auto":
         kernel = "robot" if shipped(model) and shipped(plant) else "structure"
+        if model.dof > MAX_UNROLLED_JOINTS:
+            warnings.warn(GeneratorFallback(
+                f"{model.name!r} has {model.dof} joints, more than the {MAX_UNROLLED_JOINTS} of "
+                "the largest arm whose loop is compiled for its size (the Panda's: about 3 "
+                "minutes on a 2-core machine, and the time grows with the chain); it runs the "
+                "generic loop, compiled once for every size"), stacklevel=2)  # fmt: skip
+            kernel = "generic"
     if kernel == "generic":
         return loop
     if kernel == "robot":
@@ -510,6 +523,13 @@ def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.Mo
                 "(bench/results.json: about a third of the generated loop's speed on the "
                 "paper's PUMA, half on the Panda)"), stacklevel=2)  # fmt: skip
     return structural_loop(model.dof, len(model.task_axes))
+
+
+#: Chains longer than this run the generic loop under "auto": a loop compiled for its size
+#: was measured up to the 7 joints of the Panda (its generated loop: 186 s of compiling here,
+#: 175 s with numba's LLVM optimisation off, so the time is numba's own passes over the
+#: unrolled code, which grow with the chain), and none longer ships.
+MAX_UNROLLED_JOINTS = 7
 
 
 class GeneratorFallback(UserWarning):
