@@ -88,6 +88,10 @@ def test_random_specs_are_reproducible_from_the_seed():
         (["--grid", "a.b=0,1", "--workers", "0"], "--workers must be a whole number >= 1"),
         (["--grid", "a.b=0,1", "--workers", "-2"], "--workers must be a whole number >= 1"),
         (
+            ["--grid", "a.b=0:1:100000000", "--max-points", "1000000000"],
+            "would take about 440 GB of the client's memory",
+        ),
+        (
             ["--grid", "a.b=0,1", "--controller", "nope"],
             "--controller nope: the scenario has no such controller; it has constant, variable",
         ),

@@ -262,7 +262,9 @@ def _sweep_locked(
         progress(f"sweep: {total} points, {stored} already stored, {len(todo)} to run, "
                  f"{len(invalid)} invalid")  # fmt: skip
         store.write_invalid(invalid)
-        failed = _run(client, shared, todo, store, progress, batch, records) if todo else 0
+        failed = _sample(base, todo, store, records, progress, _cores(client)) if todo else 0
+        rest = todo[SAMPLE_POINTS:]
+        failed += _run(client, shared, rest, store, progress, batch, records) if rest else 0
     except BaseException:
         if client is not None:
             _close(client, scheduler)
@@ -360,6 +362,34 @@ def _close(client: Any, scheduler: str | None) -> None:
     client.close()
     if not scheduler and cluster is not None:
         cluster.close()
+
+
+#: Points run in the client before the cluster's, to time a point (the first may compile).
+SAMPLE_POINTS = 2
+
+
+def _sample(base: dict[str, Any], todo: list[Point], store: Store, records: bool,
+            progress: Callable[[str], None], cores: int) -> int:  # fmt: skip
+    """Run the first points here, store them, and say how long the rest will take."""
+    import time
+
+    seconds, failed = [], 0
+    for p in todo[:SAMPLE_POINTS]:
+        start = time.perf_counter()
+        rows = run_batch(base, [p], records)
+        seconds.append(time.perf_counter() - start)
+        store.append(rows)
+        failed += sum(r["status"] == "failed" for r in rows)
+    left = len(todo) - len(seconds)
+    if left:
+        each = seconds[-1]
+        eta = each * left / max(1, cores)
+        when = f"{eta:.0f} s" if eta < 120 else f"{eta / 60:.0f} min"
+        first = (f"; the first took {seconds[0]:.1f} s, compiling"
+                 if seconds[0] > 5 * each and seconds[0] > 1 else "")  # fmt: skip
+        progress(f"sweep: a point takes about {each:.2g} s here{first}; the other {left} "
+                 f"points about {when} on {cores} worker{'s' if cores != 1 else ''}")  # fmt: skip
+    return failed
 
 
 def _run(client: Any, shared: Any, todo: list[Point], store: Store,

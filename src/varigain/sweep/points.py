@@ -14,6 +14,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,6 +44,9 @@ class Point:
 
 #: The largest sweep varigain runs without being told otherwise (``--max-points``).
 MAX_POINTS = 1_000_000
+#: What the client holds per point while a sweep runs [bytes]: the list of points and their
+#: identities (bench/sweep_memory.json: 2164 bytes a point from 1k to 100k points).
+CLIENT_BYTES_PER_POINT = 2200
 
 
 def _split(item: str, flag: str) -> tuple[str, str]:
@@ -236,6 +240,17 @@ def size_check(
             f"the sweep has {total:.3g} points ({shown} values x {names} controllers), more "
             f"than --max-points {max_points:,}; sweep fewer values, or raise --max-points if "
             "you mean it"
+        )
+    need = total * CLIENT_BYTES_PER_POINT
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        memory = 0
+    if memory and need > memory / 2:
+        raise ConfigError(
+            f"the sweep's {total:.3g} points would take about {need / 1e9:.3g} GB of the "
+            f"client's memory ({CLIENT_BYTES_PER_POINT} bytes a point, bench/sweep_memory.json), "
+            f"more than half of this machine's {memory / 1e9:.3g} GB; sweep fewer points"
         )
     return total
 
