@@ -121,33 +121,27 @@ def test_step_accepts_lists_ints_and_float32_as_float64(paper, stepper):
     assert np.all(np.isfinite(stepper.step(0.0, q, strided, strided)))
 
 
-def test_one_bad_sample_does_not_poison_later_steps(paper):
+@pytest.mark.parametrize(
+    ("bad", "error", "message"),
+    [
+        ("force", ValueError, "force"),  # a non-finite input, refused before any state changes
+        # finite inputs whose torque overflows (1e200 rad/s squares past the largest double):
+        # never inf or NaN returned, the impedance's state left as it was
+        ("qd", "SimulationError", "commanded torque at t = 0.01 s is not finite"),
+    ],
+)
+def test_one_bad_sample_does_not_poison_later_steps(paper, bad, error, message):
     """After a refused sample the controller continues exactly as if it had never come."""
-    res_q, qd, f = paper.q0, np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.0, 3.0])
-    clean = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
-    hit = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
-    for k in range(20):
-        t = k * 1e-3
-        if k == 10:
-            with pytest.raises(ValueError):
-                hit.step(t, res_q, qd, np.array([np.nan, 0.0, 0.0]))
-        assert np.array_equal(hit.step(t, res_q, qd, f), clean.step(t, res_q, qd, f)), k
+    from varigain import errors
 
-
-def test_a_torque_that_comes_out_non_finite_raises_and_keeps_the_state(paper):
-    """Finite inputs whose torque overflows (a joint speed of 1e200 rad/s squares past the
-    largest double) raise SimulationError, never return inf or NaN; the next sample is as if
-    that one had never come."""
-    from varigain.errors import SimulationError
-
+    error = getattr(errors, error) if isinstance(error, str) else error
     q, qd, f = paper.q0, np.array([0.1, -0.2, 0.05]), np.array([0.0, 0.0, 3.0])
+    wrong = {"force": (qd, np.array([np.nan, 0.0, 0.0])), "qd": (np.full(3, 1e200), f)}[bad]
     clean = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
     hit = ControllerStep(paper.robot, paper.controllers[1], paper.trajectory)
     for k in range(20):
         t = k * 1e-3
         if k == 10:
-            with pytest.raises(
-                SimulationError, match="commanded torque at t = 0.01 s is not finite"
-            ):
-                hit.step(t, q, np.full(3, 1e200), f)
+            with pytest.raises(error, match=message):
+                hit.step(t, q, *wrong)
         assert np.array_equal(hit.step(t, q, qd, f), clean.step(t, q, qd, f)), k
