@@ -113,13 +113,17 @@ def test_a_folder_that_is_not_a_store_is_refused(tmp_path, capsys):
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
 
-def test_a_sweep_on_a_local_cluster_stores_every_valid_point_and_lists_the_invalid(tmp_path):
+def test_a_sweep_on_a_local_cluster_stores_every_valid_point_and_lists_the_invalid(tmp_path,
+                                                                                   capsys):  # fmt: skip
     """Two workers, a grid with one invalid value: one row per valid point and controller, with
-    the swept values and the metrics; the invalid point in invalid.json and the report."""
+    the swept values and the metrics; the invalid point in invalid.json and the report. The
+    sweep times a point before the cluster runs the rest, and says what the rest will take."""
     out = tmp_path / "s"
     grid = "simulation.control_period=0.001,0.002,-1"
     assert main(["sweep", "planar", "--out", str(out), "--grid", grid, "--workers", "2",
                  "--batch", "1", *SHORT]) == 0  # fmt: skip
+    said = capsys.readouterr().out
+    assert "sweep: a point takes about" in said and "the other 2 points about" in said
     df = Store(out).frame()
     assert len(df) == 4 and set(df["controller"]) == {"constant", "variable"}
     assert sorted(set(df["simulation.control_period"])) == [0.001, 0.002]
