@@ -67,8 +67,11 @@ def placeholders(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str) -> str:
-    text = json.dumps({"doc": {"doc": doc, "given": given}, "files": file_fingerprints(doc),
+def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str,
+         files: dict[str, str] | None = None) -> str:  # fmt: skip
+    """The cache key; ``files``: :func:`file_fingerprints` of ``doc`` if already computed."""
+    files = file_fingerprints(doc) if files is None else files
+    text = json.dumps({"doc": {"doc": doc, "given": given}, "files": files,
                        "controller": name,
                        "version": __version__, "format": FORMAT}, sort_keys=True,
                       default=str)  # fmt: skip
@@ -103,12 +106,14 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.allclose(a, b, rtol=1e-9, atol=1e-12))
 
 
-def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment) -> str:
+def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment,
+                  files: dict[str, str] | None = None) -> str:  # fmt: skip
     """Why a cached design may not be served for ``doc`` ("" when it may).
 
     The entry must be intact (its integrity hash over its own content), made for this key and
     these files, and self-consistent: xdd_0 the scenario's, a_max = xdd_0 + s (1, .., 1) with
     0 < s <= the certified scale, k_max from eq. (11), the design inputs the scenario's.
+    ``files``: :func:`file_fingerprints` of ``doc`` if already computed.
     """
     if not isinstance(record, dict):
         return "it is not a JSON object"
@@ -116,7 +121,7 @@ def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment) -
         return "its integrity hash does not match its content (edited or damaged)"
     if record.get("key") != key:
         return "it was written for another scenario (its key differs from its file name)"
-    if record.get("files") != file_fingerprints(doc):
+    if record.get("files") != (file_fingerprints(doc) if files is None else files):
         return "the files it was designed from (URDF, MJCF) have changed since"
     m = exp.xdd0.shape[0]
     try:
@@ -146,7 +151,8 @@ def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment) -
 
 
 def _read(path: Path, key: str, doc: dict[str, Any], exp: Experiment,
-          progress: Callable[[str], None]) -> dict[str, Any] | None:  # fmt: skip
+          progress: Callable[[str], None],
+          files: dict[str, str] | None = None) -> dict[str, Any] | None:  # fmt: skip
     """The cached design at ``path`` if it may be served; None (with a warning) if not."""
     try:
         found = json.loads(path.read_text())
@@ -155,7 +161,7 @@ def _read(path: Path, key: str, doc: dict[str, Any], exp: Experiment,
     except (OSError, ValueError) as exc:
         why = f"it cannot be read as JSON ({getattr(exc, 'strerror', None) or exc})"
     else:
-        why = inconsistency(found, key, doc, exp)
+        why = inconsistency(found, key, doc, exp, files)
         if not why:
             return dict(found)
     progress(f"warning: the cached design {path} is ignored: {why}; designing afresh")
@@ -190,6 +196,7 @@ def resolve(
     out = copy.deepcopy(doc)
     designs: dict[str, dict[str, Any]] = {}
     exp = build(placeholders(doc))
+    files = file_fingerprints(doc)  # each file read once
     for name in names:
         if spec_of(doc).objective != "balanced":
             raise ConfigError(
@@ -197,14 +204,13 @@ def resolve(
                 f"'balanced'; 'ratio' needs a_max's ratio, which 'auto' does not give"
             )
         judged = {k: np.asarray(v, float).tolist() for k, v in (given or {}).items()}
-        key = _key(doc, judged, name)
+        key = _key(doc, judged, name, files)
         path = cache_dir() / f"{key}.json"
-        record = _read(path, key, doc, exp, progress)
+        record = _read(path, key, doc, exp, progress, files)
         if record is None:
             progress(f"designing controllers.{name}.a_max from the drives (cached afterwards)")
             d, check, _ = run_design(exp, name, progress, given)
-            record = {**d.as_dict(), "check": check, "key": key,
-                      "files": file_fingerprints(doc)}  # fmt: skip
+            record = {**d.as_dict(), "check": check, "key": key, "files": files}
             record["integrity"] = _integrity(record)
             _write(path, record, progress)
             record = {**record, "cached": False}
