@@ -236,19 +236,8 @@ class Claim:
             self._created.append(p)
 
     def _lock(self, parent: Path) -> None:
-        path = parent / f".{self.out.name}{_LOCK_SUFFIX}"
-        try:
-            self._lock_fd, self._lock_path = files.lock(path), path
-        except files.Locked:
-            raise OutputError(
-                f"{self.out} is being written by another varigain run (lock {path}); "
-                "wait for it to finish or choose another --out"
-            ) from None
-        except files.NotALock as exc:
-            raise OutputError(
-                f"cannot take {self.out}: the lock's name is taken: {exc}; varigain leaves it "
-                "alone (move it away, or choose another --out)"
-            ) from None
+        held = " is being written by another varigain run"
+        self._lock_fd, self._lock_path = lock_beside(self.out, held)
 
     def _make_tmp(self, parent: Path) -> Path:
         while True:
@@ -343,6 +332,26 @@ class Claim:
             self.elsewhere = True
             return alt
         raise OutputError(f"{why}; no free name beside it for the results (kept in {self.tmp})")
+
+
+def lock_beside(target: Path, held: str) -> tuple[int, Path]:
+    """Take ``.NAME.varigain-lock`` beside ``target`` (:func:`varigain.files.lock`).
+
+    Returns the descriptor and the lock's path. OutputError when another process holds it
+    (``held`` follows the target's name and says who) or the name holds something that is not one
+    of varigain's locks (left alone); OSError passes through.
+    """
+    path = target.parent / f".{target.name}{_LOCK_SUFFIX}"
+    try:
+        return files.lock(path), path
+    except files.Locked:
+        raise OutputError(f"{target}{held} (lock {path}); wait for it to finish or choose "
+                          "another --out") from None  # fmt: skip
+    except files.NotALock as exc:
+        raise OutputError(
+            f"cannot take {target}: the lock's name is taken: {exc}; varigain leaves it alone "
+            "(move it away, or choose another --out)"
+        ) from None
 
 
 def _remove_own(tmp: Path) -> None:

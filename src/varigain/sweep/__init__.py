@@ -21,6 +21,7 @@ from typing import Any
 
 from varigain import files
 from varigain.errors import ConfigError, OutputError
+from varigain.outputs import lock_beside
 from varigain.sweep.evaluate import run_batch
 from varigain.sweep.points import MAX_POINTS, Point, expand, validate_batch
 from varigain.sweep.report import redraw
@@ -68,11 +69,10 @@ WORKER_BYTES = 1 << 30
 
 def _workers(workers: int | None, progress: Callable[[str], None]) -> int:
     """The local workers to start: ``--workers`` checked, at most the cores and the memory."""
+    from varigain.simulate import physical_memory
+
     cores = os.cpu_count() or 1
-    try:
-        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError):
-        memory = cores * WORKER_BYTES
+    memory = physical_memory()
     cap = max(1, min(cores, memory // WORKER_BYTES))
     if workers is None:
         return cap
@@ -195,16 +195,7 @@ def _store_lock(path: Path) -> Iterator[None]:
     made = not path.parent.exists()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        lock = path.parent / f".{path.name}.varigain-lock"
-        fd = files.lock(lock)
-    except files.Locked:
-        raise OutputError(
-            f"--out {path}: another varigain sweep is writing this store (lock {lock}); wait "
-            "for it to finish or choose another --out"
-        ) from None
-    except files.NotALock as exc:
-        raise OutputError(f"--out {path}: the lock's name is taken: {exc}; varigain leaves it "
-                          "alone (move it away, or choose another --out)") from None  # fmt: skip
+        fd, lock = lock_beside(path, ": another varigain sweep is writing this store")
     except OSError as exc:
         raise OutputError(f"--out {path}: cannot take the store: {exc.strerror or exc}") from None
     try:

@@ -14,7 +14,6 @@ import hashlib
 import itertools
 import json
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +22,7 @@ import numpy as np
 from varigain.errors import ConfigError, VarigainError
 from varigain.scenario import apply_overrides, build, file_fingerprints
 from varigain.scenario.documents import REFERENCED_FILES
+from varigain.simulate import physical_memory
 
 
 @dataclass(frozen=True)
@@ -242,11 +242,8 @@ def size_check(
             "you mean it"
         )
     need = total * CLIENT_BYTES_PER_POINT
-    try:
-        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError):
-        memory = 0
-    if memory and need > memory / 2:
+    memory = physical_memory()
+    if need > memory / 2:
         raise ConfigError(
             f"the sweep's {total:.3g} points would take about {need / 1e9:.3g} GB of the "
             f"client's memory ({CLIENT_BYTES_PER_POINT} bytes a point, bench/sweep_memory.json), "
