@@ -141,6 +141,7 @@ def _design(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from varigain import auto_design, scenario, sweep
     from varigain.sweep import study
+    from varigain.sweep.points import MAX_POINTS
 
     if args.report:
         say(f"report in {sweep.redraw(args.report)}")
@@ -161,9 +162,10 @@ def _sweep(args: argparse.Namespace) -> int:
     axes = auto_design.study_values(doc, plan.values, say) if plan else []
     name = (plan.name if plan and "/" not in plan.name else None) or doc.get("name", "scenario")
     out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")
+    max_points = MAX_POINTS if args.max_points is None else args.max_points
     res = sweep.sweep(doc, out, grids, randoms, samples, seed, controllers, args.scheduler,
                       args.workers, args.retry_failed, args.invocation, say, args.batch, axes,
-                      args.records, args.max_points)  # fmt: skip
+                      args.records, max_points)  # fmt: skip
     for p in res.invalid:
         print(f"varigain: invalid point {p.values} ({p.controller}): {p.invalid}", file=sys.stderr)
     say(f"store in {res.store.path}: {res.total} points, {res.stored} already stored, "
@@ -271,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, metavar="N", help="local workers (default: cores)")
     p.add_argument("--retry-failed", action="store_true", help="run failed points again")
     p.add_argument("--batch", type=int, metavar="N", help="points per task (default: ~2 s)")
-    p.add_argument("--max-points", type=int, default=1_000_000, metavar="N",
+    p.add_argument("--max-points", type=int, metavar="N",
                    help="refuse sweeps of more points (default 1e6), counted before anything "
                    "is built")  # fmt: skip
     p.add_argument("--report", metavar="DIR", help="redraw the report of a store, run nothing")
@@ -314,6 +316,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # the command that ran, every flag included, for the manifests and reports
     args.invocation = "varigain " + shlex.join(list(sys.argv[1:] if argv is None else argv))
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
+    _RECEIVED.clear()  # one command's signals: main() may run many times in one process
     previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
