@@ -69,6 +69,7 @@ class LawWork(NamedTuple):
     y: np.ndarray  # (n,) the joint acceleration the law asks for [rad/s^2]
     cart: np.ndarray  # (CART_ROWS, m) out: the task-space quantities
     tau: np.ndarray  # (n,) out: the commanded joint torque [N m]
+    rule: np.ndarray  # (room.STATE_ROWS, m): the drives law's state (LoopState.law), in place
 
 
 class DriveOutput(NamedTuple):
@@ -116,6 +117,14 @@ class LawData(NamedTuple):
     # (4, n) the null-space posture (control.posture): rows k_p,n, k_max,n, v_0,n and q_n
     # [rad]; (4, 0) for an arm with as many joints as task rows, which has no null space
     posture: np.ndarray
+    # the drives law (control.room, a_max = "drives"): k_max follows the drives' room
+    follows_drives: bool
+    room_axes: np.ndarray  # (room.AXIS_ROWS, m): the box's shape, k_max's cap and floor
+    room_drives: np.ndarray  # (room.DRIVE_ROWS, n): the controller's drive data and gears
+    utilisation: float  # the fraction of each drive's limits the law may use
+    dwell: float  # samples k* must stay above rise * k_max before k_max rises
+    rise: float  # 1 + delta of that rule
+    rise_budget: float  # the total logarithmic rise of k_max allowed [-]
 
 
 class ControlData(NamedTuple):
@@ -155,6 +164,7 @@ class LoopState(NamedTuple):
     impedance: np.ndarray  # (2m,) the impedance filter's state (x_a, xd_a)
     sensor: np.ndarray  # the force sensor's filter and delay line (plant.sensor)
     rng: np.ndarray  # (1,) uint64: the state of the sensor noise's generator
+    law: np.ndarray  # (room.STATE_ROWS, m): the drives law's k_max and its rule's state
 
 
 class Records(NamedTuple):

@@ -140,7 +140,8 @@ def simulate_external(
         f = _checked("step", "f_m", f_new, m)
     wall = time.perf_counter() - wall
     g = controller.gains
-    _lyapunov(g.kind, g.shape_code, g.params, out["cart"], out["lyapunov"], count)
+    _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
+              out["lyapunov"], count)  # fmt: skip
     result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
                               status.message)  # fmt: skip
     if status != Status.OK:

@@ -39,8 +39,8 @@ from varigain.bundles import (
     Status,
     TaskData,
 )
-from varigain.control import law
-from varigain.control.gains import axis_potential
+from varigain.control import law, room
+from varigain.control.gains import axis_potential, saturating_potential
 from varigain.control.impedance import bounded_update, impedance_update
 from varigain.models import kernels
 from varigain.numerics import FASTMATH
@@ -55,8 +55,9 @@ from varigain.trajectories import reference_at
 #: explosion, which must not be reported as the joint limit it crosses on the way.
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
-#: feedforward, number of trajectory parameters, task kind.
-STEP_HEADER = 8
+#: feedforward, number of trajectory parameters, task kind, then the drives law's flag,
+#: utilisation, dwell, rise and rise budget (:class:`varigain.bundles.LawData`).
+STEP_HEADER = 13
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
@@ -66,11 +67,15 @@ STEP_VECTORS = 19
 #: Slots of the single step's matrix stack, with how many matrices each holds: constants
 #: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
 #: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
+#: LAW holds the drives law's state, LAW_BEFORE its copy from before the sample (restored when
+#: the torque comes out non-finite).
 MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1,
-                "POSTURE": 1, "FRAME": 1, "M_": 1, "J_": 1, "R_": 1, "LU": 1,
-                "SCRATCH": law.SCRATCH_SLOTS, "JINV": 1, "CART": 1, "DES": 1}  # fmt: skip
-(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, M_, J_, R_, LU, SCRATCH, JINV, CART,
- DES) = tuple(accumulate(MATRIX_SLOTS.values(), initial=0))[:-1]  # fmt: skip
+                "POSTURE": 1, "FRAME": 1, "ROOM_AXES": 1, "ROOM_DRIVES": 1, "M_": 1, "J_": 1,
+                "R_": 1, "LU": 1, "SCRATCH": law.SCRATCH_SLOTS, "JINV": 1, "CART": 1, "DES": 1,
+                "LAW": 1, "LAW_BEFORE": 1}  # fmt: skip
+(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, ROOM_AXES, ROOM_DRIVES, M_, J_, R_, LU,
+ SCRATCH, JINV, CART, DES, LAW, LAW_BEFORE) = tuple(
+    accumulate(MATRIX_SLOTS.values(), initial=0))[:-1]  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -167,23 +172,28 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     """
     status, count = _samples(plant, control, reference, integrator, state, window, records)
     law_data = control.law
-    _lyapunov(law_data.gain_kind, law_data.shape, law_data.gains, records.cart,
-              records.lyapunov, count)  # fmt: skip
+    _lyapunov(law_data.gain_kind, law_data.shape, law_data.gains, law_data.follows_drives,
+              records.cart, records.lyapunov, count)  # fmt: skip
     return status, count
 
 
 @njit(cache=True)
-def _lyapunov(gkind, shape, gparams, cart_out, lyap_out, count):
+def _lyapunov(gkind, shape, gparams, follows, cart_out, lyap_out, count):
     """V of eq. (15) per recorded sample: 1/2 |ed|^2 + int_0^e mu^T K_p(mu) dmu.
 
     After the loop rather than in it: V feeds nothing back, and its exp and log calls would
-    otherwise sit on the loop's critical path.
+    otherwise sit on the loop's critical path. The drives law's V uses the sample's k_max
+    (``follows``: the record's KMAX row).
     """
     for k in range(count):  # scalar reads: views of the record's rows would cost refcounting
         v = 0.0
         for r in range(cart_out.shape[2]):
             v += 0.5 * cart_out[k, law.ED, r] ** 2
-            v += axis_potential(gkind, shape, gparams, r, cart_out[k, law.E, r])
+            e = cart_out[k, law.E, r]
+            if follows:
+                v += saturating_potential(shape, gparams[0, r], cart_out[k, law.KMAX, r], e)
+            else:
+                v += axis_potential(gkind, shape, gparams, r, e)
         lyap_out[k] = v
 
 
@@ -200,7 +210,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     dt, nsub, max_cond, max_speed, qlim, guard = integrator
     (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
      sat_out, _) = records  # fmt: skip
-    q, qd, state, sensor_state, rng = loop_state  # carried across samples and windows
+    q, qd, state, sensor_state, rng, law_state = loop_state  # carried across windows
     k0, last = window
     n, m = dimensions(q, task)
     steps = t_out.shape[0] - 1  # the window's last row
@@ -217,7 +227,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     pp, pJ = pterms.p, pterms.J
     work = LawWork(n, m, np.zeros((n, 2 * n)), np.zeros((law.SCRATCH_SLOTS, n, n)),
                    np.zeros((n, m)), np.zeros(n), np.zeros((law.CART_ROWS, m)),
-                   np.zeros(n))  # fmt: skip
+                   np.zeros(n), law_state)  # fmt: skip
     cart, tcmd = work.cart, work.tau
     imp_maps, imp_bound = law_data.impedance, law_data.accel_bound
     bounded = imp_bound.shape[0] > 0
@@ -373,8 +383,10 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     task = TaskData(int(head[7]), rows, mats[FRAME, :3, :3])
     law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
                        mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
-                       task.kind, _vector(vec, table, V_FD),
-                       mats[POSTURE, :4, :n])  # fmt: skip
+                       task.kind, _vector(vec, table, V_FD), mats[POSTURE, :4, :n],
+                       head[8] != 0.0, mats[ROOM_AXES, : room.AXIS_ROWS, :m],
+                       mats[ROOM_DRIVES, : room.DRIVE_ROWS, :n], head[9], head[10], head[11],
+                       head[12])  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip
@@ -382,12 +394,19 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     work = LawWork(n, m, mats[LU, :n, : 2 * n],
                    mats[SCRATCH : SCRATCH + law.SCRATCH_SLOTS, :n, :n], mats[JINV, :n, :m],
                    _vector(vec, table, V_Y), mats[CART, : law.CART_ROWS, :m],
-                   _vector(vec, table, V_TAU))  # fmt: skip
+                   _vector(vec, table, V_TAU), mats[LAW, : room.STATE_ROWS, :m])  # fmt: skip
     task_inverse(terms, work)
+    law_state, before = work.rule, mats[LAW_BEFORE, : room.STATE_ROWS, :m]
+    for row in range(room.STATE_ROWS):
+        for r in range(m):
+            before[row, r] = law_state[row, r]
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     tau = _vector(vec, table, V_TAU)
     for i in range(n):
         if not np.isfinite(tau[i]):
+            for row in range(room.STATE_ROWS):
+                for r in range(m):
+                    law_state[row, r] = before[row, r]
             return TORQUE_NOT_FINITE
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip

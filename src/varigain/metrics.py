@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from varigain.models import Drives
 from varigain.result import Result
 
 
@@ -117,8 +118,54 @@ def _interaction(
 
 
 def lyapunov_increase(result: Result) -> float:
-    """Largest rise of the Lyapunov function between consecutive samples [m^2/s^2]."""
-    return float(max(0.0, np.diff(result.lyapunov).max())) if len(result.t) > 1 else 0.0
+    """Largest rise of the Lyapunov function between consecutive samples [m^2/s^2].
+
+    For the drives law (a k_max that varies, ``result.kmax`` > 0) the rise beyond what the
+    rise of k_max itself allows: V_{k+1} - rho_k^2 V_k, rho_k = max(1, max_i k_{k+1,i}/k_{k,i})
+    (each potential P_i grows at most as k_max^2, ``docs/modelling.md`` §9.2).
+    """
+    if len(result.t) < 2:
+        return 0.0
+    V = result.lyapunov
+    kmax = result.kmax
+    if not np.any(kmax > 0):
+        return float(max(0.0, np.diff(V).max()))
+    rho = np.maximum(1.0, (kmax[1:] / kmax[:-1]).max(axis=1))
+    return float(max(0.0, (V[1:] - rho**2 * V[:-1]).max()))
+
+
+def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: float,
+               floor: float) -> dict[str, Any]:  # fmt: skip
+    """What the drives law (``a_max = "drives"``) promises, measured on one of its runs.
+
+    The commanded current i = tau_cmd / (G K_m) and the voltage R i + K_m G qd it would take,
+    as fractions of the limits (at most the utilisation wherever the room allowed k_max above
+    its floor); the feedback |a - xdd_o| over the bound k_max + 2 sqrt(k_max) of eq. (11) at
+    the sample's k_max (at most 1); the range of k_max; its total logarithmic rise per axis
+    (bounded by the law's budget); and the samples whose room asked for a k_max below
+    the floor (where the drives may saturate) or was negative (the reference alone does not
+    fit).
+    """
+    gk = gear * drives.torque_constant
+    current = result.tau_cmd / gk
+    voltage = drives.resistance * current + gk * result.qd
+    kmax = result.kmax
+    fb = np.abs(result.accel_cmd - result.xdd_ref)
+    need = np.sqrt(1.0 + np.maximum(result.room, 0.0)) - 1.0
+    rises = np.log(kmax[1:] / kmax[:-1])
+    return {
+        "commanded_current_utilisation": (np.abs(current).max(axis=0)
+                                          / drives.current_limit).tolist(),
+        "commanded_voltage_utilisation": (np.abs(voltage).max(axis=0)
+                                          / drives.voltage_limit).tolist(),
+        "utilisation": utilisation,
+        "feedback_over_eq11_max": float((fb / (kmax + 2.0 * np.sqrt(kmax))).max()),
+        "kmax_min_m_s2": kmax.min(axis=0).tolist(),
+        "kmax_max_m_s2": kmax.max(axis=0).tolist(),
+        "kmax_log_rise": np.maximum(rises, 0.0).sum(axis=0).tolist(),
+        "room_below_floor_samples": int(np.any(need**2 < floor, axis=1).sum()),
+        "room_negative_samples": int(np.any(result.room < 0, axis=1).sum()),
+    }  # fmt: skip
 
 
 def _first_at_or_after(threshold: float, dt: float, samples: int) -> int:

@@ -34,6 +34,8 @@ ARRAYS: dict[str, tuple[str, str]] = {
     "accel_cmd": ("m/s^2", "commanded acceleration a, eq. (6)"),
     "kp": ("1/s^2", "proportional gains K_p (diagonal)"),
     "kv": ("1/s", "derivative gains K_v (diagonal)"),
+    "kmax": ("m/s^2", "the drives law's k_max(t) (a_max = 'drives'; 0 for other laws)"),
+    "room": ("m/s^2", "the drives law's room w s* around xdd_o (0 for other laws)"),
     "force": ("N", "contact force f_m the tool exerts (the plant's, true)"),
     "force_sensed": ("N", "the force sensor's reading of f_m, what the controller used"),
     "tau_cmd": ("N m", "commanded joint torque"),
@@ -55,6 +57,8 @@ _CART = {
     "accel_cmd": law.ACC,
     "kp": law.KP,
     "kv": law.KV,
+    "kmax": law.KMAX,
+    "room": law.ROOM,
     "force_sensed": law.FS,
 }
 
@@ -87,6 +91,8 @@ class Result:
     accel_cmd: np.ndarray
     kp: np.ndarray
     kv: np.ndarray
+    kmax: np.ndarray
+    room: np.ndarray
     force: np.ndarray
     force_sensed: np.ndarray
     tau_cmd: np.ndarray

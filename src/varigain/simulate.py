@@ -36,10 +36,11 @@ from varigain.bundles import (
     ReferenceData,
     Status,
 )
-from varigain.control import law
+from varigain.control import law, room
 from varigain.control.gains import Gains
 from varigain.control.impedance import Impedance
 from varigain.control.posture import Posture
+from varigain.control.room import DriveRoom
 from varigain.errors import ConfigError, SimulationError
 from varigain.models import SerialChain, codegen, kernels
 from varigain.models.task import POSITION
@@ -138,6 +139,9 @@ class Controller:
             model is exact). A different chain (same joints and task) is a model mismatch.
         posture: the null-space posture of an arm with more joints than task rows
             (:mod:`varigain.control.posture`); unused when they are as many.
+        room: the drives law (:class:`varigain.control.room.DriveRoom`): k_max of the
+            saturating gains follows the room the drives leave at each sample; None: the gains'
+            own k_max.
     """
 
     name: str
@@ -146,6 +150,20 @@ class Controller:
     force_feedforward: bool = True
     model: SerialChain | None = None
     posture: Posture = field(default_factory=Posture)
+    room: DriveRoom | None = None
+
+    def law_data(self, model: SerialChain, dt: float, q0: np.ndarray) -> LawData:
+        """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``."""
+        disc = self.impedance.discretise(dt)
+        n, m = model.dof, len(model.task_axes)
+        room_fields = room.no_room(n, m) if self.room is None else self.room.law_fields(model, dt)
+        return LawData(self.gains.kind, self.gains.shape_code, self.gains.params, disc.maps,
+                       disc.bound, self.force_feedforward, model.task.kind, disc.force_target,
+                       posture_rows(self, model, q0), *room_fields)  # fmt: skip
+
+    def initial_law_state(self) -> np.ndarray:
+        """The law's state at a run's start (:func:`varigain.control.room.initial_state`)."""
+        return room.initial_state(self.gains.params[0])
 
 
 @dataclass(frozen=True)
@@ -307,10 +325,7 @@ def _prepare(
                   robot.drives.as_array(), plant.drive_limits,
                   plant.contact.as_array(), plant.sensor.as_array(m, settings.control_period)),
         ControlData(model_chain, task, shared,
-                    LawData(controller.gains.kind, controller.gains.shape_code,
-                            controller.gains.params, disc.maps, disc.bound,
-                            controller.force_feedforward, task.kind, disc.force_target,
-                            posture_rows(controller, model, q_init)),
+                    controller.law_data(model, settings.control_period, q_init),
                     disc.phi, disc.gamma),
         ReferenceData(trajectory.kind, trajectory.params),
         IntegratorData(settings.control_period, int(settings.plant_substeps),
@@ -319,7 +334,8 @@ def _prepare(
     )  # fmt: skip
     return _Prepared(loop_module(kernel, model, robot).run_loop, bundles,
                      LoopState(q_init, qd_init, np.zeros(2 * m),
-                               *plant.sensor.initial_state(m, settings.control_period)),
+                               *plant.sensor.initial_state(m, settings.control_period),
+                               controller.initial_law_state()),
                      settings.steps + 1, n, m,
                      controller.name, settings)  # fmt: skip
 

@@ -15,18 +15,20 @@ from __future__ import annotations
 import numpy as np
 
 from varigain import loop
-from varigain.control import law
+from varigain.control import law, room
 from varigain.errors import ConfigError, SimulationError, SingularityError
-from varigain.loop import BAD_SHAPE, CART, M_, TORQUE_NOT_FINITE
+from varigain.loop import BAD_SHAPE, CART, LAW, M_, TORQUE_NOT_FINITE
 from varigain.models import SerialChain, kernels
 from varigain.simulate import Controller, loop_module, posture_rows
 from varigain.trajectories import Trajectory
 
 
 def _shapes(n: int, m: int) -> list[tuple[int, int]]:
+    law_state = (room.STATE_ROWS, m)
     return [(n, 13), (n, 3), (3, m), (m, m), (m, m), (m, m), (m, m), (2 * m, 2 * m), (2 * m, m),
-            (4, n), (3, 3), (n, n), (m, n), (3, 3), (n, 2 * n),
-            *[(n, n)] * law.SCRATCH_SLOTS, (n, m), (law.CART_ROWS, m), (3, m)]  # fmt: skip
+            (4, n), (3, 3), (room.AXIS_ROWS, m), (room.DRIVE_ROWS, n), (n, n), (m, n), (3, 3),
+            (n, 2 * n), *[(n, n)] * law.SCRATCH_SLOTS, (n, m), (law.CART_ROWS, m), (3, m),
+            law_state, law_state]  # fmt: skip
 
 
 def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:
@@ -76,8 +78,11 @@ def _pack(
     disc = controller.impedance.discretise(dt)
     g = controller.gains
     joints, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
+    follows, room_axes, room_drives, *rule = (
+        room.no_room(n, m) if controller.room is None else controller.room.law_fields(robot, dt)
+    )
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
-            trajectory.params.size, robot.task.kind]  # fmt: skip
+            trajectory.params.size, robot.task.kind, float(follows), *rule]  # fmt: skip
     table = vector_table(vector_sizes(n, m, trajectory.params.size, disc.bound.size))
     vec = np.zeros(int(table[:, 1].sum()))
     for name, value in zip(_CONSTANTS, (head, mass, np.ravel(inertia), armature, gravity, tool,
@@ -99,6 +104,8 @@ def _pack(
         disc.gamma,
         posture,
         robot.task.data().frame,
+        room_axes,
+        room_drives,
     )
     for slot, value in enumerate(constants):
         mats[slot, : value.shape[0], : value.shape[1]] = value
@@ -141,11 +148,13 @@ class ControllerStep:
             robot, controller, trajectory, control_period, robot.home if start is None else start
         )
         self._rows = robot.task.data().rows
+        self._initial_law_state = controller.initial_law_state()
         self._kernel = loop_module("auto", robot, robot).controller_step
         tau_at, size = self._table[loop.V_TAU]
         self.tau = self._vec[tau_at : tau_at + size]
         self.cart = self._mats[CART, : law.CART_ROWS, : self.m]
         self._state_from = int(self._table[loop.V_IMP, 0])  # the state and scratch follow
+        self.reset()
         # compile (or load) the kernel for float64 C arrays, the only types it is given, then
         # forbid other signatures: any other argument raises TypeError at dispatch, for free,
         # and step() converts or explains it instead of numba compiling or failing on it
@@ -162,6 +171,7 @@ class ControllerStep:
         """
         self._vec[self._state_from :] = 0.0
         self._mats[M_:] = 0.0
+        self._mats[LAW, : room.STATE_ROWS, : self.m] = self._initial_law_state
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Commanded joint torque [N m] at time ``t`` [s] from the measured state and force.

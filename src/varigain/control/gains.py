@@ -115,8 +115,13 @@ def axis_potential(kind, shape, params, i, e):
     """Axis i's term of :func:`potential` at its error e [m]; scalars, for the loop."""
     if kind == CONSTANT:
         return 0.5 * params[0, i] * e * e
-    kmax = params[1, i]
-    r = params[0, i] / kmax
+    return saturating_potential(shape, params[0, i], params[1, i], e)
+
+
+@njit(cache=True, inline="always")
+def saturating_potential(shape, kp, kmax, e):
+    """(k_max / r) S(r e), r = k_p / k_max: one axis's potential of saturating gains [m^2/s^2]."""
+    r = kp / kmax
     return kmax / r * shape_integral(shape, r * e)
 
 

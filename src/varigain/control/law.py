@@ -26,15 +26,17 @@ import numpy as np
 from numba import njit
 
 from varigain.control import gains as gains_kernels
-from varigain.control import singular
+from varigain.control import room, singular
 from varigain.control.impedance import clip_acceleration, impedance_output
 from varigain.models import kernels
 from varigain.models.task import task_error
 
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 #: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).
-X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS = range(14)
-CART_ROWS = 14
+#: KMAX and ROOM are the drives law's (:mod:`varigain.control.room`): the k_max it used and
+#: its room w_i s* [m/s^2]; zero for the other laws.
+X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS, KMAX, ROOM = range(16)
+CART_ROWS = 16
 
 
 #: Slot of the law's scratch ``LawWork.scratch`` after the task inverse's
@@ -42,7 +44,9 @@ CART_ROWS = 14
 #: (POSTURE_ROW), then J times it (TASK_ROW).
 VECTORS = kernels.TASK_INVERSE_SLOTS
 POSTURE_ROW, TASK_ROW = 0, 1
-SCRATCH_SLOTS = VECTORS + 1
+#: Slot of the drives law's B = M J^-1 (n, m), after the vectors.
+B_SLOT = VECTORS + 1
+SCRATCH_SLOTS = VECTORS + 2
 
 
 @njit(cache=True, inline="always")
@@ -63,7 +67,9 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         work: :class:`varigain.bundles.LawWork`: the sizes n and m (constants in a loop
             compiled for a robot, so that every loop here unrolls), scratch (lu, scratch, Jinv,
             y) and outputs (cart: rows X .. FS of the task-space quantities, (CART_ROWS, m), FS
-            the force the law read; tau: the commanded joint torque [N m], (n,)).
+            the force the law read; tau: the commanded joint torque [N m], (n,)) and the
+            drives law's state (rule: k_max and its rule's, updated in place; unused by the
+            other laws).
 
     Returns:
         The Frobenius condition number of J (infinite when J is singular).
@@ -87,12 +93,12 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
         cart[XDDO, i] = ref[2, i] - cart[XDDA, i]
         cart[ED, i] = cart[XDO, i] - v
     task_error(law.task_kind, terms.R, m, cart, XO, XA, X, E)
-    for i in range(m):
-        kp, kv = gains_kernels.axis_gains(law.gain_kind, law.shape, law.gains, i, cart[E, i],
-                                          cart[ED, i])  # fmt: skip
-        cart[KP, i] = kp
-        cart[KV, i] = kv
-        cart[ACC, i] = cart[XDDO, i] + kv * cart[ED, i] + kp * cart[E, i]
+    follows = law.follows_drives
+    if follows:  # the torque at the feed-forward first: the room is measured around it
+        for i in range(m):
+            cart[ACC, i] = cart[XDDO, i]
+    else:
+        _feedback(law.gain_kind, law.shape, law.gains, cart, m)
     norm_j, norm_i = 0.0, 0.0
     for i in range(m):
         for j in range(n):
@@ -120,7 +126,57 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
             for r in range(m):
                 acc += J[r, i] * f[r]
         tau[i] = acc
+    if follows:
+        follow_drives(law, qd, M, cart, work)
     return cond
+
+
+@njit(cache=True, inline="always")
+def _feedback(kind, shape, params, cart, m):
+    """The gains of eqs. (7)-(10) at the sample's error, and a of eq. (6) into cart[ACC]."""
+    for i in range(m):
+        kp, kv = gains_kernels.axis_gains(kind, shape, params, i, cart[E, i], cart[ED, i])
+        cart[KP, i] = kp
+        cart[KV, i] = kv
+        cart[ACC, i] = cart[XDDO, i] + kv * cart[ED, i] + kp * cart[E, i]
+
+
+@njit(cache=True, inline="always")
+def follow_drives(law, qd, M, cart, work):
+    """The drives law (``a_max = "drives"``): k_max from the room the drives leave now.
+
+    On entry ``work.tau`` and ``work.y`` are the torque and joint acceleration at a = xdd_o
+    (no feedback), and ``work.Jinv`` the inverse that maps a to y (damped near a singularity,
+    J# for n > m): the torque is affine in a with B = M J^-1 (:mod:`varigain.control.room`),
+    whatever the task. The room s* of the box around xdd_o, k_max,i(t) by
+    :func:`room.follow_room`, then the saturating gains with that k_max and
+    v_0 = sqrt(k_max / k_p), and the torque moved by B (a - xdd_o).
+    """
+    n, m = work.n, work.m
+    Jinv, y, tau, state = work.Jinv, work.y, work.tau, work.rule
+    B = work.scratch[B_SLOT]
+    for j in range(n):
+        for i in range(m):
+            v = 0.0
+            for k in range(n):
+                v += M[j, k] * Jinv[k, i]
+            B[j, i] = v
+    axes = law.room_axes
+    s = room.drive_room(B[:, :m], tau, law.room_drives, law.utilisation, qd, axes[room.SHAPE])
+    for i in range(m):
+        cart[ROOM, i] = axes[room.SHAPE, i] * s
+        cart[KMAX, i] = room.follow_room(axes, state, s, law.dwell, law.rise, law.rise_budget, i)
+    _feedback(gains_kernels.SATURATING, law.shape, state, cart, m)
+    for j in range(n):
+        v = 0.0
+        for r in range(m):
+            v += Jinv[j, r] * (cart[ACC, r] - cart[XDDO, r])
+        y[j] += v
+    for i in range(n):
+        v = 0.0
+        for j in range(m):
+            v += B[i, j] * (cart[ACC, j] - cart[XDDO, j])
+        tau[i] += v
 
 
 @njit(cache=True, inline="always")

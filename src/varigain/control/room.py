@@ -29,22 +29,41 @@ The tests compare s* with a linear programme over the box's vertices
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 
+from varigain.errors import ConfigError
 from varigain.models import SerialChain
+
+#: Rows of :attr:`varigain.bundles.LawData.room_drives`, the controller's own drive data:
+#: Km [N m/A], R [ohm], i_max [A], V_max [V] (:meth:`varigain.models.Drives.as_array`), gear.
+GEAR = 4
+DRIVE_ROWS = 5
+#: Rows of :attr:`varigain.bundles.LawData.room_axes`, per task axis: the box's shape w [-],
+#: the cap on k_max and its floor [m/s^2].
+SHAPE, CAP, FLOOR = range(3)
+AXIS_ROWS = 3
+#: Rows of the law's state (:attr:`varigain.bundles.LoopState.law`), per task axis: the gain
+#: parameters the law reads this sample (k_p, k_max(t), v_0(t) = sqrt(k_max/k_p), laid out as
+#: :func:`varigain.control.gains.axis_gains` reads them), the dwell counter [samples] and the
+#: logarithmic rise of k_max used so far [-].
+KP, KMAX, V0, DWELL, USED = range(5)
+STATE_ROWS = 5
 
 
 @njit(cache=True, inline="always")
-def torque_window(drives, gear, utilisation, qd, j):
+def torque_window(drives, utilisation, qd, j):
     """(T_lo, T_hi) [N m]: the torque drive j can deliver at joint speed ``qd`` [rad/s].
 
-    ``drives`` (4, n): rows Km [N m/A], R [ohm], i_max [A], V_max [V]; ``gear`` (n,). Past the
-    speed at which the back-EMF leaves the supply less than R i_max, the window is empty
-    (T_lo > T_hi): no torque of either sign is in reach, and the room is negative.
+    ``drives`` (DRIVE_ROWS, n): rows Km [N m/A], R [ohm], i_max [A], V_max [V] and the gear
+    ratio. Past the speed at which the back-EMF leaves the supply less than R i_max, the
+    window is empty (T_lo > T_hi): no torque of either sign is in reach, and the room is
+    negative.
     """
     km, res, imax, vmax = drives[0, j], drives[1, j], drives[2, j], drives[3, j]
-    gk = gear[j] * km
+    gk = drives[GEAR, j] * km
     emf = gk * qd
     i_lo = max(-utilisation * imax, (-utilisation * vmax - emf) / res)
     i_hi = min(utilisation * imax, (utilisation * vmax - emf) / res)
@@ -54,14 +73,13 @@ def torque_window(drives, gear, utilisation, qd, j):
 
 
 @njit(cache=True, inline="always")
-def drive_room(B, h, center, drives, gear, utilisation, qd, shape):
-    """s* of the module doc: the largest s with the box |a_i - center_i| <= shape_i s in reach.
+def drive_room(B, t, drives, utilisation, qd, shape):
+    """s* of the module doc: the largest s with the box |a_i - c_i| <= shape_i s in reach.
 
     Args:
         B: (n, m) torque per unit of task acceleration [N m / (m/s^2)], M J^-1.
-        h: (n,) the torque at a = 0 [N m].
-        center: (m,) the feed-forward acceleration c [m/s^2].
-        drives, gear: the drives' rows (Km, R, i_max, V_max) and the gear ratios.
+        t: (n,) the torque at the box's centre c [N m], B c + h.
+        drives: (DRIVE_ROWS, n) the drives' rows (Km, R, i_max, V_max, gear).
         utilisation: the fraction of each limit the law may use.
         qd: (n,) joint speeds [rad/s].
         shape: (m,) the box's shape w (all ones: balanced) [-].
@@ -74,13 +92,11 @@ def drive_room(B, h, center, drives, gear, utilisation, qd, shape):
     n, m = B.shape[0], B.shape[1]
     best = np.inf
     for j in range(n):
-        lo, hi = torque_window(drives, gear, utilisation, qd[j], j)
-        t = h[j]
+        lo, hi = torque_window(drives, utilisation, qd[j], j)
         spread = 0.0
         for i in range(m):
-            t += B[j, i] * center[i]
             spread += abs(B[j, i]) * shape[i]
-        left = min(hi - t, t - lo)
+        left = min(hi - t[j], t[j] - lo)
         if spread > 0.0:
             best = min(best, left / spread)
         elif left < 0.0:
@@ -95,6 +111,43 @@ def kmax_of_room(s):
         return 0.0
     r = np.sqrt(1.0 + s) - 1.0
     return r * r
+
+
+@njit(cache=True, inline="always")
+def follow_room(axes, state, s, dwell, rise, budget, i):
+    """k_max,i(t) of the drives law from this sample's room s* (``docs/modelling.md`` §9.2).
+
+    The target is k* = kmax_of_room(w_i s*), capped at CAP and held at least at FLOOR; where
+    s* < 0 (the reference alone does not fit) k_max holds (the floor at a run's first sample).
+    k_max follows a fall of k* at once; it rises only after k* has stayed above (1 + delta) k_max
+    (``rise``) for ``dwell`` samples, and then by no more than the axis's rise budget left
+    (its total logarithmic rise stays below ``budget``), so that V of eq. (15) stays below
+    V(0) exp(2 m budget). Writes KMAX and V0 of ``state``; returns k_max,i.
+    """
+    k = state[KMAX, i]
+    if s < 0.0:
+        # the reference alone asks more than the drives give: no k_max keeps them in, and a
+        # fall to the floor would spend the rise budget on the way back up, so k_max holds
+        target = min(k, axes[FLOOR, i] if k == np.inf else k)
+    else:
+        target = max(min(axes[CAP, i], kmax_of_room(axes[SHAPE, i] * s)), axes[FLOOR, i])
+    if target <= k:
+        k = target
+        state[DWELL, i] = 0.0
+    elif target > rise * k:
+        state[DWELL, i] += 1.0
+        if state[DWELL, i] >= dwell:
+            left = budget - state[USED, i]
+            if left > 0.0:
+                new = min(target, k * np.exp(left))
+                state[USED, i] += np.log(new / k)
+                k = new
+            state[DWELL, i] = 0.0
+    else:
+        state[DWELL, i] = 0.0
+    state[KMAX, i] = k
+    state[V0, i] = np.sqrt(k / state[KP, i])
+    return k
 
 
 def room_at(
@@ -119,7 +172,80 @@ def room_at(
     if drives is None:
         raise ValueError(f"{robot.name} has no drives")
     w = np.ones(m) if shape is None else np.asarray(shape, float)
-    gear = np.asarray(robot.gear, float)
-    s = drive_room(B, h, np.asarray(center, float), drives.as_array(), gear, float(utilisation),
-                   np.asarray(qd, float), w)  # fmt: skip
+    rows = np.vstack([drives.as_array(), np.asarray(robot.gear, float)])
+    t_c = B @ np.asarray(center, float) + h
+    s = drive_room(B, t_c, rows, float(utilisation), np.asarray(qd, float), w)
     return float(s), B, h
+
+
+@dataclass(frozen=True)
+class DriveRoom:
+    """The drives law (``controllers.NAME.a_max = "drives"``, ``docs/modelling.md`` §9.2).
+
+    At every sample k_max,i(t) comes from eq. (11) with the room w_i s* the drives leave around
+    the feed-forward (:func:`drive_room`), with v_0 = sqrt(k_max / k_p), so that the feedback
+    never asks more than the drives give at that state (in the controller's own model).
+
+    Attributes:
+        shape: the box's shape w per axis [-]: ones ("balanced") or a_max's proportions.
+        cap: the largest k_max per axis [m/s^2] (inf: the room alone decides).
+        floor: the smallest [m/s^2]; where the room asks for less, the drives may saturate.
+        utilisation: the fraction of each drive's current and voltage limits the law may use.
+        dwell: how long [s] k* must stay above (1 + rise) k_max before k_max rises.
+        rise: delta of that rule [-].
+        rise_budget: the total logarithmic rise of k_max over a run, per axis [-]; V of
+            eq. (15) stays below V(0) exp(2 m rise_budget).
+    """
+
+    shape: np.ndarray
+    cap: np.ndarray
+    floor: float = 1e-3
+    utilisation: float = 0.9
+    dwell: float = 0.05
+    rise: float = 0.05
+    rise_budget: float = 10.0
+
+    def __post_init__(self) -> None:
+        """Validate: positive finite numbers, the shape and the cap one per axis."""
+        shape = np.array(self.shape, dtype=float).reshape(-1)
+        cap = np.array(self.cap, dtype=float).reshape(-1)
+        if shape.size == 0 or not np.all(np.isfinite(shape)) or np.any(shape <= 0):
+            raise ConfigError(f"the drives law's shape must be finite numbers > 0; got {shape}")
+        if cap.shape != shape.shape or np.any(np.isnan(cap)) or np.any(cap <= 0):
+            raise ConfigError(f"the drives law's cap must be {shape.size} numbers > 0 (inf: "
+                              f"none); got {cap}")  # fmt: skip
+        for name in ("floor", "dwell", "rise", "rise_budget"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
+                raise ConfigError(f"the drives law's {name} must be a finite number > 0; "
+                                  f"got {value!r}")  # fmt: skip
+        if not 0.0 < self.utilisation <= 1.0:
+            raise ConfigError(f"the drives law's utilisation must be in (0, 1]; "
+                              f"got {self.utilisation!r}")  # fmt: skip
+        object.__setattr__(self, "shape", shape)
+        object.__setattr__(self, "cap", cap)
+
+    def law_fields(self, robot: SerialChain, dt: float) -> tuple:
+        """The LawData fields from ``follows_drives`` on, for ``robot``'s own drive data."""
+        drives = robot.drives
+        if drives is None:
+            raise ConfigError(f"the drives law needs drive data; robot {robot.name!r} has none")
+        m = self.shape.shape[0]
+        axes = np.vstack([self.shape, self.cap, np.full(m, self.floor)])
+        rows = np.vstack([drives.as_array(), np.asarray(robot.gear, float)])
+        dwell = float(max(1, round(self.dwell / dt)))
+        return (True, axes, rows, float(self.utilisation), dwell, 1.0 + self.rise,
+                float(self.rise_budget))  # fmt: skip
+
+
+def no_room(n: int, m: int) -> tuple:
+    """The LawData fields of a law that does not follow the drives."""
+    return (False, np.zeros((AXIS_ROWS, m)), np.zeros((DRIVE_ROWS, n)), 0.0, 0.0, 0.0, 0.0)
+
+
+def initial_state(kp: np.ndarray) -> np.ndarray:
+    """The law's state at a run's start: k_max = inf, so the first sample takes k* at once."""
+    state = np.zeros((STATE_ROWS, kp.shape[0]))
+    state[KP] = kp
+    state[KMAX] = np.inf
+    return state

@@ -14,6 +14,7 @@ from varigain import metrics
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.control.posture import Posture
+from varigain.control.room import DriveRoom
 from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain, kernels
 from varigain.models.registry import MODELS, model
@@ -66,8 +67,14 @@ class Experiment:
 
     def summary(self, res: Result, c: Controller) -> dict[str, Any]:
         """:func:`varigain.metrics.summary` of ``c``'s run with this scenario's windows."""
-        return metrics.summary(res, self.steady_start, self.settling_band,
-                               **self.interaction(c))  # fmt: skip
+        out = metrics.summary(res, self.steady_start, self.settling_band,
+                              **self.interaction(c))  # fmt: skip
+        if c.room is not None:
+            model = c.model or self.plant.robot
+            assert model.drives is not None  # the law was built with them
+            out["drives_law"] = metrics.drives_law(res, model.drives, model.gear,
+                                                   c.room.utilisation, c.room.floor)  # fmt: skip
+        return out
 
 
 def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
@@ -167,7 +174,10 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     posture = _posture(checked.get("null_space", {}), n, m)
     for cname, c in ctrl_checked.items():
         gains = _gains(cname, c, xdd0, m, kmax)
-        extra = {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
+        extra: dict[str, Any] = (
+            {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
+        )
+        extra["room"] = _room(cname, c, m, checked.get("design", {}))
         controllers.append(Controller(cname, gains, impedance, model=known, posture=posture,
                                       **extra))  # fmt: skip
     start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
@@ -417,6 +427,28 @@ def _posture(table: dict[str, Any], n: int, m: int) -> Posture:
     return Posture(**{k: np.array(v) for k, v in table.items()})
 
 
+_ROOM_KEYS = ("kmax_cap", "kmax_floor", "room_shape", "rise_dwell", "rise_factor", "rise_budget")
+
+
+def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> DriveRoom | None:
+    """The drives law of a controller with a_max = "drives" (None for the others)."""
+    if c.get("a_max") != "drives":
+        given = [k for k in _ROOM_KEYS if k in c]
+        if given:
+            raise ConfigError(f"controllers.{name}.{given[0]} applies to a_max = 'drives' only; "
+                              "remove it or set a_max = 'drives'")  # fmt: skip
+        return None
+    options = {
+        field: c[key]
+        for key, field in (("kmax_floor", "floor"), ("rise_dwell", "dwell"),
+                           ("rise_factor", "rise"), ("rise_budget", "rise_budget"))
+        if key in c
+    }  # fmt: skip
+    shape = np.array(c.get("room_shape", np.ones(m)), float)
+    cap = np.array(c["kmax_cap"], float) if "kmax_cap" in c else np.full(m, np.inf)
+    return DriveRoom(shape, cap, utilisation=design.get("utilisation", 0.9), **options)
+
+
 def _gains(
     name: str, c: dict[str, Any], xdd0: np.ndarray, m: int, kmax_out: dict[str, list[float]]
 ) -> Gains:
@@ -432,8 +464,6 @@ def _gains(
         return constant_gains(c["kp"], c.get("kv"))
     if "kv" in c:
         raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
-    if ("a_max" in c) == ("kmax" in c):
-        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
     if c.get("a_max") == "auto":
         raise ConfigError(
             f"{path}.a_max = 'auto' must be designed before the scenario is built: the "
@@ -441,6 +471,23 @@ def _gains(
             "varigain.auto_design.resolve(doc, print) returns the document with the designed "
             "values"
         )
+    if c.get("a_max") == "drives":
+        if "kmax" in c:
+            raise ConfigError(f"{path}.kmax does not apply with a_max = 'drives', whose k_max "
+                              "follows the drives; give kmax_cap to bound it")  # fmt: skip
+        if "velocity_scale" in c:
+            raise ConfigError(
+                f"{path}.velocity_scale does not apply with a_max = 'drives': "
+                "v_0 = sqrt(k_max / k_p) follows k_max, so that eq. (11) holds"
+            )
+        cap = np.array(c["kmax_cap"], float) if "kmax_cap" in c else np.full(m, np.inf)
+        gains = saturating_gains(c["kp"], 1.0, c.get("shape", "tanh"))
+        kp, _, _ = gains.params
+        params = np.vstack([kp, cap, np.sqrt(cap / kp)])  # the largest k_max, and its v_0
+        return Gains(gains.kind, gains.shape, params, f"variable-gain PD ({gains.shape}), "
+                     "k_max from the drives")  # fmt: skip
+    if ("a_max" in c) == ("kmax" in c):
+        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
     if "kmax" in c:
         kmax = np.array(c["kmax"])
     else:

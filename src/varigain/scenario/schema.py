@@ -174,9 +174,16 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "a_max": (
         "vector_or_auto",
         _POS,
-        "a_max [m/s^2] of eq. (11), or 'auto': designed from the drives (varigain design)",
+        "a_max [m/s^2] of eq. (11), 'auto': designed from the drives (varigain design), or "
+        "'drives': k_max follows the drives' room at each sample",
     ),
     "kmax": ("vector", _POS, "k_max [m/s^2] given directly instead of eq. (11)"),
+    "kmax_cap": ("vector", _POS, "the drives law's largest k_max [m/s^2] (default: none)"),
+    "kmax_floor": ("float", _POS, "the drives law's smallest k_max [m/s^2] (default 1e-3)"),
+    "room_shape": ("vector", _POS, "the drives law's box shape w [-] (default: balanced, ones)"),
+    "rise_dwell": ("float", _POS, "the drives law: k* above (1 + delta) k_max this long [s]"),
+    "rise_factor": ("float", _POS, "the drives law's delta of the rise rule [-] (default 0.05)"),
+    "rise_budget": ("float", _POS, "the drives law's log rise of k_max per axis [-] (default 10)"),
     "shape": ("choice", tuple(SHAPES), "shape function of Remark 1"),
     "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s] (default sqrt(k_max / k_p))"),
     "force_feedforward": ("bool", _ANY, "add J^T f_m"),
@@ -250,10 +257,10 @@ def _check_leaf(
             raise fail(f"a finite number{word} of normal size (this one is subnormal)")
         return float(value)
     if kind == "vector_or_auto":
-        if value == "auto":
+        if value in ("auto", "drives"):
             return value
         if isinstance(value, str):
-            raise fail(f"'auto' or a list of {m} finite numbers{word}")
+            raise fail(f"'auto', 'drives' or a list of {m} finite numbers{word}")
         kind = "vector"
     if kind in ("vector", "jvector", "xyz", "pvector"):
         size = {"vector": m, "jvector": n, "xyz": 3, "pvector": m if mp is None else mp}[kind]

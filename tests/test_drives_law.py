@@ -1,0 +1,221 @@
+"""The drives law (a_max = "drives", docs/modelling.md §9.2), computed from its own runs.
+
+Every number compared here comes from simulations in this file (or the paper scenario's
+shipped controllers run side by side), none from an earlier run.
+"""
+
+import itertools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from varigain import scenario
+from varigain.control import law
+from varigain.control.room import DriveRoom
+from varigain.errors import ConfigError
+from varigain.metrics import lyapunov_increase, summary
+from varigain.simulate import simulate
+from varigain.step import ControllerStep
+
+
+@pytest.fixture(scope="module")
+def drives_paper():
+    """The paper scenario with its three controllers: constant, the paper's a_max, drives."""
+    doc, _ = scenario.load_document("paper")
+    return scenario.build(doc, only=["constant", "variable", "drives"])
+
+
+def _controller(exp, name):
+    return next(c for c in exp.controllers if c.name == name)
+
+
+def _run(exp, name, coulomb=None, plant=None, **settings):
+    c = _controller(exp, name)
+    p = exp.plant if plant is None else plant
+    if coulomb is not None:
+        p = replace(p, friction=replace(p.friction, coulomb_scale=coulomb))
+    return simulate(p, c, exp.trajectory, exp.q0, replace(exp.settings, **settings))
+
+
+@pytest.fixture(scope="module")
+def nominal(drives_paper):
+    return {n: _run(drives_paper, n) for n in ("constant", "variable", "drives")}
+
+
+def _commanded(robot, res):
+    """The commanded current and voltage, from the drive equations (not the kernels)."""
+    d = robot.drives
+    gk = robot.gear * d.torque_constant
+    i = res.tau_cmd / gk
+    return np.abs(i) / d.current_limit, np.abs(d.resistance * i + gk * res.qd) / d.voltage_limit
+
+
+def test_on_the_paper_run_it_never_saturates_and_tracks_at_least_as_well_as_the_paper_law(
+    drives_paper, nominal
+):
+    """Issue criterion: 0 saturated samples, steady RMS at most the paper's a_max's per axis."""
+    s = {n: summary(r, drives_paper.steady_start) for n, r in nominal.items()}
+    assert nominal["drives"].complete
+    assert not nominal["drives"].saturated.any()
+    assert np.all(np.array(s["drives"]["steady_rms_error_m"])
+                  <= np.array(s["variable"]["steady_rms_error_m"]))  # fmt: skip
+    assert np.all(np.array(s["drives"]["steady_rms_error_m"])
+                  < np.array(s["constant"]["steady_rms_error_m"]) / 3)  # fmt: skip
+
+
+def test_no_commanded_current_or_voltage_exceeds_the_utilisation(drives_paper, nominal):
+    """In the nominal run and with 0.1 and 0.2 of the data sheet's Coulomb friction: the
+    command itself, not only what the drives deliver, stays within utilisation x limit."""
+    u = _controller(drives_paper, "drives").room.utilisation
+    runs = [nominal["drives"]] + [_run(drives_paper, "drives", coulomb=c) for c in (0.1, 0.2)]
+    for res in runs:
+        assert res.complete and not res.saturated.any()
+        current, voltage = _commanded(drives_paper.robot, res)
+        assert current.max() <= u * (1 + 1e-9) and voltage.max() <= u * (1 + 1e-9)
+        k_star = (np.sqrt(1 + res.room) - 1) ** 2
+        assert np.all(k_star > 1e-3)  # the floor never bound: the room held every sample
+
+
+def test_with_a_tenth_of_the_data_sheet_friction_x_stays_within_2_5_mm(drives_paper):
+    """Issue criterion: steady RMS on x at most 2.5 mm at coulomb_scale 0.1, where the paper's
+    law loses its advantage; the comparison is with both other laws in the same runs."""
+    rms = {n: summary(_run(drives_paper, n, coulomb=0.1), drives_paper.steady_start)
+           ["steady_rms_error_m"] for n in ("constant", "variable", "drives")}  # fmt: skip
+    assert rms["drives"][0] <= 2.5e-3
+    assert rms["drives"][0] < rms["variable"][0] / 3 and rms["drives"][0] < rms["constant"][0] / 3
+
+
+def test_kmax_follows_the_room_down_at_once_and_rises_only_after_the_dwell(drives_paper):
+    """The rule of §9.2 on the recorded k_max and room, with a small budget that runs out."""
+    c = _controller(drives_paper, "drives")
+    budget = 1.0
+    room = replace(c.room, rise_budget=budget)
+    res = simulate(drives_paper.plant, replace(c, room=room), drives_paper.trajectory,
+                   drives_paper.q0, drives_paper.settings)  # fmt: skip
+    k, target = res.kmax, np.maximum((np.sqrt(1 + res.room) - 1) ** 2, room.floor)
+    assert np.all(k <= target * (1 + 1e-12))  # never above what the room gives
+    assert np.allclose(k[0], target[0], rtol=1e-12)  # the first sample takes k* at once
+    falls = target[1:] <= k[:-1]
+    assert np.allclose(k[1:][falls], target[1:][falls], rtol=1e-12)  # down at once
+    rises = np.log(k[1:] / k[:-1])
+    used = np.cumsum(np.maximum(rises, 0), axis=0)  # per axis
+    assert np.all(used[-1] <= budget * (1 + 1e-12))
+    assert np.all(used[-1] >= 0.999 * budget)  # every axis spent its budget ...
+    for axis in range(k.shape[1]):
+        spent = np.flatnonzero(used[:, axis] >= 0.999 * budget)[0]
+        assert np.all(rises[spent + 1 :, axis] <= 1e-15)  # ... and then k_max only falls
+    dwell = int(round(room.dwell / drives_paper.settings.control_period))
+    for step, axis in zip(*np.nonzero(rises > 0), strict=True):
+        # a rise follows `dwell` samples in which k* stayed above (1 + delta) k_max
+        j = step + 1
+        assert j >= dwell
+        assert np.all(target[j - dwell + 1 : j + 1, axis] > (1 + room.rise) * k[j - 1, axis])
+
+
+def test_with_the_model_exact_x_tilde_converges_and_v_rises_only_with_kmax(drives_paper):
+    """Proposition 1 with a time-varying k_max (§9.2): V_{k+1} <= rho_k^2 V_k up to the
+    hold's residual, which is below 1e-6 V(0) at 1 kHz and shrinks faster than dt^2."""
+    plant = drives_paper.plant
+    exact = replace(plant, friction=replace(plant.friction, coulomb_scale=0.0),
+                    drive_limits=False)  # fmt: skip
+    excess = []
+    for dt in (2e-3, 1e-3):
+        res = _run(drives_paper, "drives", plant=exact, control_period=dt, horizon=5.0)
+        excess.append(lyapunov_increase(res))
+    v0 = res.lyapunov[0]
+    assert np.diff(res.lyapunov).max() > 1e-3 * v0  # V does rise with k_max ...
+    assert excess[1] <= 1e-6 * v0  # ... and only with it
+    assert excess[1] <= excess[0] / 4
+    assert np.abs(res.error[res.t >= 4.0]).max() < 1e-6
+
+
+def _windows(robot, qd, u):
+    km, res, imax, vmax = robot.drives.as_array()
+    gk = robot.gear * km
+    emf = gk * qd
+    i_lo = np.maximum(-u * imax, (-u * vmax - emf) / res)
+    i_hi = np.minimum(u * imax, (u * vmax - emf) / res)
+    return np.where(gk >= 0, gk * i_lo, gk * i_hi), np.where(gk >= 0, gk * i_hi, gk * i_lo)
+
+
+def test_the_room_the_step_computes_equals_a_linear_programme(drives_paper):
+    """At 200 and more random states through ControllerStep (the loop's own law): the recorded
+    room is the LP's largest box around the recorded xdd_o, with B and h from the robot's
+    terms in NumPy; then the torque it commands is B a + h exactly."""
+    robot = drives_paper.robot
+    c = _controller(drives_paper, "drives")
+    step = ControllerStep(robot, c, drives_paper.trajectory, drives_paper.settings.control_period)
+    rng = np.random.default_rng(3)
+    u, checked = c.room.utilisation, 0
+    while checked < 220:
+        q = drives_paper.q0 + rng.uniform(-0.4, 0.4, 3)
+        qd, f = rng.uniform(-1.5, 1.5, 3), rng.uniform(-20, 20, 3)
+        terms = robot.terms(q, qd)
+        if np.linalg.cond(terms.J) > 50:  # away from the damped inverse's onset
+            continue
+        step.reset()
+        tau = step.step(rng.uniform(0, 20), q, qd, f).copy()
+        B = terms.M @ np.linalg.inv(terms.J)
+        h = terms.c + terms.g - B @ terms.jdqd + terms.J.T @ f
+        xddo = step.cart[law.XDDO]
+        t = B @ xddo + h
+        lo, hi = _windows(robot, qd, u)
+        rows, rhs = [], []
+        for sigma in itertools.product((-1.0, 1.0), repeat=3):
+            d = B @ np.array(sigma)
+            rows += [d, -d]
+            rhs += [hi - t, t - lo]
+        lp = linprog([-1.0], A_ub=np.concatenate(rows).reshape(-1, 1), b_ub=np.concatenate(rhs),
+                     bounds=[(None, None)], method="highs")  # fmt: skip
+        s = step.cart[law.ROOM, 0]
+        if s >= 0:
+            assert lp.status == 0 and lp.x[0] == pytest.approx(s, rel=1e-9, abs=1e-12)
+        else:
+            assert lp.status == 2
+        a = step.cart[law.ACC]
+        assert np.allclose(tau, B @ a + h, rtol=1e-10, atol=1e-10 * np.abs(tau).max())
+        checked += 1
+
+
+def test_the_step_reproduces_the_drives_loop(drives_paper, nominal):
+    """ControllerStep carries k_max and its rule's state from call to call as the loop does."""
+    res = nominal["drives"]
+    c = _controller(drives_paper, "drives")
+    step = ControllerStep(drives_paper.robot, c, drives_paper.trajectory,
+                          drives_paper.settings.control_period)  # fmt: skip
+    for k in range(2000):
+        tau = step.step(res.t[k], res.q[k], res.qd[k], res.force[k])
+        assert np.abs(tau - res.tau_cmd[k]).max() <= 1e-9 * np.abs(res.tau_cmd[k]).max(), k
+    assert np.allclose(step.cart[law.KMAX], res.kmax[1999], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("kmax", [1.0, 1.0, 1.0], "kmax does not apply with a_max = 'drives'"),
+        ("velocity_scale", [1.0, 1.0, 1.0], "velocity_scale does not apply"),
+    ],
+)
+def test_the_scenario_refuses_what_the_drives_law_sets_itself(key, value, message):
+    doc, _ = scenario.load_document("paper")
+    doc["controllers"]["drives"][key] = value
+    with pytest.raises(ConfigError, match=message):
+        scenario.build(doc, only=["drives"])
+
+
+def test_drives_law_keys_need_a_max_drives():
+    doc, _ = scenario.load_document("paper")
+    doc["controllers"]["variable"]["kmax_cap"] = [1.0, 1.0, 1.0]
+    with pytest.raises(ConfigError, match=r"controllers\.variable\.kmax_cap applies to a_max"):
+        scenario.build(doc, only=["variable"])
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("floor", 0.0), ("dwell", -1.0), ("rise_budget", np.inf),
+                         ("utilisation", 1.5)]
+)  # fmt: skip
+def test_drive_room_refuses_bad_parameters_by_name(field, value):
+    with pytest.raises(ConfigError, match=field):
+        DriveRoom(np.ones(3), np.full(3, np.inf), **{field: value})
