@@ -29,6 +29,7 @@ ORDER = [
     "sweep",
     "checks",
     "figures",
+    "side_by_side",
     "report",
     "runner",
     "design_job",

@@ -21,7 +21,7 @@ def test_paper_writes_the_results_folder(tmp_path, capsys):
               "coulomb_sweep.png"):  # fmt: skip
         assert f in names
     m = json.loads((out / "metrics.json").read_text())
-    assert m["scenario"] == "paper" and set(m["controllers"]) == {"constant", "variable"}
+    assert m["scenario"] == "paper" and set(m["controllers"]) == {"constant", "variable", "drives"}
     keys = {"steady_rms_error_m", "steady_max_error_m", "iae_m_s", "ise_m2_s", "itae_m_s2",
             "peak_voltage_V", "peak_current_A", "saturated_fraction", "settling_time_s",
             "contact_force_mean_N", "simulation_wall_s", "real_time_factor"}  # fmt: skip
@@ -30,6 +30,11 @@ def test_paper_writes_the_results_folder(tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "sweep.coulomb_scales=[0.0, 0.03]" in report  # the override is stated
     assert "| `plant.friction.coulomb_scale` | `0.03` |" in report
+    drives = m["controllers"]["drives"]["drives_law"]
+    assert max(drives["commanded_current_utilisation"]) <= drives["utilisation"]
+    side = report.split("## The laws side by side")[1].split("\n## ")[0]
+    for law in ("| constant |", "| variable |", "| drives |"):
+        assert law in side  # the laws side by side
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
 
 

@@ -374,7 +374,7 @@ def test_a_forged_or_damaged_cached_design_is_ignored_with_a_warning_and_redesig
         (
             '"fast"',
             "",
-            "controllers.variable.a_max: expected 'auto' or a list of 2 finite numbers > 0",
+            "controllers.variable.a_max: expected 'auto', 'drives' or a list of 2 finite numbers > 0",
         ),
         ('"auto"', 'objective = "ratio"\n', "designs with design.objective = 'balanced'"),
     ],

@@ -336,7 +336,7 @@ def test_a_run_over_the_memory_budget_is_refused_with_the_estimate(tmp_path, cap
     main_runs = len(doc["controllers"]) * record_bytes(exp.settings.steps + 1, 3, 3) / 1e9
     assert (
         "the run needs about " in err
-        and f"GB of memory (main runs {main_runs:.3f} GB, checks in flight" in err
+        and f"GB of memory (main runs {main_runs:.3g} GB, checks in flight" in err
     ), err
     assert "more than the budget of 0.3 GB (simulation.max_memory_gb)" in err
     assert not list(tmp_path.iterdir())

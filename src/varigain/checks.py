@@ -292,7 +292,7 @@ def sensitivity_check(
             variants.append((label, "plant", replace(exp.plant, friction=f), same))
 
     def fixed_v0(c: Controller) -> Controller | None:
-        if c.gains.kind != SATURATING:
+        if c.gains.kind != SATURATING or c.room is not None:  # the drives law sets its v_0
             return None
         kp, kmax, _ = c.gains.params
         return replace(c, gains=saturating_gains(kp, kmax, c.gains.shape, 1.0))
@@ -357,7 +357,9 @@ def _pressing_row(exp: Experiment, c: Controller, res: Result) -> dict[str, Any]
         "steady_rms_error_m": s["steady_rms_error_m"],
     }
     feedback = eq11_bound(c.gains)
-    if feedback is not None:  # what eq. (11) promises: |a| <= xdd_0 + k_max + 2 sqrt(k_max)
+    if c.room is not None:  # the bound is the room at each sample, not a constant a_max
+        row["room_negative_samples"] = s["drives_law"]["room_negative_samples"]
+    elif feedback is not None:  # what eq. (11) promises: |a| <= xdd_0 + k_max + 2 sqrt(k_max)
         row["accel_bound_m_s2"] = [float(v) for v in exp.xdd0 + feedback]
         row["xdd0_is_a_bound"] = c.impedance.max_acceleration is not None
     return row

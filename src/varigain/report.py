@@ -8,9 +8,11 @@ from typing import Any
 
 import numpy as np
 
+from varigain import side_by_side
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.models.task import AXES, POSE
 from varigain.scenario import Experiment
+from varigain.simulate import Controller
 
 
 def _axes(exp: Experiment) -> str:
@@ -197,6 +199,9 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
             f". Criterion: below k_p/2 on some axis at the start, above 0.9 k_p on every axis at "
             f"the end. Verdict: {_judged(low and high, tail, 'the last 10 % of the run')}."
         )
+        if v.room is not None:
+            lines += _drives_claim(exp, v, m)
+            continue
         bound = feedback_bound(v.gains)
         eq11 = eq11_bound(v.gains)
         assert bound is not None and eq11 is not None
@@ -212,6 +217,38 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
     for name, e in found.exact.items():
         lines += _exact_claim(exp, name, e)
     return lines
+
+
+def _drives_claim(exp: Experiment, v: Controller, m: dict[str, Any]) -> list[str]:
+    """The drives law's own promises (``docs/modelling.md`` §9.2), as measured."""
+    d = m["drives_law"]
+    room = v.room
+    assert room is not None
+    u = d["utilisation"]
+    peak = max(max(d["commanded_current_utilisation"]), max(d["commanded_voltage_utilisation"]))
+    within = peak <= u * (1 + 1e-9)
+    fb = d["feedback_over_eq11_max"]
+    rise, budget = max(d["kmax_log_rise"]), room.rise_budget
+    floor_note = (
+        "" if d["room_below_floor_samples"] == 0 else
+        f" The room asked for a k_max below the floor {room.floor:g} m/s² in "
+        f"{d['room_below_floor_samples']} sample(s) ({d['room_negative_samples']} with no room "
+        "at all): there the bound is the floor's, not the drives'."
+    )  # fmt: skip
+    return [
+        f"- **The drives law, {v.name}: k_max follows the room the drives leave.** k_max "
+        f"ranged over [{_vec(d['kmax_min_m_s2'], 1, 3)}] to [{_vec(d['kmax_max_m_s2'], 1, 3)}] "
+        f"m/s². Largest commanded current and voltage, as a fraction of the limits: "
+        f"({_vec(d['commanded_current_utilisation'], 1, 3)}) and "
+        f"({_vec(d['commanded_voltage_utilisation'], 1, 3)}). Criterion: at most the "
+        f"utilisation {u:g} (in the controller's model). Verdict: {_yes(within)}." + floor_note,
+        f"- **The bound of eq. (11) at each sample, {v.name}.** Largest |a − ẍ_o| over "
+        f"k_max(t) + 2√k_max(t): {fb:.4f}. Criterion: at most 1. Verdict: "
+        f"{_yes(fb <= 1 + 1e-9)}. Total logarithmic rise of k_max per axis "
+        f"({_vec(d['kmax_log_rise'], 1, 3)}) against the law's budget {budget:g} per axis, "
+        f"which bounds V by V(0)·exp(2·{sum(d['kmax_log_rise']):.3g}) whatever the state "
+        f"(docs/modelling.md §9.2). Verdict: {_yes(rise <= budget * (1 + 1e-12))}.",
+    ]
 
 
 def _exact_claim(exp: Experiment, name: str, e: dict[str, Any]) -> list[str]:
@@ -282,6 +319,7 @@ def render(
             "Each claim is computed from the runs of this report, with its criterion; a "
             "**no** is a finding, not an error.", ""]  # fmt: skip
     out += _claims(exp, summary, found) + [""]
+    out += side_by_side.section(exp, summary, found.sweep, found.raised)
     out += _interaction_section(exp, ms)
     if exp.engine == "mujoco":
         out += _plants_section(exp, ms, found.plants)
@@ -701,7 +739,10 @@ def _pressing_section(p: dict[str, Any]) -> list[str]:
                 continue
             first = row["first_saturation_s"]
             bound = row.get("accel_bound_m_s2")
-            if bound is None:
+            if "room_negative_samples" in row:
+                words = (f"the drives' room at each sample; ẍ_o alone outside it in "
+                         f"{row['room_negative_samples']} sample(s)")  # fmt: skip
+            elif bound is None:
                 words = "none (constant gains)"
             else:
                 words = f"({_vec(bound, 1, 3)})" + ("" if row["xdd0_is_a_bound"] else
