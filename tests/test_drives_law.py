@@ -114,21 +114,40 @@ def test_kmax_follows_the_room_down_at_once_and_rises_only_after_the_dwell(drive
         assert np.all(target[j - dwell + 1 : j + 1, axis] > (1 + room.rise) * k[j - 1, axis])
 
 
-def test_with_the_model_exact_x_tilde_converges_and_v_rises_only_with_kmax(drives_paper):
+@pytest.mark.parametrize("observer", [0.0, 30.0])
+def test_with_the_model_exact_x_tilde_converges_and_v_rises_only_with_kmax(drives_paper, observer):
     """Proposition 1 with a time-varying k_max (§9.2): V_{k+1} <= rho_k^2 V_k up to the
-    hold's residual, which is below 1e-6 V(0) at 1 kHz and shrinks faster than dt^2."""
+    hold's residual, which stays inside the envelope 1e-6 V(0) (dt / 1 ms)^2, with and
+    without the disturbance observer (whose estimate is then the hold's residual alone)."""
     plant = drives_paper.plant
     exact = replace(plant, friction=replace(plant.friction, coulomb_scale=0.0),
                     drive_limits=False)  # fmt: skip
-    excess = []
-    for dt in (2e-3, 1e-3):
-        res = _run(drives_paper, "drives", plant=exact, control_period=dt, horizon=5.0)
-        excess.append(lyapunov_increase(res))
-    v0 = res.lyapunov[0]
-    assert np.diff(res.lyapunov).max() > 1e-3 * v0  # V does rise with k_max ...
-    assert excess[1] <= 1e-6 * v0  # ... and only with it
-    assert excess[1] <= excess[0] / 4
-    assert np.abs(res.error[res.t >= 4.0]).max() < 1e-6
+    c = _controller(drives_paper, "drives")
+    c = replace(c, room=replace(c.room, observer=observer))
+    for dt in (2e-3, 1e-3, 5e-4):
+        res = simulate(exact, c, drives_paper.trajectory, drives_paper.q0,
+                       replace(drives_paper.settings, control_period=dt, horizon=5.0))  # fmt: skip
+        v0 = res.lyapunov[0]
+        assert np.diff(res.lyapunov).max() > 1e-3 * v0  # V does rise with k_max ...
+        assert lyapunov_increase(res) <= 1e-6 * v0 * (dt / 1e-3) ** 2  # ... and only with it
+        assert np.abs(res.error[res.t >= 4.0]).max() < 1e-6 * dt / 1e-3
+
+
+@pytest.mark.parametrize(("coulomb", "payload"), [(0.0, 2.0), (0.2, 2.0), (0.2, 0.0), (0.1, 1.0)])
+def test_an_unknown_payload_and_friction_are_held_without_saturating(
+    drives_paper, coulomb, payload
+):
+    """The robustness study's corners (its issue criteria): with its disturbance observer the
+    drives law never saturates, stays within the joint limits (the guard is on: the run
+    completes) and tracks better than the constant PD on every axis, in the same cells."""
+    doc, _ = scenario.load_document("paper")
+    doc["plant"]["mismatch"] = {"payload": payload}  # the controllers' model does not know it
+    exp = scenario.build(doc, only=["constant", "drives"])
+    assert payload == 0 or _controller(exp, "drives").model is not None  # the nominal robot
+    runs = {n: _run(exp, n, coulomb=coulomb) for n in ("constant", "drives")}
+    assert runs["drives"].complete and not runs["drives"].saturated.any()
+    rms = {n: summary(r, exp.steady_start)["steady_rms_error_m"] for n, r in runs.items()}
+    assert np.all(np.array(rms["drives"]) < np.array(rms["constant"]))
 
 
 def _windows(robot, qd, u):

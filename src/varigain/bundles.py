@@ -124,7 +124,9 @@ class LawData(NamedTuple):
     utilisation: float  # the fraction of each drive's limits the law may use
     dwell: float  # samples k* must stay above rise * k_max before k_max rises
     rise: float  # 1 + delta of that rule
-    rise_budget: float  # the total logarithmic rise of k_max allowed [-]
+    rise_budget: float  # the total logarithmic rise of k_max allowed per axis [-]
+    observer_gain: float  # 1 - exp(-L dt) of the disturbance observer (0: none)
+    inv_dt: float  # 1 / the control period [1/s], for the observer's difference
 
 
 class ControlData(NamedTuple):

@@ -124,7 +124,7 @@ LYAPUNOV_MIN_ORDER = 2.0
 def _exact_row(dt: float, res: Result) -> dict[str, Any]:
     tail = res.t >= res.t[-1] - 1.0
     V = res.lyapunov
-    rise = np.diff(V)
+    rise = metrics.lyapunov_rises(res)  # for the drives law, beyond what k_max's rise allows
     floor = float(V[tail].max())
     up = np.flatnonzero(rise > 0)
     above = up[V[up] > FLOOR_FACTOR * floor]
@@ -160,8 +160,11 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
       first order in dt: the fitted order lies in :data:`ORDER_BAND`;
     * V of eq. (15) rises between samples only as a sampling artefact: its largest rise is
       below :data:`LYAPUNOV_TOLERANCE` V(0) at the scenario's period and shrinks at least as
-      dt^:data:`LYAPUNOV_MIN_ORDER`. The report also says where V rises: how often above its
-      floor (and when), and by how much at the floor, relative to it.
+      dt^:data:`LYAPUNOV_MIN_ORDER` (a fitted order, or every period's rise below the
+      envelope LYAPUNOV_TOLERANCE V(0) (dt / dt_0)^2). For the drives law the rise is the one
+      beyond what k_max's own rise allows (:func:`varigain.metrics.lyapunov_increase`).
+      The report also says where V rises: how often above its floor (and when), and by how
+      much at the floor, relative to it.
     """
     plant = replace(
         exp.plant,
@@ -200,8 +203,24 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
             "lyapunov_rise_over_v0": at_base,
             "lyapunov_rise_order_in_dt": rise_order,
             "lyapunov_tolerance": LYAPUNOV_TOLERANCE,
+            # the envelope: at most the tolerance at the scenario's period, and below it
+            # scaled by (dt / dt_0)^2 at every other one. A fitted order alone would judge
+            # rises at rounding level (all far below the envelope) by their noise.
+            "lyapunov_envelope_ok": bool(
+                all(
+                    r <= LYAPUNOV_TOLERANCE * rows[0]["lyapunov_start"] * (p / base) ** 2
+                    for r, p in zip(rises, periods, strict=True)
+                )
+            ),
             "lyapunov_ok": bool(
-                at_base <= LYAPUNOV_TOLERANCE and rise_order >= LYAPUNOV_MIN_ORDER
+                at_base <= LYAPUNOV_TOLERANCE
+                and (
+                    rise_order >= LYAPUNOV_MIN_ORDER
+                    or all(
+                        r <= LYAPUNOV_TOLERANCE * rows[0]["lyapunov_start"] * (p / base) ** 2
+                        for r, p in zip(rises, periods, strict=True)
+                    )
+                )
             ),  # fmt: skip
         }
         if np.isnan(order):

@@ -56,8 +56,9 @@ from varigain.trajectories import reference_at
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, task kind, then the drives law's flag,
-#: utilisation, dwell, rise and rise budget (:class:`varigain.bundles.LawData`).
-STEP_HEADER = 13
+#: utilisation, dwell, rise, rise budget, observer gain and 1 / dt
+#: (:class:`varigain.bundles.LawData`).
+STEP_HEADER = 15
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
@@ -386,7 +387,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                        task.kind, _vector(vec, table, V_FD), mats[POSTURE, :4, :n],
                        head[8] != 0.0, mats[ROOM_AXES, : room.AXIS_ROWS, :m],
                        mats[ROOM_DRIVES, : room.DRIVE_ROWS, :n], head[9], head[10], head[11],
-                       head[12])  # fmt: skip
+                       head[12], head[13], head[14])  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip

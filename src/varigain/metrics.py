@@ -124,14 +124,17 @@ def lyapunov_increase(result: Result) -> float:
     rise of k_max itself allows: V_{k+1} - rho_k^2 V_k, rho_k = max(1, max_i k_{k+1,i}/k_{k,i})
     (each potential P_i grows at most as k_max^2, ``docs/modelling.md`` §9.2).
     """
-    if len(result.t) < 2:
-        return 0.0
+    return float(max(0.0, lyapunov_rises(result).max())) if len(result.t) > 1 else 0.0
+
+
+def lyapunov_rises(result: Result) -> np.ndarray:
+    """V_{k+1} - rho_k^2 V_k per sample [m^2/s^2] (rho = 1 but for the drives law's rises)."""
     V = result.lyapunov
     kmax = result.kmax
     if not np.any(kmax > 0):
-        return float(max(0.0, np.diff(V).max()))
+        return np.diff(V)
     rho = np.maximum(1.0, (kmax[1:] / kmax[:-1]).max(axis=1))
-    return float(max(0.0, (V[1:] - rho**2 * V[:-1]).max()))
+    return V[1:] - rho**2 * V[:-1]
 
 
 def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: float,
@@ -140,7 +143,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
 
     The commanded current i = tau_cmd / (G K_m) and the voltage R i + K_m G qd it would take,
     as fractions of the limits (at most the utilisation wherever the room allowed k_max above
-    its floor); the feedback |a - xdd_o| over the bound k_max + 2 sqrt(k_max) of eq. (11) at
+    its floor); the feedback |a - xdd_o + d^| over the bound k_max + 2 sqrt(k_max) of eq. (11) at
     the sample's k_max (at most 1); the range of k_max; its total logarithmic rise per axis
     (bounded by the law's budget); and the samples whose room asked for a k_max below
     the floor (where the drives may saturate) or was negative (the reference alone does not
@@ -150,7 +153,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
     current = result.tau_cmd / gk
     voltage = drives.resistance * current + gk * result.qd
     kmax = result.kmax
-    fb = np.abs(result.accel_cmd - result.xdd_ref)
+    fb = np.abs(result.accel_cmd - result.xdd_ref + result.disturbance)
     need = np.sqrt(1.0 + np.maximum(result.room, 0.0)) - 1.0
     rises = np.log(kmax[1:] / kmax[:-1])
     return {

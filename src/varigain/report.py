@@ -277,17 +277,34 @@ def _exact_claim(exp: Experiment, name: str, e: dict[str, Any]) -> list[str]:
         + " s)"
     )
     rise_order = e["lyapunov_rise_order_in_dt"]
+    c = next((c for c in exp.controllers if c.name == name), None)
+    beyond = (
+        (
+            " (for this law: V's rise beyond the (k_new/k_old)² that a rise of k_max "
+            "allows, docs/modelling.md §9.2)"
+        )
+        if c is not None and c.room
+        else ""
+    )
     out.append(
-        f"- **Claim 4b, {name}: the Lyapunov function of eq. (15) never increases.** At dt = "
+        f"- **Claim 4b, {name}: the Lyapunov function of eq. (15) never increases{beyond}.** "
+        f"At dt = "
         f"{exp.settings.control_period:g} s V falls from {_fmt(base['lyapunov_start'])} to its "
         f"floor {_fmt(base['lyapunov_floor'])} m²/s² (the largest V of the last second: the "
         f"hold's residual, O(dt²)); {where}, and at the floor it rises by at most "
         f"{100 * base['max_rise_at_floor_over_floor']:.3g} % of the floor. Largest rise: "
         f"{_fmt(e['lyapunov_rise_over_v0'])} V(0), shrinking as dt^"
         + (f"{rise_order:.2f}" if math.isfinite(rise_order) else "∞")
-        + f" over dt = {periods} s. Criterion: every rise is a sampling artefact, at most "
-        f"{e['lyapunov_tolerance']:g} V(0) and shrinking at least as dt². Verdict: "
-        f"{_yes(e['lyapunov_ok'])}."
+        + f" over dt = {periods} s"
+        + (
+            ""
+            if not e.get("lyapunov_envelope_ok")
+            else f", and below the envelope {e['lyapunov_tolerance']:g} V(0)·(dt/dt₀)² at every "
+            "period"
+        )
+        + f". Criterion: every rise is a sampling artefact, at most "
+        f"{e['lyapunov_tolerance']:g} V(0) and shrinking at least as dt² (fitted, or inside "
+        f"that envelope). Verdict: {_yes(e['lyapunov_ok'])}."
     )
     return out
 

@@ -35,7 +35,8 @@ ARRAYS: dict[str, tuple[str, str]] = {
     "kp": ("1/s^2", "proportional gains K_p (diagonal)"),
     "kv": ("1/s", "derivative gains K_v (diagonal)"),
     "kmax": ("m/s^2", "the drives law's k_max(t) (a_max = 'drives'; 0 for other laws)"),
-    "room": ("m/s^2", "the drives law's room w s* around xdd_o (0 for other laws)"),
+    "room": ("m/s^2", "the drives law's room w s* around xdd_o - d^ (0 for other laws)"),
+    "disturbance": ("m/s^2", "the drives law's estimate d^ of xdd - a (0 without observer)"),
     "force": ("N", "contact force f_m the tool exerts (the plant's, true)"),
     "force_sensed": ("N", "the force sensor's reading of f_m, what the controller used"),
     "tau_cmd": ("N m", "commanded joint torque"),
@@ -59,6 +60,7 @@ _CART = {
     "kv": law.KV,
     "kmax": law.KMAX,
     "room": law.ROOM,
+    "disturbance": law.DHAT,
     "force_sensed": law.FS,
 }
 
@@ -93,6 +95,7 @@ class Result:
     kv: np.ndarray
     kmax: np.ndarray
     room: np.ndarray
+    disturbance: np.ndarray
     force: np.ndarray
     force_sensed: np.ndarray
     tau_cmd: np.ndarray

@@ -33,10 +33,10 @@ from varigain.models.task import task_error
 
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 #: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).
-#: KMAX and ROOM are the drives law's (:mod:`varigain.control.room`): the k_max it used and
-#: its room w_i s* [m/s^2]; zero for the other laws.
-X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS, KMAX, ROOM = range(16)
-CART_ROWS = 16
+#: KMAX, ROOM and DHAT are the drives law's (:mod:`varigain.control.room`): the k_max it used,
+#: its room w_i s* and its disturbance estimate [m/s^2]; zero for the other laws.
+X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS, KMAX, ROOM, DHAT = range(17)
+CART_ROWS = 17
 
 
 #: Slot of the law's scratch ``LawWork.scratch`` after the task inverse's
@@ -148,12 +148,13 @@ def follow_drives(law, qd, M, cart, work):
     On entry ``work.tau`` and ``work.y`` are the torque and joint acceleration at a = xdd_o
     (no feedback), and ``work.Jinv`` the inverse that maps a to y (damped near a singularity,
     J# for n > m): the torque is affine in a with B = M J^-1 (:mod:`varigain.control.room`),
-    whatever the task. The room s* of the box around xdd_o, k_max,i(t) by
-    :func:`room.follow_room`, then the saturating gains with that k_max and
-    v_0 = sqrt(k_max / k_p), and the torque moved by B (a - xdd_o).
+    whatever the task. The feed-forward loses the disturbance estimate d^
+    (:func:`room.observe`, zero without an observer); then the room s* of the box around
+    xdd_o - d^, k_max,i(t) by :func:`room.follow_room`, the saturating gains with that k_max
+    and v_0 = sqrt(k_max / k_p), and the torque moved by B (a - xdd_o + d^).
     """
     n, m = work.n, work.m
-    Jinv, y, tau, state = work.Jinv, work.y, work.tau, work.rule
+    Jinv, tau, state = work.Jinv, work.tau, work.rule
     B = work.scratch[B_SLOT]
     for j in range(n):
         for i in range(m):
@@ -162,20 +163,38 @@ def follow_drives(law, qd, M, cart, work):
                 v += M[j, k] * Jinv[k, i]
             B[j, i] = v
     axes = law.room_axes
+    for i in range(m):  # the feed-forward: xdd_o less the disturbance estimate (0 without)
+        cart[DHAT, i] = room.observe(axes, state, law.observer_gain, law.inv_dt, cart[XDOT, i],
+                                     i)  # fmt: skip
+    _move(work, B, DHAT, -2)  # to the torque at a = xdd_o - d^
     s = room.drive_room(B[:, :m], tau, law.room_drives, law.utilisation, qd, axes[room.SHAPE])
     for i in range(m):
         cart[ROOM, i] = axes[room.SHAPE, i] * s
         cart[KMAX, i] = room.follow_room(axes, state, s, law.dwell, law.rise, law.rise_budget, i)
+        state[room.ROOM_PREV, i] = s
     _feedback(gains_kernels.SATURATING, law.shape, state, cart, m)
+    _move(work, B, ACC, XDDO)  # by the feedback
+    for i in range(m):
+        cart[ACC, i] -= cart[DHAT, i]
+        state[room.A_PREV, i] = cart[ACC, i]
+
+
+@njit(cache=True, inline="always")
+def _move(work, B, row, base):
+    """work.y and work.tau moved by a task acceleration: cart[row] - cart[base].
+
+    ``base`` -2: by -cart[row] alone.
+    """
+    n, m, Jinv, y, tau, cart = work.n, work.m, work.Jinv, work.y, work.tau, work.cart
     for j in range(n):
         v = 0.0
         for r in range(m):
-            v += Jinv[j, r] * (cart[ACC, r] - cart[XDDO, r])
+            v += Jinv[j, r] * (cart[row, r] - cart[base, r] if base >= 0 else -cart[row, r])
         y[j] += v
     for i in range(n):
         v = 0.0
-        for j in range(m):
-            v += B[i, j] * (cart[ACC, j] - cart[XDDO, j])
+        for r in range(m):
+            v += B[i, r] * (cart[row, r] - cart[base, r] if base >= 0 else -cart[row, r])
         tau[i] += v
 
 

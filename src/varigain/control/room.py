@@ -42,15 +42,17 @@ from varigain.models import SerialChain
 GEAR = 4
 DRIVE_ROWS = 5
 #: Rows of :attr:`varigain.bundles.LawData.room_axes`, per task axis: the box's shape w [-],
-#: the cap on k_max and its floor [m/s^2].
-SHAPE, CAP, FLOOR = range(3)
-AXIS_ROWS = 3
+#: the cap on k_max and its floor [m/s^2], and the bound on the disturbance estimate [m/s^2].
+SHAPE, CAP, FLOOR, DMAX = range(4)
+AXIS_ROWS = 4
 #: Rows of the law's state (:attr:`varigain.bundles.LoopState.law`), per task axis: the gain
 #: parameters the law reads this sample (k_p, k_max(t), v_0(t) = sqrt(k_max/k_p), laid out as
-#: :func:`varigain.control.gains.axis_gains` reads them), the dwell counter [samples] and the
-#: logarithmic rise of k_max used so far [-].
-KP, KMAX, V0, DWELL, USED = range(5)
-STATE_ROWS = 5
+#: :func:`varigain.control.gains.axis_gains` reads them), the dwell counter [samples], the
+#: logarithmic rise of k_max used so far [-], and the disturbance observer's: the last
+#: sample's task velocity [m/s] (NaN before the first), commanded acceleration [m/s^2] and
+#: room [m/s^2], and the estimate d^ [m/s^2].
+KP, KMAX, V0, DWELL, USED, XD_PREV, A_PREV, ROOM_PREV, DHAT = range(9)
+STATE_ROWS = 9
 
 
 @njit(cache=True, inline="always")
@@ -195,6 +197,10 @@ class DriveRoom:
         rise: delta of that rule [-].
         rise_budget: the total logarithmic rise of k_max over a run, per axis [-]; V of
             eq. (15) stays below V(0) exp(2 m rise_budget).
+        observer: the bandwidth L [rad/s] of the disturbance observer (0: none). It estimates
+            the task acceleration the model misses (payload, friction) and adds it to the
+            feed-forward, inside the same room (:func:`observe`).
+        disturbance_bound: the bound on each axis's estimate [m/s^2] (anti-windup).
     """
 
     shape: np.ndarray
@@ -204,6 +210,8 @@ class DriveRoom:
     dwell: float = 0.05
     rise: float = 0.05
     rise_budget: float = 10.0
+    observer: float = 0.0
+    disturbance_bound: float = 3.0
 
     def __post_init__(self) -> None:
         """Validate: positive finite numbers, the shape and the cap one per axis."""
@@ -214,7 +222,10 @@ class DriveRoom:
         if cap.shape != shape.shape or np.any(np.isnan(cap)) or np.any(cap <= 0):
             raise ConfigError(f"the drives law's cap must be {shape.size} numbers > 0 (inf: "
                               f"none); got {cap}")  # fmt: skip
-        for name in ("floor", "dwell", "rise", "rise_budget"):
+        if not (isinstance(self.observer, int | float) and 0 <= self.observer < np.inf):
+            raise ConfigError(f"the drives law's observer must be a bandwidth >= 0 rad/s; got "
+                              f"{self.observer!r}")  # fmt: skip
+        for name in ("floor", "dwell", "rise", "rise_budget", "disturbance_bound"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise ConfigError(f"the drives law's {name} must be a finite number > 0; "
@@ -231,16 +242,40 @@ class DriveRoom:
         if drives is None:
             raise ConfigError(f"the drives law needs drive data; robot {robot.name!r} has none")
         m = self.shape.shape[0]
-        axes = np.vstack([self.shape, self.cap, np.full(m, self.floor)])
+        axes = np.vstack([self.shape, self.cap, np.full(m, self.floor),
+                          np.full(m, self.disturbance_bound)])  # fmt: skip
         rows = np.vstack([drives.as_array(), np.asarray(robot.gear, float)])
         dwell = float(max(1, round(self.dwell / dt)))
+        gain = -float(np.expm1(-self.observer * dt))  # 1 - exp(-L dt)
         return (True, axes, rows, float(self.utilisation), dwell, 1.0 + self.rise,
-                float(self.rise_budget))  # fmt: skip
+                float(self.rise_budget), gain, 1.0 / dt)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def observe(axes, state, gain, inv_dt, xdot, i):
+    """The disturbance estimate d^_i [m/s^2] at this sample (``docs/modelling.md`` §9.2).
+
+    With the model exact the task acceleration is the commanded one, xdd = a; what the
+    model misses adds d: xdd = a + d. The observer low-passes the residual of the last
+    period, d^ <- d^ + gain ((xd_k - xd_{k-1}) / dt - a_{k-1} - d^), gain = 1 - exp(-L dt),
+    and clips d^ at DMAX. Anti-windup: where the last sample's room was negative (the
+    drives may have clipped, so a was not what the plant got) d^ holds.
+    """
+    prev = state[XD_PREV, i]
+    d = state[DHAT, i]
+    if prev == prev and state[ROOM_PREV, i] >= 0.0:  # not the first sample (NaN)
+        d += gain * ((xdot - prev) * inv_dt - state[A_PREV, i] - d)
+        bound = axes[DMAX, i]
+        d = min(max(d, -bound), bound)
+        state[DHAT, i] = d
+    state[XD_PREV, i] = xdot
+    return d
 
 
 def no_room(n: int, m: int) -> tuple:
     """The LawData fields of a law that does not follow the drives."""
-    return (False, np.zeros((AXIS_ROWS, m)), np.zeros((DRIVE_ROWS, n)), 0.0, 0.0, 0.0, 0.0)
+    return (False, np.zeros((AXIS_ROWS, m)), np.zeros((DRIVE_ROWS, n)), 0.0, 0.0, 0.0, 0.0,
+            0.0, 0.0)  # fmt: skip
 
 
 def initial_state(kp: np.ndarray) -> np.ndarray:
@@ -248,4 +283,5 @@ def initial_state(kp: np.ndarray) -> np.ndarray:
     state = np.zeros((STATE_ROWS, kp.shape[0]))
     state[KP] = kp
     state[KMAX] = np.inf
+    state[XD_PREV] = np.nan
     return state

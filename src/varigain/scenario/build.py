@@ -427,7 +427,8 @@ def _posture(table: dict[str, Any], n: int, m: int) -> Posture:
     return Posture(**{k: np.array(v) for k, v in table.items()})
 
 
-_ROOM_KEYS = ("kmax_cap", "kmax_floor", "room_shape", "rise_dwell", "rise_factor", "rise_budget")
+_ROOM_KEYS = ("kmax_cap", "kmax_floor", "room_shape", "rise_dwell", "rise_factor", "rise_budget",
+              "observer", "disturbance_bound")  # fmt: skip
 
 
 def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> DriveRoom | None:
@@ -441,7 +442,9 @@ def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> Drive
     options = {
         field: c[key]
         for key, field in (("kmax_floor", "floor"), ("rise_dwell", "dwell"),
-                           ("rise_factor", "rise"), ("rise_budget", "rise_budget"))
+                           ("rise_factor", "rise"), ("rise_budget", "rise_budget"),
+                           ("observer", "observer"),
+                           ("disturbance_bound", "disturbance_bound"))
         if key in c
     }  # fmt: skip
     shape = np.array(c.get("room_shape", np.ones(m)), float)

@@ -184,6 +184,8 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "rise_dwell": ("float", _POS, "the drives law: k* above (1 + delta) k_max this long [s]"),
     "rise_factor": ("float", _POS, "the drives law's delta of the rise rule [-] (default 0.05)"),
     "rise_budget": ("float", _POS, "the drives law's log rise of k_max per axis [-] (default 10)"),
+    "observer": ("float", _NONNEG, "the drives law's disturbance observer bandwidth [rad/s]"),
+    "disturbance_bound": ("float", _POS, "bound on that observer's estimate [m/s^2] (default 3)"),
     "shape": ("choice", tuple(SHAPES), "shape function of Remark 1"),
     "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s] (default sqrt(k_max / k_p))"),
     "force_feedforward": ("bool", _ANY, "add J^T f_m"),
