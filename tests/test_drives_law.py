@@ -238,3 +238,48 @@ def test_drives_law_keys_need_a_max_drives():
 def test_drive_room_refuses_bad_parameters_by_name(field, value):
     with pytest.raises(ConfigError, match=field):
         DriveRoom(np.ones(3), np.full(3, np.inf), **{field: value})
+
+
+def test_polishing_through_the_shipped_sensor_holds_10_n_without_chatter():
+    """The polish scenario's issue criteria, computed from its runs: the drives law's
+    normal-force error and path error at most the constant law's, no saturated sample, and at
+    most twice the target after the first contact (docs/modelling.md §6.1)."""
+    doc, _ = scenario.load_document("polish")
+    exp = scenario.build(doc, only=["constant", "drives"])
+    n, target = exp.plant.contact.normal, 10.0
+    s, runs = {}, {}
+    for name in ("constant", "drives"):
+        runs[name] = _run(exp, name)
+        s[name] = exp.summary(runs[name], _controller(exp, name))
+    assert not runs["drives"].saturated.any()
+    assert s["drives"]["normal_force_error_rms_N"] <= s["constant"]["normal_force_error_rms_N"]
+    assert np.all(np.array(s["drives"]["steady_rms_path_error_m"])
+                  <= np.array(s["constant"]["steady_rms_path_error_m"]))  # fmt: skip
+    pressing = -(runs["drives"].force @ n)  # what the tool exerts, along the inward normal
+    first = np.flatnonzero(pressing > 0)[0]
+    assert pressing[first:].max() <= 2 * target
+    assert s["drives"]["contact_losses"] == 0
+
+
+def test_a_controller_may_carry_its_own_impedance_matrices():
+    doc, _ = scenario.load_document("polish")
+    exp = scenario.build(doc, only=["constant", "drives"])
+    assert np.allclose(np.diag(_controller(exp, "drives").impedance.damping), [100, 100, 300])
+    assert np.allclose(np.diag(_controller(exp, "constant").impedance.damping), [100, 100, 10])
+    doc["controllers"]["drives"]["impedance"]["damping"] = [100.0, 100.0, -1.0]
+    with pytest.raises(ConfigError, match=r"controllers\.drives\.impedance: impedance damping B"):
+        scenario.build(doc, only=["drives"])
+    doc["controllers"]["drives"]["impedance"] = {"normal_force": 5.0}  # the scenario's alone
+    with pytest.raises(ConfigError, match=r"unknown key 'controllers\.drives\.impedance\."):
+        scenario.build(doc, only=["drives"])
+
+
+def test_the_panda_with_torque_limited_drives_never_saturates_and_tracks_as_well():
+    """The Panda's URDF gives effort limits only: constant windows, the same law."""
+    doc, _ = scenario.load_document("panda")
+    exp = scenario.build(doc, only=["variable", "drives"])
+    runs = {n: _run(exp, n) for n in ("variable", "drives")}
+    assert exp.robot.drives.torque_only
+    assert runs["drives"].complete and not runs["drives"].saturated.any()
+    rms = {n: summary(r, exp.steady_start)["steady_rms_error_m"] for n, r in runs.items()}
+    assert np.all(np.array(rms["drives"]) <= np.array(rms["variable"]))

@@ -161,6 +161,16 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     target = _force_target(imp, plant.contact, m)
     # its messages name the matrix: "impedance stiffness K ..."
     impedance = Impedance(inertia, damping, stiffness, imp.get("max_acceleration"), target)
+
+    def own_impedance(cname: str, table: dict[str, Any]) -> Impedance:
+        """The scenario's impedance with a controller's own matrices (its outer loop)."""
+        if not table:
+            return impedance
+        mats = {k: np.asarray(v, float) if np.ndim(v) else np.full(m, float(v))
+                for k, v in table.items()}  # fmt: skip
+        return _wrap(f"controllers.{cname}.impedance",
+                     lambda: replace(impedance, **mats))  # fmt: skip
+
     # eq. (11)'s xdd_0 bounds the reference acceleration xdd_o = xdd_d - xdd_a: the path's peak,
     # plus the impedance filter's bound when it has one (docs/modelling.md §2)
     xdd0 = trajectory.peak_acceleration(settings.horizon)
@@ -178,8 +188,8 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             {"force_feedforward": c["force_feedforward"]} if "force_feedforward" in c else {}
         )
         extra["room"] = _room(cname, c, m, checked.get("design", {}))
-        controllers.append(Controller(cname, gains, impedance, model=known, posture=posture,
-                                      **extra))  # fmt: skip
+        controllers.append(Controller(cname, gains, own_impedance(cname, c.get("impedance", {})),
+                                      model=known, posture=posture, **extra))  # fmt: skip
     start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
     q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})

@@ -190,6 +190,11 @@ CONTROLLER_SCHEMA: dict[str, Any] = {
     "velocity_scale": ("vector", _POS, "v_0 of eq. (10) [m/s] (default sqrt(k_max / k_p))"),
     "force_feedforward": ("bool", _ANY, "add J^T f_m"),
 }
+# a controller's own impedance (its outer loop): the filter's matrices; the force target and
+# the acceleration bound stay the scenario's, so that eq. (11)'s xdd_0 is one for all
+CONTROLLER_SCHEMA["impedance"] = {
+    k: SCHEMA["impedance"][k] for k in ("inertia", "damping", "stiffness")
+}
 REQUIRED = {
     "robot": ("start",),
     "trajectory": ("kind",),
