@@ -86,6 +86,36 @@ def step_latency(exp, repeats: int) -> float:
     return float(np.median(batches))
 
 
+def drives_ab(horizon: float, repeats: int) -> dict:
+    """The drives law against the paper's variable law, A/B interleaved in one run.
+
+    The issue's budget: the loop with "drives" at most 15 % over the variable law, the single
+    step at or under 2.5 us. Both with and without the disturbance observer.
+    """
+    doc, _ = scenario.load_document("paper")
+    exp = scenario.build(doc, only=["variable", "drives"])
+    exp = replace(exp, settings=replace(exp.settings, horizon=horizon))
+    var, drv = exp.controllers
+    plain = replace(drv, room=replace(drv.room, observer=0.0))
+    laws = {"variable": var, "drives": drv, "drives without observer": plain}
+    walls: dict[str, list[float]] = {k: [] for k in laws}
+    for c in laws.values():  # warm-up: compiled and cached
+        simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    for _ in range(repeats):
+        for k, c in laws.items():
+            t0 = time.perf_counter()
+            simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+            walls[k].append(time.perf_counter() - t0)
+    out: dict = {k: {"wall_s": float(np.median(w)), "real_time_factor": horizon / np.median(w)}
+                 for k, w in walls.items()}  # fmt: skip
+    for k in ("drives", "drives without observer"):
+        out[k]["over_variable"] = out[k]["wall_s"] / out["variable"]["wall_s"] - 1.0
+    for k, c in (("variable", var), ("drives", drv)):
+        out[k]["step_latency_us"] = 1e6 * step_latency(replace(exp, controllers=(c, c)),
+                                                       7 if repeats < 5 else 25)  # fmt: skip
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true", help="short horizons, fewer repeats")
@@ -117,6 +147,7 @@ def main() -> int:
             out["varigain"][key] = {"horizon_s": horizon, "wall_s": wall,
                                     "real_time_factor": horizon / wall}  # fmt: skip
     out["varigain"]["step_latency_us"] = 1e6 * step_latency(exp, 7 if smoke else 25)
+    out["varigain"]["drives_ab"] = drives_ab(horizon, repeats if smoke else 2 * repeats + 1)
     # 2. the whole `varigain paper` job: warm (compiled kernels, its design cached), and cold
     # (empty compile and design caches: the design of its a_max = "auto" controller included);
     # and `varigain design paper`, certificate included (#11 asks for under 30 s)
@@ -268,6 +299,13 @@ def print_table(out: dict) -> None:
         print(f"{'pinocchio, panda':<28} {'variable':<10} {p['real_time_factor']:>12.1f} "
               f"{faster:>15.0f}x {p['max_error_difference_m']:>13.2e}")  # fmt: skip
     print(f"\nsingle step (Python call): {v['step_latency_us']:.2f} us median")
+    ab = v.get("drives_ab", {})
+    for k, r in ab.items():
+        over = (
+            f", {100 * r['over_variable']:+.1f} % over the variable law" if k != "variable" else ""
+        )
+        step = f", step {r['step_latency_us']:.2f} us" if "step_latency_us" in r else ""
+        print(f"drives A/B: {k:<24} {r['real_time_factor']:>8.0f}x real time{over}{step}")
     if "paper_cli_warm_s" in v:
         print(f"varigain paper end to end: warm {v['paper_cli_warm_s']:.1f} s, "
               f"cold {v['paper_cli_cold_s']:.1f} s (its a_max design included)")  # fmt: skip
