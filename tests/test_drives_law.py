@@ -283,3 +283,50 @@ def test_the_panda_with_torque_limited_drives_never_saturates_and_tracks_as_well
     assert runs["drives"].complete and not runs["drives"].saturated.any()
     rms = {n: summary(r, exp.steady_start)["steady_rms_error_m"] for n, r in runs.items()}
     assert np.all(np.array(rms["drives"]) <= np.array(rms["variable"]))
+
+
+def test_no_sample_of_the_robustness_study_commands_more_than_the_utilisation():
+    """Every run of the robustness study's grid (Coulomb 0-0.2 x unknown payload 0-2 kg),
+    every sample: the command itself within utilisation x the current and voltage limits of
+    the controller's model, with the drives seeing the speeds of the real (mismatched) arm."""
+    doc, _ = scenario.load_document("paper")
+    checked = 0
+    for payload in (0.0, 0.5, 1.0, 1.5, 2.0):
+        doc["plant"]["mismatch"] = {"payload": payload}
+        exp = scenario.build(doc, only=["drives"])
+        c = _controller(exp, "drives")
+        for coulomb in np.linspace(0.0, 0.2, 11):
+            res = _run(exp, "drives", coulomb=float(coulomb))
+            assert res.complete, (payload, coulomb, res.message)
+            current, voltage = _commanded(exp.robot, res)  # the model's drives, as given
+            u = c.room.utilisation
+            assert current.max() <= u * (1 + 1e-9) and voltage.max() <= u * (1 + 1e-9)
+            assert not res.saturated.any()
+            checked += 1
+    assert checked == 55
+
+
+def test_the_room_the_loop_recorded_equals_a_linear_programme(drives_paper, nominal):
+    """The loop's own record: at 200 samples of the paper run, the recorded room is the LP's
+    largest box around the recorded xdd_o - d^, with B and h from the recorded state."""
+    res = nominal["drives"]
+    robot = drives_paper.robot
+    u = _controller(drives_paper, "drives").room.utilisation
+    for k in np.linspace(1, len(res.t) - 1, 200).astype(int):
+        q, qd, f = res.q[k], res.qd[k], res.force_sensed[k]
+        terms = robot.terms(q, qd)
+        B = terms.M @ np.linalg.inv(terms.J)
+        h = terms.c + terms.g - B @ terms.jdqd + terms.J.T @ f
+        t = B @ (res.xdd_ref[k] - res.disturbance[k]) + h
+        lo, hi = _windows(robot, qd, u)
+        spread = np.abs(B).sum(axis=1)
+        s_np = np.min(np.minimum(hi - t, t - lo) / spread)
+        rows, rhs = [], []
+        for sigma in itertools.product((-1.0, 1.0), repeat=3):
+            d = B @ np.array(sigma)
+            rows += [d, -d]
+            rhs += [hi - t, t - lo]
+        lp = linprog([-1.0], A_ub=np.concatenate(rows).reshape(-1, 1), b_ub=np.concatenate(rhs),
+                     bounds=[(None, None)], method="highs")  # fmt: skip
+        assert lp.status == 0 and lp.x[0] == pytest.approx(res.room[k, 0], rel=1e-7)
+        assert s_np == pytest.approx(res.room[k, 0], rel=1e-9)

@@ -56,3 +56,35 @@ def test_validation():
         circle([0, 0, 0], 0.1, 1.0, u=(1, 0, 0), v=(1, 0, 0))
     with pytest.raises(ConfigError, match="duration must be a finite number > 0 s; got 0"):
         min_jerk([0, 0, 0], [1, 0, 0], 0)
+
+
+def test_an_approach_starts_at_the_start_and_is_the_path_from_its_duration_on():
+    """trajectory.approach: the offset to the start fades out with the min-jerk law."""
+    from varigain.trajectories import approach, enveloped_sine
+
+    path = enveloped_sine([0.3, 0.2, 0.56], [0.05, -0.05, 0.0])
+    start = np.array([0.0, 0.22, 0.56])
+    a = approach(path, start, 3.0)
+    x, xd, xdd = a.at(0.0)
+    assert np.allclose(x, start, atol=1e-15) and np.allclose(xd, path.at(0.0)[1])
+    for t in (3.0, 3.5, 10.0):
+        assert all(np.array_equal(u, v) for u, v in zip(a.at(t), path.at(t), strict=True))
+    ts = np.linspace(0.0, 3.0, 3001)
+    X, XD, XDD = a.sample(ts)
+    assert np.allclose(np.gradient(X, ts, axis=0)[1:-1], XD[1:-1], atol=1e-5)
+    assert np.allclose(np.gradient(XD, ts, axis=0)[1:-1], XDD[1:-1], atol=1e-4)
+    assert a.bandwidth() >= 2 * np.pi / 3.0
+
+
+def test_a_scenario_may_approach_its_path_instead_of_stepping_onto_it():
+    from varigain import scenario
+    from varigain.errors import ConfigError
+
+    doc, _ = scenario.load_document("paper")
+    doc["trajectory"]["approach"] = 3.0
+    exp = scenario.build(doc, only=["constant"])
+    assert np.allclose(exp.trajectory.at(0.0)[0], doc["robot"]["start"], atol=1e-15)
+    assert exp.xdd0.max() < 1.0  # the step's transient is planned, not commanded at once
+    doc["trajectory"]["approach"] = -1.0
+    with pytest.raises(ConfigError, match=r"trajectory\.approach: expected a finite number > 0"):
+        scenario.build(doc, only=["constant"])

@@ -19,11 +19,36 @@ HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
 #: Added to a position kind for a pose's trajectory: the position rows follow the kind, the
 #: three orientation rows a slerp (:func:`oriented`), whose 5 parameters end ``params``.
 ORIENTED = 16
+#: Added to a kind for a planned approach from the start onto it (:func:`approach`), whose
+#: m + 1 parameters (the offset, then the duration) end ``params``.
+APPROACH = 64
 
 
 @njit(cache=True)
 def reference_at(kind, params, m, t, x, xd, xdd):
     """Fill desired position [m], velocity [m/s] and acceleration [m/s^2] at time ``t`` [s].
+
+    An approach (kind >= APPROACH) is the inner trajectory plus the offset of its start from
+    the robot's, faded out by the minimum-jerk time law over its duration T:
+    x = x_in + (1 - s(t / T)) (x_start - x_in(0)), so it starts at the start and is the inner
+    trajectory from T on.
+    """
+    if kind >= APPROACH:
+        o = params.shape[0] - (m + 1)
+        _reference(kind - APPROACH, params[:o], m, t, x, xd, xdd)
+        s, sd, sdd = _quintic(t, 0.0, params[o + m])
+        for i in range(m):
+            off = params[o + i]
+            x[i] += (1.0 - s) * off
+            xd[i] -= sd * off
+            xdd[i] -= sdd * off
+    else:
+        _reference(kind, params, m, t, x, xd, xdd)
+
+
+@njit(cache=True, inline="always")
+def _reference(kind, params, m, t, x, xd, xdd):
+    """:func:`reference_at` without an approach.
 
     A pose's orientation rows (kind >= ORIENTED, the last three) get the rotation vector r
     [rad] of the slerp R_f exp(s(t) w) in the task frame, and its rates w s' [rad/s] and
@@ -154,6 +179,9 @@ class Trajectory:
         rate a^(1/p) times p; for a minimum-jerk move, 2 pi over its duration; 0 for a hold.
         """
         m, p = self.dim, self.params
+        if self.kind >= APPROACH:
+            base = Trajectory(self.kind - APPROACH, p[: -(m + 1)], m).bandwidth()
+            return max(base, float(2.0 * np.pi / p[-1]))
         if self.kind >= ORIENTED:
             base = Trajectory(self.kind - ORIENTED, p[:-5], m - 3).bandwidth()
             return max(base, float(2.0 * np.pi / p[-1]) if np.any(p[-5:-2]) else 0.0)
@@ -285,3 +313,22 @@ def oriented(
     params = np.concatenate([position.params, w, [float(t0), float(duration)]])
     label = f"{position.label}, orientation {'held' if not np.any(w) else 'slerped'}"
     return Trajectory(position.kind + ORIENTED, params, position.dim + 3, label)
+
+
+def approach(inner: Trajectory, start: object, duration: float) -> Trajectory:
+    """``inner`` reached from ``start`` [m] along a planned approach of ``duration`` [s].
+
+    Instead of a step from the start onto the path (the paper's 0.3 m), the offset between
+    them fades out with the minimum-jerk time law (:func:`reference_at`): zero velocity and
+    acceleration added at both ends, the inner trajectory itself from ``duration`` on.
+    """
+    if inner.kind >= APPROACH:
+        raise ConfigError("the trajectory already has an approach")
+    x0 = _vec("start", start, inner.dim)
+    if not (np.isfinite(duration) and duration > 0):
+        raise ConfigError(f"the approach's duration must be a finite number > 0 s; got "
+                          f"{duration!r}")  # fmt: skip
+    offset = x0 - inner.at(0.0)[0]
+    params = np.concatenate([inner.params, offset, [float(duration)]])
+    return Trajectory(inner.kind + APPROACH, params, inner.dim,
+                      f"{inner.label}, approached over {duration:g} s")  # fmt: skip

@@ -33,7 +33,15 @@ from varigain.scenario.schema import (
     _wrap,
 )
 from varigain.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
-from varigain.trajectories import Trajectory, circle, enveloped_sine, hold, min_jerk, oriented
+from varigain.trajectories import (
+    Trajectory,
+    approach,
+    circle,
+    enveloped_sine,
+    hold,
+    min_jerk,
+    oriented,
+)
 
 
 @dataclass(frozen=True)
@@ -144,6 +152,10 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         trajectory = _wrap("task", lambda: oriented(
             trajectory, task.get("rotation", (0.0, 0.0, 0.0)), task.get("rotation_start", 0.0),
             task.get("rotation_duration", 1.0)))  # fmt: skip
+    start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
+    if "approach" in checked["trajectory"]:
+        trajectory = _wrap("trajectory.approach", lambda: approach(
+            trajectory, start, checked["trajectory"]["approach"]))  # fmt: skip
     nyquist = np.pi / settings.control_period
     if trajectory.bandwidth() >= nyquist:
         raise ConfigError(
@@ -190,7 +202,6 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         extra["room"] = _room(cname, c, m, checked.get("design", {}))
         controllers.append(Controller(cname, gains, own_impedance(cname, c.get("impedance", {})),
                                       model=known, posture=posture, **extra))  # fmt: skip
-    start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
     q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
@@ -345,7 +356,7 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
         "circle": circle,
     }
     make = makers[kind]  # fmt: skip
-    given = {k: v for k, v in t.items() if k != "kind"}
+    given = {k: v for k, v in t.items() if k not in ("kind", "approach")}
     allowed = list(inspect.signature(make).parameters)
     for key in given:
         if key not in allowed:

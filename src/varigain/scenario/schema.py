@@ -77,6 +77,7 @@ SCHEMA: dict[str, Any] = {
         "u": ("pvector", _ANY, "first in-plane unit vector"),
         "v": ("pvector", _ANY, "second in-plane unit vector"),
         "phase": ("float", _ANY, "phase [rad]"),
+        "approach": ("float", _POS, "a planned min-jerk approach from the start [s]"),
     },
     "environment": {
         "enabled": ("bool", _ANY, "contact on"),
