@@ -74,6 +74,7 @@ def test_the_drag_opposes_the_sliding_with_mu_times_the_normal_force():
 
 def test_streamed_interaction_metrics_equal_those_of_the_full_records():
     exp = _polish()
+    bounced = []
     for c in exp.controllers:
         res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
         full = exp.summary(res, c)
@@ -84,7 +85,8 @@ def test_streamed_interaction_metrics_equal_those_of_the_full_records():
         for key in ("force_error_rms_N", "normal_force_error_rms_N", "steady_rms_path_error_m",
                     "peak_force_N", "contact_fraction", "contact_losses", "sliding_work_J"):  # fmt: skip
             assert np.allclose(part[key], full[key], rtol=1e-12, atol=1e-300), (key, c.name)
-        assert full["contact_losses"] >= 1 and 0 < full["contact_fraction"] < 1  # bounces
+        bounced.append(full["contact_losses"] >= 1 and 0 < full["contact_fraction"] < 1)
+    assert any(bounced)  # the bounces' metrics were exercised (the drives law does not bounce)
 
 
 @pytest.mark.parametrize(

@@ -384,7 +384,9 @@ def _numeric_keys(schema, prefix=""):
 @pytest.mark.parametrize("key,kind", list(_numeric_keys(scenario.SCHEMA))
                          + [(f"controllers.variable.{k}", s[0])
                             for k, s in scenario.CONTROLLER_SCHEMA.items()
-                            if s[0] in ("float", "vector")]
+                            if not isinstance(s, dict) and s[0] in ("float", "vector")]
+                         + list(_numeric_keys(scenario.CONTROLLER_SCHEMA["impedance"],
+                                              "controllers.drives.impedance"))
                          + [("controllers.constant.kv", "vector")])  # fmt: skip
 @pytest.mark.parametrize("value", ["1e-320", "1e308", "-1e308", "1e300", "0", "-0.0"])
 def test_absurd_values_are_accepted_or_refused_never_crash(key, kind, value):

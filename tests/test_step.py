@@ -103,7 +103,8 @@ def test_step_refuses_bad_input_by_name_and_keeps_its_state(paper, stepper, args
         stepper.step(*args)
     assert message in str(info.value)
     after = _state(stepper)
-    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+    same = [np.array_equal(b, a, equal_nan=True) for b, a in zip(before, after, strict=True)]
+    assert all(same)  # NaN: the drives law's "no previous sample"
 
 
 def test_step_accepts_lists_ints_and_float32_as_float64(paper, stepper):

@@ -282,7 +282,7 @@ def test_the_shipped_robustness_study_crosses_friction_payload_and_two_a_max():
     from varigain.sweep import study
 
     s = study.load("robustness")
-    assert s.scenario == "paper" and s.controllers == ["constant", "variable"]
+    assert s.scenario == "paper" and s.controllers == ["constant", "variable", "drives"]
     assert [k for k, _ in s.values] == ["controllers.variable.a_max"]
     assert s.values[0][1] == [[1.5, 10.0, 10.0], "auto"]
 
