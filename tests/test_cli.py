@@ -18,7 +18,7 @@ def test_paper_writes_the_results_folder(tmp_path, capsys):
     for f in ("report.md", "metrics.json", "constant.npz", "variable.npz", "errors_variable.png",
               "errors_constant.png", "voltages_constant.png", "voltages_variable.png",
               "kp_variable.png", "currents_constant.png", "path_xy.png", "contact_force.png",
-              "coulomb_sweep.png"):  # fmt: skip
+              "coulomb_sweep.png", "room_drives.png", "kp_drives.png"):  # fmt: skip
         assert f in names
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "paper" and set(m["controllers"]) == {"constant", "variable", "drives"}

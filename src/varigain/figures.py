@@ -90,6 +90,10 @@ def draw(
             keep(f"kp/{name}", f"kp_{name}.png", partial(
                 plots.gains_figure, res, list(c.gains.params[0]),
                 f"Proportional gains K_p, {label}", labels))  # fmt: skip
+        if c.room is not None:
+            keep(f"room/{name}", f"room_{name}.png", partial(
+                plots.room_figure, res, f"The drives' room and the feedback bound, {label}",
+                labels))  # fmt: skip
     listed = list(results.values())
     keep("path", "path_xy.png",
          partial(plots.path_figure, listed, "End-effector path in the x-y plane"))  # fmt: skip

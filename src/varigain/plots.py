@@ -164,6 +164,28 @@ def gains_figure(result: Result, kp_nominal: Sequence[float], title: str,
     return fig
 
 
+def room_figure(result: Result, title: str, labels: Sequence[str] | None = None) -> Figure:
+    """The drives law per axis [m/s^2].
+
+    The room w s* the drives leave, and k_max + 2 sqrt(k_max), the feedback bound the law took
+    from it (docs/modelling.md §9.2).
+    """
+    fig, axes = _stacked(result.kmax.shape[1], title)
+    names = AXES[: result.kmax.shape[1]] if labels is None else tuple(labels)
+    bound = result.kmax + 2.0 * np.sqrt(result.kmax)
+    for i, ax in enumerate(axes):
+        ax.plot(*_envelope(result.t, result.room[:, i]), color="0.6", lw=1.0,
+                label="room w s* the drives leave")  # fmt: skip
+        ax.plot(*_envelope(result.t, bound[:, i]), color=COLOURS[i % 3], lw=1.0,
+                label="k_max + 2√k_max the law took")  # fmt: skip
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(f"{names[i]} [m/s²]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    return fig
+
+
 def path_figure(results: Sequence[Result], title: str) -> Figure:
     """The x-y path of each run against the desired one."""
     plt = _plt()

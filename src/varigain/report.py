@@ -388,6 +388,7 @@ def render(
         "currents": "Armature currents with the ±limit",
         "torques": "Joint torques with the ±effort limit (the URDF's)",
         "kp": "Variable proportional gains K_p",
+        "room": "The drives' room at each sample and the feedback bound k_max + 2√k_max it took",
         "path": "End-effector path in the x-y plane",
         "force": "Contact force magnitude against time and along the path",
         "sweep": "Coulomb-friction sweep",
