@@ -163,6 +163,7 @@ BAD_INPUT = [
     ),
     (["paper", "--set", "simulation.control_period=0"], "simulation.control_period: expected"),
     (["design", "planar", "--controller", "nosuch"], "needs a controller with saturating gains"),
+    (["design", "paper", "--controller", "drives"], "a_max is 'drives': its k_max follows"),
     (["scenario", "show", "nosuch"], "unknown scenario 'nosuch'"),
     (["scenario", "check", "NOWHERE/x.toml"], "does not exist"),
     (["sweep", "planar", "--grid", "x"], "--grid expects KEY=SPEC; got 'x'"),

@@ -52,11 +52,18 @@ def spec_of(doc: dict[str, Any]) -> DesignSpec:
 
 
 def _controller(exp: Experiment, name: str | None) -> Any:
-    wanted = [c for c in exp.controllers if c.gains.kind == SATURATING]
+    # the drives law (a_max = "drives") has no constant a_max: nothing to design for it
+    wanted = [c for c in exp.controllers if c.gains.kind == SATURATING and c.room is None]
+    names = ", ".join(c.name for c in wanted)
     if name is not None:
+        if any(c.name == name and c.room is not None for c in exp.controllers):
+            raise ConfigError(
+                f"design: controllers.{name}.a_max is 'drives': its k_max follows the room the "
+                "drives leave at each sample, so there is no constant a_max to design; name a "
+                f"controller with saturating gains and a constant a_max ({names or 'none'})"
+            )
         wanted = [c for c in wanted if c.name == name]
     if not wanted:
-        names = ", ".join(c.name for c in exp.controllers if c.gains.kind == SATURATING)
         raise ConfigError(
             "design: needs a controller with saturating gains"
             + (f" named {name!r}" if name else "")
