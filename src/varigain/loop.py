@@ -397,17 +397,15 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                    _vector(vec, table, V_Y), mats[CART, : law.CART_ROWS, :m],
                    _vector(vec, table, V_TAU), mats[LAW, : room.STATE_ROWS, :m])  # fmt: skip
     task_inverse(terms, work)
-    law_state, before = work.rule, mats[LAW_BEFORE, : room.STATE_ROWS, :m]
-    for row in range(room.STATE_ROWS):
-        for r in range(m):
-            before[row, r] = law_state[row, r]
+    follows, before = law_data.follows_drives, mats[LAW_BEFORE, : room.STATE_ROWS, :m]
+    if follows:  # only the drives law changes its state
+        before[:, :] = work.rule
     cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
     tau = _vector(vec, table, V_TAU)
     for i in range(n):
         if not np.isfinite(tau[i]):
-            for row in range(room.STATE_ROWS):
-                for r in range(m):
-                    law_state[row, r] = before[row, r]
+            if follows:
+                work.rule[:, :] = before
             return TORQUE_NOT_FINITE
     phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
         vec, table, V_SCRATCH)  # fmt: skip

@@ -155,11 +155,15 @@ class Controller:
     def law_data(self, model: SerialChain, dt: float, q0: np.ndarray) -> LawData:
         """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``."""
         disc = self.impedance.discretise(dt)
-        n, m = model.dof, len(model.task_axes)
-        room_fields = room.no_room(n, m) if self.room is None else self.room.law_fields(model, dt)
         return LawData(self.gains.kind, self.gains.shape_code, self.gains.params, disc.maps,
                        disc.bound, self.force_feedforward, model.task.kind, disc.force_target,
-                       posture_rows(self, model, q0), *room_fields)  # fmt: skip
+                       posture_rows(self, model, q0), *self.room_fields(model, dt))  # fmt: skip
+
+    def room_fields(self, model: SerialChain, dt: float) -> tuple:
+        """LawData's fields of the drives law, from ``follows_drives`` on, for ``model``."""
+        if self.room is None:
+            return room.no_room(model.dof, len(model.task_axes))
+        return self.room.law_fields(model, dt)
 
     def initial_law_state(self) -> np.ndarray:
         """The law's state at a run's start (:func:`varigain.control.room.initial_state`)."""

@@ -78,9 +78,7 @@ def _pack(
     disc = controller.impedance.discretise(dt)
     g = controller.gains
     joints, mass, com, inertia, armature, gravity, tool = robot.kernel_args()
-    follows, room_axes, room_drives, *rule = (
-        room.no_room(n, m) if controller.room is None else controller.room.law_fields(robot, dt)
-    )
+    follows, room_axes, room_drives, *rule = controller.room_fields(robot, dt)
     head = [n, m, g.kind, g.shape_code, trajectory.kind, float(controller.force_feedforward),
             trajectory.params.size, robot.task.kind, float(follows), *rule]  # fmt: skip
     table = vector_table(vector_sizes(n, m, trajectory.params.size, disc.bound.size))

@@ -130,7 +130,7 @@ def follow_room(axes, state, s, dwell, rise, budget, i):
     if s < 0.0:
         # the reference alone asks more than the drives give: no k_max keeps them in, and a
         # fall to the floor would spend the rise budget on the way back up, so k_max holds
-        target = min(k, axes[FLOOR, i] if k == np.inf else k)
+        target = axes[FLOOR, i] if k == np.inf else k
     else:
         target = max(min(axes[CAP, i], kmax_of_room(axes[SHAPE, i] * s)), axes[FLOOR, i])
     if target <= k:
@@ -170,13 +170,9 @@ def room_at(
     Jinv = np.linalg.inv(t.J)
     B = t.M @ Jinv
     h = t.c + t.g - B @ t.jdqd + (t.J.T @ force if force is not None else 0.0)
-    drives = robot.drives
-    if drives is None:
-        raise ValueError(f"{robot.name} has no drives")
     w = np.ones(m) if shape is None else np.asarray(shape, float)
-    rows = np.vstack([drives.as_array(), np.asarray(robot.gear, float)])
     t_c = B @ np.asarray(center, float) + h
-    s = drive_room(B, t_c, rows, float(utilisation), np.asarray(qd, float), w)
+    s = drive_room(B, t_c, drive_rows(robot), float(utilisation), np.asarray(qd, float), w)
     return float(s), B, h
 
 
@@ -198,7 +194,7 @@ class DriveRoom:
         rise_budget: the total logarithmic rise of k_max over a run, per axis [-]; V of
             eq. (15) stays below V(0) exp(2 m rise_budget).
         observer: the bandwidth L [rad/s] of the disturbance observer (0: none). It estimates
-            the task acceleration the model misses (payload, friction) and adds it to the
+            the task acceleration the model misses (payload, friction) and takes it off the
             feed-forward, inside the same room (:func:`observe`).
         disturbance_bound: the bound on each axis's estimate [m/s^2] (anti-windup).
     """
@@ -238,17 +234,24 @@ class DriveRoom:
 
     def law_fields(self, robot: SerialChain, dt: float) -> tuple:
         """The LawData fields from ``follows_drives`` on, for ``robot``'s own drive data."""
-        drives = robot.drives
-        if drives is None:
-            raise ConfigError(f"the drives law needs drive data; robot {robot.name!r} has none")
         m = self.shape.shape[0]
         axes = np.vstack([self.shape, self.cap, np.full(m, self.floor),
                           np.full(m, self.disturbance_bound)])  # fmt: skip
-        rows = np.vstack([drives.as_array(), np.asarray(robot.gear, float)])
+        rows = drive_rows(robot)
         dwell = float(max(1, round(self.dwell / dt)))
         gain = -float(np.expm1(-self.observer * dt))  # 1 - exp(-L dt)
         return (True, axes, rows, float(self.utilisation), dwell, 1.0 + self.rise,
                 float(self.rise_budget), gain, 1.0 / dt)  # fmt: skip
+
+
+def drive_rows(robot: SerialChain) -> np.ndarray:
+    """``robot``'s drive data as the kernels read them, (DRIVE_ROWS, n).
+
+    Rows Km, R, i_max, V_max and the gear ratio; a ConfigError for a robot without drives.
+    """
+    if robot.drives is None:
+        raise ConfigError(f"the drives law needs drive data; robot {robot.name!r} has none")
+    return np.vstack([robot.drives.as_array(), np.asarray(robot.gear, float)])
 
 
 @njit(cache=True, inline="always")
