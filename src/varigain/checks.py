@@ -194,6 +194,12 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
         rises = [r["max_lyapunov_increase"] for r in rows]
         at_base = rises[EXACT_PERIODS.index(1.0)] / rows[0]["lyapunov_start"]
         rise_order = _order(periods, rises) if min(rises) > 0 else float("inf")
+        # the envelope: at most the tolerance at the scenario's period, and below it scaled by
+        # (dt / dt_0)^2 at every other one. A fitted order alone would judge rises at rounding
+        # level (all far below the envelope) by their noise.
+        inside = bool(all(
+            r <= LYAPUNOV_TOLERANCE * rows[0]["lyapunov_start"] * (p / base) ** 2
+            for r, p in zip(rises, periods, strict=True)))  # fmt: skip
         entry: dict[str, Any] = {
             "horizon_s": horizon,
             "runs": rows,
@@ -203,24 +209,9 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
             "lyapunov_rise_over_v0": at_base,
             "lyapunov_rise_order_in_dt": rise_order,
             "lyapunov_tolerance": LYAPUNOV_TOLERANCE,
-            # the envelope: at most the tolerance at the scenario's period, and below it
-            # scaled by (dt / dt_0)^2 at every other one. A fitted order alone would judge
-            # rises at rounding level (all far below the envelope) by their noise.
-            "lyapunov_envelope_ok": bool(
-                all(
-                    r <= LYAPUNOV_TOLERANCE * rows[0]["lyapunov_start"] * (p / base) ** 2
-                    for r, p in zip(rises, periods, strict=True)
-                )
-            ),
+            "lyapunov_envelope_ok": inside,
             "lyapunov_ok": bool(
-                at_base <= LYAPUNOV_TOLERANCE
-                and (
-                    rise_order >= LYAPUNOV_MIN_ORDER
-                    or all(
-                        r <= LYAPUNOV_TOLERANCE * rows[0]["lyapunov_start"] * (p / base) ** 2
-                        for r, p in zip(rises, periods, strict=True)
-                    )
-                )
+                at_base <= LYAPUNOV_TOLERANCE and (rise_order >= LYAPUNOV_MIN_ORDER or inside)
             ),  # fmt: skip
         }
         if np.isnan(order):

@@ -469,8 +469,13 @@ def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> Drive
         if key in c
     }  # fmt: skip
     shape = np.array(c.get("room_shape", np.ones(m)), float)
-    cap = np.array(c["kmax_cap"], float) if "kmax_cap" in c else np.full(m, np.inf)
-    return DriveRoom(shape, cap, utilisation=design.get("utilisation", 0.9), **options)
+    return DriveRoom(shape, _kmax_cap(c, m), utilisation=design.get("utilisation", 0.9),
+                     **options)  # fmt: skip
+
+
+def _kmax_cap(c: dict[str, Any], m: int) -> np.ndarray:
+    """The drives law's cap on k_max [m/s^2]: ``kmax_cap``, or none (inf)."""
+    return np.array(c["kmax_cap"], float) if "kmax_cap" in c else np.full(m, np.inf)
 
 
 def _gains(
@@ -504,7 +509,7 @@ def _gains(
                 f"{path}.velocity_scale does not apply with a_max = 'drives': "
                 "v_0 = sqrt(k_max / k_p) follows k_max, so that eq. (11) holds"
             )
-        cap = np.array(c["kmax_cap"], float) if "kmax_cap" in c else np.full(m, np.inf)
+        cap = _kmax_cap(c, m)
         gains = saturating_gains(c["kp"], 1.0, c.get("shape", "tanh"))
         kp, _, _ = gains.params
         params = np.vstack([kp, cap, np.sqrt(cap / kp)])  # the largest k_max, and its v_0
