@@ -29,6 +29,7 @@ ORDER = [
     "sweep",
     "checks",
     "figures",
+    "wording",
     "side_by_side",
     "report",
     "runner",

@@ -13,11 +13,9 @@ from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bo
 from varigain.models.task import AXES, POSE
 from varigain.scenario import Experiment
 from varigain.simulate import Controller
-
-
-def _axes(exp: Experiment) -> str:
-    """'(x, y, z)' for the task axes of the experiment's robot (a pose's: rx, ry, rz too)."""
-    return "(" + ", ".join(exp.robot.task.labels) + ")"
+from varigain.wording import axes as _axes
+from varigain.wording import fmt as _fmt
+from varigain.wording import vec as _vec
 
 
 def _task_lines(exp: Experiment) -> list[str]:
@@ -39,18 +37,6 @@ def _task_lines(exp: Experiment) -> list[str]:
 
 def _joints(exp: Experiment) -> str:
     return "(" + ", ".join(str(j + 1) for j in range(exp.robot.dof)) + ")"
-
-
-def _fmt(v: Any, unit_scale: float = 1.0, digits: int = 3) -> str:
-    if v is None:
-        return "never"
-    if isinstance(v, float) and math.isnan(v):
-        return "failed"
-    return f"{v * unit_scale:.{digits}g}"
-
-
-def _vec(values: list[Any], scale: float = 1.0, digits: int = 3) -> str:
-    return ", ".join(_fmt(v, scale, digits) for v in values)
 
 
 def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
