@@ -4,12 +4,11 @@ Every number compared here comes from simulations in this file (or the paper sce
 shipped controllers run side by side), none from an earlier run.
 """
 
-import itertools
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.optimize import linprog
+from room_lp import affine_torque, lp_room, windows
 
 from varigain import scenario
 from varigain.control import law
@@ -150,15 +149,6 @@ def test_an_unknown_payload_and_friction_are_held_without_saturating(
     assert np.all(np.array(rms["drives"]) < np.array(rms["constant"]))
 
 
-def _windows(robot, qd, u):
-    km, res, imax, vmax = robot.drives.as_array()
-    gk = robot.gear * km
-    emf = gk * qd
-    i_lo = np.maximum(-u * imax, (-u * vmax - emf) / res)
-    i_hi = np.minimum(u * imax, (u * vmax - emf) / res)
-    return np.where(gk >= 0, gk * i_lo, gk * i_hi), np.where(gk >= 0, gk * i_hi, gk * i_lo)
-
-
 def test_the_room_the_step_computes_equals_a_linear_programme(drives_paper):
     """At 200 and more random states through ControllerStep (the loop's own law): the recorded
     room is the LP's largest box around the recorded xdd_o, with B and h from the robot's
@@ -171,23 +161,13 @@ def test_the_room_the_step_computes_equals_a_linear_programme(drives_paper):
     while checked < 220:
         q = drives_paper.q0 + rng.uniform(-0.4, 0.4, 3)
         qd, f = rng.uniform(-1.5, 1.5, 3), rng.uniform(-20, 20, 3)
-        terms = robot.terms(q, qd)
-        if np.linalg.cond(terms.J) > 50:  # away from the damped inverse's onset
+        if np.linalg.cond(robot.jacobian(q)) > 50:  # away from the damped inverse's onset
             continue
         step.reset()
         tau = step.step(rng.uniform(0, 20), q, qd, f).copy()
-        B = terms.M @ np.linalg.inv(terms.J)
-        h = terms.c + terms.g - B @ terms.jdqd + terms.J.T @ f
-        xddo = step.cart[law.XDDO]
-        t = B @ xddo + h
-        lo, hi = _windows(robot, qd, u)
-        rows, rhs = [], []
-        for sigma in itertools.product((-1.0, 1.0), repeat=3):
-            d = B @ np.array(sigma)
-            rows += [d, -d]
-            rhs += [hi - t, t - lo]
-        lp = linprog([-1.0], A_ub=np.concatenate(rows).reshape(-1, 1), b_ub=np.concatenate(rhs),
-                     bounds=[(None, None)], method="highs")  # fmt: skip
+        B, h = affine_torque(robot, q, qd, f)
+        lo, hi = windows(robot, qd, u)
+        lp = lp_room(B, B @ step.cart[law.XDDO] + h, np.ones(3), lo, hi)
         s = step.cart[law.ROOM, 0]
         if s >= 0:
             assert lp.status == 0 and lp.x[0] == pytest.approx(s, rel=1e-9, abs=1e-12)
@@ -313,20 +293,12 @@ def test_the_room_the_loop_recorded_equals_a_linear_programme(drives_paper, nomi
     robot = drives_paper.robot
     u = _controller(drives_paper, "drives").room.utilisation
     for k in np.linspace(1, len(res.t) - 1, 200).astype(int):
-        q, qd, f = res.q[k], res.qd[k], res.force_sensed[k]
-        terms = robot.terms(q, qd)
-        B = terms.M @ np.linalg.inv(terms.J)
-        h = terms.c + terms.g - B @ terms.jdqd + terms.J.T @ f
+        qd = res.qd[k]
+        B, h = affine_torque(robot, res.q[k], qd, res.force_sensed[k])
         t = B @ (res.xdd_ref[k] - res.disturbance[k]) + h
-        lo, hi = _windows(robot, qd, u)
+        lo, hi = windows(robot, qd, u)
         spread = np.abs(B).sum(axis=1)
         s_np = np.min(np.minimum(hi - t, t - lo) / spread)
-        rows, rhs = [], []
-        for sigma in itertools.product((-1.0, 1.0), repeat=3):
-            d = B @ np.array(sigma)
-            rows += [d, -d]
-            rhs += [hi - t, t - lo]
-        lp = linprog([-1.0], A_ub=np.concatenate(rows).reshape(-1, 1), b_ub=np.concatenate(rhs),
-                     bounds=[(None, None)], method="highs")  # fmt: skip
+        lp = lp_room(B, t, np.ones(3), lo, hi)
         assert lp.status == 0 and lp.x[0] == pytest.approx(res.room[k, 0], rel=1e-7)
         assert s_np == pytest.approx(res.room[k, 0], rel=1e-9)

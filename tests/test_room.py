@@ -4,7 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
-from scipy.optimize import linprog
+from room_lp import lp_room, windows
 
 from varigain.bundles import DriveOutput
 from varigain.control.room import kmax_of_room, room_at
@@ -12,30 +12,6 @@ from varigain.models import puma560
 from varigain.plant.drives import NONE, drive_output
 
 ROBOT = puma560()
-
-
-def _windows(robot, qd, u):
-    """Each drive's torque window at speed qd, from the drive equations (not the kernel's)."""
-    km, res, imax, vmax = robot.drives.as_array()
-    gk = robot.gear * km
-    emf = gk * qd
-    i_lo = np.maximum(-u * imax, (-u * vmax - emf) / res)
-    i_hi = np.minimum(u * imax, (u * vmax - emf) / res)  # below i_lo: no current is possible
-    return np.where(gk >= 0, gk * i_lo, gk * i_hi), np.where(gk >= 0, gk * i_hi, gk * i_lo)
-
-
-def _lp_room(B, h, c, w, lo, hi):
-    """max s such that every vertex c + diag(w) s sigma of the box keeps B a + h in [lo, hi]."""
-    rows, rhs = [], []
-    t = B @ c + h
-    for sigma in itertools.product((-1.0, 1.0), repeat=len(c)):
-        d = B @ (w * np.array(sigma))
-        rows += [d, -d]
-        rhs += [hi - t, t - lo]
-    A = np.concatenate(rows).reshape(-1, 1)
-    res = linprog([-1.0], A_ub=A, b_ub=np.concatenate(rhs), bounds=[(None, None)],
-                  method="highs")  # fmt: skip
-    return res
 
 
 def _states(count, seed):
@@ -55,8 +31,8 @@ def test_the_closed_form_room_equals_a_linear_programme_over_the_boxs_vertices()
     checked = fitted = 0
     for q, qd, c, w in _states(260, seed=11):
         s, B, h = room_at(ROBOT, q, qd, c, utilisation=u, shape=w)
-        lo, hi = _windows(ROBOT, qd, u)
-        res = _lp_room(B, h, c, w, lo, hi)
+        lo, hi = windows(ROBOT, qd, u)
+        res = lp_room(B, B @ c + h, w, lo, hi)
         if s >= 0:
             assert res.status == 0, (q, qd, c, res.message)
             assert res.x[0] == pytest.approx(s, rel=1e-9, abs=1e-12)
