@@ -163,7 +163,11 @@ BAD_INPUT = [
     ),
     (["paper", "--set", "simulation.control_period=0"], "simulation.control_period: expected"),
     (["design", "planar", "--controller", "nosuch"], "needs a controller with saturating gains"),
-    (["design", "paper", "--controller", "drives"], "a_max is 'drives': its k_max follows"),
+    (
+        "design paper --controller drives --set simulation.horizon=2 --set "
+        "metrics.steady_start=1".split(),
+        "has no certified floor over the region of its run",
+    ),
     (["scenario", "show", "nosuch"], "unknown scenario 'nosuch'"),
     (["scenario", "check", "NOWHERE/x.toml"], "does not exist"),
     (["sweep", "planar", "--grid", "x"], "--grid expects KEY=SPEC; got 'x'"),

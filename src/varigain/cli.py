@@ -130,10 +130,17 @@ def _design(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run
     with outputs.claim(out, args.force, DESIGN_BYTES) as claim:
-        d, check, res = design_job.run_design(exp, args.controller, say)
-        for line in design_job.table(d):
-            say(line)
-        final = design_job.write(claim, exp, d, check, res, args.invocation)
+        c = design_job.pick(exp, args.controller)
+        if c.room is not None:  # a drives law: its design is the floor of its room
+            f, check, res = design_job.run_floor(exp, c, say)
+            for line in design_job.floor_table(f, check):
+                say(line)
+            final = design_job.write_floor(claim, exp, f, check, res, args.invocation)
+        else:
+            d, check, res = design_job.run_design(exp, c.name, say)
+            for line in design_job.table(d):
+                say(line)
+            final = design_job.write(claim, exp, d, check, res, args.invocation)
     say(f"design in {final}")
     return EXIT_OK
 

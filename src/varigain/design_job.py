@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,9 @@ import numpy as np
 
 from varigain import files, outputs, plots
 from varigain.control.gains import SATURATING
-from varigain.design import Design, DesignSpec, Plan, design, plan
+from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, plan
 from varigain.errors import ConfigError, OutputError
+from varigain.numerics import rounded
 from varigain.result import Result
 from varigain.scenario import Experiment, build
 from varigain.simulate import simulate
@@ -46,27 +48,27 @@ def with_a_max(doc: dict[str, Any], name: str, a_max: Any) -> dict[str, Any]:
 def spec_of(doc: dict[str, Any]) -> DesignSpec:
     """The ``[design]`` table of a scenario as a :class:`DesignSpec` (defaults where absent)."""
     d = dict(doc.get("design", {}))
+    d.pop("disturbance", None)  # a drives law's floor only (run_floor)
     if "max_speed" in d:
         d["max_speed"] = np.asarray(d["max_speed"], dtype=float)
     return DesignSpec(**d)
 
 
-def _controller(exp: Experiment, name: str | None) -> Any:
-    # the drives law (a_max = "drives") has no constant a_max: nothing to design for it
-    wanted = [c for c in exp.controllers if c.gains.kind == SATURATING and c.room is None]
-    names = ", ".join(c.name for c in wanted)
+def pick(exp: Experiment, name: str | None) -> Any:
+    """The controller to design for: ``name``, or the first saturating one with a constant a_max.
+
+    A drives law (``a_max = "drives"``) only when named: its design is its floor.
+    """
+    wanted = [c for c in exp.controllers if c.gains.kind == SATURATING]
     if name is not None:
-        if any(c.name == name and c.room is not None for c in exp.controllers):
-            raise ConfigError(
-                f"design: controllers.{name}.a_max is 'drives': its k_max follows the room the "
-                "drives leave at each sample, so there is no constant a_max to design; name a "
-                f"controller with saturating gains and a constant a_max ({names or 'none'})"
-            )
         wanted = [c for c in wanted if c.name == name]
+    else:
+        wanted = [c for c in wanted if c.room is None]
     if not wanted:
+        names = ", ".join(c.name for c in exp.controllers if c.gains.kind == SATURATING)
         raise ConfigError(
             "design: needs a controller with saturating gains"
-            + (f" named {name!r}" if name else "")
+            + (f" named {name!r}" if name else " and a constant a_max")
             + f"; the scenario {exp.name!r} has {names or 'none'}"
         )
     return wanted[0]
@@ -90,13 +92,15 @@ def run_design(
     DESIGN_ROUNDS times). ``given``: a_max to judge on the certificate's boxes, by name (by
     default every saturating controller's the scenario gives as numbers).
     """
-    c = _controller(exp, controller)
+    c = pick(exp, controller)
+    if c.room is not None:
+        raise ConfigError(f"design: controllers.{c.name}.a_max is 'drives', which has no "
+                          "constant a_max: run_floor certifies its floor")  # fmt: skip
     doc_c = exp.document.get("controllers", {}).get(c.name, {})
     m = len(exp.robot.task_axes)
     ratio = np.broadcast_to(np.asarray(doc_c.get("a_max", 1.0), dtype=float), (m,))
     spec = spec_of(exp.document)
-    start = np.asarray(exp.document["robot"]["start"], dtype=float)
-    branch = (exp.document["robot"].get("arm", "right"), exp.document["robot"].get("elbow", "up"))
+    start, branch = _start_branch(exp)
 
     def plan_on(visited: tuple[np.ndarray, np.ndarray] | None) -> Plan:
         return plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, ratio,
@@ -171,6 +175,134 @@ def run_design(
         "design_rounds": attempt, "self_consistent_scale": lo,
     }  # fmt: skip
     return d, check, res
+
+
+def _start_branch(exp: Experiment) -> tuple[np.ndarray, tuple[str, str]]:
+    robot = exp.document["robot"]
+    start = np.asarray(robot["start"], dtype=float)
+    return start, (robot.get("arm", "right"), robot.get("elbow", "up"))
+
+
+def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor, dict[str, Any],
+                                                                      Result]:  # fmt: skip
+    """The certified floor of a drives law's room (:mod:`varigain.design.floor`), and its check.
+
+    The region's joint speeds are those of the law's own run on the scenario's plant (its
+    k_max follows the drives, so there is no scale to search); that run then checks the
+    claim on every sample the certificate covers.
+    """
+    law = c.room
+    spec = replace(spec_of(exp.document), utilisation=law.utilisation)
+    start, branch = _start_branch(exp)
+    progress(f"  a run of {c.name} for the region's joint speeds ...")
+    res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    around = floor.centre_bound(law, exp.xdd0, exp.document.get("design", {}).get("disturbance"))
+    try:
+        p = plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, law.shape,
+                 exp.xdd0, spec, (res.q, res.qd), around=around)  # fmt: skip
+    except NoRoom as exc:
+        why = str(exc).removeprefix("design: ").removesuffix("; no a_max > 0 exists")
+        peak = np.abs(res.qd).max(axis=0)
+        raise ConfigError(
+            f"design: the drives law {c.name} has no certified floor over the region of its "
+            f"run (joint speeds up to {rounded(peak)} rad/s): {why}. A planned approach "
+            "(trajectory.approach = a duration [s]) keeps the opening transient slow; a "
+            "smaller design.margin or design.max_force narrows what must be held"
+        ) from None
+    progress("  certificate of the room over the region of that run ...")
+    f = floor.certify_floor(exp.robot, p, law, spec, progress)
+    progress(f"  certified floor s_min = {f.s_min:.4g} m/s^2 in {f.seconds:.1f} s")
+    return f, floor.coverage(f, res), res
+
+
+def write_floor(claim: outputs.Claim, exp: Experiment, f: floor.Floor, check: dict[str, Any],
+                res: Result, command: str) -> Path:  # fmt: skip
+    """design.json, design.md and room.png for a drives law, committed."""
+    try:
+        doc = {"scenario": exp.name, "controller": res.controller, **f.as_dict(),
+               "check": check}  # fmt: skip
+        files.create(claim.tmp / "design.json", outputs.strict_json(doc))
+        title = f"{exp.name}: the room of {res.controller} and its certified floor"
+        fig = plots.room_figure(res, title, floor=f.shape * max(f.s_min, 0.0))
+        plots.save(fig, claim.tmp / "room.png")
+        files.create(
+            claim.tmp / "design.md", floor_summary(exp, f, check, command, res.controller)
+        )
+        return claim.commit({"scenario": exp.name, "command": command})
+    except OSError as exc:
+        raise OutputError(f"cannot write the design to {claim.out}: "
+                          f"{exc.strerror or exc}") from None  # fmt: skip
+
+
+def floor_table(f: floor.Floor, check: dict[str, Any]) -> list[str]:
+    """The terminal lines of a drives law's design."""
+    small = check["smallest_room_covered_m_s2"]
+    return [
+        f"certified room s_min = {f.s_min:.4g} m/s^2 (samples: {f.sampled:.4g}); k_max floor "
+        f"{_v(f.kmax)} m/s^2",
+        f"the run: {100 * check['covered']:.1f} % of its samples covered, smallest room there "
+        + ("-" if small is None else f"{small:.4g}")
+        + " m/s^2, saturated: "
+        + ("yes" if check["saturated"] else "no"),
+    ]
+
+
+def floor_summary(exp: Experiment, f: floor.Floor, check: dict[str, Any], command: str,
+                  controller: str) -> str:  # fmt: skip
+    """design.md for a drives law: its certified floor, what it assumes, and the run's check."""
+    reg, cert = f.plan.region, f.certificate
+    yes = {True: "yes", False: "no"}
+    small = check["smallest_room_covered_m_s2"]
+    out = [
+        f"# The drives law's certified floor: {exp.name}, controller {controller}", "",
+        f"Command: `{command}`", "",
+        f"- certified: at every state of the region the drives leave the law a room "
+        f"s* ≥ s_min = **{f.s_min:.4g} m/s²** (box shape w = {_v(f.shape, 3)}) around every "
+        f"feed-forward |ẍ_o − d̂| ≤ c_0 = {_v(f.centre)} m/s², with every axis of the contact "
+        f"force up to {f.spec.max_force:g} N, within {f.spec.utilisation:g} of every drive's "
+        "current and voltage limits",
+        f"- so k_max never falls below {_v(f.kmax)} m/s² there (eq. 11 on w s_min, as the law "
+        "caps it)" if f.s_min > 0 else
+        "- no positive floor: somewhere in the region the reference's own torque may not fit; "
+        "the law then holds its k_max and may saturate",
+        f"- the samples allow {f.sampled:.4g} m/s² (tightness "
+        + (f"{f.s_min / f.sampled:.3f}" if f.sampled > 0 else "-")
+        + f"); binding: joint {f.binding_joint + 1} in the box q ∈ "
+        f"{np.round(f.binding_box, 4).tolist()} rad; {len(cert.boxes)} boxes after "
+        f"{cert.rounds} bisection rounds, "
+        f"{'converged' if cert.converged else 'box budget reached'}, {f.seconds:.1f} s",
+        f"- region: margin {reg.margin:g} m around the path, the start segment and the run, "
+        f"{len(reg.boxes)} joint boxes, joint speeds up to {_v(reg.qd_max.max(axis=0), 3)} rad/s "
+        "(" + ("from design.max_speed" if f.spec.max_speed is not None
+               else "from the law's own run on the scenario's plant") + ")",
+        "", "## What it assumes, and the run that checks it", "",
+        "The positions are enclosed rigorously. The joint speeds come from the law's own run: a "
+        "plant with less friction or an unknown payload may move faster and leave the region, "
+        "and the certificate says nothing about a state outside it. The feed-forward bound c_0 "
+        "is the path's peak, plus the impedance filter's bound where it has one, plus "
+        "design.disturbance (by default the observer's clip, disturbance_bound) where the law "
+        "has an observer. The paper's filter has no bound of its own, so a large contact "
+        "force can take ẍ_o past c_0, and so can an estimate d̂ beyond design.disturbance.", "",
+        "| along the run | |", "|---|---|",
+        f"| states inside the region | {100 * check['states_inside_region']:.1f} % |",
+        f"| measured force within {f.spec.max_force:g} N on every axis | "
+        f"{100 * check['force_within_max_force']:.1f} % |",
+        f"| feed-forward within c_0 | {100 * check['centre_within_bound']:.1f} % |",
+        f"| samples covered (all three) | {100 * check['covered']:.1f} % |",
+        "| smallest room on the covered samples [m/s²] | "
+        + ("-" if small is None else f"{small:.4g}") + " |",
+        f"| smallest room on the whole run [m/s²] | {check['smallest_room_m_s2']:.4g} |",
+        f"| room ≥ s_min wherever covered | **{yes[check['room_at_least_s_min']]}** |",
+        f"| k_max ≥ its floor up to the first uncovered sample | "
+        f"**{yes[check['kmax_at_least_floor']]}** |",
+        f"| a drive saturated | **{yes[check['saturated']]}** |",
+        "", "![room and floor](room.png)", "",
+        f"Method: {f.as_dict()['method']}.", "",
+    ]  # fmt: skip
+    if check["first_uncovered_s"] is not None:
+        out.insert(-4, f"\nThe first sample outside the certificate's assumptions is at "
+                       f"t = {check['first_uncovered_s']:.3f} s.")  # fmt: skip
+    return "\n".join(out)
 
 
 def write(

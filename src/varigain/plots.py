@@ -164,11 +164,13 @@ def gains_figure(result: Result, kp_nominal: Sequence[float], title: str,
     return fig
 
 
-def room_figure(result: Result, title: str, labels: Sequence[str] | None = None) -> Figure:
+def room_figure(result: Result, title: str, labels: Sequence[str] | None = None,
+                floor: np.ndarray | None = None) -> Figure:  # fmt: skip
     """The drives law per axis [m/s^2].
 
     The room w s* the drives leave, and k_max + 2 sqrt(k_max), the feedback bound the law took
-    from it (docs/modelling.md §9.2).
+    from it (docs/modelling.md §9.2); ``floor``: the certified w s_min per axis, drawn dashed
+    (:mod:`varigain.design.floor`).
     """
     fig, axes = _stacked(result.kmax.shape[1], title)
     names = AXES[: result.kmax.shape[1]] if labels is None else tuple(labels)
@@ -179,6 +181,8 @@ def room_figure(result: Result, title: str, labels: Sequence[str] | None = None)
         ax.plot(*_envelope(result.t, bound[:, i]), color=COLOURS[i % 3], lw=1.0,
                 label="k_max + 2√k_max the law took")  # fmt: skip
         ax.axhline(0.0, color="k", lw=0.5)
+        if floor is not None:
+            ax.axhline(floor[i], color="k", lw=1.0, ls="--", label="certified floor w s_min")
         ax.set_ylabel(f"{names[i]} [m/s²]")
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)

@@ -208,6 +208,7 @@ def plan(
     xdd0: np.ndarray,
     spec: DesignSpec,
     visited: tuple[np.ndarray, np.ndarray] | None = None,
+    around: np.ndarray | None = None,
 ) -> Plan:
     """The region of the module doc and its sampled scale.
 
@@ -219,6 +220,9 @@ def plan(
         xdd0: eq. (11)'s bound on |xdd_o| [m/s^2] (the path's peak, plus any impedance bound).
         spec: the design inputs; visited: (q, qd) of a simulation, for the region's
             velocities when ``spec.max_speed`` is None (None: the path's own speeds).
+        around: the direction's offset a0 [m/s^2] whatever the objective, with ``ratio`` as
+            given: the drives law's floor (:mod:`.floor`) certifies a box of shape ``ratio``
+            around every feed-forward within ``around``.
     """
     if robot.drives is None:
         raise ConfigError(
@@ -235,9 +239,11 @@ def plan(
             f"{robot.dof} joints and {len(robot.task_axes)} task axes"
         )
     ratio = np.asarray(ratio, float) / np.max(ratio)
-    if spec.objective == "balanced":
+    if spec.objective == "balanced" and around is None:
         ratio = np.ones_like(ratio)
     offset = np.asarray(xdd0, float) if spec.objective == "balanced" else np.zeros_like(ratio)
+    if around is not None:
+        offset = np.asarray(around, float)
     region = build_region(robot, trajectory, start, horizon, branch[0], branch[1], spec.margin,
                           spec.max_speed, visited)  # fmt: skip
     drives = Drives.of(robot, spec.utilisation)

@@ -160,6 +160,11 @@ SCHEMA: dict[str, Any] = {
         "max_force": ("float", _NONNEG, "contact force the drives must hold [N]"),
         "friction_allowance": ("float", _NONNEG, "extra torque per joint [N m]"),
         "tolerance": ("float", _POS, "certificate within this fraction of the samples"),
+        "disturbance": (
+            "vector",
+            _NONNEG,
+            "|d^| a drives law's floor holds [m/s^2] (default: its disturbance_bound)",
+        ),
         "max_boxes": ("int", _POS, "box budget of the certificate"),
         "objective": (
             "choice",
