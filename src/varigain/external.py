@@ -19,7 +19,7 @@ figures and reports work unchanged.
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -48,10 +48,26 @@ class ExternalPlant(Protocol):
         ...  # pragma: no cover
 
 
+class Peer(Protocol):
+    """A controller that is not varigain's own (:mod:`varigain.peers`), for the same loop.
+
+    ``stepper(robot, trajectory, dt, q0)`` returns an object with ``step(t, q, qd, f_m)``, and
+    ``tau`` [N m] and ``cart`` (:data:`varigain.control.law.CART_ROWS`, m) set by each step, as
+    :class:`varigain.step.ControllerStep` has them.
+    """
+
+    name: str
+
+    def stepper(self, robot: SerialChain, trajectory: Trajectory, dt: float,
+                q0: np.ndarray) -> Any:  # fmt: skip
+        """The step object of one run."""
+        ...  # pragma: no cover
+
+
 def simulate_external(
     plant: ExternalPlant,
     robot: SerialChain,
-    controller: Controller,
+    controller: Controller | Peer,
     trajectory: Trajectory,
     q0: object,
     settings: Settings | None = None,
@@ -65,7 +81,8 @@ def simulate_external(
         plant: the plant (:class:`ExternalPlant`).
         robot: the robot the plant moves: its drives turn the commanded torque into the one
             applied, its joint limits are guarded; the controller inverts ``controller.model``
-            (default this robot).
+            (default this robot). A :class:`Peer` controls this robot's model; its records
+            carry no Lyapunov function (zeros).
         controller, trajectory, q0, settings, qd0: as for :func:`varigain.simulate.simulate`.
         drive_limits: clip current and voltage at the drives' limits.
         sensor: what the controller reads of the plant's force (:mod:`varigain.plant.sensor`,
@@ -78,7 +95,7 @@ def simulate_external(
             ``error.result`` holds the samples up to the failure.
     """
     settings = Settings() if settings is None else settings
-    model = controller.model or robot
+    model = (controller.model if isinstance(controller, Controller) else None) or robot
     n, m = robot.dof, len(robot.task_axes)
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the drives need them")
@@ -88,8 +105,12 @@ def simulate_external(
     s_params = sensor.as_array(m, settings.control_period)
     s_state, s_rng = sensor.initial_state(m, settings.control_period)
     sensed = np.zeros(m)
-    step = ControllerStep(model, controller, trajectory, settings.control_period,
-                          settings.max_condition, np.asarray(q0, dtype=float))  # fmt: skip
+    if isinstance(controller, Controller):
+        step = ControllerStep(model, controller, trajectory, settings.control_period,
+                              settings.max_condition, np.asarray(q0, dtype=float))  # fmt: skip
+    else:
+        step = controller.stepper(model, trajectory, settings.control_period,
+                                  np.asarray(q0, dtype=float))  # fmt: skip
     samples = settings.steps + 1
     out = {k: np.zeros(s, dtype=np.uint8 if k == "saturation" else float)
            for k, s in record_shapes(samples, n, m).items()}  # fmt: skip
@@ -139,9 +160,10 @@ def simulate_external(
         qd = _checked("step", "qd", qd_new, n)
         f = _checked("step", "f_m", f_new, m)
     wall = time.perf_counter() - wall
-    g = controller.gains
-    _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
-              out["lyapunov"], count)  # fmt: skip
+    if isinstance(controller, Controller):
+        g = controller.gains
+        _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
+                  out["lyapunov"], count)  # fmt: skip
     result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
                               status.message)  # fmt: skip
     if status != Status.OK:
