@@ -81,20 +81,14 @@ class PinArm:
 
 
 def pinocchio_arm(chain: SerialChain) -> PinArm:
-    """Pinocchio model of ``chain``: revolute-z (or prismatic-z) joints at its joint placements."""
-    _, mass, com, inertia, _, _, tool = chain.kernel_args()  # link data in the body frames
-    model = pin.Model()
-    parent = 0
-    for i in range(chain.dof):
-        place = chain.joints[i]
-        kind = pin.JointModelPZ() if chain.prismatic[i] else pin.JointModelRZ()
-        jid = model.addJoint(parent, kind, pin.SE3(place[:, :3], place[:, 3]), f"joint{i + 1}")
-        model.appendBodyToJoint(jid, pin.Inertia(mass[i], com[i], inertia[i]), pin.SE3.Identity())
-        parent = jid
-    fid = model.addFrame(pin.Frame("tool", parent, pin.SE3(np.eye(3), tool),
-                                   pin.FrameType.OP_FRAME))  # fmt: skip
-    model.gravity.linear = chain.gravity_vector
-    model.armature = chain.armature.copy()
+    """Pinocchio model of ``chain``: revolute-z (or prismatic-z) joints at its joint placements.
+
+    The translation of the chain's data is varigain's own (the TSID peer controls this model
+    too); the dynamics computed on it are Pinocchio's.
+    """
+    from varigain.peers.pinocchio_model import pinocchio_model
+
+    model, fid = pinocchio_model(chain)
     return PinArm(chain, model, model.createData(), fid)
 
 

@@ -453,3 +453,43 @@ def run_lengths(exp: Experiment, checks: bool) -> list[int]:
         # raised gains, smoothing (up to 4 other scales), sensitivity (5 variants): streamed
         lengths += [streamed] * (10 * len(exp.controllers))
     return lengths
+
+
+def peers_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
+    """The peers a user would pick instead, behind the same plant, drives and sensor.
+
+    TSID's torque-bounded task-space QP (:mod:`varigain.peers.tsid_qp`) with the variable
+    law's k_p and the drives' windows (at ``design.utilisation``) as its torque bounds, through
+    :class:`varigain.plant.stepped.SteppedPlant`. Where tsid is not installed the row says so.
+    Only for a square position task of a robot with drives and a saturating controller.
+    """
+    target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
+    robot = exp.robot
+    if (target is None or robot.drives is None or robot.dof != len(robot.task_axes)
+            or robot.task.position_rows != len(robot.task_axes)):  # fmt: skip
+        return {}
+    from varigain.peers.tsid_qp import TsidPeer, need_tsid
+
+    row: dict[str, Any] = {"kp": list(map(float, target))}
+    from varigain.external import simulate_external
+    from varigain.plant.stepped import SteppedPlant
+
+    utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
+    peer = TsidPeer("tsid", np.asarray(target, float), utilisation, model=exp.robot)
+    try:
+        need_tsid()
+        progress("  the TSID peer (a torque-bounded QP, in Python) ...")
+        res = simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),
+                                exp.plant.robot, peer, exp.trajectory, exp.q0, exp.settings,
+                                drive_limits=exp.plant.drive_limits,
+                                sensor=exp.plant.sensor)  # fmt: skip
+    except ConfigError as exc:  # not installed, or not working
+        return {"tsid": {**row, "skipped": str(exc)}}
+    except SimulationError as exc:
+        return {"tsid": {**row, "failed": str(exc)}}
+    s = metrics.summary(res, exp.steady_start, exp.settling_band)
+    row.update({k: s[k] for k in ("steady_rms_error_m", "saturated_fraction", "peak_current_A",
+                                  "simulation_wall_s", "real_time_factor")})  # fmt: skip
+    row["utilisation"] = utilisation
+    progress("  the TSID peer done")
+    return {"tsid": row}

@@ -56,7 +56,10 @@ class Peer(Protocol):
     :class:`varigain.step.ControllerStep` has them.
     """
 
-    name: str
+    @property
+    def name(self) -> str:
+        """The name its records carry."""
+        ...  # pragma: no cover
 
     def stepper(self, robot: SerialChain, trajectory: Trajectory, dt: float,
                 q0: np.ndarray) -> Any:  # fmt: skip

@@ -62,6 +62,7 @@ class Checks:
     sensitivity: dict[str, Any]
     failed: dict[str, str]
     plants: dict[str, Any] = field(default_factory=dict)
+    peers: dict[str, Any] = field(default_factory=dict)
 
 
 def _yes(ok: bool) -> str:
@@ -322,7 +323,7 @@ def render(
             "Each claim is computed from the runs of this report, with its criterion; a "
             "**no** is a finding, not an error.", ""]  # fmt: skip
     out += _claims(exp, summary, found) + [""]
-    out += side_by_side.section(exp, summary, found.sweep, found.raised)
+    out += side_by_side.section(exp, summary, found.sweep, found.raised, found.peers)
     out += _interaction_section(exp, ms)
     if exp.engine == "mujoco":
         out += _plants_section(exp, ms, found.plants)

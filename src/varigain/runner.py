@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -175,6 +176,10 @@ def run(
                 progress(f"  the {name} check failed: {why}")
                 return {}
 
+        # the peers run in Python (their loop holds the GIL), the other checks in the compiled
+        # loop without it: side by side in a thread
+        side = ThreadPoolExecutor(1)
+        peers_job = side.submit(attempt, "peers", checks.peers_check) if checks_on else None
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
         plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
         exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
@@ -185,6 +190,8 @@ def run(
                      if checks_on else {})  # fmt: skip
         sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
                        if checks_on else {})  # fmt: skip
+        peers = peers_job.result() if peers_job is not None else {}
+        side.shutdown()
         if checks_on and design_check is not None:
             designed = attempt("design", design_check)
             exp = replace(exp, designs={**exp.designs, **designed})
@@ -199,11 +206,11 @@ def run(
                         res.to_csv(fh)
             files.create(claim.tmp / "metrics.json", outputs.strict_json(summary))
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
-                                  plants)  # fmt: skip
+                                  plants, peers)  # fmt: skip
             files.create(claim.tmp / "checks.json", outputs.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
                 "raised_gains": raised, "friction_smoothing": smoothing,
-                "sensitivity": sensitivity, "plants": plants,
+                "sensitivity": sensitivity, "plants": plants, "peers": peers,
                 "failed_checks": failed}))  # fmt: skip
             text = report.render(exp, summary, found, figs, command, source=source)
             files.create(claim.tmp / "report.md", text)

@@ -3,9 +3,10 @@
 One row per law the run measured: the scenario's controllers, each "auto" design's run (a_max
 certified from the drives), and each constant PD with its k_p raised to the variable law's
 (the same task-space law with its torque clipped at the drives' limits, as robosuite and
-IsaacLab do). Columns: the steady RMS error of the main run and at one Coulomb scale of the
-sweep, the saturated fraction, and the guarantee in words: what bounds the commanded torque,
-and whether that bound keeps it inside the drives.
+IsaacLab do), and the peers (:func:`varigain.checks.peers_check`: TSID's torque-bounded QP,
+where tsid is installed). Columns: the steady RMS error of the main run and at one Coulomb
+scale of the sweep, the saturated fraction, and the guarantee in words: what bounds the
+commanded torque, and whether that bound keeps it inside the drives.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def _guard(exp: Experiment, c: Any) -> str:
 
 
 def section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any],
-            raised: dict[str, Any]) -> list[str]:  # fmt: skip
+            raised: dict[str, Any], peers: dict[str, Any] | None = None) -> list[str]:  # fmt: skip
     """The markdown lines of the section (none when only one law ran)."""
     ms = summary["controllers"]
     rows = [_Row(c.name, ms[c.name]["steady_rms_error_m"], _at(sweep, c.name),
@@ -72,6 +73,12 @@ def section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any],
                   "drives", r["steady_rms_error_m"], "—", r["saturated_fraction"],
                   "none: the drives clip the torque (robosuite's and IsaacLab's way)")
              for name, r in raised.items() if "failed" not in r]  # fmt: skip
+    tsid = (peers or {}).get("tsid", {})
+    if "steady_rms_error_m" in tsid:
+        rows.append(_Row(f"TSID task-space QP, k_p = ({', '.join(f'{v:g}' for v in tsid['kp'])})",
+                         tsid["steady_rms_error_m"], "—", tsid["saturated_fraction"],
+                         f"the QP's torque bounds: each drive's window at the measured speed × "
+                         f"{tsid['utilisation']:g} (in the controller's model)"))  # fmt: skip
     if len(rows) < 2:
         return []
     out = ["## The laws side by side", "",
@@ -86,6 +93,9 @@ def section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any],
     def worst(r: _Row) -> float:
         return 1e3 * max(r.rms)
 
+    if "failed" in tsid or "skipped" in tsid:
+        why = tsid.get("failed") or tsid["skipped"]
+        out += ["", f"TSID's QP (the torque-bounded peer): {why}."]
     best = min(rows, key=worst)
     clean = [r for r in rows if r.saturated == 0]
     out += ["", f"- Smallest worst-axis steady RMS error in the main run: {best.law} "
