@@ -20,6 +20,7 @@ ORDER = [
     "simulate",
     "step",
     "external",
+    "peers",
     "mujoco_plant",
     "design",
     "metrics",

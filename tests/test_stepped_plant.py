@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 
 from varigain import scenario
-from varigain.external import simulate_external
-from varigain.plant.stepped import SteppedPlant
+from varigain.external import SteppedPlant, simulate_external
 from varigain.simulate import simulate
 
 

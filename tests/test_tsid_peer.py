@@ -16,9 +16,8 @@ from varigain import checks, scenario, side_by_side
 from varigain.control.gains import constant_gains
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError
-from varigain.external import simulate_external
+from varigain.external import SteppedPlant, simulate_external
 from varigain.peers.tsid_qp import TsidPeer
-from varigain.plant.stepped import SteppedPlant
 from varigain.step import ControllerStep
 
 

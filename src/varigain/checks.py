@@ -460,7 +460,7 @@ def peers_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
 
     TSID's torque-bounded task-space QP (:mod:`varigain.peers.tsid_qp`) with the variable
     law's k_p and the drives' windows (at ``design.utilisation``) as its torque bounds, through
-    :class:`varigain.plant.stepped.SteppedPlant`. Where tsid is not installed the row says so.
+    :class:`varigain.external.SteppedPlant`. Where tsid is not installed the row says so.
     Only for a square position task of a robot with drives and a saturating controller.
     """
     target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
@@ -471,8 +471,7 @@ def peers_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     from varigain.peers.tsid_qp import TsidPeer, need_tsid
 
     row: dict[str, Any] = {"kp": list(map(float, target))}
-    from varigain.external import simulate_external
-    from varigain.plant.stepped import SteppedPlant
+    from varigain.external import SteppedPlant, simulate_external
 
     utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
     peer = TsidPeer("tsid", np.asarray(target, float), utilisation, model=exp.robot)

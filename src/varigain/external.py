@@ -14,6 +14,14 @@ behind the same controller through a small protocol, :class:`ExternalPlant`:
 loop runs), varigain's drives and the given plant, sample by sample in Python, and returns the
 same :class:`varigain.result.Result` as :func:`~varigain.simulate.simulate`, so metrics,
 figures and reports work unchanged.
+
+:class:`SteppedPlant` is the built-in plant in that form: eq. (1), M(q) qdd + C(q, qd) qd +
+g(q) + theta(qd) + J^T f_m = tau, with the same compiled model terms, friction
+(:func:`varigain.plant.friction.friction_torque`) and plane
+(:func:`varigain.plant.contact.plane_force`) the loop inlines, and classical RK4 over the
+scenario's substeps with tau held. A peer controller that cannot be compiled into the loop
+(:class:`Peer`, :mod:`varigain.peers`) thus runs against the very plant varigain's own laws run
+against; the tests hold it to the compiled loop's runs within 1e-12 m.
 """
 
 from __future__ import annotations
@@ -22,16 +30,26 @@ import time
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 
-from varigain.bundles import DriveOutput, Status
+from varigain.bundles import DriveOutput, ModelTerms, Status
 from varigain.errors import ConfigError, SimulationError, SingularityError
 from varigain.loop import _lyapunov
-from varigain.models import SerialChain
+from varigain.models import SerialChain, kernels
 from varigain.numerics import rounded
+from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
+from varigain.plant.friction import friction_torque
 from varigain.plant.sensor import Sensor, sense
 from varigain.result import Result
-from varigain.simulate import Controller, Settings, check_records_fit, record_shapes
+from varigain.simulate import (
+    Controller,
+    Plant,
+    Settings,
+    check_records_fit,
+    plant_data,
+    record_shapes,
+)
 from varigain.step import ControllerStep
 from varigain.trajectories import Trajectory
 
@@ -190,3 +208,73 @@ def _checked(call: str, name: str, value: object, size: int) -> np.ndarray:
             f"the plant's {call}() returned {name} of shape {arr.shape}; expected ({size},)"
         )
     return arr
+
+
+# -- the built-in plant as an external plant ---------------------------------------------------
+@njit(cache=True)
+def _accel(plant, q, qd, tau, work, out):
+    """Qdd of eq. (1) at (q, qd) under ``tau``, and the contact force there into work's f."""
+    ws, t, fric, f = work
+    kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
+    plane_force(plant.contact, t.p, t.J @ qd, f)
+    if plant.friction_acts:
+        friction_torque(plant.gear, plant.viscous, plant.coulomb, plant.friction, qd, fric)
+    out[:] = np.linalg.solve(t.M, tau - t.c - t.g - fric - t.J.T @ f)
+
+
+@njit(cache=True)
+def _advance(plant, q, qd, tau, h, substeps, work):
+    """Classical RK4 over ``substeps`` steps of ``h`` [s], tau held; q, qd and f in place."""
+    n = q.shape[0]
+    a1, a2, a3, a4 = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    for _ in range(substeps):
+        _accel(plant, q, qd, tau, work, a1)
+        v2 = qd + h / 2 * a1
+        _accel(plant, q + h / 2 * qd, v2, tau, work, a2)
+        v3 = qd + h / 2 * a2
+        _accel(plant, q + h / 2 * v2, v3, tau, work, a3)
+        v4 = qd + h * a3
+        _accel(plant, q + h * v3, v4, tau, work, a4)
+        q += h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
+        qd += h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    ws, t, _, f = work
+    kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
+    plane_force(plant.contact, t.p, t.J @ qd, f)
+
+
+class SteppedPlant:
+    """:class:`~varigain.simulate.Plant` as an :class:`ExternalPlant` (module doc).
+
+    Args:
+        plant: the robot as it really is, its friction and its environment (its drives and
+            sensor stay with :func:`simulate_external`, which applies them).
+        substeps: RK4 steps per control period (``Settings.plant_substeps``).
+    """
+
+    def __init__(self, plant: Plant, substeps: int = 1) -> None:
+        """The plant's bundle as the compiled functions read it, and their scratch arrays."""
+        robot = plant.robot
+        if robot.drives is None:
+            raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
+        n, m = robot.dof, len(robot.task_axes)
+        self.substeps = int(substeps)
+        self._plant = plant_data(plant, robot.kernel_data(), robot.task.data(), 1.0)
+        terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
+                           np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+        self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m))
+        self.q, self.qd = np.zeros(n), np.zeros(n)
+
+    def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
+        """Start at (q0, qd0); the contact force there [N]."""
+        self.q, self.qd = np.array(q0, float), np.array(qd0, float)
+        ws, t, _, f = self._work
+        p = self._plant
+        kernels.chain_terms(p.model, p.task, self.q, self.qd, ws, t)
+        plane_force(p.contact, t.p, t.J @ self.qd, f)
+        return f.copy()
+
+    def step(self, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Apply ``tau`` [N m] for ``dt`` [s]; the new (q [rad], qd [rad/s], f_m [N])."""
+        _advance(self._plant, self.q, self.qd, np.asarray(tau, float), dt / self.substeps,
+                 self.substeps, self._work)  # fmt: skip
+        return self.q.copy(), self.qd.copy(), self._work[3].copy()

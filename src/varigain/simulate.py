@@ -26,6 +26,7 @@ import numpy as np
 
 from varigain import loop
 from varigain.bundles import (
+    ChainData,
     ControlData,
     IntegratorData,
     LawData,
@@ -35,6 +36,7 @@ from varigain.bundles import (
     Records,
     ReferenceData,
     Status,
+    TaskData,
 )
 from varigain.control import law, room
 from varigain.control.gains import Gains
@@ -190,6 +192,17 @@ class Plant:
     sensor: Sensor = field(default_factory=Sensor)
 
 
+def plant_data(plant: Plant, chain: ChainData, task: TaskData, control_period: float) -> PlantData:
+    """The plant's bundle as the kernels read it (``chain``, ``task``: the robot's, as arrays)."""
+    robot = plant.robot
+    assert robot.drives is not None  # the callers refuse a robot without drives first
+    m = len(robot.task_axes)
+    return PlantData(chain, task, robot.gear, robot.viscous, robot.coulomb,
+                     plant.friction.as_array(), plant.friction.acts(robot.viscous, robot.coulomb),
+                     robot.drives.as_array(), plant.drive_limits, plant.contact.as_array(),
+                     plant.sensor.as_array(m, control_period))  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Settings:
     """Sampling and guards.
@@ -324,10 +337,7 @@ def _prepare(
         model_chain = plant_chain
     task = robot.task.data()
     bundles = (
-        PlantData(plant_chain, task, robot.gear, robot.viscous, robot.coulomb,
-                  plant.friction.as_array(), plant.friction.acts(robot.viscous, robot.coulomb),
-                  robot.drives.as_array(), plant.drive_limits,
-                  plant.contact.as_array(), plant.sensor.as_array(m, settings.control_period)),
+        plant_data(plant, plant_chain, task, settings.control_period),
         ControlData(model_chain, task, shared,
                     controller.law_data(model, settings.control_period, q_init),
                     disc.phi, disc.gamma),

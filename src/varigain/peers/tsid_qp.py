@@ -13,7 +13,7 @@ gains: the bound is enforced in the solver, not designed into the law.
 
 What it does not have, and the comparison states: the impedance loop (it tracks x_d; the
 contact force is not fed back) and the friction (neither law models it). It runs in Python,
-behind :class:`varigain.plant.stepped.SteppedPlant` through
+behind :class:`varigain.external.SteppedPlant` through
 :func:`varigain.external.simulate_external`: the same plant, drives and guards as the compiled
 laws. TSID is an optional dependency (``pip install 'varigain[peers]'``).
 """
