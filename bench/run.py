@@ -222,6 +222,10 @@ def main() -> int:
         out["other_arms"] = {"panda": panda_row(smoke, 3 if smoke else 7)}
     except ImportError as exc:
         out["other_arms"] = {"panda": {"skipped": f"not installed ({exc.name})"}}
+    # 6. TSID's torque-bounded QP (the report's peer row) and the drives law, in the same run:
+    # the QP loop in Python behind the stepped plant, the drives law compiled and, to separate
+    # the plant's share, through the same stepped plant and Python loop
+    out["tsid"] = tsid_row(1.0 if smoke else 5.0, repeats)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print_table(out)
     print(f"written {args.out}")
@@ -231,6 +235,41 @@ def main() -> int:
         print(f"peers that do not compute the same loop: {sorted(set(bad))}")
         return 1
     return 0
+
+
+def tsid_row(horizon: float, repeats: int) -> dict:
+    """Real-time factors of TSID's QP loop and of the drives law on the paper scenario."""
+    from varigain.errors import ConfigError
+    from varigain.external import SteppedPlant, simulate_external
+    from varigain.peers.tsid_qp import TsidPeer
+
+    doc, _ = scenario.load_document("paper")
+    exp = scenario.build(doc, only=["drives"])
+    exp = replace(exp, settings=replace(exp.settings, horizon=horizon))
+    (drives,) = exp.controllers
+    peer = TsidPeer("tsid", drives.gains.params[0], drives.room.utilisation, model=exp.robot)
+
+    def external(c):
+        return simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),
+                                 exp.plant.robot, c, exp.trajectory, exp.q0, exp.settings,
+                                 sensor=exp.plant.sensor)  # fmt: skip
+
+    try:
+        external(peer)  # warm-up (and the check that tsid works)
+    except ConfigError as exc:
+        return {"skipped": str(exc)}
+    runs = {"tsid QP (Python loop, stepped plant)": lambda: external(peer),
+            "drives law (Python loop, stepped plant)": lambda: external(drives),
+            "drives law (compiled loop)": lambda: simulate(exp.plant, drives, exp.trajectory,
+                                                           exp.q0, exp.settings)}  # fmt: skip
+    for fn in runs.values():
+        fn()
+    row = {k: {"horizon_s": horizon, "real_time_factor": horizon / median_time(fn, repeats)}
+           for k, fn in runs.items()}  # fmt: skip
+    row["compiled_drives_over_tsid"] = (row["drives law (compiled loop)"]["real_time_factor"]
+                                        / row["tsid QP (Python loop, stepped plant)"]
+                                        ["real_time_factor"])  # fmt: skip
+    return row
 
 
 def panda_row(smoke: bool, repeats: int) -> dict:
@@ -298,6 +337,14 @@ def print_table(out: dict) -> None:
         print(f"{'varigain, panda (7 dof)':<28} {'variable':<10} {ours:>12.0f}")
         print(f"{'pinocchio, panda':<28} {'variable':<10} {p['real_time_factor']:>12.1f} "
               f"{faster:>15.0f}x {p['max_error_difference_m']:>13.2e}")  # fmt: skip
+    tsid = out.get("tsid", {})
+    if "skipped" in tsid:
+        print(f"{'tsid':<28} skipped: {tsid['skipped']}")
+    for k, r in tsid.items():
+        if isinstance(r, dict):
+            print(f"{k:<40} {r['real_time_factor']:>8.1f}x real time")
+    if "compiled_drives_over_tsid" in tsid:
+        print(f"the compiled drives law is {tsid['compiled_drives_over_tsid']:.0f}x TSID's loop")
     print(f"\nsingle step (Python call): {v['step_latency_us']:.2f} us median")
     ab = v.get("drives_ab", {})
     for k, r in ab.items():

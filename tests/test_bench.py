@@ -22,3 +22,6 @@ def test_bench_smoke_runs_and_the_pinocchio_peer_computes_the_same_loop(tmp_path
         assert mj["real_time_factor"] > 0 and mj["builtin_faster"] > 0
         row = data["peers"]["pinocchio"][c]
         assert row["agrees"] and row["max_error_difference_m"] <= row["tolerance_m"]
+    # TSID's row: measured where tsid works (the CI builds it), and said why where it does not
+    tsid = data["tsid"]
+    assert "skipped" in tsid or tsid["compiled_drives_over_tsid"] > 0
