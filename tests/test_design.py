@@ -4,6 +4,7 @@ and the region holds the states the loop visits."""
 import copy
 import itertools
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -213,6 +214,12 @@ def test_the_paper_report_designs_a_max_and_the_claim_holds_on_the_puma(tmp_path
     assert f"| designed: ({designed}) |" in report
     assert "| variable (the scenario's): (1.5, 10, 10) |" in report
     assert len(d["sweep"]["coulomb_scales"]) == len(exp.sweep_scales)
+    # the same report's side-by-side table: TSID's row where tsid works (.ci/run builds it)
+    side = report.split("## The laws side by side")[1].split("\n## ")[0]
+    if os.environ.get("VARIGAIN_REQUIRE_TSID") == "1":
+        assert "| TSID task-space QP, k_p = (180, 180, 180) |" in side
+    else:
+        assert "| TSID task-space QP" in side or "TSID's QP (the torque-bounded peer):" in side
 
 
 def _auto_planar(tmp_path, a_max='"auto"', extra=""):

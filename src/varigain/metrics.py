@@ -147,7 +147,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
     the sample's k_max (at most 1); the range of k_max; its total logarithmic rise per axis
     (bounded by the law's budget); and the samples whose room asked for a k_max below
     the floor (where the drives may saturate) or was negative (the reference alone does not
-    fit).
+    fit), with the least room per axis (by how much it did not).
     """
     gk = gear * drives.torque_constant
     current = result.tau_cmd / gk
@@ -168,6 +168,8 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
         "kmax_log_rise": np.maximum(rises, 0.0).sum(axis=0).tolist(),
         "room_below_floor_samples": int(np.any(need**2 < floor, axis=1).sum()),
         "room_negative_samples": int(np.any(result.room < 0, axis=1).sum()),
+        # by how much: the least room per axis, negative where the reference alone did not fit
+        "room_min_m_s2": result.room.min(axis=0).tolist(),
     }  # fmt: skip
 
 
