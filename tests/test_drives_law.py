@@ -302,3 +302,61 @@ def test_the_room_the_loop_recorded_equals_a_linear_programme(drives_paper, nomi
         lp = lp_room(B, t, np.ones(3), lo, hi)
         assert lp.status == 0 and lp.x[0] == pytest.approx(res.room[k, 0], rel=1e-7)
         assert s_np == pytest.approx(res.room[k, 0], rel=1e-9)
+
+
+def _fast_paper(governor):
+    """The paper's path at 8 rad/s: its own acceleration (3.2 m/s^2) and speed ask more than
+    the drives give on some stretches, so the reference alone does not fit there."""
+    doc, _ = scenario.load_document("paper")
+    doc = scenario.apply_overrides(doc, ["trajectory.frequency=8", "simulation.horizon=8",
+                                         "metrics.steady_start=4",
+                                         f"controllers.drives.governor={governor}"])  # fmt: skip
+    return scenario.build(doc, only=["drives"])
+
+
+@pytest.fixture(scope="module")
+def fast_runs():
+    runs = {}
+    for governor in ("true", "false"):
+        exp = _fast_paper(governor)
+        c = exp.controllers[0]
+        runs[governor] = (exp, simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings))
+    return runs
+
+
+def test_without_the_governor_the_metrics_say_how_often_and_by_how_much_it_did_not_fit(
+    fast_runs,
+):
+    exp, res = fast_runs["false"]
+    d = exp.summary(res, exp.controllers[0])["drives_law"]
+    assert d["room_negative_samples"] > 100 and min(d["room_min_m_s2"]) < -1.0
+    assert res.saturated.any() and d["time_lost_s"] == 0.0 and d["governed_samples"] == 0
+
+
+def test_the_governor_slows_the_reference_so_that_it_fits_and_reports_the_time_lost(fast_runs):
+    exp, res = fast_runs["true"]
+    s = exp.summary(res, exp.controllers[0])
+    d = s["drives_law"]
+    assert res.complete and not res.saturated.any()
+    assert d["room_negative_samples"] == 0 and d["governed_samples"] > 0
+    assert 0.0 < d["time_lost_s"] < 0.5 * exp.settings.horizon
+    # the recorded reference is the path on the governor's clock, tau = t - lag, and the lag
+    # never decreases
+    lag = res.time_lost[:, 0]
+    assert np.all(np.diff(lag) >= 0) and lag[-1] == d["time_lost_s"]
+    for k in range(0, len(res.t), 97):
+        x, _, _ = exp.trajectory.at(res.t[k] - lag[k])
+        assert np.allclose(res.x_des[k], x, rtol=0, atol=1e-15)
+    # and the law tracks that slower reference closely
+    assert max(s["steady_rms_error_m"]) < 1e-3
+
+
+def test_the_step_reproduces_the_governed_loop(fast_runs):
+    exp, res = fast_runs["true"]
+    c = exp.controllers[0]
+    step = ControllerStep(exp.robot, c, exp.trajectory, exp.settings.control_period)
+    start = int(np.argmax(np.diff(res.time_lost[:, 0]) > 0))  # the governor's first sample
+    for k in range(start + 1500):
+        tau = step.step(res.t[k], res.q[k], res.qd[k], res.force_sensed[k])
+        assert np.abs(tau - res.tau_cmd[k]).max() <= 1e-9 * np.abs(res.tau_cmd[k]).max(), k
+    assert np.allclose(step.cart[law.LAG], res.time_lost[start + 1499], rtol=1e-12)

@@ -127,6 +127,11 @@ class LawData(NamedTuple):
     rise_budget: float  # the total logarithmic rise of k_max allowed per axis [-]
     observer_gain: float  # 1 - exp(-L dt) of the disturbance observer (0: none)
     inv_dt: float  # 1 / the control period [1/s], for the observer's difference
+    # its reference governor (room.advance_clock): sigma's rate [1/s] (0: none), floor [-],
+    # and the room below which it slows [m/s^2]
+    governor_rate: float
+    governor_floor: float
+    governor_margin: float
 
 
 class ControlData(NamedTuple):

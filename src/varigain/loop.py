@@ -56,9 +56,9 @@ from varigain.trajectories import reference_at
 OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, task kind, then the drives law's flag,
-#: utilisation, dwell, rise, rise budget, observer gain and 1 / dt
-#: (:class:`varigain.bundles.LawData`).
-STEP_HEADER = 15
+#: utilisation, dwell, rise, rise budget, observer gain, 1 / dt and its governor's rate, floor
+#: and margin (:class:`varigain.bundles.LawData`).
+STEP_HEADER = 18
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
 #: size of each come from a table that :mod:`varigain.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
@@ -161,6 +161,24 @@ def _contact(env, p, J, qd, xdot, force):
     plane_force(env, p, xdot, force)
 
 
+@njit(cache=True, inline="always")
+def governed_reference(state, kind, params, m, t, dt, ref):
+    """The reference on the governor's clock tau = t - lag (:func:`room.advance_clock`).
+
+    x_d(tau), sigma x_d'(tau) and sigma^2 x_d''(tau) + sigma' x_d'(tau) into ``ref``, with
+    sigma' from the last two rates. While the clock has lost nothing and runs at rate 1, ``ref``
+    (the reference at t) is left as it is, bit for bit.
+    """
+    lag, sigma, before = state[room.LAG, 0], state[room.RATE, 0], state[room.RATE_PREV, 0]
+    if lag == 0.0 and sigma == 1.0 and before == 1.0:
+        return
+    reference_at(kind, params, m, t - lag, ref[0], ref[1], ref[2])
+    dsigma = (sigma - before) / dt
+    for r in range(m):
+        ref[2, r] = sigma * sigma * ref[2, r] + dsigma * ref[1, r]
+        ref[1, r] = sigma * ref[1, r]
+
+
 @njit(cache=True, nogil=True)
 def run_loop(plant, control, reference, integrator, state, window, records):
     """Run the samples of a window, then the Lyapunov function; returns (status, recorded).
@@ -248,6 +266,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     # free motion (the environment disabled): no contact force at any stage, so the stages skip
     # the tool's velocity and the plane (measured on the panda scenario: 4 % of the loop)
     touching = env[0] != 0.0
+    governed = law_data.governor_rate > 0.0
     # the reference needs only t: computed for all samples first, where its libm calls do not
     # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
     for k in range(steps + 1):
@@ -261,6 +280,11 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         for row in range(3):
             for r in range(m):
                 ref[row, r] = des_out[k, row, r]
+        if governed:  # the drives law's reference governor: the record is what the law used
+            governed_reference(law_state, traj_kind, traj_params, m, t, dt, ref)
+            for row in range(3):
+                for r in range(m):
+                    des_out[k, row, r] = ref[row, r]
         # sensors: joint state and the force of the environment at the tool (where the
         # plant's kinematics put it); the controller's model at the measured state
         model_terms(chain, task, q, qd, ws, terms)
@@ -377,6 +401,9 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
     imp = _vector(vec, table, V_IMP)
     des = mats[DES, :3, :m]
     reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
+    if head[15] > 0.0:  # the drives law's reference governor
+        governed_reference(mats[LAW, : room.STATE_ROWS, :m], tkind, _vector(vec, table, V_TRAJ),
+                           m, t, 1.0 / head[14], des)  # fmt: skip
     chain = ChainData(mats[JOINTS, :n, :13], _vector(vec, table, V_MASS), mats[COM, :n, :3],
                       _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
                       _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
@@ -387,7 +414,7 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
                        task.kind, _vector(vec, table, V_FD), mats[POSTURE, :4, :n],
                        head[8] != 0.0, mats[ROOM_AXES, : room.AXIS_ROWS, :m],
                        mats[ROOM_DRIVES, : room.DRIVE_ROWS, :n], head[9], head[10], head[11],
-                       head[12], head[13], head[14])  # fmt: skip
+                       head[12], head[13], head[14], head[15], head[16], head[17])  # fmt: skip
     terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
                        _vector(vec, table, V_P), mats[J_, :m, :n],
                        _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip

@@ -147,7 +147,8 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
     the sample's k_max (at most 1); the range of k_max; its total logarithmic rise per axis
     (bounded by the law's budget); and the samples whose room asked for a k_max below
     the floor (where the drives may saturate) or was negative (the reference alone does not
-    fit), with the least room per axis (by how much it did not).
+    fit), with the least room per axis (by how much it did not); the time the reference
+    governor took off the reference's clock, and the samples it ran slow.
     """
     gk = gear * drives.torque_constant
     current = result.tau_cmd / gk
@@ -156,6 +157,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
     fb = np.abs(result.accel_cmd - result.xdd_ref + result.disturbance)
     need = np.sqrt(1.0 + np.maximum(result.room, 0.0)) - 1.0
     rises = np.log(kmax[1:] / kmax[:-1])
+    lag = result.time_lost[:, 0] if result.time_lost.ndim == 2 else result.time_lost
     return {
         "commanded_current_utilisation": (np.abs(current).max(axis=0)
                                           / drives.current_limit).tolist(),
@@ -170,6 +172,9 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
         "room_negative_samples": int(np.any(result.room < 0, axis=1).sum()),
         # by how much: the least room per axis, negative where the reference alone did not fit
         "room_min_m_s2": result.room.min(axis=0).tolist(),
+        # the reference governor: the time its clock lost, and the samples it ran slow
+        "time_lost_s": float(lag[-1]) if lag.size else 0.0,
+        "governed_samples": int((np.diff(lag) > 0).sum()),
     }  # fmt: skip
 
 

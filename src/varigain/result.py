@@ -37,6 +37,7 @@ ARRAYS: dict[str, tuple[str, str]] = {
     "kmax": ("m/s^2", "the drives law's k_max(t) (a_max = 'drives'; 0 for other laws)"),
     "room": ("m/s^2", "the drives law's room w s* around xdd_o - d^ (0 for other laws)"),
     "disturbance": ("m/s^2", "the drives law's estimate d^ of xdd - a (0 without observer)"),
+    "time_lost": ("s", "the time the drives law's governor took off the reference's clock"),
     "force": ("N", "contact force f_m the tool exerts (the plant's, true)"),
     "force_sensed": ("N", "the force sensor's reading of f_m, what the controller used"),
     "tau_cmd": ("N m", "commanded joint torque"),
@@ -61,6 +62,7 @@ _CART = {
     "kmax": law.KMAX,
     "room": law.ROOM,
     "disturbance": law.DHAT,
+    "time_lost": law.LAG,
     "force_sensed": law.FS,
 }
 
@@ -96,6 +98,7 @@ class Result:
     kmax: np.ndarray
     room: np.ndarray
     disturbance: np.ndarray
+    time_lost: np.ndarray
     force: np.ndarray
     force_sensed: np.ndarray
     tau_cmd: np.ndarray

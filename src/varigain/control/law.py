@@ -34,9 +34,10 @@ from varigain.models.task import task_error
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 #: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).
 #: KMAX, ROOM and DHAT are the drives law's (:mod:`varigain.control.room`): the k_max it used,
-#: its room w_i s* and its disturbance estimate [m/s^2]; zero for the other laws.
-X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS, KMAX, ROOM, DHAT = range(17)
-CART_ROWS = 17
+#: its room w_i s* and its disturbance estimate [m/s^2]; zero for the other laws. LAG: the time
+#: its reference governor has taken off the reference's clock [s], on every axis.
+X, XDOT, XO, XDO, XDDO, E, ED, KP, KV, XA, XDA, XDDA, ACC, FS, KMAX, ROOM, DHAT, LAG = range(18)
+CART_ROWS = 18
 
 
 #: Slot of the law's scratch ``LawWork.scratch`` after the task inverse's
@@ -172,6 +173,9 @@ def follow_drives(law, qd, M, cart, work):
         cart[ROOM, i] = axes[room.SHAPE, i] * s
         cart[KMAX, i] = room.follow_room(axes, state, s, law.dwell, law.rise, law.rise_budget, i)
         state[room.ROOM_PREV, i] = s
+        cart[LAG, i] = state[room.LAG, 0]
+    room.advance_clock(state, s, law.governor_rate, law.governor_floor, law.governor_margin,
+                       1.0 / law.inv_dt)  # fmt: skip
     _feedback(gains_kernels.SATURATING, law.shape, state, cart, m)
     _move(work, B, ACC, XDDO)  # by the feedback
     for i in range(m):

@@ -50,9 +50,11 @@ AXIS_ROWS = 4
 #: :func:`varigain.control.gains.axis_gains` reads them), the dwell counter [samples], the
 #: logarithmic rise of k_max used so far [-], and the disturbance observer's: the last
 #: sample's task velocity [m/s] (NaN before the first), commanded acceleration [m/s^2] and
-#: room [m/s^2], and the estimate d^ [m/s^2].
-KP, KMAX, V0, DWELL, USED, XD_PREV, A_PREV, ROOM_PREV, DHAT = range(9)
-STATE_ROWS = 9
+#: room [m/s^2], and the estimate d^ [m/s^2]; then the reference governor's (column 0 of
+#: each row): the time the reference's clock has lost [s], its rate sigma this sample and
+#: the last [-] (:func:`advance_clock`).
+KP, KMAX, V0, DWELL, USED, XD_PREV, A_PREV, ROOM_PREV, DHAT, LAG, RATE, RATE_PREV = range(12)
+STATE_ROWS = 12
 
 
 @njit(cache=True, inline="always")
@@ -152,6 +154,27 @@ def follow_room(axes, state, s, dwell, rise, budget, i):
     return k
 
 
+@njit(cache=True, inline="always")
+def advance_clock(state, s, rate, floor, margin, dt):
+    """The reference governor (``docs/modelling.md`` §9.2): the clock's rate for the next sample.
+
+    The reference runs on a clock tau with d tau/dt = sigma in [floor, 1]; tau = t - LAG. Where
+    this sample's room s* is below ``margin`` [m/s^2] (the reference's own torque leaves the
+    feedback little or no room), sigma falls by ``rate`` dt, down to ``floor``; where s* is
+    above twice the margin it rises back by as much, up to 1; between the two it holds. The
+    lag grows by (1 - sigma) dt, the time the reference loses. ``rate`` 0: no governor.
+    """
+    sigma = state[RATE, 0]
+    state[RATE_PREV, 0] = sigma
+    state[LAG, 0] += (1.0 - sigma) * dt
+    if rate > 0.0:
+        if s < margin:
+            sigma = max(floor, sigma - rate * dt)
+        elif s > 2.0 * margin:
+            sigma = min(1.0, sigma + rate * dt)
+    state[RATE, 0] = sigma
+
+
 def room_at(
     robot: SerialChain,
     q: np.ndarray,
@@ -197,6 +220,10 @@ class DriveRoom:
             the task acceleration the model misses (payload, friction) and takes it off the
             feed-forward, inside the same room (:func:`observe`).
         disturbance_bound: the bound on each axis's estimate [m/s^2] (anti-windup).
+        governor: slow the reference's clock where the room runs out (:func:`advance_clock`).
+        governor_rate: how fast its rate sigma may change [1/s].
+        governor_floor: the slowest rate [-].
+        governor_margin: the room [m/s^2] below which it slows (above twice which it recovers).
     """
 
     shape: np.ndarray
@@ -208,6 +235,10 @@ class DriveRoom:
     rise_budget: float = 10.0
     observer: float = 0.0
     disturbance_bound: float = 3.0
+    governor: bool = True
+    governor_rate: float = 1.0
+    governor_floor: float = 0.05
+    governor_margin: float = 1.0
 
     def __post_init__(self) -> None:
         """Validate: positive finite numbers, the shape and the cap one per axis."""
@@ -221,7 +252,14 @@ class DriveRoom:
         if not (isinstance(self.observer, int | float) and 0 <= self.observer < np.inf):
             raise ConfigError(f"the drives law's observer must be a bandwidth >= 0 rad/s; got "
                               f"{self.observer!r}")  # fmt: skip
-        for name in ("floor", "dwell", "rise", "rise_budget", "disturbance_bound"):
+        if not isinstance(self.governor, bool | np.bool_):
+            raise ConfigError(f"the drives law's governor must be true or false; got "
+                              f"{self.governor!r}")  # fmt: skip
+        if not (isinstance(self.governor_floor, int | float) and 0 < self.governor_floor <= 1):
+            raise ConfigError(f"the drives law's governor_floor must be in (0, 1]; got "
+                              f"{self.governor_floor!r}")  # fmt: skip
+        for name in ("floor", "dwell", "rise", "rise_budget", "disturbance_bound",
+                     "governor_rate", "governor_margin"):  # fmt: skip
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise ConfigError(f"the drives law's {name} must be a finite number > 0; "
@@ -240,8 +278,10 @@ class DriveRoom:
         rows = drive_rows(robot)
         dwell = float(max(1, round(self.dwell / dt)))
         gain = -float(np.expm1(-self.observer * dt))  # 1 - exp(-L dt)
+        rate = float(self.governor_rate) if self.governor else 0.0
         return (True, axes, rows, float(self.utilisation), dwell, 1.0 + self.rise,
-                float(self.rise_budget), gain, 1.0 / dt)  # fmt: skip
+                float(self.rise_budget), gain, 1.0 / dt, rate, float(self.governor_floor),
+                float(self.governor_margin))  # fmt: skip
 
 
 def drive_rows(robot: SerialChain) -> np.ndarray:
@@ -278,7 +318,7 @@ def observe(axes, state, gain, inv_dt, xdot, i):
 def no_room(n: int, m: int) -> tuple:
     """The LawData fields of a law that does not follow the drives."""
     return (False, np.zeros((AXIS_ROWS, m)), np.zeros((DRIVE_ROWS, n)), 0.0, 0.0, 0.0, 0.0,
-            0.0, 0.0)  # fmt: skip
+            0.0, 0.0, 0.0, 1.0, 0.0)  # fmt: skip
 
 
 def initial_state(kp: np.ndarray) -> np.ndarray:
@@ -287,4 +327,5 @@ def initial_state(kp: np.ndarray) -> np.ndarray:
     state[KP] = kp
     state[KMAX] = np.inf
     state[XD_PREV] = np.nan
+    state[RATE] = state[RATE_PREV] = 1.0
     return state

@@ -449,7 +449,8 @@ def _posture(table: dict[str, Any], n: int, m: int) -> Posture:
 
 
 _ROOM_KEYS = ("kmax_cap", "kmax_floor", "room_shape", "rise_dwell", "rise_factor", "rise_budget",
-              "observer", "disturbance_bound")  # fmt: skip
+              "observer", "disturbance_bound", "governor", "governor_rate", "governor_floor",
+              "governor_margin")  # fmt: skip
 
 
 def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> DriveRoom | None:
@@ -465,7 +466,10 @@ def _room(name: str, c: dict[str, Any], m: int, design: dict[str, Any]) -> Drive
         for key, field in (("kmax_floor", "floor"), ("rise_dwell", "dwell"),
                            ("rise_factor", "rise"), ("rise_budget", "rise_budget"),
                            ("observer", "observer"),
-                           ("disturbance_bound", "disturbance_bound"))
+                           ("disturbance_bound", "disturbance_bound"), ("governor", "governor"),
+                           ("governor_rate", "governor_rate"),
+                           ("governor_floor", "governor_floor"),
+                           ("governor_margin", "governor_margin"))
         if key in c
     }  # fmt: skip
     shape = np.array(c.get("room_shape", np.ones(m)), float)
