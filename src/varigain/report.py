@@ -222,6 +222,13 @@ def _drives_claim(exp: Experiment, v: Controller, m: dict[str, Any]) -> list[str
         f"{d['room_below_floor_samples']} sample(s) ({d['room_negative_samples']} with no room "
         "at all): there the bound is the floor's, not the drives'."
     )  # fmt: skip
+    if d.get("governed_samples", 0):
+        floor_note += (
+            f" The reference governor slowed the reference's clock in {d['governed_samples']} "
+            f"sample(s); the reference lost {d['time_lost_s']:.3g} s."
+        )
+    elif not room.governor:
+        floor_note += " The reference governor is off (governor = false)."
     return [
         f"- **The drives law, {v.name}: k_max follows the room the drives leave.** k_max "
         f"ranged over [{_vec(d['kmax_min_m_s2'], 1, 3)}] to [{_vec(d['kmax_max_m_s2'], 1, 3)}] "
