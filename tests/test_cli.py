@@ -189,3 +189,22 @@ def test_every_documented_bad_input_exits_2_never_1(tmp_path, capsys, args, mess
     err = capsys.readouterr().err
     assert message in err and "internal error" not in err and "Traceback" not in err, err
     assert sorted(tmp_path.iterdir()) == before  # nothing written
+
+
+def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again(monkeypatch):
+    """Python ignores an exception raised in a gc callback or a finaliser (Dask has one): the
+    command's unraisable hook delivers the stop signal again instead of printing it."""
+    import signal
+    import types
+
+    from varigain import cli
+
+    delivered, passed_on = [], []
+    monkeypatch.setattr(signal, "raise_signal", delivered.append)
+    monkeypatch.setattr(cli, "_RECEIVED", [signal.SIGINT])
+    hook = cli._unraisable(passed_on.append)
+    hook(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
+    assert delivered == [signal.SIGINT] and passed_on == []
+    other = types.SimpleNamespace(exc_value=ValueError("a finaliser's own error"))
+    hook(other)
+    assert passed_on == [other] and delivered == [signal.SIGINT]

@@ -1,5 +1,6 @@
 """varigain sweep: its specs, a real Dask LocalCluster, the store, resume after an interrupt."""
 
+import functools
 import os
 import signal
 import subprocess
@@ -513,10 +514,22 @@ def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys):
     assert "the Dask scheduler there has no workers" in err and not out.exists()
 
 
+@functools.cache
+def _interpreter_startup() -> float:
+    """Seconds this Python takes to start and run nothing (site and its .pth files included)."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    return time.perf_counter() - t0
+
+
 @pytest.mark.parametrize("delay", [0.3, 1.0, 2.0, 6.0])
 def test_ctrl_c_at_any_stage_of_a_sweep_prints_one_line_and_no_dask_traceback(tmp_path, delay):
     """Interrupted while importing, while the cluster starts, while points run: exit 130 and
-    one line on standard error (with the points kept, once some are), never a traceback."""
+    one line on standard error (with the points kept, once some are), never a traceback.
+
+    The delays count from the interpreter's own start: an interrupt while Python still reads
+    its site packages (a loaded machine takes seconds) is Python's, before any of varigain."""
+    delay += _interpreter_startup()
     out = tmp_path / "s"
     cmd = [sys.executable, "-m", "varigain.entry", "sweep", "planar", "--out", str(out), "--grid",
            "plant.friction.coulomb_scale=0:0.3:400", "--workers", "1", "--batch", "1", "--set",

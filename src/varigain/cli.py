@@ -54,6 +54,24 @@ def _interrupt(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _unraisable(hook: Any) -> Any:
+    """A sys.unraisablehook that does not let an interrupt be swallowed.
+
+    A stop signal's exception raised while Python runs a garbage-collector callback or a
+    finaliser (Dask installs one) is "ignored": printed as a traceback, and the command goes
+    on. This hook prints nothing for it and delivers the signal again, so that it is raised
+    where it can stop the command; any other unraisable exception goes to ``hook``.
+    """
+
+    def unraisable(info: Any) -> None:
+        if isinstance(info.exc_value, KeyboardInterrupt | Stopped) and _RECEIVED:
+            signal.raise_signal(_RECEIVED[-1])
+            return
+        hook(info)
+
+    return unraisable
+
+
 #: The stop signals this process received: a library that turns the interrupt into another
 #: error (an import cut short) is still reported as the interrupt it was.
 _RECEIVED: list[int] = []
@@ -325,8 +343,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
     _RECEIVED.clear()  # one command's signals: main() may run many times in one process
     previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
-    shown = warnings.showwarning
+    shown, unraisable = warnings.showwarning, sys.unraisablehook
     warnings.showwarning = _show_warning
+    sys.unraisablehook = _unraisable(unraisable)
     try:
         return int(args.func(args))
     except (ConfigError, OutputError, ResultFileError) as exc:
@@ -365,6 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERNAL
     finally:
         warnings.showwarning = shown
+        sys.unraisablehook = unraisable
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
