@@ -11,9 +11,9 @@ written all the same (``Outcome.checks.failed``).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -27,6 +27,25 @@ from varigain.scenario import Experiment
 from varigain.simulate import Controller, record_bytes, simulate
 
 Progress = Callable[[str], None]
+
+
+def _beside(job: Callable[[], Any]) -> Callable[[], Any]:
+    """Start ``job`` in a daemon thread; returns the call that waits for its result.
+
+    A daemon, so that an interrupt of the command does not wait for the job to finish (a
+    pool's worker would be joined at exit: 12 s of TSID's loop after a Ctrl-C).
+    """
+    box: list[Any] = []
+    thread = threading.Thread(target=lambda: box.append(job()), daemon=True)
+    thread.start()
+
+    def result() -> Any:
+        thread.join()
+        return box[0]
+
+    return result
+
+
 #: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
 #: numba's compiled loop and matplotlib. Measured: 330-380 MB for `varigain paper` with a
 #: 0.1 s horizon (Linux, Python 3.11); rounded up.
@@ -178,8 +197,7 @@ def run(
 
         # the peers run in Python (their loop holds the GIL), the other checks in the compiled
         # loop without it: side by side in a thread
-        side = ThreadPoolExecutor(1)
-        peers_job = side.submit(attempt, "peers", checks.peers_check) if checks_on else None
+        peers_job = _beside(partial(attempt, "peers", checks.peers_check)) if checks_on else None
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
         plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
         exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
@@ -190,8 +208,7 @@ def run(
                      if checks_on else {})  # fmt: skip
         sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
                        if checks_on else {})  # fmt: skip
-        peers = peers_job.result() if peers_job is not None else {}
-        side.shutdown()
+        peers = peers_job() if peers_job is not None else {}
         if checks_on and design_check is not None:
             designed = attempt("design", design_check)
             exp = replace(exp, designs={**exp.designs, **designed})
