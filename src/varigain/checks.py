@@ -468,11 +468,10 @@ def peers_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     if (target is None or robot.drives is None or robot.dof != len(robot.task_axes)
             or robot.task.position_rows != len(robot.task_axes)):  # fmt: skip
         return {}
+    from varigain.external import SteppedPlant, simulate_external
     from varigain.peers.tsid_qp import TsidPeer, need_tsid
 
     row: dict[str, Any] = {"kp": list(map(float, target))}
-    from varigain.external import SteppedPlant, simulate_external
-
     utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
     peer = TsidPeer("tsid", np.asarray(target, float), utilisation, model=exp.robot)
     try:

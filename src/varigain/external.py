@@ -237,6 +237,12 @@ def _advance(plant, q, qd, tau, h, substeps, work):
         _accel(plant, q + h * v3, v4, tau, work, a4)
         q += h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
         qd += h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    _sense(plant, q, qd, work)
+
+
+@njit(cache=True)
+def _sense(plant, q, qd, work):
+    """The model terms and the contact force at (q, qd), into ``work``'s t and f."""
     ws, t, _, f = work
     kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
     plane_force(plant.contact, t.p, t.J @ qd, f)
@@ -267,11 +273,8 @@ class SteppedPlant:
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
         """Start at (q0, qd0); the contact force there [N]."""
         self.q, self.qd = np.array(q0, float), np.array(qd0, float)
-        ws, t, _, f = self._work
-        p = self._plant
-        kernels.chain_terms(p.model, p.task, self.q, self.qd, ws, t)
-        plane_force(p.contact, t.p, t.J @ self.qd, f)
-        return f.copy()
+        _sense(self._plant, self.q, self.qd, self._work)
+        return self._work[3].copy()
 
     def step(self, tau: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Apply ``tau`` [N m] for ``dt`` [s]; the new (q [rad], qd [rad/s], f_m [N])."""

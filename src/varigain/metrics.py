@@ -157,7 +157,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
     fb = np.abs(result.accel_cmd - result.xdd_ref + result.disturbance)
     need = np.sqrt(1.0 + np.maximum(result.room, 0.0)) - 1.0
     rises = np.log(kmax[1:] / kmax[:-1])
-    lag = result.time_lost[:, 0] if result.time_lost.ndim == 2 else result.time_lost
+    lag = result.time_lost[:, 0]  # the same on every axis
     return {
         "commanded_current_utilisation": (np.abs(current).max(axis=0)
                                           / drives.current_limit).tolist(),
@@ -173,7 +173,7 @@ def drives_law(result: Result, drives: Drives, gear: np.ndarray, utilisation: fl
         # by how much: the least room per axis, negative where the reference alone did not fit
         "room_min_m_s2": result.room.min(axis=0).tolist(),
         # the reference governor: the time its clock lost, and the samples it ran slow
-        "time_lost_s": float(lag[-1]) if lag.size else 0.0,
+        "time_lost_s": float(lag[-1]),
         "governed_samples": int((np.diff(lag) > 0).sum()),
     }  # fmt: skip
 

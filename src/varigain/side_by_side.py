@@ -43,6 +43,11 @@ def _at(sweep: dict[str, Any], name: str | None = None) -> str:
     return "failed" if row["failed"][k] else vec(row["steady_rms_error_m"][k], 1e3)
 
 
+def _kp(values: list[float]) -> str:
+    """A row's k_p per axis [1/s^2], as the table names it: (180, 180, 180)."""
+    return "(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
 def _guard(exp: Experiment, c: Any) -> str:
     if c.gains.kind == CONSTANT:
         return "none: no bound on the command; the drives clip it"
@@ -69,13 +74,13 @@ def section(exp: Experiment, summary: dict[str, Any], sweep: dict[str, Any],
                   _at(d.get("sweep") or {}), d["run"]["saturated_fraction"],
                   "certified over the design's region (docs/modelling.md §9)")
              for name, d in exp.designs.items() if d.get("run")]  # fmt: skip
-    rows += [_Row(f"{name}, k_p = ({', '.join(f'{v:g}' for v in r['kp'])}), clipped at the "
-                  "drives", r["steady_rms_error_m"], "—", r["saturated_fraction"],
+    rows += [_Row(f"{name}, k_p = {_kp(r['kp'])}, clipped at the drives",
+                  r["steady_rms_error_m"], "—", r["saturated_fraction"],
                   "none: the drives clip the torque (robosuite's and IsaacLab's way)")
              for name, r in raised.items() if "failed" not in r]  # fmt: skip
     tsid = (peers or {}).get("tsid", {})
     if "steady_rms_error_m" in tsid:
-        rows.append(_Row(f"TSID task-space QP, k_p = ({', '.join(f'{v:g}' for v in tsid['kp'])})",
+        rows.append(_Row(f"TSID task-space QP, k_p = {_kp(tsid['kp'])}",
                          tsid["steady_rms_error_m"], "—", tsid["saturated_fraction"],
                          f"the QP's torque bounds: each drive's window at the measured speed × "
                          f"{tsid['utilisation']:g} (in the controller's model)"))  # fmt: skip

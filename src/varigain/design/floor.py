@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain.control.room import DriveRoom
+from varigain.control.room import DriveRoom, kmax_of_room
 from varigain.design import METHOD, DesignSpec, Plan
 from varigain.design.certify import Certificate, certify
 from varigain.result import Result
@@ -41,8 +41,8 @@ from varigain.result import Result
 
 def kmax_floor(law: DriveRoom, s: float) -> np.ndarray:
     """k_max,i [m/s^2] the law keeps at least while s* >= s: eq. (11) on w_i s, as it caps it."""
-    r = np.sqrt(1.0 + np.maximum(law.shape * s, 0.0)) - 1.0
-    return np.maximum(np.minimum(law.cap, r * r), law.floor)
+    k = np.array([kmax_of_room(float(w * s)) for w in law.shape])
+    return np.maximum(np.minimum(law.cap, k), law.floor)
 
 
 def centre_bound(law: DriveRoom, xdd0: np.ndarray, disturbance: Any = None) -> np.ndarray:

@@ -30,6 +30,7 @@ from varigain.control import law as law_rows
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError, SimulationError
 from varigain.models import SerialChain
+from varigain.models.urdf import need_pinocchio
 from varigain.peers.pinocchio_model import pinocchio_model
 from varigain.trajectories import Trajectory
 
@@ -81,7 +82,7 @@ class TsidStep:
         if robot.task.position_rows != len(robot.task_axes):
             raise ConfigError("the TSID peer tracks a position task; this robot's task has "
                               "orientation rows")  # fmt: skip
-        pin = __import__("pinocchio")
+        pin = need_pinocchio()
         self.pin, self.robot, self.trajectory = pin, robot, trajectory
         self.model, self.frame = pinocchio_model(robot)
         self.data = self.model.createData()
