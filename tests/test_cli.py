@@ -1,6 +1,7 @@
 """The command line: the paper job, outputs, exit codes and messages."""
 
 import json
+import sys
 
 import pytest
 
@@ -191,20 +192,41 @@ def test_every_documented_bad_input_exits_2_never_1(tmp_path, capsys, args, mess
     assert sorted(tmp_path.iterdir()) == before  # nothing written
 
 
-def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again(monkeypatch):
+def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again():
     """Python ignores an exception raised in a gc callback or a finaliser (Dask has one): the
-    command's unraisable hook delivers the stop signal again instead of printing it."""
+    command's unraisable hook has the stop signal delivered again, once the callback is over,
+    instead of printing it; here the second delivery raises the interrupt in this test."""
+    import gc
     import signal
+    import time
     import types
 
     from varigain import cli
 
-    delivered, passed_on = [], []
-    monkeypatch.setattr(signal, "raise_signal", delivered.append)
-    monkeypatch.setattr(cli, "_RECEIVED", [signal.SIGINT])
-    hook = cli._unraisable(passed_on.append)
-    hook(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
-    assert delivered == [signal.SIGINT] and passed_on == []
+    passed_on: list = []
+
+    def swallowed(phase: str, _info: dict) -> None:
+        if phase == "start" and not fired:
+            fired.append(1)
+            cli._RECEIVED.append(signal.SIGINT)
+            raise KeyboardInterrupt  # what Python swallows: printed, and the run goes on
+
+    fired: list = []
+    hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
+    sys.unraisablehook = cli._unraisable(passed_on.append)
+    signal.signal(signal.SIGINT, cli._interrupt)
+    gc.callbacks.append(swallowed)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            gc.collect()
+            for _ in range(500):  # at most 5 s for the second delivery
+                time.sleep(0.01)
+    finally:
+        gc.callbacks.remove(swallowed)
+        sys.unraisablehook = hook
+        signal.signal(signal.SIGINT, handler)
+        cli._RECEIVED.clear()
+    assert fired and passed_on == []
     other = types.SimpleNamespace(exc_value=ValueError("a finaliser's own error"))
-    hook(other)
-    assert passed_on == [other] and delivered == [signal.SIGINT]
+    cli._unraisable(passed_on.append)(other)
+    assert passed_on == [other]

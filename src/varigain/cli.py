@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import os
 import shlex
 import signal
 import sys
+import threading
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
@@ -54,18 +57,24 @@ def _interrupt(signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def _unraisable(hook: Any) -> Any:
+def _unraisable(hook: Any, after: float = 0.02) -> Any:
     """A sys.unraisablehook that does not let an interrupt be swallowed.
 
     A stop signal's exception raised while Python runs a garbage-collector callback or a
     finaliser (Dask installs one) is "ignored": printed as a traceback, and the command goes
-    on. This hook prints nothing for it and delivers the signal again, so that it is raised
-    where it can stop the command; any other unraisable exception goes to ``hook``.
+    on. This hook prints nothing for it and has the signal delivered to the main thread again
+    ``after`` seconds later, from a thread of its own: delivered at once, inside the hook, the
+    handler's exception would be swallowed by the hook's own caller. Should the second delivery
+    land in a callback too, the hook runs again. Any other unraisable exception goes to ``hook``.
     """
+
+    def deliver_again(signum: int) -> None:
+        time.sleep(after)
+        _thread.interrupt_main(signal.Signals(signum))
 
     def unraisable(info: Any) -> None:
         if isinstance(info.exc_value, KeyboardInterrupt | Stopped) and _RECEIVED:
-            signal.raise_signal(_RECEIVED[-1])
+            threading.Thread(target=deliver_again, args=(_RECEIVED[-1],), daemon=True).start()
             return
         hook(info)
 
