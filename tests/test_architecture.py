@@ -10,6 +10,7 @@ ORDER = [
     "files",
     "outputs",
     "bundles",
+    "numba_inline",
     "numerics",
     "models",
     "control",

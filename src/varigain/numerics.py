@@ -17,6 +17,10 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
+from varigain import numba_inline
+
+numba_inline.apply()  # before any kernel compiles: the inliner's copies in linear time
+
 #: LLVM's floating-point freedoms for the loop, the single step and the kernels they call out
 #: of line: fused multiply-adds and division as multiplication by the reciprocal (measured: 9 %
 #: faster). Not the flags that assume finite values (the guards look for non-finite states)

@@ -13,7 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from varigain import numba_inline
 from varigain.errors import ConfigError
+
+numba_inline.apply()  # its kernels inline theirs: before any of them compiles
 
 HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
 #: Added to a position kind for a pose's trajectory: the position rows follow the kind, the
