@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from varigain import files
-from varigain.errors import ConfigError, OutputError
+from varigain.errors import ConfigError, OutputError, SimulationError
 from varigain.outputs import lock_beside
 from varigain.sweep.evaluate import run_batch
 from varigain.sweep.points import MAX_POINTS, Point, expand, validate_batch
@@ -32,6 +32,9 @@ from varigain.sweep.store import Store
 TASK_SECONDS = 2.0
 #: Tasks kept on the cluster per worker thread: enough that no worker waits for the next.
 IN_FLIGHT = 4
+#: Times a task whose future the cluster cancelled (a worker lost with its result, or with the
+#: scattered scenario) is submitted again before the sweep gives up on the cluster.
+RESUBMITS = 3
 #: What one point costs [s], for the batch size: a build and a 20 s run, metrics only
 #: (27 ms a paper point on one core of a 2-core machine, bench/sweep.py).
 POINT_SECONDS = 0.03
@@ -236,9 +239,7 @@ def _sweep_locked(
         _abandon_clusters()
         raise
     try:
-        # one scattered copy for both phases: scattering it again would give the same key, and
-        # releasing the first copy would then cancel the tasks of the second
-        shared = client.scatter(base, broadcast=True, hash=False) if client else None
+        shared = _scatter(client, base) if client else None
         if client is not None:
             reasons = _validate(client, shared, base, todo, controllers, progress)
             why = [reasons[_values_id(p.values)] for p in todo]
@@ -255,7 +256,8 @@ def _sweep_locked(
         store.write_invalid(invalid)
         failed = _sample(base, todo, store, records, progress, _cores(client)) if todo else 0
         rest = todo[SAMPLE_POINTS:]
-        failed += _run(client, shared, rest, store, progress, batch, records) if rest else 0
+        if rest:
+            failed += _run(client, (base, shared), rest, store, progress, batch, records)
     except BaseException:
         if client is not None:
             _close(client, scheduler)
@@ -383,21 +385,35 @@ def _sample(base: dict[str, Any], todo: list[Point], store: Store, records: bool
     return failed
 
 
-def _run(client: Any, shared: Any, todo: list[Point], store: Store,
+def _run(client: Any, data: tuple[dict[str, Any], Any], todo: list[Point], store: Store,
          progress: Callable[[str], None], batch: int | None, records: bool) -> int:  # fmt: skip
+    """Run ``todo`` on the cluster in a bounded window of tasks; returns the failed points.
+
+    ``data``: the base scenario and its scattered copy. A task the cluster cancels (a worker
+    killed with the only copy of its result, or of the scattered scenario) is submitted again,
+    the scenario scattered again if no worker holds it, up to RESUBMITS times per task.
+    """
+    from concurrent.futures import CancelledError
+
     from distributed import as_completed
 
+    base, shared = data
     cores = max(1, _cores(client))
     batches = _batches(todo, batch or max(1, int(TASK_SECONDS / POINT_SECONDS)), cores,
                        guided=batch is None)  # fmt: skip
     failed = 0
     bar = _bar(len(todo))
+    tasks: dict[str, tuple[list[Point], int]] = {}  # future key: its points, times submitted
 
-    def submit() -> bool:
-        b = next(batches, None)
-        if b is not None:
-            running.add(client.submit(run_batch, shared, b, records, pure=False))
-        return b is not None
+    def submit(points: list[Point] | None, times: int = 0) -> bool:
+        nonlocal shared
+        if points is not None:
+            if times and shared.status != "finished":
+                shared = _scatter(client, base)
+            fut = client.submit(run_batch, shared, points, records, pure=False)
+            tasks[fut.key] = (points, times + 1)
+            running.add(fut)
+        return points is not None
 
     # a bounded window of tasks on the cluster, so that its memory (task specs and results
     # waiting to be read) does not grow with the number of points
@@ -405,12 +421,23 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
     kept = 0
     try:
         for _ in range(IN_FLIGHT * cores):
-            if not submit():
+            if not submit(next(batches, None)):
                 break
         for fut in running:
-            rows = fut.result()
+            points, times = tasks.pop(fut.key)
+            try:
+                rows = fut.result()
+            except CancelledError:
+                if times > RESUBMITS:
+                    raise SimulationError(
+                        f"sweep: the cluster cancelled a task of {len(points)} points "
+                        f"{times} times (workers lost?); {kept} points are kept in the store "
+                        f"{store.path}, and the same command runs the rest"
+                    ) from None
+                submit(points, times)
+                continue
             fut.release()
-            submit()
+            submit(next(batches, None))
             store.append(rows)
             kept += len(rows)
             failed += sum(r["status"] == "failed" for r in rows)
@@ -424,6 +451,16 @@ def _run(client: Any, shared: Any, todo: list[Point], store: Store,
         bar.close()
     progress(f"sweep: {len(todo)} points run, {failed} failed")
     return failed
+
+
+def _scatter(client: Any, base: dict[str, Any]) -> Any:
+    """The base scenario on every worker, as one future under a key of its own.
+
+    Scattered as a list of one: a dict would be scattered value by value under its own keys
+    ("robot", "controllers", ...), which are global on a scheduler, so two sweeps on one
+    cluster would read each other's scenario.
+    """
+    return client.scatter([base], broadcast=True, hash=False)[0]
 
 
 def _batches(todo: list[Point], size: int, cores: int, guided: bool) -> Iterator[list[Point]]:
