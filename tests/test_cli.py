@@ -230,3 +230,39 @@ def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again():
     other = types.SimpleNamespace(exc_value=ValueError("a finaliser's own error"))
     cli._unraisable(passed_on.append)(other)
     assert passed_on == [other]
+
+
+def test_an_interrupt_a_library_swallows_is_still_an_interrupt(monkeypatch, capsys):
+    """A library that catches the KeyboardInterrupt (a bare except) lets the command run on;
+    once it has ended, the command still says it was interrupted and exits 130."""
+    import signal
+
+    from varigain import cli
+
+    def swallowing(_args):
+        try:
+            signal.raise_signal(signal.SIGINT)  # through the command's own handler
+        except KeyboardInterrupt:
+            pass  # what such a library does
+        return 0
+
+    monkeypatch.setattr(cli, "_models", swallowing)
+    assert main(["models"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("varigain: interrupted;"), err
+
+
+def test_the_entry_point_exits_130_when_an_import_swallowed_the_interrupt(monkeypatch, capsys):
+    """An interrupt while the command's libraries load, swallowed by one of them: the entry
+    point still exits 130 with its one line, before running the command."""
+    import signal
+
+    from varigain import entry
+
+    handler = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(entry, "_SEEN", [signal.SIGINT])
+    try:
+        assert entry.main() == 130
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    assert capsys.readouterr().err.strip() == "varigain: interrupted; no results were written"

@@ -50,12 +50,13 @@ def _cluster(workers: int = 2):
     finally:
         for p in reversed(procs):
             if p.poll() is None:
-                p.send_signal(signal.SIGINT)
+                p.terminate()
         for p in procs:
             try:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()  # reaped: no process is left running when the test ends
 
 
 def _wait_for_workers(address: str, n: int, timeout: float = 120.0) -> None:

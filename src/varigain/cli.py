@@ -70,7 +70,8 @@ def _unraisable(hook: Any, after: float = 0.02) -> Any:
 
     def deliver_again(signum: int) -> None:
         time.sleep(after)
-        _thread.interrupt_main(signal.Signals(signum))
+        if not _DONE:  # the command has not ended meanwhile (by this interrupt or otherwise)
+            _thread.interrupt_main(signal.Signals(signum))
 
     def unraisable(info: Any) -> None:
         if isinstance(info.exc_value, KeyboardInterrupt | Stopped) and _RECEIVED:
@@ -84,6 +85,9 @@ def _unraisable(hook: Any, after: float = 0.02) -> Any:
 #: The stop signals this process received: a library that turns the interrupt into another
 #: error (an import cut short) is still reported as the interrupt it was.
 _RECEIVED: list[int] = []
+#: True once :func:`main` has ended: an interrupt delivered again after that would end the
+#: interpreter's finalisation by SIGINT, after the command had said it was interrupted.
+_DONE = False
 
 
 def say(text: str) -> None:
@@ -349,14 +353,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(getattr(args, "debug", False))
     # the command that ran, every flag included, for the manifests and reports
     args.invocation = "varigain " + shlex.join(list(sys.argv[1:] if argv is None else argv))
+    global _DONE
     previous = {sig: signal.signal(sig, _stop) for sig in STOP_SIGNALS}
     _RECEIVED.clear()  # one command's signals: main() may run many times in one process
+    _DONE = False
     previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     shown, unraisable = warnings.showwarning, sys.unraisablehook
     warnings.showwarning = _show_warning
     sys.unraisablehook = _unraisable(unraisable)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        if signal.SIGINT in _RECEIVED:  # a library caught the interrupt and the command went on
+            print("varigain: interrupted; a library swallowed the interrupt, so the command ran "
+                  "to its end and its results are complete", file=sys.stderr)  # fmt: skip
+            return 128 + signal.SIGINT
+        return code
     except (ConfigError, OutputError, ResultFileError) as exc:
         if debug:
             raise
@@ -392,6 +403,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "the traceback)", file=sys.stderr)  # fmt: skip
         return EXIT_INTERNAL
     finally:
+        _DONE = True
         warnings.showwarning = shown
         sys.unraisablehook = unraisable
         for sig, handler in previous.items():

@@ -2,7 +2,16 @@
 
 The command line imports NumPy, numba and the kernels before it can install its own signal
 handling (:func:`varigain.cli.main`); an interrupt that arrives while they load would print
-Python's traceback. This module imports nothing heavy itself and catches that one case.
+Python's traceback. This module imports nothing heavy itself and catches that case.
+
+Two things the libraries do to an interrupt while they load, measured with a SIGINT at every
+10 ms of the first second of ``varigain sweep``: one of them swallows it now and then (the
+command then ran to its end and exited 0), and about a quarter of the interrupts that were
+caught still ended the process by SIGINT during the interpreter's finalisation, after the
+line was printed (an interrupt in the command's own later imports, too). So the signal is
+recorded here as well as raised, an import that swallowed it is still an interrupt, and a
+command stopped by a signal exits at once once it has said so, without finalising the
+half-imported libraries: the command has already closed its cluster and its files.
 """
 
 from __future__ import annotations
@@ -10,16 +19,50 @@ from __future__ import annotations
 import signal
 import sys
 
+#: The interrupts received before :func:`varigain.cli.main` took over the signal.
+_SEEN: list[int] = []
+
+
+def _early(signum: int, _frame: object) -> None:
+    _SEEN.append(signum)
+    raise KeyboardInterrupt
+
+
+def _interrupted() -> int:
+    print("varigain: interrupted; no results were written", file=sys.stderr)
+    return 128 + signal.SIGINT
+
 
 def main() -> int:
     """Run :func:`varigain.cli.main`, exit 130 with one line if interrupted before or after."""
+    signal.signal(signal.SIGINT, _early)
     try:
         from varigain.cli import main as run
 
-        return run()
+        if _SEEN:  # a library's import swallowed the KeyboardInterrupt
+            raise KeyboardInterrupt
+        code = run()
     except KeyboardInterrupt:
-        print("varigain: interrupted; no results were written", file=sys.stderr)
-        return 128 + signal.SIGINT
+        code = _interrupted()
+    # the command has ended and said how: an interrupt now (a late one, or one delivered again)
+    # would only end the interpreter's finalisation by SIGINT
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if code == 128 + signal.SIGINT:
+        _forget_unhandled_interrupt()
+    return code
+
+
+def _forget_unhandled_interrupt() -> None:
+    """Clear CPython's "unhandled KeyboardInterrupt" flag, which this command has handled.
+
+    CPython sets the flag whenever a KeyboardInterrupt leaves code run through its PyRun_*
+    API, which some libraries use while they import, even when Python code further up then
+    catches it; at exit, the flag turns the exit code into death by SIGINT. Running an empty
+    string through the same API clears it (CPython resets it before it runs code that way).
+    """
+    import ctypes
+
+    ctypes.pythonapi.PyRun_SimpleString(b"")
 
 
 if __name__ == "__main__":
