@@ -192,7 +192,7 @@ def test_every_documented_bad_input_exits_2_never_1(tmp_path, capsys, args, mess
     assert sorted(tmp_path.iterdir()) == before  # nothing written
 
 
-def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again():
+def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again(monkeypatch):
     """Python ignores an exception raised in a gc callback or a finaliser (Dask has one): the
     command's unraisable hook has the stop signal delivered again, once the callback is over,
     instead of printing it; here the second delivery raises the interrupt in this test."""
@@ -212,6 +212,7 @@ def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again():
             raise KeyboardInterrupt  # what Python swallows: printed, and the run goes on
 
     fired: list = []
+    monkeypatch.setattr(cli, "_DONE", False)  # a command running, as when the hook is in place
     hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
     sys.unraisablehook = cli._unraisable(passed_on.append)
     signal.signal(signal.SIGINT, cli._interrupt)

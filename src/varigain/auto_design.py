@@ -4,19 +4,20 @@
 value, and what each design found (for the report and ``scenario show``). Designs are cached
 by the scenario's values: the key is a hash of the whole document (the controller's a_max
 still "auto"), of the contents of every file it refers to (a URDF, an MJCF), the controller's
-name, the package version and :data:`FORMAT`, so any change of robot, path, drives, gains,
-design inputs or robot file designs afresh. An entry is served only after it has been checked
-(:func:`inconsistency`: its integrity hash, its key, its files, and a_max, k_max, the scale and
-xdd_0 consistent with each other and with the scenario); any other is ignored with a warning
-that names the file, and designed again. The cache is varigain's own folder
-(``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder of varigain's generated code,
-:func:`varigain.models.codegen.cache_dir`): one JSON file per design, written whole (a
-temporary file, then renamed); nothing else is touched.
+name, varigain's own sources, the package version and :data:`FORMAT`, so an edit of the
+code, any change of robot, path, drives, gains, design inputs or robot file designs afresh.
+An entry is served only after it has been checked (:func:`inconsistency`: its integrity hash,
+its key, its files, and a_max, k_max, the scale and xdd_0 consistent with each other and with
+the scenario); any other is ignored with a warning that names the file, and designed again.
+The cache is varigain's own folder (``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder
+of varigain's generated code, :func:`varigain.models.codegen.cache_dir`): one JSON file per
+design, written whole (a temporary file, then renamed); nothing else is touched.
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import os
@@ -67,12 +68,27 @@ def placeholders(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@functools.cache
+def _sources() -> str:
+    """A hash of varigain's own sources, for the design cache's key.
+
+    A design is a computation's outcome (its region comes from the law's own run), so any
+    change of the code that computes it designs afresh: the version alone served designs that
+    a changed integrator no longer gives (measured: the polish scenario's).
+    """
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str,
          files: dict[str, str] | None = None) -> str:  # fmt: skip
     """The cache key; ``files``: :func:`file_fingerprints` of ``doc`` if already computed."""
     files = file_fingerprints(doc) if files is None else files
     text = json.dumps({"doc": {"doc": doc, "given": given}, "files": files,
-                       "controller": name,
+                       "controller": name, "sources": _sources(),
                        "version": __version__, "format": FORMAT}, sort_keys=True,
                       default=str)  # fmt: skip
     return hashlib.sha256(text.encode()).hexdigest()[:32]
