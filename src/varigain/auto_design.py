@@ -70,17 +70,16 @@ def placeholders(doc: dict[str, Any]) -> dict[str, Any]:
 
 @functools.cache
 def _sources() -> str:
-    """A hash of varigain's own sources, for the design cache's key.
+    """A hash of this module's source and of every varigain file it can reach by imports.
 
-    A design is a computation's outcome (its region comes from the law's own run), so any
+    A design is a computation's outcome (its region comes from the law's own run), so a
     change of the code that computes it designs afresh: the version alone served designs that
-    a changed integrator no longer gives (measured: the polish scenario's).
+    a changed integrator no longer gives (measured: the polish scenario's). The same import
+    closure as a generated loop's (:func:`codegen.source_fingerprint`): an edit of a module
+    it cannot reach (the CLI, the runner) keeps the cache.
     """
-    root = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    own = Path(__file__).read_text()
+    return hashlib.sha256(own.encode() + codegen.source_fingerprint(own)).hexdigest()
 
 
 def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str,

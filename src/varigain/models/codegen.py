@@ -363,7 +363,7 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
     a hash of the source, so different robots or versions never share a cache entry, and an
     existing file is not rewritten (its time stamp is part of numba's cache key).
     """
-    digest = hashlib.sha256(source.encode() + _package_fingerprint(source)).hexdigest()[:20]
+    digest = hashlib.sha256(source.encode() + source_fingerprint(source)).hexdigest()[:20]
     stem = f"{prefix}_{digest}"
     with _LOCK:
         if stem in _MODULES:
@@ -448,7 +448,7 @@ def import_closure(source: str) -> list[Path]:
     return sorted(seen)
 
 
-def _package_fingerprint(source: str) -> bytes:
+def source_fingerprint(source: str) -> bytes:
     """Hash of the varigain source files the generated module can reach (its import closure).
 
     The generated module calls into them, and numba's cache only checks the time stamp of the
