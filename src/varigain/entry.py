@@ -7,11 +7,11 @@ Python's traceback. This module imports nothing heavy itself and catches that ca
 Two things the libraries do to an interrupt while they load, measured with a SIGINT at every
 10 ms of the first second of ``varigain sweep``: one of them swallows it now and then (the
 command then ran to its end and exited 0), and about a quarter of the interrupts that were
-caught still ended the process by SIGINT during the interpreter's finalisation, after the
-line was printed (an interrupt in the command's own later imports, too). So the signal is
-recorded here as well as raised, an import that swallowed it is still an interrupt, and a
-command stopped by a signal exits at once once it has said so, without finalising the
-half-imported libraries: the command has already closed its cluster and its files.
+caught still ended the process by SIGINT at exit, after the line was printed (an interrupt in
+the command's own later imports, too; :func:`_forget_unhandled_interrupt` says why). So the
+signal is recorded here as well as raised, an import that swallowed it is still an
+interrupt, and once the command has said it was interrupted, CPython's record of an
+unhandled interrupt is cleared and a late SIGINT is ignored.
 """
 
 from __future__ import annotations
