@@ -101,3 +101,27 @@ def test_the_report_table_has_the_tsid_row():
                                       "saturated_fraction": 0.0}}}  # fmt: skip
     text = "\n".join(side_by_side.section(exp, summary, {}, {}, peers))
     assert "| TSID task-space QP, k_p = (180, 180, 180) |" in text
+
+
+def test_a_sweeps_tsid_point_is_the_reports_tsid_row(tmp_path):
+    """A point means the same thing wherever it runs: the store's row of a ``tsid`` point (a
+    real sweep, beside a law of the scenario) holds the numbers of the report's peers check of
+    the same scenario."""
+    from varigain.cli import main
+    from varigain.sweep import Store
+
+    short = ["simulation.horizon=3", "metrics.steady_start=2"]
+    out = tmp_path / "s"
+    args = ["sweep", "paper", "--out", str(out), "--controller", "drives", "--controller", "tsid",
+            "--grid", "plant.friction.coulomb_scale=0,0.03", "--workers", "1"]  # fmt: skip
+    assert main([*args, *(x for s in short for x in ("--set", s))]) == 0
+    df = Store(out).frame()
+    assert sorted(df["controller"]) == ["drives", "drives", "tsid", "tsid"]
+    assert set(df["status"]) == {"ok"}
+    row = df[(df["controller"] == "tsid") & (df["plant.friction.coulomb_scale"] == 0.03)].iloc[0]
+    exp = scenario.build(scenario.apply_overrides(scenario.load_document("paper")[0], short))
+    peer = checks.peers_check(exp, lambda line: None)["tsid"]
+    stored = [row[f"steady_rms_error_m_{i}"] for i in range(3)]
+    assert stored == peer["steady_rms_error_m"]  # the same run, bit for bit
+    assert row["saturated_fraction"] == peer["saturated_fraction"] == 0.0
+    assert "| tsid |" in (out / "report.md").read_text()

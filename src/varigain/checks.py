@@ -31,7 +31,7 @@ from varigain.errors import ConfigError, SimulationError
 from varigain.result import Result
 from varigain.scenario import Experiment, apply_overrides, build
 from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate
-from varigain.sweep.evaluate import in_threads, streamed
+from varigain.sweep.evaluate import in_threads, peer_summary, run_peer, streamed
 from varigain.sweep.points import combine
 
 Progress = Callable[[str], None]
@@ -458,36 +458,28 @@ def run_lengths(exp: Experiment, checks: bool) -> list[int]:
 def peers_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     """The peers a user would pick instead, behind the same plant, drives and sensor.
 
-    TSID's torque-bounded task-space QP (:mod:`varigain.peers.tsid_qp`) with the variable
-    law's k_p and the drives' windows (at ``design.utilisation``) as its torque bounds, through
-    :class:`varigain.external.SteppedPlant`. Where tsid is not installed the row says so.
-    Only for a square position task of a robot with drives and a saturating controller.
+    TSID's torque-bounded task-space QP (:func:`varigain.peers.tsid_qp.for_experiment`: the
+    first saturating controller's k_p, the drives' windows at ``design.utilisation``), run as a
+    sweep's ``tsid`` point is (:func:`varigain.sweep.evaluate.run_peer`). Where tsid is not
+    installed the row says so; a scenario it does not apply to has no row.
     """
-    target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
-    robot = exp.robot
-    if (target is None or robot.drives is None or robot.dof != len(robot.task_axes)
-            or robot.task.position_rows != len(robot.task_axes)):  # fmt: skip
-        return {}
-    from varigain.external import SteppedPlant, simulate_external
-    from varigain.peers.tsid_qp import TsidPeer, need_tsid
+    from varigain.peers.tsid_qp import for_experiment, need_tsid
 
-    row: dict[str, Any] = {"kp": list(map(float, target))}
-    utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
-    peer = TsidPeer("tsid", np.asarray(target, float), utilisation, model=exp.robot)
+    try:
+        peer = for_experiment(exp)
+    except ConfigError:
+        return {}
+    row: dict[str, Any] = {"kp": list(map(float, peer.kp)), "utilisation": peer.utilisation}
     try:
         need_tsid()
         progress("  the TSID peer (a torque-bounded QP, in Python) ...")
-        res = simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),
-                                exp.plant.robot, peer, exp.trajectory, exp.q0, exp.settings,
-                                drive_limits=exp.plant.drive_limits,
-                                sensor=exp.plant.sensor)  # fmt: skip
+        res = run_peer(exp, "tsid")
     except ConfigError as exc:  # not installed, or not working
         return {"tsid": {**row, "skipped": str(exc)}}
     except SimulationError as exc:
         return {"tsid": {**row, "failed": str(exc)}}
-    s = metrics.summary(res, exp.steady_start, exp.settling_band)
+    s = peer_summary(exp, res)
     row.update({k: s[k] for k in ("steady_rms_error_m", "saturated_fraction", "peak_current_A",
                                   "simulation_wall_s", "real_time_factor")})  # fmt: skip
-    row["utilisation"] = utilisation
     progress("  the TSID peer done")
     return {"tsid": row}

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from varigain.control import law as law_rows
+from varigain.control.gains import SATURATING
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError, SimulationError
 from varigain.models import SerialChain
@@ -70,6 +71,28 @@ class TsidPeer:
         """The step object for one run of the plant ``robot``."""
         return TsidStep(self.model or robot, trajectory, np.asarray(self.kp, float),
                         self.utilisation)  # fmt: skip
+
+
+def for_experiment(exp: Any) -> TsidPeer:
+    """The TSID peer of a scenario's experiment, or a ConfigError saying why it has none.
+
+    Its k_p is the scenario's first saturating controller's (the law it stands beside), its
+    bounds the drives' windows at ``design.utilisation``, its model the controller's. It needs
+    a square position task of a robot with drives.
+    """
+    robot = exp.robot
+    kp = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
+    if kp is None:
+        raise ConfigError("the TSID peer takes its k_p from a saturating controller; the "
+                          "scenario has none")  # fmt: skip
+    if robot.drives is None:
+        raise ConfigError("the TSID peer bounds the torque by the drives; the robot has none")
+    if robot.dof != len(robot.task_axes) or robot.task.position_rows != len(robot.task_axes):
+        raise ConfigError(f"the TSID peer needs a square position task; the robot has "
+                          f"{robot.dof} joints and {len(robot.task_axes)} task axes "
+                          f"({robot.task.position_rows} of them positions)")  # fmt: skip
+    utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
+    return TsidPeer("tsid", np.asarray(kp, float), utilisation, model=robot)
 
 
 class TsidStep:
@@ -158,4 +181,4 @@ class TsidStep:
         c[R.KP], c[R.KV], c[R.ACC] = self.kp, self.kv, acc
 
 
-__all__ = ["TsidPeer", "TsidStep", "need_tsid"]
+__all__ = ["TsidPeer", "TsidStep", "for_experiment", "need_tsid"]

@@ -23,7 +23,7 @@ from varigain import files
 from varigain.errors import ConfigError, OutputError, SimulationError
 from varigain.outputs import lock_beside
 from varigain.sweep.evaluate import run_batch
-from varigain.sweep.points import MAX_POINTS, Point, expand, validate_batch
+from varigain.sweep.points import MAX_POINTS, Point, expand, is_peer, validate_batch
 from varigain.sweep.report import redraw
 from varigain.sweep.store import Store
 
@@ -38,6 +38,9 @@ RESUBMITS = 3
 #: What one point costs [s], for the batch size: a build and a 20 s run, metrics only
 #: (27 ms a paper point on one core of a 2-core machine, bench/sweep.py).
 POINT_SECONDS = 0.03
+#: What a peer's point costs [s]: TSID's Python loop on the paper's 20 s (2.9 s measured on one
+#: core of a 2-core machine, varigain.checks.peers_check's run).
+PEER_SECONDS = 3.0
 
 
 @dataclass(frozen=True)
@@ -249,7 +252,7 @@ def _sweep_locked(
             first = invalid[0]
             raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
                               f"{first.invalid}")  # fmt: skip
-        store = Store.open(path, command)
+        store = Store.open(path, command, controllers or list(base.get("controllers", {})))
         stored = total - len(todo) - len(invalid)
         progress(f"sweep: {total} points, {stored} already stored, {len(todo)} to run, "
                  f"{len(invalid)} invalid")  # fmt: skip
@@ -376,7 +379,9 @@ def _sample(base: dict[str, Any], todo: list[Point], store: Store, records: bool
     left = len(todo) - len(seconds)
     if left:
         each = seconds[-1]
-        eta = each * left / max(1, cores)
+        # the rest by the cost model, scaled by the last point's time (a peer's costs more)
+        cost = _costs(base, todo)
+        eta = each * sum(cost[len(seconds) :]) / cost[len(seconds) - 1] / max(1, cores)
         when = f"{eta:.0f} s" if eta < 120 else f"{eta / 60:.0f} min"
         first = (f"; the first took {seconds[0]:.1f} s, compiling"
                  if seconds[0] > 5 * each and seconds[0] > 1 else "")  # fmt: skip
@@ -399,8 +404,7 @@ def _run(client: Any, data: tuple[dict[str, Any], Any], todo: list[Point], store
 
     base, shared = data
     cores = max(1, _cores(client))
-    batches = _batches(todo, batch or max(1, int(TASK_SECONDS / POINT_SECONDS)), cores,
-                       guided=batch is None)  # fmt: skip
+    batches = _batches(todo, _costs(base, todo), batch, cores)
     failed = 0
     bar = _bar(len(todo))
     tasks: dict[str, tuple[list[Point], int]] = {}  # future key: its points, times submitted
@@ -463,15 +467,30 @@ def _scatter(client: Any, base: dict[str, Any]) -> Any:
     return client.scatter([base], broadcast=True, hash=False)[0]
 
 
-def _batches(todo: list[Point], size: int, cores: int, guided: bool) -> Iterator[list[Point]]:
-    """Tasks of ``size`` points, or with ``guided`` fewer towards the end.
+def _costs(base: dict[str, Any], todo: list[Point]) -> list[float]:
+    """What each point costs [s], by the model of POINT_SECONDS and PEER_SECONDS."""
+    return [PEER_SECONDS if is_peer(base, p.controller) else POINT_SECONDS for p in todo]
 
-    Guided, a task holds at most a quarter of what is left per worker, so that no worker
-    idles long while another finishes its last task.
+
+def _batches(todo: list[Point], seconds: list[float], size: int | None,
+             cores: int) -> Iterator[list[Point]]:  # fmt: skip
+    """Tasks of ``size`` points, or (``size`` None) of about TASK_SECONDS of work each.
+
+    ``seconds``: what each point costs. By cost, a task also holds at most a quarter of the
+    work left per worker, so that no worker idles long while another finishes its last task.
     """
     i = 0
+    left = sum(seconds)
     while i < len(todo):
-        n = max(1, min(size, (len(todo) - i) // (4 * cores))) if guided else size
+        if size is not None:
+            n = size
+        else:
+            budget = min(TASK_SECONDS, left / (4 * cores))
+            n, cost = 1, seconds[i]
+            while i + n < len(todo) and cost + seconds[i + n] <= budget:
+                cost += seconds[i + n]
+                n += 1
+        left -= sum(seconds[i : i + n])
         yield todo[i : i + n]
         i += n
 

@@ -3,6 +3,10 @@
 The same functions serve both engines: Dask tasks (:mod:`varigain.sweep`, a study of
 thousands of points) and :func:`in_threads` (the handful of points of a check inside one job,
 such as the paper's Coulomb sweep), so a point means the same thing wherever it runs.
+
+A point's controller is one of the scenario's, or a peer of :data:`PEERS` that the scenario
+does not name as a controller: a law of another library behind the same plant, drives and
+sensor (:func:`run_peer`), for the side-by-side comparisons of the report and the studies.
 """
 
 from __future__ import annotations
@@ -17,9 +21,10 @@ from typing import Any
 
 from varigain import metrics
 from varigain.errors import VarigainError
+from varigain.result import Result
 from varigain.scenario import Experiment, build
 from varigain.simulate import Controller, Plant, Settings, simulate, windows
-from varigain.sweep.points import Point, document
+from varigain.sweep.points import PEERS, Point, document, is_peer
 
 
 def streamed(
@@ -36,12 +41,38 @@ def streamed(
     return {k: s[k] for k in keys} if keys else s
 
 
+def run_peer(exp: Experiment, name: str) -> Result:
+    """Peer ``name``'s run of ``exp``, through the external-plant path.
+
+    Raises ConfigError where the peer does not apply to the scenario or is not installed,
+    SimulationError where its run fails (as a law's would).
+    """
+    from varigain.external import SteppedPlant, simulate_external
+    from varigain.peers.tsid_qp import for_experiment, need_tsid
+
+    assert name in PEERS, name
+    peer = for_experiment(exp)
+    need_tsid()
+    return simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),
+                             exp.plant.robot, peer, exp.trajectory, exp.q0, exp.settings,
+                             drive_limits=exp.plant.drive_limits,
+                             sensor=exp.plant.sensor)  # fmt: skip
+
+
+def peer_summary(exp: Experiment, res: Result) -> dict[str, Any]:
+    """A peer's metrics, with the scenario's windows and its force target."""
+    return metrics.summary(res, exp.steady_start, exp.settling_band,
+                           **exp.interaction(exp.controllers[0]))  # fmt: skip
+
+
 def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[str, Any]:
     """A point's outcome: {"status": "ok", "summary": metrics} or {"status": "failed", "error"}.
 
     ``records``: run with the full records and add them as ``"npz"`` (the bytes of
     :meth:`varigain.result.Result.save`), for ``varigain sweep --records``.
     """
+    if is_peer(base, point.controller):
+        return _evaluate_peer(base, point, records)
     try:
         exp = build(document(base, point.values), only=[point.controller])
         (c,) = exp.controllers
@@ -54,6 +85,20 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
     res.save(buf)
     summary = exp.summary(res, c)
     return {"status": "ok", "summary": summary, "npz": buf.getvalue()}
+
+
+def _evaluate_peer(base: dict[str, Any], point: Point, records: bool) -> dict[str, Any]:
+    try:
+        exp = build(document(base, point.values))
+        res = run_peer(exp, point.controller)
+    except VarigainError as exc:
+        return {"status": "failed", "error": str(exc)}
+    out: dict[str, Any] = {"status": "ok", "summary": peer_summary(exp, res)}
+    if records:
+        buf = io.BytesIO()
+        res.save(buf)
+        out["npz"] = buf.getvalue()
+    return out
 
 
 def row(point: Point, outcome: dict[str, Any]) -> dict[str, Any]:

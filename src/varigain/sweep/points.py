@@ -42,6 +42,28 @@ class Point:
     invalid: str = ""
 
 
+#: The peers a sweep's controllers may name beside the scenario's: laws of other libraries
+#: behind the same plant, drives and sensor (:func:`varigain.sweep.evaluate.run_peer`).
+PEERS = {"tsid": "TSID's task-space inverse-dynamics QP with the drives' torque bounds"}
+
+
+def is_peer(base: dict[str, Any], name: str) -> bool:
+    """Whether ``name`` is a peer of :data:`PEERS` in ``base`` (a controller's name wins)."""
+    return name in PEERS and name not in base.get("controllers", {})
+
+
+def peer_reason(base: dict[str, Any], name: str) -> str:
+    """Why peer ``name`` cannot run the scenario ``base`` ("" when it can): checked once."""
+    from varigain.peers.tsid_qp import for_experiment, need_tsid
+
+    try:
+        for_experiment(build(base))
+        need_tsid()
+    except VarigainError as exc:
+        return str(exc)
+    return ""
+
+
 #: The largest sweep varigain runs without being told otherwise (``--max-points``).
 MAX_POINTS = 1_000_000
 #: What the client holds per point while a sweep runs [bytes]: the list of points and their
@@ -162,9 +184,14 @@ def identity(doc: dict[str, Any], controller: str, files: dict[str, str] | None 
 
 
 def invalid_reason(base: dict[str, Any], values: dict[str, Any], names: list[str]) -> str:
-    """Why the point's document does not build ("" when it does): validated like a scenario."""
+    """Why the point's document does not build ("" when it does): validated like a scenario.
+
+    With the controllers among ``names``; a peer's point builds every controller (a peer takes
+    its gains from them).
+    """
+    own = [n for n in names if not is_peer(base, n)]
     try:
-        build(document(base, values), only=names)
+        build(document(base, values), only=own if len(own) == len(names) else None)
     except VarigainError as exc:
         return str(exc)
     return ""
@@ -226,10 +253,15 @@ def size_check(
     if randoms and samples < 1:
         raise ConfigError(f"--samples must be a whole number >= 1 with --random; got {samples}")
     known = list(base.get("controllers", {}))
-    unknown = [c for c in controllers or [] if c not in known]
+    unknown = [c for c in controllers or [] if c not in known and not is_peer(base, c)]
     if unknown:
         raise ConfigError(f"--controller {unknown[0]}: the scenario has no such controller; "
-                          f"it has {', '.join(known) or 'none'}")  # fmt: skip
+                          f"it has {', '.join(known) or 'none'} (and the peers "
+                          f"{', '.join(PEERS)})")  # fmt: skip
+    for name in controllers or []:
+        why = peer_reason(base, name) if is_peer(base, name) else ""
+        if why:
+            raise ConfigError(f"--controller {name}: {why}")
     counts = [grid_count(g) for g in grids] + [len(v) for _, v in axes or []]
     counts += [samples] if randoms else []
     names = len(controllers or known)

@@ -59,17 +59,31 @@ class Store:
         return True
 
     @classmethod
-    def open(cls, path: Path, command: str = "") -> Store:
-        """The store at ``path``, created if the folder is absent or empty; else refused."""
-        if not cls.check(path):
-            try:
+    def open(cls, path: Path, command: str = "", controllers: list[str] | None = None) -> Store:
+        """The store at ``path``, created if the folder is absent or empty; else refused.
+
+        ``controllers``: the sweep's, in its order, kept in the manifest (after those of the
+        store's earlier sweeps) so that the report sets the laws out in the order given.
+        """
+        try:
+            if not cls.check(path):
                 (path / "rows").mkdir(parents=True, exist_ok=True)
                 files.replace(
-                    path / MANIFEST, json.dumps({"store": SIGNATURE, "command": command})
+                    path / MANIFEST,
+                    json.dumps(
+                        {"store": SIGNATURE, "command": command, "controllers": controllers or []}
+                    ),
                 )
-            except OSError as exc:
-                raise OutputError(f"--out {path}: cannot create the store: "
-                                  f"{exc.strerror or exc}") from None  # fmt: skip
+            else:
+                manifest = json.loads((path / MANIFEST).read_text())
+                known = list(manifest.get("controllers", []))
+                more = [c for c in controllers or [] if c not in known]
+                if more:
+                    manifest["controllers"] = known + more
+                    files.replace(path / MANIFEST, json.dumps(manifest))
+        except OSError as exc:
+            raise OutputError(f"--out {path}: cannot create the store: "
+                              f"{exc.strerror or exc}") from None  # fmt: skip
         (path / "rows").mkdir(exist_ok=True)
         return cls(path)
 
