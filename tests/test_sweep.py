@@ -264,6 +264,11 @@ def test_a_study_file_with_an_auto_a_max_sweeps_the_design_for_the_nominal_plant
         ('grid = ["a=1"]\n', "'scenario' must name a scenario"),
         ('scenario = "planar"\ngrid = "a=1"\n', "'grid' must be a list of texts"),
         ('scenario = "planar"\n[values]\n"a.b" = []\n', "must be a non-empty list"),
+        ('scenario = "planar"\nset = ["a=1"]\n', "[set] must be a table of scenario keys"),
+        (
+            'scenario = "planar"\n[set]\n"simulation.horizont" = 1\n',
+            "unknown key 'simulation.horizont'",
+        ),
     ],
 )
 def test_a_bad_study_is_exit_2_naming_the_key(tmp_path, capsys, text, message):
@@ -279,13 +284,90 @@ def test_an_unknown_study_names_the_shipped_ones(tmp_path, capsys):
     assert "unknown study; expected one of robustness" in capsys.readouterr().err
 
 
-def test_the_shipped_robustness_study_crosses_friction_payload_and_two_a_max():
+def test_the_shipped_robustness_study_sets_six_laws_side_by_side():
+    """The laws of the paper's side-by-side table, in the same runs: the study adds the
+    certified and the clipped laws to the paper scenario and names the TSID peer."""
+    from varigain import scenario
     from varigain.sweep import study
 
     s = study.load("robustness")
-    assert s.scenario == "paper" and s.controllers == ["constant", "variable", "drives"]
-    assert [k for k, _ in s.values] == ["controllers.variable.a_max"]
-    assert s.values[0][1] == [[1.5, 10.0, 10.0], "auto"]
+    assert s.scenario == "paper" and not s.values
+    assert s.controllers == ["constant", "variable", "certified", "drives", "clipped", "tsid"]
+    doc, _ = scenario.load_document("paper")
+    doc = scenario.apply_overrides(doc, s.set)
+    added = doc["controllers"]
+    assert added["certified"] == {"gains": "saturating", "kp": [180.0] * 3, "a_max": "auto"}
+    assert added["clipped"] == {"gains": "constant", "kp": [180.0] * 3}
+    assert doc["plant"]["drives"]["limits"] is True  # what clips the clipped law
+
+
+def test_a_studys_set_adds_laws_and_the_report_says_where_each_wins(tmp_path):
+    """[set] edits the scenario before the sweep (a new controller here), a --grid of a
+    study's key replaces the study's values, the manifest keeps the laws' order, and the
+    report's "Where each law wins" counts are those of the stored rows."""
+    import json
+
+    from varigain.sweep.report import wins
+
+    study = tmp_path / "mine.toml"
+    study.write_text(
+        'scenario = "planar"\ncontrollers = ["stiff", "constant"]\n'
+        'grid = ["plant.friction.coulomb_scale=0:0.5:6", "plant.mismatch.payload=0,0.2"]\n'
+        '[set.controllers.stiff]\ngains = "constant"\nkp = [400.0, 400.0]\n'
+    )
+    out = tmp_path / "s"
+    assert main(["sweep", "--study", str(study), "--out", str(out), "--workers", "1", *SHORT,
+                 "--grid", "plant.friction.coulomb_scale=0,0.3"]) == 0  # fmt: skip
+    df = Store(out).frame()
+    assert len(df) == 8 and set(df["status"]) == {"ok"}
+    assert sorted(set(df["plant.friction.coulomb_scale"])) == [0.0, 0.3]
+    assert json.loads((out / "sweep.json").read_text())["controllers"] == ["stiff", "constant"]
+    keys = ["plant.friction.coulomb_scale", "plant.mismatch.payload"]
+    err = df.filter(like="steady_rms_error_m_").max(axis=1)
+    by = df.assign(err=err).pivot_table(index=keys, columns="controller", values="err")
+    stiff_better = int((by["stiff"] < by["constant"]).sum())
+    best = by.idxmin(axis=1).value_counts()
+    lines = wins(df, keys)
+    row = next(line for line in lines if line.startswith("| stiff |")).split(" | ")
+    assert row[1] == "4" and row[3] == str(best.get("stiff", 0)) and row[5] == str(stiff_better)
+    report = (out / "report.md").read_text()
+    assert "## Where each law wins" in report and "| law | ran |" in report
+    assert report.index("| stiff |") < report.index("| constant |")
+
+
+def test_a_peer_that_does_not_apply_is_refused_before_the_sweep_naming_why(tmp_path, capsys):
+    """Checked once, from the base scenario: without a saturating controller the TSID peer has
+    no k_p to take; the message names the peer and the reason (tsid need not be installed)."""
+    from varigain import scenario
+    from varigain.sweep.points import peer_reason
+
+    doc, _ = scenario.load_document("planar")
+    del doc["controllers"]["variable"]
+    assert "takes its k_p from a saturating controller" in peer_reason(doc, "tsid")
+    text = scenario.embedded_text("planar")
+    mine = tmp_path / "constant_only.toml"
+    mine.write_text(text[: text.index("[controllers.variable]")] +
+                    text[text.index("[simulation]"):])  # fmt: skip
+    out = tmp_path / "s"
+    assert main(["sweep", str(mine), "--out", str(out), "--controller", "tsid",
+                 "--grid", "plant.friction.coulomb_scale=0,0.1"]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert "--controller tsid: the TSID peer takes its k_p from a saturating controller" in err
+    assert not out.exists()
+
+
+def test_tasks_hold_about_two_seconds_of_work_by_each_points_cost():
+    """A peer's point (seconds) gets a task of its own, the compiled points share one; every
+    point is in exactly one task, in order."""
+    from varigain.sweep import _batches
+
+    todo = list(range(300))
+    seconds = [3.0 if i % 50 == 0 else 0.03 for i in todo]
+    tasks = list(_batches(todo, seconds, None, 2))  # type: ignore[arg-type]
+    assert [p for t in tasks for p in t] == todo
+    assert all(len(t) == 1 for t in tasks if t[0] % 50 == 0)
+    assert max(sum(seconds[p] for p in t) for t in tasks if len(t) > 1) <= 2.0 + 1e-9
+    assert [len(t) for t in _batches(todo, seconds, 7, 2)][:3] == [7, 7, 7]
 
 
 def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):

@@ -191,12 +191,17 @@ def _sweep(args: argparse.Namespace) -> int:
         raise ConfigError(f"varigain sweep needs a SCENARIO, a --study NAME (one of {shipped}) "
                           "or --report DIR to redraw a store")  # fmt: skip
     doc, _ = scenario.load_document(source)
-    doc = scenario.apply_overrides(doc, args.set or [])
-    grids = [*(plan.grid if plan else []), *(args.grid or [])]
+    doc = scenario.apply_overrides(doc, [*(plan.set if plan else []), *(args.set or [])])
+    controllers = args.controller or (plan.controllers if plan else None)
+    # an "auto" a_max of the base is designed once, for the nominal plant, as a study's values
+    doc, _ = auto_design.resolve(doc, say, only=controllers)
+    # a --grid of a study's key sweeps it instead of the study's values, as --set overrides
+    given = {g.split("=", 1)[0].strip() for g in args.grid or []}
+    grids = [*(g for g in (plan.grid if plan else []) if g.split("=", 1)[0].strip() not in given),
+             *(args.grid or [])]  # fmt: skip
     randoms = [*(plan.random if plan else []), *(args.random or [])]
     samples = args.samples or (plan.samples if plan else 0)
     seed = args.seed if args.seed is not None else (plan.seed if plan else 0)
-    controllers = args.controller or (plan.controllers if plan else None)
     axes = auto_design.study_values(doc, plan.values, say) if plan else []
     name = (plan.name if plan and "/" not in plan.name else None) or doc.get("name", "scenario")
     out = args.out if args.out is not None else os.path.join("results", f"{name}-sweep")

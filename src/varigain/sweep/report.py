@@ -55,6 +55,11 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
                      or c in ("key", "controller", "status", "error"))  # fmt: skip
     keys = sorted(c for c in df.columns if "." in c) if not df.empty else []
     manifest = json.loads((path / MANIFEST).read_text())
+    if not df.empty:  # the laws in the order the sweeps gave them
+        given = [c for c in manifest.get("controllers", []) if isinstance(c, str)]
+        order = {c: i for i, c in enumerate(dict.fromkeys([*given, *df["controller"]]))}
+        df = df.sort_values(keys, kind="stable") if keys else df
+        df = df.iloc[df["controller"].map(order).argsort(kind="stable")]
     invalid = store.read_invalid(progress)
     lines = ["# varigain sweep", ""]
     if manifest.get("command"):
@@ -68,6 +73,8 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
     for name, caption in figures:
         lines += [f"**{caption}**", "", f"![{name}]({name})", ""]
     rms = _rms_columns(df)
+    if len(ok) and keys:
+        lines += wins(df, keys)
     if len(ok):
         lines += ["## Points", "", "| " + " | ".join([*keys, "controller", "steady RMS [mm]",
                                                     "saturated fraction"]) + " |",
@@ -92,6 +99,71 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
     out = path / "report.md"
     files.replace(out, "\n".join(lines) + "\n")
     return out
+
+
+def wins(df: Any, keys: list[str]) -> list[str]:
+    """The section "Where each law wins", over the cells (combinations of the swept values).
+
+    Per law: the cells where it ran to the end, where it never saturated, where its worst-axis
+    steady RMS error is the smallest of all the laws that ran there, the smallest among those
+    that never saturated, and below the first law's; with two numeric keys, a map of the cells'
+    winners among the laws that never saturated. Empty when only one law ran.
+    """
+    ctrls = list(dict.fromkeys(df["controller"]))
+    if len(ctrls) < 2:
+        return []
+    rms = _rms_columns(df)
+    t = df.assign(err=df[rms].max(axis=1), clean=df["saturated_fraction"] == 0)
+    t = t.assign(ok=t["status"] == "ok", err=t["err"].where(t["status"] == "ok"))
+    cells = list(t.groupby(keys, sort=True))
+    first = ctrls[0]
+    tally = {c: dict.fromkeys(("ran", "clean", "best", "best_clean", "beats"), 0) for c in ctrls}
+    winner: dict[tuple[Any, ...], str] = {}
+    for values, cell in cells:
+        ran = cell[cell["ok"]]
+        by = dict(zip(ran["controller"], zip(ran["err"], ran["clean"], strict=True),
+                      strict=True))  # fmt: skip
+        clean = {c: e for c, (e, k) in by.items() if k}
+        for c, (e, k) in by.items():
+            tally[c]["ran"] += 1
+            tally[c]["clean"] += int(k)
+            tally[c]["beats"] += int(c != first and first in by and e < by[first][0])
+        if by:
+            tally[min(by, key=lambda c: by[c][0])]["best"] += 1
+        if clean:
+            best = min(clean, key=clean.__getitem__)
+            tally[best]["best_clean"] += 1
+            winner[values if isinstance(values, tuple) else (values,)] = best
+    n = len(cells)
+    out = ["## Where each law wins", "",
+           f"Over the {n} cells (each combination of {', '.join(f'`{k}`' for k in keys)}): "
+           "where each law ran to the end, never saturated, had the smallest worst-axis "
+           "steady RMS error of all the laws that ran there, the smallest among those that "
+           f"never saturated, and a smaller one than {first}.", "",
+           f"| law | ran | never saturated | best | best never saturated | better than {first} "
+           "| median worst-axis steady RMS [mm] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in ctrls:
+        k = tally[c]
+        mine = t[(t["controller"] == c) & t["ok"]]["err"]
+        median = f"{1e3 * mine.median():.3g}" if len(mine) else "—"
+        beats = "—" if c == first else str(k["beats"])
+        out.append(f"| {c} | {k['ran']} | {k['clean']} | {k['best']} | {k['best_clean']} "
+                   f"| {beats} | {median} |")  # fmt: skip
+    numeric = [k for k in keys if t[k].dtype.kind in "fiu"]
+    if len(keys) == 2 and len(numeric) == 2 and winner:
+        kx, ky = sorted(keys, key=lambda k: -t[k].nunique())
+        xs, ys = sorted(t[kx].unique()), sorted(t[ky].unique())
+        out += ["", f"The winner among the laws that never saturated, per cell (rows `{ky}`, "
+                f"columns `{kx}`; — where none did):", "",
+                "| " + " | ".join([ky, *(_fmt(x) for x in xs)]) + " |",
+                "|" + "---|" * (len(xs) + 1)]  # fmt: skip
+        for y in ys:
+            cells_y = []
+            for x in xs:
+                pos = {kx: x, ky: y}
+                cells_y.append(winner.get(tuple(pos[k] for k in keys), "—"))
+            out.append("| " + " | ".join([_fmt(y), *cells_y]) + " |")
+    return out + [""]
 
 
 #: Panels of small multiples at most; a sweep with more combinations of its other keys gets
@@ -161,11 +233,21 @@ def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
     grids = [g for _, g in maps(ok, keys)]
     cmap = plt.get_cmap("viridis").with_extremes(bad="lightgrey")
     diverging = plt.get_cmap("RdBu_r").with_extremes(bad="lightgrey")
-    fig, axes = plt.subplots(len(facets), len(ctrls), figsize=(5 * len(ctrls), 4 * len(facets)),
-                             squeeze=False)  # fmt: skip
+    # one colour scale for every panel, so that the laws compare by colour
+    logs = [np.log10(1e3 * t.to_numpy()) for g in grids for t in g.values()]
+    finite = np.concatenate([v[np.isfinite(v)] for v in logs])
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    # one facet: the laws wrapped three to a row; else a row per facet, a column per law
+    cols = min(3, len(ctrls)) if len(facets) == 1 else len(ctrls)
+    rows = -(-len(ctrls) // cols) if len(facets) == 1 else len(facets)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 4 * rows), squeeze=False)
+    panels = axes.reshape(len(facets), -1) if len(facets) > 1 else axes.reshape(1, -1)
+    for ax in panels[0][len(ctrls) :] if len(facets) == 1 else []:
+        ax.set_visible(False)
     for i, ((title, _), grid) in enumerate(zip(facets, grids, strict=True)):
-        for ax, (c, t) in zip(axes[i], grid.items(), strict=True):
-            im = ax.imshow(np.log10(1e3 * t.to_numpy()), origin="lower", aspect="auto", cmap=cmap)
+        for ax, (c, t) in zip(panels[i], grid.items(), strict=False):
+            im = ax.imshow(np.log10(1e3 * t.to_numpy()), origin="lower", aspect="auto", cmap=cmap,
+                           vmin=lo, vmax=hi)  # fmt: skip
             _ticks(ax, t, kx, ky)
             head = f"{title}\n" if title else ""
             ax.set_title(f"{head}{c}: log10 worst-axis steady RMS [mm]", fontsize=9)

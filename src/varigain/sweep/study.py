@@ -4,10 +4,15 @@ A study names its scenario, its controllers, its ``grid`` specs (as ``--grid`` t
 ``[values]``: keys with their values given whole, a vector or ``"auto"`` too (an a_max
 designed from the drives for the study's base scenario, resolved once before the sweep, since
 a designer designs for the nominal plant and then asks how the design fares off it).
+``[set]`` edits the scenario before the sweep, as ``--set`` does (which comes after it): a
+table of scenario keys, nested tables allowed, so a study can add the controllers it
+compares (``[set.controllers.clipped]``). Its controllers may name a peer as well
+(:data:`varigain.sweep.points.PEERS`).
 """
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -16,7 +21,8 @@ from typing import Any
 
 from varigain.errors import ConfigError
 
-KEYS = {"description", "scenario", "controllers", "grid", "random", "samples", "seed", "values"}
+KEYS = {"description", "scenario", "controllers", "grid", "random", "samples", "seed", "values",
+        "set"}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -32,6 +38,7 @@ class Study:
     samples: int = 0
     seed: int = 0
     values: list[tuple[str, list[Any]]] = field(default_factory=list)
+    set: list[str] = field(default_factory=list)  # KEY=VALUE, as --set takes them
 
 
 def names() -> list[str]:
@@ -86,9 +93,24 @@ def parse(doc: dict[str, Any], source: str) -> Study:
         if not (isinstance(v, list) and v):
             raise ConfigError(f"{where}: values.{key!r} must be a non-empty list; got {v!r}")
         axes.append((key, v))
+    edits = doc.get("set", {})
+    if not isinstance(edits, dict):
+        raise ConfigError(f"{where}: [set] must be a table of scenario keys; got {edits!r}")
     return Study(
         name=source, scenario=doc["scenario"], description=str(doc.get("description", "")),
         controllers=doc.get("controllers") or None, grid=doc.get("grid", []),
         random=doc.get("random", []), samples=doc.get("samples", 0), seed=doc.get("seed", 0),
-        values=axes,
+        values=axes, set=_overrides(edits),
     )  # fmt: skip
+
+
+def _overrides(table: dict[str, Any], prefix: str = "") -> list[str]:
+    """A nested table of scenario keys as ``KEY=VALUE`` overrides (values in TOML's syntax)."""
+    out = []
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out += _overrides(value, path + ".")
+        else:  # JSON writes numbers, strings, booleans and lists as TOML reads them
+            out.append(f"{path}={json.dumps(value)}")
+    return out
