@@ -307,8 +307,6 @@ def test_a_studys_set_adds_laws_and_the_report_says_where_each_wins(tmp_path):
     report's "Where each law wins" counts are those of the stored rows."""
     import json
 
-    from varigain.sweep.report import wins
-
     study = tmp_path / "mine.toml"
     study.write_text(
         'scenario = "planar"\ncontrollers = ["stiff", "constant"]\n'
@@ -325,14 +323,16 @@ def test_a_studys_set_adds_laws_and_the_report_says_where_each_wins(tmp_path):
     keys = ["plant.friction.coulomb_scale", "plant.mismatch.payload"]
     err = df.filter(like="steady_rms_error_m_").max(axis=1)
     by = df.assign(err=err).pivot_table(index=keys, columns="controller", values="err")
-    stiff_better = int((by["stiff"] < by["constant"]).sum())
+    stiff_better = int((by["stiff"] < by["constant"]).sum())  # no ties in these runs
     best = by.idxmin(axis=1).value_counts()
-    lines = wins(df, keys)
-    row = next(line for line in lines if line.startswith("| stiff |")).split(" | ")
-    assert row[1] == "4" and row[3] == str(best.get("stiff", 0)) and row[5] == str(stiff_better)
     report = (out / "report.md").read_text()
-    assert "## Where each law wins" in report and "| law | ran |" in report
-    assert report.index("| stiff |") < report.index("| constant |")
+    assert "## Where each law wins" in report and "better than stiff |" in report
+    section = report[report.index("## Where each law wins") : report.index("## Points")]
+    stiff, constant = (next(line for line in section.splitlines() if line.startswith(f"| {c} |"))
+                       .split(" | ") for c in ("stiff", "constant"))  # fmt: skip
+    assert stiff[1] == constant[1] == "4"  # every cell ran
+    assert stiff[3] == str(best.get("stiff", 0)) and constant[3] == str(best.get("constant", 0))
+    assert stiff[5] == "—" and constant[5] == str(4 - stiff_better)  # against the first law
 
 
 def test_a_peer_that_does_not_apply_is_refused_before_the_sweep_naming_why(tmp_path, capsys):
