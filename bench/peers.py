@@ -190,7 +190,8 @@ def mujoco_model(exp: Experiment):
     tool = R_prev @ chain.tool + t_prev
     body += f'<site name="tool" pos="{tool[0]:.17g} {tool[1]:.17g} {tool[2]:.17g}"/>'
     g = chain.gravity_vector
-    xml = (f'<mujoco><option timestep="{exp.settings.control_period}" integrator="RK4" '
+    step = exp.settings.control_period / exp.settings.plant_substeps
+    xml = (f'<mujoco><option timestep="{step}" integrator="RK4" '
            f'gravity="{g[0]} {g[1]} {g[2]}"><flag contact="disable"/></option>'
            f"<worldbody>{body}{closing}</worldbody></mujoco>")  # fmt: skip
     return mujoco.MjModel.from_xml_string(xml)
@@ -230,8 +231,14 @@ def mujoco_loop(exp: Experiment, controller_index: int, horizon: float) -> np.nd
         if k == steps:
             break
         tau = loop.drive(tau_cmd, qd)
-        data.qfrc_applied[:] = tau - loop.friction(qd) - J.T @ force
-        mujoco.mj_step(model, data)
+        for j in range(exp.settings.plant_substeps):  # friction and contact held over each
+            if j:
+                mujoco.mj_forward(model, data)
+                mujoco.mj_jacSite(model, data, jacp, None, sid)
+                J = jacp[rows].copy()
+                force = loop.contact(data.site_xpos[sid][rows].copy(), J @ data.qvel)
+            data.qfrc_applied[:] = tau - loop.friction(data.qvel.copy()) - J.T @ force
+            mujoco.mj_step(model, data)
     return errors
 
 
@@ -242,5 +249,6 @@ def mujoco_floor(exp: Experiment, horizon: float) -> None:
     model = mujoco_model(exp)
     data = mujoco.MjData(model)
     data.qpos[:] = exp.q0
-    for _ in range(int(round(horizon / exp.settings.control_period))):
+    s = exp.settings
+    for _ in range(int(round(horizon / s.control_period)) * s.plant_substeps):
         mujoco.mj_step(model, data)

@@ -130,11 +130,13 @@ class NumpyLoop:
         return G * self.km * i
 
     def run_rk4(self, terms, plant_terms, accel, horizon):
-        """Closed loop with RK4 plant stages; returns the task errors, (samples, m)."""
+        """Closed loop with RK4 plant stages, the scenario's substeps per period, the torque
+        held over them; returns the task errors, (samples, m)."""
         q, qd = self.exp.q0.copy(), np.zeros(self.robot.dof)
         steps = int(round(horizon / self.dt))
         errors = np.zeros((steps + 1, self.m))
-        h = self.dt
+        substeps = self.exp.settings.plant_substeps
+        h = self.dt / substeps
 
         def f(qs, vs, tau):
             p, J = plant_terms(qs)
@@ -144,18 +146,23 @@ class NumpyLoop:
         for k in range(steps + 1):
             M, c, g, x, J, jdqd = terms(q, qd)
             force = self.contact(x, J @ qd)
-            tau_cmd, errors[k] = self.control(k * h, M, c, g, x, J, jdqd, qd, force, q)
+            tau_cmd, errors[k] = self.control(k * self.dt, M, c, g, x, J, jdqd, qd, force, q)
             if k == steps:
                 break
             tau = self.drive(tau_cmd, qd)
-            a1 = accel(q, qd, tau - self.friction(qd) - J.T @ force)
-            v1 = qd
-            v2 = qd + h / 2 * a1
-            a2 = f(q + h / 2 * v1, v2, tau)
-            v3 = qd + h / 2 * a2
-            a3 = f(q + h / 2 * v2, v3, tau)
-            v4 = qd + h * a3
-            a4 = f(q + h * v3, v4, tau)
-            q = q + h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
-            qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            for j in range(substeps):
+                a1 = (
+                    accel(q, qd, tau - self.friction(qd) - J.T @ force)
+                    if j == 0
+                    else f(q, qd, tau)
+                )
+                v1 = qd
+                v2 = qd + h / 2 * a1
+                a2 = f(q + h / 2 * v1, v2, tau)
+                v3 = qd + h / 2 * a2
+                a3 = f(q + h / 2 * v2, v3, tau)
+                v4 = qd + h * a3
+                a4 = f(q + h * v3, v4, tau)
+                q = q + h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
+                qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         return errors

@@ -20,8 +20,8 @@ from varigain.simulate import simulate
 class PythonPlant:
     """Eq. (1) by RK4 in Python: M qdd + C qd + g + friction + J^T f_m = tau."""
 
-    def __init__(self, exp, substeps=1):
-        self.robot, self.substeps = exp.plant.robot, substeps
+    def __init__(self, exp, substeps=None):
+        self.robot, self.substeps = exp.plant.robot, substeps or exp.settings.plant_substeps
         self.physics = NumpyLoop(exp, 0)  # its friction and contact, written from the equations
 
     def _force(self, q, qd):

@@ -123,9 +123,12 @@ def test_the_polish_report_says_what_each_law_achieves_against_the_target(tmp_pa
     import json
 
     ms = json.loads((out / "metrics.json").read_text())["controllers"]
-    for name in ("constant", "variable"):
+    # the designed law loses the path by about 27 cm on x (its k_max is small), so where it
+    # presses depends on its a_max: 0.10 N RMS with this design, 0.69 N with one 5 % larger
+    # (each converged over 1-16 RK4 steps a period; measured for issue 27's plant step)
+    for name, within in (("constant", 0.5), ("variable", 1.0)):
         m = ms[name]
-        assert m["normal_force_error_rms_N"] < 0.5, (name, m["normal_force_error_rms_N"])
+        assert m["normal_force_error_rms_N"] < within, (name, m["normal_force_error_rms_N"])
         assert 9.0 < m["contact_force_mean_N"] < 11.0, name
     # the paper's a_max: its gain near zero error makes the contact chatter through the
     # sensor's filter and delay (the scenario's comment says so; here it is computed)

@@ -187,7 +187,9 @@ CASES = [
         "exceeds max_condition = 2) at t = 0.0000 s, q = [2.321352, 0.459656, 0.137722] rad, "
         "x = [0.0, 0.22, 0.56] m (sample 0)",
     ),
-    (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.8010 s"),
+    # at the data sheet's full friction the plant takes 43 RK4 steps a period (h |lambda| <= 2);
+    # the time is the same to the sample at 86, 100 and 200 steps (it was 0.8010 s at one)
+    (["plant.friction.coulomb_scale=1.0"], 3, "variable: a joint left its limits at t = 0.7910 s"),
     (
         ["simulation.plant_step=1e-320"],
         2,

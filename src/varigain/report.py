@@ -11,7 +11,9 @@ import numpy as np
 from varigain import side_by_side
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.models.task import AXES, POSE
+from varigain.plant.stiffness import AUTO_MOST, HL_TARGET
 from varigain.scenario import Experiment
+from varigain.scenario.build import plant_stiffness
 from varigain.simulate import Controller
 from varigain.wording import axes as _axes
 from varigain.wording import fmt as _fmt
@@ -823,8 +825,28 @@ def _choices(exp: Experiment) -> list[str]:
         "- Variable gains: v_0 of eq. (10) is √(k_max/k_p) unless the scenario gives it, so that "
         "|a − ẍ_o| ≤ k_max + 2√k_max = a_max − ẍ_0 for every state (eq. 11).",
         _drives_line(d, exp.robot.gear),
-        f"- Integration: classical Runge-Kutta 4, {exp.settings.plant_substeps} step(s) per "
-        f"control period of {exp.settings.control_period:g} s, torque held between samples.",
+        _integration_line(exp),
         "",
     ]
     return out
+
+
+def _integration_line(exp: Experiment) -> str:
+    """The RK4 steps per period, and why: the plant's stiffness at the start, or the scenario."""
+    st = plant_stiffness(exp.plant, exp.q0, exp.settings, exp.controllers)
+    sim = exp.document.get("simulation", {})
+    k, h = exp.settings.plant_substeps, exp.settings.control_period
+    hl = h / k * st.total
+    if "plant_step" in sim or "plant_substeps" in sim:
+        why = "as the scenario fixes"
+    elif not hl <= HL_TARGET:  # the plant asks more than the automatic choice takes
+        why = (f"capped at {AUTO_MOST}: h·|λ| ≤ {HL_TARGET:g} would take more, and RK4 is "
+               "inaccurate above it; set simulation.plant_substeps to refine")  # fmt: skip
+    else:
+        why = f"the fewest with h·|λ| ≤ {HL_TARGET:g}"
+    return (
+        f"- Integration: classical Runge-Kutta 4, {k} step(s) per control period of "
+        f"{h:g} s ({why}; h·|λ| = {hl:.3g}, from the plant's fastest rate at rest at the "
+        f"start: |λ| = {st.total:.4g} 1/s, friction {st.friction:.4g}, contact "
+        f"{st.contact:.4g}), torque held between samples."
+    )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -19,7 +19,7 @@ from varigain.errors import ConfigError, UnreachableError
 from varigain.models import SerialChain, kernels
 from varigain.models.registry import MODELS, model
 from varigain.models.task import ORIENTATION, POSE, rotation_exp
-from varigain.plant import Friction, PlaneContact, Sensor
+from varigain.plant import Friction, PlaneContact, Sensor, stiffness
 from varigain.result import Result
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
@@ -210,6 +210,10 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"metrics.steady_start: expected a time before the end of the run "
             f"(simulation.horizon = {settings.horizon:g} s); got {steady_start:g} s"
         )
+    if "plant_step" not in sim and "plant_substeps" not in sim:
+        settings = replace(
+            settings, plant_substeps=plant_stiffness(plant, q0, settings, controllers).substeps
+        )
     sweep = checked.get("sweep", {})
     engine, mjcf = _engine(checked.get("plant", {}), plant, settings)
     return Experiment(
@@ -321,6 +325,19 @@ def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str,
         _wrap("plant.engine", mujoco_plant.need_mujoco)
         _wrap("plant.mjcf", lambda: mujoco_plant.MujocoPlant(plant, settings, mjcf=mjcf))
     return engine, mjcf
+
+
+def plant_stiffness(plant: Plant, q0: np.ndarray, settings: Settings,
+                    controllers: Sequence[Controller]) -> stiffness.Stiffness:  # fmt: skip
+    """The plant's stiffness at rest at q0 (:mod:`varigain.plant.stiffness`).
+
+    The drag's normal force is the largest the controllers aim at (their force targets along
+    the plane's normal), 0 when none presses.
+    """
+    pressing = [abs(float(c.impedance.force_target @ plant.contact.normal))
+                for c in controllers if c.impedance.force_target is not None]  # fmt: skip
+    return stiffness.of_plant(plant, q0, settings.control_period, max(pressing, default=0.0),
+                              stiffness.AUTO_MOST)  # fmt: skip
 
 
 def _substeps(sim: dict[str, Any]) -> int:
