@@ -51,6 +51,22 @@ def test_a_points_identity_holds_the_contents_of_its_robot_file(tmp_path):
     assert identity(doc, "variable") == identity(doc, "variable", {})
 
 
+def test_a_points_values_reach_its_document_as_the_values_they_are():
+    """Booleans, texts, vectors and non-finite numbers as TOML reads them: a study's
+    ``[values]`` of true and false set the boolean, not the text "True" (Python's repr)."""
+    from varigain import scenario
+    from varigain.sweep.points import document
+
+    doc, _ = scenario.load_document("planar")
+    values = {"simulation.joint_limit_guard": False, "controllers.variable.shape": "atan",
+              "controllers.variable.kp": [1.0, 2.5], "simulation.max_condition": float("inf")}  # fmt: skip
+    out = document(doc, values)
+    assert out["simulation"]["joint_limit_guard"] is False
+    assert out["controllers"]["variable"]["shape"] == "atan"
+    assert out["controllers"]["variable"]["kp"] == [1.0, 2.5]
+    assert out["simulation"]["max_condition"] == float("inf")
+
+
 def test_a_value_given_twice_is_one_point():
     assert grid_values("a.b=0.1,0.2,0.1")[1] == [0.1, 0.2]
     assert grid_values("a.b=1:1:5")[1] == [1.0]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 import tomllib
 from typing import Any
 
@@ -11,6 +12,20 @@ from varigain.scenario.schema import CONTROLLER_SCHEMA, SCHEMA, _lookup
 
 
 # -- overrides ---------------------------------------------------------------------------------
+def toml_value(value: Any) -> str:
+    """``value`` (a number, bool, text or list of them) as TOML writes it, for ``KEY=VALUE``.
+
+    Python's repr is TOML for numbers (nan and inf included) but not for booleans (True).
+    """
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
 def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``."""
     out = copy.deepcopy(doc)

@@ -22,6 +22,7 @@ import numpy as np
 from varigain.errors import ConfigError, VarigainError
 from varigain.scenario import apply_overrides, build, file_fingerprints
 from varigain.scenario.documents import REFERENCED_FILES
+from varigain.scenario.overrides import toml_value
 from varigain.simulate import physical_memory
 
 
@@ -165,7 +166,7 @@ def random_values(item: str, samples: int, rng: np.random.Generator) -> tuple[st
 
 def document(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     """The scenario document of a point: ``base`` with ``values`` set as ``--set`` would."""
-    return apply_overrides(base, [f"{k}={v!r}" for k, v in values.items()])
+    return apply_overrides(base, [f"{k}={toml_value(v)}" for k, v in values.items()])
 
 
 def identity(doc: dict[str, Any], controller: str, files: dict[str, str] | None = None) -> str:

@@ -12,7 +12,6 @@ compares (``[set.controllers.clipped]``). Its controllers may name a peer as wel
 
 from __future__ import annotations
 
-import json
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -20,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from varigain.errors import ConfigError
+from varigain.scenario.overrides import toml_value
 
 KEYS = {"description", "scenario", "controllers", "grid", "random", "samples", "seed", "values",
         "set"}  # fmt: skip
@@ -111,6 +111,6 @@ def _overrides(table: dict[str, Any], prefix: str = "") -> list[str]:
         path = f"{prefix}{key}"
         if isinstance(value, dict):
             out += _overrides(value, path + ".")
-        else:  # JSON writes numbers, strings, booleans and lists as TOML reads them
-            out.append(f"{path}={json.dumps(value)}")
+        else:
+            out.append(f"{path}={toml_value(value)}")
     return out
