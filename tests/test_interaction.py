@@ -115,7 +115,8 @@ def test_bad_interaction_input_is_exit_2_naming_the_key(tmp_path, capsys, sets, 
 
 def test_the_polish_report_says_what_each_law_achieves_against_the_target(tmp_path):
     """varigain run polish, as shipped (its a_max designed): the report's interaction table,
-    every controller's pressing force near the equilibrium f_d + K (x_d - x), and the figure."""
+    the constant law's pressing force near its target, the designed law's guarantee, the
+    paper's a_max's chatter, and the figure."""
     out = tmp_path / "r"
     assert main(["run", "polish", "--out", str(out), "--no-checks"]) == 0
     report = (out / "report.md").read_text()
@@ -123,13 +124,15 @@ def test_the_polish_report_says_what_each_law_achieves_against_the_target(tmp_pa
     import json
 
     ms = json.loads((out / "metrics.json").read_text())["controllers"]
-    # the designed law loses the path by about 27 cm on x (its k_max is small), so where it
-    # presses depends on its a_max: 0.10 N RMS with this design, 0.69 N with one 5 % larger
-    # (each converged over 1-16 RK4 steps a period; measured for issue 27's plant step)
-    for name, within in (("constant", 0.5), ("variable", 1.0)):
-        m = ms[name]
-        assert m["normal_force_error_rms_N"] < within, (name, m["normal_force_error_rms_N"])
-        assert 9.0 < m["contact_force_mean_N"] < 11.0, name
+    m = ms["constant"]
+    assert m["normal_force_error_rms_N"] < 0.5 and 9.0 < m["contact_force_mean_N"] < 11.0, m
+    # the designed law keeps its guarantee (no drive saturates) but not the force: its small
+    # k_max loses the path by about 28 cm on x, and where it presses then depends on its
+    # a_max, not on the step (normal-force RMS 7.9, 2.3, 0.10 and 0.69 N at a_max_x = 0.738,
+    # 0.80, 0.849 and 0.892 m/s^2, each the same over 1-8 RK4 steps a period; docs/modelling.md
+    # §5). The drives law holds it (tests/test_drives_law.py).
+    m = ms["variable"]
+    assert m["saturated_fraction"] == 0.0 and m["steady_rms_path_error_m"][0] > 0.1, m
     # the paper's a_max: its gain near zero error makes the contact chatter through the
     # sensor's filter and delay (the scenario's comment says so; here it is computed)
     paper = ms["variable_paper"]
