@@ -93,7 +93,7 @@ def test_the_mujoco_contact_yields_like_the_planes_spring(friction, tolerance):
 def test_polishing_on_mujoco_holds_the_force_as_the_builtin_plant_does(tmp_path):
     """varigain run polish with plant.engine = "mujoco" (its a_max designed, as shipped): both
     plants hold 10 N within 0.5 N RMS for the constant law and polish the same path within 1 mm,
-    the designed law's force errors agree within 10 %, and the paper's a_max chatters on both;
+    the designed law keeps its guarantee on both, and the paper's a_max chatters on both;
     the report sets them side by side and says the robot was balanced."""
     out = tmp_path / "r"
     assert main(["run", "polish", "--set", "plant.engine=mujoco", "--out", str(out),
@@ -105,11 +105,12 @@ def test_polishing_on_mujoco_holds_the_force_as_the_builtin_plant_does(tmp_path)
     builtin = json.loads((out / "checks.json").read_text())["plants"]["builtin"]
     for m in (ms["constant"], builtin["constant"]):
         assert m["normal_force_error_rms_N"] < 0.5, m["normal_force_error_rms_N"]
-    # the designed law's force error depends on its a_max (it loses the path: see
-    # test_interaction), and the two plants agree on it: measured 7.96 and 7.91 N RMS with
-    # a_max_x = 0.738 m/s^2, 0.160 and 0.105 N with 0.849 (the design of another build)
-    errors = [m["normal_force_error_rms_N"] for m in (ms["variable"], builtin["variable"])]
-    assert abs(errors[0] - errors[1]) <= max(0.1 * max(errors), 0.1), errors
+    # the designed law loses the path (see test_interaction), and where it then presses is
+    # not a property of the law: with a_max_x = 0.738 m/s^2 one CI run measured 0.34 N RMS on
+    # MuJoCo and 7.96 N on varigain's plant, another 7.96 N on MuJoCo; with 0.849, 0.160 and
+    # 0.105 N. Both plants keep its guarantee, and both see it miss the path.
+    for m in (ms["variable"], builtin["variable"]):
+        assert m["saturated_fraction"] == 0.0 and m["steady_rms_path_error_m"][0] > 0.1, m
     a, b = (
         ms["constant"]["steady_rms_path_error_m"],
         builtin["constant"]["steady_rms_path_error_m"],
