@@ -81,10 +81,7 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
         res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}
-    buf = io.BytesIO()
-    res.save(buf)
-    summary = exp.summary(res, c)
-    return {"status": "ok", "summary": summary, "npz": buf.getvalue()}
+    return {"status": "ok", "summary": exp.summary(res, c), "npz": _npz(res)}
 
 
 def _evaluate_peer(base: dict[str, Any], point: Point, records: bool) -> dict[str, Any]:
@@ -94,11 +91,14 @@ def _evaluate_peer(base: dict[str, Any], point: Point, records: bool) -> dict[st
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}
     out: dict[str, Any] = {"status": "ok", "summary": peer_summary(exp, res)}
-    if records:
-        buf = io.BytesIO()
-        res.save(buf)
-        out["npz"] = buf.getvalue()
-    return out
+    return {**out, "npz": _npz(res)} if records else out
+
+
+def _npz(res: Result) -> bytes:
+    """The bytes of :meth:`varigain.result.Result.save` of ``res``."""
+    buf = io.BytesIO()
+    res.save(buf)
+    return buf.getvalue()
 
 
 def row(point: Point, outcome: dict[str, Any]) -> dict[str, Any]:
