@@ -39,6 +39,11 @@ def _rms_columns(df: Any) -> list[str]:
     return sorted(c for c in df.columns if c.startswith("steady_rms_error_m_"))
 
 
+def _worst(df: Any) -> Any:
+    """Each row's worst-axis steady RMS error [m]."""
+    return df[_rms_columns(df)].max(axis=1)
+
+
 def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
     """Write report.md (and its figures) into the store at ``path``; returns report.md.
 
@@ -112,8 +117,7 @@ def wins(df: Any, keys: list[str]) -> list[str]:
     ctrls = list(dict.fromkeys(df["controller"]))
     if len(ctrls) < 2:
         return []
-    rms = _rms_columns(df)
-    t = df.assign(err=df[rms].max(axis=1), clean=df["saturated_fraction"] == 0)
+    t = df.assign(err=_worst(df), clean=df["saturated_fraction"] == 0)
     t = t.assign(ok=t["status"] == "ok", err=t["err"].where(t["status"] == "ok"))
     cells = list(t.groupby(keys, sort=True))
     first = ctrls[0]
@@ -287,14 +291,13 @@ def maps(ok: Any, keys: list[str]) -> list[tuple[str, dict[str, Any]]]:
     that cells of two controllers are compared cell by cell.
     """
     (kx, ky), by = _layout(ok, keys)
-    rms = _rms_columns(ok)
     xs, ys = sorted(ok[kx].unique()), sorted(ok[ky].unique())
     out = []
     for title, part in _facets(ok, by):
         grid = {}
         for c in dict.fromkeys(ok["controller"]):
             mine = part[part["controller"] == c]
-            table = mine.assign(err=mine[rms].max(axis=1)).pivot_table(
+            table = mine.assign(err=_worst(mine)).pivot_table(
                 index=ky, columns=kx, values="err", aggfunc="mean")  # fmt: skip
             grid[c] = table.reindex(index=ys, columns=xs)
         out.append((title, grid))
