@@ -152,6 +152,11 @@ def test_the_default_friction_smoothing_has_converged(paper, paper_runs):
     base = {n: summary(r, paper.steady_start) for n, r in paper_runs.items()}
     sm = checks.smoothing_check(paper, lambda _: None, baseline=base)
     assert sm["default"] == 1e-4 and sm["converged"], sm["change_to_a_tenth"]
+    assert all(sm["converged_by_controller"].values()) and len(sm["change_by_controller"]) == 2
+    # each scale at the RK4 steps its own stiffness asks for: the tenth's sign is ten times
+    # steeper, and the paper's two steps would put h |lambda| near 20, past RK4's stability
+    steps = dict(zip(sm["scales"], sm["substeps"], strict=True))
+    assert steps[1e-4] == paper.settings.plant_substeps and steps[1e-5] > 5 * steps[1e-4]
     # and the first default (1e-2) had not: it moves the steady errors by far more than 10 %
     i = sm["scales"].index(1e-2)
     old = np.array(sm["controllers"]["variable"][i]["steady_rms_error_m"])
@@ -201,3 +206,25 @@ def test_bounding_the_impedance_acceleration_keeps_the_variable_law_inside_a_max
     # k_max was solved with xdd_0 = peak |xdd_d| + a_b: eq. (11)'s sum is a_max again
     xdd0 = exp.trajectory.peak_acceleration(exp.settings.horizon) + 0.4
     assert np.allclose(xdd0 + eq11_bound(c.gains), a_max, rtol=1e-12)
+
+
+def test_the_smoothing_verdict_is_each_laws_own():
+    """The drives law's steady error is a few micrometres on y and z, where the stick-slip of
+    the smoothed sign still shows at v_s = 1e-4 rad/s: its verdict is its own, and the report
+    says which law has not converged and how to refine."""
+    from varigain import checks, report
+
+    doc, _ = scenario.load_document("paper")
+    exp = scenario.build(doc, only=["drives"])
+    c = exp.controllers[0]
+    run = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+    sm = checks.smoothing_check(exp, lambda _: None, baseline={"drives": exp.summary(run, c)})
+    rows = sm["controllers"]["drives"]
+    i, j = sm["scales"].index(1e-4), sm["scales"].index(1e-5)
+    a, b = (np.array(rows[k]["steady_rms_error_m"]) for k in (i, j))
+    assert sm["change_by_controller"]["drives"] == pytest.approx(np.max(np.abs(a - b) / b))
+    verdict = sm["converged_by_controller"]["drives"]
+    assert verdict == (sm["change_by_controller"]["drives"] <= checks.SMOOTHING_TOLERANCE)
+    text = "\n".join(report._smoothing_section(sm))
+    assert ("drives: " in text) and (("**not converged**" in text) == (not verdict))
+    assert ("plant.friction.velocity_scale = 1e-05" in text) == (not verdict)

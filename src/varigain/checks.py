@@ -250,29 +250,40 @@ def smoothing_check(
     own = exp.plant.friction.velocity_scale
     scales = sorted({*SMOOTHING_SCALES, own, own / 10.0}, reverse=True)
     others = [v for v in scales if v != own]
+    plants = {v: replace(exp.plant, friction=replace(exp.plant.friction, velocity_scale=v))
+              for v in others}  # fmt: skip
+    settings = {v: exp.settings_for(p) for v, p in plants.items()}
     jobs = [
-        partial(streamed, exp, replace(exp.plant, friction=replace(exp.plant.friction,
-                velocity_scale=v)), c, exp.settings, _RMS)
+        partial(streamed, exp, plants[v], c, settings[v], _RMS)
         for v in others
         for c in exp.controllers
-    ]  # fmt: skip
+    ]
     outcomes = iter(parallel(jobs))
     rows: dict[str, list[dict[str, Any]]] = {c.name: [] for c in exp.controllers}
     for v in scales:
         for c in exp.controllers:
             rows[c.name].append(_baseline_row(baseline[c.name]) if v == own else next(outcomes))
+    substeps = [(settings[v] if v != own else exp.settings).plant_substeps for v in scales]
     out: dict[str, Any] = {"scales": scales, "default": own, "tolerance": SMOOTHING_TOLERANCE,
-                           "controllers": rows}  # fmt: skip
+                           "substeps": substeps, "controllers": rows}  # fmt: skip
     i, j = scales.index(own), scales.index(own / 10.0)
-    change = 0.0
-    for r in rows.values():
+    changes: dict[str, float] = {}
+    for name, r in rows.items():
         if "failed" in r[i] or "failed" in r[j]:
-            change = float("nan")
-            break
+            changes[name] = float("nan")
+            continue
         a, b = np.array(r[i]["steady_rms_error_m"]), np.array(r[j]["steady_rms_error_m"])
-        change = max(change, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-15))))
-    out["change_to_a_tenth"] = change
-    out["converged"] = bool(change <= SMOOTHING_TOLERANCE)
+        changes[name] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-15)))
+    # one law's verdict each: a law whose error is a few micrometres of stick-slip may not
+    # have converged where the paper's laws have (the drives law at v_s = 1e-4)
+    out["change_by_controller"] = changes
+    out["converged_by_controller"] = {
+        n: bool(c <= SMOOTHING_TOLERANCE) for n, c in changes.items()
+    }
+    out["change_to_a_tenth"] = max(changes.values(), default=0.0)  # nan wins: a failed run
+    if any(np.isnan(c) for c in changes.values()):
+        out["change_to_a_tenth"] = float("nan")
+    out["converged"] = all(out["converged_by_controller"].values())
     progress("  friction-smoothing convergence done")
     return out
 
@@ -314,7 +325,7 @@ def sensitivity_check(
         for c in exp.controllers:
             alt = change(c)
             if alt is not None:
-                jobs.append(partial(streamed, exp, plant, alt, exp.settings, _RMS))
+                jobs.append(partial(streamed, exp, plant, alt, exp.settings_for(plant), _RMS))
                 keys.append((label, c.name))
     table: dict[str, dict[str, Any]] = {
         "as run": {name: _baseline_row(m) for name, m in baseline.items()}

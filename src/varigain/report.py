@@ -686,9 +686,12 @@ def _smoothing_section(sm: dict[str, Any]) -> list[str]:
     names = list(sm["controllers"])
     out = ["## Does the friction's smoothing matter? (convergence)", "",
            "The Coulomb friction's sign is smoothed as tanh(q̇/v_s). Steady RMS error [mm] "
-           "at each smoothing scale v_s [rad/s]; the scenario's own is marked:", "",
-           "| v_s [rad/s] | " + " | ".join(f"{n} RMS [mm]" for n in names) + " |",
-           "|---|" + "---|" * len(names)]  # fmt: skip
+           "at each smoothing scale v_s [rad/s]; the scenario's own is marked. Each scale "
+           "runs at the RK4 steps per period its own stiffness asks for (unless the scenario "
+           "fixes the step): a steeper sign is a stiffer plant.", "",
+           "| v_s [rad/s] | RK4 steps | " + " | ".join(f"{n} RMS [mm]" for n in names) + " |",
+           "|---|---|" + "---|" * len(names)]  # fmt: skip
+    steps = sm["substeps"]
     for k, v in enumerate(sm["scales"]):
         cells = []
         for n in names:
@@ -697,12 +700,21 @@ def _smoothing_section(sm: dict[str, Any]) -> list[str]:
                 row["failed"] if "failed" in row else _vec(row["steady_rms_error_m"], 1e3)
             )
         mark = " (this run)" if v == sm["default"] else ""
-        out.append(f"| {v:g}{mark} | " + " | ".join(cells) + " |")
-    change = sm["change_to_a_tenth"]
-    out += ["", f"From the scenario's v_s = {sm['default']:g} rad/s to a tenth of it the steady "
-            f"RMS errors change by at most {100 * change:.3g} % on any axis. Criterion: at most "
-            f"{100 * sm['tolerance']:g} %. Converged: {_yes(sm['converged'])}.", ""]  # fmt: skip
-    return out
+        out.append(f"| {v:g}{mark} | {steps[k]} | " + " | ".join(cells) + " |")
+    ok = sm["converged_by_controller"]
+    verdicts = "; ".join(f"{n}: {100 * c:.3g} %, "
+                         + ("converged" if ok[n] else "**not converged**")
+                         for n, c in sm["change_by_controller"].items())  # fmt: skip
+    out += ["", f"From the scenario's v_s = {sm['default']:g} rad/s to a tenth of it, the "
+            "largest change of a steady RMS error on any axis, law by law (criterion: at most "
+            f"{100 * sm['tolerance']:g} %): {verdicts}. "
+            f"Converged: {_yes(sm['converged'])}."]  # fmt: skip
+    if not sm["converged"]:
+        out.append(f"A law that has not converged keeps the friction's smoothing in its steady "
+                   f"error: read its numbers with the change above, or run with "
+                   f"plant.friction.velocity_scale = {sm['default'] / 10:g} (the RK4 steps "
+                   "follow the steeper sign).")  # fmt: skip
+    return out + [""]
 
 
 def _sensitivity_section(exp: Experiment, sens: dict[str, Any]) -> list[str]:
@@ -834,10 +846,9 @@ def _choices(exp: Experiment) -> list[str]:
 def _integration_line(exp: Experiment) -> str:
     """The RK4 steps per period, and why: the plant's stiffness at the start, or the scenario."""
     st = plant_stiffness(exp.plant, exp.q0, exp.settings, exp.controllers)
-    sim = exp.document.get("simulation", {})
     k, h = exp.settings.plant_substeps, exp.settings.control_period
     hl = h / k * st.total
-    if "plant_step" in sim or "plant_substeps" in sim:
+    if exp.step_fixed:
         why = "as the scenario fixes"
     elif not hl <= HL_TARGET:  # the plant asks more than the automatic choice takes
         why = (f"capped at {AUTO_MOST}: h·|λ| ≤ {HL_TARGET:g} would take more, and RK4 is "

@@ -69,6 +69,25 @@ class Experiment:
     #: the MuJoCo plant's MJCF file, when the scenario gives one of its own
     mjcf: str | None = None
 
+    @property
+    def step_fixed(self) -> bool:
+        """The scenario fixes the plant's step (``plant_step`` or ``plant_substeps``)."""
+        sim = self.document.get("simulation", {})
+        return "plant_step" in sim or "plant_substeps" in sim
+
+    def settings_for(self, plant: Plant) -> Settings:
+        """The settings of a run on ``plant``, another plant than the scenario's own.
+
+        The RK4 steps per period that ``plant``'s own stiffness asks for
+        (:func:`plant_stiffness`), as the scenario's plant got them, unless the scenario
+        fixes the step: a check that makes the friction ten times steeper must not run it at
+        a step where RK4 is no longer stable.
+        """
+        if self.step_fixed:
+            return self.settings
+        k = plant_stiffness(plant, self.q0, self.settings, self.controllers).substeps
+        return replace(self.settings, plant_substeps=k)
+
     def interaction(self, c: Controller) -> dict[str, np.ndarray | None]:
         """What the interaction metrics of ``c``'s runs compare with: its f_d and the normal."""
         return {"force_target": c.impedance.force_target, "normal": self.plant.contact.normal}
