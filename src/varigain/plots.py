@@ -278,7 +278,8 @@ def sweep_figure(
     ax2.set_ylabel("saturated fraction [-]")
     ax2.set_xlabel("coulomb_scale [-] (factor on the data sheet's Coulomb friction)")
     ax2.set_xscale("symlog", linthresh=0.01)
-    ax2.set_xlim(0.0, 1.1 * max(scales))
+    # one scale of 0 alone (a sweep of the friction-free plant) still gets an axis
+    ax2.set_xlim(0.0, 1.1 * max(scales) if max(scales) > 0 else 1.0)
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
     fig.suptitle(title)
