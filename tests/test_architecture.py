@@ -27,6 +27,8 @@ ORDER = [
     "metrics",
     "plots",
     "pictures",
+    "replay",
+    "html_report",
     "scenario",
     "sweep",
     "checks",
@@ -37,6 +39,7 @@ ORDER = [
     "runner",
     "design_job",
     "auto_design",
+    "view",
     "cli",
     "entry",
 ]

@@ -249,6 +249,22 @@ def _scenario_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _view(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from varigain import replay, view
+
+    replay.need_meshcat()
+    folder = Path(args.results)
+    rp = view.of_point(folder, args.point) if args.point else view.of_results(folder)
+    try:
+        view.serve(rp, args.port, args.controller, say)
+    except (KeyboardInterrupt, Stopped):  # the way a replay's serving ends
+        _RECEIVED.clear()
+        say("replay stopped")
+    return EXIT_OK
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="results folder (default results/NAME)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -339,6 +355,14 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("file", metavar="SCENARIO")
     q.add_argument("--set", action="append", metavar="KEY=VALUE")
     q.set_defaults(func=_scenario_check)
+    p = sub.add_parser("view", help="serve the 3-D replay of a results folder or a store's point")
+    p.add_argument("results", metavar="RESULTS", help="a results folder, or a sweep store")
+    p.add_argument("--controller", metavar="NAME", help="show only this law's arm")
+    p.add_argument("--point", metavar="KEY",
+                   help="a store's point (its key; run the sweep with --records)")  # fmt: skip
+    p.add_argument("--port", type=int, default=7070, metavar="N",
+                   help="serve on 127.0.0.1:N (default 7070)")  # fmt: skip
+    p.set_defaults(func=_view)
     p = sub.add_parser("models", help="list the registered robots")
     p.set_defaults(func=_models)
     return parser

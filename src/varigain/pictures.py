@@ -43,7 +43,7 @@ def skeleton(robot: SerialChain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return np.vstack([np.zeros(3), o, tip]), R[-1]
 
 
-def _task3(robot: SerialChain, rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
+def task_points(robot: SerialChain, rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
     """Task coordinates (k, m) as base-frame points (k, 3), other axes from ``fill``.
 
     A pose's orientation rows are left out: the points are the position rows'.
@@ -69,7 +69,7 @@ def _scene(robot: SerialChain, results: Sequence[Result]) -> tuple[np.ndarray, f
 def _plane(ax: Any, contact: PlaneContact, robot: SerialChain, centre: np.ndarray,
            half: float) -> None:  # fmt: skip
     """The plane n . x = h as a translucent square around the scene's centre."""
-    n = _task3(robot, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
+    n = task_points(robot, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
     n /= np.linalg.norm(n)
     p0 = centre - (centre @ n - contact.height) * n
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -109,7 +109,7 @@ def arm_figure(robot: SerialChain, results: Sequence[Result], contact: PlaneCont
     fig = plt.figure(figsize=(13.5, 4.8))
     centre, half = _scene(robot, results)
     first = results[0]
-    path = _task3(robot, first.x_des, skeleton(robot, first.q[0])[0][-1])
+    path = task_points(robot, first.x_des, skeleton(robot, first.q[0])[0][-1])
     for i, (frac, word) in enumerate(((0.0, "start"), (0.5, "mid-run"), (1.0, "end"))):
         ax = fig.add_subplot(1, 3, i + 1, projection="3d")
         if contact.enabled:
@@ -143,7 +143,7 @@ def animate(robot: SerialChain, results: Sequence[Result], contact: PlaneContact
     fill = skeleton(robot, first.q[0])[0][-1]
     if contact.enabled:
         _plane(ax, contact, robot, centre, half)
-    ax.plot(*_task3(robot, first.x_des, fill).T, "k--", lw=0.8, label="desired path")
+    ax.plot(*task_points(robot, first.x_des, fill).T, "k--", lw=0.8, label="desired path")
     _axes(ax, centre, half)
     frames = max(int(min(MAX_SECONDS, max(first.duration, 1e-9)) * FPS), 2)
     times = np.linspace(0.0, first.t[-1], frames)

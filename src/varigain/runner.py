@@ -56,6 +56,9 @@ METRICS_TEMPORARIES = 8
 #: Bytes per number of a CSV file (``%.10g`` and a comma), and figures' size on disk.
 CSV_BYTES_PER_VALUE = 18
 FIGURES_BYTES = 20_000_000
+#: replay.html and report.html, the figures inline and the viewer twice (1.2 MB a replay of
+#: the paper's two laws for 6 s, measured): a bound
+PAGES_BYTES = 40_000_000
 
 
 @dataclass(frozen=True)
@@ -113,7 +116,7 @@ def disk_bytes(exp: Experiment, csv: bool = False) -> int:
     per_run = record_bytes(samples, n, m)
     if csv:
         per_run += samples * _columns(exp) * CSV_BYTES_PER_VALUE
-    return len(exp.controllers) * per_run + FIGURES_BYTES
+    return len(exp.controllers) * per_run + FIGURES_BYTES + PAGES_BYTES
 
 
 def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -> None:
@@ -130,6 +133,23 @@ def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -
             "simulation.horizon, lengthen simulation.control_period, pass --no-checks, or "
             "raise the budget"
         )
+
+
+def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: Path) -> None:
+    """report.html, and replay.html where the replay's extra (meshcat) is installed."""
+    from varigain import html_report, replay
+
+    page = None
+    if replay.available() and results:
+        contact = exp.plant.contact if exp.plant.contact.enabled else None
+        scene = replay.Scene(exp.plant.robot, results, contact, f"varigain: {exp.name}")
+        page = replay.page(scene)
+        files.create(folder / "replay.html", page)
+    else:
+        text += ("\n(No 3-D replay: it needs the view extra, pip install 'varigain[view]'.)\n"
+                 if results else "")  # fmt: skip
+    files.create(folder / "report.html",
+                 html_report.page(text, folder, f"varigain: {exp.name}", page))  # fmt: skip
 
 
 def simulate_main(exp: Experiment, c: Controller) -> Result:
@@ -231,6 +251,7 @@ def run(
                 "failed_checks": failed}))  # fmt: skip
             text = report.render(exp, summary, found, figs, command, source=source)
             files.create(claim.tmp / "report.md", text)
+            write_pages(exp, results, text, claim.tmp)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
                                   "source": source, "command": command})  # fmt: skip
         except OSError as exc:

@@ -12,6 +12,7 @@ sensor (:func:`run_peer`), for the side-by-side comparisons of the report and th
 from __future__ import annotations
 
 import io
+import json
 import math
 import os
 from collections.abc import Sequence
@@ -74,24 +75,35 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
     if is_peer(base, point.controller):
         return _evaluate_peer(base, point, records)
     try:
-        exp = build(document(base, point.values), only=[point.controller])
+        doc = document(base, point.values)
+        exp = build(doc, only=[point.controller])
         (c,) = exp.controllers
         if not records:
             return {"status": "ok", "summary": streamed(exp, exp.plant, c, exp.settings)}
         res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}
-    return {"status": "ok", "summary": exp.summary(res, c), "npz": _npz(res)}
+    return {"status": "ok", "summary": exp.summary(res, c), **_records(res, doc)}
 
 
 def _evaluate_peer(base: dict[str, Any], point: Point, records: bool) -> dict[str, Any]:
     try:
-        exp = build(document(base, point.values))
+        doc = document(base, point.values)
+        exp = build(doc)
         res = run_peer(exp, point.controller)
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}
     out: dict[str, Any] = {"status": "ok", "summary": peer_summary(exp, res)}
-    return {**out, "npz": _npz(res)} if records else out
+    return {**out, **_records(res, doc)} if records else out
+
+
+def _records(res: Result, doc: dict[str, Any]) -> dict[str, Any]:
+    """A point's records: the run (``"npz"``) and the scenario it ran (``"document"``).
+
+    The document (JSON) is what ``varigain view STORE --point KEY`` rebuilds the robot and
+    the plane from.
+    """
+    return {"npz": _npz(res), "document": json.dumps(doc)}
 
 
 def _npz(res: Result) -> bytes:
@@ -146,8 +158,9 @@ def run_batch(
     for p in points:
         o = evaluate(base, p, records)
         r = row(p, o)
-        if "npz" in o:
-            r["npz"] = o["npz"]
+        for k in ("npz", "document"):
+            if k in o:
+                r[k] = o[k]
         out.append(r)
     return out
 

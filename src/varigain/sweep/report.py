@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import files
+from varigain import files, html_report
 from varigain.errors import OutputError
 from varigain.sweep.store import MANIFEST, SIGNATURE, Store
 
@@ -102,7 +102,11 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
         lines += [f"- {p['values']} ({p['controller']}): {p['error']}" for p in invalid]
         lines.append("")
     out = path / "report.md"
-    files.replace(out, "\n".join(lines) + "\n")
+    text = "\n".join(lines) + "\n"
+    files.replace(out, text)
+    files.replace(
+        path / "report.html", html_report.page(text, path, f"varigain sweep: {path.name}")
+    )
     return out
 
 

@@ -122,7 +122,9 @@ class Store:
         import pyarrow.parquet as pq
 
         for r in rows:
-            data = r.pop("npz", None)
+            data, doc = r.pop("npz", None), r.pop("document", None)
+            if doc is not None:
+                self.write_records(r["key"], doc.encode("utf-8"), ".json")
             if data is not None:
                 self.write_records(r["key"], data)
         # by columns: 0.6 ms for a task's 66 rows, against 8.5 ms for Table.from_pylist
@@ -188,13 +190,16 @@ class Store:
                          if include_failed or s == "ok")  # fmt: skip
         return found
 
-    def records(self, key: str) -> Path:
-        """Where the full records of the point ``key`` are kept (``--records``)."""
-        return self.path / "records" / f"{key}.npz"
+    def records(self, key: str, suffix: str = ".npz") -> Path:
+        """Where the full records of the point ``key`` are kept (``--records``).
 
-    def write_records(self, key: str, data: bytes) -> None:
+        ``suffix``: ".npz" the run, ".json" the scenario document it ran.
+        """
+        return self.path / "records" / f"{key}{suffix}"
+
+    def write_records(self, key: str, data: bytes, suffix: str = ".npz") -> None:
         """The records of ``key``, written whole (a temporary name, then renamed)."""
-        final = self.records(key)
+        final = self.records(key, suffix)
         try:
             final.parent.mkdir(exist_ok=True)
             files.replace(final, data)

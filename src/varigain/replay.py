@@ -1,0 +1,362 @@
+"""The 3-D replay of runs: one self-contained MeshCat page (three.js inline, no network).
+
+MeshCat (:mod:`meshcat`, the viewer of Pinocchio and Drake) draws a scene tree that commands
+build: objects, transforms and animation clips. Its viewer ships as one script, so a page that
+inlines the script and the scene's commands replays the run from a file, with MeshCat's own
+controls: the scene tree (each law's arm can be hidden), and the animation's play, pause,
+time slider and speed (``timeScale``). No MeshCat server is started: the commands are packed
+here as the server would pack them.
+
+The scene, in the base frame [m]:
+
+* each law's arm: a body per joint, animated with its pose, carrying capsules from its joint
+  origin to the next one's (and to the tool point), in the law's colour;
+* the tool frame (red, green, blue axes) and an arrow of the contact force the tool exerts,
+  :data:`ARROW_M_PER_N` long per newton;
+* the desired path (black) and each law's actual tool path;
+* the plane, where the scenario has contact.
+
+A panel on top shows, at the replay's time, each law's tool error, force and gains.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain.errors import ConfigError
+from varigain.models import SerialChain, kernels
+from varigain.pictures import task_points
+from varigain.plant import PlaneContact
+from varigain.result import Result
+
+#: Frames per second of the replay's clips (of simulated time) [1/s].
+FPS = 30
+#: Each law's arm colour (matplotlib's tab10, as the report's figures) as 0xRRGGBB.
+ARM_COLOURS = (0x1F77B4, 0xFF7F0E, 0x2CA02C, 0xD62728, 0x9467BD, 0x8C564B, 0xE377C2, 0x7F7F7F)
+#: The force arrow's length per newton [m/N] and its radius [m].
+ARROW_M_PER_N = 0.01
+ARROW_RADIUS = 0.004
+#: The capsules' radius as a fraction of the arm's reach [-], and the most points of a path.
+LINK_RADIUS = 0.025
+MOST_PATH_POINTS = 2000
+
+
+def need_meshcat() -> Any:
+    """The meshcat package, or a ConfigError that says how to install it."""
+    try:
+        import meshcat  # noqa: F401
+        import meshcat.commands
+        import meshcat.geometry
+    except ImportError:
+        raise ConfigError(
+            "the 3-D replay needs meshcat; install it with: pip install 'varigain[view]'"
+        ) from None
+    return meshcat
+
+
+def available() -> bool:
+    """True when meshcat is installed (the replay is an extra)."""
+    try:
+        need_meshcat()
+    except ConfigError:
+        return False
+    return True
+
+
+def body_poses(robot: SerialChain, q: np.ndarray) -> np.ndarray:
+    """Each body's pose along a run, (samples, n, 4, 4), from the kernels' own kinematics."""
+    joints = robot.kernel_args()[0]
+    n = robot.dof
+    out = np.zeros((q.shape[0], n, 4, 4))
+    out[:, :, 3, 3] = 1.0
+    R, o = np.zeros((n, 3, 3)), np.zeros((n, 3))
+    for k in range(q.shape[0]):
+        kernels.frames(joints, np.ascontiguousarray(q[k], dtype=float), R, o)
+        out[k, :, :3, :3] = R
+        out[k, :, :3, 3] = o
+    return out
+
+
+def tool_points(robot: SerialChain, poses: np.ndarray) -> np.ndarray:
+    """The tool point along a run (samples, 3) [m], from the last body's poses."""
+    tool = robot.kernel_args()[6]
+    return poses[:, -1, :3, :3] @ tool + poses[:, -1, :3, 3]
+
+
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """three.js's (x, y, z, w) of rotation matrices (..., 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(*R.shape[:-2], 4)
+
+
+def _along_y(d: np.ndarray) -> np.ndarray:
+    """A rotation (3, 3) taking three.js's cylinder axis y onto the unit vector ``d``."""
+    y = np.array([0.0, 1.0, 0.0])
+    v, c = np.cross(y, d), float(y @ d)
+    if c < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
+def _matrix(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What the replay draws: the robot, the runs by law, and the plane (or None)."""
+
+    robot: SerialChain
+    runs: dict[str, Result]
+    contact: PlaneContact | None
+    title: str
+
+
+class _Commands:
+    """MeshCat commands in the order the viewer must run them, packed as its server packs."""
+
+    def __init__(self) -> None:
+        self.mc = need_meshcat()
+        self.packed: list[bytes] = []
+
+    def send(self, command: Any) -> None:
+        import umsgpack
+
+        self.packed.append(umsgpack.packb(command.lower()))
+
+    def path(self, *parts: str) -> Any:
+        from meshcat.path import Path as McPath
+
+        return McPath(("varigain", *parts))
+
+    def camera(self, centre: np.ndarray, half: float) -> None:
+        """Aim MeshCat's camera at ``centre`` from a distance that frames ``half`` [m].
+
+        MeshCat orbits about the origin of ``/Cameras/default``; its camera sits in that
+        node's ``rotated`` child, whose y axis is the base frame's z.
+        """
+        from meshcat.commands import SetProperty, SetTransform
+        from meshcat.path import Path as McPath
+
+        self.send(SetTransform(_matrix(np.eye(3), centre), McPath(("Cameras", "default"))))
+        eye = [2.4 * half, 1.5 * half, 2.4 * half]  # x, up, -y of the base frame
+        self.send(SetProperty("position", eye,
+                              McPath(("Cameras", "default", "rotated", "<object>"))))  # fmt: skip
+
+    def object(self, where: Sequence[str], geometry: Any, material: Any = None) -> None:
+        self.send(self.mc.commands.SetObject(geometry, material, self.path(*where)))
+
+    def place(self, where: Sequence[str], T: np.ndarray) -> None:
+        self.send(self.mc.commands.SetTransform(T, self.path(*where)))
+
+
+def _material(colour: int, opacity: float = 1.0) -> Any:
+    from meshcat.geometry import MeshLambertMaterial
+
+    return MeshLambertMaterial(color=colour, opacity=opacity)
+
+
+def _line(points: np.ndarray, colour: int) -> Any:
+    from meshcat.geometry import Line, LineBasicMaterial, PointsGeometry
+
+    step = max(1, int(np.ceil(points.shape[0] / MOST_PATH_POINTS)))
+    pts = np.ascontiguousarray(points[::step].T, dtype=np.float32)
+    return Line(PointsGeometry(pts), LineBasicMaterial(color=colour))
+
+
+def _frames(t: np.ndarray) -> np.ndarray:
+    """The samples shown at FPS frames per second of simulated time."""
+    times = np.arange(0.0, t[-1] + 0.5 / FPS, 1.0 / FPS)
+    return np.minimum(np.searchsorted(t, times - 1e-12), len(t) - 1)
+
+
+def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, Any]) -> None:
+    """One law's arm, tool frame, force arrow and path; its clips join ``clips``."""
+    from meshcat.animation import AnimationClip
+    from meshcat.geometry import Cylinder, Sphere, triad
+
+    robot, res = scene.robot, scene.runs[law]
+    poses = body_poses(robot, res.q)
+    tool = tool_points(robot, poses)
+    placements = np.asarray(robot.joints)
+    radius = LINK_RADIUS * max(robot.reach(), 0.1)
+    picks = _frames(res.t)
+    quats = _quaternions(poses[picks, :, :3, :3])
+    n = robot.dof
+    for i in range(n):
+        cmd.object((law, f"body{i + 1}", "joint"), Sphere(1.3 * radius), _material(colour))
+        # body i carries the segment to joint i+1's origin (fixed in it), the last to the tool
+        end = placements[i + 1][:, 3] if i + 1 < n else robot.kernel_args()[6]
+        length = float(np.linalg.norm(end))
+        if length > 1e-6:
+            cmd.object((law, f"body{i + 1}", "link"), Cylinder(length, radius), _material(colour))
+            cmd.place((law, f"body{i + 1}", "link"), _matrix(_along_y(end / length), end / 2))
+        clip = AnimationClip(fps=FPS)
+        for f, k in enumerate(picks):
+            clip.set_property(f, "position", "vector3", poses[k, i, :3, 3].tolist())
+            clip.set_property(f, "quaternion", "quaternion", quats[f, i].tolist())
+        clips[cmd.path(law, f"body{i + 1}")] = clip
+    cmd.object((law, "tool frame"), triad(0.12 * max(robot.reach(), 0.1)))
+    cmd.object((law, "force"), Cylinder(1.0, ARROW_RADIUS), _material(0xD62728))
+    tool_clip, force_clip = AnimationClip(fps=FPS), AnimationClip(fps=FPS)
+    force = task_points(robot, res.force, np.zeros(3))
+    for f, k in enumerate(picks):
+        tool_clip.set_property(f, "position", "vector3", tool[k].tolist())
+        tool_clip.set_property(f, "quaternion", "quaternion", quats[f, -1].tolist())
+        size = float(np.linalg.norm(force[k]))
+        d = force[k] / size if size > 1e-9 else np.array([0.0, 0.0, -1.0])
+        length = max(ARROW_M_PER_N * size, 1e-6)
+        force_clip.set_property(f, "position", "vector3", (tool[k] + d * length / 2).tolist())
+        force_clip.set_property(f, "quaternion", "quaternion",
+                                _quaternions(_along_y(d)).tolist())  # fmt: skip
+        force_clip.set_property(f, "scale", "vector3", [1.0, length, 1.0])
+    clips[cmd.path(law, "tool frame")] = tool_clip
+    clips[cmd.path(law, "force")] = force_clip
+    cmd.object((law, "path"), _line(tool, colour))
+
+
+def _plane(cmd: _Commands, scene: Scene, centre: np.ndarray, half: float) -> None:
+    from meshcat.geometry import Box
+
+    assert scene.contact is not None
+    robot = scene.robot
+    n = task_points(robot, np.asarray(scene.contact.normal)[None, :], np.zeros(3))[0]
+    n /= np.linalg.norm(n)
+    p0 = centre - (centre @ n - scene.contact.height) * n
+    cmd.object(("plane",), Box([1.6 * half, 1.6 * half, 0.002]), _material(0x888888, 0.35))
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    R = np.column_stack([u, np.cross(n, u), n])  # the thin box's z along the normal
+    cmd.place(("plane",), _matrix(R, p0 - 0.001 * n))
+
+
+def commands(scene: Scene) -> list[bytes]:
+    """The packed MeshCat commands that draw and animate ``scene``."""
+    from meshcat.animation import Animation
+    from meshcat.commands import SetAnimation
+
+    if not scene.runs:
+        raise ConfigError("the replay needs at least one run; got none")
+    cmd = _Commands()
+    clips: dict[Any, Any] = {}
+    first = next(iter(scene.runs.values()))
+    start_tool = tool_points(scene.robot, body_poses(scene.robot, first.q[:1]))[0]
+    cmd.object(("desired path",), _line(task_points(scene.robot, first.x_des, start_tool),
+                                        0x000000))  # fmt: skip
+    pts = [np.zeros((1, 3)), start_tool[None, :]]
+    for law, colour in zip(scene.runs, _colours(len(scene.runs)), strict=True):
+        _arm(cmd, scene, law, colour, clips)
+        res = scene.runs[law]
+        some = res.q[:: max(1, len(res.t) // 50)]
+        pts.append(body_poses(scene.robot, some)[:, :, :3, 3].reshape(-1, 3))
+    allp = np.vstack(pts)
+    centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
+    half = 0.55 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 0.05
+    if scene.contact is not None and scene.contact.enabled:
+        _plane(cmd, scene, centre, half)
+    cmd.camera(centre, half)
+    cmd.send(SetAnimation(Animation(clips, default_framerate=FPS), play=False))
+    return cmd.packed
+
+
+def _colours(k: int) -> list[int]:
+    return [ARM_COLOURS[i % len(ARM_COLOURS)] for i in range(k)]
+
+
+def _readout(scene: Scene) -> dict[str, Any]:
+    """What the panel shows, sampled at the clips' frames: error, force, k_p of each law."""
+    out: dict[str, Any] = {"fps": FPS, "laws": {}}
+    for law, colour in zip(scene.runs, _colours(len(scene.runs)), strict=True):
+        r = scene.runs[law]
+        k = _frames(r.t)
+        out["laws"][law] = {
+            "colour": f"#{colour:06x}",
+            "t": np.round(r.t[k], 4).tolist(),
+            "error_mm": np.round(1e3 * np.linalg.norm(r.error[k], axis=1), 4).tolist(),
+            "force_N": np.round(np.linalg.norm(r.force[k], axis=1), 3).tolist(),
+            "kp": np.round(r.kp[k], 2).tolist(),
+        }
+    return out
+
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head><meta charset="utf-8"><title>{title}</title><link rel="icon" href="data:,">
+<style>
+body {{ margin: 0; font: 13px/1.4 system-ui, sans-serif; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#varigain-panel {{ position: fixed; left: 8px; top: 8px; background: rgba(255,255,255,0.88);
+  padding: 6px 10px; border-radius: 4px; pointer-events: none; }}
+#varigain-panel td {{ padding: 0 6px; text-align: right; }}
+</style></head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="varigain-panel"><b>{title}</b><div id="varigain-time">t = 0.000 s</div>
+<table id="varigain-laws"></table>
+<div style="max-width: 26em">Open Controls (top right): Animations has play, pause, the
+time slider and the speed (timeScale); Scene hides a law's arm.</div></div>
+<script>{viewer}</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var VARIGAIN_COMMANDS = {commands};
+for (const c of VARIGAIN_COMMANDS) {{
+  viewer.handle_command_bytearray(Uint8Array.from(atob(c), ch => ch.charCodeAt(0)));
+}}
+// the clips act only once played: start them, hold the clock, show t = 0
+viewer.animator.play();
+viewer.animator.pause();
+viewer.animator.seek(0);
+var VARIGAIN = {readout};
+var only = new URLSearchParams(window.location.search).get("controller");
+if (only !== null) {{
+  for (const law of Object.keys(VARIGAIN.laws)) {{
+    if (law !== only) viewer.scene_tree.find(["varigain", law]).set_property("visible", false);
+  }}
+}}
+function varigainPanel() {{
+  const time = viewer.animator.time;
+  document.getElementById("varigain-time").textContent = "t = " + time.toFixed(3) + " s";
+  let rows = "<tr><td></td><td>|error| [mm]</td><td>|force| [N]</td><td>k_p [1/s²]</td></tr>";
+  for (const [law, d] of Object.entries(VARIGAIN.laws)) {{
+    if (only !== null && law !== only) continue;
+    const k = Math.min(Math.round(time * VARIGAIN.fps), d.t.length - 1);
+    rows += "<tr><td style='color:" + d.colour + "'>" + law + "</td><td>" +
+      d.error_mm[k].toFixed(3) + "</td><td>" + d.force_N[k].toFixed(2) + "</td><td>" +
+      d.kp[k].map(v => v.toFixed(1)).join(", ") + "</td></tr>";
+  }}
+  document.getElementById("varigain-laws").innerHTML = rows;
+  requestAnimationFrame(varigainPanel);
+}}
+varigainPanel();
+</script>
+</body></html>
+"""
+
+
+def page(scene: Scene) -> str:
+    """The replay of ``scene`` as one HTML page that opens from disk, with no network."""
+    need_meshcat()
+    from meshcat.servers.zmqserver import VIEWER_ROOT
+
+    viewer = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+    packed = [base64.b64encode(b).decode("ascii") for b in commands(scene)]
+    # a "</script>" inside the inlined viewer or data would end the script element early
+    safe = viewer.replace("</script", "<\\/script")
+    return _PAGE.format(
+        title=html.escape(scene.title),
+        viewer=safe,
+        commands=json.dumps(packed),
+        readout=json.dumps(_readout(scene)).replace("</", "<\\/"),
+    )
