@@ -123,7 +123,13 @@ def test_with_the_designed_a_max_the_planar_arm_never_saturates_and_stays_certif
     limits = ROBOTS["planar2"].drives.current_limit * d["spec"]["utilisation"]
     assert np.all(np.array(d["current_A"]["certified"]) <= limits * (1 + 1e-9))
     assert np.all(np.array(check["peak_current_A"]) <= np.array(d["current_A"]["certified"]))
-    assert {p.name for p in out.iterdir()} >= {"design.json", "design.md", "utilisation.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "design.json",
+        "design.md",
+        "utilisation.png",
+        "design.html",
+        "replay.html",
+    }
 
 
 @pytest.mark.parametrize(

@@ -73,7 +73,13 @@ def test_varigain_design_writes_the_floor_of_a_drives_law(tmp_path, capsys):
     out = tmp_path / "floor"
     sets = [a for s in PLANNED for a in ("--set", s)]
     assert main(["design", "paper", "--controller", "drives", "--out", str(out), *sets]) == 0
-    assert {p.name for p in out.iterdir()} >= {"design.json", "design.md", "room.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "design.json",
+        "design.md",
+        "room.png",
+        "design.html",
+        "replay.html",
+    }
     d = json.loads((out / "design.json").read_text())
     assert d["law"] == "drives" and d["controller"] == "drives"
     assert d["room"]["certified_s_min_m_s2"] > 0 and d["check"]["room_at_least_s_min"] is True

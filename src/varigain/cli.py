@@ -26,8 +26,9 @@ from varigain.errors import (
 from varigain.models.registry import MODELS
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SIMULATION, EXIT_CHECKS = 0, 1, 2, 3, 4
-#: Disk a design's folder needs at most [bytes]: two JSON and Markdown files and one figure.
-DESIGN_BYTES = 5_000_000
+#: Disk a design's folder needs at most [bytes]: two JSON and Markdown files, one figure, and
+#: design.html with the check run's replay.html (runner.PAGES_BYTES bounds the pages).
+DESIGN_BYTES = 45_000_000
 #: Signals that end a run like Ctrl-C does: the temporary folder is removed, the exit code is
 #: 128 + the signal's number.
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import files, outputs, plots
+from varigain import files, outputs, plots, runner
 from varigain.control.gains import SATURATING
 from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, plan
 from varigain.errors import ConfigError, OutputError
@@ -225,9 +225,9 @@ def write_floor(claim: outputs.Claim, exp: Experiment, f: floor.Floor, check: di
         title = f"{exp.name}: the room of {res.controller} and its certified floor"
         fig = plots.room_figure(res, title, floor=f.shape * max(f.s_min, 0.0))
         plots.save(fig, claim.tmp / "room.png")
-        files.create(
-            claim.tmp / "design.md", floor_summary(exp, f, check, command, res.controller)
-        )
+        text = floor_summary(exp, f, check, command, res.controller)
+        files.create(claim.tmp / "design.md", text)
+        runner.write_pages(exp, {res.controller: res}, text, claim.tmp, "design")
         return claim.commit({"scenario": exp.name, "command": command})
     except OSError as exc:
         raise OutputError(f"cannot write the design to {claim.out}: "
@@ -323,7 +323,9 @@ def write(
         title = f"{exp.name}: drive utilisation with the designed a_max"
         fig = plots.utilisation_figure(res, d.current, d.voltage, limits, title)
         plots.save(fig, claim.tmp / "utilisation.png")
-        files.create(claim.tmp / "design.md", summary(exp, d, check, command))
+        text = summary(exp, d, check, command)
+        files.create(claim.tmp / "design.md", text)
+        runner.write_pages(exp, {res.controller: res}, text, claim.tmp, "design")
         return claim.commit({"scenario": exp.name, "command": command})
     except OSError as exc:
         raise OutputError(f"cannot write the design to {claim.out}: "

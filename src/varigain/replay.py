@@ -24,6 +24,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,9 +53,13 @@ MOST_PATH_POINTS = 2000
 def need_meshcat() -> Any:
     """The meshcat package, or a ConfigError that says how to install it."""
     try:
-        import meshcat  # noqa: F401
-        import meshcat.commands
-        import meshcat.geometry
+        with warnings.catch_warnings():
+            # meshcat's package imports its (unused here) server, which imports pyzmq's
+            # deprecated zmq.eventloop.ioloop: a warning of theirs, not of the user's run
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import meshcat  # noqa: F401
+            import meshcat.commands
+            import meshcat.geometry
     except ImportError:
         raise ConfigError(
             "the 3-D replay needs meshcat; install it with: pip install 'varigain[view]'"
@@ -347,10 +352,13 @@ varigainPanel();
 
 def page(scene: Scene) -> str:
     """The replay of ``scene`` as one HTML page that opens from disk, with no network."""
-    need_meshcat()
-    from meshcat.servers.zmqserver import VIEWER_ROOT
-
-    viewer = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+    mc = need_meshcat()
+    # the viewer's one script, as MeshCat's own server serves it (its viewer/dist)
+    viewer = (
+        Path(mc.__file__)
+        .parent.joinpath("viewer", "dist", "main.min.js")
+        .read_text(encoding="utf-8")
+    )
     packed = [base64.b64encode(b).decode("ascii") for b in commands(scene)]
     # a "</script>" inside the inlined viewer or data would end the script element early
     safe = viewer.replace("</script", "<\\/script")

@@ -135,8 +135,13 @@ def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -
         )
 
 
-def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: Path) -> None:
-    """report.html, and replay.html where the replay's extra (meshcat) is installed."""
+def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: Path,
+                name: str = "report") -> None:  # fmt: skip
+    """``name``.html of the Markdown ``text`` into ``folder``, with the runs' replay.
+
+    replay.html of ``results`` is written beside it and embedded, where the replay's extra
+    (meshcat) is installed.
+    """
     from varigain import html_report, replay
 
     page = None
@@ -148,7 +153,7 @@ def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: 
     else:
         text += ("\n(No 3-D replay: it needs the view extra, pip install 'varigain[view]'.)\n"
                  if results else "")  # fmt: skip
-    files.create(folder / "report.html",
+    files.create(folder / f"{name}.html",
                  html_report.page(text, folder, f"varigain: {exp.name}", page))  # fmt: skip
 
 
