@@ -294,3 +294,41 @@ def test_the_replay_is_served_drawn_and_moves_with_its_slider(browser, results):
         out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
     assert "replay stopped" in out
+
+
+def test_a_urdf_arms_meshes_sit_where_pinocchio_places_them():
+    """Each collision mesh of the Panda, placed on its body as the replay places it, is where
+    Pinocchio's own geometry model puts it (updateGeometryPlacements) at random joint angles."""
+    pin = pytest.importorskip("pinocchio")
+    from varigain.models.registry import model
+    from varigain.models.urdf import packaged_urdf
+
+    try:
+        robot = model("panda")
+    except Exception as exc:  # the robots extra
+        pytest.skip(str(exc))
+    urdf = packaged_urdf("panda")
+    share = next(p for p in urdf.parents if (p / "example-robot-data").is_dir())
+    full = pin.buildModelFromUrdf(str(urdf))
+    geom = pin.buildGeomFromUrdf(full, str(urdf), pin.GeometryType.COLLISION,
+                                 package_dirs=str(share))  # fmt: skip
+    mine = [v for v in robot.visuals if v.kind == "collision"]
+    # the URDF's meshes (its spheres and cylinders are not drawn by the replay)
+    files = [i for i, g in enumerate(geom.geometryObjects) if g.meshPath.endswith(".stl")]
+    assert len(mine) == len(files) > 5
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q = rng.uniform(*robot.joint_limits.T)
+        qf = pin.neutral(full)
+        for name, value in zip(robot.joint_names, q, strict=True):
+            qf[full.idx_qs[full.getJointId(name)]] = value
+        data, gdata = full.createData(), geom.createData()
+        pin.forwardKinematics(full, data, qf)
+        pin.updateGeometryPlacements(full, data, geom, gdata)
+        poses = replay.body_poses(robot, q[None, :])[0]
+        for i in files:
+            g = geom.geometryObjects[i]
+            v = next(v for v in mine if Path(v.file).samefile(g.meshPath))
+            body = np.eye(4) if v.body == 0 else poses[v.body - 1]
+            want = gdata.oMg[i].homogeneous @ np.diag([*g.meshScale, 1.0])
+            assert np.allclose(body @ v.placement, want, atol=1e-9), g.name

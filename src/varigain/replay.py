@@ -9,8 +9,9 @@ here as the server would pack them.
 
 The scene, in the base frame [m]:
 
-* each law's arm: a body per joint, animated with its pose, carrying capsules from its joint
-  origin to the next one's (and to the tool point), in the law's colour;
+* each law's arm, in the law's colour: a body per joint, animated with its pose, carrying
+  the URDF's meshes where the robot has them (:func:`meshes`), else capsules from its joint
+  origin to the next one's (and to the tool point);
 * the tool frame (red, green, blue axes) and an arrow of the contact force the tool exerts,
   :data:`ARROW_M_PER_N` long per newton;
 * the desired path (black) and each law's actual tool path;
@@ -34,6 +35,7 @@ import numpy as np
 
 from varigain.errors import ConfigError
 from varigain.models import SerialChain, kernels
+from varigain.models.chain import Visual
 from varigain.pictures import task_points
 from varigain.plant import PlaneContact
 from varigain.result import Result
@@ -48,6 +50,12 @@ ARROW_RADIUS = 0.004
 #: The capsules' radius as a fraction of the arm's reach [-], and the most points of a path.
 LINK_RADIUS = 0.025
 MOST_PATH_POINTS = 2000
+#: The most bytes of mesh files one law's arm embeds [bytes]: a URDF's visual meshes where they
+#: fit, else its collision meshes (example-robot-data's Panda: 11 MB visual, 136 kB
+#: collision), else capsules.
+MESH_BUDGET = 3_000_000
+#: The mesh formats MeshCat's viewer reads.
+MESH_FORMATS = (".stl", ".dae", ".obj")
 
 
 def need_meshcat() -> Any:
@@ -94,6 +102,39 @@ def tool_points(robot: SerialChain, poses: np.ndarray) -> np.ndarray:
     """The tool point along a run (samples, 3) [m], from the last body's poses."""
     tool = robot.kernel_args()[6]
     return poses[:, -1, :3, :3] @ tool + poses[:, -1, :3, 3]
+
+
+def meshes(robot: SerialChain) -> tuple[Visual, ...]:
+    """The meshes the replay draws the arm with: () for capsules (see :data:`MESH_BUDGET`)."""
+    for kind in ("visual", "collision"):
+        chosen = [v for v in robot.visuals
+                  if v.kind == kind and Path(v.file).suffix.lower() in MESH_FORMATS]  # fmt: skip
+        if chosen and sum(Path(v.file).stat().st_size for v in chosen) <= MESH_BUDGET:
+            return tuple(chosen)
+    return ()
+
+
+def _mesh(file: str) -> Any:
+    """A mesh file as MeshCat geometry, typed as its viewer asks: ``_meshfile_geometry``.
+
+    The Python package's own lowering writes the deprecated ``_meshfile``, which the viewer
+    warns of in the browser's console.
+    """
+    from meshcat.geometry import MeshGeometry, StlMeshGeometry
+
+    suffix = Path(file).suffix.lower()
+    if suffix == ".stl":
+        mesh = StlMeshGeometry.from_file(file)
+    else:
+        mesh = MeshGeometry(Path(file).read_text(encoding="utf-8", errors="replace"), suffix[1:])
+
+    class Typed(MeshGeometry):
+        def lower(self, object_data: Any) -> dict[str, Any]:
+            return {**super().lower(object_data), "type": "_meshfile_geometry"}
+
+    typed = Typed(mesh.contents, mesh.mesh_format)
+    typed.uuid = mesh.uuid
+    return typed
 
 
 def _quaternions(R: np.ndarray) -> np.ndarray:
@@ -200,7 +241,19 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
     picks = _frames(res.t)
     quats = _quaternions(poses[picks, :, :3, :3])
     n = robot.dof
+    looks = meshes(robot)
+    for j, v in enumerate(looks):
+        where = (law, "base" if v.body == 0 else f"body{v.body}", f"mesh{j}")
+        cmd.object(where, _mesh(v.file), _material(colour))
+        cmd.place(where, v.placement)
     for i in range(n):
+        clip = AnimationClip(fps=FPS)
+        for f, k in enumerate(picks):
+            clip.set_property(f, "position", "vector3", poses[k, i, :3, 3].tolist())
+            clip.set_property(f, "quaternion", "quaternion", quats[f, i].tolist())
+        clips[cmd.path(law, f"body{i + 1}")] = clip
+        if looks:  # the URDF's meshes, placed above
+            continue
         cmd.object((law, f"body{i + 1}", "joint"), Sphere(1.3 * radius), _material(colour))
         # body i carries the segment to joint i+1's origin (fixed in it), the last to the tool
         end = placements[i + 1][:, 3] if i + 1 < n else robot.kernel_args()[6]
@@ -208,11 +261,6 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
         if length > 1e-6:
             cmd.object((law, f"body{i + 1}", "link"), Cylinder(length, radius), _material(colour))
             cmd.place((law, f"body{i + 1}", "link"), _matrix(_along_y(end / length), end / 2))
-        clip = AnimationClip(fps=FPS)
-        for f, k in enumerate(picks):
-            clip.set_property(f, "position", "vector3", poses[k, i, :3, 3].tolist())
-            clip.set_property(f, "quaternion", "quaternion", quats[f, i].tolist())
-        clips[cmd.path(law, f"body{i + 1}")] = clip
     cmd.object((law, "tool frame"), triad(0.12 * max(robot.reach(), 0.1)))
     cmd.object((law, "force"), Cylinder(1.0, ARROW_RADIUS), _material(0xD62728))
     tool_clip, force_clip = AnimationClip(fps=FPS), AnimationClip(fps=FPS)

@@ -75,6 +75,23 @@ class Drives:
         )
 
 
+@dataclass(frozen=True)
+class Visual:
+    """One mesh of a robot's looks (a URDF's ``<visual>`` or ``<collision>``), for pictures.
+
+    Attributes:
+        body: the body that carries it: 0 the base, k the body of joint k (1-based).
+        file: the mesh file (STL, DAE or OBJ), an absolute path.
+        placement: (4, 4) the mesh's pose in that body's kernel frame [m], its scale included.
+        kind: "visual" or "collision", which the URDF lists it under.
+    """
+
+    body: int
+    file: str
+    placement: np.ndarray
+    kind: str
+
+
 def _se3(rot: np.ndarray, p: object) -> np.ndarray:
     return np.column_stack([rot, np.asarray(p, dtype=float)])
 
@@ -150,6 +167,8 @@ class SerialChain:
             null-space posture); None: the middle of the joint limits.
         task_frame: (3, 3) a pose task's frame R_f, the orientation its rotation rows are
             measured from (:class:`.task.PoseTask`); None: the base frame's.
+        visuals: the meshes a URDF gives its links (:class:`Visual`), for the 3-D replay;
+            () draws the arm as capsules. Not part of the dynamics.
         prismatic: (n,) True for a joint that slides (a URDF's prismatic joint); () for a
             chain of revolute joints. A prismatic joint's position, speed, limits and force
             are in m, m/s and N where a revolute one's are in rad, rad/s and N m.
@@ -178,6 +197,7 @@ class SerialChain:
     posture: np.ndarray | None = None
     task_frame: np.ndarray | None = field(default=None, compare=False)
     prismatic: tuple[bool, ...] = ()
+    visuals: tuple[Visual, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         """Validate shapes and physics (positive masses, SPD inertias, square task)."""

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.models.chain import Drives, SerialChain
+from varigain.models.chain import Drives, SerialChain, Visual
 from varigain.models.urdf_check import check_inertials
 
 
@@ -231,7 +231,7 @@ def _load_urdf(
         raise ConfigError("robot.urdf: the reduced model does not have the chain's joints")
     # the base frame's pose in the reduced model's world (the root's, unless base is given)
     world_base = data.oMf[model.getFrameId(base)] if base is not None else pin.SE3.Identity()
-    joints, frames, com, inertia, mass = [], [], [], [], []
+    joints, frames, com, inertia, mass, turns = [], [], [], [], [], []
     prismatic = tuple(_slides(model.joints[k].shortname()) for k in range(1, n + 1))
     previous_q = None  # Q of the parent joint; the base for the first
     for k in range(1, n + 1):
@@ -254,6 +254,7 @@ def _load_urdf(
         com.append(np.array(body.lever))
         inertia.append(np.array(body.inertia))
         previous_q = Q
+        turns.append(Q)
     tool_frame = model.frames[model.getFrameId(tip)]
     if int(tool_frame.parentJoint) != n:  # pragma: no cover -- the tip ends the chain
         raise ConfigError(f"robot.tip: {tip!r} is not carried by the chain's last joint")
@@ -282,9 +283,79 @@ def _load_urdf(
         frames=np.array(frames),
         joint_names=tuple(str(model.names[k]) for k in range(1, n + 1)),
         prismatic=prismatic,
+        visuals=_visuals(text, file, model, world_base, turns),
     )
     check_inertia_matrix(robot, file)
     return robot
+
+
+def _mesh_file(uri: str | None, urdf: Path) -> Path | None:
+    """The file a URDF's mesh ``filename`` names, or None where it cannot be found.
+
+    ``package://NAME/REST`` is looked for as NAME/REST beside the URDF and in each folder
+    above it (a ROS package tree, as example-robot-data ships); a plain path is relative to
+    the URDF's folder.
+    """
+    if not uri:
+        return None
+    if uri.startswith("package://"):
+        name, _, rest = uri[len("package://") :].partition("/")
+        for folder in urdf.parents:
+            found = folder / name / rest
+            if found.is_file():
+                return found
+        return None
+    found = urdf.parent / uri.removeprefix("file://")
+    return found if found.is_file() else None
+
+
+def _visuals(text: str, urdf: Path, model: Any, world_base: Any,
+             turns: list[np.ndarray]) -> tuple[Visual, ...]:  # fmt: skip
+    """The meshes of the URDF's links, each placed in the kernel frame of its body.
+
+    A link's frame in the reduced model has the joint that carries it (folded links
+    included) and its placement there; kernel body k is joint k's frame turned by Q_k
+    (:func:`_align_z`), the base is the world moved to ``world_base``. A mesh that cannot be
+    found is left out: the arm is then drawn without it.
+    """
+    import xml.etree.ElementTree as ET
+
+    from scipy.spatial.transform import Rotation
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:  # pragma: no cover -- Pinocchio has read it already
+        return ()
+
+    def floats(value: str | None, default: str) -> np.ndarray:
+        return np.array([float(v) for v in (value or default).split()], dtype=float)
+
+    out = []
+    for link in root.iter("link"):
+        name = link.get("name")
+        if not name or not model.existFrame(name):
+            continue
+        frame = model.frames[model.getFrameId(name)]
+        k = int(frame.parentJoint)
+        to_body = world_base.inverse() * frame.placement if k == 0 else frame.placement
+        T = to_body.homogeneous
+        if k > 0:
+            T = np.block([[turns[k - 1].T, np.zeros((3, 1))], [np.zeros((1, 3)), 1.0]]) @ T
+        for kind in ("visual", "collision"):
+            for element in link.findall(kind):
+                mesh = element.find("geometry/mesh")
+                file = _mesh_file(mesh.get("filename") if mesh is not None else None, urdf)
+                if mesh is None or file is None:
+                    continue
+                origin = element.find("origin")
+                xyz = floats(origin.get("xyz") if origin is not None else None, "0 0 0")
+                rpy = floats(origin.get("rpy") if origin is not None else None, "0 0 0")
+                local = np.eye(4)
+                local[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+                local[:3, 3] = xyz
+                scale = np.diag([*floats(mesh.get("scale"), "1 1 1"), 1.0])
+                out.append(Visual(k, str(file), T @ local @ scale, kind))
+    return tuple(out)
 
 
 #: States at which a loaded robot's M(q) is checked (seeded: the same states every time).
