@@ -332,3 +332,26 @@ def test_a_urdf_arms_meshes_sit_where_pinocchio_places_them():
             body = np.eye(4) if v.body == 0 else poses[v.body - 1]
             want = gdata.oMg[i].homogeneous @ np.diag([*g.meshScale, 1.0])
             assert np.allclose(body @ v.placement, want, atol=1e-9), g.name
+
+
+def test_msgpacks_c_packer_writes_what_meshcats_own_would():
+    """The replay packs with msgpack's C packer where it is installed: MeshCat's umsgpack
+    gives the same bytes for every command of a scene (arrays as typed Ext included)."""
+    pytest.importorskip("msgpack")
+    import umsgpack
+
+    doc, _ = scenario.load_document("planar")
+    exp = scenario.build(scenario.apply_overrides(doc, ["simulation.horizon=1",
+                         "metrics.steady_start=0.5"]))  # fmt: skip
+    runs = {c.name: simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+            for c in exp.controllers}  # fmt: skip
+    scene = replay.Scene(exp.plant.robot, runs, None, "planar")
+    sent = []
+    cmd = replay._Commands()
+    original = cmd.send
+    cmd.send = lambda c: (sent.append(c), original(c))  # type: ignore[method-assign]
+    for law, colour in zip(runs, replay.ARM_COLOURS, strict=False):
+        replay._arm(cmd, scene, law, colour, {})
+    assert len(sent) == len(cmd.packed) > 10
+    for c, packed in zip(sent, cmd.packed, strict=True):
+        assert packed == umsgpack.packb(c.lower())

@@ -180,7 +180,13 @@ class _Commands:
     def send(self, command: Any) -> None:
         import umsgpack
 
-        self.packed.append(umsgpack.packb(command.lower()))
+        lowered = command.lower()
+        try:  # msgpack's C packer where it is installed (Dask's): an animation is 10x faster
+            import msgpack
+
+            self.packed.append(msgpack.packb(lowered, default=_ext))
+        except ImportError:
+            self.packed.append(umsgpack.packb(lowered))
 
     def path(self, *parts: str) -> Any:
         from meshcat.path import Path as McPath
@@ -208,6 +214,16 @@ class _Commands:
         self.send(self.mc.commands.SetTransform(T, self.path(*where)))
 
 
+def _ext(obj: Any) -> Any:
+    """MeshCat's typed arrays (umsgpack's Ext) as msgpack's ExtType: the same bytes."""
+    import msgpack
+    import umsgpack
+
+    if isinstance(obj, umsgpack.Ext):
+        return msgpack.ExtType(obj.type, obj.data)
+    raise TypeError(f"cannot pack {type(obj).__name__}")
+
+
 def _material(colour: int, opacity: float = 1.0) -> Any:
     from meshcat.geometry import MeshLambertMaterial
 
@@ -222,6 +238,29 @@ def _line(points: np.ndarray, colour: int) -> Any:
     return Line(PointsGeometry(pts), LineBasicMaterial(color=colour))
 
 
+def _clip(tracks: dict[str, tuple[str, np.ndarray]]) -> Any:
+    """An animation clip at FPS of tracks {property: (three.js type, values per frame)}."""
+    from meshcat.animation import AnimationClip, AnimationTrack
+
+    clip = AnimationClip(fps=FPS)
+    for prop, (jstype, values) in tracks.items():
+        frames = list(range(len(values)))
+        clip.tracks[prop] = AnimationTrack(prop, jstype, frames, np.asarray(values).tolist())
+    return clip
+
+
+def _y_onto(d: np.ndarray) -> np.ndarray:
+    """three.js quaternions (k, 4) turning the y axis onto the unit vectors ``d`` (k, 3).
+
+    The shortest turn: about y x d, q = (y x d, 1 + y . d) normalised; half a turn about x
+    for d = -y.
+    """
+    q = np.column_stack([d[:, 2], np.zeros(len(d)), -d[:, 0], 1.0 + d[:, 1]])
+    flip = q[:, 3] < 1e-12
+    q[flip] = [1.0, 0.0, 0.0, 0.0]
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
 def _frames(t: np.ndarray) -> np.ndarray:
     """The samples shown at FPS frames per second of simulated time."""
     times = np.arange(0.0, t[-1] + 0.5 / FPS, 1.0 / FPS)
@@ -230,7 +269,6 @@ def _frames(t: np.ndarray) -> np.ndarray:
 
 def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, Any]) -> None:
     """One law's arm, tool frame, force arrow and path; its clips join ``clips``."""
-    from meshcat.animation import AnimationClip
     from meshcat.geometry import Cylinder, Sphere, triad
 
     robot, res = scene.robot, scene.runs[law]
@@ -247,11 +285,9 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
         cmd.object(where, _mesh(v.file), _material(colour))
         cmd.place(where, v.placement)
     for i in range(n):
-        clip = AnimationClip(fps=FPS)
-        for f, k in enumerate(picks):
-            clip.set_property(f, "position", "vector3", poses[k, i, :3, 3].tolist())
-            clip.set_property(f, "quaternion", "quaternion", quats[f, i].tolist())
-        clips[cmd.path(law, f"body{i + 1}")] = clip
+        clips[cmd.path(law, f"body{i + 1}")] = _clip(
+            {"position": ("vector3", poses[picks, i, :3, 3]),
+             "quaternion": ("quaternion", quats[:, i])})  # fmt: skip
         if looks:  # the URDF's meshes, placed above
             continue
         cmd.object((law, f"body{i + 1}", "joint"), Sphere(1.3 * radius), _material(colour))
@@ -263,18 +299,17 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
             cmd.place((law, f"body{i + 1}", "link"), _matrix(_along_y(end / length), end / 2))
     cmd.object((law, "tool frame"), triad(0.12 * max(robot.reach(), 0.1)))
     cmd.object((law, "force"), Cylinder(1.0, ARROW_RADIUS), _material(0xD62728))
-    tool_clip, force_clip = AnimationClip(fps=FPS), AnimationClip(fps=FPS)
-    force = task_points(robot, res.force, np.zeros(3))
-    for f, k in enumerate(picks):
-        tool_clip.set_property(f, "position", "vector3", tool[k].tolist())
-        tool_clip.set_property(f, "quaternion", "quaternion", quats[f, -1].tolist())
-        size = float(np.linalg.norm(force[k]))
-        d = force[k] / size if size > 1e-9 else np.array([0.0, 0.0, -1.0])
-        length = max(ARROW_M_PER_N * size, 1e-6)
-        force_clip.set_property(f, "position", "vector3", (tool[k] + d * length / 2).tolist())
-        force_clip.set_property(f, "quaternion", "quaternion",
-                                _quaternions(_along_y(d)).tolist())  # fmt: skip
-        force_clip.set_property(f, "scale", "vector3", [1.0, length, 1.0])
+    force = task_points(robot, res.force, np.zeros(3))[picks]
+    size = np.linalg.norm(force, axis=1)
+    pressing = size > 1e-9
+    d = np.where(pressing[:, None], force / np.where(pressing, size, 1.0)[:, None], [0, 0, -1.0])
+    length = np.maximum(ARROW_M_PER_N * size, 1e-6)
+    tool_clip = _clip({"position": ("vector3", tool[picks]),
+                       "quaternion": ("quaternion", quats[:, -1])})  # fmt: skip
+    stretch = np.column_stack([np.ones_like(length), length, np.ones_like(length)])
+    force_clip = _clip({"position": ("vector3", tool[picks] + d * length[:, None] / 2),
+                        "quaternion": ("quaternion", _y_onto(d)),
+                        "scale": ("vector3", stretch)})  # fmt: skip
     clips[cmd.path(law, "tool frame")] = tool_clip
     clips[cmd.path(law, "force")] = force_clip
     cmd.object((law, "path"), _line(tool, colour))
