@@ -104,7 +104,11 @@ def simulate_external(
             applied, its joint limits are guarded; the controller inverts ``controller.model``
             (default this robot). A :class:`Peer` controls this robot's model; its records
             carry no Lyapunov function (zeros).
-        controller, trajectory, q0, settings, qd0: as for :func:`varigain.simulate.simulate`.
+        controller: the law (a :class:`varigain.simulate.Controller`) or a :class:`Peer`.
+        trajectory: the desired path x_d(t), as for :func:`varigain.simulate.simulate`.
+        q0: the initial joint positions [rad].
+        settings: control period, horizon and the guards' limits (default ``Settings()``).
+        qd0: the initial joint velocities [rad/s] (default zero).
         drive_limits: clip current and voltage at the drives' limits.
         sensor: what the controller reads of the plant's force (:mod:`varigain.plant.sensor`,
             the compiled loop's model and generator); None: the force exactly. The records

@@ -58,7 +58,15 @@ def summary(
     force_target: np.ndarray | None = None,
     normal: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """The metrics of ``metrics.json`` for one controller (module doc)."""
+    """The metrics of ``metrics.json`` for one controller (module doc).
+
+    Args:
+        result: the run.
+        steady_start: where the steady window begins [s].
+        band: the settling band on each axis's error [m].
+        force_target: the force the controller aims at [N] (None: it does not press).
+        normal: the plane's normal, for the normal force's metrics (None: no plane).
+    """
     t, e = result.t, result.error
     steady = t >= steady_start
     if not steady.any():
@@ -305,6 +313,15 @@ def streamed_summary(
     control period ``dt`` [s]; each is reduced before the next is asked for. The result equals
     :func:`summary` of the whole run up to the rounding of sums taken in another order
     (tested: 1e-12 relative).
+
+    Args:
+        windows: the run's windows, in order.
+        dt: the control period [s].
+        samples: the run's number of samples.
+        steady_start: as for :func:`summary` [s].
+        band: as for :func:`summary` [m].
+        force_target: as for :func:`summary` [N].
+        normal: as for :func:`summary`.
     """
     ks = _first_at_or_after(steady_start, dt, samples)
     if ks >= samples:  # no steady sample: summary() then uses the whole run

@@ -434,7 +434,11 @@ varigainPanel();
 
 
 def page(scene: Scene) -> str:
-    """The replay of ``scene`` as one HTML page that opens from disk, with no network."""
+    """The replay of ``scene`` as one HTML page that opens from disk, with no network.
+
+    Args:
+        scene: the robot, the runs by law and the plane.
+    """
     mc = need_meshcat()
     # the viewer's one script, as MeshCat's own server serves it (its viewer/dist)
     viewer = (

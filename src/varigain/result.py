@@ -168,7 +168,11 @@ class Result:
         return self.duration / self.wall_time if self.wall_time > 0 else float("inf")
 
     def save(self, path: str | Path | BinaryIO) -> None:
-        """Write every array and the metadata to one ``.npz`` file (or a binary file object)."""
+        """Write every array and the metadata to one ``.npz`` file.
+
+        Args:
+            path: the file, or a binary file object open for writing.
+        """
         meta = {
             "controller": self.controller,
             "wall_time": self.wall_time,
@@ -233,7 +237,11 @@ class Result:
         )
 
     def to_csv(self, path: str | Path | BinaryIO) -> None:
-        """One row per sample, one column per component, units in the header."""
+        """One row per sample, one column per component, units in the header.
+
+        Args:
+            path: the CSV file, or a binary file object open for writing.
+        """
         columns, header = [], []
         for name, (unit, _) in ARRAYS.items():
             arr = np.asarray(getattr(self, name), dtype=float)
@@ -248,7 +256,11 @@ class Result:
                    comments="", fmt="%.10g")  # fmt: skip
 
     def equal(self, other: Result) -> bool:
-        """Same arrays, bit for bit (the wall time may differ)."""
+        """Same arrays, bit for bit (the wall time may differ).
+
+        Args:
+            other: the Result to compare with.
+        """
         return all(
             np.array_equal(getattr(self, f.name), getattr(other, f.name))
             for f in fields(self)

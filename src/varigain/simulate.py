@@ -155,14 +155,25 @@ class Controller:
     room: DriveRoom | None = None
 
     def law_data(self, model: SerialChain, dt: float, q0: np.ndarray) -> LawData:
-        """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``."""
+        """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``.
+
+        Args:
+            model: the robot the law inverts.
+            dt: the control period [s] (the impedance filter is discretised at it).
+            q0: the run's initial joint positions [rad] (a posture task's default target).
+        """
         disc = self.impedance.discretise(dt)
         return LawData(self.gains.kind, self.gains.shape_code, self.gains.params, disc.maps,
                        disc.bound, self.force_feedforward, model.task.kind, disc.force_target,
                        posture_rows(self, model, q0), *self.room_fields(model, dt))  # fmt: skip
 
     def room_fields(self, model: SerialChain, dt: float) -> tuple:
-        """LawData's fields of the drives law, from ``follows_drives`` on, for ``model``."""
+        """LawData's fields of the drives law, from ``follows_drives`` on, for ``model``.
+
+        Args:
+            model: the robot the law inverts.
+            dt: the control period [s].
+        """
         if self.room is None:
             return room.no_room(model.dof, len(model.task_axes))
         return self.room.law_fields(model, dt)
@@ -397,14 +408,22 @@ def simulate(
 ) -> Result:
     """Run the closed loop from rest (or ``qd0``) at ``q0`` [rad] and return the Result.
 
-    ``kernel`` picks the compiled loop (:data:`KERNELS`): "robot", generated for the robot's
-    data (the fastest, compiled once per robot); "structure", compiled for the joint and task
-    counts with the data as arrays (compiled once per shape, so changed masses, lengths or
-    payloads never recompile); "generic", the same without the counts as constants; "auto"
-    (default), "robot" for a registered robot's data as shipped and "structure" otherwise.
-
-    ``every`` > 1 keeps every ``every``-th sample only (decimated records): the run goes in
-    windows through one block of records, so memory is that of the kept samples plus a window.
+    Args:
+        plant: the robot that moves, its friction, drives, contact and sensor.
+        controller: the law, with the model it inverts (default the plant's robot).
+        trajectory: the desired path x_d(t) and its derivatives.
+        q0: the initial joint positions [rad].
+        settings: control period, horizon and the guards' limits (default ``Settings()``).
+        qd0: the initial joint velocities [rad/s] (default zero).
+        kernel: which compiled loop (:data:`KERNELS`): "robot", generated for the robot's
+            data (the fastest, compiled once per robot); "structure", compiled for the joint
+            and task counts with the data as arrays (compiled once per shape, so changed
+            masses, lengths or payloads never recompile); "generic", the same without the
+            counts as constants; "auto" (default), "robot" for a registered robot's data as
+            shipped and "structure" otherwise.
+        every: > 1 keeps every ``every``-th sample only (decimated records): the run goes in
+            windows through one block of records, so memory is that of the kept samples plus
+            a window.
 
     Raises:
         ConfigError: inconsistent dimensions, or records beyond the memory budget.
@@ -450,6 +469,16 @@ def windows(
     asking for the next (as :func:`varigain.metrics.streamed_summary` does). Memory is one
     window's, whatever the horizon. Raises as :func:`simulate`, with the failing window's
     samples on the error.
+
+    Args:
+        plant: as for :func:`simulate`.
+        controller: as for :func:`simulate`.
+        trajectory: as for :func:`simulate`.
+        q0: as for :func:`simulate` [rad].
+        settings: as for :func:`simulate`.
+        qd0: as for :func:`simulate` [rad/s].
+        kernel: as for :func:`simulate`.
+        window: samples per window (the last may be shorter).
     """
     settings = Settings() if settings is None else settings
     prep = _prepare(plant, controller, trajectory, q0, settings, qd0, kernel)

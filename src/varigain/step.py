@@ -174,11 +174,16 @@ class ControllerStep:
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Commanded joint torque [N m] at time ``t`` [s] from the measured state and force.
 
-        ``q`` [rad], ``qd`` [rad/s] and ``force`` [N] have shapes (n,), (n,) and (m,).
         float64 arrays are used as they are (the fast path); lists, integers and other real
         arrays are converted. The returned array is a buffer of this object, overwritten by
         the next call: copy it to keep it. Task-space quantities of the sample are in
         :attr:`cart` (rows as in :mod:`varigain.control.law`).
+
+        Args:
+            t: the sample's time [s].
+            q: the measured joint positions (n,) [rad].
+            qd: the measured joint velocities (n,) [rad/s].
+            force: the measured contact force (m,) [N].
 
         Raises:
             ConfigError: (a ValueError) an argument of the wrong shape or type, or not finite;

@@ -82,6 +82,9 @@ class Experiment:
         (:func:`plant_stiffness`), as the scenario's plant got them, unless the scenario
         fixes the step: a check that makes the friction ten times steeper must not run it at
         a step where RK4 is no longer stable.
+
+        Args:
+            plant: the plant of the run.
         """
         if self.step_fixed:
             return self.settings
@@ -89,11 +92,20 @@ class Experiment:
         return replace(self.settings, plant_substeps=k)
 
     def interaction(self, c: Controller) -> dict[str, np.ndarray | None]:
-        """What the interaction metrics of ``c``'s runs compare with: its f_d and the normal."""
+        """What the interaction metrics of ``c``'s runs compare with: its f_d and the normal.
+
+        Args:
+            c: the controller.
+        """
         return {"force_target": c.impedance.force_target, "normal": self.plant.contact.normal}
 
     def summary(self, res: Result, c: Controller) -> dict[str, Any]:
-        """:func:`varigain.metrics.summary` of ``c``'s run with this scenario's windows."""
+        """:func:`varigain.metrics.summary` of a run with this scenario's windows.
+
+        Args:
+            res: the run.
+            c: the controller that ran it (its force target, and the drives law's metrics).
+        """
         out = metrics.summary(res, self.steady_start, self.settling_band,
                               **self.interaction(c))  # fmt: skip
         if c.room is not None:

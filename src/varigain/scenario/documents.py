@@ -47,6 +47,9 @@ def load_document(source: str) -> tuple[dict[str, Any], str]:
     A source is a file only when it is clearly a path (:func:`is_path`); otherwise it is an
     embedded scenario's name, so a file or folder called ``paper`` in the current folder
     never shadows the embedded ``paper``.
+
+    Args:
+        source: an embedded scenario's name (``paper``), or a path to a TOML file.
     """
     if not is_path(source):
         if source not in embedded_names():

@@ -27,7 +27,12 @@ def toml_value(value: Any) -> str:
 
 
 def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``."""
+    """Apply ``KEY=VALUE`` overrides (dotted key paths, TOML values) to a copy of ``doc``.
+
+    Args:
+        doc: the scenario document (left as it is).
+        overrides: ``KEY=VALUE`` items, as ``--set`` takes them.
+    """
     out = copy.deepcopy(doc)
     for item in overrides:
         if "=" not in item:

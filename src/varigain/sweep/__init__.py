@@ -174,14 +174,30 @@ def sweep(
 ) -> Outcome:
     """Run the sweep of the module doc into the store at ``out``; see :class:`Outcome`.
 
-    ``axes``: more grid keys with their values given directly (any value ``--set`` takes, a
-    vector too; a study's). ``batch``: points per task (default: about TASK_SECONDS of
-    work). ``records``: keep each run's full records in the store's ``records/``. The
-    points not yet stored are validated on the cluster before any of them runs; the store is
-    made only once one of them is valid. The store's report.md and figures are renewed at the
-    end (:func:`redraw`); ``Outcome.store.frame()`` is the result as a pandas DataFrame.
-    ``max_points``: larger sweeps are refused from their counts, before anything is built.
-    Everything the user gave is checked before a cluster starts.
+    The points not yet stored are validated on the cluster before any of them runs; the store
+    is made only once one of them is valid. The store's report.md, report.html and figures are
+    renewed at the end (:func:`redraw`); ``Outcome.store.frame()`` is the result as a pandas
+    DataFrame. Everything the user gave is checked before a cluster starts.
+
+    Args:
+        base: the scenario document every point starts from.
+        out: the store's folder (made, or resumed when it is a store already).
+        grids: ``KEY=SPEC`` of the full-factorial keys (``--grid``).
+        randoms: ``KEY=DIST`` of the randomly drawn keys (``--random``).
+        samples: how many draws of ``randoms``.
+        seed: the seed of the draws.
+        controllers: the laws to run (default all of the scenario's), a peer such as
+            "tsid" included.
+        scheduler: an existing Dask scheduler's address; None: a local cluster.
+        workers: the local cluster's workers (default: the cores).
+        retry_failed: run the stored failed points again.
+        command: the command line, for the store's manifest and report.
+        progress: where progress lines go.
+        batch: points per task (default: about TASK_SECONDS of work).
+        axes: more grid keys with their values given directly (any value ``--set`` takes, a
+            vector too; a study's).
+        records: keep each run's full records and scenario in the store's ``records/``.
+        max_points: larger sweeps are refused from their counts, before anything is built.
     """
     need_extra()
     if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
