@@ -26,7 +26,7 @@ HERE = Path(__file__).resolve().parent
 def timed(args: list[str], env: dict[str, str]) -> float:
     """Wall seconds of ``varigain ARGS`` in a subprocess; raises if it fails."""
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "varigain.entry", *args], env=env,
+    proc = subprocess.run([sys.executable, "-m", "varigain.app.entry", *args], env=env,
                           capture_output=True, text=True)  # fmt: skip
     wall = time.perf_counter() - start
     if proc.returncode != 0:

@@ -66,7 +66,7 @@ def cli_time(cache_dir: str | None, out: Path, designs: str, command: str = "pap
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "varigain.cli", *command.split(), "--out", str(out),
+    subprocess.run([sys.executable, "-m", "varigain.app.cli", *command.split(), "--out", str(out),
                     "--force"], check=True, env=env, stdout=subprocess.DEVNULL)  # fmt: skip
     return time.perf_counter() - t0
 

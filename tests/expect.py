@@ -1,6 +1,6 @@
 """What the tests expect of a command that must refuse its input."""
 
-from varigain.cli import main
+from varigain.app.cli import main
 
 
 def exit_2(args, sets, capsys, message, out):

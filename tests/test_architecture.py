@@ -1,4 +1,8 @@
-"""Imports point down the layers and never back up; only plots imports matplotlib."""
+"""Imports point down the layers and never back up; only output/plots imports matplotlib.
+
+A layer is a top-level module, a package, or a module inside a package (``output/plots``):
+a file's layer is its own entry in ORDER if it has one, else its package's.
+"""
 
 import ast
 import pathlib
@@ -7,11 +11,9 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
-    "files",
-    "outputs",
-    "bundles",
     "numba_inline",
     "numerics",
+    "bundles",
     "models",
     "control",
     "plant",
@@ -25,23 +27,27 @@ ORDER = [
     "mujoco_plant",
     "design",
     "metrics",
-    "plots",
-    "pictures",
-    "replay",
-    "html_report",
+    "output/files",
+    "output/folders",
+    "output/plots",
+    "output/pictures",
+    "output/replay",
+    "output/html_report",
+    "output",
     "scenario",
     "sweep",
-    "checks",
-    "figures",
-    "wording",
-    "side_by_side",
-    "report",
-    "runner",
-    "design_job",
-    "auto_design",
-    "view",
-    "cli",
-    "entry",
+    "app/wording",
+    "app/side_by_side",
+    "app/report",
+    "app/checks",
+    "app/figures",
+    "app/runner",
+    "app/design_job",
+    "app/auto_design",
+    "app/view",
+    "app/cli",
+    "app/entry",
+    "app",
 ]
 # a module may import only those before it in ORDER (control and plant are siblings)
 SIBLINGS = {("control", "plant"), ("plant", "control")}
@@ -51,15 +57,26 @@ FORBIDDEN = {
 }
 
 
+def _layer(parts):
+    """The ORDER entry of a module given by its parts below varigain (("output", "plots"))."""
+    parts = [p for p in parts if p != "__init__"]
+    return "/".join(parts[:2]) if "/".join(parts[:2]) in ORDER else parts[0]
+
+
 def _imports(path):
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module == "varigain":
-            yield from (f"varigain.{a.name}" for a in node.names)  # from varigain import X
         elif isinstance(node, ast.ImportFrom) and node.module:
-            yield node.module
+            package = SRC.joinpath(*node.module.split(".")[1:])
+            if node.module.startswith("varigain") and (
+                package.is_dir() or node.module == "varigain"
+            ):
+                # from varigain.pkg import x: x is a module of pkg, or a name its face serves
+                yield from (f"{node.module}.{a.name}" for a in node.names)
+            else:
+                yield node.module
 
 
 def test_layers_and_matplotlib():
@@ -67,23 +84,28 @@ def test_layers_and_matplotlib():
     assert len(files) > 5
     for path in files:
         rel = path.relative_to(SRC)
-        layer = rel.parts[0].removesuffix(".py")
-        if layer == "__init__":
+        if rel.as_posix() == "__init__.py":
             continue
+        layer = _layer(rel.with_suffix("").parts)
+        assert layer in ORDER, f"{rel} is in no layer of ORDER"
         for name in _imports(path):
             if name.startswith("matplotlib"):
-                assert layer == "plots", f"{rel} imports matplotlib"
-            if name.startswith("varigain."):
-                target = name.split(".")[1]
-                assert target not in FORBIDDEN.get(layer, set()), f"{rel} imports {name}"
+                assert layer == "output/plots", f"{rel} imports matplotlib"
+            if name.startswith("varigain.") and name != "varigain.__version__":
+                target = _layer(name.split(".")[1:])
+                assert target not in FORBIDDEN[layer], f"{rel} imports {name}"
 
 
-def test_the_layer_test_sees_both_import_forms(tmp_path):
+def test_the_layer_test_sees_both_import_forms_and_modules_in_packages(tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text(
-        "from varigain import cli\nimport varigain.runner\nfrom varigain.cli import main\n"
+        "from varigain.app import cli\nimport varigain.app.runner\nfrom varigain.app.cli import main\n"
+        "from varigain import scenario\n"
     )
-    assert set(_imports(probe)) == {"varigain.cli", "varigain.runner"}
+    assert set(_imports(probe)) == {"varigain.app.cli", "varigain.app.runner", "varigain.scenario"}
+    assert _layer(("output", "plots")) == "output/plots"
+    assert _layer(("scenario", "build")) == "scenario"
+    assert "app/cli" in FORBIDDEN["output/plots"] and "output/files" not in FORBIDDEN["sweep"]
 
 
 #: No compiled kernel takes more than this many arguments: each concern passes as one bundle

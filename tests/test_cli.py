@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from varigain.cli import main
+from varigain.app.cli import main
 
 FAST = ["--set", "sweep.coulomb_scales=[0.0, 0.03]", "--no-checks"]
 
@@ -201,7 +201,7 @@ def test_an_interrupt_swallowed_in_a_finaliser_is_delivered_again(monkeypatch):
     import time
     import types
 
-    from varigain import cli
+    from varigain.app import cli
 
     passed_on: list = []
 
@@ -238,7 +238,7 @@ def test_an_interrupt_a_library_swallows_is_still_an_interrupt(monkeypatch, caps
     once it has ended, the command still says it was interrupted and exits 130."""
     import signal
 
-    from varigain import cli
+    from varigain.app import cli
 
     def swallowing(_args):
         try:
@@ -258,7 +258,7 @@ def test_the_entry_point_exits_130_when_an_import_swallowed_the_interrupt(monkey
     point still exits 130 with its one line, before running the command."""
     import signal
 
-    from varigain import entry
+    from varigain.app import entry
 
     handler = signal.getsignal(signal.SIGINT)
     monkeypatch.setattr(entry, "_SEEN", [signal.SIGINT])

@@ -298,8 +298,9 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
                    "varigain/control/law.py", "varigain/models/kernels.py",
                    "varigain/plant/drives.py", "varigain/__init__.py"):  # fmt: skip
         assert needed in closure, needed
-    for apart in ("varigain/report.py", "varigain/cli.py", "varigain/runner.py",
-                  "varigain/checks.py", "varigain/sweep/store.py", "varigain/design/bounds.py"):  # fmt: skip
+    for apart in ("varigain/app/report.py", "varigain/app/cli.py", "varigain/app/runner.py",
+                  "varigain/app/checks.py", "varigain/sweep/store.py",
+                  "varigain/design/bounds.py", "varigain/output/plots.py"):  # fmt: skip
         assert apart not in closure, apart
     # the scan follows `from varigain.x import y` to y when y is a module, and plain imports
     assert codegen._imported("from varigain.models import kernels\nimport varigain.numerics\n"

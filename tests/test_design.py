@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from varigain import outputs
 from varigain.design import bounds
 from varigain.design.interval import Interval
 from varigain.design.region import build_region
 from varigain.models import planar2, puma560
+from varigain.output import folders
 from varigain.simulate import simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -96,7 +96,7 @@ def test_the_region_holds_the_paper_run(paper):
 
 
 def _design_cli(tmp_path, *extra):
-    from varigain.cli import main
+    from varigain.app.cli import main
 
     out = tmp_path / "design"
     code = main(["design", "planar", "--out", str(out), "--set", "design.max_boxes=4000",
@@ -148,7 +148,7 @@ def test_a_design_that_cannot_be_made_is_exit_2_naming_the_key(tmp_path, capsys,
 
 
 def test_a_folder_of_yours_is_refused_before_anything_is_designed(tmp_path, capsys):
-    from varigain.cli import main
+    from varigain.app.cli import main
 
     mine = tmp_path / "mine"
     mine.mkdir()
@@ -165,7 +165,8 @@ def test_the_design_claim_holds_on_perturbed_planar_scenarios(seed):
     friction allowance in the design: the design's own check by simulation must pass, and a
     run that leaves the region fails here by name (the certificate would not cover it)
     rather than passing."""
-    from varigain import design_job, scenario
+    from varigain import scenario
+    from varigain.app import design_job
 
     rng = np.random.default_rng(100 + seed)
     start = np.array([1.2, 0.0]) + rng.uniform(-0.05, 0.05, 2)
@@ -192,8 +193,9 @@ def test_the_paper_report_designs_a_max_and_the_claim_holds_on_the_puma(tmp_path
     margin above xdd_0; its run saturates no drive, stays inside the region and draws at most
     the certified worst case; the paper's own a_max is judged on the same boxes, its certified
     worst case at or above what its sampled states need; the report shows all of it."""
-    from varigain import auto_design, scenario
-    from varigain.cli import main
+    from varigain import scenario
+    from varigain.app import auto_design
+    from varigain.app.cli import main
 
     out = tmp_path / "paper"
     assert main(["paper", "--out", str(out)]) == 0
@@ -243,8 +245,8 @@ def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, 
     """a_max = "auto": the run designs it (the report shows the design and builds k_max from
     it), a second run takes it from the cache, and `scenario check` validates the file without
     designing anything."""
-    from varigain import auto_design
-    from varigain.cli import main
+    from varigain.app import auto_design
+    from varigain.app.cli import main
 
     f = _auto_planar(tmp_path)
     assert main(["scenario", "check", str(f)]) == 0
@@ -271,7 +273,8 @@ def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, 
 
 def test_a_changed_scenario_is_designed_afresh():
     """The cache key is the scenario's values: equal documents share it, any change does not."""
-    from varigain import auto_design, scenario
+    from varigain import scenario
+    from varigain.app import auto_design
 
     doc, _ = scenario.load_document("planar")
     same, _ = scenario.load_document("planar")
@@ -287,7 +290,8 @@ def test_a_changed_robot_file_changes_the_design_key_and_voids_a_cached_design(t
     """The critical case: the key hashed the document, which holds only the URDF's path, so a
     design stayed 'certified (from the cache)' after the file's effort limits were lowered.
     The key and the record now carry the file's contents hash."""
-    from varigain import auto_design, scenario
+    from varigain import scenario
+    from varigain.app import auto_design
 
     urdf = tmp_path / "arm.urdf"
     text = (Path(__file__).parent / "data" / "slider3.urdf").read_text()
@@ -306,7 +310,7 @@ def test_a_changed_robot_file_changes_the_design_key_and_voids_a_cached_design(t
 
 
 def _seal(record):
-    from varigain import auto_design
+    from varigain.app import auto_design
 
     record = {k: v for k, v in record.items() if k != "cached"}
     record["integrity"] = auto_design._integrity(record)
@@ -324,7 +328,8 @@ def test_a_forged_or_damaged_cached_design_is_ignored_with_a_warning_and_redesig
     entry is now checked before it is served: integrity, key, files, and the consistency of
     a_max, k_max, the scale and xdd_0 with each other and with the scenario; a bad one is
     ignored with a warning naming the file and designed again, never an internal error."""
-    from varigain import auto_design, scenario
+    from varigain import scenario
+    from varigain.app import auto_design
 
     f = _auto_planar(tmp_path)
     doc, _ = scenario.load_document(str(f))
@@ -364,7 +369,7 @@ def test_a_forged_or_damaged_cached_design_is_ignored_with_a_warning_and_redesig
     assert "not a JSON object" in auto_design.inconsistency([1, 2], key, doc, exp)
 
     path = auto_design.cache_dir() / f"{key}.json"
-    for text in ("{not json", "", outputs.strict_json(cases["not xdd_0 plus its scale"])):
+    for text in ("{not json", "", folders.strict_json(cases["not xdd_0 plus its scale"])):
         path.write_text(text)
         said.clear()
         assert auto_design._read(path, key, doc, exp, said.append) is None
@@ -393,7 +398,7 @@ def test_a_forged_or_damaged_cached_design_is_ignored_with_a_warning_and_redesig
     ],
 )
 def test_a_bad_auto_a_max_is_exit_2_naming_the_key(tmp_path, capsys, a_max, extra, message):
-    from varigain.cli import main
+    from varigain.app.cli import main
 
     f = _auto_planar(tmp_path, a_max, extra)
     out = tmp_path / "out"
@@ -409,7 +414,8 @@ def test_pycapacity_finds_the_sampled_scale_where_the_box_leaves_the_acceleratio
     state's polytope (up to 1e-6), and at the state that binds a box 0.1 % larger does not."""
     from pycapacity.robot import acceleration_polytope
 
-    from varigain import design_job, scenario
+    from varigain import scenario
+    from varigain.app import design_job
     from varigain.design import plan
 
     exp = scenario.build(scenario.load_document("planar")[0])

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from varigain import design_job, scenario
+from varigain import scenario
+from varigain.app import design_job
 from varigain.control.room import room_at
 from varigain.errors import ConfigError
 
@@ -68,7 +69,7 @@ def test_the_step_onto_the_path_has_no_certified_floor_and_says_why():
 
 
 def test_varigain_design_writes_the_floor_of_a_drives_law(tmp_path, capsys):
-    from varigain.cli import main
+    from varigain.app.cli import main
 
     out = tmp_path / "floor"
     sets = [a for s in PLANNED for a in ("--set", s)]

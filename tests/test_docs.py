@@ -49,7 +49,7 @@ def test_the_site_builds_strictly(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     cli = (site / "cli" / "index.html").read_text()
-    from varigain.cli import build_parser
+    from varigain.app.cli import build_parser
 
     parser = build_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")

@@ -1,4 +1,4 @@
-"""No write follows a link or truncates a file varigain did not write (varigain.files).
+"""No write follows a link or truncates a file varigain did not write (varigain.output.files).
 
 Each test plants a victim, a file of the user's, and a link or a file at the name varigain
 writes, then checks that the victim is unchanged byte for byte and that the outcome is the
@@ -10,9 +10,9 @@ import signal
 
 import pytest
 
-from varigain import files, outputs
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.errors import OutputError
+from varigain.output import files, folders
 from varigain.sweep.report import redraw
 from varigain.sweep.store import Store
 
@@ -105,8 +105,8 @@ def test_a_lock_held_by_another_run_is_refused_and_a_stale_one_taken(tmp_path):
 
 def test_a_planted_link_in_the_temporary_folder_is_not_followed(tmp_path):
     victim = _victim(tmp_path)
-    with outputs.claim(tmp_path / "r") as c:
-        (c.tmp / outputs.MANIFEST).symlink_to(victim)
+    with folders.claim(tmp_path / "r") as c:
+        (c.tmp / folders.MANIFEST).symlink_to(victim)
         with pytest.raises(FileExistsError):
             c.commit({"varigain": "test"})
     assert victim.read_text() == PRECIOUS
@@ -123,7 +123,7 @@ def test_the_force_swap_holds_off_signals_between_its_two_renames(tmp_path, monk
         real(src, dst)
 
     for forced in (False, True):
-        with outputs.claim(out, force=forced) as c:
+        with folders.claim(out, force=forced) as c:
             (c.tmp / "a.txt").write_text("x")
             if forced:
                 monkeypatch.setattr(os, "rename", rename)
@@ -162,7 +162,7 @@ def test_the_stores_writers_go_around_links_planted_at_their_names(tmp_path):
 
 def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(tmp_path,
                                                                                monkeypatch):  # fmt: skip
-    from varigain import auto_design
+    from varigain.app import auto_design
     from varigain.models import codegen
 
     victim = _victim(tmp_path)

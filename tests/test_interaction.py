@@ -5,7 +5,7 @@ import pytest
 from expect import exit_2
 
 from varigain import scenario
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.metrics import streamed_summary
 from varigain.scenario import build
 from varigain.simulate import simulate, windows

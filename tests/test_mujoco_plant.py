@@ -8,7 +8,7 @@ import pytest
 from expect import exit_2
 
 from varigain import scenario
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.errors import ConfigError
 from varigain.result import Result
 from varigain.scenario import build

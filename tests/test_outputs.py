@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from varigain import outputs, runner
-from varigain.cli import main
+from varigain.app import runner
+from varigain.app.cli import main
 from varigain.errors import OutputError
+from varigain.output import folders
 
 FAST = ["--no-checks", "--set", "sweep.coulomb_scales=[]", "--set", "simulation.horizon=0.2",
         "--set", "metrics.steady_start=0"]  # fmt: skip
@@ -65,10 +66,10 @@ def test_force_refuses_a_results_folder_holding_a_foreign_file(tmp_path, capsys)
 def test_force_refuses_a_forged_manifest_beside_foreign_files(tmp_path, capsys):
     target = tmp_path / "mine"
     before = victim(target)
-    (target / outputs.MANIFEST).write_text(json.dumps({"varigain": "0", "files": []}))
+    (target / folders.MANIFEST).write_text(json.dumps({"varigain": "0", "files": []}))
     assert main(["paper", "--out", str(target), "--force", *FAST]) == 2
     assert "it holds files varigain did not write (data, thesis.tex)" in capsys.readouterr().err
-    assert {k: v for k, v in snapshot(target).items() if k != outputs.MANIFEST} == before
+    assert {k: v for k, v in snapshot(target).items() if k != folders.MANIFEST} == before
 
 
 def test_force_refuses_a_symbolic_link_and_keeps_its_target(tmp_path, capsys):
@@ -89,7 +90,7 @@ def test_force_refuses_the_current_folder_its_ancestors_and_home(where, tmp_path
     target = tmp_path / "place"
     before = victim(target)
     # even a folder that carries a valid manifest listing everything in it
-    (target / outputs.MANIFEST).write_text(
+    (target / folders.MANIFEST).write_text(
         json.dumps({"varigain": "0", "files": ["thesis.tex", "data"]})
     )
     if where == "cwd":
@@ -103,25 +104,25 @@ def test_force_refuses_the_current_folder_its_ancestors_and_home(where, tmp_path
         why = "it is the home folder"
     assert main(["paper", "--out", str(target), "--force", *FAST]) == 2
     assert f"--force: refusing to replace {target}: {why}" in capsys.readouterr().err
-    assert {k: v for k, v in snapshot(target).items() if k != outputs.MANIFEST} == before
+    assert {k: v for k, v in snapshot(target).items() if k != folders.MANIFEST} == before
 
 
 def test_force_refuses_the_root_and_a_mount_point():
     with pytest.raises(OutputError, match="it is the root of the file system"):
-        outputs.check_replaceable(Path("/"))
+        folders.check_replaceable(Path("/"))
     mounts = [p for p in ("/proc", "/sys", "/dev", "/dev/shm") if os.path.ismount(p)]
     if not mounts:
         pytest.skip("no mount point to try on this machine")
     with pytest.raises(OutputError, match="it is a mount point"):
-        outputs.check_replaceable(Path(mounts[0]))
+        folders.check_replaceable(Path(mounts[0]))
 
 
 def test_force_replaces_its_own_folder_and_nothing_beside_it(tmp_path):
     out = tmp_path / "r"
     neighbour = victim(tmp_path / "neighbour")
     assert main(["paper", "--out", str(out), *FAST]) == 0
-    first = strict_load(out / outputs.MANIFEST)
-    assert set(first["files"]) == {p.name for p in out.iterdir()} - {outputs.MANIFEST}
+    first = strict_load(out / folders.MANIFEST)
+    assert set(first["files"]) == {p.name for p in out.iterdir()} - {folders.MANIFEST}
     assert main(["paper", "--out", str(out), "--force", *FAST]) == 0
     assert (out / "report.md").is_file()
     assert snapshot(tmp_path / "neighbour") == neighbour
@@ -131,7 +132,7 @@ def test_force_replaces_its_own_folder_and_nothing_beside_it(tmp_path):
 # -- claims ----------------------------------------------------------------------------------
 def test_a_second_run_on_the_same_out_is_refused_while_the_first_holds_it(tmp_path, capsys):
     out = tmp_path / "r"
-    with outputs.claim(out):
+    with folders.claim(out):
         assert main(["paper", "--out", str(out), *FAST]) == 2
         assert f"{out} is being written by another varigain run" in capsys.readouterr().err
     assert not out.exists() and not list(tmp_path.iterdir())  # the claim left nothing
@@ -139,7 +140,7 @@ def test_a_second_run_on_the_same_out_is_refused_while_the_first_holds_it(tmp_pa
 
 def test_a_folder_created_during_the_run_is_never_replaced(tmp_path):
     out = tmp_path / "r"
-    with outputs.claim(out) as c:
+    with folders.claim(out) as c:
         (c.tmp / "report.md").write_text("new results")
         before = victim(out)  # the user makes the folder while the run works
         final = c.commit({"varigain": "test"})
@@ -151,7 +152,7 @@ def test_a_folder_created_during_the_run_is_never_replaced(tmp_path):
 def test_a_folder_changed_during_a_forced_run_is_never_replaced(tmp_path):
     out = tmp_path / "r"
     assert main(["paper", "--out", str(out), *FAST]) == 0
-    with outputs.claim(out, force=True) as c:
+    with folders.claim(out, force=True) as c:
         (c.tmp / "report.md").write_text("new")
         (out / "notes.txt").write_text("written meanwhile")
         final = c.commit({"varigain": "test"})
@@ -162,7 +163,7 @@ def test_a_folder_changed_during_a_forced_run_is_never_replaced(tmp_path):
 def test_a_stale_lock_of_a_killed_run_does_not_block(tmp_path):
     out = tmp_path / "r"
     (tmp_path / ".r.varigain-lock").write_text("12345\n")  # left by a run killed outright
-    with outputs.claim(out) as c:
+    with folders.claim(out) as c:
         (c.tmp / "a.txt").write_text("x")
         assert c.commit({"varigain": "test"}) == out
     assert not (tmp_path / ".r.varigain-lock").exists()
@@ -239,7 +240,7 @@ def test_a_failing_check_keeps_the_main_results(tmp_path, monkeypatch, capsys):
     def broken(exp, progress):
         raise RuntimeError("the check broke")
 
-    monkeypatch.setattr("varigain.checks.exact_model_check", broken)
+    monkeypatch.setattr("varigain.app.checks.exact_model_check", broken)
     out = tmp_path / "r"
     argv = ["paper", "--out", str(out), "--set", "sweep.coulomb_scales=[]",
             "--set", "simulation.horizon=0.2", "--set", "metrics.steady_start=0"]  # fmt: skip
@@ -282,7 +283,7 @@ def test_a_scenario_file_is_named_in_the_report_and_min_jerk_works_from_a_file(t
 
 # -- signals and a closed standard output (the real command in a subprocess) --------------------
 def _command(*args):
-    return [sys.executable, "-c", "import sys; from varigain.cli import main; "
+    return [sys.executable, "-c", "import sys; from varigain.app.cli import main; "
             "sys.exit(main(sys.argv[1:]))", *args]  # fmt: skip
 
 
@@ -319,7 +320,7 @@ def test_a_closed_standard_output_does_not_abort_the_run(tmp_path):
     proc.stderr.close()
     assert proc.wait(timeout=120) == 0, err
     assert "Traceback" not in err and "BrokenPipe" not in err
-    manifest = strict_load(out / outputs.MANIFEST)
+    manifest = strict_load(out / folders.MANIFEST)
     assert {"report.md", "metrics.json", "constant.npz"} <= set(manifest["files"])
 
 
@@ -385,7 +386,7 @@ def test_the_manifest_and_report_give_the_command_that_ran_with_every_flag(tmp_p
     import shlex
 
     ran = "varigain " + shlex.join(args)
-    assert json.loads((out / outputs.MANIFEST).read_text())["command"] == ran
+    assert json.loads((out / folders.MANIFEST).read_text())["command"] == ran
     assert ran in (out / "report.md").read_text()
 
 

@@ -135,7 +135,7 @@ def test_the_default_saturates_on_the_waist_current_limit_not_on_voltage(paper, 
 
 def test_the_exact_model_verdicts_hold_at_four_periods(paper):
     """Claims 4a and 4b as the report computes them (checks.exact_model_check)."""
-    from varigain import checks
+    from varigain.app import checks
 
     exact = checks.exact_model_check(paper, lambda _: None)
     for name, e in exact.items():
@@ -147,7 +147,7 @@ def test_the_exact_model_verdicts_hold_at_four_periods(paper):
 
 
 def test_the_default_friction_smoothing_has_converged(paper, paper_runs):
-    from varigain import checks
+    from varigain.app import checks
 
     base = {n: summary(r, paper.steady_start) for n, r in paper_runs.items()}
     sm = checks.smoothing_check(paper, lambda _: None, baseline=base)
@@ -212,7 +212,7 @@ def test_the_smoothing_verdict_is_each_laws_own():
     """The drives law's steady error is a few micrometres on y and z, where the stick-slip of
     the smoothed sign still shows at v_s = 1e-4 rad/s: its verdict is its own, and the report
     says which law has not converged and how to refine."""
-    from varigain import checks, report
+    from varigain.app import checks, report
 
     doc, _ = scenario.load_document("paper")
     exp = scenario.build(doc, only=["drives"])

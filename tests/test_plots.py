@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from varigain.plots import MAX_POINTS, _envelope
+from varigain.output.plots import MAX_POINTS, _envelope
 
 
 def test_the_envelope_keeps_every_bucket_extreme_in_time_order():

@@ -15,7 +15,7 @@ from reference import pinocchio_arm, urdf_arm
 from scipy.spatial.transform import Rotation
 
 from varigain import scenario
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.control import law
 from varigain.control.gains import feedback_bound, saturating_gains
 from varigain.control.impedance import Impedance

@@ -17,7 +17,7 @@ from expect import exit_2  # noqa: E402
 from reference import SLIDER3, rk4_step, slider3, urdf_arm  # noqa: E402
 
 from varigain import scenario  # noqa: E402
-from varigain.cli import main  # noqa: E402
+from varigain.app.cli import main  # noqa: E402
 from varigain.external import simulate_external  # noqa: E402
 from varigain.simulate import simulate  # noqa: E402
 

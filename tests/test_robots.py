@@ -9,7 +9,7 @@ import pytest
 from expect import exit_2
 
 from varigain import scenario
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.errors import ConfigError, UnreachableError
 from varigain.models.registry import MODELS, model
 
@@ -194,7 +194,7 @@ def test_the_embedded_arms_run_and_the_variable_law_tracks_closer(tmp_path, name
 
 
 def test_the_stick_figure_ends_at_the_tool_point():
-    from varigain.pictures import skeleton
+    from varigain.output.pictures import skeleton
 
     for name in ("puma560", "puma560-6", "panda"):
         robot = MODELS[name]()

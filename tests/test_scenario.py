@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from varigain import scenario
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.errors import ConfigError
 from varigain.simulate import record_bytes
 

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.sweep import Store
 from varigain.sweep.points import combine, grid_count, grid_values, identity, random_values
 
@@ -154,7 +154,7 @@ POINTS = 2 * 30  # two controllers
 
 
 def _command(out):
-    return [sys.executable, "-m", "varigain.cli", "sweep", "planar", "--out", str(out),
+    return [sys.executable, "-m", "varigain.app.cli", "sweep", "planar", "--out", str(out),
             "--grid", "plant.friction.coulomb_scale=0:0.3:30", "--workers", "1", "--batch", "1",
             "--set", "simulation.horizon=10.0", "--set", "metrics.steady_start=5.0"]  # fmt: skip
 
@@ -248,7 +248,8 @@ def test_a_third_key_and_a_vector_key_give_small_multiples(tmp_path):
 
 def test_a_study_file_with_an_auto_a_max_sweeps_the_design_for_the_nominal_plant(tmp_path):
     """A study's "auto" is designed once, for its base scenario, and swept beside the other."""
-    from varigain import auto_design, scenario
+    from varigain import scenario
+    from varigain.app import auto_design
 
     study = tmp_path / "mine.toml"
     study.write_text(
@@ -495,7 +496,7 @@ def test_damaged_chunks_are_set_aside_and_their_points_run_again(tmp_path, capsy
 
 
 def test_a_store_takes_a_lock_so_two_sweeps_do_not_share_it(tmp_path, capsys):
-    from varigain import files
+    from varigain.output import files
 
     out = tmp_path / "s"
     lock = tmp_path / ".s.varigain-lock"
@@ -629,7 +630,7 @@ def test_ctrl_c_at_any_stage_of_a_sweep_prints_one_line_and_no_dask_traceback(tm
     its site packages (a loaded machine takes seconds) is Python's, before any of varigain."""
     delay += _interpreter_startup()
     out = tmp_path / "s"
-    cmd = [sys.executable, "-m", "varigain.entry", "sweep", "planar", "--out", str(out), "--grid",
+    cmd = [sys.executable, "-m", "varigain.app.entry", "sweep", "planar", "--out", str(out), "--grid",
            "plant.friction.coulomb_scale=0:0.3:400", "--workers", "1", "--batch", "1", "--set",
            "simulation.horizon=5.0"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

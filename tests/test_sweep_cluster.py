@@ -14,7 +14,7 @@ from contextlib import contextmanager
 
 import pytest
 
-from varigain.cli import main
+from varigain.app.cli import main
 from varigain.sweep import Store
 
 #: The columns two stores of the same points must agree on, bit for bit.
@@ -98,7 +98,7 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
     grid = "plant.friction.coulomb_scale=0:0.3:24"
     remote = tmp_path / "remote"
     with _cluster() as (address, workers):
-        cmd = [sys.executable, "-m", "varigain.entry",
+        cmd = [sys.executable, "-m", "varigain.app.entry",
                *_sweep_args(remote, grid, 4.0), "--scheduler", address]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 300

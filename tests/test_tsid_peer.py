@@ -12,7 +12,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain import checks, scenario, side_by_side
+from varigain import scenario
+from varigain.app import checks, side_by_side
 from varigain.control.gains import constant_gains
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError
@@ -107,7 +108,7 @@ def test_a_sweeps_tsid_point_is_the_reports_tsid_row(tmp_path):
     """A point means the same thing wherever it runs: the store's row of a ``tsid`` point (a
     real sweep, beside a law of the scenario) holds the numbers of the report's peers check of
     the same scenario."""
-    from varigain.cli import main
+    from varigain.app.cli import main
     from varigain.sweep import Store
 
     short = ["simulation.horizon=3", "metrics.steady_start=2"]

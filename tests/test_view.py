@@ -1,4 +1,4 @@
-"""The 3-D replay (varigain.replay, varigain view) and report.html, in a real browser.
+"""The 3-D replay (varigain.output.replay, varigain view) and report.html, in a real browser.
 
 The browser tests drive Debian's Chromium, headless, through its chromedriver (Selenium).
 Without them the browser tests skip, unless VARIGAIN_REQUIRE_BROWSER=1 (as .ci/run sets,
@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from varigain import replay, scenario
-from varigain.cli import main
+from varigain import scenario
+from varigain.app.cli import main
+from varigain.output import replay
 from varigain.simulate import simulate
 
 pytest.importorskip("meshcat", reason="the view extra (meshcat) is not installed")
@@ -201,7 +202,7 @@ def test_view_refuses_a_port_in_use(results, capsys):
 
 
 def test_a_store_point_is_replayed_from_its_records(tmp_path, capsys):
-    from varigain import view
+    from varigain.app import view
     from varigain.sweep.store import Store
 
     out = tmp_path / "s"
@@ -257,7 +258,7 @@ def test_the_replay_is_served_drawn_and_moves_with_its_slider(browser, results):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    cmd = [sys.executable, "-m", "varigain.entry", "view", str(results), "--controller",
+    cmd = [sys.executable, "-m", "varigain.app.entry", "view", str(results), "--controller",
            "variable", "--port", str(port)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

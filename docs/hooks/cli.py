@@ -28,7 +28,7 @@ def on_page_markdown(markdown: str, **_: Any) -> str:
     if MARK not in markdown:
         return markdown
     os.environ["COLUMNS"] = "96"  # argparse wraps to the terminal's width: a fixed one
-    from varigain.cli import build_parser
+    from varigain.app.cli import build_parser
 
     parts = []
     for name, parser in _commands(build_parser(), "varigain"):

@@ -549,7 +549,7 @@ def _gains(
         raise ConfigError(
             f"{path}.a_max = 'auto' must be designed before the scenario is built: the "
             "command line does it (varigain run, paper, design, scenario show); from Python, "
-            "varigain.auto_design.resolve(doc, print) returns the document with the designed "
+            "varigain.app.auto_design.resolve(doc, print) returns the document with the designed "
             "values"
         )
     if c.get("a_max") == "drives":

@@ -19,9 +19,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from varigain import files
 from varigain.errors import ConfigError, OutputError, SimulationError
-from varigain.outputs import lock_beside
+from varigain.output import files
+from varigain.output.folders import lock_beside
 from varigain.sweep.evaluate import run_batch
 from varigain.sweep.points import MAX_POINTS, Point, expand, is_peer, validate_batch
 from varigain.sweep.report import redraw
@@ -39,7 +39,7 @@ RESUBMITS = 3
 #: (27 ms a paper point on one core of a 2-core machine, bench/sweep.py).
 POINT_SECONDS = 0.03
 #: What a peer's point costs [s]: TSID's Python loop on the paper's 20 s (2.9 s measured on one
-#: core of a 2-core machine, varigain.checks.peers_check's run).
+#: core of a 2-core machine, varigain.app.checks.peers_check's run).
 PEER_SECONDS = 3.0
 
 

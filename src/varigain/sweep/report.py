@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from varigain import files, html_report
 from varigain.errors import OutputError
+from varigain.output import files, html_report
 from varigain.sweep.store import MANIFEST, SIGNATURE, Store
 
 #: Rows of the report's table at most (the store holds them all).
@@ -202,7 +202,7 @@ def _fmt(v: Any) -> str:
 
 
 def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
-    from varigain import plots
+    from varigain.output import plots
 
     axes_keys, by = _layout(ok, keys)
     facets = _facets(ok, by)

@@ -1,7 +1,7 @@
 """A sweep's store: a folder of Parquet chunks, one per finished task, and a manifest.
 
 Each chunk is written whole (a new temporary file that no link or planted file can divert,
-:mod:`varigain.files`, then renamed), so a reader never sees half a
+:mod:`varigain.output.files`, then renamed), so a reader never sees half a
 chunk and an interrupted sweep leaves only complete ones. A folder is a store only if it holds
 the manifest ``sweep.json`` that :meth:`Store.open` wrote; any other non-empty folder is
 refused. Chunks are never deleted or rewritten (a point retried after a failure adds a row;
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from varigain import files
 from varigain.errors import OutputError
+from varigain.output import files
 
 MANIFEST = "sweep.json"
 #: A chunk's name: this prefix, then the first 32 hex digits of its contents' SHA-256.

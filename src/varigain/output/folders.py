@@ -32,8 +32,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from varigain import files
 from varigain.errors import OutputError
+from varigain.output import files
 
 #: The manifest a results folder carries: what varigain wrote there, and which version.
 MANIFEST = ".varigain-results.json"
@@ -335,7 +335,7 @@ class Claim:
 
 
 def lock_beside(target: Path, held: str) -> tuple[int, Path]:
-    """Take ``.NAME.varigain-lock`` beside ``target`` (:func:`varigain.files.lock`).
+    """Take ``.NAME.varigain-lock`` beside ``target`` (:func:`varigain.output.files.lock`).
 
     Returns the descriptor and the lock's path. OutputError when another process holds it
     (``held`` follows the target's name and says who) or the name holds something that is not one

@@ -26,7 +26,7 @@ _FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []
 
 
 def _render(index: int) -> None:
-    from varigain import plots
+    from varigain.output import plots
 
     path, make = _FIGURE_JOBS[index]
     fig = make()
@@ -53,7 +53,7 @@ def draw(
     """
     import multiprocessing
 
-    from varigain import pictures, plots
+    from varigain.output import pictures, plots
 
     drives = exp.plant.robot.drives
     assert drives is not None

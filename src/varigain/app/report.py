@@ -8,16 +8,16 @@ from typing import Any
 
 import numpy as np
 
-from varigain import side_by_side
+from varigain.app import side_by_side
+from varigain.app.wording import axes as _axes
+from varigain.app.wording import fmt as _fmt
+from varigain.app.wording import vec as _vec
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.models.task import AXES, POSE
 from varigain.plant.stiffness import AUTO_MOST, HL_TARGET
 from varigain.scenario import Experiment
 from varigain.scenario.build import plant_stiffness
 from varigain.simulate import Controller
-from varigain.wording import axes as _axes
-from varigain.wording import fmt as _fmt
-from varigain.wording import vec as _vec
 
 
 def _task_lines(exp: Experiment) -> list[str]:

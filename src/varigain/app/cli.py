@@ -118,7 +118,8 @@ def _models(_: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from varigain import auto_design, runner, scenario
+    from varigain import scenario
+    from varigain.app import auto_design, runner
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
@@ -146,7 +147,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _paper_design(exp: Any, progress: Any) -> dict[str, Any]:
     """The paper report's design check: its first saturating controller's a_max designed."""
-    from varigain import auto_design
+    from varigain.app import auto_design
     from varigain.control.gains import SATURATING
 
     names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
@@ -154,14 +155,16 @@ def _paper_design(exp: Any, progress: Any) -> dict[str, Any]:
 
 
 def _design(args: argparse.Namespace) -> int:
-    from varigain import auto_design, design_job, outputs, scenario
+    from varigain import scenario
+    from varigain.app import auto_design, design_job
+    from varigain.output import folders
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
     exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run
-    with outputs.claim(out, args.force, DESIGN_BYTES) as claim:
+    with folders.claim(out, args.force, DESIGN_BYTES) as claim:
         c = design_job.pick(exp, args.controller)
         if c.room is not None:  # a drives law: its design is the floor of its room
             f, check, res = design_job.run_floor(exp, c, say)
@@ -178,7 +181,8 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from varigain import auto_design, scenario, sweep
+    from varigain import scenario, sweep
+    from varigain.app import auto_design
     from varigain.sweep import study
     from varigain.sweep.points import MAX_POINTS
 
@@ -218,7 +222,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _scenario_show(args: argparse.Namespace) -> int:
-    from varigain import auto_design, scenario
+    from varigain import scenario
+    from varigain.app import auto_design
 
     doc, text = scenario.load_document(args.name)
     say(text.rstrip("\n"))
@@ -235,7 +240,8 @@ def _scenario_show(args: argparse.Namespace) -> int:
 
 
 def _scenario_check(args: argparse.Namespace) -> int:
-    from varigain import auto_design, runner, scenario
+    from varigain import scenario
+    from varigain.app import auto_design, runner
 
     doc, _ = scenario.load_document(args.file)
     doc = scenario.apply_overrides(doc, args.set or [])
@@ -253,7 +259,8 @@ def _scenario_check(args: argparse.Namespace) -> int:
 def _view(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from varigain import replay, view
+    from varigain.app import view
+    from varigain.output import replay
 
     replay.need_meshcat()
     folder = Path(args.results)

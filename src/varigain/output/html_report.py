@@ -1,7 +1,7 @@
 """A report as one self-contained HTML page: report.md's text, its figures inline, the replay.
 
 The page needs no network and no other file: the figures are embedded as data URIs, and
-the 3-D replay (:mod:`varigain.replay`), where there is one, sits in an ``iframe`` whose
+the 3-D replay (:mod:`varigain.output.replay`), where there is one, sits in an ``iframe`` whose
 ``srcdoc`` is the replay's own page (as MeshCat embeds itself in a notebook). The claims and
 their verdicts come first, then the report in its own order.
 """
@@ -13,7 +13,7 @@ import html
 import re
 from pathlib import Path
 
-#: The heading of the report's claims section (:mod:`varigain.report`).
+#: The heading of the report's claims section (:mod:`varigain.app.report`).
 CLAIMS = "## The paper's claims, with verdicts"
 
 _STYLE = """
@@ -65,7 +65,7 @@ def page(text: str, folder: Path, title: str, replay: str | None = None) -> str:
     """report.md's ``text`` as one page; figures are read from ``folder``.
 
     ``replay``: the 3-D replay's page, embedded after the claims; None: none (say so when
-    the extra is missing, :func:`varigain.replay.available`).
+    the extra is missing, :func:`varigain.output.replay.available`).
     """
     claims, rest = _claims_first(text)
     parts = ['<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'

@@ -27,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from varigain import __version__, checks, files, outputs
+from varigain import __version__
+from varigain.app import checks
+from varigain.app.design_job import run_design, spec_of, with_a_max
 from varigain.control.gains import kmax_from_eq11
-from varigain.design_job import run_design, spec_of, with_a_max
 from varigain.errors import ConfigError
 from varigain.models import codegen
+from varigain.output import files, folders
 from varigain.scenario import Experiment, build, file_fingerprints
 from varigain.simulate import simulate
 
@@ -95,7 +97,7 @@ def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str,
 
 def _canonical(record: dict[str, Any]) -> str:
     """The record as the cache file holds it (non-finite numbers null), keys sorted."""
-    return json.dumps(json.loads(outputs.strict_json(record)), sort_keys=True)
+    return json.dumps(json.loads(folders.strict_json(record)), sort_keys=True)
 
 
 def _integrity(record: dict[str, Any]) -> str:
@@ -186,7 +188,7 @@ def _read(path: Path, key: str, doc: dict[str, Any], exp: Experiment,
 def _write(path: Path, record: dict[str, Any], progress: Callable[[str], None]) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        files.replace(path, outputs.strict_json(record))
+        files.replace(path, folders.strict_json(record))
     except OSError as exc:  # a read-only home: the design stands, uncached
         progress(f"  (the design is not cached: {exc.strerror or exc})")
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from varigain.models import SerialChain, kernels
-from varigain.plots import COLOURS, animation_classes, pyplot
+from varigain.output.plots import COLOURS, animation_classes, pyplot
 from varigain.result import Result
 
 if TYPE_CHECKING:

@@ -1,7 +1,7 @@
 """Run an experiment end to end: the main runs, the checks, figures, report, files.
 
 Before anything is simulated the run's peak memory is estimated against the budget and the
-destination is claimed (:mod:`varigain.outputs`): a run that cannot finish or cannot be
+destination is claimed (:mod:`varigain.output.folders`): a run that cannot finish or cannot be
 written stops in the first second, not after minutes of simulation. Files are written into
 the claim's temporary folder and moved into place only when all are written; a failed or
 interrupted run leaves nothing behind. A main run that a guard stops fails the whole run
@@ -19,9 +19,11 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from varigain import __version__, checks, figures, files, outputs, report
+from varigain import __version__
+from varigain.app import checks, figures, report
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.mujoco_plant import simulate_mujoco
+from varigain.output import files, folders
 from varigain.result import ARRAYS, Result
 from varigain.scenario import Experiment
 from varigain.simulate import Controller, record_bytes, simulate
@@ -142,7 +144,7 @@ def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: 
     replay.html of ``results`` is written beside it and embedded, where the replay's extra
     (meshcat) is installed.
     """
-    from varigain import html_report, replay
+    from varigain.output import html_report, replay
 
     page = None
     if replay.available() and results:
@@ -179,17 +181,17 @@ def run(
     """Simulate every controller and the checks, and write the results folder ``out``.
 
     ``design_check``: one more check (the paper's a_max against one designed from the drives,
-    :func:`varigain.auto_design.designed_check`, which lies above this module); what it
+    :func:`varigain.app.auto_design.designed_check`, which lies above this module); what it
     returns joins ``exp.designs`` for the report. ``animate``: also ``animation.gif``.
 
     Raises:
         ConfigError: the estimated memory exceeds the budget.
-        OutputError: ``out`` cannot be claimed or written (:func:`varigain.outputs.claim`).
+        OutputError: ``out`` cannot be claimed or written (:func:`varigain.output.folders.claim`).
         SimulationError: a main run stopped at a guard; nothing is written.
     """
     check_memory(exp, checks_on, csv)
     start = time.perf_counter()
-    with outputs.claim(out, force, disk_bytes(exp, csv)) as claim:
+    with folders.claim(out, force, disk_bytes(exp, csv)) as claim:
         rate = 1 / exp.settings.control_period
         progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
                  f"{exp.settings.horizon:g} s at {rate:g} Hz")  # fmt: skip
@@ -246,10 +248,10 @@ def run(
                 if csv:
                     with files.open_new(claim.tmp / f"{name}.csv") as fh:
                         res.to_csv(fh)
-            files.create(claim.tmp / "metrics.json", outputs.strict_json(summary))
+            files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
                                   plants, peers)  # fmt: skip
-            files.create(claim.tmp / "checks.json", outputs.strict_json({
+            files.create(claim.tmp / "checks.json", folders.strict_json({
                 "sweep": sweep, "exact_model": exact, "plane_above_path": pressing,
                 "raised_gains": raised, "friction_smoothing": smoothing,
                 "sensitivity": sensitivity, "plants": plants, "peers": peers,

@@ -3,7 +3,7 @@
 One row per law the run measured: the scenario's controllers, each "auto" design's run (a_max
 certified from the drives), and each constant PD with its k_p raised to the variable law's
 (the same task-space law with its torque clipped at the drives' limits, as robosuite and
-IsaacLab do), and the peers (:func:`varigain.checks.peers_check`: TSID's torque-bounded QP,
+IsaacLab do), and the peers (:func:`varigain.app.checks.peers_check`: TSID's torque-bounded QP,
 where tsid is installed). Columns: the steady RMS error of the main run and at one Coulomb
 scale of the sweep, the saturated fraction, and the guarantee in words: what bounds the
 commanded torque, and whether that bound keeps it inside the drives.
@@ -13,9 +13,9 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+from varigain.app.wording import axes, vec
 from varigain.control.gains import CONSTANT
 from varigain.scenario import Experiment
-from varigain.wording import axes, vec
 
 #: The sweep's Coulomb scale the table sets beside the main run (the issue's test point).
 FRICTION_COLUMN = 0.1

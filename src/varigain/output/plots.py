@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from varigain import files
+from varigain.output import files
 from varigain.result import Result
 
 if TYPE_CHECKING:
@@ -316,7 +316,7 @@ def utilisation_figure(
 
 
 def save(fig: Figure, path: Any) -> None:
-    """Write a PNG whole (never through a link, :func:`varigain.files.replace`); release it."""
+    """Write a PNG whole (never through a link: :func:`varigain.output.files.replace`)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, dpi=110, format="png")
     files.replace(path, buffer.getvalue())

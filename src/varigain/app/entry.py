@@ -1,7 +1,7 @@
 """The ``varigain`` command's entry point: Ctrl-C at any moment gives one line, no traceback.
 
 The command line imports NumPy, numba and the kernels before it can install its own signal
-handling (:func:`varigain.cli.main`); an interrupt that arrives while they load would print
+handling (:func:`varigain.app.cli.main`); an interrupt that arrives while they load would print
 Python's traceback. This module imports nothing heavy itself and catches that case.
 
 Two things the libraries do to an interrupt while they load, measured with a SIGINT at every
@@ -19,7 +19,7 @@ from __future__ import annotations
 import signal
 import sys
 
-#: The interrupts received before :func:`varigain.cli.main` took over the signal.
+#: The interrupts received before :func:`varigain.app.cli.main` took over the signal.
 _SEEN: list[int] = []
 
 
@@ -34,10 +34,10 @@ def _interrupted() -> int:
 
 
 def main() -> int:
-    """Run :func:`varigain.cli.main`, exit 130 with one line if interrupted before or after."""
+    """Run :func:`varigain.app.cli.main`, exit 130 with one line if interrupted before or after."""
     signal.signal(signal.SIGINT, _early)
     try:
-        from varigain.cli import main as run
+        from varigain.app.cli import main as run
 
         if _SEEN:  # a library's import swallowed the KeyboardInterrupt
             raise KeyboardInterrupt

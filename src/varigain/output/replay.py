@@ -36,7 +36,7 @@ import numpy as np
 from varigain.errors import ConfigError
 from varigain.models import SerialChain, kernels
 from varigain.models.chain import Visual
-from varigain.pictures import task_points
+from varigain.output.pictures import task_points
 from varigain.plant import PlaneContact
 from varigain.result import Result
 

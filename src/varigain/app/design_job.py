@@ -20,11 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from varigain import files, outputs, plots, runner
+from varigain.app import runner
 from varigain.control.gains import SATURATING
 from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, plan
 from varigain.errors import ConfigError, OutputError
 from varigain.numerics import rounded
+from varigain.output import files, folders, plots
 from varigain.result import Result
 from varigain.scenario import Experiment, build
 from varigain.simulate import simulate
@@ -215,13 +216,13 @@ def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor,
     return f, floor.coverage(f, res), res
 
 
-def write_floor(claim: outputs.Claim, exp: Experiment, f: floor.Floor, check: dict[str, Any],
+def write_floor(claim: folders.Claim, exp: Experiment, f: floor.Floor, check: dict[str, Any],
                 res: Result, command: str) -> Path:  # fmt: skip
     """design.json, design.md and room.png for a drives law, committed."""
     try:
         doc = {"scenario": exp.name, "controller": res.controller, **f.as_dict(),
                "check": check}  # fmt: skip
-        files.create(claim.tmp / "design.json", outputs.strict_json(doc))
+        files.create(claim.tmp / "design.json", folders.strict_json(doc))
         title = f"{exp.name}: the room of {res.controller} and its certified floor"
         fig = plots.room_figure(res, title, floor=f.shape * max(f.s_min, 0.0))
         plots.save(fig, claim.tmp / "room.png")
@@ -306,7 +307,7 @@ def floor_summary(exp: Experiment, f: floor.Floor, check: dict[str, Any], comman
 
 
 def write(
-    claim: outputs.Claim,
+    claim: folders.Claim,
     exp: Experiment,
     d: Design,
     check: dict[str, Any],
@@ -316,7 +317,7 @@ def write(
     """design.json, design.md and utilisation.png into a claimed results folder, committed."""
     try:
         doc = {"scenario": exp.name, **d.as_dict(), "check": check}
-        files.create(claim.tmp / "design.json", outputs.strict_json(doc))
+        files.create(claim.tmp / "design.json", folders.strict_json(doc))
         drives = exp.robot.drives
         assert drives is not None  # the design refused a robot without drives
         limits = np.vstack([drives.current_limit, drives.voltage_limit])

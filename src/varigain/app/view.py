@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
-from varigain import outputs, replay
 from varigain.errors import ConfigError, OutputError, VarigainError
+from varigain.output import folders, replay
 from varigain.result import Result
 from varigain.sweep.store import MANIFEST as STORE_MANIFEST
 from varigain.sweep.store import SIGNATURE, Store
@@ -44,12 +44,12 @@ def _is_store(folder: Path) -> bool:
 
 def of_results(folder: Path) -> Replay:
     """The replay a results folder carries; refused when it is none, or has none."""
-    manifest = outputs.read_manifest(folder) if folder.is_dir() else None
+    manifest = folders.read_manifest(folder) if folder.is_dir() else None
     if manifest is None:
         why = (
             "it does not exist"
             if not folder.exists()
-            else (f"it has no valid {outputs.MANIFEST}: not a results folder varigain wrote")
+            else (f"it has no valid {folders.MANIFEST}: not a results folder varigain wrote")
         )
         raise ConfigError(f"varigain view {folder}: expected a results folder (varigain run "
                           f"or paper) or a sweep store with --point KEY; {why}")  # fmt: skip

@@ -3,7 +3,7 @@
 Every check runs its simulations on all cores and keeps only their metrics: a job that needs
 only the summary streams its run window by window (:func:`varigain.simulate.windows`), and the
 others turn their Result into a small dict before they return, so no check holds a run's
-records beyond the runs in flight (:func:`varigain.runner.peak_memory`). A run that a guard
+records beyond the runs in flight (:func:`varigain.app.runner.peak_memory`). A run that a guard
 stops is a finding, recorded with its message (``failed``) and reported; a check that cannot
 be computed at all raises, and the runner records that check as failed.
 """

@@ -1,0 +1,1 @@
+"""The application: the command line and the jobs it runs (a run, a design, a replay)."""

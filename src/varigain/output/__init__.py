@@ -1,0 +1,1 @@
+"""What runs leave behind: results folders, figures, pictures, the replay, HTML pages."""
