@@ -17,9 +17,10 @@ import numpy as np
 from numba import njit
 
 from varigain.bundles import ModelTerms
-from varigain.models import kernels, puma560
+from varigain.dynamics import kernels
 from varigain.numerics import sincos, tanh
-from varigain.simulate import compiled_loop
+from varigain.robots import puma560
+from varigain.sim.simulate import compiled_loop
 
 
 @njit(inline="always")

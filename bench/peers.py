@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from varigain.models.task import POSE
+from varigain.robots.task import POSE
 from varigain.scenario import Experiment
 
 # the NumPy loop is the tests' independent reference of the control law; the peers reuse it
@@ -136,7 +136,7 @@ def mujoco_compatible(exp: Experiment) -> Experiment:
     """
     from dataclasses import replace
 
-    from varigain.mujoco_plant import balanced
+    from varigain.sim.mujoco_plant import balanced
 
     robot, _ = balanced(exp.plant.robot)
     # the scenario's controllers carry no model of their own (None: the plant's robot), so they

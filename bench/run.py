@@ -27,8 +27,8 @@ sys.path.insert(0, str(HERE.parent / "tests"))  # the Pinocchio model builder of
 sys.path.insert(0, str(HERE))
 
 from varigain import scenario  # noqa: E402
-from varigain.simulate import simulate  # noqa: E402
-from varigain.step import ControllerStep  # noqa: E402
+from varigain.sim.simulate import simulate  # noqa: E402
+from varigain.sim.step import ControllerStep  # noqa: E402
 
 # agreement of each peer's task errors with varigain's, max over the horizon [m]. Pinocchio and
 # the Robotics Toolbox run the same RK4 stages, so they agree to rounding. MuJoCo cannot
@@ -199,7 +199,7 @@ def main() -> int:
     # 4. varigain's own MuJoCo plant (plant.engine = "mujoco"): the same controller through
     # the external-plant interface, one sample at a time in Python, beside the compiled plant
     try:
-        from varigain.mujoco_plant import simulate_mujoco
+        from varigain.sim.mujoco_plant import simulate_mujoco
 
         h = peer_h["mujoco"]
         short = replace(exp, settings=replace(exp.settings, horizon=h))
@@ -240,8 +240,8 @@ def main() -> int:
 def tsid_row(horizon: float, repeats: int) -> dict:
     """Real-time factors of TSID's QP loop and of the drives law on the paper scenario."""
     from varigain.errors import ConfigError
-    from varigain.external import SteppedPlant, simulate_external
     from varigain.peers.tsid_qp import TsidPeer
+    from varigain.sim.external import SteppedPlant, simulate_external
 
     doc, _ = scenario.load_document("paper")
     exp = scenario.build(doc, only=["drives"])
@@ -276,7 +276,7 @@ def panda_row(smoke: bool, repeats: int) -> dict:
     """The panda scenario's variable law: varigain's real-time factor beside Pinocchio's."""
     import peers
 
-    from varigain.models.urdf import packaged_urdf
+    from varigain.robots.urdf import packaged_urdf
 
     packaged_urdf("panda")  # the robots extra, or a ConfigError naming it
     doc, _ = scenario.load_document("panda")

@@ -23,7 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from varigain import scenario
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 
 def variants(count: int) -> list[float]:

@@ -5,7 +5,7 @@ from dataclasses import replace
 import pytest
 
 from varigain import scenario
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -12,7 +12,7 @@ import pinocchio as pin
 
 from varigain.control import singular
 from varigain.scenario import Experiment
-from varigain.simulate import posture_rows
+from varigain.sim.simulate import posture_rows
 
 
 class NumpyLoop:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from varigain.models import SerialChain
+from varigain.robots import SerialChain
 
 #: A test arm of two revolute and two prismatic joints (its data are made up, see the file).
 SLIDER3 = Path(__file__).parent / "data" / "slider3.urdf"
@@ -28,7 +28,7 @@ def rk4_step(accel, q, qd, tau, h):
 
 def slider3() -> SerialChain:
     """The chain of :data:`SLIDER3` from its base to its tool link."""
-    from varigain.models.urdf import load_urdf
+    from varigain.robots.urdf import load_urdf
 
     return load_urdf(SLIDER3, "tool")
 

@@ -11,9 +11,11 @@ from hypothesis import strategies as st
 from reference import slider3
 
 from varigain.bundles import ModelTerms
-from varigain.models import codegen, kernels, planar2, polynomial, puma560
+from varigain.dynamics import kernels
+from varigain.jit import codegen, polynomial
 from varigain.numerics import log_cosh, sincos, tanh, tanh_ratio
-from varigain.simulate import compiled_loop, simulate
+from varigain.robots import planar2, puma560
+from varigain.sim.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
 if importlib.util.find_spec("pinocchio"):  # the URDF parser of the prismatic test arm
@@ -54,7 +56,7 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
     monkeypatch.setattr(polynomial, "MAX_TERMS", 0)  # as for a chain too long to expand
     src = codegen.model_source(robot.kernel_data(), robot.task.data())
     assert "kernels.sincos(" in src and "cq0" not in src
-    header = "import numpy as np\nfrom numba import njit\nfrom varigain.models import kernels\n"
+    header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
     traced = codegen.load_generated(header + src, "traced_test").model_terms
     rng = np.random.default_rng(3)
     for _ in range(50):
@@ -243,7 +245,7 @@ def test_the_structural_loop_agrees_with_the_others_over_the_paper_run(paper):
 
 
 def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
-    from varigain import simulate as sim
+    from varigain.sim import simulate as sim
 
     assert sim.shipped(paper.robot) and sim.shipped(planar2())
     heavier = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.1])
@@ -260,7 +262,7 @@ def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
 
 
 def test_a_generator_failure_falls_back_to_the_structural_loop(paper, monkeypatch):
-    from varigain import simulate as sim
+    from varigain.sim import simulate as sim
 
     def broken(*_):
         raise RuntimeError("the generator broke")
@@ -289,13 +291,13 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
     """Editing the report must not recompile every loop; editing a kernel the loop calls must."""
     from pathlib import Path
 
-    import varigain.loop
+    import varigain.sim.loop
 
-    src = Path(varigain.loop.__file__).read_text()
+    src = Path(varigain.sim.loop.__file__).read_text()
     closure = {p.relative_to(p.parents[1]).as_posix() if p.parent.name == "varigain"
                else p.relative_to(p.parents[2]).as_posix() for p in codegen.import_closure(src)}  # fmt: skip
     for needed in ("varigain/bundles.py", "varigain/numerics.py", "varigain/trajectories.py",
-                   "varigain/control/law.py", "varigain/models/kernels.py",
+                   "varigain/control/law.py", "varigain/dynamics/kernels.py",
                    "varigain/plant/drives.py", "varigain/__init__.py"):  # fmt: skip
         assert needed in closure, needed
     for apart in ("varigain/app/report.py", "varigain/app/cli.py", "varigain/app/runner.py",
@@ -303,9 +305,9 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
                   "varigain/design/bounds.py", "varigain/output/plots.py"):  # fmt: skip
         assert apart not in closure, apart
     # the scan follows `from varigain.x import y` to y when y is a module, and plain imports
-    assert codegen._imported("from varigain.models import kernels\nimport varigain.numerics\n"
+    assert codegen._imported("from varigain.dynamics import kernels\nimport varigain.numerics\n"
                              "import numpy\n", "varigain") == {
-        "varigain.models", "varigain.models.kernels", "varigain.numerics"}  # fmt: skip
+        "varigain.dynamics", "varigain.dynamics.kernels", "varigain.numerics"}  # fmt: skip
 
 
 def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame(tmp_path,
@@ -314,7 +316,7 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
     it computes the generic kernel's terms for another, and the loop key ignores the frame."""
     from scipy.spatial.transform import Rotation
 
-    from varigain.simulate import _data_key
+    from varigain.sim.simulate import _data_key
 
     if "slider3" not in ROBOTS:
         pytest.skip("needs pinocchio for the test arm")
@@ -326,7 +328,7 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     src = codegen.model_source(a.kernel_data(), a.task.data())
     assert "task.frame[" in src and f"{one[0, 0]!r}" not in src
-    header = "import numpy as np\nfrom numba import njit\nfrom varigain.models import kernels\n"
+    header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
     generated = codegen.load_generated(header + src, "pose_test").model_terms
     rng = np.random.default_rng(5)
     for _ in range(30):
@@ -339,8 +341,8 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
 def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
     """No loop is compiled for the size of a chain past the Panda's 7 joints (minutes of
     compiling, growing with the chain): "auto" gives the generic loop, with a warning."""
-    import varigain.loop
-    from varigain import simulate as sim
+    import varigain.sim.loop
+    from varigain.sim import simulate as sim
 
     n = sim.MAX_UNROLLED_JOINTS + 2
     rod = np.diag([1e-3, 0.01, 0.01])
@@ -352,5 +354,5 @@ def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
                     prismatic=(False,) * n, joint_names=tuple(f"j{k}" for k in range(n)),
                     drives=None)  # fmt: skip
     with pytest.warns(sim.GeneratorFallback, match="has 9 joints, more than the 7"):
-        assert sim.loop_module("auto", robot, robot) is varigain.loop
-    assert sim.loop_module("structure", robot, robot) is not varigain.loop  # still on request
+        assert sim.loop_module("auto", robot, robot) is varigain.sim.loop
+    assert sim.loop_module("structure", robot, robot) is not varigain.sim.loop  # still on request

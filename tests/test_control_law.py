@@ -1,7 +1,7 @@
 """The compiled control law against an independent NumPy implementation, sample by sample.
 
 ``tests/numpy_loop.py`` writes eqs. (4)-(10) and the impedance filter from the equations;
-:class:`varigain.step.ControllerStep` runs the very ``control_sample`` the loop runs. Both are
+:class:`varigain.sim.step.ControllerStep` runs the very ``control_sample`` the loop runs. Both are
 fed the same states, forces and times, and their torques and filter states must agree.
 """
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from numpy_loop import NumpyLoop
 
-from varigain.models import kernels
-from varigain.step import ControllerStep
+from varigain.dynamics import kernels
+from varigain.sim.step import ControllerStep
 
 
 @pytest.mark.parametrize("index", [0, 1], ids=["constant", "variable"])

@@ -13,9 +13,9 @@ import pytest
 from varigain.design import bounds
 from varigain.design.interval import Interval
 from varigain.design.region import build_region
-from varigain.models import planar2, puma560
 from varigain.output import folders
-from varigain.simulate import simulate
+from varigain.robots import planar2, puma560
+from varigain.sim.simulate import simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
 

@@ -117,3 +117,14 @@ def test_the_docstring_check_finds_an_undocumented_parameter():
         return a + b
 
     assert _documented(inspect.getdoc(documented) or "") == {"a"}
+
+
+def test_the_readmes_ten_lines_run_and_print_each_law(capsys):
+    """The README's Python block, run as it stands (the paper's three laws, 20 s each)."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```python\n(.*?)```", text, flags=re.S).group(1)
+    assert len(block.strip().splitlines()) <= 10
+    exec(compile(block, "README.md", "exec"), {})  # noqa: S102 -- the project's own README
+    printed = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in printed] == ["constant", "variable", "drives"]
+    assert all(line.endswith("saturated: False") for line in printed[1:])

@@ -15,8 +15,8 @@ from varigain.control import law
 from varigain.control.room import DriveRoom
 from varigain.errors import ConfigError
 from varigain.metrics import lyapunov_increase, summary
-from varigain.simulate import simulate
-from varigain.step import ControllerStep
+from varigain.sim.simulate import simulate
+from varigain.sim.step import ControllerStep
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from numpy_loop import NumpyLoop
 from reference import rk4_step
 
 from varigain.errors import ConfigError, SimulationError
-from varigain.external import simulate_external
-from varigain.simulate import simulate
+from varigain.sim.external import simulate_external
+from varigain.sim.simulate import simulate
 
 
 class PythonPlant:

@@ -163,7 +163,7 @@ def test_the_stores_writers_go_around_links_planted_at_their_names(tmp_path):
 def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(tmp_path,
                                                                                monkeypatch):  # fmt: skip
     from varigain.app import auto_design
-    from varigain.models import codegen
+    from varigain.jit import codegen
 
     victim = _victim(tmp_path)
     cache = tmp_path / "cache"

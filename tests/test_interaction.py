@@ -8,7 +8,7 @@ from varigain import scenario
 from varigain.app.cli import main
 from varigain.metrics import streamed_summary
 from varigain.scenario import build
-from varigain.simulate import simulate, windows
+from varigain.sim.simulate import simulate, windows
 
 #: The polish scenario with the paper's a_max for the variable law (no design needed here).
 POLISH = ["controllers.variable.a_max=[1.5, 10.0, 10.0]", "simulation.horizon=8.0",

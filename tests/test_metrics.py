@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from varigain.metrics import streamed_summary, summary
-from varigain.simulate import windows
+from varigain.sim.simulate import windows
 
 
 @pytest.mark.parametrize("window", [777, 20001, 5000])
@@ -29,7 +29,7 @@ def test_streamed_metrics_equal_those_of_the_full_records(paper, paper_runs, win
 
 
 def test_decimated_records_are_every_kth_sample_of_the_full_run(paper, paper_runs):
-    from varigain.simulate import simulate
+    from varigain.sim.simulate import simulate
 
     c = paper.controllers[1]
     short = replace(paper.settings, horizon=3.0)

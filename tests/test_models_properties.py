@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import pinocchio_arm, slider3
 
-from varigain.models.registry import MODELS
+from varigain.robots.registry import MODELS
 
 ROBOTS = {name: factory() for name, factory in MODELS.items()} | {"slider3": slider3()}
 angle = st.floats(-np.pi, np.pi, allow_nan=False)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from reference import SLIDER3, pinocchio_arm, slider3, urdf_arm
 
-from varigain.models import puma560
-from varigain.models.registry import MODELS, URDF_MODELS
+from varigain.robots import puma560
+from varigain.robots.registry import MODELS, URDF_MODELS
 
 TOL = 1e-10
 N_STATES = 500
@@ -27,7 +27,7 @@ def _reference(name):
         return robot, urdf_arm(robot, SLIDER3, "tool")
     robot = MODELS[name]()
     if name in URDF_MODELS:
-        from varigain.models.urdf import packaged_urdf
+        from varigain.robots.urdf import packaged_urdf
 
         return robot, urdf_arm(robot, packaged_urdf(name), URDF_MODELS[name])
     return robot, pinocchio_arm(robot)

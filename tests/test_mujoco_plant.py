@@ -10,11 +10,11 @@ from expect import exit_2
 from varigain import scenario
 from varigain.app.cli import main
 from varigain.errors import ConfigError
-from varigain.result import Result
 from varigain.scenario import build
-from varigain.simulate import simulate
+from varigain.sim.result import Result
+from varigain.sim.simulate import simulate
 
-mujoco_plant = pytest.importorskip("varigain.mujoco_plant")
+mujoco_plant = pytest.importorskip("varigain.sim.mujoco_plant")
 pytest.importorskip("mujoco")
 
 

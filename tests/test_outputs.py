@@ -187,7 +187,7 @@ def test_an_os_error_while_writing_is_exit_2_and_leaves_nothing(tmp_path, monkey
     def full(self, path):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr("varigain.result.Result.save", full)
+    monkeypatch.setattr("varigain.sim.result.Result.save", full)
     out = tmp_path / "r"
     assert main(["paper", "--out", str(out), *FAST]) == 2
     err = capsys.readouterr().err
@@ -330,7 +330,7 @@ def test_a_run_over_the_memory_budget_is_refused_with_the_estimate(tmp_path, cap
     assert main(argv) == 2
     err = capsys.readouterr().err
     from varigain import scenario
-    from varigain.simulate import record_bytes
+    from varigain.sim.simulate import record_bytes
 
     doc = scenario.load_document("paper")[0]
     exp = scenario.build(doc, only=["constant"])  # the others' a_max needs a design first

@@ -9,7 +9,7 @@ import pytest
 from varigain import scenario
 from varigain.control.gains import eq11_bound
 from varigain.metrics import lyapunov_increase, summary
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 
 def test_variable_gain_run_never_saturates(paper_runs):
@@ -114,7 +114,7 @@ def test_the_paper_metrics_are_those_of_the_golden_file(paper, paper_runs):
 def test_raising_the_constant_gains_saturates_the_actuators(paper, paper_runs):
     """Claim 1, second half: the constant-gain PD cannot just raise its gains (Fig. 5)."""
     from varigain.control.gains import constant_gains
-    from varigain.simulate import Controller
+    from varigain.sim.simulate import Controller
 
     base = paper_runs["constant"].saturated.any(axis=1).mean()
     raised = Controller(

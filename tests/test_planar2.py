@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from varigain.models import planar2
+from varigain.robots import planar2
 
 L1, L2, M1, M2, G0 = 1.0, 0.8, 2.0, 1.5, 9.81
 

@@ -5,9 +5,9 @@ import pytest
 
 from varigain.bundles import DriveOutput
 from varigain.errors import ConfigError
-from varigain.models import puma560
 from varigain.plant import Friction, PlaneContact, drive_output, friction_torque
 from varigain.plant.drives import CURRENT, VOLTAGE
+from varigain.robots import puma560
 
 ROBOT = puma560()
 

@@ -19,13 +19,13 @@ from varigain.app.cli import main
 from varigain.control import law
 from varigain.control.gains import feedback_bound, saturating_gains
 from varigain.control.impedance import Impedance
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError
-from varigain.models import kernels
-from varigain.models.registry import URDF_MODELS, model
-from varigain.models.task import POSE, PoseTask, rotation_exp, rotation_log, task_for
 from varigain.plant import PlaneContact
-from varigain.simulate import Controller, simulate
-from varigain.step import ControllerStep
+from varigain.robots.registry import URDF_MODELS, model
+from varigain.robots.task import POSE, PoseTask, rotation_exp, rotation_log, task_for
+from varigain.sim.simulate import Controller, simulate
+from varigain.sim.step import ControllerStep
 from varigain.trajectories import hold, oriented
 
 FRAME = Rotation.from_rotvec([2.9, 0.3, -0.4]).as_matrix()  # a task frame near "tool down"
@@ -59,7 +59,7 @@ def test_exp_and_log_agree_with_scipy_across_the_angles():
 def test_the_orientation_rows_match_pinocchio(name):
     """J's rows R_f^T z_j and Jdot qd's R_f^T alpha against Pinocchio's tool frame."""
     if name in URDF_MODELS:
-        from varigain.models.urdf import packaged_urdf
+        from varigain.robots.urdf import packaged_urdf
 
         robot = _pose(model(name))
         ref = urdf_arm(robot, packaged_urdf(name), URDF_MODELS[name])

@@ -18,8 +18,8 @@ from reference import SLIDER3, rk4_step, slider3, urdf_arm  # noqa: E402
 
 from varigain import scenario  # noqa: E402
 from varigain.app.cli import main  # noqa: E402
-from varigain.external import simulate_external  # noqa: E402
-from varigain.simulate import simulate  # noqa: E402
+from varigain.sim.external import simulate_external  # noqa: E402
+from varigain.sim.simulate import simulate  # noqa: E402
 
 #: A position task (m = 3 < n = 4: the redundant law, its posture in the null space) that
 #: starts 5 cm off the paper's segment, so that the saturating gains have work to do. SI units.
@@ -109,7 +109,7 @@ def test_a_scenario_of_the_prismatic_arm_runs_from_the_command_line(tmp_path, ca
 
 
 def test_a_gripper_finger_on_the_chain_is_a_prismatic_joint_of_it():
-    urdf = pytest.importorskip("varigain.models.urdf")
+    urdf = pytest.importorskip("varigain.robots.urdf")
     try:
         path = urdf.packaged_urdf("panda")
     except Exception:  # noqa: BLE001 -- the robots extra is optional
@@ -145,7 +145,7 @@ def test_a_prismatic_flag_on_a_dh_chain_is_refused():
     from dataclasses import replace
 
     from varigain.errors import ConfigError
-    from varigain.models import puma560
+    from varigain.robots import puma560
 
     with pytest.raises(
         ConfigError, match=r"prismatic must flag each of the 3 joints of a chain given"

@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from varigain.errors import ConfigError, UnreachableError
-from varigain.models import puma560
-from varigain.models.puma560 import lumped_link3
+from varigain.robots import puma560
+from varigain.robots.puma560 import lumped_link3
 
 ROBOT = puma560()
 BRANCHES = [(a, e) for a in ("right", "left") for e in ("up", "down")]

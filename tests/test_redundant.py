@@ -13,10 +13,11 @@ import pytest
 from varigain.control import law, posture, singular
 from varigain.control.gains import saturating_gains
 from varigain.control.impedance import Impedance
-from varigain.models import kernels, puma560
+from varigain.dynamics import kernels
 from varigain.plant import PlaneContact
-from varigain.simulate import Controller, Plant, Settings, simulate
-from varigain.step import ControllerStep
+from varigain.robots import puma560
+from varigain.sim.simulate import Controller, Plant, Settings, simulate
+from varigain.sim.step import ControllerStep
 from varigain.trajectories import enveloped_sine, hold
 
 ROBOT = replace(puma560(), task_axes=(0, 1))

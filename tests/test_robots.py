@@ -11,10 +11,10 @@ from expect import exit_2
 from varigain import scenario
 from varigain.app.cli import main
 from varigain.errors import ConfigError, UnreachableError
-from varigain.models.registry import MODELS, model
+from varigain.robots.registry import MODELS, model
 
 pytest.importorskip("pinocchio")
-urdf = pytest.importorskip("varigain.models.urdf")
+urdf = pytest.importorskip("varigain.robots.urdf")
 
 
 def _packaged(name):
@@ -36,7 +36,7 @@ def test_without_example_robot_data_the_message_says_what_to_install(monkeypatch
     def missing(name):
         raise importlib.metadata.PackageNotFoundError(name)
 
-    from varigain.models import registry
+    from varigain.robots import registry
 
     registry._packaged.cache_clear()  # a robot already parsed is remembered
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
@@ -52,8 +52,8 @@ def test_without_example_robot_data_the_paper_still_runs_its_own_loop(monkeypatc
     generated loops) must not need the robots of an extra that is missing."""
     import importlib.metadata
 
-    from varigain import simulate as sim
-    from varigain.models import registry
+    from varigain.robots import registry
+    from varigain.sim import simulate as sim
 
     def missing(name):
         raise importlib.metadata.PackageNotFoundError(name)

@@ -8,8 +8,8 @@ from room_lp import lp_room, windows
 
 from varigain.bundles import DriveOutput
 from varigain.control.room import kmax_of_room, room_at
-from varigain.models import puma560
 from varigain.plant.drives import NONE, drive_output
+from varigain.robots import puma560
 
 ROBOT = puma560()
 
@@ -69,7 +69,7 @@ def test_at_the_room_no_drive_saturates_and_just_past_it_one_does():
 def test_torque_limited_drives_give_a_constant_window():
     from dataclasses import replace
 
-    from varigain.models import Drives
+    from varigain.robots import Drives
 
     effort = np.array([40.0, 60.0, 20.0])
     robot = replace(ROBOT, drives=Drives.torque_limits(effort))

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from varigain import scenario
 from varigain.app.cli import main
 from varigain.errors import ConfigError
-from varigain.simulate import record_bytes
+from varigain.sim.simulate import record_bytes
 
 FAST = ["--no-checks", "--set", "sweep.coulomb_scales=[0.03]"]
 

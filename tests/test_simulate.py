@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from varigain.errors import ConfigError, ResultFileError, SimulationError
-from varigain.result import Result
-from varigain.simulate import record_bytes, record_shapes, simulate
+from varigain.sim.result import Result
+from varigain.sim.simulate import record_bytes, record_shapes, simulate
 
 
 def test_rk4_converges_at_fourth_order(paper):
@@ -252,11 +252,15 @@ def test_a_mismatch_from_a_scenario_reaches_the_plant_only(tmp_path):
 @pytest.mark.parametrize(
     ("position", "value", "message"),
     [
-        (0, 42, "simulate(): plant must be a varigain.simulate.Plant; got int"),
-        (1, "variable", "simulate(): controller must be a varigain.simulate.Controller; got str"),
+        (0, 42, "simulate(): plant must be a varigain.sim.simulate.Plant; got int"),
+        (
+            1,
+            "variable",
+            "simulate(): controller must be a varigain.sim.simulate.Controller; got str",
+        ),
         (2, None, "simulate(): trajectory must be a varigain.trajectories.Trajectory"),
         (3, "abc", "q0 and qd0 must be real numbers of shape (3,); got 'abc'"),
-        (4, {}, "simulate(): settings must be a varigain.simulate.Settings; got dict"),
+        (4, {}, "simulate(): settings must be a varigain.sim.simulate.Settings; got dict"),
     ],
 )
 def test_simulate_refuses_wrong_types_with_config_error(paper, position, value, message):
@@ -279,7 +283,7 @@ def test_build_refuses_a_document_that_is_not_a_table(doc):
 def test_the_memory_estimate_holds_what_the_loop_allocates_for_long_chains(n):
     """record_bytes (the budget check's estimate) is at least what a run's records take, for
     chains far longer than any shipped arm."""
-    from varigain.simulate import _records, record_bytes, record_shapes
+    from varigain.sim.simulate import _records, record_bytes, record_shapes
 
     for samples, m in ((10, 3), (20_001, 3), (20_001, 6)):
         out = _records(record_shapes(samples, n, m))

@@ -12,10 +12,11 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from varigain.control import singular
+from varigain.dynamics import kernels
 from varigain.errors import SimulationError
-from varigain.models import kernels, puma560
-from varigain.simulate import simulate
-from varigain.step import ControllerStep
+from varigain.robots import puma560
+from varigain.sim.simulate import simulate
+from varigain.sim.step import ControllerStep
 from varigain.trajectories import hold
 
 ROBOT = puma560()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from varigain.errors import SingularityError
-from varigain.step import ControllerStep
+from varigain.sim.step import ControllerStep
 
 
 @pytest.mark.parametrize("name", ["constant", "variable"])

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from varigain import scenario
-from varigain.external import SteppedPlant, simulate_external
-from varigain.simulate import simulate
+from varigain.sim.external import SteppedPlant, simulate_external
+from varigain.sim.simulate import simulate
 
 
 @pytest.mark.parametrize(

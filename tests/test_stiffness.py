@@ -9,7 +9,7 @@ from varigain import scenario
 from varigain.metrics import summary
 from varigain.plant import PlaneContact
 from varigain.plant.stiffness import HL_TARGET, rates, substeps_for
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 NO_CONTACT = PlaneContact()  # disabled: free motion
 

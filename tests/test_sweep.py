@@ -189,7 +189,7 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_points(tmp_path, cap
 def test_records_keep_each_runs_full_records_and_its_row_is_their_summary(tmp_path):
     """--records: an npz per stored row, a complete run whose metrics are the row's."""
     from varigain.metrics import summary
-    from varigain.result import Result
+    from varigain.sim.result import Result
 
     out = tmp_path / "s"
     assert main(["sweep", "planar", "--out", str(out), "--grid",

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from varigain.errors import ConfigError
-from varigain.models import puma560
-from varigain.models.task import PositionTask
+from varigain.robots import puma560
+from varigain.robots.task import PositionTask
 
 ROBOT = puma560()
 

@@ -17,9 +17,9 @@ from varigain.app import checks, side_by_side
 from varigain.control.gains import constant_gains
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError
-from varigain.external import SteppedPlant, simulate_external
 from varigain.peers.tsid_qp import TsidPeer
-from varigain.step import ControllerStep
+from varigain.sim.external import SteppedPlant, simulate_external
+from varigain.sim.step import ControllerStep
 
 
 def _tsid_works() -> str | None:

@@ -25,7 +25,7 @@ import pytest
 from varigain import scenario
 from varigain.app.cli import main
 from varigain.output import replay
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 pytest.importorskip("meshcat", reason="the view extra (meshcat) is not installed")
 
@@ -123,7 +123,7 @@ def _wait(driver, script: str, timeout: float = 30.0):
 @pytest.mark.parametrize("name", ["puma560", "planar2", "panda"])
 def test_the_replays_kinematics_are_the_chains_own(name):
     """The bodies' poses the replay animates put the tool where the chain's position has it."""
-    from varigain.models.registry import model
+    from varigain.robots.registry import model
 
     try:
         robot = model(name)
@@ -301,8 +301,8 @@ def test_a_urdf_arms_meshes_sit_where_pinocchio_places_them():
     """Each collision mesh of the Panda, placed on its body as the replay places it, is where
     Pinocchio's own geometry model puts it (updateGeometryPlacements) at random joint angles."""
     pin = pytest.importorskip("pinocchio")
-    from varigain.models.registry import model
-    from varigain.models.urdf import packaged_urdf
+    from varigain.robots.registry import model
+    from varigain.robots.urdf import packaged_urdf
 
     try:
         robot = model("panda")

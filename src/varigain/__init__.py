@@ -15,17 +15,17 @@ from varigain.errors import (
 
 __version__ = "0.1.0"
 
-#: Names served from :mod:`varigain.models` on first use, so that importing the package (the
+#: Names served from :mod:`varigain.robots` on first use, so that importing the package (the
 #: command's entry point does) loads neither NumPy nor numba.
-_FROM_MODELS = ("SerialChain", "model", "planar2", "puma560")
+_FROM_ROBOTS = ("SerialChain", "model", "planar2", "puma560")
 
 
 def __getattr__(name: str) -> object:
     """The robots' API on first use (PEP 562)."""
-    if name in _FROM_MODELS:
-        from varigain import models
+    if name in _FROM_ROBOTS:
+        from varigain import robots
 
-        return getattr(models, name)
+        return getattr(robots, name)
     raise AttributeError(f"module 'varigain' has no attribute {name!r}")
 
 

@@ -1,13 +1,13 @@
 """The compiled loop's interface: one named bundle per concern in, a status out.
 
-The loop (:func:`varigain.loop.run_loop`) takes seven arguments, each a named tuple of arrays
+The loop (:func:`varigain.sim.loop.run_loop`) takes seven arguments, each a named tuple of arrays
 and scalars that numba compiles as a struct (fields are free to read, and a bundle of the same
 field types never triggers a new compilation): the plant (what the robot really is), the
 controller (what it knows and does), the reference, the integrator, the state it carries, the
 window of samples to run and the records. The kernels inside it take bundles too: the model
 terms at a state (:class:`ModelTerms`), the law's work arrays (:class:`LawWork`), the drives'
 outputs (:class:`DriveOutput`), so that none takes more than eight arguments.
-:mod:`varigain.simulate` builds them from the frozen parameter classes; nothing computes an
+:mod:`varigain.sim.simulate` builds them from the frozen parameter classes; nothing computes an
 offset by hand. The controller's model and the plant's
 are separate bundles, so a plant can differ from what the controller inverts (a payload, other
 link masses).
@@ -22,7 +22,7 @@ import numpy as np
 
 
 class ChainData(NamedTuple):
-    """A serial chain as :func:`varigain.models.kernels.chain_terms` reads it (units there)."""
+    """A serial chain as :func:`varigain.dynamics.kernels.chain_terms` reads it (units there)."""
 
     joints: np.ndarray
     mass: np.ndarray
@@ -34,7 +34,7 @@ class ChainData(NamedTuple):
 
 
 class TaskData(NamedTuple):
-    """The task as the kernels read it (:mod:`varigain.models.task`)."""
+    """The task as the kernels read it (:mod:`varigain.robots.task`)."""
 
     kind: int  # task.POSITION or task.POSE
     rows: np.ndarray  # (m,) int64: 0-2 base-frame position, 3-5 orientation (a pose's last)
@@ -42,7 +42,7 @@ class TaskData(NamedTuple):
 
 
 class ModelTerms(NamedTuple):
-    """The model's terms at one state, filled by :func:`varigain.models.kernels.chain_terms`."""
+    """The model's terms at one state, filled by :func:`varigain.dynamics.kernels.chain_terms`."""
 
     M: np.ndarray  # (n, n) joint inertia [kg m^2]
     c: np.ndarray  # (n,) C(q, qd) qd [N m]
@@ -175,7 +175,10 @@ class LoopState(NamedTuple):
 
 
 class Records(NamedTuple):
-    """The loop's outputs, one row per sample (shapes: :func:`varigain.simulate.record_shapes`)."""
+    """The loop's outputs, one row per sample.
+
+    Shapes: :func:`varigain.sim.simulate.record_shapes`.
+    """
 
     t: np.ndarray
     q: np.ndarray

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from varigain.models import Drives
-from varigain.result import Result
+from varigain.robots import Drives
+from varigain.sim.result import Result
 
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -309,7 +309,7 @@ def streamed_summary(
 ) -> dict[str, Any]:
     """:func:`summary` of a run given as consecutive windows, without holding its samples.
 
-    ``windows`` are :func:`varigain.simulate.windows` of a run of ``samples`` samples at the
+    ``windows`` are :func:`varigain.sim.simulate.windows` of a run of ``samples`` samples at the
     control period ``dt`` [s]; each is reduced before the next is asked for. The result equals
     :func:`summary` of the whole run up to the rounding of sums taken in another order
     (tested: 1e-12 relative).

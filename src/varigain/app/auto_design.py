@@ -10,7 +10,7 @@ An entry is served only after it has been checked (:func:`inconsistency`: its in
 its key, its files, and a_max, k_max, the scale and xdd_0 consistent with each other and with
 the scenario); any other is ignored with a warning that names the file, and designed again.
 The cache is varigain's own folder (``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder
-of varigain's generated code, :func:`varigain.models.codegen.cache_dir`): one JSON file per
+of varigain's generated code, :func:`varigain.jit.codegen.cache_dir`): one JSON file per
 design, written whole (a temporary file, then renamed); nothing else is touched.
 """
 
@@ -32,10 +32,10 @@ from varigain.app import checks
 from varigain.app.design_job import run_design, spec_of, with_a_max
 from varigain.control.gains import kmax_from_eq11
 from varigain.errors import ConfigError
-from varigain.models import codegen
+from varigain.jit import codegen
 from varigain.output import files, folders
 from varigain.scenario import Experiment, build, file_fingerprints
-from varigain.simulate import simulate
+from varigain.sim.simulate import simulate
 
 #: Bumped whenever a cached design's meaning or content changes.
 FORMAT = 2

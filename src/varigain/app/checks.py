@@ -1,7 +1,7 @@
 """The checks beside the main runs: friction sweep, exact model, raised gains, pressed plane.
 
 Every check runs its simulations on all cores and keeps only their metrics: a job that needs
-only the summary streams its run window by window (:func:`varigain.simulate.windows`), and the
+only the summary streams its run window by window (:func:`varigain.sim.simulate.windows`), and the
 others turn their Result into a small dict before they return, so no check holds a run's
 records beyond the runs in flight (:func:`varigain.app.runner.peak_memory`). A run that a guard
 stops is a finding, recorded with its message (``failed``) and reported; a check that cannot
@@ -28,9 +28,9 @@ from varigain.control.gains import (
     saturating_gains,
 )
 from varigain.errors import ConfigError, SimulationError
-from varigain.result import Result
 from varigain.scenario import Experiment, apply_overrides, build
-from varigain.simulate import WINDOW, Controller, Plant, Settings, simulate
+from varigain.sim.result import Result
+from varigain.sim.simulate import WINDOW, Controller, Plant, Settings, simulate
 from varigain.sweep.evaluate import in_threads, peer_summary, run_peer, streamed
 from varigain.sweep.points import combine
 
@@ -431,11 +431,11 @@ def plants_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     """With ``plant.engine = "mujoco"``: every controller on the built-in plant as well.
 
     The built-in plant runs on the robot MuJoCo runs: the balanced copy
-    (:func:`varigain.mujoco_plant.balanced`) when varigain built the MJCF, the robot as given
+    (:func:`varigain.sim.mujoco_plant.balanced`) when varigain built the MJCF, the robot as given
     when the scenario brings its own file. Returns per controller the built-in plant's
     :data:`PLANT_METRICS` (or ``failed``), and which robot they ran on.
     """
-    from varigain.mujoco_plant import balanced
+    from varigain.sim.mujoco_plant import balanced
 
     robot, changed = (exp.plant.robot, False) if exp.mjcf else balanced(exp.plant.robot)
     plant = replace(exp.plant, robot=robot)

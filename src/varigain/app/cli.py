@@ -23,7 +23,7 @@ from varigain.errors import (
     SimulationError,
     VarigainError,
 )
-from varigain.models.registry import MODELS
+from varigain.robots.registry import MODELS
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SIMULATION, EXIT_CHECKS = 0, 1, 2, 3, 4
 #: Disk a design's folder needs at most [bytes]: two JSON and Markdown files, one figure, and

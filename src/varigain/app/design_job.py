@@ -26,9 +26,9 @@ from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, pla
 from varigain.errors import ConfigError, OutputError
 from varigain.numerics import rounded
 from varigain.output import files, folders, plots
-from varigain.result import Result
 from varigain.scenario import Experiment, build
-from varigain.simulate import simulate
+from varigain.sim.result import Result
+from varigain.sim.simulate import simulate
 
 Progress = Callable[[str], None]
 #: Designs at most this many times, each on the states of every run so far.

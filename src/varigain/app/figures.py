@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from varigain.control.gains import SATURATING
-from varigain.models.task import POSE
-from varigain.result import Result
+from varigain.robots.task import POSE
 from varigain.scenario import Experiment
+from varigain.sim.result import Result
 
 # figure jobs of the current run; forked workers inherit them instead of unpickling results
 _FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []

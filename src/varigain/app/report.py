@@ -13,11 +13,11 @@ from varigain.app.wording import axes as _axes
 from varigain.app.wording import fmt as _fmt
 from varigain.app.wording import vec as _vec
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
-from varigain.models.task import AXES, POSE
 from varigain.plant.stiffness import AUTO_MOST, HL_TARGET
+from varigain.robots.task import AXES, POSE
 from varigain.scenario import Experiment
 from varigain.scenario.build import plant_stiffness
-from varigain.simulate import Controller
+from varigain.sim.simulate import Controller
 
 
 def _task_lines(exp: Experiment) -> list[str]:
@@ -434,7 +434,7 @@ def _cell(v: Any, scale: float) -> str:
 
 def _plants_section(exp: Experiment, ms: dict[str, Any], plants: dict[str, Any]) -> list[str]:
     """The main runs on MuJoCo beside the same controllers on varigain's compiled plant."""
-    from varigain.mujoco_plant import version
+    from varigain.sim.mujoco_plant import version
 
     model = (f"the scenario's own MJCF file (`{exp.mjcf}`)" if exp.mjcf else
              "an MJCF model varigain built from the robot's data (joints, inertias, armature, "

@@ -22,11 +22,11 @@ from typing import Any
 from varigain import __version__
 from varigain.app import checks, figures, report
 from varigain.errors import ConfigError, OutputError, VarigainError
-from varigain.mujoco_plant import simulate_mujoco
 from varigain.output import files, folders
-from varigain.result import ARRAYS, Result
 from varigain.scenario import Experiment
-from varigain.simulate import Controller, record_bytes, simulate
+from varigain.sim.mujoco_plant import simulate_mujoco
+from varigain.sim.result import ARRAYS, Result
+from varigain.sim.simulate import Controller, record_bytes, simulate
 
 Progress = Callable[[str], None]
 

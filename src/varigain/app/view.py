@@ -18,7 +18,7 @@ from urllib.parse import quote
 
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.output import folders, replay
-from varigain.result import Result
+from varigain.sim.result import Result
 from varigain.sweep.store import MANIFEST as STORE_MANIFEST
 from varigain.sweep.store import SIGNATURE, Store
 

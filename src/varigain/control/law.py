@@ -11,10 +11,10 @@ Per control sample, from the measured joint state (q, qd) and contact force f_m:
 
 The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. For a pose task the
 orientation rows' x, x_o and e are rotation vectors and their rates angular velocities
-(:mod:`varigain.models.task`); the gains act on them per axis as on positions. The controller
+(:mod:`varigain.robots.task`); the gains act on them per axis as on positions. The controller
 has no friction term: friction is the paper's unmodelled dynamics. For an arm with more joints
 than task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1
-J^T)^-1 (:func:`varigain.models.kernels.task_inverse`), and J's null space holds a posture with
+J^T)^-1 (:func:`varigain.dynamics.kernels.task_inverse`), and J's null space holds a posture with
 saturating joint gains of its own (:mod:`varigain.control.posture`); the square case is the
 paper's law unchanged. Near a singularity either inverse becomes a damped one
 (:mod:`varigain.control.singular`).
@@ -28,8 +28,8 @@ from numba import njit
 from varigain.control import gains as gains_kernels
 from varigain.control import room, singular
 from varigain.control.impedance import clip_acceleration, impedance_output
-from varigain.models import kernels
-from varigain.models.task import task_error
+from varigain.dynamics import kernels
+from varigain.robots.task import task_error
 
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 #: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).
@@ -256,7 +256,7 @@ def task_inverse(terms, work):
     (J or J M^-1 J^T singular, M not positive definite) the matrix is infinite, and so is the
     condition number the law computes from it (the loop's guard stops there). The loop
     compiled for a redundant robot replaces this with the same elimination traced for its
-    n and m (:func:`varigain.models.codegen.inverse_source`).
+    n and m (:func:`varigain.jit.codegen.inverse_source`).
     """
     n, m, Jinv = work.n, work.m, work.Jinv
     if n == m:

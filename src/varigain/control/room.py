@@ -20,7 +20,7 @@ window if and only if, for every joint j,
 exactly, in O(n m) with no allocation and no LP. s* < 0 says the feed-forward alone does not
 fit (the reference asks more than the drives give). A joint with no B (a row of zeros) limits
 nothing unless its own torque t_j already lies outside its window (then s* = -inf).
-Torque-limited drives (a URDF's effort limits, :meth:`varigain.models.Drives.torque_limits`)
+Torque-limited drives (a URDF's effort limits, :meth:`varigain.robots.Drives.torque_limits`)
 are the same with Km = R = 1 and no voltage limit: a constant window.
 
 The tests compare s* with a linear programme over the box's vertices
@@ -35,10 +35,10 @@ import numpy as np
 from numba import njit
 
 from varigain.errors import ConfigError
-from varigain.models import SerialChain
+from varigain.robots import SerialChain
 
 #: Rows of :attr:`varigain.bundles.LawData.room_drives`, the controller's own drive data:
-#: Km [N m/A], R [ohm], i_max [A], V_max [V] (:meth:`varigain.models.Drives.as_array`), gear.
+#: Km [N m/A], R [ohm], i_max [A], V_max [V] (:meth:`varigain.robots.Drives.as_array`), gear.
 GEAR = 4
 DRIVE_ROWS = 5
 #: Rows of :attr:`varigain.bundles.LawData.room_axes`, per task axis: the box's shape w [-],

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from varigain.models import kernels
+from varigain.dynamics import kernels
 
 #: s [m/rad] below which the law damps its inverse: 1 % of the PUMA 560's reach of 0.86 m.
 ONSET = 0.01

@@ -25,9 +25,9 @@ from varigain.design.bounds import Demand, Drives, currents, room, sampled, scal
 from varigain.design.certify import Certificate, certify
 from varigain.design.region import Region, build_region
 from varigain.errors import ConfigError
-from varigain.models import SerialChain
-from varigain.models.task import POSE
 from varigain.numerics import rounded
+from varigain.robots import SerialChain
+from varigain.robots.task import POSE
 from varigain.trajectories import Trajectory
 
 #: The method, in words, for design.json and the summary.

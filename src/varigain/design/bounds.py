@@ -26,7 +26,9 @@ import numpy as np
 
 from varigain.bundles import ModelTerms
 from varigain.design.interval import Dual, Interval, MeanValue, inverse, product
-from varigain.models import SerialChain, codegen, kernels
+from varigain.dynamics import kernels
+from varigain.jit import codegen
+from varigain.robots import SerialChain
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from varigain.design.bounds import Demand, Drives, enclosed, sampled, scale_limits
 from varigain.design.region import Region
-from varigain.models import SerialChain
+from varigain.robots import SerialChain
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ import numpy as np
 from varigain.control.room import DriveRoom, kmax_of_room
 from varigain.design import METHOD, DesignSpec, Plan
 from varigain.design.certify import Certificate, certify
-from varigain.result import Result
+from varigain.sim.result import Result
 
 
 def kmax_floor(law: DriveRoom, s: float) -> np.ndarray:

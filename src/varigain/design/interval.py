@@ -1,8 +1,8 @@
 """Interval arithmetic with outward rounding, on arrays of intervals at once.
 
 An :class:`Interval` holds lower and upper bounds as NumPy arrays of one shape: one interval
-per box of a batch, so that one pass of a kernel's Python code (:mod:`varigain.models.codegen`
-runs :func:`varigain.models.kernels.chain_terms` on any number type) encloses its outputs over
+per box of a batch, so that one pass of a kernel's Python code (:mod:`varigain.jit.codegen`
+runs :func:`varigain.dynamics.kernels.chain_terms` on any number type) encloses its outputs over
 every box. Each operation rounds its bounds outwards by one ulp (IEEE operations are correctly
 rounded to nearest, so the exact result lies within one ulp of the computed one); sine and
 cosine, which libm computes to within one ulp, by two. The enclosures are therefore rigorous,

@@ -34,8 +34,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from varigain.errors import ConfigError, UnreachableError
-from varigain.models import SerialChain
 from varigain.numerics import rounded
+from varigain.robots import SerialChain
 from varigain.trajectories import Trajectory
 
 #: Samples per metre of path and segment, and at least this many per path.

@@ -1,7 +1,7 @@
 """Pictures of the arm: a 3-D stick figure at three instants, and an animation of a run.
 
 The paper's Fig. 2 shows the robot and the plane. Here the arm is drawn from the chain's own
-kinematics (:func:`varigain.models.kernels.frames`): links as segments between the joint
+kinematics (:func:`varigain.dynamics.kernels.frames`): links as segments between the joint
 origins, the tool point with its frame (the last body's axes), the plane where the scenario
 has one, and the desired path, with equal scales on the three axes so that nothing is
 distorted. The animation (``--animate``) draws the same scene over the run.
@@ -15,9 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from varigain.models import SerialChain, kernels
+from varigain.dynamics import kernels
 from varigain.output.plots import COLOURS, animation_classes, pyplot
-from varigain.result import Result
+from varigain.robots import SerialChain
+from varigain.sim.result import Result
 
 if TYPE_CHECKING:
     from varigain.plant import PlaneContact

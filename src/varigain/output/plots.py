@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from varigain.output import files
-from varigain.result import Result
+from varigain.sim.result import Result
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -33,12 +33,13 @@ from typing import Any
 
 import numpy as np
 
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError
-from varigain.models import SerialChain, kernels
-from varigain.models.chain import Visual
 from varigain.output.pictures import task_points
 from varigain.plant import PlaneContact
-from varigain.result import Result
+from varigain.robots import SerialChain
+from varigain.robots.chain import Visual
+from varigain.sim.result import Result
 
 #: Frames per second of the replay's clips (of simulated time) [1/s].
 FPS = 30

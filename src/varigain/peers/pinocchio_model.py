@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from varigain.models import SerialChain
-from varigain.models.urdf import need_pinocchio
+from varigain.robots import SerialChain
+from varigain.robots.urdf import need_pinocchio
 
 
 def pinocchio_model(chain: SerialChain) -> tuple[Any, int]:

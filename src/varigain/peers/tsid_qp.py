@@ -13,8 +13,8 @@ gains: the bound is enforced in the solver, not designed into the law.
 
 What it does not have, and the comparison states: the impedance loop (it tracks x_d; the
 contact force is not fed back) and the friction (neither law models it). It runs in Python,
-behind :class:`varigain.external.SteppedPlant` through
-:func:`varigain.external.simulate_external`: the same plant, drives and guards as the compiled
+behind :class:`varigain.sim.external.SteppedPlant` through
+:func:`varigain.sim.external.simulate_external`: the same plant, drives and guards as the compiled
 laws. TSID is an optional dependency (``pip install 'varigain[peers]'``).
 """
 
@@ -30,9 +30,9 @@ from varigain.control import law as law_rows
 from varigain.control.gains import SATURATING
 from varigain.control.room import drive_rows, torque_window
 from varigain.errors import ConfigError, SimulationError
-from varigain.models import SerialChain
-from varigain.models.urdf import need_pinocchio
 from varigain.peers.pinocchio_model import pinocchio_model
+from varigain.robots import SerialChain
+from varigain.robots.urdf import need_pinocchio
 from varigain.trajectories import Trajectory
 
 
@@ -53,7 +53,7 @@ def need_tsid() -> Any:
 
 @dataclass(frozen=True)
 class TsidPeer:
-    """The TSID peer as a controller of :func:`varigain.external.simulate_external`.
+    """The TSID peer as a controller of :func:`varigain.sim.external.simulate_external`.
 
     Attributes:
         name: its name in the records and the report.

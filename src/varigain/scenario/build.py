@@ -15,12 +15,12 @@ from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, satura
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.control.posture import Posture
 from varigain.control.room import DriveRoom
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError, UnreachableError
-from varigain.models import SerialChain, kernels
-from varigain.models.registry import MODELS, model
-from varigain.models.task import ORIENTATION, POSE, rotation_exp
 from varigain.plant import Friction, PlaneContact, Sensor, stiffness
-from varigain.result import Result
+from varigain.robots import SerialChain
+from varigain.robots.registry import MODELS, model
+from varigain.robots.task import ORIENTATION, POSE, rotation_exp
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
@@ -32,7 +32,8 @@ from varigain.scenario.schema import (
     _describe,
     _wrap,
 )
-from varigain.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
+from varigain.sim.result import Result
+from varigain.sim.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
 from varigain.trajectories import (
     Trajectory,
     approach,
@@ -322,7 +323,7 @@ def _robot(doc: dict[str, Any]) -> SerialChain:
         if "tip" not in doc:
             raise ConfigError("robot.tip is required with robot.urdf (the link whose origin "
                               "is the tool point); it is missing")  # fmt: skip
-        from varigain.models.urdf import load_urdf
+        from varigain.robots.urdf import load_urdf
 
         locked = doc.get("locked", {})
         if not isinstance(locked, dict) or not all(
@@ -351,7 +352,7 @@ def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str,
         raise ConfigError(f"plant.mjcf: a model file is for the MuJoCo plant; set "
                           f"plant.engine = 'mujoco' (it is {engine!r})")  # fmt: skip
     if engine == "mujoco":
-        from varigain import mujoco_plant
+        from varigain.sim import mujoco_plant
 
         _wrap("plant.engine", mujoco_plant.need_mujoco)
         _wrap("plant.mjcf", lambda: mujoco_plant.MujocoPlant(plant, settings, mjcf=mjcf))

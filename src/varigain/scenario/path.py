@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError, UnreachableError
-from varigain.models import SerialChain
 from varigain.numerics import rounded
+from varigain.robots import SerialChain
 from varigain.trajectories import Trajectory
 
 #: The path is checked by IK at least every this many seconds before a run [s], and at least

@@ -12,7 +12,7 @@ from typing import Any
 
 from varigain.control.gains import SHAPES
 from varigain.errors import ConfigError
-from varigain.models.registry import MODELS
+from varigain.robots.registry import MODELS
 
 # -- the schema --------------------------------------------------------------------------------
 # A leaf is (kind, constraint, help): kind in str, float, int, bool, vector, matrix, choice;
@@ -44,7 +44,7 @@ SCHEMA: dict[str, Any] = {
         "arm": ("choice", ("right", "left"), "IK branch"),
         "elbow": ("choice", ("up", "down"), "IK branch"),
     },
-    "task": {  # what the law controls (varigain.models.task)
+    "task": {  # what the law controls (varigain.robots.task)
         "kind": ("choice", ("position", "pose"), "the tool point, or the tool's pose"),
         "frame": (
             "xyz",
@@ -101,7 +101,7 @@ SCHEMA: dict[str, Any] = {
             "choice",
             ("builtin", "mujoco"),
             "what simulates the robot: varigain's "
-            "compiled plant, or MuJoCo (varigain.mujoco_plant)",
+            "compiled plant, or MuJoCo (varigain.sim.mujoco_plant)",
         ),
         "mjcf": (
             "str",

@@ -75,7 +75,7 @@ WORKER_BYTES = 1 << 30
 
 def _workers(workers: int | None, progress: Callable[[str], None]) -> int:
     """The local workers to start: ``--workers`` checked, at most the cores and the memory."""
-    from varigain.simulate import physical_memory
+    from varigain.sim.simulate import physical_memory
 
     cores = os.cpu_count() or 1
     memory = physical_memory()
@@ -299,7 +299,7 @@ def _records_fit(base: dict[str, Any], path: Path, points: int) -> None:
     import shutil
 
     from varigain.scenario import build
-    from varigain.simulate import record_bytes
+    from varigain.sim.simulate import record_bytes
 
     exp = build(base)
     each = record_bytes(exp.settings.steps, exp.robot.dof, len(exp.robot.task_axes))

@@ -22,9 +22,9 @@ from typing import Any
 
 from varigain import metrics
 from varigain.errors import VarigainError
-from varigain.result import Result
 from varigain.scenario import Experiment, build
-from varigain.simulate import Controller, Plant, Settings, simulate, windows
+from varigain.sim.result import Result
+from varigain.sim.simulate import Controller, Plant, Settings, simulate, windows
 from varigain.sweep.points import PEERS, Point, document, is_peer
 
 
@@ -48,8 +48,8 @@ def run_peer(exp: Experiment, name: str) -> Result:
     Raises ConfigError where the peer does not apply to the scenario or is not installed,
     SimulationError where its run fails (as a law's would).
     """
-    from varigain.external import SteppedPlant, simulate_external
     from varigain.peers.tsid_qp import for_experiment, need_tsid
+    from varigain.sim.external import SteppedPlant, simulate_external
 
     assert name in PEERS, name
     peer = for_experiment(exp)
@@ -70,7 +70,7 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
     """A point's outcome: {"status": "ok", "summary": metrics} or {"status": "failed", "error"}.
 
     ``records``: run with the full records and add them as ``"npz"`` (the bytes of
-    :meth:`varigain.result.Result.save`), for ``varigain sweep --records``.
+    :meth:`varigain.sim.result.Result.save`), for ``varigain sweep --records``.
     """
     if is_peer(base, point.controller):
         return _evaluate_peer(base, point, records)
@@ -107,7 +107,7 @@ def _records(res: Result, doc: dict[str, Any]) -> dict[str, Any]:
 
 
 def _npz(res: Result) -> bytes:
-    """The bytes of :meth:`varigain.result.Result.save` of ``res``."""
+    """The bytes of :meth:`varigain.sim.result.Result.save` of ``res``."""
     buf = io.BytesIO()
     res.save(buf)
     return buf.getvalue()

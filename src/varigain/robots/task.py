@@ -41,7 +41,7 @@ from varigain.errors import ConfigError
 from varigain.numerics import sincos
 
 if TYPE_CHECKING:
-    from varigain.models.chain import SerialChain
+    from varigain.robots.chain import SerialChain
 
 #: Task kind codes for the kernels.
 POSITION, POSE = 0, 1

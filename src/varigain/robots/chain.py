@@ -8,10 +8,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from varigain.bundles import ChainData, ModelTerms
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SingularityError, UnreachableError
-from varigain.models import kernels
-from varigain.models.task import POSE, PositionTask, rotation_log, task_for
 from varigain.numerics import rounded
+from varigain.robots.task import POSE, PositionTask, rotation_log, task_for
 
 
 def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -112,7 +112,7 @@ def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def dh_placements(dh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Standard DH rows as joint placements and link frames (:mod:`varigain.models.kernels`).
+    """Standard DH rows as joint placements and link frames (:mod:`varigain.dynamics.kernels`).
 
     Returns (joints, frames), each (n, 3, 4): joint i's placement on body i-1,
     ``Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)`` (the first: ``Rz(theta_1)``), and
@@ -132,8 +132,8 @@ class SerialChain:
     """A serial arm of revolute and prismatic joints: joint placements and inertial data.
 
     A chain is written either in standard DH (``dh``), or as joint placements (``joints``,
-    what a URDF gives, :mod:`varigain.models.urdf`); the kernels read placements
-    (:mod:`varigain.models.kernels`). Each link's data are given in its link frame
+    what a URDF gives, :mod:`varigain.robots.urdf`); the kernels read placements
+    (:mod:`varigain.dynamics.kernels`). Each link's data are given in its link frame
     (``frames``): DH link frame i for a DH chain, the URDF's child link frame for a URDF one.
 
     Attributes:
@@ -476,7 +476,7 @@ class SerialChain:
         """Joint angles [rad] that put the end effector at the task position ``x`` [m].
 
         The closed form where the robot has one (``arm``, ``elbow`` pick its branch); else
-        numerical IK within the joint limits (:mod:`varigain.models.ik`) from ``seed``
+        numerical IK within the joint limits (:mod:`varigain.robots.ik`) from ``seed``
         [rad] (default the robot's :attr:`home`).
 
         Raises:
@@ -493,7 +493,7 @@ class SerialChain:
             raise self.unreachable(xv, "it lies beyond the arm's reach")
         if self.ik is not None and self.task.kind != POSE:
             return self.ik(self, xv, arm, elbow)
-        from varigain.models.ik import TOLERANCE, numerical_ik
+        from varigain.robots.ik import TOLERANCE, numerical_ik
 
         q, err = numerical_ik(self, xv, None if seed is None else self._vector("seed", seed))
         if err >= TOLERANCE:

@@ -10,9 +10,9 @@ is integrated to t_{k+1} by classical fixed-step Runge-Kutta 4 with ``plant_subs
 The contact force inside the plant is evaluated at every Runge-Kutta stage; the sensor reads it
 once per sample.
 
-This module is also the template of the kernels compiled per robot (:mod:`varigain.simulate`):
+This module is also the template of the kernels compiled per robot (:mod:`varigain.sim.simulate`):
 its source followed by the robot's generated ``model_terms`` and ``plant_terms``
-(:mod:`varigain.models.codegen`), its ``inertia_solve``, ``task_inverse`` and ``dimensions``,
+(:mod:`varigain.jit.codegen`), its ``inertia_solve``, ``task_inverse`` and ``dimensions``,
 which then replace the generic ones below. So it imports only absolute names and keeps every
 robot-dependent call behind those five. The single-step controller's kernel lives here for
 the same reason.
@@ -42,7 +42,7 @@ from varigain.bundles import (
 from varigain.control import law, room
 from varigain.control.gains import axis_potential, saturating_potential
 from varigain.control.impedance import bounded_update, impedance_update
-from varigain.models import kernels
+from varigain.dynamics import kernels
 from varigain.numerics import FASTMATH
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
@@ -60,7 +60,7 @@ OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: and margin (:class:`varigain.bundles.LawData`).
 STEP_HEADER = 18
 #: The single step's vectors live in one flat buffer, named by these slots; the offset and
-#: size of each come from a table that :mod:`varigain.step` computes from the sizes it
+#: size of each come from a table that :mod:`varigain.sim.step` computes from the sizes it
 #: declares per slot (``step.vector_sizes``), so no offset is written by hand.
 (V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_BOUND, V_FD, V_IMP,
  V_SCRATCH, V_FI, V_WS, V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(19)  # fmt: skip
@@ -375,12 +375,12 @@ def _vector(vec, table, slot):
 
 @njit(cache=True, fastmath=FASTMATH)
 def controller_step(vec, table, mats, rows, t, q, qd, f):
-    """One sample of the controller for :class:`varigain.step.ControllerStep`; returns cond_F(J).
+    """One sample of the controller for :class:`.step.ControllerStep`; returns cond_F(J).
 
     ``vec`` holds the constants and the state as vectors named by the V_ slots (``table``
     gives each one's offset and size), ``mats`` the matrix slots (JOINTS .. DES);
-    :mod:`varigain.step` packs them. Here, not in :mod:`varigain.step`, so that it is compiled
-    with the robot's model.
+    :mod:`varigain.sim.step` packs them. Here, not in the step's module, so that it is
+    compiled with the robot's model.
     Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
     anything is read out of bounds or any state changes; a torque that is not finite (a
     singular model, an overflow) returns TORQUE_NOT_FINITE before the impedance's update.

@@ -1,7 +1,7 @@
 """Numerical inverse kinematics of the task coordinates, for arms without a closed form.
 
 Damped least squares (Levenberg-Marquardt) on the task's error (for a pose the rotation
-vector of the remaining rotation, :mod:`varigain.models.task`), with the joint limits
+vector of the remaining rotation, :mod:`varigain.robots.task`), with the joint limits
 as a clamp on every step: ``dq = J^T (J J^T + lambda^2 I)^-1 e``, lambda shrinking while the
 error falls and growing when a step fails. On a redundant arm the steps are the least-norm
 ones, so the answer stays close to where the search started: the ``seed`` (the previous point
@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from varigain.models.chain import SerialChain
+    from varigain.robots.chain import SerialChain
 
 #: A solution puts the task coordinates within this distance of the target [m, rad].
 TOLERANCE = 1e-10

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from varigain import loop
 from varigain.control import law, room
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
-from varigain.loop import BAD_SHAPE, CART, LAW, M_, TORQUE_NOT_FINITE
-from varigain.models import SerialChain, kernels
-from varigain.simulate import Controller, loop_module, posture_rows
+from varigain.robots import SerialChain
+from varigain.sim import loop
+from varigain.sim.loop import BAD_SHAPE, CART, LAW, M_, TORQUE_NOT_FINITE
+from varigain.sim.simulate import Controller, loop_module, posture_rows
 from varigain.trajectories import Trajectory
 
 
@@ -32,7 +33,7 @@ def _shapes(n: int, m: int) -> list[tuple[int, int]]:
 
 
 def vector_sizes(n: int, m: int, trajectory_params: int, bound: int) -> dict[int, int]:
-    """The size of each of the single step's vectors, by slot (:data:`varigain.loop.V_HEAD` ..)."""
+    """The size of each of the single step's vectors, by slot (``loop.V_HEAD`` ..)."""
     return {
         loop.V_HEAD: loop.STEP_HEADER, loop.V_MASS: n, loop.V_INERTIA: 9 * n,
         loop.V_ARMATURE: n, loop.V_GRAVITY: 3, loop.V_TOOL: 3, loop.V_TRAJ: trajectory_params,

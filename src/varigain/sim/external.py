@@ -1,6 +1,6 @@
 """Any plant behind the same controller: a Python object that moves the robot, one sample a time.
 
-The built-in plant (:func:`varigain.simulate.simulate`) is compiled into the loop and is the
+The built-in plant (:func:`varigain.sim.simulate.simulate`) is compiled into the loop and is the
 fast path. Another engine (MuJoCo, a hardware-in-the-loop rig, a plant of your own) stands
 behind the same controller through a small protocol, :class:`ExternalPlant`:
 
@@ -10,9 +10,9 @@ behind the same controller through a small protocol, :class:`ExternalPlant`:
   varigain's drive model) for ``dt`` [s] and return the new joint state [rad, rad/s] and the
   contact force the sensor reads there.
 
-:func:`simulate_external` runs :class:`varigain.step.ControllerStep` (the very control law the
+:func:`simulate_external` runs :class:`varigain.sim.step.ControllerStep` (the very control law the
 loop runs), varigain's drives and the given plant, sample by sample in Python, and returns the
-same :class:`varigain.result.Result` as :func:`~varigain.simulate.simulate`, so metrics,
+same :class:`varigain.sim.result.Result` as :func:`~varigain.sim.simulate.simulate`, so metrics,
 figures and reports work unchanged.
 
 :class:`SteppedPlant` is the built-in plant in that form: eq. (1), M(q) qdd + C(q, qd) qd +
@@ -33,16 +33,17 @@ import numpy as np
 from numba import njit
 
 from varigain.bundles import DriveOutput, ModelTerms, Status
+from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
-from varigain.loop import _lyapunov
-from varigain.models import SerialChain, kernels
 from varigain.numerics import rounded
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.plant.sensor import Sensor, sense
-from varigain.result import Result
-from varigain.simulate import (
+from varigain.robots import SerialChain
+from varigain.sim.loop import _lyapunov
+from varigain.sim.result import Result
+from varigain.sim.simulate import (
     Controller,
     Plant,
     Settings,
@@ -50,7 +51,7 @@ from varigain.simulate import (
     plant_data,
     record_shapes,
 )
-from varigain.step import ControllerStep
+from varigain.sim.step import ControllerStep
 from varigain.trajectories import Trajectory
 
 
@@ -71,7 +72,7 @@ class Peer(Protocol):
 
     ``stepper(robot, trajectory, dt, q0)`` returns an object with ``step(t, q, qd, f_m)``, and
     ``tau`` [N m] and ``cart`` (:data:`varigain.control.law.CART_ROWS`, m) set by each step, as
-    :class:`varigain.step.ControllerStep` has them.
+    :class:`varigain.sim.step.ControllerStep` has them.
     """
 
     @property
@@ -104,8 +105,8 @@ def simulate_external(
             applied, its joint limits are guarded; the controller inverts ``controller.model``
             (default this robot). A :class:`Peer` controls this robot's model; its records
             carry no Lyapunov function (zeros).
-        controller: the law (a :class:`varigain.simulate.Controller`) or a :class:`Peer`.
-        trajectory: the desired path x_d(t), as for :func:`varigain.simulate.simulate`.
+        controller: the law (a :class:`varigain.sim.simulate.Controller`) or a :class:`Peer`.
+        trajectory: the desired path x_d(t), as for :func:`varigain.sim.simulate.simulate`.
         q0: the initial joint positions [rad].
         settings: control period, horizon and the guards' limits (default ``Settings()``).
         qd0: the initial joint velocities [rad/s] (default zero).
@@ -253,7 +254,7 @@ def _sense(plant, q, qd, work):
 
 
 class SteppedPlant:
-    """:class:`~varigain.simulate.Plant` as an :class:`ExternalPlant` (module doc).
+    """:class:`~varigain.sim.simulate.Plant` as an :class:`ExternalPlant` (module doc).
 
     Args:
         plant: the robot as it really is, its friction and its environment (its drives and

@@ -7,7 +7,7 @@ the generic kernel's own Python code once on symbolic values, in two ways, and k
 shorter result:
 
     * as polynomials in cos and sin of the joint angles and in the joint velocities
-      (:mod:`varigain.models.polynomial`): expanded, with s_i^2 = 1 - c_i^2, the terms that
+      (:mod:`varigain.jit.polynomial`): expanded, with s_i^2 = 1 - c_i^2, the terms that
       vanish for the robot's data cancel, and the rest is written as nested Horner forms.
       For the PUMA 560 that is 272 operations and three sine-cosine pairs for the plant's
       terms, where the kernel's own operations on the state number 681. The values differ
@@ -43,8 +43,9 @@ import numpy as np
 from numba.core.dispatcher import Dispatcher
 
 from varigain.bundles import ChainData, ModelTerms, TaskData
-from varigain.models import kernels, polynomial
-from varigain.models.task import POSITION
+from varigain.dynamics import kernels
+from varigain.jit import polynomial
+from varigain.robots.task import POSITION
 
 #: Arguments of every generated model function, as the loop calls it.
 SIGNATURE = "chain, task, q, qd, ws, out"

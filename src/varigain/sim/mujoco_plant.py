@@ -1,7 +1,7 @@
 """MuJoCo as a second plant: the robot's data as an MJCF model, behind the same controller.
 
-:class:`MujocoPlant` is an :class:`varigain.external.ExternalPlant`. :func:`simulate_mujoco`
-runs a scenario's controller against it through :func:`varigain.external.simulate_external`
+:class:`MujocoPlant` is an :class:`varigain.sim.external.ExternalPlant`. :func:`simulate_mujoco`
+runs a scenario's controller against it through :func:`varigain.sim.external.simulate_external`
 (the very control law of the compiled loop, one sample at a time), so the Result, metrics and
 reports are the built-in plant's.
 
@@ -49,11 +49,11 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.external import simulate_external
-from varigain.models import SerialChain
-from varigain.models.task import POSE
-from varigain.result import Result
-from varigain.simulate import Controller, Plant, Settings
+from varigain.robots import SerialChain
+from varigain.robots.task import POSE
+from varigain.sim.external import simulate_external
+from varigain.sim.result import Result
+from varigain.sim.simulate import Controller, Plant, Settings
 from varigain.trajectories import Trajectory
 
 #: Radius of the tool's contact sphere [m]: small, so that its curvature does not matter.

@@ -9,7 +9,7 @@ Conventions (SI units):
       turns about it, body ``i``'s frame is ``B_i = B_(i-1) P_i Rz(q_i)`` (q_i [rad]); a
       prismatic joint slides along it, ``B_i = B_(i-1) P_i Tz(q_i)`` (q_i [m]). Any such
       chain takes this form (a URDF joint's axis is folded into its placement,
-      :mod:`varigain.models.chain`); standard DH is the revolute case
+      :mod:`varigain.robots.chain`); standard DH is the revolute case
       ``P_i = Tz(d_(i-1)) Tx(a_(i-1)) Rx(alpha_(i-1)) Rz(theta_i)``.
     * ``joints`` rows are ``(R_i row-major (9), p_i (3), kind)``, kind 0 for a revolute joint
       and 1 for a prismatic one, as :func:`kernel_joints` makes them.
@@ -51,7 +51,7 @@ def kernel_joints(placements: np.ndarray, prismatic: object = None) -> np.ndarra
 
     Rotation entries within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double,
     and cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
-    alive in the generated kernels (:mod:`varigain.models.codegen`).
+    alive in the generated kernels (:mod:`varigain.jit.codegen`).
     """
     n = placements.shape[0]
     rot = np.array(placements[:, :, :3], dtype=float).reshape(n, 9)
@@ -180,7 +180,7 @@ def chain_terms(chain, task, q, qd, ws, out):
             armature included; c (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m];
             g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
             Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2]. A pose task's orientation rows
-            (:mod:`varigain.models.task`) have J = R_f^T w_j, jdqd = R_f^T alpha (the tool's
+            (:mod:`varigain.robots.task`) have J = R_f^T w_j, jdqd = R_f^T alpha (the tool's
             angular acceleration at qdd = 0) [rad/s^2] and p = 0; R (3, 3) = R_f^T R_tool is
             then filled, and left alone for a position task.
     """

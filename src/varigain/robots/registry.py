@@ -7,9 +7,9 @@ from dataclasses import replace
 from functools import lru_cache, partial
 
 from varigain.errors import ConfigError
-from varigain.models.chain import SerialChain
-from varigain.models.planar2 import planar2
-from varigain.models.puma560 import puma560, puma560_6
+from varigain.robots.chain import SerialChain
+from varigain.robots.planar2 import planar2
+from varigain.robots.puma560 import puma560, puma560_6
 
 
 @lru_cache(maxsize=8)
@@ -18,7 +18,7 @@ def _packaged(robot: str, tip: str) -> SerialChain:
 
     A chain is frozen, so it is safe to share; a sweep builds its scenario for every point.
     """
-    from varigain.models.urdf import load_urdf, packaged_urdf
+    from varigain.robots.urdf import load_urdf, packaged_urdf
 
     chain = load_urdf(packaged_urdf(robot), tip, name=robot)
     return replace(chain, description=_DESCRIPTIONS[robot])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.models.chain import Drives, SerialChain
+from varigain.robots.chain import Drives, SerialChain
 
 _DEG = np.pi / 180.0
 

@@ -3,13 +3,13 @@
 :func:`load_urdf` reads a URDF with Pinocchio (``pin``, the project's trusted rigid-body
 library; only the inertial values are read here first, by :mod:`.urdf_check`) and turns the
 chain from its root (or ``base``) to the link ``tip`` into a
-:class:`varigain.models.SerialChain`:
+:class:`varigain.robots.SerialChain`:
 
 * Joints off that chain (a gripper's fingers) and joints named in ``locked`` are held at a
   fixed value (their neutral value unless ``locked`` gives one). Pinocchio's
   ``buildReducedModel`` folds their bodies into the links that carry them.
 * Each remaining joint becomes a placement on its parent body and a turn about (revolute) or
-  a slide along (prismatic) the z axis of its frame (:mod:`varigain.models.kernels`): a URDF
+  a slide along (prismatic) the z axis of its frame (:mod:`varigain.dynamics.kernels`): a URDF
   joint moving about or along the unit axis a of its frame is written with a rotation Q that
   takes z to a (``Rz(q) = Q^T Rot(a, q) Q``, ``Tz(q) = Q^T Trans(q a) Q``), so the kernel
   body frame is the URDF child link's frame times Q. The link data stay in the
@@ -17,7 +17,7 @@ chain from its root (or ``base``) to the link ``tip`` into a
 * Inertias, position limits, and where the URDF has them armature (as the rotor inertia
   with a gear of 1), viscous damping and Coulomb friction. The tool point is the tip's origin.
 * Drives: a URDF has no motor data, only effort limits. The drive model then clips the torque
-  at the effort limit and has no voltage limit (:meth:`varigain.models.Drives.torque_limits`);
+  at the effort limit and has no voltage limit (:meth:`varigain.robots.Drives.torque_limits`);
   the report says so.
 
 Revolute and prismatic joints are supported (a prismatic joint's position is in m, its
@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.models.chain import Drives, SerialChain, Visual
-from varigain.models.urdf_check import check_inertials
+from varigain.robots.chain import Drives, SerialChain, Visual
+from varigain.robots.urdf_check import check_inertials
 
 
 @contextlib.contextmanager

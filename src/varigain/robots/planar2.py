@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from varigain.errors import ConfigError
-from varigain.models.chain import Drives, SerialChain
+from varigain.robots.chain import Drives, SerialChain
 
 
 def planar2(

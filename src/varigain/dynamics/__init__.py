@@ -1,0 +1,1 @@
+"""Compiled rigid-body algorithms: kinematics, dynamics and the small solvers the loop needs."""
