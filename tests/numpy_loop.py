@@ -11,8 +11,8 @@ import numpy as np
 import pinocchio as pin
 
 from varigain.control import singular
+from varigain.control.controller import posture_rows
 from varigain.scenario import Experiment
-from varigain.sim.simulate import posture_rows
 
 
 class NumpyLoop:

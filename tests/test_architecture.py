@@ -20,6 +20,7 @@ ORDER = [
     "control",
     "plant",
     "trajectories",
+    "sim/settings",
     "sim/result",
     "sim/loop",
     "sim/simulate",

@@ -113,8 +113,8 @@ def test_the_paper_metrics_are_those_of_the_golden_file(paper, paper_runs):
 
 def test_raising_the_constant_gains_saturates_the_actuators(paper, paper_runs):
     """Claim 1, second half: the constant-gain PD cannot just raise its gains (Fig. 5)."""
+    from varigain.control.controller import Controller
     from varigain.control.gains import constant_gains
-    from varigain.sim.simulate import Controller
 
     base = paper_runs["constant"].saturated.any(axis=1).mean()
     raised = Controller(

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from varigain import scenario
 from varigain.app.cli import main
 from varigain.control import law
+from varigain.control.controller import Controller
 from varigain.control.gains import feedback_bound, saturating_gains
 from varigain.control.impedance import Impedance
 from varigain.dynamics import kernels
@@ -24,7 +25,7 @@ from varigain.errors import ConfigError
 from varigain.plant import PlaneContact
 from varigain.robots.registry import URDF_MODELS, model
 from varigain.robots.task import POSE, PoseTask, rotation_exp, rotation_log, task_for
-from varigain.sim.simulate import Controller, simulate
+from varigain.sim.simulate import simulate
 from varigain.sim.step import ControllerStep
 from varigain.trajectories import hold, oriented
 

@@ -11,12 +11,15 @@ import numpy as np
 import pytest
 
 from varigain.control import law, posture, singular
+from varigain.control.controller import Controller
 from varigain.control.gains import saturating_gains
 from varigain.control.impedance import Impedance
 from varigain.dynamics import kernels
 from varigain.plant import PlaneContact
+from varigain.plant.plant import Plant
 from varigain.robots import puma560
-from varigain.sim.simulate import Controller, Plant, Settings, simulate
+from varigain.sim.settings import Settings
+from varigain.sim.simulate import simulate
 from varigain.sim.step import ControllerStep
 from varigain.trajectories import enveloped_sine, hold
 

@@ -252,15 +252,15 @@ def test_a_mismatch_from_a_scenario_reaches_the_plant_only(tmp_path):
 @pytest.mark.parametrize(
     ("position", "value", "message"),
     [
-        (0, 42, "simulate(): plant must be a varigain.sim.simulate.Plant; got int"),
+        (0, 42, "simulate(): plant must be a varigain.plant.plant.Plant; got int"),
         (
             1,
             "variable",
-            "simulate(): controller must be a varigain.sim.simulate.Controller; got str",
+            "simulate(): controller must be a varigain.control.controller.Controller; got str",
         ),
         (2, None, "simulate(): trajectory must be a varigain.trajectories.Trajectory"),
         (3, "abc", "q0 and qd0 must be real numbers of shape (3,); got 'abc'"),
-        (4, {}, "simulate(): settings must be a varigain.sim.simulate.Settings; got dict"),
+        (4, {}, "simulate(): settings must be a varigain.sim.settings.Settings; got dict"),
     ],
 )
 def test_simulate_refuses_wrong_types_with_config_error(paper, position, value, message):

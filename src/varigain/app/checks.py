@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from varigain import metrics
+from varigain.control.controller import Controller
 from varigain.control.gains import (
     CONSTANT,
     SATURATING,
@@ -28,9 +29,11 @@ from varigain.control.gains import (
     saturating_gains,
 )
 from varigain.errors import ConfigError, SimulationError
+from varigain.plant.plant import Plant
 from varigain.scenario import Experiment, apply_overrides, build
 from varigain.sim.result import Result
-from varigain.sim.simulate import WINDOW, Controller, Plant, Settings, simulate
+from varigain.sim.settings import Settings
+from varigain.sim.simulate import WINDOW, simulate
 from varigain.sweep.evaluate import in_threads, peer_summary, run_peer, streamed
 from varigain.sweep.points import combine
 

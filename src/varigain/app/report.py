@@ -12,12 +12,12 @@ from varigain.app import side_by_side
 from varigain.app.wording import axes as _axes
 from varigain.app.wording import fmt as _fmt
 from varigain.app.wording import vec as _vec
+from varigain.control.controller import Controller
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.plant.stiffness import AUTO_MOST, HL_TARGET
 from varigain.robots.task import AXES, POSE
 from varigain.scenario import Experiment
 from varigain.scenario.build import plant_stiffness
-from varigain.sim.simulate import Controller
 
 
 def _task_lines(exp: Experiment) -> list[str]:

@@ -21,12 +21,13 @@ from typing import Any
 
 from varigain import __version__
 from varigain.app import checks, figures, report
+from varigain.control.controller import Controller
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.output import files, folders
 from varigain.scenario import Experiment
 from varigain.sim.mujoco_plant import simulate_mujoco
 from varigain.sim.result import ARRAYS, Result
-from varigain.sim.simulate import Controller, record_bytes, simulate
+from varigain.sim.simulate import record_bytes, simulate
 
 Progress = Callable[[str], None]
 

@@ -113,7 +113,7 @@ def substeps_for(rate: float, period: float, most: int) -> int:
 
 def of_plant(plant: object, q: np.ndarray, period: float, normal_force: float,
              most: int) -> Stiffness:  # fmt: skip
-    """:class:`Stiffness` of a :class:`varigain.sim.simulate.Plant` at rest at ``q`` [rad]."""
+    """:class:`Stiffness` of a :class:`varigain.plant.plant.Plant` at rest at ``q`` [rad]."""
     robot = plant.robot  # type: ignore[attr-defined]
     terms = robot.terms(np.asarray(q, float), np.zeros(robot.dof))
     with np.errstate(all="ignore"):  # absurd data (1e308, 1e-320) give inf: the cap

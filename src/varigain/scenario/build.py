@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from varigain import metrics
+from varigain.control.controller import Controller
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.control.posture import Posture
@@ -18,6 +19,7 @@ from varigain.control.room import DriveRoom
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, UnreachableError
 from varigain.plant import Friction, PlaneContact, Sensor, stiffness
+from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
 from varigain.robots.registry import MODELS, model
 from varigain.robots.task import ORIENTATION, POSE, rotation_exp
@@ -33,7 +35,8 @@ from varigain.scenario.schema import (
     _wrap,
 )
 from varigain.sim.result import Result
-from varigain.sim.simulate import MAX_SUBSTEPS, Controller, Plant, Settings, check_records_fit
+from varigain.sim.settings import MAX_SUBSTEPS, Settings
+from varigain.sim.simulate import check_records_fit
 from varigain.trajectories import (
     Trajectory,
     approach,

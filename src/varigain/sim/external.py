@@ -33,24 +33,20 @@ import numpy as np
 from numba import njit
 
 from varigain.bundles import DriveOutput, ModelTerms, Status
+from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
 from varigain.numerics import rounded
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
+from varigain.plant.plant import Plant, plant_data
 from varigain.plant.sensor import Sensor, sense
 from varigain.robots import SerialChain
 from varigain.sim.loop import _lyapunov
 from varigain.sim.result import Result
-from varigain.sim.simulate import (
-    Controller,
-    Plant,
-    Settings,
-    check_records_fit,
-    plant_data,
-    record_shapes,
-)
+from varigain.sim.settings import Settings
+from varigain.sim.simulate import check_records_fit, record_shapes
 from varigain.sim.step import ControllerStep
 from varigain.trajectories import Trajectory
 
@@ -105,7 +101,7 @@ def simulate_external(
             applied, its joint limits are guarded; the controller inverts ``controller.model``
             (default this robot). A :class:`Peer` controls this robot's model; its records
             carry no Lyapunov function (zeros).
-        controller: the law (a :class:`varigain.sim.simulate.Controller`) or a :class:`Peer`.
+        controller: the law (a :class:`varigain.control.controller.Controller`) or a :class:`Peer`.
         trajectory: the desired path x_d(t), as for :func:`varigain.sim.simulate.simulate`.
         q0: the initial joint positions [rad].
         settings: control period, horizon and the guards' limits (default ``Settings()``).
@@ -254,7 +250,7 @@ def _sense(plant, q, qd, work):
 
 
 class SteppedPlant:
-    """:class:`~varigain.sim.simulate.Plant` as an :class:`ExternalPlant` (module doc).
+    """:class:`~varigain.plant.plant.Plant` as an :class:`ExternalPlant` (module doc).
 
     Args:
         plant: the robot as it really is, its friction and its environment (its drives and

@@ -48,12 +48,14 @@ from typing import Any
 
 import numpy as np
 
+from varigain.control.controller import Controller
 from varigain.errors import ConfigError
+from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
 from varigain.robots.task import POSE
 from varigain.sim.external import simulate_external
 from varigain.sim.result import Result
-from varigain.sim.simulate import Controller, Plant, Settings
+from varigain.sim.settings import Settings
 from varigain.trajectories import Trajectory
 
 #: Radius of the tool's contact sphere [m]: small, so that its curvature does not matter.

@@ -12,66 +12,42 @@ from __future__ import annotations
 
 import hashlib
 import inspect
-import os
 import re
 import threading
 import time
 import types
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from varigain.bundles import (
-    ChainData,
     ControlData,
     IntegratorData,
-    LawData,
     LoopState,
     ModelTerms,
     PlantData,
     Records,
     ReferenceData,
     Status,
-    TaskData,
 )
-from varigain.control import law, room
-from varigain.control.gains import Gains
-from varigain.control.impedance import Impedance
-from varigain.control.posture import Posture
-from varigain.control.room import DriveRoom
+from varigain.control import law
+from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError
 from varigain.jit import codegen
 from varigain.numerics import rounded
-from varigain.plant.contact import PlaneContact
-from varigain.plant.friction import Friction
-from varigain.plant.sensor import Sensor
+from varigain.plant.plant import Plant, plant_data
 from varigain.robots import SerialChain
 from varigain.robots.task import POSITION
 from varigain.sim import loop
 from varigain.sim.result import ARRAYS, Result
+from varigain.sim.settings import Settings
 from varigain.trajectories import Trajectory
 
-#: Bound on Runge-Kutta steps per control period, which keeps a run's time finite.
-MAX_SUBSTEPS = 10_000
-#: A joint speed above this [rad/s] is taken as divergence (about 10,000 rpm at the link; no
-#: arm comes near it), so an exploding state is reported as such, not as the joint limit it
-#: crosses on the way. ``Settings.max_joint_speed`` changes it.
-MAX_JOINT_SPEED = 1e3
-#: Default memory budget of a run: this fraction of the machine's physical memory.
-MEMORY_FRACTION = 0.5
 _HUGE_PAGE = 2**21  # bytes, x86-64 Linux: the records' alignment (see _records)
-
-
-def physical_memory() -> int:
-    """The machine's physical memory [bytes] (8 GiB when the system does not say)."""
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, OSError, ValueError):
-        return 8 * 2**30
 
 
 def record_shapes(samples: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
@@ -116,171 +92,6 @@ def check_records_fit(settings: Settings, n: int, m: int) -> None:
             f"the memory budget of {settings.memory_budget / 1e9:.3g} GB (max_memory_gb); "
             "shorten the horizon, lengthen the control period or raise the budget"
         )
-
-
-def posture_rows(controller: Controller, robot: SerialChain, q0: np.ndarray) -> np.ndarray:
-    """The law's posture rows (k_p,n, k_max,n, v_0,n, q_n), (4, n); (4, 0) without null space.
-
-    q_n is the controller's posture target, else the robot's posture, else ``q0``.
-    """
-    n, m = robot.dof, len(robot.task_axes)
-    if n == m:
-        return np.zeros((4, 0))
-    posture = controller.posture
-    return np.vstack([posture.gains(n).params, posture.resolve(n, robot.posture, q0)])
-
-
-@dataclass(frozen=True)
-class Controller:
-    """The paper's controller: gains of eq. (6) and the impedance of eq. (5).
-
-    Attributes:
-        name: label used in results and reports.
-        gains: constant or saturating PD gains.
-        impedance: desired impedance A, B, K.
-        force_feedforward: add the measured force J^T f_m to the torque (eq. 4).
-        model: the rigid-body model the law inverts; None: the plant's robot itself (the
-            model is exact). A different chain (same joints and task) is a model mismatch.
-        posture: the null-space posture of an arm with more joints than task rows
-            (:mod:`varigain.control.posture`); unused when they are as many.
-        room: the drives law (:class:`varigain.control.room.DriveRoom`): k_max of the
-            saturating gains follows the room the drives leave at each sample; None: the gains'
-            own k_max.
-    """
-
-    name: str
-    gains: Gains
-    impedance: Impedance
-    force_feedforward: bool = True
-    model: SerialChain | None = None
-    posture: Posture = field(default_factory=Posture)
-    room: DriveRoom | None = None
-
-    def law_data(self, model: SerialChain, dt: float, q0: np.ndarray) -> LawData:
-        """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``.
-
-        Args:
-            model: the robot the law inverts.
-            dt: the control period [s] (the impedance filter is discretised at it).
-            q0: the run's initial joint positions [rad] (a posture task's default target).
-        """
-        disc = self.impedance.discretise(dt)
-        return LawData(self.gains.kind, self.gains.shape_code, self.gains.params, disc.maps,
-                       disc.bound, self.force_feedforward, model.task.kind, disc.force_target,
-                       posture_rows(self, model, q0), *self.room_fields(model, dt))  # fmt: skip
-
-    def room_fields(self, model: SerialChain, dt: float) -> tuple:
-        """LawData's fields of the drives law, from ``follows_drives`` on, for ``model``.
-
-        Args:
-            model: the robot the law inverts.
-            dt: the control period [s].
-        """
-        if self.room is None:
-            return room.no_room(model.dof, len(model.task_axes))
-        return self.room.law_fields(model, dt)
-
-    def initial_law_state(self) -> np.ndarray:
-        """The law's state at a run's start (:func:`varigain.control.room.initial_state`)."""
-        return room.initial_state(self.gains.params[0])
-
-
-@dataclass(frozen=True)
-class Plant:
-    """What the robot really is: the model plus friction, drives and the environment.
-
-    Attributes:
-        robot: the rigid-body robot as it really is (the controller inverts
-            ``Controller.model``, by default this same one).
-        friction: joint friction (unknown to the controller).
-        contact: the environment; ``enabled=False`` for free motion.
-        drive_limits: clip currents and voltages at the drives' limits.
-        sensor: what the controller reads of the contact force (ideal by default).
-    """
-
-    robot: SerialChain
-    friction: Friction = field(default_factory=Friction)
-    contact: PlaneContact = field(default_factory=PlaneContact)
-    drive_limits: bool = True
-    sensor: Sensor = field(default_factory=Sensor)
-
-
-def plant_data(plant: Plant, chain: ChainData, task: TaskData, control_period: float) -> PlantData:
-    """The plant's bundle as the kernels read it (``chain``, ``task``: the robot's, as arrays)."""
-    robot = plant.robot
-    assert robot.drives is not None  # the callers refuse a robot without drives first
-    m = len(robot.task_axes)
-    return PlantData(chain, task, robot.gear, robot.viscous, robot.coulomb,
-                     plant.friction.as_array(), plant.friction.acts(robot.viscous, robot.coulomb),
-                     robot.drives.as_array(), plant.drive_limits, plant.contact.as_array(),
-                     plant.sensor.as_array(m, control_period))  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Sampling and guards.
-
-    Attributes:
-        horizon: simulated time [s].
-        control_period: controller sample time dt [s].
-        plant_substeps: Runge-Kutta 4 steps per control period [-].
-        max_condition: stop when the Frobenius condition number of J exceeds this [-].
-        joint_limit_guard: stop when a joint leaves its limits.
-        max_joint_speed: stop, as diverged, when a joint's speed exceeds this [rad/s].
-        max_memory_gb: memory budget of a run [GB]; None: half the physical memory.
-    """
-
-    horizon: float = 20.0
-    control_period: float = 1e-3
-    plant_substeps: int = 1
-    max_condition: float = 1e6
-    joint_limit_guard: bool = True
-    max_joint_speed: float = MAX_JOINT_SPEED
-    max_memory_gb: float | None = None
-
-    def __post_init__(self) -> None:
-        """Validate: positive finite times, a whole number of samples, substeps >= 1."""
-        for name in ("horizon", "control_period", "max_condition", "max_joint_speed"):
-            value = getattr(self, name)
-            if not np.isfinite(value) or value <= 0:
-                raise ConfigError(f"{name} must be a finite number > 0; got {value!r}")
-        if self.max_memory_gb is not None and not (
-            np.isfinite(self.max_memory_gb) and self.max_memory_gb > 0
-        ):
-            raise ConfigError(
-                f"max_memory_gb must be a finite number > 0; got {self.max_memory_gb!r}"
-            )
-        if (
-            int(self.plant_substeps) != self.plant_substeps
-            or not 1 <= self.plant_substeps <= MAX_SUBSTEPS
-        ):
-            raise ConfigError(
-                f"plant_substeps must be an integer from 1 to {MAX_SUBSTEPS}; "
-                f"got {self.plant_substeps!r}"
-            )
-        steps = self.horizon / self.control_period
-        if not steps < 1e15:  # beyond any memory; also keeps round() and int() exact
-            raise ConfigError(
-                f"horizon / control_period must be a number of samples that fits in memory; "
-                f"got {self.horizon!r} s / {self.control_period!r} s = {steps:.3g}"
-            )
-        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
-            raise ConfigError(
-                f"horizon must be a whole number of control periods; got horizon = "
-                f"{self.horizon!r} s and control_period = {self.control_period!r} s"
-            )
-
-    @property
-    def memory_budget(self) -> float:
-        """Bytes a run may use: ``max_memory_gb``, else half the physical memory."""
-        if self.max_memory_gb is not None:
-            return float(self.max_memory_gb) * 1e9
-        return MEMORY_FRACTION * physical_memory()
-
-    @property
-    def steps(self) -> int:
-        """Number of control periods in the horizon."""
-        return int(round(self.horizon / self.control_period))
 
 
 @dataclass

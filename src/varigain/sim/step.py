@@ -15,12 +15,13 @@ from __future__ import annotations
 import numpy as np
 
 from varigain.control import law, room
+from varigain.control.controller import Controller, posture_rows
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
 from varigain.robots import SerialChain
 from varigain.sim import loop
 from varigain.sim.loop import BAD_SHAPE, CART, LAW, M_, TORQUE_NOT_FINITE
-from varigain.sim.simulate import Controller, loop_module, posture_rows
+from varigain.sim.simulate import loop_module
 from varigain.trajectories import Trajectory
 
 

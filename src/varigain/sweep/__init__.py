@@ -75,7 +75,7 @@ WORKER_BYTES = 1 << 30
 
 def _workers(workers: int | None, progress: Callable[[str], None]) -> int:
     """The local workers to start: ``--workers`` checked, at most the cores and the memory."""
-    from varigain.sim.simulate import physical_memory
+    from varigain.sim.settings import physical_memory
 
     cores = os.cpu_count() or 1
     memory = physical_memory()

@@ -21,10 +21,13 @@ from functools import partial
 from typing import Any
 
 from varigain import metrics
+from varigain.control.controller import Controller
 from varigain.errors import VarigainError
+from varigain.plant.plant import Plant
 from varigain.scenario import Experiment, build
 from varigain.sim.result import Result
-from varigain.sim.simulate import Controller, Plant, Settings, simulate, windows
+from varigain.sim.settings import Settings
+from varigain.sim.simulate import simulate, windows
 from varigain.sweep.points import PEERS, Point, document, is_peer
 
 

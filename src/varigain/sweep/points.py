@@ -23,7 +23,7 @@ from varigain.errors import ConfigError, VarigainError
 from varigain.scenario import apply_overrides, build, file_fingerprints
 from varigain.scenario.documents import REFERENCED_FILES
 from varigain.scenario.overrides import toml_value
-from varigain.sim.simulate import physical_memory
+from varigain.sim.settings import physical_memory
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The controller: its gains, impedance, law, posture, singularity handling and the drives law."""
