@@ -24,7 +24,7 @@ import pytest
 
 from varigain import scenario
 from varigain.app.cli import main
-from varigain.output import replay
+from varigain.output import pictures, replay
 from varigain.sim.simulate import simulate
 
 pytest.importorskip("meshcat", reason="the view extra (meshcat) is not installed")
@@ -132,7 +132,7 @@ def test_the_replays_kinematics_are_the_chains_own(name):
     rng = np.random.default_rng(3)
     lo, hi = robot.joint_limits.T
     q = rng.uniform(lo, hi, size=(5, robot.dof))
-    tool = replay.tool_points(robot, replay.body_poses(robot, q))
+    tool = pictures.tool_points(robot, pictures.body_poses(robot, q))
     mp = robot.task.position_rows
     for k in range(len(q)):
         want = robot.position(q[k])[:mp]
@@ -326,7 +326,7 @@ def test_a_urdf_arms_meshes_sit_where_pinocchio_places_them():
         data, gdata = full.createData(), geom.createData()
         pin.forwardKinematics(full, data, qf)
         pin.updateGeometryPlacements(full, data, geom, gdata)
-        poses = replay.body_poses(robot, q[None, :])[0]
+        poses = pictures.body_poses(robot, q[None, :])[0]
         for i in files:
             g = geom.geometryObjects[i]
             v = next(v for v in mine if Path(v.file).samefile(g.meshPath))

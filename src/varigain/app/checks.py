@@ -255,7 +255,7 @@ def smoothing_check(
     others = [v for v in scales if v != own]
     plants = {v: replace(exp.plant, friction=replace(exp.plant.friction, velocity_scale=v))
               for v in others}  # fmt: skip
-    settings = {v: exp.settings_for(p) for v, p in plants.items()}
+    settings = {own: exp.settings, **{v: exp.settings_for(p) for v, p in plants.items()}}
     jobs = [
         partial(streamed, exp, plants[v], c, settings[v], _RMS)
         for v in others
@@ -266,7 +266,7 @@ def smoothing_check(
     for v in scales:
         for c in exp.controllers:
             rows[c.name].append(_baseline_row(baseline[c.name]) if v == own else next(outcomes))
-    substeps = [(settings[v] if v != own else exp.settings).plant_substeps for v in scales]
+    substeps = [settings[v].plant_substeps for v in scales]
     out: dict[str, Any] = {"scales": scales, "default": own, "tolerance": SMOOTHING_TOLERANCE,
                            "substeps": substeps, "controllers": rows}  # fmt: skip
     i, j = scales.index(own), scales.index(own / 10.0)
@@ -283,9 +283,8 @@ def smoothing_check(
     out["converged_by_controller"] = {
         n: bool(c <= SMOOTHING_TOLERANCE) for n, c in changes.items()
     }
-    out["change_to_a_tenth"] = max(changes.values(), default=0.0)  # nan wins: a failed run
-    if any(np.isnan(c) for c in changes.values()):
-        out["change_to_a_tenth"] = float("nan")
+    failed = any(np.isnan(c) for c in changes.values())  # a failed run: no change to give
+    out["change_to_a_tenth"] = float("nan") if failed else max(changes.values(), default=0.0)
     out["converged"] = all(out["converged_by_controller"].values())
     progress("  friction-smoothing convergence done")
     return out

@@ -219,14 +219,23 @@ def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor,
 def write_floor(claim: folders.Claim, exp: Experiment, f: floor.Floor, check: dict[str, Any],
                 res: Result, command: str) -> Path:  # fmt: skip
     """design.json, design.md and room.png for a drives law, committed."""
+    doc = {"scenario": exp.name, "controller": res.controller, **f.as_dict(), "check": check}
+    title = f"{exp.name}: the room of {res.controller} and its certified floor"
+    fig = plots.room_figure(res, title, floor=f.shape * max(f.s_min, 0.0))
+    text = floor_summary(exp, f, check, command, res.controller)
+    return _commit(claim, exp, doc, ("room.png", fig), text, res, command)
+
+
+def _commit(claim: folders.Claim, exp: Experiment, doc: dict[str, Any], figure: tuple[str, Any],
+            text: str, res: Result, command: str) -> Path:  # fmt: skip
+    """A design's folder written whole and committed.
+
+    design.json, the figure (its file name and the matplotlib figure), design.md, and
+    design.html with the check run's replay.
+    """
     try:
-        doc = {"scenario": exp.name, "controller": res.controller, **f.as_dict(),
-               "check": check}  # fmt: skip
         files.create(claim.tmp / "design.json", folders.strict_json(doc))
-        title = f"{exp.name}: the room of {res.controller} and its certified floor"
-        fig = plots.room_figure(res, title, floor=f.shape * max(f.s_min, 0.0))
-        plots.save(fig, claim.tmp / "room.png")
-        text = floor_summary(exp, f, check, command, res.controller)
+        plots.save(figure[1], claim.tmp / figure[0])
         files.create(claim.tmp / "design.md", text)
         runner.write_pages(exp, {res.controller: res}, text, claim.tmp, "design")
         return claim.commit({"scenario": exp.name, "command": command})
@@ -315,22 +324,14 @@ def write(
     command: str,
 ) -> Path:
     """design.json, design.md and utilisation.png into a claimed results folder, committed."""
-    try:
-        doc = {"scenario": exp.name, **d.as_dict(), "check": check}
-        files.create(claim.tmp / "design.json", folders.strict_json(doc))
-        drives = exp.robot.drives
-        assert drives is not None  # the design refused a robot without drives
-        limits = np.vstack([drives.current_limit, drives.voltage_limit])
-        title = f"{exp.name}: drive utilisation with the designed a_max"
-        fig = plots.utilisation_figure(res, d.current, d.voltage, limits, title)
-        plots.save(fig, claim.tmp / "utilisation.png")
-        text = summary(exp, d, check, command)
-        files.create(claim.tmp / "design.md", text)
-        runner.write_pages(exp, {res.controller: res}, text, claim.tmp, "design")
-        return claim.commit({"scenario": exp.name, "command": command})
-    except OSError as exc:
-        raise OutputError(f"cannot write the design to {claim.out}: "
-                          f"{exc.strerror or exc}") from None  # fmt: skip
+    doc = {"scenario": exp.name, **d.as_dict(), "check": check}
+    drives = exp.robot.drives
+    assert drives is not None  # the design refused a robot without drives
+    limits = np.vstack([drives.current_limit, drives.voltage_limit])
+    title = f"{exp.name}: drive utilisation with the designed a_max"
+    fig = plots.utilisation_figure(res, d.current, d.voltage, limits, title)
+    return _commit(claim, exp, doc, ("utilisation.png", fig), summary(exp, d, check, command),
+                   res, command)  # fmt: skip
 
 
 def _v(x: Any, digits: int = 4) -> str:

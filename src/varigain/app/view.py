@@ -20,7 +20,7 @@ from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.output import folders, replay
 from varigain.sim.result import Result
 from varigain.sweep.store import MANIFEST as STORE_MANIFEST
-from varigain.sweep.store import SIGNATURE, Store
+from varigain.sweep.store import Store
 
 #: The port a replay is served on unless --port says another.
 DEFAULT_PORT = 7070
@@ -36,9 +36,10 @@ class Replay:
 
 
 def _is_store(folder: Path) -> bool:
+    """A sweep's store, as :meth:`Store.check` reads it (which refuses any other folder)."""
     try:
-        return json.loads((folder / STORE_MANIFEST).read_text()).get("store") == SIGNATURE
-    except (OSError, ValueError, AttributeError):
+        return Store.check(folder)
+    except OutputError:
         return False
 
 

@@ -31,17 +31,34 @@ MAX_SECONDS = 8.0
 ANIMATION_SIZE, ANIMATION_DPI = (5.0, 4.4), 72
 
 
+def body_poses(robot: SerialChain, q: np.ndarray) -> np.ndarray:
+    """Each body's pose along a run, (samples, n, 4, 4), from the kernels' own kinematics."""
+    joints = robot.kernel_args()[0]
+    n = robot.dof
+    out = np.zeros((q.shape[0], n, 4, 4))
+    out[:, :, 3, 3] = 1.0
+    R, o = np.zeros((n, 3, 3)), np.zeros((n, 3))
+    for k in range(q.shape[0]):
+        kernels.frames(joints, np.ascontiguousarray(q[k], dtype=float), R, o)
+        out[k, :, :3, :3] = R
+        out[k, :, :3, 3] = o
+    return out
+
+
+def tool_points(robot: SerialChain, poses: np.ndarray) -> np.ndarray:
+    """The tool point along a run (samples, 3) [m], from the last body's poses."""
+    tool = robot.kernel_args()[6]
+    return poses[:, -1, :3, :3] @ tool + poses[:, -1, :3, 3]
+
+
 def skeleton(robot: SerialChain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The arm at ``q``: base, joint origins and tool (n + 2, 3) [m]; the last body's axes.
 
     The second value is the last body's rotation (3, 3) in the base frame.
     """
-    joints, _, _, _, _, _, tool = robot.kernel_args()
-    n = robot.dof
-    R, o = np.zeros((n, 3, 3)), np.zeros((n, 3))
-    kernels.frames(joints, np.ascontiguousarray(q, dtype=float), R, o)
-    tip = o[-1] + R[-1] @ tool
-    return np.vstack([np.zeros(3), o, tip]), R[-1]
+    poses = body_poses(robot, np.asarray(q, dtype=float)[None, :])
+    tip = tool_points(robot, poses)[0]
+    return np.vstack([np.zeros(3), poses[0, :, :3, 3], tip]), poses[0, -1, :3, :3]
 
 
 def task_points(robot: SerialChain, rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
@@ -67,15 +84,28 @@ def _scene(robot: SerialChain, results: Sequence[Result]) -> tuple[np.ndarray, f
     return centre, half
 
 
-def _plane(ax: Any, contact: PlaneContact, robot: SerialChain, centre: np.ndarray,
-           half: float) -> None:  # fmt: skip
-    """The plane n . x = h as a translucent square around the scene's centre."""
+#: A plane's frame in the base frame: (p0, u, v, n) [m].
+Frame = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def plane_frame(contact: PlaneContact, robot: SerialChain, centre: np.ndarray) -> Frame:
+    """The plane n . x = h in the base frame, as (p0, u, v, n).
+
+    p0 is its point nearest ``centre``, u and v two unit axes in it, n its unit normal
+    (u, v, n right-handed).
+    """
     n = task_points(robot, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
     n /= np.linalg.norm(n)
     p0 = centre - (centre @ n - contact.height) * n
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
-    v = np.cross(n, u)
+    return p0, u, np.cross(n, u), n
+
+
+def _plane(ax: Any, contact: PlaneContact, robot: SerialChain, centre: np.ndarray,
+           half: float) -> None:  # fmt: skip
+    """The plane n . x = h as a translucent square around the scene's centre."""
+    p0, u, v, _ = plane_frame(contact, robot, centre)
     s = np.linspace(-0.8 * half, 0.8 * half, 2)
     a, b = np.meshgrid(s, s)
     xyz = p0[:, None, None] + u[:, None, None] * a + v[:, None, None] * b

@@ -26,16 +26,16 @@ import base64
 import html
 import json
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from varigain.dynamics import kernels
 from varigain.errors import ConfigError
-from varigain.output.pictures import task_points
+from varigain.output.pictures import body_poses, plane_frame, task_points, tool_points
 from varigain.plant import PlaneContact
 from varigain.robots import SerialChain
 from varigain.robots.chain import Visual
@@ -85,26 +85,6 @@ def available() -> bool:
     return True
 
 
-def body_poses(robot: SerialChain, q: np.ndarray) -> np.ndarray:
-    """Each body's pose along a run, (samples, n, 4, 4), from the kernels' own kinematics."""
-    joints = robot.kernel_args()[0]
-    n = robot.dof
-    out = np.zeros((q.shape[0], n, 4, 4))
-    out[:, :, 3, 3] = 1.0
-    R, o = np.zeros((n, 3, 3)), np.zeros((n, 3))
-    for k in range(q.shape[0]):
-        kernels.frames(joints, np.ascontiguousarray(q[k], dtype=float), R, o)
-        out[k, :, :3, :3] = R
-        out[k, :, :3, 3] = o
-    return out
-
-
-def tool_points(robot: SerialChain, poses: np.ndarray) -> np.ndarray:
-    """The tool point along a run (samples, 3) [m], from the last body's poses."""
-    tool = robot.kernel_args()[6]
-    return poses[:, -1, :3, :3] @ tool + poses[:, -1, :3, 3]
-
-
 def meshes(robot: SerialChain) -> tuple[Visual, ...]:
     """The meshes the replay draws the arm with: () for capsules (see :data:`MESH_BUDGET`)."""
     for kind in ("visual", "collision"):
@@ -138,21 +118,18 @@ def _mesh(file: str) -> Any:
     return typed
 
 
+def _rotations(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (k, 3, 3) of three.js's (x, y, z, w) quaternions (k, 4)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(q).as_matrix()
+
+
 def _quaternions(R: np.ndarray) -> np.ndarray:
     """three.js's (x, y, z, w) of rotation matrices (..., 3, 3)."""
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(*R.shape[:-2], 4)
-
-
-def _along_y(d: np.ndarray) -> np.ndarray:
-    """A rotation (3, 3) taking three.js's cylinder axis y onto the unit vector ``d``."""
-    y = np.array([0.0, 1.0, 0.0])
-    v, c = np.cross(y, d), float(y @ d)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 
 def _matrix(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -177,17 +154,17 @@ class _Commands:
     def __init__(self) -> None:
         self.mc = need_meshcat()
         self.packed: list[bytes] = []
-
-    def send(self, command: Any) -> None:
-        import umsgpack
-
-        lowered = command.lower()
         try:  # msgpack's C packer where it is installed (Dask's): an animation is 10x faster
             import msgpack
 
-            self.packed.append(msgpack.packb(lowered, default=_ext))
+            self.pack: Callable[[Any], bytes] = partial(msgpack.packb, default=_ext)
         except ImportError:
-            self.packed.append(umsgpack.packb(lowered))
+            import umsgpack
+
+            self.pack = umsgpack.packb
+
+    def send(self, command: Any) -> None:
+        self.packed.append(self.pack(command.lower()))
 
     def path(self, *parts: str) -> Any:
         from meshcat.path import Path as McPath
@@ -268,8 +245,13 @@ def _frames(t: np.ndarray) -> np.ndarray:
     return np.minimum(np.searchsorted(t, times - 1e-12), len(t) - 1)
 
 
-def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, Any]) -> None:
-    """One law's arm, tool frame, force arrow and path; its clips join ``clips``."""
+def _arm(cmd: _Commands, scene: Scene, law: str, colour: int,
+         clips: dict[Any, Any]) -> np.ndarray:  # fmt: skip
+    """One law's arm, tool frame, force arrow and path; its clips join ``clips``.
+
+    Returns the joint origins at about 50 samples of the run (k, 3) [m], for the scene's
+    bounds.
+    """
     from meshcat.geometry import Cylinder, Sphere, triad
 
     robot, res = scene.robot, scene.runs[law]
@@ -297,7 +279,8 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
         length = float(np.linalg.norm(end))
         if length > 1e-6:
             cmd.object((law, f"body{i + 1}", "link"), Cylinder(length, radius), _material(colour))
-            cmd.place((law, f"body{i + 1}", "link"), _matrix(_along_y(end / length), end / 2))
+            turn = _rotations(_y_onto((end / length)[None, :]))[0]
+            cmd.place((law, f"body{i + 1}", "link"), _matrix(turn, end / 2))
     cmd.object((law, "tool frame"), triad(0.12 * max(robot.reach(), 0.1)))
     cmd.object((law, "force"), Cylinder(1.0, ARROW_RADIUS), _material(0xD62728))
     force = task_points(robot, res.force, np.zeros(3))[picks]
@@ -314,20 +297,16 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int, clips: dict[Any, A
     clips[cmd.path(law, "tool frame")] = tool_clip
     clips[cmd.path(law, "force")] = force_clip
     cmd.object((law, "path"), _line(tool, colour))
+    return poses[:: max(1, len(res.t) // 50), :, :3, 3].reshape(-1, 3)
 
 
 def _plane(cmd: _Commands, scene: Scene, centre: np.ndarray, half: float) -> None:
     from meshcat.geometry import Box
 
     assert scene.contact is not None
-    robot = scene.robot
-    n = task_points(robot, np.asarray(scene.contact.normal)[None, :], np.zeros(3))[0]
-    n /= np.linalg.norm(n)
-    p0 = centre - (centre @ n - scene.contact.height) * n
+    p0, u, v, n = plane_frame(scene.contact, scene.robot, centre)
     cmd.object(("plane",), Box([1.6 * half, 1.6 * half, 0.002]), _material(0x888888, 0.35))
-    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    R = np.column_stack([u, np.cross(n, u), n])  # the thin box's z along the normal
+    R = np.column_stack([u, v, n])  # the thin box's z along the normal
     cmd.place(("plane",), _matrix(R, p0 - 0.001 * n))
 
 
@@ -346,10 +325,7 @@ def commands(scene: Scene) -> list[bytes]:
                                         0x000000))  # fmt: skip
     pts = [np.zeros((1, 3)), start_tool[None, :]]
     for law, colour in zip(scene.runs, _colours(len(scene.runs)), strict=True):
-        _arm(cmd, scene, law, colour, clips)
-        res = scene.runs[law]
-        some = res.q[:: max(1, len(res.t) // 50)]
-        pts.append(body_poses(scene.robot, some)[:, :, :3, 3].reshape(-1, 3))
+        pts.append(_arm(cmd, scene, law, colour, clips))
     allp = np.vstack(pts)
     centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     half = 0.55 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + 0.05
