@@ -16,9 +16,9 @@ import time
 import numpy as np
 from numba import njit
 
+from varigain._numerics import sincos, tanh
 from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
-from varigain.numerics import sincos, tanh
 from varigain.robots import puma560
 from varigain.sim.simulate import compiled_loop
 
@@ -115,13 +115,13 @@ def main() -> None:
     n = 2_000_000
     rows = [
         ("np.tanh (glibc)", _ns(_tanh_chain(_np_tanh, 0.05), 0.05, count=n)),
-        ("varigain.numerics.tanh", _ns(_tanh_chain(tanh, 0.05), 0.05, count=n)),
+        ("varigain._numerics.tanh", _ns(_tanh_chain(tanh, 0.05), 0.05, count=n)),
         ("np.tanh, |u| < 0.625", _ns(_tanh_chain(_np_tanh, 0.005), 0.005, count=n)),
-        ("numerics.tanh, |u| < 0.625", _ns(_tanh_chain(tanh, 0.005), 0.005, count=n)),
+        ("_numerics.tanh, |u| < 0.625", _ns(_tanh_chain(tanh, 0.005), 0.005, count=n)),
         ("np.sin + np.cos (glibc)", _ns(_sincos_chain(_np_sincos), 0.7, count=n)),
-        ("varigain.numerics.sincos", _ns(_sincos_chain(sincos), 0.7, count=n)),
+        ("varigain._numerics.sincos", _ns(_sincos_chain(sincos), 0.7, count=n)),
         ("np.sin + np.cos, independent calls", _ns(_sincos_many(_np_sincos), 0.7, count=n)),
-        ("numerics.sincos, independent calls", _ns(_sincos_many(sincos), 0.7, count=n)),
+        ("_numerics.sincos, independent calls", _ns(_sincos_many(sincos), 0.7, count=n)),
         ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd)),
         ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd)),
     ]

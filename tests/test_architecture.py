@@ -11,8 +11,8 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
-    "numba_inline",
-    "numerics",
+    "_numba_inline",
+    "_numerics",
     "bundles",
     "dynamics",
     "robots",
@@ -30,7 +30,7 @@ ORDER = [
     "sim/mujoco_plant",
     "sim",
     "design",
-    "metrics",
+    "analysis",
     "output/files",
     "output/folders",
     "output/plots",
@@ -136,3 +136,14 @@ def test_the_kernel_scan_sees_a_wide_kernel(tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text("@njit(cache=True)\ndef wide(a, b, c, d, e, f, g, h, i):\n    pass\n")
     assert list(_kernels(probe)) == [("wide", 9)]
+
+
+def test_every_package_face_only_imports():
+    """A package's ``__init__.py`` serves its modules' names and defines none of its own (the
+    root's PEP 562 ``__getattr__``, which serves the API on first use, aside)."""
+    faces = [p for p in SRC.rglob("__init__.py") if p.parent != SRC]
+    assert len(faces) > 8
+    for path in faces:
+        defined = [n.name for n in ast.parse(path.read_text()).body
+                   if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)]  # fmt: skip
+        assert not defined, f"{path.relative_to(SRC)} defines {defined}"

@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import slider3
 
+from varigain._numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
 from varigain.jit import codegen, polynomial
-from varigain.numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.robots import planar2, puma560
 from varigain.sim.simulate import compiled_loop, simulate
 
@@ -296,7 +296,7 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
     src = Path(varigain.sim.loop.__file__).read_text()
     closure = {p.relative_to(p.parents[1]).as_posix() if p.parent.name == "varigain"
                else p.relative_to(p.parents[2]).as_posix() for p in codegen.import_closure(src)}  # fmt: skip
-    for needed in ("varigain/bundles.py", "varigain/numerics.py", "varigain/trajectories.py",
+    for needed in ("varigain/bundles.py", "varigain/_numerics.py", "varigain/trajectories.py",
                    "varigain/control/law.py", "varigain/dynamics/kernels.py",
                    "varigain/plant/drives.py", "varigain/__init__.py"):  # fmt: skip
         assert needed in closure, needed
@@ -305,9 +305,14 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
                   "varigain/design/bounds.py", "varigain/output/plots.py"):  # fmt: skip
         assert apart not in closure, apart
     # the scan follows `from varigain.x import y` to y when y is a module, and plain imports
-    assert codegen._imported("from varigain.dynamics import kernels\nimport varigain.numerics\n"
+    assert codegen._imported("from varigain.dynamics import kernels\nimport varigain._numerics\n"
                              "import numpy\n", "varigain") == {
-        "varigain.dynamics", "varigain.dynamics.kernels", "varigain.numerics"}  # fmt: skip
+        "varigain.dynamics", "varigain.dynamics.kernels", "varigain._numerics"}  # fmt: skip
+    # and skips what only a type checker runs
+    guarded = (
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from varigain.design import a\n"
+    )
+    assert codegen._imported(guarded, "varigain") == set()
 
 
 def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame(tmp_path,

@@ -11,10 +11,10 @@ import pytest
 from room_lp import affine_torque, lp_room, windows
 
 from varigain import scenario
+from varigain.analysis.metrics import lyapunov_increase, summary
 from varigain.control import law
 from varigain.control.room import DriveRoom
 from varigain.errors import ConfigError
-from varigain.metrics import lyapunov_increase, summary
 from varigain.sim.simulate import simulate
 from varigain.sim.step import ControllerStep
 

@@ -5,8 +5,8 @@ import pytest
 from expect import exit_2
 
 from varigain import scenario
+from varigain.analysis.metrics import streamed_summary
 from varigain.app.cli import main
-from varigain.metrics import streamed_summary
 from varigain.scenario import build
 from varigain.sim.simulate import simulate, windows
 

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from varigain.metrics import streamed_summary, summary
+from varigain.analysis.metrics import streamed_summary, summary
 from varigain.sim.simulate import windows
 
 

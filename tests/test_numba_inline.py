@@ -1,4 +1,4 @@
-"""The inliner's linear-time copy (varigain.numba_inline): in place, and the same code."""
+"""The inliner's linear-time copy (varigain._numba_inline): in place, and the same code."""
 
 import numba
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 from numba import njit
 from numba.core import inline_closurecall
 
-from varigain import numba_inline
+from varigain import _numba_inline as numba_inline
 
 
 @njit(inline="always")

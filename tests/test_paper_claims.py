@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from varigain import scenario
+from varigain.analysis.metrics import lyapunov_increase, summary
 from varigain.control.gains import eq11_bound
-from varigain.metrics import lyapunov_increase, summary
 from varigain.sim.simulate import simulate
 
 
@@ -96,7 +96,7 @@ def test_the_paper_metrics_are_those_of_the_golden_file(paper, paper_runs):
     import json
     import pathlib
 
-    from varigain.metrics import summary as metrics_summary
+    from varigain.analysis.metrics import summary as metrics_summary
 
     golden = json.loads(
         (pathlib.Path(__file__).parent / "data" / "paper_metrics.json").read_text()

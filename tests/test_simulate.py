@@ -37,7 +37,7 @@ def test_one_step_per_period_suffices_for_the_default_friction(paper):
     """With the default near-true Coulomb sign (v_s = 1e-4 rad/s) the switching is not resolved
     by the step, but the metrics are: 1 and 8 RK4 steps per period give the same steady errors
     to 1 % (measured: to four digits)."""
-    from varigain.metrics import summary
+    from varigain.analysis.metrics import summary
 
     for c in paper.controllers:
         rms = [summary(simulate(paper.plant, c, paper.trajectory, paper.q0,
@@ -197,7 +197,7 @@ def test_zero_mismatch_is_the_shared_model_run_bit_for_bit(paper, paper_runs):
 
 
 def test_a_payload_adds_its_weight_at_the_tool_and_changes_the_tracking(paper, paper_runs):
-    from varigain.metrics import summary
+    from varigain.analysis.metrics import summary
 
     robot, p = paper.robot, 0.5
     heavy = robot.with_mismatch(p)

@@ -12,7 +12,7 @@ def test_step_reproduces_the_loop_to_its_last_bits(paper, paper_runs, name):
     """Within 4 ulp of tau on every sample, and bit for bit on most.
 
     Both run :func:`varigain.control.law.control_sample`, compiled into two functions with
-    ``contract`` fast-math (numerics.FASTMATH), which lets LLVM fuse multiply-adds in each as
+    ``contract`` fast-math (_numerics.FASTMATH), which lets LLVM fuse multiply-adds in each as
     it sees fit; measured: 70 % of the paper's first 3000 samples agree exactly, the rest
     differ by 1 to 2 ulp.
     """

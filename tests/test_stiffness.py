@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from varigain import scenario
-from varigain.metrics import summary
+from varigain.analysis.metrics import summary
 from varigain.plant import PlaneContact
 from varigain.plant.stiffness import HL_TARGET, rates, substeps_for
 from varigain.sim.simulate import simulate

@@ -188,7 +188,7 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_points(tmp_path, cap
 
 def test_records_keep_each_runs_full_records_and_its_row_is_their_summary(tmp_path):
     """--records: an npz per stored row, a complete run whose metrics are the row's."""
-    from varigain.metrics import summary
+    from varigain.analysis.metrics import summary
     from varigain.sim.result import Result
 
     out = tmp_path / "s"
@@ -376,7 +376,7 @@ def test_a_peer_that_does_not_apply_is_refused_before_the_sweep_naming_why(tmp_p
 def test_tasks_hold_about_two_seconds_of_work_by_each_points_cost():
     """A peer's point (seconds) gets a task of its own, the compiled points share one; every
     point is in exactly one task, in order."""
-    from varigain.sweep import _batches
+    from varigain.sweep.engine import _batches
 
     todo = list(range(300))
     seconds = [3.0 if i % 50 == 0 else 0.03 for i in todo]
@@ -440,7 +440,7 @@ def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
 
 
 def test_local_workers_are_capped_by_the_cores_and_the_memory():
-    from varigain.sweep import _workers
+    from varigain.sweep.engine import _workers
 
     said = []
     cores = os.cpu_count() or 1

@@ -153,7 +153,7 @@ def test_two_sweeps_scatter_their_scenarios_under_keys_of_their_own():
     "controllers" entry) must not share a key, or one would run the other's."""
     from distributed import Client
 
-    from varigain.sweep import _scatter
+    from varigain.sweep.engine import _scatter
 
     a = {"robot": {"model": "puma560"}, "controllers": {"c": {}}}
     b = {"robot": {"model": "planar2"}, "controllers": {"d": {}}}

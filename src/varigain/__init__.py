@@ -5,6 +5,8 @@ inverse dynamics in Cartesian space (eq. 4) whose PD gains saturate with the err
 and an outer impedance loop (eq. 5) that bends the reference with the measured contact force.
 """
 
+from typing import TYPE_CHECKING
+
 from varigain.errors import (
     ConfigError,
     SimulationError,
@@ -15,29 +17,68 @@ from varigain.errors import (
 
 __version__ = "0.1.0"
 
-#: Names served from :mod:`varigain.robots` on first use, so that importing the package (the
-#: command's entry point does) loads neither NumPy nor numba.
-_FROM_ROBOTS = ("SerialChain", "model", "planar2", "puma560")
+if TYPE_CHECKING:  # the same names as _API, for type checkers and the API pages
+    from varigain.analysis.metrics import streamed_summary as streamed_summary
+    from varigain.analysis.metrics import summary as summary
+    from varigain.control.controller import Controller as Controller
+    from varigain.design import DesignSpec as DesignSpec
+    from varigain.plant.plant import Plant as Plant
+    from varigain.robots import SerialChain as SerialChain
+    from varigain.robots import model as model
+    from varigain.robots.planar2 import planar2 as planar2
+    from varigain.robots.puma560 import puma560 as puma560
+    from varigain.scenario import Experiment as Experiment
+    from varigain.scenario import apply_overrides as apply_overrides
+    from varigain.scenario import load_document as load_document
+    from varigain.scenario.build import build as build
+    from varigain.sim.external import simulate_external as simulate_external
+    from varigain.sim.result import Result as Result
+    from varigain.sim.settings import Settings as Settings
+    from varigain.sim.simulate import simulate as simulate
+    from varigain.sim.step import ControllerStep as ControllerStep
+
+#: The public API: each name and the module it lives in, imported on first use (PEP 562),
+#: so that importing the package (the command's entry point does) loads neither NumPy nor
+#: numba. Everything else is reachable by its module path, with no promise of stability;
+#: the design and the sweep are their packages' functions (``varigain.design.design``,
+#: ``varigain.sweep.sweep``), since a package's name cannot also be a function's.
+_API = {
+    "SerialChain": "varigain.robots",
+    "model": "varigain.robots",
+    "planar2": "varigain.robots",
+    "puma560": "varigain.robots",
+    "Experiment": "varigain.scenario",
+    "build": "varigain.scenario",
+    "load_document": "varigain.scenario",
+    "apply_overrides": "varigain.scenario",
+    "Controller": "varigain.control.controller",
+    "Plant": "varigain.plant.plant",
+    "Settings": "varigain.sim.settings",
+    "Result": "varigain.sim.result",
+    "simulate": "varigain.sim.simulate",
+    "ControllerStep": "varigain.sim.step",
+    "simulate_external": "varigain.sim.external",
+    "summary": "varigain.analysis.metrics",
+    "streamed_summary": "varigain.analysis.metrics",
+    "DesignSpec": "varigain.design",
+}
 
 
 def __getattr__(name: str) -> object:
-    """The robots' API on first use (PEP 562)."""
-    if name in _FROM_ROBOTS:
-        from varigain import robots
+    """The API's names on first use (PEP 562)."""
+    if name in _API:
+        import importlib
 
-        return getattr(robots, name)
+        return getattr(importlib.import_module(_API[name]), name)
     raise AttributeError(f"module 'varigain' has no attribute {name!r}")
 
 
 __all__ = [
     "ConfigError",
-    "SerialChain",
     "SimulationError",
     "SingularityError",
     "UnreachableError",
     "VarigainError",
     "__version__",
-    "model",
-    "planar2",
-    "puma560",
+    *_API,
 ]

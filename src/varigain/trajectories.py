@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from varigain import numba_inline
+from varigain import _numba_inline as numba_inline
 from varigain.errors import ConfigError
 
 numba_inline.apply()  # its kernels inline theirs: before any of them compiles

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import metrics
+from varigain.analysis import metrics
 from varigain.control.controller import Controller
 from varigain.control.gains import (
     CONSTANT,
@@ -165,7 +165,7 @@ def exact_model_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
       below :data:`LYAPUNOV_TOLERANCE` V(0) at the scenario's period and shrinks at least as
       dt^:data:`LYAPUNOV_MIN_ORDER` (a fitted order, or every period's rise below the
       envelope LYAPUNOV_TOLERANCE V(0) (dt / dt_0)^2). For the drives law the rise is the one
-      beyond what k_max's own rise allows (:func:`varigain.metrics.lyapunov_increase`).
+      beyond what k_max's own rise allows (:func:`varigain.analysis.metrics.lyapunov_increase`).
       The report also says where V rises: how often above its floor (and when), and by how
       much at the floor, relative to it.
     """

@@ -185,9 +185,10 @@ def _sweep(args: argparse.Namespace) -> int:
     from varigain.app import auto_design
     from varigain.sweep import study
     from varigain.sweep.points import MAX_POINTS
+    from varigain.sweep.report import redraw
 
     if args.report:
-        say(f"report in {sweep.redraw(args.report)}")
+        say(f"report in {redraw(args.report)}")
         return EXIT_OK
     plan = study.load(args.study) if args.study else None
     source = args.scenario or (plan.scenario if plan else None)

@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from varigain._numerics import rounded
 from varigain.app import runner
 from varigain.control.gains import SATURATING
 from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, plan
 from varigain.errors import ConfigError, OutputError
-from varigain.numerics import rounded
 from varigain.output import files, folders, plots
 from varigain.scenario import Experiment, build
 from varigain.sim.result import Result

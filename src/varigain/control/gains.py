@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from varigain._numerics import log_cosh, tanh_ratio
 from varigain.errors import ConfigError
-from varigain.numerics import log_cosh, tanh_ratio
 
 CONSTANT, SATURATING = 0, 1
 #: Shape functions of Remark 1, by name; the codes are what the kernels read.

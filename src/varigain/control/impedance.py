@@ -28,8 +28,8 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
+from varigain._numerics import FASTMATH, rounded
 from varigain.errors import ConfigError
-from varigain.numerics import FASTMATH, rounded
 
 
 def _spd(name: str, value: object, m: int | None) -> np.ndarray:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from varigain.control.room import DriveRoom, kmax_of_room
-from varigain.design import METHOD, DesignSpec, Plan
+from varigain.design.a_max import METHOD, DesignSpec, Plan
 from varigain.design.certify import Certificate, certify
 from varigain.sim.result import Result
 

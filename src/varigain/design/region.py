@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from varigain._numerics import rounded
 from varigain.errors import ConfigError, UnreachableError
-from varigain.numerics import rounded
 from varigain.robots import SerialChain
 from varigain.trajectories import Trajectory
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from varigain.numerics import sincos
+from varigain._numerics import sincos
 
 #: Workspace floats per link used by :func:`chain_terms`: the motion (w, u), COM, force,
 #: moment and world inertia (6), in that order.

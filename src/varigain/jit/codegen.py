@@ -173,7 +173,7 @@ class _Sym:
 
 
 def _traced_sincos(x: object) -> tuple[object, object]:
-    """:func:`varigain.numerics.sincos` as the tracers see it: one primitive, two values."""
+    """:func:`varigain._numerics.sincos` as the tracers see it: one primitive, two values."""
     return x.sincos()  # type: ignore[attr-defined]  # joint angles are always symbolic here
 
 
@@ -412,10 +412,21 @@ def _imported(source: str, package: str) -> set[str]:
     """The varigain modules ``source`` imports, by name.
 
     ``from varigain.x import y`` gives ``varigain.x`` and ``varigain.x.y`` (a file only when
-    ``y`` is a module).
+    ``y`` is a module). Imports under ``if TYPE_CHECKING:`` never run, so they do not count
+    (the package's face names its whole API there for type checkers).
     """
+    tree = ast.parse(source)
+    unrun = {
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and ast.unparse(node.test).endswith("TYPE_CHECKING")
+        for stmt in node.body
+        for inner in ast.walk(stmt)
+    }
     found: set[str] = set()
-    for node in ast.walk(ast.parse(source)):
+    for node in ast.walk(tree):
+        if id(node) in unrun:
+            continue
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

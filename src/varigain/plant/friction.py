@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from varigain._numerics import tanh
 from varigain.errors import ConfigError
-from varigain.numerics import tanh
 
 #: Which way picks Tc+ or Tc- (module doc); the index is the kernels' code.
 DIRECTIONS = ("motor", "joint")

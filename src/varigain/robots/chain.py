@@ -7,10 +7,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from varigain._numerics import rounded
 from varigain.bundles import ChainData, ModelTerms
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SingularityError, UnreachableError
-from varigain.numerics import rounded
 from varigain.robots.task import POSE, PositionTask, rotation_log, task_for
 
 

@@ -36,9 +36,9 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from numba import njit
 
+from varigain._numerics import sincos
 from varigain.bundles import TaskData
 from varigain.errors import ConfigError
-from varigain.numerics import sincos
 
 if TYPE_CHECKING:
     from varigain.robots.chain import SerialChain

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from varigain import metrics
+from varigain.analysis import metrics
 from varigain.control.controller import Controller
 from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
@@ -104,7 +104,7 @@ class Experiment:
         return {"force_target": c.impedance.force_target, "normal": self.plant.contact.normal}
 
     def summary(self, res: Result, c: Controller) -> dict[str, Any]:
-        """:func:`varigain.metrics.summary` of a run with this scenario's windows.
+        """:func:`varigain.analysis.metrics.summary` of a run with this scenario's windows.
 
         Args:
             res: the run.

@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from varigain._numerics import rounded
 from varigain.errors import ConfigError, UnreachableError
-from varigain.numerics import rounded
 from varigain.robots import SerialChain
 from varigain.trajectories import Trajectory
 

@@ -32,11 +32,11 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
+from varigain._numerics import rounded
 from varigain.bundles import DriveOutput, ModelTerms, Status
 from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
-from varigain.numerics import rounded
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque

@@ -30,6 +30,7 @@ from itertools import accumulate
 import numpy as np
 from numba import njit
 
+from varigain._numerics import FASTMATH
 from varigain.bundles import (
     ChainData,
     DriveOutput,
@@ -43,7 +44,6 @@ from varigain.control import law, room
 from varigain.control.gains import axis_potential, saturating_potential
 from varigain.control.impedance import bounded_update, impedance_update
 from varigain.dynamics import kernels
-from varigain.numerics import FASTMATH
 from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from varigain._numerics import rounded
 from varigain.bundles import (
     ControlData,
     IntegratorData,
@@ -38,7 +39,6 @@ from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError
 from varigain.jit import codegen
-from varigain.numerics import rounded
 from varigain.plant.plant import Plant, plant_data
 from varigain.robots import SerialChain
 from varigain.robots.task import POSITION
@@ -279,7 +279,7 @@ def windows(
     """The run as consecutive windows of ``window`` samples, each a Result (metrics only).
 
     Each Result views one block of records that the next window overwrites: reduce it before
-    asking for the next (as :func:`varigain.metrics.streamed_summary` does). Memory is one
+    asking for the next (as :func:`varigain.analysis.metrics.streamed_summary` does). Memory is one
     window's, whatever the horizon. Raises as :func:`simulate`, with the failing window's
     samples on the error.
 

@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 from typing import Any
 
-from varigain import metrics
+from varigain.analysis import metrics
 from varigain.control.controller import Controller
 from varigain.errors import VarigainError
 from varigain.plant.plant import Plant

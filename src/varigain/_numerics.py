@@ -17,7 +17,7 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
-from varigain import numba_inline
+from varigain import _numba_inline as numba_inline
 
 numba_inline.apply()  # before any kernel compiles: the inliner's copies in linear time
 
