@@ -22,6 +22,7 @@ ORDER = [
     "trajectories",
     "sim/settings",
     "sim/result",
+    "sim/guards",
     "sim/loop",
     "sim/simulate",
     "sim/step",
@@ -147,3 +148,29 @@ def test_every_package_face_only_imports():
         defined = [n.name for n in ast.parse(path.read_text()).body
                    if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)]  # fmt: skip
         assert not defined, f"{path.relative_to(SRC)} defines {defined}"
+
+
+def _reads_the_document(path):
+    """Lines where ``path`` reads a value out of an Experiment's source document."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        inner = node.value if isinstance(node, ast.Subscript) else None
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            inner = node.func.value if node.func.attr in ("get", "items", "keys") else None
+        if isinstance(inner, ast.Attribute) and inner.attr in ("source", "document"):
+            yield node.lineno
+
+
+def test_nothing_after_the_build_reads_a_parameter_from_the_raw_document():
+    """Below ``scenario/build`` everything is a typed field of the Experiment; its ``source``
+    document only goes whole into what builds variants (overrides, a sweep's points)."""
+    readers = {p.relative_to(SRC).as_posix(): list(_reads_the_document(p))
+               for p in SRC.rglob("*.py") if p.relative_to(SRC).parts[0] != "scenario"}  # fmt: skip
+    assert not {k: v for k, v in readers.items() if v}
+
+
+def test_the_document_scan_sees_a_read(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "a = exp.source['robot']\nb = exp.document.get('design', {})\nf(exp.source)\n"
+    )
+    assert list(_reads_the_document(probe)) == [1, 2]

@@ -88,7 +88,7 @@ def test_the_region_holds_the_paper_run(paper):
     state of the variable-gain run: positions in a box, speeds within that box's bound."""
     c = next(c for c in paper.controllers if c.name == "variable")
     res = simulate(paper.plant, c, paper.trajectory, paper.q0, paper.settings)
-    start = np.array(paper.document["robot"]["start"])
+    start = paper.start
     region = build_region(paper.robot, paper.trajectory, start, paper.settings.horizon,
                           "right", "up", 0.03, None, (res.q, res.qd))  # fmt: skip
     assert region.holds(res.q, res.qd).all()
@@ -415,14 +415,13 @@ def test_pycapacity_finds_the_sampled_scale_where_the_box_leaves_the_acceleratio
     from pycapacity.robot import acceleration_polytope
 
     from varigain import scenario
-    from varigain.app import design_job
     from varigain.design import plan
 
     exp = scenario.build(scenario.load_document("planar")[0])
     c = next(c for c in exp.controllers if c.name == "variable")
-    spec = design_job.spec_of(exp.document)
+    spec = exp.design
     res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-    p = plan(exp.robot, exp.trajectory, np.array(exp.document["robot"]["start"]),
+    p = plan(exp.robot, exp.trajectory, exp.start,
              exp.settings.horizon, ("right", "up"), np.ones(2), exp.xdd0, spec,
              (res.q, res.qd))  # fmt: skip
     offset, ratio = p.direction

@@ -42,7 +42,7 @@ def test_with_a_force_target_the_filter_settles_where_its_spring_balances_the_ta
 
 def test_without_a_target_the_filter_is_the_papers_bit_for_bit(paper, paper_runs):
     """f_d = 0 subtracts nothing: the paper's run with the key given as zero is identical."""
-    doc = scenario.apply_overrides(paper.document, ["impedance.force_target=[0.0, 0.0, 0.0]"])
+    doc = scenario.apply_overrides(paper.source, ["impedance.force_target=[0.0, 0.0, 0.0]"])
     exp = build(doc, only=["variable"])
     (c,) = exp.controllers
     res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)

@@ -180,7 +180,7 @@ def test_the_variable_law_keeps_inside_the_eq11_bound(paper, paper_runs):
 def _pressing(paper, overrides, horizon=5.0):
     """The paper scenario with the plane 3 mm above the path (checks.PRESSING_OFFSET)."""
     doc = scenario.apply_overrides(
-        paper.document,
+        paper.source,
         [f"environment.height={paper.plant.contact.height + 0.003}",
          f"simulation.horizon={horizon}", "metrics.steady_start=2.0", *overrides],
     )  # fmt: skip
@@ -194,7 +194,7 @@ def test_bounding_the_impedance_acceleration_keeps_the_variable_law_inside_a_max
     impedance.max_acceleration the whole commanded acceleration stays within a_max, as
     docs/modelling.md §2 derives, and no drive saturates.
     """
-    a_max = np.array(paper.document["controllers"]["variable"]["a_max"])
+    a_max = paper.a_max_given["variable"]
     _, _, free = _pressing(paper, [])
     assert np.abs(free.xdd_ref - free.xdd_des).max() > 10.0  # the filter's jolt
     assert np.abs(free.accel_cmd).max(axis=0)[2] > a_max[2]  # ... escapes the gains' bound

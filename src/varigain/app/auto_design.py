@@ -29,12 +29,13 @@ import numpy as np
 
 from varigain import __version__
 from varigain.app import checks
-from varigain.app.design_job import run_design, spec_of, with_a_max
+from varigain.app.design_job import run_design
 from varigain.control.gains import kmax_from_eq11
 from varigain.errors import ConfigError
 from varigain.jit import codegen
 from varigain.output import files, folders
 from varigain.scenario import Experiment, build, file_fingerprints
+from varigain.scenario.build import design_spec, with_a_max
 from varigain.sim.simulate import simulate
 
 #: Bumped whenever a cached design's meaning or content changes.
@@ -148,7 +149,7 @@ def inconsistency(record: Any, key: str, doc: dict[str, Any], exp: Experiment,
         spec = record["spec"]
     except (ValueError, TypeError, KeyError) as exc:
         return f"it is malformed ({str(exc) or type(exc).__name__})"
-    want = spec_of(doc)
+    want = design_spec(doc)
     inputs = {"margin_m": want.margin, "utilisation": want.utilisation,
               "max_force_N": want.max_force, "friction_allowance_N_m": want.friction_allowance,
               "tolerance": want.tolerance}  # fmt: skip
@@ -215,7 +216,7 @@ def resolve(
     exp = build(placeholders(doc))
     files = file_fingerprints(doc)  # each file read once
     for name in names:
-        if spec_of(doc).objective != "balanced":
+        if design_spec(doc).objective != "balanced":
             raise ConfigError(
                 f"controllers.{name}.a_max = 'auto' designs with design.objective = "
                 f"'balanced'; 'ratio' needs a_max's ratio, which 'auto' does not give"
@@ -287,7 +288,7 @@ def designed_check(
     guarantee? Returns {name: the design, with "run" (its metrics) and "sweep"}, for
     ``Experiment.designs``.
     """
-    resolved, designs = redesigned(exp.document, name, progress)
+    resolved, designs = redesigned(exp.source, name, progress)
     designed = build(resolved, only=[name])
     (c,) = designed.controllers
     progress(f"  {name} with its a_max designed from the drives ...")

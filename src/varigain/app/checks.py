@@ -30,7 +30,7 @@ from varigain.control.gains import (
 )
 from varigain.errors import ConfigError, SimulationError
 from varigain.plant.plant import Plant
-from varigain.scenario import Experiment, apply_overrides, build
+from varigain.scenario import Experiment
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import WINDOW, simulate
@@ -96,11 +96,11 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     names = [c.name for c in exp.controllers]
     axis = [("plant.friction.coulomb_scale", list(exp.sweep_scales))]
     # not validated apart: evaluate() builds each point anyway and reports one that does not
-    points = combine(exp.document, axis, [], names, validate=False)
+    points = combine(exp.source, axis, [], names, validate=False)
     rows: dict[str, dict[str, list[Any]]] = {
         c: {"steady_rms_error_m": [], "saturated_fraction": [], "failed": []} for c in names
     }
-    for p, outcome in zip(points, in_threads(exp.document, points), strict=True):
+    for p, outcome in zip(points, in_threads(exp.source, points), strict=True):
         row = rows[p.controller]
         s = outcome.get("summary", {})
         failed = p.invalid or outcome.get("error", "")
@@ -400,10 +400,10 @@ def pressing_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     height = exp.plant.contact.height + PRESSING_OFFSET
     cases: dict[str, Experiment | None] = {"as run": exp}
     if exp.controllers and exp.controllers[0].impedance.max_acceleration is None:
-        doc = apply_overrides(exp.document, [f"impedance.max_acceleration={PRESSING_BOUND}"])
+        bounded = [f"impedance.max_acceleration={PRESSING_BOUND}"]
         try:
-            cases[f"ẍ_a bounded to {PRESSING_BOUND:g} m/s²"] = build(
-                doc, only=[c.name for c in exp.controllers]
+            cases[f"ẍ_a bounded to {PRESSING_BOUND:g} m/s²"] = exp.with_overrides(
+                bounded, only=[c.name for c in exp.controllers]
             )
         except ConfigError as exc:  # the bound leaves eq. (11) no root: a finding
             cases[f"ẍ_a bounded to {PRESSING_BOUND:g} m/s²"] = None

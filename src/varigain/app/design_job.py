@@ -12,7 +12,6 @@ it).
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -23,10 +22,10 @@ import numpy as np
 from varigain._numerics import rounded
 from varigain.app import runner
 from varigain.control.gains import SATURATING
-from varigain.design import Design, DesignSpec, NoRoom, Plan, design, floor, plan
+from varigain.design import Design, NoRoom, Plan, design, floor, plan
 from varigain.errors import ConfigError, OutputError
 from varigain.output import files, folders, plots
-from varigain.scenario import Experiment, build
+from varigain.scenario import Experiment
 from varigain.sim.result import Result
 from varigain.sim.simulate import simulate
 
@@ -35,24 +34,6 @@ Progress = Callable[[str], None]
 DESIGN_ROUNDS = 3
 #: Runs of the search for the self-consistent scale (its precision: 2^-(steps - 1) of the top).
 SEARCH_STEPS = 5
-
-
-def with_a_max(doc: dict[str, Any], name: str, a_max: Any) -> dict[str, Any]:
-    """A copy of ``doc`` whose controller ``name`` has this a_max (and no kmax)."""
-    out = copy.deepcopy(doc)
-    c = out["controllers"][name]
-    c.pop("kmax", None)
-    c["a_max"] = [float(v) for v in a_max]
-    return out
-
-
-def spec_of(doc: dict[str, Any]) -> DesignSpec:
-    """The ``[design]`` table of a scenario as a :class:`DesignSpec` (defaults where absent)."""
-    d = dict(doc.get("design", {}))
-    d.pop("disturbance", None)  # a drives law's floor only (run_floor)
-    if "max_speed" in d:
-        d["max_speed"] = np.asarray(d["max_speed"], dtype=float)
-    return DesignSpec(**d)
 
 
 def pick(exp: Experiment, name: str | None) -> Any:
@@ -97,18 +78,16 @@ def run_design(
     if c.room is not None:
         raise ConfigError(f"design: controllers.{c.name}.a_max is 'drives', which has no "
                           "constant a_max: run_floor certifies its floor")  # fmt: skip
-    doc_c = exp.document.get("controllers", {}).get(c.name, {})
     m = len(exp.robot.task_axes)
-    ratio = np.broadcast_to(np.asarray(doc_c.get("a_max", 1.0), dtype=float), (m,))
-    spec = spec_of(exp.document)
-    start, branch = _start_branch(exp)
+    ratio = exp.a_max_given.get(c.name, np.ones(m))
+    spec, start, branch = exp.design, exp.start, exp.branch
 
     def plan_on(visited: tuple[np.ndarray, np.ndarray] | None) -> Plan:
         return plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, ratio,
                     exp.xdd0, spec, visited)  # fmt: skip
 
     def run_with(a_max: np.ndarray) -> Result:
-        designed = build(with_a_max(exp.document, c.name, a_max), only=[c.name])
+        designed = exp.with_a_max(c.name, a_max)
         (cd,) = designed.controllers
         return simulate(designed.plant, cd, designed.trajectory, designed.q0, designed.settings)
 
@@ -141,10 +120,8 @@ def run_design(
         )
     p, res = best
     if given is None:  # every saturating controller's a_max the scenario gives as numbers
-        ctrls = exp.document.get("controllers", {})
-        given = {k.name: np.asarray(ctrls[k.name]["a_max"], float) for k in exp.controllers
-                 if k.gains.kind == SATURATING
-                 and isinstance(ctrls.get(k.name, {}).get("a_max"), list)}  # fmt: skip
+        given = {k.name: exp.a_max_given[k.name] for k in exp.controllers
+                 if k.gains.kind == SATURATING and k.name in exp.a_max_given}  # fmt: skip
     # the certificate's scale may come out below the search's: its run is then slower, and
     # its path lies between those of the slower runs the search accepted, so the region
     # holds them all
@@ -178,12 +155,6 @@ def run_design(
     return d, check, res
 
 
-def _start_branch(exp: Experiment) -> tuple[np.ndarray, tuple[str, str]]:
-    robot = exp.document["robot"]
-    start = np.asarray(robot["start"], dtype=float)
-    return start, (robot.get("arm", "right"), robot.get("elbow", "up"))
-
-
 def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor, dict[str, Any],
                                                                       Result]:  # fmt: skip
     """The certified floor of a drives law's room (:mod:`varigain.design.floor`), and its check.
@@ -193,11 +164,11 @@ def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor,
     claim on every sample the certificate covers.
     """
     law = c.room
-    spec = replace(spec_of(exp.document), utilisation=law.utilisation)
-    start, branch = _start_branch(exp)
+    spec = replace(exp.design, utilisation=law.utilisation)
+    start, branch = exp.start, exp.branch
     progress(f"  a run of {c.name} for the region's joint speeds ...")
     res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
-    around = floor.centre_bound(law, exp.xdd0, exp.document.get("design", {}).get("disturbance"))
+    around = floor.centre_bound(law, exp.xdd0, exp.disturbance)
     try:
         p = plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, law.shape,
                  exp.xdd0, spec, (res.q, res.qd), around=around)  # fmt: skip

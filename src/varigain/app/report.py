@@ -41,17 +41,6 @@ def _joints(exp: Experiment) -> str:
     return "(" + ", ".join(str(j + 1) for j in range(exp.robot.dof)) + ")"
 
 
-def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
-    rows: list[tuple[str, Any]] = []
-    for key, value in doc.items():
-        path = f"{prefix}.{key}" if prefix else key
-        if isinstance(value, dict):
-            rows.extend(_flatten(value, path))
-        else:
-            rows.append((path, value))
-    return rows
-
-
 @dataclass(frozen=True)
 class Checks:
     """What the checks beside the main runs found (each ``{}`` when not run)."""
@@ -813,7 +802,7 @@ def _choices(exp: Experiment) -> list[str]:
     out = ["## Modelling choices", "",
            "Every value of the scenario as run (after `--set` overrides):", "",
            "| key | value |", "|---|---|"]  # fmt: skip
-    for key, value in _flatten(exp.document):
+    for key, value in exp.listing():
         out.append(f"| `{key}` | `{value}` |")
     for name, kmax in exp.kmax.items():
         out.append(f"| k_max of `{name}` from eq. (11) [m/s²] | `{_vec(kmax, 1, 5)}` |")

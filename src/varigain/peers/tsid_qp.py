@@ -91,7 +91,7 @@ def for_experiment(exp: Any) -> TsidPeer:
         raise ConfigError(f"the TSID peer needs a square position task; the robot has "
                           f"{robot.dof} joints and {len(robot.task_axes)} task axes "
                           f"({robot.task.position_rows} of them positions)")  # fmt: skip
-    utilisation = float(exp.document.get("design", {}).get("utilisation", 0.9))
+    utilisation = exp.design.utilisation
     return TsidPeer("tsid", np.asarray(kp, float), utilisation, model=robot)
 
 

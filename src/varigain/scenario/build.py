@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import inspect
 import json
 from collections.abc import Callable, Sequence
@@ -16,6 +17,7 @@ from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, satura
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.control.posture import Posture
 from varigain.control.room import DriveRoom
+from varigain.design.a_max import DesignSpec
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, UnreachableError
 from varigain.plant import Friction, PlaneContact, Sensor, stiffness
@@ -54,7 +56,10 @@ class Experiment:
 
     name: str
     description: str
-    document: dict[str, Any]
+    #: the validated document it was built from (after ``--set``): only for building its
+    #: variants (:meth:`with_overrides`, :meth:`with_a_max`, a sweep's points), never read
+    #: for a parameter, which is a typed field of its own here
+    source: dict[str, Any]
     robot: SerialChain
     q0: np.ndarray
     trajectory: Trajectory
@@ -72,12 +77,47 @@ class Experiment:
     engine: str = "builtin"
     #: the MuJoCo plant's MJCF file, when the scenario gives one of its own
     mjcf: str | None = None
+    #: the scenario fixes the plant's step (``plant_step`` or ``plant_substeps``)
+    step_fixed: bool = False
+    #: ``robot.start``, the path's start [m] (task position rows), and the IK branch
+    #: (``robot.arm``, ``robot.elbow``) the start was solved on
+    start: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    branch: tuple[str, str] = ("right", "up")
+    #: ``[design]`` as the design takes it (defaults where absent), and the disturbance bound
+    #: a drives law's floor holds (``design.disturbance``; None: the law's own bound)
+    design: DesignSpec = field(default_factory=DesignSpec)
+    disturbance: Any = None
+    #: each controller's a_max as the scenario gives it in numbers [m/s^2], per task axis
+    #: (controllers whose a_max is "drives", "auto" or absent are not here)
+    a_max_given: dict[str, np.ndarray] = field(default_factory=dict)
 
-    @property
-    def step_fixed(self) -> bool:
-        """The scenario fixes the plant's step (``plant_step`` or ``plant_substeps``)."""
-        sim = self.document.get("simulation", {})
-        return "plant_step" in sim or "plant_substeps" in sim
+    def with_overrides(self, overrides: Sequence[str], only: Sequence[str] | None = None
+                       ) -> Experiment:  # fmt: skip
+        """This scenario built again with ``--set`` style overrides (``key=value``).
+
+        Args:
+            overrides: the overrides, as ``--set`` takes them.
+            only: the controllers to keep (None: every one).
+        """
+        from varigain.scenario.overrides import apply_overrides
+
+        return build(
+            apply_overrides(self.source, list(overrides)),
+            only=None if only is None else list(only),
+        )
+
+    def with_a_max(self, name: str, a_max: object) -> Experiment:
+        """This scenario with controller ``name`` alone, its a_max set (and its kmax dropped).
+
+        Args:
+            name: the controller.
+            a_max: its new a_max [m/s^2], one value per task axis.
+        """
+        return build(with_a_max(self.source, name, a_max), only=[name])
+
+    def listing(self) -> list[tuple[str, Any]]:
+        """Every value of the scenario as run, as (dotted key, value) rows in document order."""
+        return _flatten(self.source)
 
     def settings_for(self, plant: Plant) -> Settings:
         """The settings of a run on ``plant``, another plant than the scenario's own.
@@ -251,10 +291,15 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         )
     sweep = checked.get("sweep", {})
     engine, mjcf = _engine(checked.get("plant", {}), plant, settings)
+    robot_doc = checked["robot"]
+    design = checked.get("design", {})
+    numbers = {k: controllers_doc[k]["a_max"] for k in ctrl_checked
+               if not isinstance(controllers_doc[k].get("a_max", "absent"), str)}  # fmt: skip
+    given = {k: np.broadcast_to(np.asarray(v, float), (m,)).copy() for k, v in numbers.items()}
     return Experiment(
         name=checked.get("name", "scenario"),
         description=checked.get("description", ""),
-        document=doc,
+        source=doc,
         robot=robot,
         q0=q0,
         trajectory=trajectory,
@@ -268,7 +313,42 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         xdd0=xdd0,
         engine=engine,
         mjcf=mjcf,
+        step_fixed="plant_step" in sim or "plant_substeps" in sim,
+        start=np.asarray(robot_doc["start"], dtype=float),
+        branch=(robot_doc.get("arm", "right"), robot_doc.get("elbow", "up")),
+        design=_wrap("design", lambda: design_spec(checked)),
+        disturbance=design.get("disturbance"),
+        a_max_given=given,
     )
+
+
+def with_a_max(doc: dict[str, Any], name: str, a_max: Any) -> dict[str, Any]:
+    """A copy of ``doc`` whose controller ``name`` has this a_max (and no kmax)."""
+    out = copy.deepcopy(doc)
+    c = out["controllers"][name]
+    c.pop("kmax", None)
+    c["a_max"] = [float(v) for v in a_max]
+    return out
+
+
+def design_spec(doc: dict[str, Any]) -> DesignSpec:
+    """The ``[design]`` table of a scenario as a :class:`DesignSpec` (defaults where absent)."""
+    d = dict(doc.get("design", {}))
+    d.pop("disturbance", None)  # a drives law's floor only (Experiment.disturbance)
+    if "max_speed" in d:
+        d["max_speed"] = np.asarray(d["max_speed"], dtype=float)
+    return DesignSpec(**d)
+
+
+def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for key, value in doc.items():
+        path = f"{prefix}.{key}" if prefix else key
+        if isinstance(value, dict):
+            rows.extend(_flatten(value, path))
+        else:
+            rows.append((path, value))
+    return rows
 
 
 def _task(robot: SerialChain, doc: Any) -> tuple[SerialChain, dict[str, Any]]:
