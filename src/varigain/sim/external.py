@@ -32,7 +32,6 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from varigain._numerics import rounded
 from varigain.bundles import DriveOutput, ModelTerms, Status
 from varigain.control.controller import Controller
 from varigain.dynamics import kernels
@@ -43,6 +42,8 @@ from varigain.plant.friction import friction_torque
 from varigain.plant.plant import Plant, plant_data
 from varigain.plant.sensor import Sensor, sense
 from varigain.robots import SerialChain
+from varigain.robots.task import POSITION
+from varigain.sim.guards import guard, reason, where
 from varigain.sim.loop import _lyapunov
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
@@ -142,21 +143,19 @@ def simulate_external(
     drives, gear = robot.drives.as_array(), robot.gear
     delivered = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
     tau, volt, amp, sat = delivered
-    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     dt = settings.control_period
-    status, count = Status.OK, samples
+    status, count, last_cond = Status.OK, samples, np.nan
     wall = time.perf_counter()
     for k in range(samples):
         t = k * dt
-        # the compiled loop's guards, in its order, on the sample just recorded
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
-        singular = False
+        cond = 0.0  # within the bound unless the law says otherwise
         if finite:
             sense(s_params, s_state, s_rng, f, sensed)
             try:
                 step.step(t, q, qd, sensed)
             except SingularityError:
-                singular = True
+                cond = getattr(step, "condition", np.inf)
         drive_output(drives, gear, drive_limits, step.tau, qd, delivered)
         out["t"][k] = t
         out["q"][k], out["qd"][k], out["force"][k] = q, qd, f
@@ -164,15 +163,11 @@ def simulate_external(
         out["voltage"][k], out["current"][k], out["saturation"][k] = volt, amp, sat
         out["cart"][k] = step.cart
         out["des"][k] = trajectory.at(t)
-        if not finite:
-            status = Status.NON_FINITE
-        elif np.abs(qd).max() > settings.max_joint_speed:
-            status = Status.DIVERGED
-        elif settings.joint_limit_guard and np.any((q < lo) | (q > hi)):
-            status = Status.JOINT_LIMIT
-        elif singular:
-            status = Status.SINGULAR
+        # the compiled loop's guards, on the sample just recorded
+        status = Status(guard(q, qd, cond, settings.max_joint_speed, settings.joint_limit_guard,
+                              robot.joint_limits, settings.max_condition))  # fmt: skip
         if status != Status.OK:
+            last_cond = cond
             count = k + 1
             break
         if k == samples - 1:
@@ -186,14 +181,23 @@ def simulate_external(
         g = controller.gains
         _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
                   out["lyapunov"], count)  # fmt: skip
-    result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
-                              status.message)  # fmt: skip
-    if status != Status.OK:
-        raise SimulationError(
-            f"{controller.name}: {status.message} at t = {result.t[-1]:.4f} s, q = "
-            f"{rounded(result.q[-1])} rad (sample {count - 1})",
-            result,
+    message = (
+        ""
+        if status == Status.OK
+        else reason(
+            status,
+            out["qd"][count - 1],
+            last_cond,
+            settings.max_joint_speed,
+            settings.max_condition,
         )
+    )
+    result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
+                              message)  # fmt: skip
+    if status != Status.OK:
+        unit = "m" if model.task.kind == POSITION else "m, then rad"
+        at = where(result.t[-1], result.q[-1], result.x[-1], unit, count - 1)
+        raise SimulationError(f"{controller.name}: {message} {at}", result)
     return result
 
 

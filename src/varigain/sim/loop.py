@@ -37,7 +37,6 @@ from varigain.bundles import (
     LawData,
     LawWork,
     ModelTerms,
-    Status,
     TaskData,
 )
 from varigain.control import law, room
@@ -48,12 +47,9 @@ from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.plant.sensor import read
+from varigain.sim.guards import OK, guard
 from varigain.trajectories import reference_at
 
-#: Stop reasons of a run, as plain ints for the kernels (:class:`varigain.bundles.Status`
-#: words them). DIVERGED is a finite state whose joint speed passed the run's bound: an
-#: explosion, which must not be reported as the joint limit it crosses on the way.
-OK, NON_FINITE, SINGULAR, JOINT_LIMIT, DIVERGED = (int(s) for s in Status)
 #: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
 #: feedforward, number of trajectory parameters, task kind, then the drives law's flag,
 #: utilisation, dwell, rise, rise budget, observer gain, 1 / dt and its governor's rate, floor
@@ -226,7 +222,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     law_data, phi, gamma = control.law, control.phi, control.gamma
     shared = control.model_is_plant
     traj_kind, traj_params = reference.kind, reference.params
-    dt, nsub, max_cond, max_speed, qlim, guard = integrator
+    dt, nsub, max_cond, max_speed, qlim, limit_guard = integrator
     (t_out, q_out, qd_out, cart_out, des_out, f_out, taucmd_out, tau_out, volt_out, amp_out,
      sat_out, _) = records  # fmt: skip
     q, qd, state, sensor_state, rng, law_state = loop_state  # carried across windows
@@ -312,18 +308,9 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
             for row in range(law.CART_ROWS):
                 cart_out[k, row, r] = cart[row, r]
         # guards on the sample just recorded, so the offending state is the last one kept
-        for i in range(n):
-            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
-                return NON_FINITE, k + 1
-        for i in range(n):
-            if abs(qd[i]) > max_speed:
-                return DIVERGED, k + 1
-        if guard:
-            for i in range(n):
-                if q[i] < qlim[i, 0] or q[i] > qlim[i, 1]:
-                    return JOINT_LIMIT, k + 1
-        if not cond <= max_cond:
-            return SINGULAR, k + 1
+        stop = guard(q, qd, cond, max_speed, limit_guard, qlim, max_cond)
+        if stop != OK:
+            return stop, k + 1
         if k0 + k == last:
             break
         for r in range(m):

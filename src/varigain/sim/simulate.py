@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from varigain._numerics import rounded
 from varigain.bundles import (
     ControlData,
     IntegratorData,
@@ -43,6 +42,7 @@ from varigain.plant.plant import Plant, plant_data
 from varigain.robots import SerialChain
 from varigain.robots.task import POSITION
 from varigain.sim import loop
+from varigain.sim.guards import reason, where
 from varigain.sim.result import ARRAYS, Result
 from varigain.sim.settings import Settings
 from varigain.trajectories import Trajectory
@@ -199,13 +199,8 @@ def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
     )
     if status != Status.OK:
         unit = "m" if prep.bundles[1].task.kind == POSITION else "m, then rad"
-        where = (
-            f"at t = {result.t[-1]:.4f} s, q = {rounded(result.q[-1])} rad, "
-            f"x = {rounded(result.x[-1])} {unit}"
-        )
-        raise SimulationError(
-            f"{prep.controller}: {message} {where} (sample {k0 + count - 1})", result
-        )
+        at = where(result.t[-1], result.q[-1], result.x[-1], unit, k0 + count - 1)
+        raise SimulationError(f"{prep.controller}: {message} {at}", result)
     return result
 
 
@@ -337,22 +332,12 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
 
 
 def _message(status: int, out: dict[str, np.ndarray], count: int, prep: _Prepared) -> str:
-    """Why the loop stopped, in words, from its status and the last recorded state."""
-    reason = Status(status)
-    if reason == Status.DIVERGED:
-        qd = out["qd"][count - 1]
-        j = int(np.argmax(np.abs(qd)))
-        return (
-            f"{reason.message} (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds max_joint_speed "
-            f"= {prep.settings.max_joint_speed:g} rad/s)"
-        )
-    if reason == Status.SINGULAR:
-        cond = _condition(prep.bundles[1], out["q"][count - 1])
-        return (
-            f"{reason.message} (condition number cond_F(J) = {cond:.3g} exceeds "
-            f"max_condition = {prep.settings.max_condition:.3g})"
-        )
-    return reason.message
+    """Why the loop stopped, in words (:func:`varigain.sim.guards.reason`)."""
+    if status == Status.OK:
+        return ""
+    q, qd = out["q"][count - 1], out["qd"][count - 1]
+    cond = _condition(prep.bundles[1], q) if status == Status.SINGULAR else np.nan
+    return reason(status, qd, cond, prep.settings.max_joint_speed, prep.settings.max_condition)
 
 
 def _condition(control: ControlData, q: np.ndarray) -> float:

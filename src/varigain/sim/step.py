@@ -144,6 +144,9 @@ class ControllerStep:
         self.robot = robot
         self.n, self.m = robot.dof, len(robot.task_axes)
         self.max_condition = float(max_condition)
+        #: cond_F(J) of the last :meth:`step` (NaN before the first), which a
+        #: SingularityError's message and the external loop's stop message give
+        self.condition = float("nan")
         self._vec, self._table, self._mats = _pack(
             robot, controller, trajectory, control_period, robot.home if start is None else start
         )
@@ -199,6 +202,7 @@ class ControllerStep:
         except TypeError:  # not float64 C arrays or a real t: convert, or say what is wrong
             t, q, qd, force = self._convert(t, q, qd, force)
             cond = self._kernel(self._vec, self._table, self._mats, self._rows, t, q, qd, force)
+        self.condition = cond
         if 0.0 <= cond <= self.max_condition:
             return self.tau
         if cond == TORQUE_NOT_FINITE:
