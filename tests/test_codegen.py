@@ -15,6 +15,7 @@ from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
 from varigain.jit import codegen, polynomial
 from varigain.robots import planar2, puma560
+from varigain.robots.task import POSITION
 from varigain.sim.simulate import compiled_loop, simulate
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -28,6 +29,35 @@ def _terms(fn, robot, q, qd):
                      np.zeros(m), np.eye(3))  # fmt: skip
     fn(robot.kernel_data(), robot.task.data(), q, qd, kernels.workspace(n), out)
     return out
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_chain_terms_runs_on_intervals_as_its_contract_says(name):
+    """varigain.jit's contract: chain_terms takes any number type with arithmetic, comparisons
+    and .sincos(). Symbols and polynomials are tested by the modules generated from them
+    (below); here the design's intervals: at a point they enclose the compiled kernel's terms,
+    within rounding."""
+    from varigain.design.interval import Interval
+
+    robot = ROBOTS[name]
+    n, m = robot.dof, len(robot.task_axes)
+    rng = np.random.default_rng(7)
+    lo, hi = robot.joint_limits.T
+    q, qd = rng.uniform(lo, hi), rng.uniform(-1.0, 1.0, n)
+    compiled = _terms(kernels.chain_terms, robot, q, qd)
+    boxed = [np.array([Interval(v) for v in x], dtype=object) for x in (q, qd)]
+    out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
+                       ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
+    ws = np.empty(kernels.STRIDE * n, dtype=object)
+    codegen.chain_terms_twin()(robot.kernel_data(), robot.task.data(), *boxed, ws, out)
+    for field, exact, box in zip(ModelTerms._fields, compiled, out, strict=True):
+        if field == "R" and robot.task.kind == POSITION:  # only a pose task's kernel writes R
+            continue
+        lows = np.vectorize(lambda b: float(Interval._of(b).lo))(box)
+        highs = np.vectorize(lambda b: float(Interval._of(b).hi))(box)
+        scale = 1e-12 * max(1.0, np.abs(exact).max())
+        assert np.all(lows <= exact + scale) and np.all(exact - scale <= highs), field
+        assert np.all(highs - lows <= scale), field
 
 
 @pytest.mark.parametrize("name", ROBOTS)
