@@ -174,3 +174,19 @@ def test_the_document_scan_sees_a_read(tmp_path):
         "a = exp.source['robot']\nb = exp.document.get('design', {})\nf(exp.source)\n"
     )
     assert list(_reads_the_document(probe)) == [1, 2]
+
+
+def test_the_api_served_on_first_use_is_what_the_type_checkers_see():
+    """varigain's face names its API twice: in _API (at run time) and under TYPE_CHECKING (for
+    mypy and the API page); both must give the same objects."""
+    import importlib
+
+    import varigain
+
+    tree = ast.parse((SRC / "__init__.py").read_text())
+    (block,) = [n for n in tree.body if isinstance(n, ast.If)
+                and ast.unparse(n.test) == "TYPE_CHECKING"]  # fmt: skip
+    typed = {a.name: node.module for node in block.body for a in node.names}
+    assert set(typed) == set(varigain._API)
+    for name, module in typed.items():
+        assert getattr(varigain, name) is getattr(importlib.import_module(module), name), name

@@ -25,6 +25,7 @@ from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
 from varigain.robots.registry import MODELS, model
 from varigain.robots.task import ORIENTATION, POSE, rotation_exp
+from varigain.scenario.overrides import apply_overrides
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
@@ -99,8 +100,6 @@ class Experiment:
             overrides: the overrides, as ``--set`` takes them.
             only: the controllers to keep (None: every one).
         """
-        from varigain.scenario.overrides import apply_overrides
-
         return build(
             apply_overrides(self.source, list(overrides)),
             only=None if only is None else list(only),
@@ -316,7 +315,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         step_fixed="plant_step" in sim or "plant_substeps" in sim,
         start=np.asarray(robot_doc["start"], dtype=float),
         branch=(robot_doc.get("arm", "right"), robot_doc.get("elbow", "up")),
-        design=_wrap("design", lambda: design_spec(checked)),
+        design=design_spec(checked),  # its messages name the key: "design.margin must ..."
         disturbance=design.get("disturbance"),
         a_max_given=given,
     )

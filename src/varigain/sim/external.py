@@ -144,7 +144,7 @@ def simulate_external(
     delivered = DriveOutput(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.uint8))
     tau, volt, amp, sat = delivered
     dt = settings.control_period
-    status, count, last_cond = Status.OK, samples, np.nan
+    status, count = Status.OK, samples
     wall = time.perf_counter()
     for k in range(samples):
         t = k * dt
@@ -155,7 +155,7 @@ def simulate_external(
             try:
                 step.step(t, q, qd, sensed)
             except SingularityError:
-                cond = getattr(step, "condition", np.inf)
+                cond = getattr(step, "condition", np.nan)  # a peer may not say
         drive_output(drives, gear, drive_limits, step.tau, qd, delivered)
         out["t"][k] = t
         out["q"][k], out["qd"][k], out["force"][k] = q, qd, f
@@ -167,7 +167,6 @@ def simulate_external(
         status = Status(guard(q, qd, cond, settings.max_joint_speed, settings.joint_limit_guard,
                               robot.joint_limits, settings.max_condition))  # fmt: skip
         if status != Status.OK:
-            last_cond = cond
             count = k + 1
             break
         if k == samples - 1:
@@ -181,17 +180,8 @@ def simulate_external(
         g = controller.gains
         _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
                   out["lyapunov"], count)  # fmt: skip
-    message = (
-        ""
-        if status == Status.OK
-        else reason(
-            status,
-            out["qd"][count - 1],
-            last_cond,
-            settings.max_joint_speed,
-            settings.max_condition,
-        )
-    )
+    message = reason(status, out["qd"][count - 1], cond, settings.max_joint_speed,
+                     settings.max_condition)  # "" for a run that went to its end  # fmt: skip
     result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
                               message)  # fmt: skip
     if status != Status.OK:

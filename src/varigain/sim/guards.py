@@ -46,9 +46,9 @@ def reason(status: int, qd: np.ndarray, cond: float, max_speed: float,
     """Why the run stopped, in words, from its status and the last recorded state.
 
     Args:
-        status: the :class:`varigain.bundles.Status` code the run stopped with.
+        status: the :class:`varigain.bundles.Status` code the run stopped with (OK: "").
         qd: the joint speeds of the last sample [rad/s].
-        cond: cond_F(J) at the last sample (NaN where the plant's loop cannot know it).
+        cond: cond_F(J) at the last sample (NaN where it is not known: a peer's).
         max_speed: the run's bound on joint speeds [rad/s].
         max_cond: the run's bound on cond_F(J).
     """
@@ -57,7 +57,7 @@ def reason(status: int, qd: np.ndarray, cond: float, max_speed: float,
         j = int(np.argmax(np.abs(qd)))
         return (f"{why.message} (joint {j + 1} speed {qd[j]:.3g} rad/s exceeds "
                 f"max_joint_speed = {max_speed:g} rad/s)")  # fmt: skip
-    if why == Status.SINGULAR and np.isfinite(cond):
+    if why == Status.SINGULAR and not np.isnan(cond):
         return (f"{why.message} (condition number cond_F(J) = {cond:.3g} exceeds "
                 f"max_condition = {max_cond:.3g})")  # fmt: skip
     return why.message

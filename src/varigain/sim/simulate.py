@@ -332,9 +332,7 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
 
 
 def _message(status: int, out: dict[str, np.ndarray], count: int, prep: _Prepared) -> str:
-    """Why the loop stopped, in words (:func:`varigain.sim.guards.reason`)."""
-    if status == Status.OK:
-        return ""
+    """Why the loop stopped, in words (:func:`varigain.sim.guards.reason`; "" if it did not)."""
     q, qd = out["q"][count - 1], out["qd"][count - 1]
     cond = _condition(prep.bundles[1], q) if status == Status.SINGULAR else np.nan
     return reason(status, qd, cond, prep.settings.max_joint_speed, prep.settings.max_condition)
