@@ -23,6 +23,7 @@ ORDER = [
     "sim/settings",
     "sim/result",
     "sim/guards",
+    "sim/flat",
     "sim/loop",
     "sim/simulate",
     "sim/step",

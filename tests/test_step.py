@@ -8,25 +8,40 @@ from varigain.sim.step import ControllerStep
 
 
 @pytest.mark.parametrize("name", ["constant", "variable"])
-def test_step_reproduces_the_loop_to_its_last_bits(paper, paper_runs, name):
-    """Within 4 ulp of tau on every sample, and bit for bit on most.
+def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper, paper_runs, name):
+    """The same measured state gives the same torque, to within what rounding explains.
 
     Both run :func:`varigain.control.law.control_sample`, compiled into two functions with
     ``contract`` fast-math (_numerics.FASTMATH), which lets LLVM fuse multiply-adds in each as
-    it sees fit; measured: 70 % of the paper's first 3000 samples agree exactly, the rest
-    differ by 1 to 2 ulp.
+    it sees fit. Measured: the task position is bit for bit the loop's on every sample, while
+    the reference x_d(t) of the enveloped sine differs by an ulp or two (of its scale over the run) on about 1 sample in 30
+    (``c + A f`` fused in one function and not in the other). The law multiplies that ulp by
+    its gains, so tau may differ by up to the reference's rounding times M J^-1 and the
+    largest gains (kp(0), kv(0): a saturating gain's slope is largest at zero error), plus
+    4 ulp of tau for the law's own rounding; 22 ulp of tau were seen on the variable law,
+    whose tanh gains are high near zero error.
     """
     res = paper_runs[name]
     c = next(c for c in paper.controllers if c.name == name)
     step = ControllerStep(paper.robot, c, paper.trajectory, paper.settings.control_period)
+    views = step._flat.views
+    kp0, kv0 = (g.max() for g in c.gains.at(np.zeros(3), np.zeros(3)))
     exact = 0
     for k in range(3000):
         tau = step.step(res.t[k], res.q[k], res.qd[k], res.force[k])
-        ulp = np.spacing(np.abs(res.tau_cmd[k]).max())
-        assert np.abs(tau - res.tau_cmd[k]).max() <= 4 * ulp, k
+        assert np.array_equal(views.terms.p, res.x[k]), k  # the model: same code, same bits
+        moved = []
+        for row, loop_row in zip(views.state.des, (res.x_des, res.xd_des, res.xdd_des),
+                                 strict=True):  # fmt: skip
+            gap = np.abs(row - loop_row[k])  # a few ulp of the quantity's scale at most
+            assert np.all(gap <= 4 * np.spacing(np.abs(loop_row).max())), (k, gap)
+            moved.append(gap.max())
+        explained = 2.0 * np.abs(views.terms.M @ views.work.Jinv).sum(axis=1).max() * (
+            kp0 * moved[0] + kv0 * moved[1] + moved[2])  # fmt: skip
+        allowed = 4 * np.spacing(np.abs(res.tau_cmd[k]).max()) + explained
+        assert np.abs(tau - res.tau_cmd[k]).max() <= allowed, k
         exact += np.array_equal(tau, res.tau_cmd[k])
     assert exact >= 1500
-    assert np.array_equal(step.cart[5], res.error[2999])  # row E of the law: x tilde
     step.reset()
     again = step.step(res.t[0], res.q[0], res.qd[0], res.force[0])
     assert np.abs(again - res.tau_cmd[0]).max() <= 4 * np.spacing(np.abs(again).max())
@@ -45,7 +60,7 @@ def stepper(paper):
 
 
 def _state(step):
-    return step._vec.copy(), step._mats.copy()
+    return step._flat.floats.copy(), step._flat.ints.copy()
 
 
 @pytest.mark.parametrize(

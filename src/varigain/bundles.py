@@ -16,41 +16,48 @@ link masses).
 from __future__ import annotations
 
 from enum import IntEnum
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import numpy as np
+
+#: Arrays by their number of dimensions (and dtype, float64 unless given): what
+#: :mod:`varigain.sim.flat` reads to lay a bundle out in one buffer and to view it back.
+Vector = Annotated[np.ndarray, 1]
+Matrix = Annotated[np.ndarray, 2]
+Stack = Annotated[np.ndarray, 3]
+Indices = Annotated[np.ndarray, 1, np.int64]
 
 
 class ChainData(NamedTuple):
     """A serial chain as :func:`varigain.dynamics.kernels.chain_terms` reads it (units there)."""
 
-    joints: np.ndarray
-    mass: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    armature: np.ndarray
-    gravity: np.ndarray
-    tool: np.ndarray
+    joints: Matrix
+    mass: Vector
+    com: Matrix
+    inertia: Stack
+    armature: Vector
+    gravity: Vector
+    tool: Vector
 
 
 class TaskData(NamedTuple):
     """The task as the kernels read it (:mod:`varigain.robots.task`)."""
 
     kind: int  # task.POSITION or task.POSE
-    rows: np.ndarray  # (m,) int64: 0-2 base-frame position, 3-5 orientation (a pose's last)
-    frame: np.ndarray  # (3, 3) the task frame R_f of a pose's orientation rows
+    rows: Indices  # (m,) int64: 0-2 base-frame position, 3-5 orientation (a pose's last)
+    frame: Matrix  # (3, 3) the task frame R_f of a pose's orientation rows
 
 
 class ModelTerms(NamedTuple):
     """The model's terms at one state, filled by :func:`varigain.dynamics.kernels.chain_terms`."""
 
-    M: np.ndarray  # (n, n) joint inertia [kg m^2]
-    c: np.ndarray  # (n,) C(q, qd) qd [N m]
-    g: np.ndarray  # (n,) gravity torque [N m]
-    p: np.ndarray  # (m,) task position [m] (a pose's orientation rows: 0, see R)
-    J: np.ndarray  # (m, n) task Jacobian [m/rad; orientation rows 1]
-    jdqd: np.ndarray  # (m,) Jdot qd [m/s^2; orientation rows rad/s^2]
-    R: np.ndarray  # (3, 3) the tool's orientation in the task frame, R_f^T R (a pose's only)
+    M: Matrix  # (n, n) joint inertia [kg m^2]
+    c: Vector  # (n,) C(q, qd) qd [N m]
+    g: Vector  # (n,) gravity torque [N m]
+    p: Vector  # (m,) task position [m] (a pose's orientation rows: 0, see R)
+    J: Matrix  # (m, n) task Jacobian [m/rad; orientation rows 1]
+    jdqd: Vector  # (m,) Jdot qd [m/s^2; orientation rows rad/s^2]
+    R: Matrix  # (3, 3) the tool's orientation in the task frame, R_f^T R (a pose's only)
 
 
 class LawWork(NamedTuple):
@@ -63,13 +70,13 @@ class LawWork(NamedTuple):
 
     n: int  # joints
     m: int  # task rows
-    lu: np.ndarray  # (n, 2n): the elimination of a square J's inverse
-    scratch: np.ndarray  # (law.SCRATCH_SLOTS, n, n): the redundant law's matrices and vectors
-    Jinv: np.ndarray  # (n, m) J^-1 or the generalised inverse
-    y: np.ndarray  # (n,) the joint acceleration the law asks for [rad/s^2]
-    cart: np.ndarray  # (CART_ROWS, m) out: the task-space quantities
-    tau: np.ndarray  # (n,) out: the commanded joint torque [N m]
-    rule: np.ndarray  # (room.STATE_ROWS, m): the drives law's state (LoopState.law), in place
+    lu: Matrix  # (n, 2n): the elimination of a square J's inverse
+    scratch: Stack  # (law.SCRATCH_SLOTS, n, n): the redundant law's matrices and vectors
+    Jinv: Matrix  # (n, m) J^-1 or the generalised inverse
+    y: Vector  # (n,) the joint acceleration the law asks for [rad/s^2]
+    cart: Matrix  # (CART_ROWS, m) out: the task-space quantities
+    tau: Vector  # (n,) out: the commanded joint torque [N m]
+    rule: Matrix  # (room.STATE_ROWS, m): the drives law's state (LoopState.law), in place
 
 
 class DriveOutput(NamedTuple):
@@ -108,19 +115,19 @@ class LawData(NamedTuple):
 
     gain_kind: int  # gains.CONSTANT or gains.SATURATING
     shape: int  # gains.SHAPES code
-    gains: np.ndarray  # (3, m) gain parameters (gains.gain_diagonals)
-    impedance: np.ndarray  # (4, m, m) the filter's A^-1, A, B, K (impedance.AINV ..)
-    accel_bound: np.ndarray  # (m,) a_b on |xdd_a| [m/s^2], or empty: no bound
+    gains: Matrix  # (3, m) gain parameters (gains.gain_diagonals)
+    impedance: Stack  # (4, m, m) the filter's A^-1, A, B, K (impedance.AINV ..)
+    accel_bound: Vector  # (m,) a_b on |xdd_a| [m/s^2], or empty: no bound
     feedforward: bool  # add J^T f_m (eq. 4)
     task_kind: int  # the task's kind (models.task), for its error
-    force_target: np.ndarray  # (m,) f_d of the impedance filter [N]
+    force_target: Vector  # (m,) f_d of the impedance filter [N]
     # (4, n) the null-space posture (control.posture): rows k_p,n, k_max,n, v_0,n and q_n
     # [rad]; (4, 0) for an arm with as many joints as task rows, which has no null space
-    posture: np.ndarray
+    posture: Matrix
     # the drives law (control.room, a_max = "drives"): k_max follows the drives' room
     follows_drives: bool
-    room_axes: np.ndarray  # (room.AXIS_ROWS, m): the box's shape, k_max's cap and floor
-    room_drives: np.ndarray  # (room.DRIVE_ROWS, n): the controller's drive data and gears
+    room_axes: Matrix  # (room.AXIS_ROWS, m): the box's shape, k_max's cap and floor
+    room_drives: Matrix  # (room.DRIVE_ROWS, n): the controller's drive data and gears
     utilisation: float  # the fraction of each drive's limits the law may use
     dwell: float  # samples k* must stay above rise * k_max before k_max rises
     rise: float  # 1 + delta of that rule
@@ -141,15 +148,45 @@ class ControlData(NamedTuple):
     task: TaskData
     model_is_plant: bool  # its data equal the plant's: the loop evaluates the model once
     law: LawData
-    phi: np.ndarray  # (2m, 2m) the impedance filter's discrete state transition
-    gamma: np.ndarray  # (2m, m) its input matrix (impedance.Discretised)
+    phi: Matrix  # (2m, 2m) the impedance filter's discrete state transition
+    gamma: Matrix  # (2m, m) its input matrix (impedance.Discretised)
 
 
 class ReferenceData(NamedTuple):
     """The desired trajectory x_d(t) (:func:`varigain.trajectories.reference_at`)."""
 
     kind: int
-    params: np.ndarray
+    params: Vector
+
+
+class StepState(NamedTuple):
+    """The single step's own state and scratch, beside the law's (:attr:`LawWork.rule`).
+
+    What :class:`varigain.sim.step.ControllerStep` keeps between calls.
+    """
+
+    impedance: Vector  # (2m,) the impedance filter's state (x_a, xd_a)
+    law_before: Matrix  # (room.STATE_ROWS, m) the law's state before the sample, restored
+    # when the torque comes out non-finite
+    des: Matrix  # (3, m) the sample's reference x_o, xd_o, xdd_o
+    fi: Vector  # (m,) the filter's input f_m - f_d [N]
+    scratch: Vector  # (5m,) the filter update's scratch
+    ws: Vector  # (kernels.STRIDE n,) the model kernel's workspace
+
+
+class StepData(NamedTuple):
+    """Everything the single step reads and writes: the loop's own bundles and its state.
+
+    :mod:`varigain.sim.flat` lays it out in one buffer, so that a call passes three arrays
+    (numba unboxes every array of a bundle on every call: measured 7.0 us per call for 40
+    arrays in named tuples, against 0.6 us for three buffers).
+    """
+
+    control: ControlData
+    reference: ReferenceData
+    terms: ModelTerms
+    work: LawWork
+    state: StepState
 
 
 class IntegratorData(NamedTuple):

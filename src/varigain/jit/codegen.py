@@ -353,7 +353,8 @@ def cache_dir() -> Path:
     return base / "varigain"
 
 
-_LOCK = threading.Lock()
+#: Re-entrant: a generated module may load another as it is imported (the loop its unpacker).
+_LOCK = threading.RLock()
 _MODULES: dict[str, types.ModuleType] = {}
 
 

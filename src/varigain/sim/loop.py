@@ -25,19 +25,15 @@ runs before the samples, and work that feeds nothing back (the Lyapunov function
 
 from __future__ import annotations
 
-from itertools import accumulate
-
 import numpy as np
 from numba import njit
 
 from varigain._numerics import FASTMATH
 from varigain.bundles import (
-    ChainData,
     DriveOutput,
-    LawData,
     LawWork,
     ModelTerms,
-    TaskData,
+    StepData,
 )
 from varigain.control import law, room
 from varigain.control.gains import axis_potential, saturating_potential
@@ -47,32 +43,13 @@ from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.plant.sensor import read
+from varigain.sim import flat
 from varigain.sim.guards import OK, guard
 from varigain.trajectories import reference_at
 
-#: Header of the single step's constants: n, m, gains kind, shape, trajectory kind,
-#: feedforward, number of trajectory parameters, task kind, then the drives law's flag,
-#: utilisation, dwell, rise, rise budget, observer gain, 1 / dt and its governor's rate, floor
-#: and margin (:class:`varigain.bundles.LawData`).
-STEP_HEADER = 18
-#: The single step's vectors live in one flat buffer, named by these slots; the offset and
-#: size of each come from a table that :mod:`varigain.sim.step` computes from the sizes it
-#: declares per slot (``step.vector_sizes``), so no offset is written by hand.
-(V_HEAD, V_MASS, V_INERTIA, V_ARMATURE, V_GRAVITY, V_TOOL, V_TRAJ, V_BOUND, V_FD, V_IMP,
- V_SCRATCH, V_FI, V_WS, V_C, V_G, V_P, V_JDQD, V_Y, V_TAU) = range(19)  # fmt: skip
-STEP_VECTORS = 19
-#: Slots of the single step's matrix stack, with how many matrices each holds: constants
-#: first, then the scratch the law fills. IMP holds the impedance filter's four maps in the
-#: order of :mod:`varigain.control.impedance` (AINV, INERTIA, DAMPING, STIFFNESS).
-#: LAW holds the drives law's state, LAW_BEFORE its copy from before the sample (restored when
-#: the torque comes out non-finite).
-MATRIX_SLOTS = {"JOINTS": 1, "COM": 1, "GAINS": 1, "IMP": 4, "PHI": 1, "GAMMA": 1,
-                "POSTURE": 1, "FRAME": 1, "ROOM_AXES": 1, "ROOM_DRIVES": 1, "M_": 1, "J_": 1,
-                "R_": 1, "LU": 1, "SCRATCH": law.SCRATCH_SLOTS, "JINV": 1, "CART": 1, "DES": 1,
-                "LAW": 1, "LAW_BEFORE": 1}  # fmt: skip
-(JOINTS, COM, GAINS, IMP, PHI, GAMMA, POSTURE, FRAME, ROOM_AXES, ROOM_DRIVES, M_, J_, R_, LU,
- SCRATCH, JINV, CART, DES, LAW, LAW_BEFORE) = tuple(
-    accumulate(MATRIX_SLOTS.values(), initial=0))[:-1]  # fmt: skip
+#: The single step's buffers seen as its bundle (:class:`varigain.bundles.StepData`), compiled
+#: from the bundles' own fields (:mod:`varigain.sim.flat`).
+unpack_step = flat.unpacker(StepData)
 
 
 @njit(cache=True, inline="always")
@@ -353,28 +330,19 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
 BAD_SHAPE, NOT_FINITE, TORQUE_NOT_FINITE = -1.0, -2.0, -3.0
 
 
-@njit(cache=True, inline="always")
-def _vector(vec, table, slot):
-    """The vector of ``slot`` in the single step's flat buffer (a view)."""
-    start = table[slot, 0]
-    return vec[start : start + table[slot, 1]]
-
-
 @njit(cache=True, fastmath=FASTMATH)
-def controller_step(vec, table, mats, rows, t, q, qd, f):
+def controller_step(floats, ints, table, t, q, qd, f):
     """One sample of the controller for :class:`.step.ControllerStep`; returns cond_F(J).
 
-    ``vec`` holds the constants and the state as vectors named by the V_ slots (``table``
-    gives each one's offset and size), ``mats`` the matrix slots (JOINTS .. DES);
-    :mod:`varigain.sim.step` packs them. Here, not in the step's module, so that it is
-    compiled with the robot's model.
-    Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once, before
-    anything is read out of bounds or any state changes; a torque that is not finite (a
-    singular model, an overflow) returns TORQUE_NOT_FINITE before the impedance's update.
+    The buffers hold a :class:`varigain.bundles.StepData` (:func:`varigain.sim.flat.flatten`):
+    the loop's own controller and reference bundles, the model's terms, the law's work and
+    the step's state. Here, not in the step's module, so that it is compiled with the robot's
+    model. Inputs of the wrong length (BAD_SHAPE) or not finite (NOT_FINITE) return at once,
+    before any state changes; a torque that is not finite (a singular model, an overflow)
+    returns TORQUE_NOT_FINITE before the impedance's update.
     """
-    head = _vector(vec, table, V_HEAD)
-    n = int(head[0])
-    m = int(head[1])
+    control, reference, terms, work, state = unpack_step(floats, ints, table)
+    n, m = work.n, work.m
     if q.shape[0] != n or qd.shape[0] != n or f.shape[0] != m:
         return BAD_SHAPE
     ok = np.isfinite(t)
@@ -384,50 +352,29 @@ def controller_step(vec, table, mats, rows, t, q, qd, f):
         ok = ok and np.isfinite(f[r])
     if not ok:
         return NOT_FINITE
-    tkind = int(head[4])
-    imp = _vector(vec, table, V_IMP)
-    des = mats[DES, :3, :m]
-    reference_at(tkind, _vector(vec, table, V_TRAJ), m, t, des[0], des[1], des[2])
-    if head[15] > 0.0:  # the drives law's reference governor
-        governed_reference(mats[LAW, : room.STATE_ROWS, :m], tkind, _vector(vec, table, V_TRAJ),
-                           m, t, 1.0 / head[14], des)  # fmt: skip
-    chain = ChainData(mats[JOINTS, :n, :13], _vector(vec, table, V_MASS), mats[COM, :n, :3],
-                      _vector(vec, table, V_INERTIA).reshape((n, 3, 3)),
-                      _vector(vec, table, V_ARMATURE), _vector(vec, table, V_GRAVITY),
-                      _vector(vec, table, V_TOOL))  # fmt: skip
-    task = TaskData(int(head[7]), rows, mats[FRAME, :3, :3])
-    law_data = LawData(int(head[2]), int(head[3]), mats[GAINS, :3, :m],
-                       mats[IMP : IMP + 4, :m, :m], _vector(vec, table, V_BOUND), head[5] != 0.0,
-                       task.kind, _vector(vec, table, V_FD), mats[POSTURE, :4, :n],
-                       head[8] != 0.0, mats[ROOM_AXES, : room.AXIS_ROWS, :m],
-                       mats[ROOM_DRIVES, : room.DRIVE_ROWS, :n], head[9], head[10], head[11],
-                       head[12], head[13], head[14], head[15], head[16], head[17])  # fmt: skip
-    terms = ModelTerms(mats[M_, :n, :n], _vector(vec, table, V_C), _vector(vec, table, V_G),
-                       _vector(vec, table, V_P), mats[J_, :m, :n],
-                       _vector(vec, table, V_JDQD), mats[R_, :3, :3])  # fmt: skip
-    model_terms(chain, task, q, qd, _vector(vec, table, V_WS), terms)
-    work = LawWork(n, m, mats[LU, :n, : 2 * n],
-                   mats[SCRATCH : SCRATCH + law.SCRATCH_SLOTS, :n, :n], mats[JINV, :n, :m],
-                   _vector(vec, table, V_Y), mats[CART, : law.CART_ROWS, :m],
-                   _vector(vec, table, V_TAU), mats[LAW, : room.STATE_ROWS, :m])  # fmt: skip
+    law_data, des = control.law, state.des
+    reference_at(reference.kind, reference.params, m, t, des[0], des[1], des[2])
+    if law_data.governor_rate > 0.0:  # the drives law's reference governor
+        governed_reference(work.rule, reference.kind, reference.params, m, t,
+                           1.0 / law_data.inv_dt, des)  # fmt: skip
+    model_terms(control.model, control.task, q, qd, state.ws, terms)
     task_inverse(terms, work)
-    follows, before = law_data.follows_drives, mats[LAW_BEFORE, : room.STATE_ROWS, :m]
+    follows, before = law_data.follows_drives, state.law_before
     if follows:  # only the drives law changes its state
         before[:, :] = work.rule
-    cond = law.control_sample(law_data, imp, q, qd, f, des, terms, work)
-    tau = _vector(vec, table, V_TAU)
+    cond = law.control_sample(law_data, state.impedance, q, qd, f, des, terms, work)
+    tau = work.tau
     for i in range(n):
         if not np.isfinite(tau[i]):
             if follows:
                 work.rule[:, :] = before
             return TORQUE_NOT_FINITE
-    phi, gamma, scratch = mats[PHI, : 2 * m, : 2 * m], mats[GAMMA, : 2 * m, :m], _vector(
-        vec, table, V_SCRATCH)  # fmt: skip
-    fi = _vector(vec, table, V_FI)
+    fi = state.fi
     for r in range(m):
         fi[r] = f[r] - law_data.force_target[r]
     if law_data.accel_bound.shape[0] > 0:
-        bounded_update(phi, gamma, law_data.impedance, law_data.accel_bound, imp, fi, scratch)
+        bounded_update(control.phi, control.gamma, law_data.impedance, law_data.accel_bound,
+                       state.impedance, fi, state.scratch)  # fmt: skip
     else:
-        impedance_update(phi, gamma, imp, fi, scratch, m)
+        impedance_update(control.phi, control.gamma, state.impedance, fi, state.scratch, m)
     return cond
