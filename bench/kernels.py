@@ -109,7 +109,7 @@ def _ns(fn, *args, count=200_000, repeats=7):
 
 def main() -> None:
     robot = puma560()
-    args = (robot.kernel_data(), robot.task.data())
+    args = (robot.kernel_data(), robot.tool_point())
     q, qd = np.array([0.3, 0.5, -0.2]), np.array([0.1, 0.2, -0.3])
     generated = _chain_generated(compiled_loop(robot).model_terms)
     n = 2_000_000

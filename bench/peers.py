@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from varigain.robots.task import POSE
 from varigain.scenario import Experiment
+from varigain.tasks.error import POSE
 
 # the NumPy loop is the tests' independent reference of the control law; the peers reuse it
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -36,8 +36,8 @@ def pinocchio_loop(exp: Experiment, controller_index: int, horizon: float) -> np
 
     arm = pinocchio_arm(exp.plant.robot)
     model, data, fid = arm.model, arm.data, arm.tool
-    task = exp.plant.robot.task
-    rows = list(exp.plant.robot.task_axes[: task.position_rows])
+    task = exp.task
+    rows = list(task.axes)
     Rf = task.data().frame  # a pose's task frame (the tool frame is the last body's, as ours)
     pose = task.kind == POSE
     frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -105,7 +105,7 @@ def rtb_robot(exp: Experiment):
 def rtb_loop(exp: Experiment, controller_index: int, horizon: float) -> np.ndarray:
     """The loop over roboticstoolbox-python."""
     robot = rtb_robot(exp)
-    rows = list(exp.plant.robot.task_axes)
+    rows = list(exp.task.rows)
 
     def terms(q, qd):
         M = robot.inertia(q)
@@ -204,7 +204,7 @@ def mujoco_loop(exp: Experiment, controller_index: int, horizon: float) -> np.nd
     model = mujoco_model(exp)
     data = mujoco.MjData(model)
     loop = NumpyLoop(exp, controller_index)
-    rows = list(exp.plant.robot.task_axes)
+    rows = list(exp.task.rows)
     sid = model.site("tool").id
     n = model.nv
     M = np.zeros((n, n))

@@ -27,7 +27,8 @@ class NumpyLoop:
         disc = self.ctrl.impedance.discretise(self.dt)
         self.phi, self.gamma = disc.phi, disc.gamma
         self.ainv, self.B, self.K = disc.ainv, disc.damping, disc.stiffness
-        self.m = len(robot.task_axes)
+        self.task = exp.task
+        self.m = exp.task.dimension
         self.state = np.zeros(2 * self.m)
         g = self.ctrl.gains
         self.kind, self.gp = g.kind, g.params
@@ -42,7 +43,7 @@ class NumpyLoop:
         self.n_, self.h, self.km_env = c.normal, c.height, c.stiffness
         self.contact_on = c.enabled
         self.posture_rows = posture_rows(self.ctrl, robot, exp.q0)
-        self.pose = len(robot.task_axes) > robot.task.position_rows
+        self.pose = self.task.dimension > self.task.position_rows
 
     def contact(self, x, xd):
         delta = self.n_ @ x - self.h

@@ -56,7 +56,7 @@ class PinArm:
         return pin.computeCoriolisMatrix(self.model, self.data, q, qd).copy()
 
     def _rows(self):
-        return list(self.chain.task_axes)
+        return list(self.chain.workspace_axes)
 
     def position(self, q):
         pin.framesForwardKinematics(self.model, self.data, q)

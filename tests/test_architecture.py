@@ -16,6 +16,7 @@ ORDER = [
     "bundles",
     "dynamics",
     "robots",
+    "tasks",
     "jit",
     "control",
     "plant",
@@ -191,3 +192,18 @@ def test_the_api_served_on_first_use_is_what_the_type_checkers_see():
     assert set(typed) == set(varigain._API)
     for name, module in typed.items():
         assert getattr(varigain, name) is getattr(importlib.import_module(module), name), name
+
+
+def test_the_robot_knows_no_task():
+    """A task takes the robot (varigain.tasks); the chain holds no task, its frame or rows.
+
+    The layer order already keeps robots/ from importing tasks/; this keeps the data out too.
+    """
+    from dataclasses import fields
+
+    from varigain.robots import SerialChain
+
+    named = [f.name for f in fields(SerialChain) if "task" in f.name]
+    assert named == []
+    assert not hasattr(SerialChain, "task")
+    assert not any(hasattr(SerialChain, m) for m in ("inverse_kinematics", "operational_space"))

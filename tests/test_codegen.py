@@ -15,19 +15,21 @@ from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
 from varigain.jit import codegen, polynomial
 from varigain.robots import planar2, puma560
-from varigain.robots.task import POSITION
 from varigain.sim.simulate import compiled_loop, simulate
+from varigain.tasks import PoseTask, task_on
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
 if importlib.util.find_spec("pinocchio"):  # the URDF parser of the prismatic test arm
     ROBOTS["slider3"] = slider3()
 
 
-def _terms(fn, robot, q, qd):
-    n, m = robot.dof, len(robot.task_axes)
+def _terms(fn, robot, q, qd, task=None):
+    """``fn``'s terms of ``task`` (a TaskData; None: the robot's tool point)."""
+    task = robot.tool_point() if task is None else task
+    n, m = robot.dof, task.rows.shape[0]
     out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros((m, n)),
                      np.zeros(m), np.eye(3))  # fmt: skip
-    fn(robot.kernel_data(), robot.task.data(), q, qd, kernels.workspace(n), out)
+    fn(robot.kernel_data(), task, q, qd, kernels.workspace(n), out)
     return out
 
 
@@ -40,7 +42,7 @@ def test_chain_terms_runs_on_intervals_as_its_contract_says(name):
     from varigain.design.interval import Interval
 
     robot = ROBOTS[name]
-    n, m = robot.dof, len(robot.task_axes)
+    n, m = robot.dof, len(robot.workspace_axes)
     rng = np.random.default_rng(7)
     lo, hi = robot.joint_limits.T
     q, qd = rng.uniform(lo, hi), rng.uniform(-1.0, 1.0, n)
@@ -49,9 +51,9 @@ def test_chain_terms_runs_on_intervals_as_its_contract_says(name):
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
                        ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
-    codegen.chain_terms_twin()(robot.kernel_data(), robot.task.data(), *boxed, ws, out)
+    codegen.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), *boxed, ws, out)
     for field, exact, box in zip(ModelTerms._fields, compiled, out, strict=True):
-        if field == "R" and robot.task.kind == POSITION:  # only a pose task's kernel writes R
+        if field == "R":  # only a pose task's kernel writes R
             continue
         lows = np.vectorize(lambda b: float(Interval._of(b).lo))(box)
         highs = np.vectorize(lambda b: float(Interval._of(b).hi))(box)
@@ -84,7 +86,7 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
     robot = ROBOTS[name]
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(polynomial, "MAX_TERMS", 0)  # as for a chain too long to expand
-    src = codegen.model_source(robot.kernel_data(), robot.task.data())
+    src = codegen.model_source(robot.kernel_data(), robot.tool_point())
     assert "kernels.sincos(" in src and "cq0" not in src
     header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
     traced = codegen.load_generated(header + src, "traced_test").model_terms
@@ -121,7 +123,7 @@ def test_a_kernel_outside_the_polynomial_form_is_refused():
 
 
 def test_generated_source_is_straight_line_on_constants():
-    src = codegen.model_source(puma560().kernel_data(), puma560().task.data())
+    src = codegen.model_source(puma560().kernel_data(), puma560().tool_point())
     body = src.split("\n", 2)[2]
     assert "for " not in body and "dh[" not in body and "mass[" not in body
     assert body.count("kernels.sincos(") == 3  # one per joint
@@ -357,18 +359,19 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
         pytest.skip("needs pinocchio for the test arm")
     one = Rotation.from_rotvec([2.9, 0.3, -0.4]).as_matrix()
     other = Rotation.from_rotvec([-0.7, 1.9, 0.2]).as_matrix()
-    a = replace(ROBOTS["slider3"], task_axes=(0, 3, 4, 5), task_frame=one)
-    b = replace(a, task_frame=other)
-    assert _data_key(a) == _data_key(b)
+    robot = ROBOTS["slider3"]
+    a, b = PoseTask((0,), one), PoseTask((0,), other)
+    assert _data_key(robot, task=a) == _data_key(robot, task=b)
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
-    src = codegen.model_source(a.kernel_data(), a.task.data())
+    src = codegen.model_source(robot.kernel_data(), a.data())
     assert "task.frame[" in src and f"{one[0, 0]!r}" not in src
     header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
     generated = codegen.load_generated(header + src, "pose_test").model_terms
     rng = np.random.default_rng(5)
     for _ in range(30):
-        q, qd = rng.uniform(-1.0, 1.0, b.dof), rng.uniform(-2.0, 2.0, b.dof)
-        x, y = _terms(generated, b, q, qd), _terms(kernels.chain_terms, b, q, qd)
+        q, qd = rng.uniform(-1.0, 1.0, robot.dof), rng.uniform(-2.0, 2.0, robot.dof)
+        x = _terms(generated, robot, q, qd, b.data())
+        y = _terms(kernels.chain_terms, robot, q, qd, b.data())
         for u, v in zip(x, y, strict=True):
             assert np.allclose(u, v, rtol=1e-13, atol=1e-13 * max(np.abs(v).max(), 1.0))
 
@@ -389,5 +392,6 @@ def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
                     prismatic=(False,) * n, joint_names=tuple(f"j{k}" for k in range(n)),
                     drives=None)  # fmt: skip
     with pytest.warns(sim.GeneratorFallback, match="has 9 joints, more than the 7"):
-        assert sim.loop_module("auto", robot, robot) is varigain.sim.loop
-    assert sim.loop_module("structure", robot, robot) is not varigain.sim.loop  # still on request
+        assert sim.loop_module("auto", robot, robot, task_on(robot)) is varigain.sim.loop
+    structure = sim.loop_module("structure", robot, robot, task_on(robot))
+    assert structure is not varigain.sim.loop  # still on request

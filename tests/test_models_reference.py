@@ -6,6 +6,7 @@ from reference import SLIDER3, pinocchio_arm, slider3, urdf_arm
 
 from varigain.robots import puma560
 from varigain.robots.registry import MODELS, URDF_MODELS
+from varigain.tasks import PositionTask
 
 TOL = 1e-10
 N_STATES = 500
@@ -77,7 +78,7 @@ def test_operational_space_terms_match_pinocchio():
         M = ref.inertia(q)
         H = Jinv.T @ M @ Jinv
         mu = Jinv.T @ (ref.coriolis(q, qd) - M @ Jinv @ ref.jacobian_dot_qd(q, qd))
-        ops = robot.operational_space(q, qd)
+        ops = PositionTask().operational_space(robot, q, qd)
         scale = max(1.0, np.abs(H).max())
         assert np.abs(ops.H - H).max() <= TOL * scale
         assert np.abs(ops.coriolis - mu).max() <= TOL * max(1.0, np.abs(mu).max())
@@ -95,4 +96,4 @@ def test_operational_space_raises_near_singularity():
     with pytest.raises(
         SingularityError, match=r"condition number .* exceeds the threshold 1e\+06"
     ):
-        robot.operational_space(q, np.zeros(3))
+        PositionTask().operational_space(robot, q, np.zeros(3))

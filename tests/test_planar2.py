@@ -3,6 +3,7 @@
 import numpy as np
 
 from varigain.robots import planar2
+from varigain.tasks import task_on
 
 L1, L2, M1, M2, G0 = 1.0, 0.8, 2.0, 1.5, 9.81
 
@@ -45,5 +46,5 @@ def test_against_closed_form():
 def test_ik_round_trip():
     robot = planar2()
     for elbow in ("up", "down"):
-        q = robot.inverse_kinematics((1.1, 0.5), elbow=elbow)
+        q = task_on(robot).inverse_kinematics(robot, (1.1, 0.5), elbow=elbow)
         assert np.allclose(robot.position(q), (1.1, 0.5), atol=1e-12)

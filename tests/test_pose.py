@@ -5,8 +5,6 @@ and log, Pinocchio's frame Jacobian and classical acceleration for the kernel's 
 differences of the slerp for its rates, and the closed loop's own records for the held tool.
 """
 
-from dataclasses import replace
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -24,16 +22,19 @@ from varigain.dynamics import kernels
 from varigain.errors import ConfigError
 from varigain.plant import PlaneContact
 from varigain.robots.registry import URDF_MODELS, model
-from varigain.robots.task import POSE, PoseTask, rotation_exp, rotation_log, task_for
 from varigain.sim.simulate import simulate
 from varigain.sim.step import ControllerStep
+from varigain.tasks.error import POSE
+from varigain.tasks.pose import PoseTask, task_for
+from varigain.tasks.rotation import rotation_exp, rotation_log
 from varigain.trajectories import hold, oriented
 
 FRAME = Rotation.from_rotvec([2.9, 0.3, -0.4]).as_matrix()  # a task frame near "tool down"
 
 
 def _pose(robot, frame=FRAME):
-    return replace(robot, task_axes=(*robot.task_axes[:3], 3, 4, 5), task_frame=frame)
+    """The pose task of ``robot``'s tool point in ``frame``."""
+    return PoseTask(robot.workspace_axes, frame).check(robot)
 
 
 def test_exp_and_log_agree_with_scipy_across_the_angles():
@@ -62,16 +63,19 @@ def test_the_orientation_rows_match_pinocchio(name):
     if name in URDF_MODELS:
         from varigain.robots.urdf import packaged_urdf
 
-        robot = _pose(model(name))
+        robot = model(name)
+
+        task = _pose(robot)
         ref = urdf_arm(robot, packaged_urdf(name), URDF_MODELS[name])
     else:
-        robot = _pose(model(name))
+        robot = model(name)
+        task = _pose(robot)
         ref = pinocchio_arm(robot)
     rng = np.random.default_rng(2)
     offsets = []
     for _ in range(100):
         q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3, 3, robot.dof)
-        t = robot.terms(q, qd)
+        t = task.terms(robot, q, qd)
         Jp = pin.computeFrameJacobian(ref.model, ref.data, q, ref.tool,
                                       pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)  # fmt: skip
         assert np.allclose(t.J[3:], FRAME.T @ Jp[3:], atol=1e-10)
@@ -132,18 +136,19 @@ def test_the_slerp_rates_are_the_angular_velocity_and_acceleration():
         oriented(hold([0.0, 0.0, 0.0]), [0.0, 0.0, 3.2])
 
 
-def _step(robot, traj, gains=None, imp=None):
+def _step(robot, task, traj, gains=None, imp=None):
     gains = gains or saturating_gains([180.0] * 6, [0.257, 5.2, 5.37, 5.37, 5.37, 5.37])
     imp = imp or Impedance([1.0] * 6, [10.0] * 6, [25.0] * 6)
-    return ControllerStep(robot, Controller("variable", gains, imp), traj)
+    return ControllerStep(robot, Controller("variable", gains, imp, task=task), traj)
 
 
 def test_eq11_bounds_the_rotational_rows_too():
     """|a - xdd_o| <= k_max + 2 sqrt(k_p) v_0 on every row, over random states."""
-    robot = _pose(model("puma560-6"))
+    robot = model("puma560-6")
+    task = _pose(robot)
     q0 = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
-    x0 = robot.terms(q0).p
-    step = _step(robot, oriented(hold(x0[:3]), [0.3, 0.2, -0.1], duration=1.0))
+    x0 = task.terms(robot, q0).p
+    step = _step(robot, task, oriented(hold(x0[:3]), [0.3, 0.2, -0.1], duration=1.0))
     bound = feedback_bound(
         step_gains := saturating_gains([180.0] * 6, [0.257, 5.2, 5.37, 5.37, 5.37, 5.37])
     )
@@ -161,10 +166,11 @@ def test_eq11_bounds_the_rotational_rows_too():
 
 def test_the_compliant_frame_turns_by_the_filter_rotation():
     """A constant moment m: x_a -> K^-1 m, and R_o = exp(-x_a) R_d (the target is turned)."""
-    robot = _pose(model("puma560-6"))
+    robot = model("puma560-6")
+    task = _pose(robot)
     q = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
-    x = robot.terms(q).p
-    step = _step(robot, oriented(hold(x[:3])))
+    x = task.terms(robot, q).p
+    step = _step(robot, task, oriented(hold(x[:3])))
     moment = np.array([0.0, 0.0, 0.0, 0.5, -0.25, 1.0])  # [N m], the K of 25 N m/rad
     for k in range(5000):  # 5 s: the filter (A 1, B 10, K 25) settles in about 1 s
         step.step(0.001 * k, q, np.zeros(6), moment)
@@ -175,11 +181,12 @@ def test_the_compliant_frame_turns_by_the_filter_rotation():
 
 
 def test_a_pose_start_is_found_by_ik_and_held():
-    robot = _pose(model("puma560-6"))
+    robot = model("puma560-6")
+    task = _pose(robot)
     q0 = np.array([2.3214, 0.4597, 0.1377, 0.0, -0.6, 0.0])
-    target = robot.terms(q0).p + np.r_[0.01, -0.02, 0.0, 0.05, -0.03, 0.02]
-    q = robot.inverse_kinematics(target, seed=q0)
-    assert np.abs(robot.task.compute_error(target, robot.terms(q).p)).max() < 1e-10
+    target = task.terms(robot, q0).p + np.r_[0.01, -0.02, 0.0, 0.05, -0.03, 0.02]
+    q = task.inverse_kinematics(robot, target, seed=q0)
+    assert np.abs(task.compute_error(target, task.terms(robot, q).p)).max() < 1e-10
 
 
 def test_the_plane_neither_pushes_nor_drags_the_orientation_rows():
@@ -199,7 +206,7 @@ def test_puma6_holds_its_tool_normal_to_the_plane():
     doc, _ = scenario.load_document("puma6")
     doc["simulation"]["horizon"], doc["metrics"]["steady_start"] = 8.0, 5.0
     exp = scenario.build(doc)
-    assert exp.robot.task.kind == POSE
+    assert exp.task.kind == POSE
     results = {c.name: simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
                for c in exp.controllers}  # fmt: skip
     n = exp.robot.dof

@@ -61,7 +61,7 @@ class PinocchioPlant:
 
     def __init__(self, robot):
         self.arm = urdf_arm(robot, SLIDER3, "tool")
-        self.m = len(robot.task_axes)
+        self.m = len(robot.workspace_axes)  # the scenario's task: the tool point's position
 
     def reset(self, q0, qd0):
         self.q, self.qd = q0.copy(), qd0.copy()

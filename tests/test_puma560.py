@@ -8,8 +8,10 @@ from hypothesis import strategies as st
 from varigain.errors import ConfigError, UnreachableError
 from varigain.robots import puma560
 from varigain.robots.puma560 import lumped_link3
+from varigain.tasks import PositionTask
 
 ROBOT = puma560()
+TASK = PositionTask()  # the tool point in x, y, z: what the closed form solves
 BRANCHES = [(a, e) for a in ("right", "left") for e in ("up", "down")]
 
 
@@ -57,9 +59,9 @@ def test_inertia_and_gravity_match_the_data_sheet_closed_form():
 
 
 def test_start_pose_of_the_paper():
-    q = np.rad2deg(ROBOT.inverse_kinematics((0.0, 0.22, 0.56)))
+    q = np.rad2deg(TASK.inverse_kinematics(ROBOT, (0.0, 0.22, 0.56)))
     assert np.allclose(q, [133.0, 26.3, 7.9], atol=0.06)
-    task_centre = np.rad2deg(ROBOT.inverse_kinematics((0.3, 0.2, 0.56)))
+    task_centre = np.rad2deg(TASK.inverse_kinematics(ROBOT, (0.3, 0.2, 0.56)))
     assert np.allclose(task_centre, [58.28, 18.30, -4.66], atol=0.01)
 
 
@@ -71,12 +73,12 @@ def test_ik_of_fk_is_identity_on_every_branch(arm, elbow, q):
     # stay clear of the shoulder and elbow singularities where branches merge
     if np.hypot(x[0], x[1]) < 0.16 or np.linalg.cond(ROBOT.jacobian(np.array(q))) > 1e3:
         return
-    qi = ROBOT.inverse_kinematics(x, arm, elbow)
+    qi = TASK.inverse_kinematics(ROBOT, x, arm, elbow)
     assert np.abs(ROBOT.position(qi) - x).max() < 1e-9
 
 
 def test_the_four_branches_are_distinct():
-    sols = np.array([ROBOT.inverse_kinematics((0.3, 0.2, 0.56), a, e) for a, e in BRANCHES])
+    sols = np.array([TASK.inverse_kinematics(ROBOT, (0.3, 0.2, 0.56), a, e) for a, e in BRANCHES])
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.abs(sols[i] - sols[j]).max() > 0.1
@@ -86,13 +88,13 @@ def test_unreachable_point_names_the_point_and_the_reach():
     with pytest.raises(
         UnreachableError, match=r"point \[2\.0, 0\.0, 0\.0\] m is out of reach .*reach about"
     ):
-        ROBOT.inverse_kinematics((2.0, 0.0, 0.0))
+        TASK.inverse_kinematics(ROBOT, (2.0, 0.0, 0.0))
     with pytest.raises(UnreachableError, match="shoulder offset"):
-        ROBOT.inverse_kinematics((0.01, 0.0, 0.3))
+        TASK.inverse_kinematics(ROBOT, (0.01, 0.0, 0.3))
 
 
 def test_bad_branch_name_is_a_config_error():
     with pytest.raises(ConfigError, match="arm must be 'right' or 'left'; got 'middle'"):
-        ROBOT.inverse_kinematics((0.3, 0.2, 0.56), arm="middle")
+        TASK.inverse_kinematics(ROBOT, (0.3, 0.2, 0.56), arm="middle")
     with pytest.raises(ConfigError, match=r"x must have shape \(3,\); got shape \(2,\)"):
-        ROBOT.inverse_kinematics((0.3, 0.2))
+        TASK.inverse_kinematics(ROBOT, (0.3, 0.2))

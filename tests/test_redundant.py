@@ -21,21 +21,23 @@ from varigain.robots import puma560
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import simulate
 from varigain.sim.step import ControllerStep
+from varigain.tasks import PositionTask
 from varigain.trajectories import enveloped_sine, hold
 
-ROBOT = replace(puma560(), task_axes=(0, 1))
+ROBOT = puma560()
+TASK = PositionTask((0, 1))  # x and y: one joint of self-motion
 Q0 = np.array([2.3213, 0.4597, 0.1377])  # the paper's start pose [rad]
 
 
 def _controller():
     return Controller("variable", saturating_gains([180.0, 180.0], [2.0, 2.0]),
-                      Impedance([1.0, 1.0], [10.0, 10.0], [25.0, 25.0]))  # fmt: skip
+                      Impedance([1.0, 1.0], [10.0, 10.0], [25.0, 25.0]), task=TASK)  # fmt: skip
 
 
 def test_task_inverse_is_a_right_inverse_weighted_by_the_inertia():
     rng = np.random.default_rng(4)
     for _ in range(50):
-        t = ROBOT.terms(Q0 + rng.normal(0, 0.3, 3))
+        t = TASK.terms(ROBOT, Q0 + rng.normal(0, 0.3, 3))
         out = np.zeros((3, 2))
         cond = kernels.task_inverse(t.J, t.M, out)
         assert np.allclose(t.J @ out, np.eye(2), atol=1e-12)
@@ -46,14 +48,14 @@ def test_task_inverse_is_a_right_inverse_weighted_by_the_inertia():
 
 
 def test_the_task_acceleration_is_the_commanded_one_whatever_the_null_space_does():
-    x0 = ROBOT.terms(Q0).p
+    x0 = TASK.terms(ROBOT, Q0).p
     step = ControllerStep(ROBOT, _controller(), hold(x0 + [0.02, -0.01]))
     rng = np.random.default_rng(9)
     damped = 0
     for k in range(100):
         q, qd = Q0 + rng.normal(0, 0.2, 3), rng.normal(0, 0.5, 3)
         tau = step.step(0.001 * k, q, qd, np.zeros(2))
-        t = ROBOT.terms(q, qd)
+        t = TASK.terms(ROBOT, q, qd)
         qdd = np.linalg.solve(t.M, tau - t.c - t.g)
         a = step.cart[law.ACC]
         Jsharp = np.zeros((3, 2))
@@ -81,7 +83,7 @@ def _posture_pd(q, qd, target, kp=posture.DEFAULT_KP, kmax=posture.DEFAULT_KMAX)
 
 def test_the_posture_term_changes_no_task_acceleration_and_is_bounded():
     """Against the same sample without a posture: J y differs by < 1e-9 of its size."""
-    x0 = ROBOT.terms(Q0).p
+    x0 = TASK.terms(ROBOT, Q0).p
     far = np.array([3.0, -1.0, 2.5])  # a posture far away: the saturated gains act
     held = ControllerStep(ROBOT, replace(_controller(), posture=posture.Posture(target=far)),
                           hold(x0 + [0.02, -0.01]))  # fmt: skip
@@ -92,7 +94,7 @@ def test_the_posture_term_changes_no_task_acceleration_and_is_bounded():
     moved = 0.0
     for k in range(200):
         q, qd = Q0 + rng.normal(0, 0.3, 3), rng.normal(0, 2.0, 3)
-        t = ROBOT.terms(q, qd)
+        t = TASK.terms(ROBOT, q, qd)
         qdd = [np.linalg.solve(t.M, s.step(0.001 * k, q, qd, np.zeros(2)).copy() - t.c - t.g)
                for s in (held, free)]  # fmt: skip
         task = [t.J @ a for a in qdd]
@@ -105,8 +107,8 @@ def test_the_posture_term_changes_no_task_acceleration_and_is_bounded():
 
 def test_a_redundant_arm_settles_in_its_posture():
     """Started off its posture on the self-motion, the arm holds the point and returns to it."""
-    x0 = ROBOT.terms(Q0).p
-    t = ROBOT.terms(Q0)
+    x0 = TASK.terms(ROBOT, Q0).p
+    t = TASK.terms(ROBOT, Q0)
     null = np.linalg.svd(t.J)[2][-1]  # J's null direction at Q0
     start = Q0 + 0.2 * null
     ctrl = replace(_controller(), posture=posture.Posture(target=Q0))
@@ -118,7 +120,7 @@ def test_a_redundant_arm_settles_in_its_posture():
 
 
 def test_a_redundant_arm_tracks_in_closed_loop():
-    x0 = ROBOT.terms(Q0).p
+    x0 = TASK.terms(ROBOT, Q0).p
     traj = enveloped_sine(x0 + [0.03, 0.0], [0.02, -0.02])
     plant = Plant(ROBOT, contact=PlaneContact(normal=np.array([0.0, 1.0])))
     res = simulate(plant, _controller(), traj, Q0, Settings(horizon=6.0))

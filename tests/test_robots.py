@@ -12,6 +12,7 @@ from varigain import scenario
 from varigain.app.cli import main
 from varigain.errors import ConfigError, UnreachableError
 from varigain.robots.registry import MODELS, model
+from varigain.tasks import task_on
 
 pytest.importorskip("pinocchio")
 urdf = pytest.importorskip("varigain.robots.urdf")
@@ -159,7 +160,7 @@ def test_numerical_ik_reaches_points_within_the_limits(name):
     rng = np.random.default_rng(4)
     for _ in range(20):
         x = robot.position(rng.uniform(lo, hi))
-        q = robot.inverse_kinematics(x)
+        q = task_on(robot).inverse_kinematics(robot, x)
         assert np.all((q >= lo) & (q <= hi))
         assert np.linalg.norm(robot.position(q) - x) < 1e-10
 
@@ -167,7 +168,7 @@ def test_numerical_ik_reaches_points_within_the_limits(name):
 def test_an_unreachable_point_names_the_point():
     robot = MODELS["ur5"]()
     with pytest.raises(UnreachableError, match=r"point \[0\.0, 0\.0, 1\.5\] m is out of reach"):
-        robot.inverse_kinematics([0.0, 0.0, 1.5])
+        task_on(robot).inverse_kinematics(robot, [0.0, 0.0, 1.5])
 
 
 def test_a_start_out_of_reach_is_exit_2_naming_robot_start(tmp_path, capsys):
@@ -201,7 +202,7 @@ def test_the_stick_figure_ends_at_the_tool_point():
         q = robot.home
         points, rot = skeleton(robot, q)
         assert points.shape == (robot.dof + 2, 3)
-        assert np.allclose(points[-1][list(robot.task_axes)], robot.position(q), atol=1e-12)
+        assert np.allclose(points[-1][list(robot.workspace_axes)], robot.position(q), atol=1e-12)
         assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-12)
 
 

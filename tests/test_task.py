@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from varigain.errors import ConfigError
-from varigain.robots import puma560
-from varigain.robots.task import PositionTask
+from varigain.robots import planar2, puma560
+from varigain.tasks.position import PositionTask, task_on
 
 ROBOT = puma560()
 
@@ -31,12 +31,24 @@ def test_a_position_task_picks_its_rows_of_the_full_position_and_jacobian(axes):
         assert J.shape == (len(axes), 3) and np.allclose(J, fd, atol=1e-8)
 
 
-def test_the_robot_task_is_its_task_axes_and_drives_the_terms():
-    robot = replace(ROBOT, task_axes=(0, 1))
-    assert robot.task == PositionTask((0, 1)) and robot.task.labels == ("x", "y")
+def test_a_task_takes_the_robot_and_the_robot_its_workspace_only():
+    """The robot's own terms are its tool point's along its workspace axes; a task picks rows."""
     q = np.array([0.3, -0.4, 0.9])
-    assert np.array_equal(robot.terms(q).J, ROBOT.terms(q).J[:2])
-    assert np.array_equal(robot.terms(q, task=PositionTask((2,))).p, ROBOT.terms(q).p[2:])
+    task = PositionTask((0, 1))
+    assert task.labels == ("x", "y")
+    assert np.array_equal(task.terms(ROBOT, q).J, ROBOT.terms(q).J[:2])
+    assert np.array_equal(PositionTask((2,)).terms(ROBOT, q).p, ROBOT.terms(q).p[2:])
+    assert np.array_equal(ROBOT.position(q), PositionTask().compute_position(ROBOT, q))
+
+
+def test_a_task_the_robot_cannot_follow_is_refused_by_name():
+    planar = planar2()
+    with pytest.raises(ConfigError, match=r"include z, along which the tool point of planar2 "
+                                          r"does not move \(it moves along x, y\)"):  # fmt: skip
+        PositionTask((0, 2)).check(planar)
+    with pytest.raises(ConfigError, match="has 3 rows; planar2 has 2 joints"):
+        PositionTask().check(replace(planar, workspace_axes=(0, 1, 2)))
+    assert task_on(planar) == PositionTask((0, 1))
 
 
 def test_the_error_is_target_minus_position():

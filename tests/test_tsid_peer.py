@@ -27,7 +27,7 @@ def _tsid_works() -> str | None:
         from varigain.peers.tsid_qp import TsidStep
 
         exp = _paper()
-        TsidStep(exp.robot, exp.trajectory, np.full(3, 180.0), 0.9)
+        TsidStep(exp.robot, exp.task, exp.trajectory, np.full(3, 180.0), 0.9)
     except ConfigError as exc:
         return str(exc)
     return None

@@ -133,10 +133,9 @@ def test_the_replays_kinematics_are_the_chains_own(name):
     lo, hi = robot.joint_limits.T
     q = rng.uniform(lo, hi, size=(5, robot.dof))
     tool = pictures.tool_points(robot, pictures.body_poses(robot, q))
-    mp = robot.task.position_rows
     for k in range(len(q)):
-        want = robot.position(q[k])[:mp]
-        assert np.allclose(tool[k, list(robot.task_axes[:mp])], want, atol=1e-12)
+        want = robot.position(q[k])
+        assert np.allclose(tool[k, list(robot.workspace_axes)], want, atol=1e-12)
 
 
 def test_the_replay_is_one_page_that_needs_no_network():

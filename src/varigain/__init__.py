@@ -36,6 +36,8 @@ if TYPE_CHECKING:  # the same names as _API, for type checkers and the API pages
     from varigain.sim.settings import Settings as Settings
     from varigain.sim.simulate import simulate as simulate
     from varigain.sim.step import ControllerStep as ControllerStep
+    from varigain.tasks import PoseTask as PoseTask
+    from varigain.tasks import PositionTask as PositionTask
 
 #: The public API: each name and the module it lives in, imported on first use (PEP 562),
 #: so that importing the package (the command's entry point does) loads neither NumPy nor
@@ -47,6 +49,8 @@ _API = {
     "model": "varigain.robots",
     "planar2": "varigain.robots",
     "puma560": "varigain.robots",
+    "PositionTask": "varigain.tasks",
+    "PoseTask": "varigain.tasks",
     "Experiment": "varigain.scenario",
     "build": "varigain.scenario",
     "load_document": "varigain.scenario",

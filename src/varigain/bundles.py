@@ -40,10 +40,14 @@ class ChainData(NamedTuple):
     tool: Vector
 
 
-class TaskData(NamedTuple):
-    """The task as the kernels read it (:mod:`varigain.robots.task`)."""
+#: Task kind codes of :attr:`TaskData.kind` (:mod:`varigain.tasks`).
+POSITION, POSE = 0, 1
 
-    kind: int  # task.POSITION or task.POSE
+
+class TaskData(NamedTuple):
+    """A task as the kernels read it (:mod:`varigain.tasks`)."""
+
+    kind: int  # POSITION or POSE
     rows: Indices  # (m,) int64: 0-2 base-frame position, 3-5 orientation (a pose's last)
     frame: Matrix  # (3, 3) the task frame R_f of a pose's orientation rows
 
@@ -119,7 +123,7 @@ class LawData(NamedTuple):
     impedance: Stack  # (4, m, m) the filter's A^-1, A, B, K (impedance.AINV ..)
     accel_bound: Vector  # (m,) a_b on |xdd_a| [m/s^2], or empty: no bound
     feedforward: bool  # add J^T f_m (eq. 4)
-    task_kind: int  # the task's kind (models.task), for its error
+    task_kind: int  # the task's kind (POSITION, POSE), for its error
     force_target: Vector  # (m,) f_d of the impedance filter [N]
     # (4, n) the null-space posture (control.posture): rows k_p,n, k_max,n, v_0,n and q_n
     # [rad]; (4, 0) for an arm with as many joints as task rows, which has no null space

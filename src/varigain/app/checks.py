@@ -92,7 +92,7 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
     The points of ``varigain sweep`` over ``plant.friction.coulomb_scale``
     (:func:`varigain.sweep.points.combine`), run on this process's threads.
     """
-    m = len(exp.robot.task_axes)
+    m = exp.task.dimension
     names = [c.name for c in exp.controllers]
     axis = [("plant.friction.coulomb_scale", list(exp.sweep_scales))]
     # not validated apart: evaluate() builds each point anyway and reports one that does not

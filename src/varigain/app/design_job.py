@@ -78,13 +78,13 @@ def run_design(
     if c.room is not None:
         raise ConfigError(f"design: controllers.{c.name}.a_max is 'drives', which has no "
                           "constant a_max: run_floor certifies its floor")  # fmt: skip
-    m = len(exp.robot.task_axes)
+    m = exp.task.dimension
     ratio = exp.a_max_given.get(c.name, np.ones(m))
     spec, start, branch = exp.design, exp.start, exp.branch
 
     def plan_on(visited: tuple[np.ndarray, np.ndarray] | None) -> Plan:
         return plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, ratio,
-                    exp.xdd0, spec, visited)  # fmt: skip
+                    exp.xdd0, spec, visited, task=exp.task)  # fmt: skip
 
     def run_with(a_max: np.ndarray) -> Result:
         designed = exp.with_a_max(c.name, a_max)
@@ -171,7 +171,7 @@ def run_floor(exp: Experiment, c: Any, progress: Progress) -> tuple[floor.Floor,
     around = floor.centre_bound(law, exp.xdd0, exp.disturbance)
     try:
         p = plan(exp.robot, exp.trajectory, start, exp.settings.horizon, branch, law.shape,
-                 exp.xdd0, spec, (res.q, res.qd), around=around)  # fmt: skip
+                 exp.xdd0, spec, (res.q, res.qd), around=around, task=exp.task)  # fmt: skip
     except NoRoom as exc:
         why = str(exc).removeprefix("design: ").removesuffix("; no a_max > 0 exists")
         peak = np.abs(res.qd).max(axis=0)

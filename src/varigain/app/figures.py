@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from varigain.control.gains import SATURATING
-from varigain.robots.task import POSE
 from varigain.scenario import Experiment
 from varigain.sim.result import Result
+from varigain.tasks.error import POSE
 
 # figure jobs of the current run; forked workers inherit them instead of unpickling results
 _FIGURE_JOBS: list[tuple[str, Callable[[], Any]]] = []
@@ -64,8 +64,8 @@ def draw(
         jobs.append((str(folder / filename), make))
         figs[key] = filename
 
-    labels = exp.robot.task.labels
-    what = "Pose" if exp.robot.task.kind == POSE else "Position"
+    labels = exp.task.labels
+    what = "Pose" if exp.task.kind == POSE else "Position"
     for name, res in results.items():
         c = next(c for c in exp.controllers if c.name == name)
         label = c.gains.label
@@ -103,12 +103,12 @@ def draw(
                  for c in exp.controllers) if env.enabled else 0.0  # fmt: skip
     keep("force", "contact_force.png", partial(plots.force_figure, listed, "Contact force",
                                                target, exp.steady_start, normal))  # fmt: skip
-    keep("arm", "arm.png", partial(pictures.arm_figure, exp.robot, listed, env,
+    keep("arm", "arm.png", partial(pictures.arm_figure, exp.robot, exp.task.axes, listed, env,
                                    f"The arm, {exp.robot.name}"))  # fmt: skip
     if animate:
 
         def animation() -> None:
-            pictures.animate(exp.robot, listed, env, folder / "animation.gif")
+            pictures.animate(exp.robot, exp.task.axes, listed, env, folder / "animation.gif")
 
         keep("animation", "animation.gif", animation)
     if sweep:

@@ -15,14 +15,14 @@ from varigain.app.wording import vec as _vec
 from varigain.control.controller import Controller
 from varigain.control.gains import CONSTANT, SATURATING, eq11_bound, feedback_bound
 from varigain.plant.stiffness import AUTO_MOST, HL_TARGET
-from varigain.robots.task import AXES, POSE
 from varigain.scenario import Experiment
 from varigain.scenario.build import plant_stiffness
+from varigain.tasks.error import AXES, POSE
 
 
 def _task_lines(exp: Experiment) -> list[str]:
     """For a pose task: what its orientation rows are, and the unit their columns are in."""
-    task = exp.robot.task
+    task = exp.task
     if task.kind != POSE:
         return []
     z = np.round(task.data().frame[:, 2], 4) + 0.0  # + 0.0: no "-0"
@@ -147,7 +147,7 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
                 f"(transient included) the IAE ratio is ({_vec(list(iae), 1, 2)}): "
                 + (f"{v.name} is also better in the transient"
                    if np.all(iae < 1) else f"{v.name} is slower in the transient on "
-                   + ", ".join(AXES[exp.robot.task_axes[i]] for i in np.flatnonzero(iae >= 1)))
+                   + ", ".join(AXES[exp.task.rows[i]] for i in np.flatnonzero(iae >= 1)))
                 + f". Each first enters and stays within {band * 1e3:g} mm at t = "
                 f"({_vec(m['settling_time_s'], 1, 3)}) s ({v.name}) and "
                 f"({_vec(mc['settling_time_s'], 1, 3)}) s ({c.name}); the steady window starts "
@@ -645,7 +645,7 @@ def _sweep_sentences(exp: Experiment, sweep: dict[str, Any]) -> list[str]:
                    f"hold's residual alone: {alone}.")  # fmt: skip
     for v in (c for c in exp.controllers if c.gains.kind == SATURATING):
         for c in (c for c in exp.controllers if c.gains.kind == CONSTANT):
-            for i, axis in enumerate(AXES[a] for a in exp.robot.task_axes):
+            for i, axis in enumerate(AXES[a] for a in exp.task.rows):
                 ratios = []
                 for k, scale in enumerate(scales):
                     a, b = rows[c.name]["steady_rms_error_m"][k][i], rows[v.name][

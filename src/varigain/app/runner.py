@@ -88,7 +88,7 @@ class Outcome:
 
 def _columns(exp: Experiment) -> int:
     """Columns of a Result's CSV file: one per scalar, joint or task axis of each array."""
-    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    n, m = exp.robot.dof, exp.task.dimension
     joint = {"q", "qd", "tau_cmd", "tau", "voltage", "current", "saturation"}
     return sum(1 if k in ("t", "lyapunov") else n if k in joint else m for k in ARRAYS)
 
@@ -100,7 +100,7 @@ def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) ->
     so on top of the main runs they need the records of the runs in flight at once (one per
     core, the longest first). Writing a CSV file builds its table in memory.
     """
-    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    n, m = exp.robot.dof, exp.task.dimension
     samples = exp.settings.steps + 1
     main = len(exp.controllers) * record_bytes(samples, n, m)
     lengths = sorted(checks.run_lengths(exp, with_checks), reverse=True)[: checks.workers()]
@@ -114,7 +114,7 @@ def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) ->
 
 def disk_bytes(exp: Experiment, csv: bool = False) -> int:
     """Estimated size of the results folder [bytes]: npz (uncompressed), CSV, figures."""
-    n, m = exp.robot.dof, len(exp.robot.task_axes)
+    n, m = exp.robot.dof, exp.task.dimension
     samples = exp.settings.steps + 1
     per_run = record_bytes(samples, n, m)
     if csv:
@@ -150,7 +150,8 @@ def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: 
     page = None
     if replay.available() and results:
         contact = exp.plant.contact if exp.plant.contact.enabled else None
-        scene = replay.Scene(exp.plant.robot, results, contact, f"varigain: {exp.name}")
+        scene = replay.Scene(exp.plant.robot, results, contact, f"varigain: {exp.name}",
+                             exp.task.axes)  # fmt: skip
         page = replay.page(scene)
         files.create(folder / "replay.html", page)
     else:

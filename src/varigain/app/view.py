@@ -87,7 +87,7 @@ def of_point(folder: Path, key: str) -> Replay:
                           f"({doc_file.name}) does not build: {exc}") from None  # fmt: skip
     contact = exp.plant.contact if exp.plant.contact.enabled else None
     title = f"varigain: {exp.name}, point {key} ({res.controller})"
-    scene = replay.Scene(exp.plant.robot, {res.controller: res}, contact, title)
+    scene = replay.Scene(exp.plant.robot, {res.controller: res}, contact, title, exp.task.axes)
     return Replay(replay.page(scene), (res.controller,), f"point {key} of {folder}")
 
 

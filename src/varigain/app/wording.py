@@ -10,7 +10,7 @@ from varigain.scenario import Experiment
 
 def axes(exp: Experiment) -> str:
     """'(x, y, z)' for the task axes of the experiment's robot (a pose's: rx, ry, rz too)."""
-    return "(" + ", ".join(exp.robot.task.labels) + ")"
+    return "(" + ", ".join(exp.task.labels) + ")"
 
 
 def fmt(v: Any, unit_scale: float = 1.0, digits: int = 3) -> str:

@@ -1,4 +1,4 @@
-"""The paper's controller as data: its gains, impedance, model, posture and drives law."""
+"""The paper's controller as data: its task, gains, impedance, model, posture and drives law."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from varigain.control.impedance import Impedance
 from varigain.control.posture import Posture
 from varigain.control.room import DriveRoom
 from varigain.robots import SerialChain
+from varigain.tasks import PositionTask, task_on
 
 
 def posture_rows(controller: Controller, robot: SerialChain, q0: np.ndarray) -> np.ndarray:
@@ -20,7 +21,7 @@ def posture_rows(controller: Controller, robot: SerialChain, q0: np.ndarray) -> 
 
     q_n is the controller's posture target, else the robot's posture, else ``q0``.
     """
-    n, m = robot.dof, len(robot.task_axes)
+    n, m = robot.dof, controller.task_of(robot).dimension
     if n == m:
         return np.zeros((4, 0))
     posture = controller.posture
@@ -33,6 +34,9 @@ class Controller:
 
     Attributes:
         name: label used in results and reports.
+        task: what it tracks (:mod:`varigain.tasks`), which sets the m rows of its gains,
+            impedance and trajectory; None: the tool point's position along all the axes it
+            moves along (:attr:`varigain.robots.SerialChain.workspace_axes`).
         gains: constant or saturating PD gains.
         impedance: desired impedance A, B, K.
         force_feedforward: add the measured force J^T f_m to the torque (eq. 4).
@@ -52,6 +56,18 @@ class Controller:
     model: SerialChain | None = None
     posture: Posture = field(default_factory=Posture)
     room: DriveRoom | None = None
+    task: PositionTask | None = None
+
+    def task_of(self, robot: SerialChain) -> PositionTask:
+        """The task this controller tracks on ``robot``, checked against it.
+
+        Args:
+            robot: the robot it controls (its model).
+
+        Raises:
+            ConfigError: a task the robot cannot be controlled in (:meth:`PositionTask.check`).
+        """
+        return task_on(robot, self.task)
 
     def law_data(self, model: SerialChain, dt: float, q0: np.ndarray) -> LawData:
         """What the compiled law reads (:class:`varigain.bundles.LawData`), for ``model``.
@@ -61,9 +77,9 @@ class Controller:
             dt: the control period [s] (the impedance filter is discretised at it).
             q0: the run's initial joint positions [rad] (a posture task's default target).
         """
-        disc = self.impedance.discretise(dt)
+        disc, kind = self.impedance.discretise(dt), self.task_of(model).kind
         return LawData(self.gains.kind, self.gains.shape_code, self.gains.params, disc.maps,
-                       disc.bound, self.force_feedforward, model.task.kind, disc.force_target,
+                       disc.bound, self.force_feedforward, kind, disc.force_target,
                        posture_rows(self, model, q0), *self.room_fields(model, dt))  # fmt: skip
 
     def room_fields(self, model: SerialChain, dt: float) -> tuple:
@@ -74,7 +90,7 @@ class Controller:
             dt: the control period [s].
         """
         if self.room is None:
-            return room.no_room(model.dof, len(model.task_axes))
+            return room.no_room(model.dof, self.task_of(model).dimension)
         return self.room.law_fields(model, dt)
 
     def initial_law_state(self) -> np.ndarray:

@@ -11,7 +11,7 @@ Per control sample, from the measured joint state (q, qd) and contact force f_m:
 
 The joint form equals J^T (H* a + C* xd + g* + f_m) without forming H*. For a pose task the
 orientation rows' x, x_o and e are rotation vectors and their rates angular velocities
-(:mod:`varigain.robots.task`); the gains act on them per axis as on positions. The controller
+(:mod:`varigain.tasks`); the gains act on them per axis as on positions. The controller
 has no friction term: friction is the paper's unmodelled dynamics. For an arm with more joints
 than task rows (n > m) J^-1 becomes the dynamically consistent inverse J# = M^-1 J^T (J M^-1
 J^T)^-1 (:func:`varigain.dynamics.kernels.task_inverse`), and J's null space holds a posture with
@@ -29,7 +29,7 @@ from varigain.control import gains as gains_kernels
 from varigain.control import room, singular
 from varigain.control.impedance import clip_acceleration, impedance_output
 from varigain.dynamics import kernels
-from varigain.robots.task import task_error
+from varigain.tasks.error import task_error
 
 #: Rows of the Cartesian record filled by :func:`control_sample`.
 #: XA, XDA and XDDA follow one another (:func:`varigain.control.impedance.impedance_output`).

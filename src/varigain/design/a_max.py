@@ -27,7 +27,7 @@ from varigain.design.certify import Certificate, certify
 from varigain.design.region import Region, build_region
 from varigain.errors import ConfigError
 from varigain.robots import SerialChain
-from varigain.robots.task import POSE
+from varigain.tasks import AXES, POSE, PositionTask
 from varigain.trajectories import Trajectory
 
 #: The method, in words, for design.json and the summary.
@@ -209,6 +209,7 @@ def plan(
     spec: DesignSpec,
     visited: tuple[np.ndarray, np.ndarray] | None = None,
     around: np.ndarray | None = None,
+    task: PositionTask | None = None,
 ) -> Plan:
     """The region of the module doc and its sampled scale.
 
@@ -223,20 +224,29 @@ def plan(
         around: the direction's offset a0 [m/s^2] whatever the objective, with ``ratio`` as
             given: the drives law's floor (:mod:`.floor`) certifies a box of shape ``ratio``
             around every feed-forward within ``around``.
+        task: what the controller tracks; the design covers the tool point's position along
+            all of the robot's workspace axes, as many as its joints (None: that task).
     """
     if robot.drives is None:
         raise ConfigError(
             f"robot {robot.name!r} has no drive data: there is nothing to design for"
         )
-    if robot.task.kind == POSE:
+    task = PositionTask(robot.workspace_axes) if task is None else task
+    if task.kind == POSE:
         raise ConfigError(
             "design: designs a position task's a_max; a pose task's orientation rows are not "
             "covered yet (give a_max or kmax for them)"
         )
-    if robot.dof != len(robot.task_axes):
+    if robot.dof != task.dimension:
         raise ConfigError(
             f"design: needs a square task (as many task axes as joints); {robot.name} has "
-            f"{robot.dof} joints and {len(robot.task_axes)} task axes"
+            f"{robot.dof} joints and {task.dimension} task axes"
+        )
+    if task.axes != robot.workspace_axes:
+        raise ConfigError(
+            f"design: covers the tool point along all the axes it moves along "
+            f"({', '.join(AXES[a] for a in robot.workspace_axes)}); the task has "
+            f"{', '.join(task.labels)}"
         )
     ratio = np.asarray(ratio, float) / np.max(ratio)
     if spec.objective == "balanced" and around is None:
@@ -313,8 +323,8 @@ def design(
         i = int(bad[0])
         raise ConfigError(
             f"design: the drives allow a_max = {rounded(a_max)} m/s^2, which on axis "
-            f"{'xyz'[robot.task_axes[i]]} does not exceed xdd_0 = {xdd0[i]:.4g} m/s^2: eq. (11) "
-            "has no positive k_max (a slower path, a smaller margin or stronger drives)"
+            f"{'xyz'[robot.workspace_axes[i]]} does not exceed xdd_0 = {xdd0[i]:.4g} m/s^2: "
+            "eq. (11) has no positive k_max (a slower path, a smaller margin or stronger drives)"
         )
     kmax = kmax_from_eq11(a_max, xdd0)
     cur_cert = _worst(cert.demand, a_max, spec, p.allowance, p.drives, cert.qd_max)

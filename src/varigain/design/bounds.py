@@ -74,11 +74,11 @@ def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
 
 
 def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
-    n, m = robot.dof, len(robot.task_axes)
+    n, m = robot.dof, len(robot.workspace_axes)
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
                        ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
-    codegen.chain_terms_twin()(robot.kernel_data(), robot.task.data(), q, qd, ws, out)
+    codegen.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), q, qd, ws, out)
     return out
 
 
@@ -246,7 +246,7 @@ def _enclosed(robot: SerialChain, boxes: np.ndarray, qd_max: np.ndarray) -> Dema
     added. The velocities stay points in the kernel (an interval velocity would not shrink with
     the boxes: the bisection is over positions only).
     """
-    n, m, k = robot.dof, len(robot.task_axes), len(boxes)
+    n, m, k = robot.dof, len(robot.workspace_axes), len(boxes)
     outs = _outputs(robot, boxes)
     rest = outs[0]
     Jinv, singular = _inverse(rest.J)

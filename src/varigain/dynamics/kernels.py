@@ -180,7 +180,7 @@ def chain_terms(chain, task, q, qd, ws, out):
             armature included; c (n,) Coriolis and centrifugal torque ``C(q, qd) qd`` [N m];
             g (n,) gravity holding torque [N m]; p (m,) task position [m]; J (m, n) task
             Jacobian [m/rad]; jdqd (m,) ``Jdot qd`` [m/s^2]. A pose task's orientation rows
-            (:mod:`varigain.robots.task`) have J = R_f^T w_j, jdqd = R_f^T alpha (the tool's
+            (:mod:`varigain.tasks`) have J = R_f^T w_j, jdqd = R_f^T alpha (the tool's
             angular acceleration at qdd = 0) [rad/s^2] and p = 0; R (3, 3) = R_f^T R_tool is
             then filled, and left alone for a position task.
     """

@@ -45,7 +45,7 @@ from numba.core.dispatcher import Dispatcher
 from varigain.bundles import ChainData, ModelTerms, TaskData
 from varigain.dynamics import kernels
 from varigain.jit import polynomial
-from varigain.robots.task import POSITION
+from varigain.tasks.error import POSITION
 
 #: Arguments of every generated model function, as the loop calls it.
 SIGNATURE = "chain, task, q, qd, ws, out"

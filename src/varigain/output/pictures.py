@@ -61,14 +61,14 @@ def skeleton(robot: SerialChain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return np.vstack([np.zeros(3), poses[0, :, :3, 3], tip]), poses[0, -1, :3, :3]
 
 
-def task_points(robot: SerialChain, rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
+def task_points(axes: tuple[int, ...], rows: np.ndarray, fill: np.ndarray) -> np.ndarray:
     """Task coordinates (k, m) as base-frame points (k, 3), other axes from ``fill``.
 
-    A pose's orientation rows are left out: the points are the position rows'.
+    ``axes``: the task's position axes (:attr:`varigain.tasks.PositionTask.axes`), the first
+    rows; a pose's orientation rows are left out.
     """
-    mp = robot.task.position_rows
     out = np.repeat(fill[None, :], rows.shape[0], axis=0)
-    out[:, list(robot.task_axes[:mp])] = rows[:, :mp]
+    out[:, list(axes)] = rows[:, : len(axes)]
     return out
 
 
@@ -88,13 +88,14 @@ def _scene(robot: SerialChain, results: Sequence[Result]) -> tuple[np.ndarray, f
 Frame = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-def plane_frame(contact: PlaneContact, robot: SerialChain, centre: np.ndarray) -> Frame:
+def plane_frame(contact: PlaneContact, axes: tuple[int, ...], centre: np.ndarray) -> Frame:
     """The plane n . x = h in the base frame, as (p0, u, v, n).
 
     p0 is its point nearest ``centre``, u and v two unit axes in it, n its unit normal
-    (u, v, n right-handed).
+    (u, v, n right-handed); ``axes``: the task's position axes, whose coordinates the
+    contact's normal is given in.
     """
-    n = task_points(robot, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
+    n = task_points(axes, np.asarray(contact.normal)[None, :], np.zeros(3))[0]
     n /= np.linalg.norm(n)
     p0 = centre - (centre @ n - contact.height) * n
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -102,10 +103,10 @@ def plane_frame(contact: PlaneContact, robot: SerialChain, centre: np.ndarray) -
     return p0, u, np.cross(n, u), n
 
 
-def _plane(ax: Any, contact: PlaneContact, robot: SerialChain, centre: np.ndarray,
+def _plane(ax: Any, contact: PlaneContact, axes: tuple[int, ...], centre: np.ndarray,
            half: float) -> None:  # fmt: skip
     """The plane n . x = h as a translucent square around the scene's centre."""
-    p0, u, v, _ = plane_frame(contact, robot, centre)
+    p0, u, v, _ = plane_frame(contact, axes, centre)
     s = np.linspace(-0.8 * half, 0.8 * half, 2)
     a, b = np.meshgrid(s, s)
     xyz = p0[:, None, None] + u[:, None, None] * a + v[:, None, None] * b
@@ -133,18 +134,21 @@ def _axes(ax: Any, centre: np.ndarray, half: float) -> None:
     ax.tick_params(labelsize=7)
 
 
-def arm_figure(robot: SerialChain, results: Sequence[Result], contact: PlaneContact,
-               title: str) -> Any:  # fmt: skip
-    """The arm of every run at its start, mid-run and end, with the plane and the path."""
+def arm_figure(robot: SerialChain, axes: tuple[int, ...], results: Sequence[Result],
+               contact: PlaneContact, title: str) -> Any:  # fmt: skip
+    """The arm of every run at its start, mid-run and end, with the plane and the path.
+
+    ``axes``: the task's position axes (the path's coordinates).
+    """
     plt = pyplot()
     fig = plt.figure(figsize=(13.5, 4.8))
     centre, half = _scene(robot, results)
     first = results[0]
-    path = task_points(robot, first.x_des, skeleton(robot, first.q[0])[0][-1])
+    path = task_points(axes, first.x_des, skeleton(robot, first.q[0])[0][-1])
     for i, (frac, word) in enumerate(((0.0, "start"), (0.5, "mid-run"), (1.0, "end"))):
         ax = fig.add_subplot(1, 3, i + 1, projection="3d")
         if contact.enabled:
-            _plane(ax, contact, robot, centre, half)
+            _plane(ax, contact, axes, centre, half)
         ax.plot(*path.T, "k--", lw=0.8, label="desired path")
         for r, colour in zip(results, COLOURS, strict=False):
             k = int(round(frac * (len(r.t) - 1)))
@@ -159,9 +163,11 @@ def arm_figure(robot: SerialChain, results: Sequence[Result], contact: PlaneCont
     return fig
 
 
-def animate(robot: SerialChain, results: Sequence[Result], contact: PlaneContact,
-            path: Path) -> Path:  # fmt: skip
+def animate(robot: SerialChain, axes: tuple[int, ...], results: Sequence[Result],
+            contact: PlaneContact, path: Path) -> Path:  # fmt: skip
     """A GIF of the runs, every arm in its colour (matplotlib's Pillow writer).
+
+    ``axes``: the task's position axes (the path's coordinates).
 
     At most :data:`MAX_SECONDS` long: the runs are sampled at :data:`FPS` frames per second.
     """
@@ -173,8 +179,8 @@ def animate(robot: SerialChain, results: Sequence[Result], contact: PlaneContact
     first = results[0]
     fill = skeleton(robot, first.q[0])[0][-1]
     if contact.enabled:
-        _plane(ax, contact, robot, centre, half)
-    ax.plot(*task_points(robot, first.x_des, fill).T, "k--", lw=0.8, label="desired path")
+        _plane(ax, contact, axes, centre, half)
+    ax.plot(*task_points(axes, first.x_des, fill).T, "k--", lw=0.8, label="desired path")
     _axes(ax, centre, half)
     frames = max(int(min(MAX_SECONDS, max(first.duration, 1e-9)) * FPS), 2)
     times = np.linspace(0.0, first.t[-1], frames)

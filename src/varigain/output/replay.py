@@ -140,12 +140,23 @@ def _matrix(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scene:
-    """What the replay draws: the robot, the runs by law, and the plane (or None)."""
+    """What the replay draws: the robot, the runs by law, and the plane (or None).
+
+    ``axes``: the task's position axes (:attr:`varigain.tasks.PositionTask.axes`), whose
+    coordinates the paths, the forces and the plane's normal are given in; None: all the
+    axes the robot's tool point moves along.
+    """
 
     robot: SerialChain
     runs: dict[str, Result]
     contact: PlaneContact | None
     title: str
+    axes: tuple[int, ...] | None = None
+
+    @property
+    def position_axes(self) -> tuple[int, ...]:
+        """:attr:`axes`, or the robot's workspace axes where they are None."""
+        return self.robot.workspace_axes if self.axes is None else self.axes
 
 
 class _Commands:
@@ -283,7 +294,7 @@ def _arm(cmd: _Commands, scene: Scene, law: str, colour: int,
             cmd.place((law, f"body{i + 1}", "link"), _matrix(turn, end / 2))
     cmd.object((law, "tool frame"), triad(0.12 * max(robot.reach(), 0.1)))
     cmd.object((law, "force"), Cylinder(1.0, ARROW_RADIUS), _material(0xD62728))
-    force = task_points(robot, res.force, np.zeros(3))[picks]
+    force = task_points(scene.position_axes, res.force, np.zeros(3))[picks]
     size = np.linalg.norm(force, axis=1)
     pressing = size > 1e-9
     d = np.where(pressing[:, None], force / np.where(pressing, size, 1.0)[:, None], [0, 0, -1.0])
@@ -304,7 +315,7 @@ def _plane(cmd: _Commands, scene: Scene, centre: np.ndarray, half: float) -> Non
     from meshcat.geometry import Box
 
     assert scene.contact is not None
-    p0, u, v, n = plane_frame(scene.contact, scene.robot, centre)
+    p0, u, v, n = plane_frame(scene.contact, scene.position_axes, centre)
     cmd.object(("plane",), Box([1.6 * half, 1.6 * half, 0.002]), _material(0x888888, 0.35))
     R = np.column_stack([u, v, n])  # the thin box's z along the normal
     cmd.place(("plane",), _matrix(R, p0 - 0.001 * n))
@@ -321,7 +332,7 @@ def commands(scene: Scene) -> list[bytes]:
     clips: dict[Any, Any] = {}
     first = next(iter(scene.runs.values()))
     start_tool = tool_points(scene.robot, body_poses(scene.robot, first.q[:1]))[0]
-    cmd.object(("desired path",), _line(task_points(scene.robot, first.x_des, start_tool),
+    cmd.object(("desired path",), _line(task_points(scene.position_axes, first.x_des, start_tool),
                                         0x000000))  # fmt: skip
     pts = [np.zeros((1, 3)), start_tool[None, :]]
     for law, colour in zip(scene.runs, _colours(len(scene.runs)), strict=True):

@@ -33,6 +33,7 @@ from varigain.errors import ConfigError, SimulationError
 from varigain.peers.pinocchio_model import pinocchio_model
 from varigain.robots import SerialChain
 from varigain.robots.urdf import need_pinocchio
+from varigain.tasks import PositionTask, task_on
 from varigain.trajectories import Trajectory
 
 
@@ -65,11 +66,13 @@ class TsidPeer:
     kp: np.ndarray
     utilisation: float = 0.9
     model: SerialChain | None = None  # the controller's model; None: the plant's robot
+    task: PositionTask | None = None  # what it tracks; None: the workspace's position
 
     def stepper(self, robot: SerialChain, trajectory: Trajectory, dt: float,
                 q0: np.ndarray) -> TsidStep:  # fmt: skip
         """The step object for one run of the plant ``robot``."""
-        return TsidStep(self.model or robot, trajectory, np.asarray(self.kp, float),
+        model = self.model or robot
+        return TsidStep(model, task_on(model, self.task), trajectory, np.asarray(self.kp, float),
                         self.utilisation)  # fmt: skip
 
 
@@ -80,36 +83,36 @@ def for_experiment(exp: Any) -> TsidPeer:
     bounds the drives' windows at ``design.utilisation``, its model the controller's. It needs
     a square position task of a robot with drives.
     """
-    robot = exp.robot
+    robot, task = exp.robot, exp.task
     kp = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
     if kp is None:
         raise ConfigError("the TSID peer takes its k_p from a saturating controller; the "
                           "scenario has none")  # fmt: skip
     if robot.drives is None:
         raise ConfigError("the TSID peer bounds the torque by the drives; the robot has none")
-    if robot.dof != len(robot.task_axes) or robot.task.position_rows != len(robot.task_axes):
+    if robot.dof != task.dimension or task.position_rows != task.dimension:
         raise ConfigError(f"the TSID peer needs a square position task; the robot has "
-                          f"{robot.dof} joints and {len(robot.task_axes)} task axes "
-                          f"({robot.task.position_rows} of them positions)")  # fmt: skip
+                          f"{robot.dof} joints and the task {task.dimension} rows "
+                          f"({task.position_rows} of them positions)")  # fmt: skip
     utilisation = exp.design.utilisation
-    return TsidPeer("tsid", np.asarray(kp, float), utilisation, model=robot)
+    return TsidPeer("tsid", np.asarray(kp, float), utilisation, model=robot, task=task)
 
 
 class TsidStep:
     """One TSID solve per sample; ``tau`` [N m] and ``cart`` (the law's records) after each."""
 
-    def __init__(self, robot: SerialChain, trajectory: Trajectory, kp: np.ndarray,
-                 utilisation: float) -> None:  # fmt: skip
+    def __init__(self, robot: SerialChain, task: PositionTask, trajectory: Trajectory,
+                 kp: np.ndarray, utilisation: float) -> None:  # fmt: skip
         """The formulation on ``robot``'s Pinocchio model: the task, the bounds, the solver."""
         tsid = need_tsid()
-        if robot.task.position_rows != len(robot.task_axes):
-            raise ConfigError("the TSID peer tracks a position task; this robot's task has "
+        if task.position_rows != task.dimension:
+            raise ConfigError("the TSID peer tracks a position task; this task has "
                               "orientation rows")  # fmt: skip
         pin = need_pinocchio()
         self.pin, self.robot, self.trajectory = pin, robot, trajectory
         self.model, self.frame = pinocchio_model(robot)
         self.data = self.model.createData()
-        self.axes = list(robot.task_axes)
+        self.axes = list(task_on(robot, task).axes)
         n, m = robot.dof, len(self.axes)
         try:
             self.wrapper = tsid.RobotWrapper(self.model, tsid.FIXED_BASE_SYSTEM, False)

@@ -32,10 +32,14 @@ class Plant:
 
 
 def plant_data(plant: Plant, chain: ChainData, task: TaskData, control_period: float) -> PlantData:
-    """The plant's bundle as the kernels read it (``chain``, ``task``: the robot's, as arrays)."""
+    """The plant's bundle as the kernels read it.
+
+    ``chain``: the robot's, ``task``: the controller's, whose coordinates the contact force is
+    given in.
+    """
     robot = plant.robot
     assert robot.drives is not None  # the callers refuse a robot without drives first
-    m = len(robot.task_axes)
+    m = task.rows.shape[0]
     return PlantData(chain, task, robot.gear, robot.viscous, robot.coulomb,
                      plant.friction.as_array(), plant.friction.acts(robot.viscous, robot.coulomb),
                      robot.drives.as_array(), plant.drive_limits, plant.contact.as_array(),

@@ -26,6 +26,7 @@ import numpy as np
 
 from varigain.plant.contact import PlaneContact
 from varigain.plant.friction import Friction
+from varigain.tasks import PositionTask, task_on
 
 #: The largest h |lambda| the automatic choice allows [-].
 HL_TARGET = 2.0
@@ -112,10 +113,14 @@ def substeps_for(rate: float, period: float, most: int) -> int:
 
 
 def of_plant(plant: object, q: np.ndarray, period: float, normal_force: float,
-             most: int) -> Stiffness:  # fmt: skip
-    """:class:`Stiffness` of a :class:`varigain.plant.plant.Plant` at rest at ``q`` [rad]."""
+             most: int, task: PositionTask | None = None) -> Stiffness:  # fmt: skip
+    """:class:`Stiffness` of a :class:`varigain.plant.plant.Plant` at rest at ``q`` [rad].
+
+    ``task``: the controller's, whose coordinates the contact is given in (None: the tool
+    point along the robot's workspace axes).
+    """
     robot = plant.robot  # type: ignore[attr-defined]
-    terms = robot.terms(np.asarray(q, float), np.zeros(robot.dof))
+    terms = task_on(robot, task).terms(robot, np.asarray(q, float), np.zeros(robot.dof))
     with np.errstate(all="ignore"):  # absurd data (1e308, 1e-320) give inf: the cap
         slope = friction_slope(plant.friction, robot.gear, robot.viscous, robot.coulomb)  # type: ignore[attr-defined]
         try:

@@ -1,6 +1,6 @@
 """Robots as data, and their compiled kinematics and dynamics."""
 
-from varigain.robots.chain import Drives, DynamicsTerms, OperationalSpaceTerms, SerialChain
+from varigain.robots.chain import Drives, DynamicsTerms, SerialChain
 from varigain.robots.planar2 import planar2
 from varigain.robots.puma560 import puma560
 from varigain.robots.registry import MODELS, model
@@ -9,7 +9,6 @@ __all__ = [
     "MODELS",
     "Drives",
     "DynamicsTerms",
-    "OperationalSpaceTerms",
     "SerialChain",
     "model",
     "planar2",

@@ -8,10 +8,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from varigain._numerics import rounded
-from varigain.bundles import ChainData, ModelTerms
+from varigain.bundles import POSITION, ChainData, ModelTerms, TaskData
 from varigain.dynamics import kernels
-from varigain.errors import ConfigError, SingularityError, UnreachableError
-from varigain.robots.task import POSE, PositionTask, rotation_log, task_for
+from varigain.errors import ConfigError, UnreachableError
 
 
 def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -151,11 +150,9 @@ class SerialChain:
         joint_limits: (n, 2) lower and upper joint limits [rad].
         gravity_vector: (3,) gravitational acceleration in the base frame [m/s^2].
         tool: (3,) end-effector point in the last link frame [m].
-        task_axes: which base-frame coordinates (0 = x, 1 = y, 2 = z) form the task space,
-            then 3, 4, 5 (rx, ry, rz) for a pose task's orientation (:mod:`.task`); at most
-            as many as joints (fewer: a redundant arm, see :mod:`varigain.control.law`).
         drives: the DC drives, or ``None`` for a robot driven by ideal torque sources.
-        ik: closed-form inverse kinematics ``ik(chain, x, arm, elbow) -> q`` or ``None``.
+        ik: closed-form inverse kinematics of the tool point along all of
+            :attr:`workspace_axes`, ``ik(chain, x, arm, elbow) -> q``, or ``None``.
         description: one line for listings.
         joints: (n, 3, 4) placements ``[R | p]`` of joint i's frame in body i-1's [m]; the
             joint turns about its frame's z axis, or slides along it (``prismatic``). Derived
@@ -165,8 +162,9 @@ class SerialChain:
         joint_names: one name per joint (a URDF's), for messages and listings.
         posture: (n,) a home posture [rad] where numerical IK starts (and a redundant arm's
             null-space posture); None: the middle of the joint limits.
-        task_frame: (3, 3) a pose task's frame R_f, the orientation its rotation rows are
-            measured from (:class:`.task.PoseTask`); None: the base frame's.
+        workspace_axes: the base-frame axes (0 = x, 1 = y, 2 = z) the tool point moves along:
+            (0, 1, 2) for a spatial arm, (0, 1) for an arm in the x-y plane. The robot knows no
+            task; a task (:mod:`varigain.tasks`) picks its rows among these.
         visuals: the meshes a URDF gives its links (:class:`Visual`), for the 3-D replay;
             () draws the arm as capsules. Not part of the dynamics.
         prismatic: (n,) True for a joint that slides (a URDF's prismatic joint); () for a
@@ -186,7 +184,6 @@ class SerialChain:
     joint_limits: np.ndarray
     gravity_vector: np.ndarray
     tool: np.ndarray
-    task_axes: tuple[int, ...]
     drives: Drives | None = None
     ik: Callable[..., np.ndarray] | None = field(default=None, compare=False)
     description: str = ""
@@ -195,12 +192,12 @@ class SerialChain:
     frames: np.ndarray = None  # type: ignore[assignment]
     joint_names: tuple[str, ...] = ()
     posture: np.ndarray | None = None
-    task_frame: np.ndarray | None = field(default=None, compare=False)
+    workspace_axes: tuple[int, ...] = (0, 1, 2)
     prismatic: tuple[bool, ...] = ()
     visuals: tuple[Visual, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
-        """Validate shapes and physics (positive masses, SPD inertias, square task)."""
+        """Validate shapes and physics (positive masses, SPD inertias) and the workspace axes."""
         given = np.asarray(self.dh if self.dh is not None else self.joints, dtype=object)
         n = given.shape[0] if given.ndim >= 2 else -1
         if n < 1:
@@ -268,15 +265,14 @@ class SerialChain:
                 raise ConfigError(f"link_inertia[{k}] must be symmetric; got {tensor.tolist()}")
             if np.linalg.eigvalsh(tensor).min() < -1e-12:
                 raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
-        task = task_for(self.task_axes, self.task_frame)
-        axes = tuple(int(a) for a in task.data().rows)
-        # at most n task rows: a redundant arm (m < n) gets a generalised inverse in the law
-        if len(axes) > n:
-            raise ConfigError(
-                f"task_axes must be at most {n} rows (the joints) of 0, 1, 2 (x, y, z) and "
-                f"3, 4, 5 (rx, ry, rz); got {axes}"
-            )
-        object.__setattr__(self, "task_axes", axes)
+        try:
+            axes = tuple(int(a) for a in self.workspace_axes)
+        except (TypeError, ValueError):
+            axes = ()
+        if not 1 <= len(axes) <= 3 or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
+            raise ConfigError(f"workspace_axes must be 1 to 3 distinct values among 0, 1, 2 "
+                              f"(x, y, z); got {self.workspace_axes!r}")  # fmt: skip
+        object.__setattr__(self, "workspace_axes", axes)
         if np.any(self.joint_limits[:, 0] >= self.joint_limits[:, 1]):
             raise ConfigError(
                 f"joint_limits rows must be (lower, upper) with lower < upper; "
@@ -300,11 +296,6 @@ class SerialChain:
     def armature(self) -> np.ndarray:
         """Reflected rotor inertia ``G^2 Jm`` [kg m^2] added to the diagonal of M."""
         return self.gear**2 * self.motor_inertia
-
-    @property
-    def task(self) -> PositionTask:
-        """The task the robot is controlled in: :attr:`task_axes` (and :attr:`task_frame`)."""
-        return task_for(self.task_axes, self.task_frame)
 
     def kernel_args(self) -> tuple[np.ndarray, ...]:
         """The chain data in the order of :class:`varigain.bundles.ChainData`.
@@ -383,31 +374,36 @@ class SerialChain:
     def same_data(self, other: SerialChain) -> bool:
         """True when ``other`` has this chain's kinematic and dynamic data, bit for bit."""
         pairs = zip(self.kernel_args(), other.kernel_args(), strict=True)
-        return self.task == other.task and all(np.array_equal(a, b) for a, b in pairs)
+        same_axes = self.workspace_axes == other.workspace_axes
+        return same_axes and all(np.array_equal(a, b) for a, b in pairs)
 
     def kernel_data(self) -> ChainData:
         """:meth:`kernel_args` as the loop's bundle, every array C-contiguous."""
         return ChainData(*(np.ascontiguousarray(a) for a in self.kernel_args()))
 
     # -- the public API -------------------------------------------------------------------
-    def terms(
-        self, q: object, qd: object | None = None, task: PositionTask | None = None
-    ) -> DynamicsTerms:
+    def terms(self, q: object, qd: object | None = None) -> DynamicsTerms:
         """Every kinematic and dynamic term at one state, from one kernel call.
 
-        The task terms (p, J, Jdot qd) are those of ``task``; None: the robot's own.
+        p, J and Jdot qd are the tool point's, along :attr:`workspace_axes` [m]; a task's
+        are :meth:`varigain.tasks.position.PositionTask.terms`.
+
+        Args:
+            q: joint positions [rad], shape (n,).
+            qd: joint velocities [rad/s], shape (n,); None: at rest.
         """
-        n = self.dof
-        task = self.task if task is None else task
-        m = task.dimension
-        qv = self._vector("q", q)
-        qdv = np.zeros(n) if qd is None else self._vector("qd", qd)
+        n, m = self.dof, len(self.workspace_axes)
+        qv = self.joint_vector("q", q)
+        qdv = np.zeros(n) if qd is None else self.joint_vector("qd", qd)
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                          np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
-        kernels.chain_terms(self.kernel_data(), task.data(), qv, qdv, kernels.workspace(n), out)
-        if task.kind == POSE:  # the orientation rows' coordinates, r = log(R_f^T R)
-            out.p[-3:] = rotation_log(out.R.ravel())
+        kernels.chain_terms(self.kernel_data(), self.tool_point(), qv, qdv,
+                            kernels.workspace(n), out)  # fmt: skip
         return DynamicsTerms(*out)
+
+    def tool_point(self) -> TaskData:
+        """The kernels' rows of the tool point's position along :attr:`workspace_axes`."""
+        return TaskData(POSITION, np.array(self.workspace_axes, dtype=np.int64), np.eye(3))
 
     def inertia(self, q: object) -> np.ndarray:
         """Joint-space inertia M(q) [kg m^2], shape (n, n), armature included."""
@@ -419,7 +415,7 @@ class SerialChain:
 
     def coriolis_matrix(self, q: object, qd: object) -> np.ndarray:
         """Christoffel Coriolis matrix C(q, qd) [N m s/rad], shape (n, n)."""
-        qv, qdv = self._vector("q", q), self._vector("qd", qd)
+        qv, qdv = self.joint_vector("q", q), self.joint_vector("qd", qd)
         joints, mass, com, inertia = self.kernel_args()[:4]
         return kernels.coriolis_matrix(joints, mass, com, inertia, qv, qdv)
 
@@ -428,78 +424,22 @@ class SerialChain:
         return self.terms(q).g
 
     def position(self, q: object) -> np.ndarray:
-        """End-effector position in task coordinates [m], shape (n,)."""
+        """The tool point's position along :attr:`workspace_axes` [m]."""
         return self.terms(q).p
 
     def jacobian(self, q: object) -> np.ndarray:
-        """Task (linear) Jacobian [m/rad], shape (m, n): the task rows of the tool's."""
+        """The tool point's Jacobian along :attr:`workspace_axes` [m/rad], (axes, n)."""
         return self.terms(q).J
 
     def jacobian_dot_qd(self, q: object, qd: object) -> np.ndarray:
-        """``Jdot(q, qd) qd`` [m/s^2], shape (n,)."""
+        """The tool point's ``Jdot(q, qd) qd`` along :attr:`workspace_axes` [m/s^2]."""
         return self.terms(q, qd).jdqd
 
     def forward_dynamics(self, q: object, qd: object, tau: object) -> np.ndarray:
         """Joint acceleration [rad/s^2] of the rigid arm under ``tau`` [N m], no friction."""
         t = self.terms(q, qd)
-        rhs = self._vector("tau", tau) - t.c - t.g
+        rhs = self.joint_vector("tau", tau) - t.c - t.g
         return np.linalg.solve(t.M, rhs)
-
-    def operational_space(
-        self, q: object, qd: object, max_condition: float = 1e6
-    ) -> OperationalSpaceTerms:
-        """The terms of eq. (2): ``f_a = H* xdd + C* xd + g* (+ friction + f_m)``.
-
-        ``H* = J^-T M J^-1`` [kg], ``C* xd = J^-T (C qd - M J^-1 Jdot qd)`` [N] and
-        ``g* = J^-T g`` [N].
-
-        Raises:
-            SingularityError: if the Frobenius condition number of J exceeds
-                ``max_condition`` (the simulation loop uses the same measure).
-        """
-        t = self.terms(q, qd)
-        cond = float(np.linalg.cond(t.J, "fro"))
-        if not np.isfinite(cond) or cond > max_condition:
-            qv = rounded(np.asarray(q, dtype=float))
-            raise SingularityError(
-                f"task Jacobian is near-singular at q = {qv} rad: "
-                f"condition number {cond:.3g} exceeds the threshold {max_condition:.3g}"
-            )
-        Jinv = np.linalg.inv(t.J)
-        H = Jinv.T @ t.M @ Jinv
-        mu = Jinv.T @ (t.c - t.M @ Jinv @ t.jdqd)
-        return OperationalSpaceTerms(H=0.5 * (H + H.T), coriolis=mu, gravity=Jinv.T @ t.g)
-
-    def inverse_kinematics(
-        self, x: object, arm: str = "right", elbow: str = "up", seed: object | None = None
-    ) -> np.ndarray:
-        """Joint angles [rad] that put the end effector at the task position ``x`` [m].
-
-        The closed form where the robot has one (``arm``, ``elbow`` pick its branch); else
-        numerical IK within the joint limits (:mod:`varigain.robots.ik`) from ``seed``
-        [rad] (default the robot's :attr:`home`).
-
-        Raises:
-            UnreachableError: beyond the reach bound, or no posture within the limits found.
-        """
-        xv = np.asarray(x, dtype=float)
-        m = len(self.task_axes)
-        if xv.shape != (m,):
-            raise ConfigError(f"x must have shape ({m},); got shape {xv.shape}")
-        # a point beyond the reach bound cannot be reached on any branch; refusing it here
-        # also keeps absurd coordinates (1e308 m) out of the closed forms' squares
-        position = xv[: self.task.position_rows]
-        if not np.all(np.isfinite(xv)) or np.abs(position).max() > self.reach():
-            raise self.unreachable(xv, "it lies beyond the arm's reach")
-        if self.ik is not None and self.task.kind != POSE:
-            return self.ik(self, xv, arm, elbow)
-        from varigain.robots.ik import TOLERANCE, numerical_ik
-
-        q, err = numerical_ik(self, xv, None if seed is None else self._vector("seed", seed))
-        if err >= TOLERANCE:
-            raise self.unreachable(xv, f"no posture within the joint limits reaches it (the "
-                                       f"closest found is {1e3 * err:.3g} mm away)")  # fmt: skip
-        return q
 
     def reach(self) -> float:
         """Upper bound on the distance from the base origin to the end effector [m].
@@ -515,7 +455,13 @@ class SerialChain:
         travel = np.abs(self.joint_limits[np.array(self.prismatic)]).max(axis=1, initial=0.0)
         return float(offsets.sum() + travel.sum() + np.linalg.norm(tool))
 
-    def _vector(self, name: str, value: object) -> np.ndarray:
+    def joint_vector(self, name: str, value: object) -> np.ndarray:
+        """``value`` as an (n,) float array, or a ConfigError that names it and its shape.
+
+        Args:
+            name: what it is, for the message ("q", "qd", ...).
+            value: the joint values.
+        """
         arr = np.asarray(value, dtype=float)
         if arr.shape != (self.dof,):
             raise ConfigError(f"{name} must have shape ({self.dof},); got shape {arr.shape}")
@@ -540,12 +486,3 @@ class DynamicsTerms:
     J: np.ndarray
     jdqd: np.ndarray
     R: np.ndarray  # a pose task's tool orientation in its task frame (identity otherwise)
-
-
-@dataclass(frozen=True)
-class OperationalSpaceTerms:
-    """Eq. (2) terms: ``H*`` [kg], ``C* xd`` [N], ``g*`` [N]."""
-
-    H: np.ndarray
-    coriolis: np.ndarray
-    gravity: np.ndarray

@@ -52,7 +52,7 @@ def planar2(
         joint_limits=np.array([[-np.pi, np.pi], [-np.pi, np.pi]]),
         gravity_vector=np.array([0.0, -g0, 0.0]),
         tool=np.zeros(3),
-        task_axes=(0, 1),
+        workspace_axes=(0, 1),
         drives=Drives(
             torque_constant=np.ones(2),
             resistance=np.ones(2),

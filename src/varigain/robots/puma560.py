@@ -188,7 +188,6 @@ def puma560() -> SerialChain:
         gravity_vector=np.array([0.0, 0.0, -9.81]),
         # wrist centre: origin of frame 4 = frame 3 shifted by d4 along z3 (S1 DH row 4)
         tool=np.array([0.0, 0.0, DH6[3, 1]]),
-        task_axes=(0, 1, 2),
         drives=_drives(3),
         ik=wrist_centre_ik,
         description="PUMA 560, waist/shoulder/elbow, wrist locked and lumped into link 3, "
@@ -224,7 +223,6 @@ def puma560_6() -> SerialChain:
         joint_limits=np.concatenate([LIMITS3, LIMITS_WRIST]),
         gravity_vector=np.array([0.0, 0.0, -9.81]),
         tool=np.zeros(3),
-        task_axes=(0, 1, 2),
         drives=_drives(6),  # the wrist's assumed the arm's (docstring)
         description="PUMA 560, all six joints (wrist active), base frame on the shoulder axis",
     )

@@ -108,7 +108,7 @@ def load_urdf(
     base: str | None = None,
     locked: dict[str, float] | None = None,
     name: str | None = None,
-    task_axes: tuple[int, ...] = (0, 1, 2),
+    workspace_axes: tuple[int, ...] = (0, 1, 2),
 ) -> SerialChain:
     """The serial chain of the URDF at ``path`` from ``base`` (default its root) to ``tip``.
 
@@ -120,7 +120,7 @@ def load_urdf(
         locked: joint name -> value [rad] for joints held fixed (others off the chain are
             held at their neutral value).
         name: the robot's name (default the URDF's).
-        task_axes: the base-frame coordinates of the position task.
+        workspace_axes: the base-frame axes the tool point moves along.
 
     The chain is remembered per file version (path, size, modification time) and arguments:
     a sweep builds its scenario for every point.
@@ -138,7 +138,7 @@ def load_urdf(
     except OSError:
         version = (-1, -1)  # _load_urdf says what is wrong with it
     held = tuple(sorted((locked or {}).items()))
-    return _load_urdf(str(file.resolve()), version, tip, base, held, name, task_axes)
+    return _load_urdf(str(file.resolve()), version, tip, base, held, name, workspace_axes)
 
 
 @lru_cache(maxsize=16)
@@ -149,7 +149,7 @@ def _load_urdf(
     base: str | None,
     held: tuple[tuple[str, float], ...],
     name: str | None,
-    task_axes: tuple[int, ...],
+    workspace_axes: tuple[int, ...],
 ) -> SerialChain:
     """:func:`load_urdf`, read from the file once per version and arguments."""
     pin = need_pinocchio()
@@ -276,7 +276,7 @@ def _load_urdf(
         joint_limits=limits,
         gravity_vector=g,
         tool=np.array(tool_frame.placement.translation),
-        task_axes=task_axes,
+        workspace_axes=workspace_axes,
         drives=Drives.torque_limits(effort) if np.all(effort > 0) else None,
         description=f"{file.name}: {n} joints from {base or 'the root'} to {tip}",
         joints=np.array(joints),

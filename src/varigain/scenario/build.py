@@ -24,7 +24,6 @@ from varigain.plant import Friction, PlaneContact, Sensor, stiffness
 from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
 from varigain.robots.registry import MODELS, model
-from varigain.robots.task import ORIENTATION, POSE, rotation_exp
 from varigain.scenario.overrides import apply_overrides
 from varigain.scenario.path import start_and_path
 from varigain.scenario.schema import (
@@ -40,6 +39,8 @@ from varigain.scenario.schema import (
 from varigain.sim.result import Result
 from varigain.sim.settings import MAX_SUBSTEPS, Settings
 from varigain.sim.simulate import check_records_fit
+from varigain.tasks import POSE, PoseTask, PositionTask
+from varigain.tasks.rotation import rotation_exp
 from varigain.trajectories import (
     Trajectory,
     approach,
@@ -62,6 +63,8 @@ class Experiment:
     #: for a parameter, which is a typed field of its own here
     source: dict[str, Any]
     robot: SerialChain
+    #: what every controller tracks (``[task]``; each controller carries it too)
+    task: PositionTask
     q0: np.ndarray
     trajectory: Trajectory
     plant: Plant
@@ -178,17 +181,17 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     robot_doc = doc.get("robot", {})
     if not isinstance(robot_doc, dict):
         raise ConfigError(f"robot: expected a table; got {_describe(robot_doc)}")
-    given_robot = _robot(robot_doc)
-    robot, task = _task(given_robot, doc.get("task", {}))
+    robot = _robot(robot_doc)
+    task_doc = _check_table(SCHEMA["task"], doc.get("task", {}), "task", 0, 0)
+    task = _task(robot, task_doc)
     name = robot.name
-    n, m, mp = robot.dof, len(robot.task_axes), robot.task.position_rows
+    n, m, mp = robot.dof, task.dimension, task.position_rows
     checked = _check_table(SCHEMA, doc, "", m, n, mp)
     if "posture" in checked["robot"]:
         robot = replace(robot, posture=np.array(checked["robot"]["posture"]))
-        given_robot = replace(given_robot, posture=robot.posture)
-    if robot.task.kind == POSE and "frame" not in task:
-        frame = _normal_frame(given_robot, checked)
-        robot = _wrap("task", lambda: replace(robot, task_frame=frame))
+    if task.kind == POSE and "frame" not in task_doc:
+        frame = _normal_frame(robot, checked)
+        task = _wrap("task", lambda: PoseTask(task.axes, frame).check(robot))
     for section in REQUIRED:
         if section not in checked:
             raise ConfigError(f"[{section}] is required; it is missing")
@@ -222,10 +225,11 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
     )
     _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
     trajectory = _trajectory(checked["trajectory"])
-    if robot.task.kind == POSE:
+    if task.kind == POSE:
         trajectory = _wrap("task", lambda: oriented(
-            trajectory, task.get("rotation", (0.0, 0.0, 0.0)), task.get("rotation_start", 0.0),
-            task.get("rotation_duration", 1.0)))  # fmt: skip
+            trajectory, task_doc.get("rotation", (0.0, 0.0, 0.0)),
+            task_doc.get("rotation_start", 0.0),
+            task_doc.get("rotation_duration", 1.0)))  # fmt: skip
     start = list(checked["robot"]["start"]) + list(trajectory.at(0.0)[0][mp:])  # a pose: r(0)
     if "approach" in checked["trajectory"]:
         trajectory = _wrap("trajectory.approach", lambda: approach(
@@ -237,7 +241,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             f"Nyquist rate of the control period, pi / {settings.control_period:g} s = "
             f"{nyquist:.6g} rad/s"
         )
-    plant = _plant(robot, checked)
+    plant = _plant(robot, task, checked)
     plant.sensor.check(m, settings.control_period, settings.horizon)
     imp = {**TABLE1, **checked.get("impedance", {})}
     inertia, damping, stiffness = (
@@ -275,8 +279,9 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         )
         extra["room"] = _room(cname, c, m, checked.get("design", {}))
         controllers.append(Controller(cname, gains, own_impedance(cname, c.get("impedance", {})),
-                                      model=known, posture=posture, **extra))  # fmt: skip
-    q0 = _checked_path(name, robot, checked, trajectory, settings.horizon, start)
+                                      model=known, posture=posture, task=task,
+                                      **extra))  # fmt: skip
+    q0 = _checked_path(name, robot, task, checked, trajectory, settings.horizon, start)
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
     if steady_start >= settings.horizon:
@@ -289,7 +294,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
             settings, plant_substeps=plant_stiffness(plant, q0, settings, controllers).substeps
         )
     sweep = checked.get("sweep", {})
-    engine, mjcf = _engine(checked.get("plant", {}), plant, settings)
+    engine, mjcf = _engine(checked.get("plant", {}), plant, settings, task)
     robot_doc = checked["robot"]
     design = checked.get("design", {})
     numbers = {k: controllers_doc[k]["a_max"] for k in ctrl_checked
@@ -300,6 +305,7 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         description=checked.get("description", ""),
         source=doc,
         robot=robot,
+        task=task,
         q0=q0,
         trajectory=trajectory,
         plant=plant,
@@ -350,17 +356,18 @@ def _flatten(doc: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
     return rows
 
 
-def _task(robot: SerialChain, doc: Any) -> tuple[SerialChain, dict[str, Any]]:
-    """The robot with the task of ``[task]``: its position rows, and a pose's orientation."""
-    task = _check_table(SCHEMA["task"], doc, "task", 0, 0)
+def _task(robot: SerialChain, task: dict[str, Any]) -> PositionTask:
+    """The task of ``[task]`` (checked) on ``robot``.
+
+    The tool point's position along the axes it moves along, and a pose's orientation.
+    """
     if task.get("kind", "position") == "position":
         if task.keys() - {"kind"}:
             raise ConfigError(f"task.{sorted(task.keys() - {'kind'})[0]} applies to a pose task "
                               "only; set task.kind = 'pose' or remove it")  # fmt: skip
-        return robot, task
+        return _wrap("task", lambda: PositionTask(robot.workspace_axes).check(robot))
     frame = np.array(rotation_exp(*task.get("frame", (0.0, 0.0, 0.0)))).reshape(3, 3)
-    axes = (*robot.task_axes, *ORIENTATION)
-    return _wrap("task", lambda: replace(robot, task_axes=axes, task_frame=frame)), task
+    return _wrap("task", lambda: PoseTask(robot.workspace_axes, frame).check(robot))
 
 
 def _normal_frame(robot: SerialChain, checked: dict[str, Any]) -> np.ndarray:
@@ -373,16 +380,19 @@ def _normal_frame(robot: SerialChain, checked: dict[str, Any]) -> np.ndarray:
     """
     r = checked["robot"]
     try:
-        q = robot.inverse_kinematics(np.array(r["start"]), r.get("arm", "right"),
-                                     r.get("elbow", "up"), seed=r.get("posture"))  # fmt: skip
+        q = PositionTask(robot.workspace_axes).inverse_kinematics(
+            robot, np.array(r["start"]), r.get("arm", "right"), r.get("elbow", "up"),
+            seed=r.get("posture"))  # fmt: skip
     except UnreachableError as exc:
         raise ConfigError(f"robot.start: {exc}") from None
     R = np.zeros((robot.dof, 3, 3))
     kernels.frames(robot.kernel_data().joints, q, R, np.zeros((robot.dof, 3)))
     tool = R[-1]
-    mp = len(robot.task_axes)
+    mp = len(robot.workspace_axes)
     normal = np.zeros(3)
-    normal[list(robot.task_axes)] = checked.get("environment", {}).get("normal", np.eye(mp)[-1])
+    normal[list(robot.workspace_axes)] = checked.get("environment", {}).get(
+        "normal", np.eye(mp)[-1]
+    )
     normal /= np.linalg.norm(normal)
     z = tool[:, 2]
     target = normal if z @ normal >= 0 else -normal
@@ -427,7 +437,8 @@ def _robot(doc: dict[str, Any]) -> SerialChain:
     return model(name)
 
 
-def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str, str | None]:
+def _engine(doc: dict[str, Any], plant: Plant, settings: Settings,
+            task: PositionTask) -> tuple[str, str | None]:  # fmt: skip
     """plant.engine and plant.mjcf, checked: MuJoCo installed, the file a model of the robot."""
     engine, mjcf = doc.get("engine", "builtin"), doc.get("mjcf")
     if mjcf is not None and engine != "mujoco":
@@ -437,7 +448,9 @@ def _engine(doc: dict[str, Any], plant: Plant, settings: Settings) -> tuple[str,
         from varigain.sim import mujoco_plant
 
         _wrap("plant.engine", mujoco_plant.need_mujoco)
-        _wrap("plant.mjcf", lambda: mujoco_plant.MujocoPlant(plant, settings, mjcf=mjcf))
+        _wrap(
+            "plant.mjcf", lambda: mujoco_plant.MujocoPlant(plant, settings, mjcf=mjcf, task=task)
+        )
     return engine, mjcf
 
 
@@ -446,12 +459,14 @@ def plant_stiffness(plant: Plant, q0: np.ndarray, settings: Settings,
     """The plant's stiffness at rest at q0 (:mod:`varigain.plant.stiffness`).
 
     The drag's normal force is the largest the controllers aim at (their force targets along
-    the plane's normal), 0 when none presses.
+    the plane's normal), 0 when none presses; the contact's coordinates are their task's (a
+    scenario's controllers share one).
     """
     pressing = [abs(float(c.impedance.force_target @ plant.contact.normal))
                 for c in controllers if c.impedance.force_target is not None]  # fmt: skip
+    task = controllers[0].task if controllers else None
     return stiffness.of_plant(plant, q0, settings.control_period, max(pressing, default=0.0),
-                              stiffness.AUTO_MOST)  # fmt: skip
+                              stiffness.AUTO_MOST, task)  # fmt: skip
 
 
 def _substeps(sim: dict[str, Any]) -> int:
@@ -519,7 +534,7 @@ def _force_target(imp: dict[str, Any], contact: PlaneContact, m: int) -> np.ndar
     return None
 
 
-def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
+def _plant(robot: SerialChain, task: PositionTask, checked: dict[str, Any]) -> Plant:
     plant_doc = checked.get("plant", {})
     fr = plant_doc.get("friction", {})
     friction = Friction(**fr)  # the keys are its fields; its defaults are the scenario's
@@ -527,7 +542,7 @@ def _plant(robot: SerialChain, checked: dict[str, Any]) -> Plant:
     # its keys are PlaneContact's fields and its defaults apply, but for the normal: along the
     # last position axis (z for the PUMA), whatever the task's dimension; a pose's orientation
     # rows have none (PlaneContact.linear_rows)
-    m, mp = len(robot.task_axes), robot.task.position_rows
+    m, mp = task.dimension, task.position_rows
     given = {k: v for k, v in env.items() if k != "normal"}
     normal = np.zeros(m)
     normal[:mp] = env.get("normal", np.eye(mp)[-1])
@@ -556,13 +571,19 @@ _PATHS: dict[str, np.ndarray] = {}
 _PATHS_KEPT = 64
 
 
-def _checked_path(name: str, robot: SerialChain, checked: dict[str, Any],
+def _checked_path(name: str, robot: SerialChain, task: PositionTask, checked: dict[str, Any],
                   trajectory: Trajectory, horizon: float, start: Any) -> np.ndarray:  # fmt: skip
-    """:func:`start_and_path`, remembered for the values it depends on (errors are not)."""
-    key = json.dumps([name, checked["robot"], checked["trajectory"], horizon, start],
+    """:func:`start_and_path`, remembered for the values it depends on (errors are not).
+
+    The task is part of the key: a pose's frame (given, or the default turned normal to the
+    plane) changes the IK of every point of the path.
+    """
+    data = task.data()
+    key = json.dumps([name, checked["robot"], checked["trajectory"], horizon, start, data.kind,
+                      data.rows.tolist(), data.frame.tolist()],
                      sort_keys=True, default=str)  # fmt: skip
     if key not in _PATHS:
-        q0 = start_and_path(robot, checked["robot"], trajectory, horizon, start)
+        q0 = start_and_path(robot, task, checked["robot"], trajectory, horizon, start)
         if len(_PATHS) >= _PATHS_KEPT:
             _PATHS.pop(next(iter(_PATHS)))
         _PATHS[key] = q0

@@ -9,6 +9,7 @@ import numpy as np
 from varigain._numerics import rounded
 from varigain.errors import ConfigError, UnreachableError
 from varigain.robots import SerialChain
+from varigain.tasks import PositionTask
 from varigain.trajectories import Trajectory
 
 #: The path is checked by IK at least every this many seconds before a run [s], and at least
@@ -20,9 +21,14 @@ PATH_CHECK_MAX_POINTS = 2_000_000
 
 
 def start_and_path(
-    robot: SerialChain, r: dict[str, Any], traj: Trajectory, horizon: float, start: Any
+    robot: SerialChain,
+    task: PositionTask,
+    r: dict[str, Any],
+    traj: Trajectory,
+    horizon: float,
+    start: Any,
 ) -> np.ndarray:
-    """IK of the start and of the path, against limits and singularity.
+    """IK of ``task``'s start and path on ``robot``, against limits and singularity.
 
     The path is sampled densely enough for its own rate (module constants), so that it cannot
     leave the workspace between two checked points unnoticed.
@@ -35,7 +41,7 @@ def start_and_path(
     def solve(x: np.ndarray, what: str) -> np.ndarray:
         try:
             seed = previous[-1] if previous else r.get("posture")
-            q = robot.inverse_kinematics(x, arm, elbow, seed=seed)
+            q = task.inverse_kinematics(robot, x, arm, elbow, seed=seed)
         except UnreachableError as exc:
             raise ConfigError(f"{what}: {exc}") from None
         bad = np.flatnonzero((q < lo) | (q > hi))
@@ -46,7 +52,7 @@ def start_and_path(
                 f"{np.degrees(q[j]):.2f} deg, outside its limits [{np.degrees(lo[j]):.1f}, "
                 f"{np.degrees(hi[j]):.1f}] deg ({arm} arm, elbow {elbow})"
             )
-        J = robot.jacobian(q)
+        J = task.compute_jacobian(robot, q)
         cond = np.linalg.cond(J, "fro" if J.shape[0] == J.shape[1] else None)
         if cond > 1e4:
             raise ConfigError(

@@ -44,7 +44,7 @@ SCHEMA: dict[str, Any] = {
         "arm": ("choice", ("right", "left"), "IK branch"),
         "elbow": ("choice", ("up", "down"), "IK branch"),
     },
-    "task": {  # what the law controls (varigain.robots.task)
+    "task": {  # what the law controls (varigain.tasks)
         "kind": ("choice", ("position", "pose"), "the tool point, or the tool's pose"),
         "frame": (
             "xyz",

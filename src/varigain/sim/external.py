@@ -42,13 +42,13 @@ from varigain.plant.friction import friction_torque
 from varigain.plant.plant import Plant, plant_data
 from varigain.plant.sensor import Sensor, sense
 from varigain.robots import SerialChain
-from varigain.robots.task import POSITION
 from varigain.sim.guards import guard, reason, where
 from varigain.sim.loop import _lyapunov
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import check_records_fit, record_shapes
 from varigain.sim.step import ControllerStep
+from varigain.tasks import POSITION, PositionTask, task_on
 from varigain.trajectories import Trajectory
 
 
@@ -69,8 +69,14 @@ class Peer(Protocol):
 
     ``stepper(robot, trajectory, dt, q0)`` returns an object with ``step(t, q, qd, f_m)``, and
     ``tau`` [N m] and ``cart`` (:data:`varigain.control.law.CART_ROWS`, m) set by each step, as
-    :class:`varigain.sim.step.ControllerStep` has them.
+    :class:`varigain.sim.step.ControllerStep` has them. ``task`` is what it tracks (None: the
+    tool point's position along the robot's workspace axes), as a Controller's.
     """
+
+    @property
+    def task(self) -> PositionTask | None:
+        """What it tracks; None: the tool point along the robot's workspace axes."""
+        ...  # pragma: no cover
 
     @property
     def name(self) -> str:
@@ -119,7 +125,8 @@ def simulate_external(
     """
     settings = Settings() if settings is None else settings
     model = (controller.model if isinstance(controller, Controller) else None) or robot
-    n, m = robot.dof, len(robot.task_axes)
+    task = task_on(model, controller.task)
+    n, m = robot.dof, task.dimension
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the drives need them")
     check_records_fit(settings, n, m)
@@ -185,7 +192,7 @@ def simulate_external(
     result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,
                               message)  # fmt: skip
     if status != Status.OK:
-        unit = "m" if model.task.kind == POSITION else "m, then rad"
+        unit = "m" if task.kind == POSITION else "m, then rad"
         at = where(result.t[-1], result.q[-1], result.x[-1], unit, count - 1)
         raise SimulationError(f"{controller.name}: {message} {at}", result)
     return result
@@ -250,16 +257,19 @@ class SteppedPlant:
         plant: the robot as it really is, its friction and its environment (its drives and
             sensor stay with :func:`simulate_external`, which applies them).
         substeps: RK4 steps per control period (``Settings.plant_substeps``).
+        task: the coordinates its contact force is given in, the controller's task (None: the
+            tool point's position along the robot's workspace axes).
     """
 
-    def __init__(self, plant: Plant, substeps: int = 1) -> None:
+    def __init__(self, plant: Plant, substeps: int = 1, task: PositionTask | None = None) -> None:
         """The plant's bundle as the compiled functions read it, and their scratch arrays."""
         robot = plant.robot
         if robot.drives is None:
             raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
-        n, m = robot.dof, len(robot.task_axes)
+        task = task_on(robot, task)
+        n, m = robot.dof, task.dimension
         self.substeps = int(substeps)
-        self._plant = plant_data(plant, robot.kernel_data(), robot.task.data(), 1.0)
+        self._plant = plant_data(plant, robot.kernel_data(), task.data(), 1.0)
         terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                            np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
         self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m))

@@ -52,10 +52,10 @@ from varigain.control.controller import Controller
 from varigain.errors import ConfigError
 from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
-from varigain.robots.task import POSE
 from varigain.sim.external import simulate_external
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
+from varigain.tasks import POSE, PositionTask, task_on
 from varigain.trajectories import Trajectory
 
 #: Radius of the tool's contact sphere [m]: small, so that its curvature does not matter.
@@ -114,7 +114,7 @@ def balanced(robot: SerialChain) -> tuple[SerialChain, bool]:
     return replace(robot, link_inertia=np.array(tensors)), changed
 
 
-def mjcf_text(plant: Plant, settings: Settings) -> str:
+def mjcf_text(plant: Plant, settings: Settings, task: PositionTask | None = None) -> str:
     """The MJCF text of ``plant`` (its robot balanced first: :func:`balanced`)."""
     from scipy.spatial.transform import Rotation
 
@@ -156,7 +156,7 @@ def mjcf_text(plant: Plant, settings: Settings) -> str:
     if env.enabled:  # one explicit pair: its parameters are the contact's, nothing is mixed
         body += (f'<geom name="tool" type="sphere" size="{TOOL_RADIUS}" pos="{vec(tool)}" '
                  f'mass="0" contype="0" conaffinity="0"/>')  # fmt: skip
-        n = _normal3(plant)
+        n = _normal3(plant, task)
         # the plane n . x = h, lowered by the sphere's radius: the sphere's surface touches it
         # where the tool point reaches the plane
         centre = (env.height - TOOL_RADIUS) * n
@@ -197,11 +197,11 @@ def contact_reference(model: object, plant: Plant, force: float) -> None:
     model.pair_solreffriction[0] = (0.0, -slope / IMPRATIO * scale)  # type: ignore[attr-defined]
 
 
-def _normal3(plant: Plant) -> np.ndarray:
-    """The plane's normal in the base frame (the task's axes are base coordinates)."""
-    mp = plant.robot.task.position_rows
+def _normal3(plant: Plant, task: PositionTask | None) -> np.ndarray:
+    """The plane's normal in the base frame (the task's position rows are base coordinates)."""
+    axes = task_on(plant.robot, task).axes
     n = np.zeros(3)
-    n[list(plant.robot.task_axes[:mp])] = plant.contact.normal[:mp]
+    n[list(axes)] = plant.contact.normal[: len(axes)]
     return n
 
 
@@ -209,7 +209,12 @@ class MujocoPlant:
     """``plant`` (a varigain Plant) simulated by MuJoCo; see the module doc."""
 
     def __init__(
-        self, plant: Plant, settings: Settings, force: float = 0.0, mjcf: str | None = None
+        self,
+        plant: Plant,
+        settings: Settings,
+        force: float = 0.0,
+        mjcf: str | None = None,
+        task: PositionTask | None = None,
     ) -> None:
         """Build the MuJoCo model and data (its robot balanced, :func:`balanced`).
 
@@ -217,7 +222,9 @@ class MujocoPlant:
         (:func:`contact_reference`), the controller's force target. ``mjcf``: an MJCF file
         of your own instead, used as it is (its contacts, gravity and joints) except for the
         time step, the control period over the substeps; it needs a site named ``tool``
-        at the task point, and as many degrees of freedom as the robot has joints.
+        at the task point, and as many degrees of freedom as the robot has joints. ``task``:
+        the controller's, the coordinates of the contact force (None: the tool point along
+        the robot's workspace axes).
 
         Raises:
             ConfigError: mujoco is missing, or the file cannot be read, is not MJCF, has
@@ -228,7 +235,7 @@ class MujocoPlant:
         if mjcf is None:
             robot, _ = balanced(plant.robot)
             self.plant = replace(plant, robot=robot)
-            self.model = mujoco.MjModel.from_xml_string(mjcf_text(self.plant, settings))  # type: ignore[attr-defined]
+            self.model = mujoco.MjModel.from_xml_string(mjcf_text(self.plant, settings, task))  # type: ignore[attr-defined]
             if plant.contact.enabled:
                 contact_reference(self.model, self.plant, force)
         else:
@@ -243,8 +250,8 @@ class MujocoPlant:
                               "point; its body's contacts are f_m)") from None  # fmt: skip
         self.data = mujoco.MjData(self.model)  # type: ignore[attr-defined]
         self._substeps = int(settings.plant_substeps)
-        task = plant.robot.task
-        self._rows = list(plant.robot.task_axes[: task.position_rows])
+        task = task_on(plant.robot, task)
+        self._rows = list(task.axes)
         self._frame = task.data().frame if task.kind == POSE else None
         self._site = site
         self._body = int(self.model.site_bodyid[site])
@@ -339,7 +346,7 @@ def simulate_mujoco(
     """
     target = controller.impedance.force_target
     force = float(np.linalg.norm(target)) if target is not None else 0.0
-    mj = MujocoPlant(plant, settings, force, mjcf)
+    mj = MujocoPlant(plant, settings, force, mjcf, controller.task_of(plant.robot))
     c = controller if controller.model is None else replace(controller, model=mj.plant.robot)
     return simulate_external(mj, mj.plant.robot, c, trajectory, q0, settings,
                              drive_limits=plant.drive_limits, sensor=plant.sensor)  # fmt: skip

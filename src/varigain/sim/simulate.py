@@ -40,11 +40,11 @@ from varigain.errors import ConfigError, SimulationError
 from varigain.jit import codegen
 from varigain.plant.plant import Plant, plant_data
 from varigain.robots import SerialChain
-from varigain.robots.task import POSITION
 from varigain.sim import loop
 from varigain.sim.guards import reason, where
 from varigain.sim.result import ARRAYS, Result
 from varigain.sim.settings import Settings
+from varigain.tasks import POSITION, PositionTask, task_on
 from varigain.trajectories import Trajectory
 
 _HUGE_PAGE = 2**21  # bytes, x86-64 Linux: the records' alignment (see _records)
@@ -125,12 +125,15 @@ def _prepare(
                               f"got {type(value).__name__}")  # fmt: skip
     robot = plant.robot
     model = controller.model or robot
-    n, m = robot.dof, len(robot.task_axes)
-    if model.dof != n or model.task_axes != robot.task_axes:
+    n = robot.dof
+    if model.dof != n or model.workspace_axes != robot.workspace_axes:
         raise ConfigError(
-            f"the controller's model {model.name!r} has {model.dof} joints and task axes "
-            f"{model.task_axes}; the plant's robot {robot.name!r} has {n} and {robot.task_axes}"
+            f"the controller's model {model.name!r} has {model.dof} joints and workspace axes "
+            f"{model.workspace_axes}; the plant's robot {robot.name!r} has {n} and "
+            f"{robot.workspace_axes}"
         )
+    task = controller.task_of(model)
+    m = task.dimension
     for what, dim in (
         ("trajectory", trajectory.dim),
         ("impedance", controller.impedance.dim),
@@ -139,7 +142,8 @@ def _prepare(
     ):
         if dim != m:
             raise ConfigError(
-                f"{what} has dimension {dim}; the task space of {robot.name} has {m}"
+                f"{what} has dimension {dim}; the {task.name} task {task.labels} of "
+                f"{robot.name} has {m}"
             )
     try:
         q_init = np.array(q0, dtype=float).reshape(-1)
@@ -159,10 +163,10 @@ def _prepare(
     shared = model is robot or model.same_data(robot)
     if shared:
         model_chain = plant_chain
-    task = robot.task.data()
+    task_data = task.data()
     bundles = (
-        plant_data(plant, plant_chain, task, settings.control_period),
-        ControlData(model_chain, task, shared,
+        plant_data(plant, plant_chain, task_data, settings.control_period),
+        ControlData(model_chain, task_data, shared,
                     controller.law_data(model, settings.control_period, q_init),
                     disc.phi, disc.gamma),
         ReferenceData(trajectory.kind, trajectory.params),
@@ -170,7 +174,7 @@ def _prepare(
                        settings.max_condition, settings.max_joint_speed, robot.joint_limits,
                        settings.joint_limit_guard),
     )  # fmt: skip
-    return _Prepared(loop_module(kernel, model, robot).run_loop, bundles,
+    return _Prepared(loop_module(kernel, model, robot, task).run_loop, bundles,
                      LoopState(q_init, qd_init, np.zeros(2 * m),
                                *plant.sensor.initial_state(m, settings.control_period),
                                controller.initial_law_state()),
@@ -353,8 +357,17 @@ def _condition(control: ControlData, q: np.ndarray) -> float:
 KERNELS = ("auto", "robot", "structure", "generic")
 
 
-def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.ModuleType:
-    """The compiled loop module for ``kernel`` (:data:`KERNELS`; see :func:`simulate`)."""
+def loop_module(
+    kernel: str, model: SerialChain, plant: SerialChain, task: PositionTask
+) -> types.ModuleType:
+    """The compiled loop module for ``kernel`` (:data:`KERNELS`; see :func:`simulate`).
+
+    Args:
+        kernel: one of :data:`KERNELS`.
+        model: the robot the controller inverts.
+        plant: the robot as it really is.
+        task: what the controller tracks.
+    """
     if kernel not in KERNELS:
         raise ConfigError(f"kernel must be one of {', '.join(KERNELS)}; got {kernel!r}")
     if kernel == "auto":
@@ -370,14 +383,14 @@ def loop_module(kernel: str, model: SerialChain, plant: SerialChain) -> types.Mo
         return loop
     if kernel == "robot":
         try:
-            return compiled_loop(model, plant)
+            return compiled_loop(model, plant, task)
         except Exception as exc:  # noqa: BLE001 -- any generator failure: the structural loop
             warnings.warn(GeneratorFallback(
                 f"the loop for {model.name!r} could not be generated ({type(exc).__name__}: "
                 f"{exc}); it runs the loop for its shape instead, which is exact but slower "
                 "(bench/results.json: about a third of the generated loop's speed on the "
                 "paper's PUMA, half on the Panda)"), stacklevel=2)  # fmt: skip
-    return structural_loop(model.dof, len(model.task_axes))
+    return structural_loop(model.dof, task.dimension)
 
 
 #: Chains longer than this run the generic loop under "auto": a loop compiled for its size
@@ -394,8 +407,8 @@ class GeneratorFallback(UserWarning):
 _SHIPPED: set[str] = set()
 
 
-def _data_key(*robots: SerialChain, task: bool = True) -> str:
-    """A digest of the robots' chain data, and of their tasks (kind, rows) if ``task``.
+def _data_key(*robots: SerialChain, task: PositionTask | None = None) -> str:
+    """A digest of the robots' chain data, and of ``task``'s kind and rows if given.
 
     Not the task's frame: the generated code reads it at run time
     (:func:`varigain.jit.codegen.model_source`).
@@ -403,9 +416,9 @@ def _data_key(*robots: SerialChain, task: bool = True) -> str:
     parts = []
     for r in robots:
         parts += [a.tobytes() for a in r.kernel_data()]
-        if task:
-            t = r.task.data()
-            parts += [bytes([t.kind]), t.rows.tobytes()]
+    if task is not None:
+        t = task.data()
+        parts += [bytes([t.kind]), t.rows.tobytes()]
     return hashlib.sha256(b"".join(parts)).hexdigest()
 
 
@@ -425,10 +438,10 @@ def shipped(robot: SerialChain) -> bool:
         if not _SHIPPED:
             for make in MODELS.values():
                 try:
-                    _SHIPPED.add(_data_key(make(), task=False))
+                    _SHIPPED.add(_data_key(make()))
                 except ConfigError:  # a robot of an extra that is not installed
                     continue
-    return _data_key(robot, task=False) in _SHIPPED
+    return _data_key(robot) in _SHIPPED
 
 
 def structural_loop(n: int, m: int) -> types.ModuleType:
@@ -458,17 +471,22 @@ _LOOPS: dict[str, types.ModuleType] = {}
 _LOOPS_LOCK = threading.Lock()
 
 
-def compiled_loop(model: SerialChain, plant: SerialChain | None = None) -> types.ModuleType:
-    """The loop module compiled for a controller's ``model`` and a ``plant`` robot.
+def compiled_loop(
+    model: SerialChain, plant: SerialChain | None = None, task: PositionTask | None = None
+) -> types.ModuleType:
+    """The loop module compiled for a controller's ``model``, a ``plant`` robot and ``task``.
 
     :mod:`varigain.sim.loop` with ``model_terms`` generated from the model's data, ``plant_terms``
     from the plant's (the model's own when ``plant`` is None or has the same data) and the
-    dimensions as constants. Memoised on both robots' data, so the tracing runs once per pair
-    and process.
+    dimensions as constants. Memoised on both robots' data and the task's kind and rows, so
+    the tracing runs once per pair, task and process. ``task`` None: the tool point's
+    position along the model's workspace axes.
     """
     plant = plant or model
-    margs, pargs, task = model.kernel_data(), plant.kernel_data(), model.task.data()
-    key = _data_key(model, plant)
+    task = task_on(model, task)
+    n, m = model.dof, task.dimension
+    margs, pargs, task_data = model.kernel_data(), plant.kernel_data(), task.data()
+    key = _data_key(model, plant, task=task)
     with _LOOPS_LOCK:
         if key not in _LOOPS:
             which = (f"the robot {model.name!r}" if model.same_data(plant) else
@@ -479,17 +497,13 @@ def compiled_loop(model: SerialChain, plant: SerialChain | None = None) -> types
                 "# generic ones. Do not edit; delete to regenerate.\n"
                 + inspect.getsource(loop)
                 + "\n\n# -- the models, generated by varigain.jit.codegen --\n"
-                + codegen.model_source(margs, task)
-                + codegen.model_source(pargs, task, "plant_terms", skip=("jdqd", "R"))
-                + codegen.solver_source(model.dof)
-                + (
-                    codegen.inverse_source(model.dof, len(model.task_axes))
-                    if model.dof > len(model.task_axes)
-                    else ""
-                )
+                + codegen.model_source(margs, task_data)
+                + codegen.model_source(pargs, task_data, "plant_terms", skip=("jdqd", "R"))
+                + codegen.solver_source(n)
+                + (codegen.inverse_source(n, m) if n > m else "")
                 + "\n\n@njit(cache=True, inline='always')\n"
                 + "def dimensions(q0, task):  # noqa: ARG001 -- the generic one's arguments\n"
-                + f"    return {model.dof}, {len(model.task_axes)}\n"
+                + f"    return {n}, {m}\n"
             )
             stem = "loop_" + re.sub(r"\W", "_", model.name)
             _LOOPS[key] = codegen.load_generated(source, stem)

@@ -32,16 +32,17 @@ def step_data(robot: SerialChain, controller: Controller, trajectory: Trajectory
     """The step's bundle: the loop's controller and reference bundles, and zeroed work.
 
     Args:
-        robot: the model the controller inverts (and the task it controls).
-        controller: gains, impedance and law.
+        robot: the model the controller inverts.
+        controller: its task, gains, impedance and law.
         trajectory: the desired path.
         dt: the control period [s].
         posture: a redundant arm's null-space posture where the controller gives none [rad].
     """
-    n, m = robot.dof, len(robot.task_axes)
+    task = controller.task_of(robot)
+    n, m = robot.dof, task.dimension
     disc = controller.impedance.discretise(dt)
     law_data = controller.law_data(robot, dt, posture)
-    control = ControlData(robot.kernel_data(), robot.task.data(), True, law_data, disc.phi,
+    control = ControlData(robot.kernel_data(), task.data(), True, law_data, disc.phi,
                           disc.gamma)  # fmt: skip
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                        np.zeros((m, n)), np.zeros(m), np.zeros((3, 3)))  # fmt: skip
@@ -59,7 +60,8 @@ class ControllerStep:
 
     Args:
         robot: the model the controller inverts.
-        controller: gains and impedance.
+        controller: its task (:attr:`varigain.control.controller.Controller.task`), gains and
+            impedance.
         trajectory: the desired trajectory x_d(t).
         control_period: the sample time dt [s] the impedance filter is discretised for; call
             :meth:`step` once per period.
@@ -84,7 +86,8 @@ class ControllerStep:
                 f"control_period must be a finite number > 0 s; got {control_period!r}"
             )
         self.robot = robot
-        self.n, self.m = robot.dof, len(robot.task_axes)
+        task = controller.task_of(robot)
+        self.n, self.m = robot.dof, task.dimension
         self.max_condition = float(max_condition)
         #: cond_F(J) of the last :meth:`step` (NaN before the first), which a
         #: SingularityError's message and the external loop's stop message give
@@ -92,7 +95,7 @@ class ControllerStep:
         start = robot.home if start is None else start
         self._flat = flat.flatten(step_data(robot, controller, trajectory, control_period, start))
         self._initial_law_state = controller.initial_law_state()
-        self._kernel = loop_module("auto", robot, robot).controller_step
+        self._kernel = loop_module("auto", robot, robot, task).controller_step
         self._buffers = (self._flat.floats, self._flat.ints, self._flat.table)
         views = self._flat.views
         self.tau = views.work.tau

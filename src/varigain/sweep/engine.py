@@ -302,7 +302,7 @@ def _records_fit(base: dict[str, Any], path: Path, points: int) -> None:
     from varigain.sim.simulate import record_bytes
 
     exp = build(base)
-    each = record_bytes(exp.settings.steps, exp.robot.dof, len(exp.robot.task_axes))
+    each = record_bytes(exp.settings.steps, exp.robot.dof, exp.task.dimension)
     where = path if path.exists() else path.parent
     free = shutil.disk_usage(where).free
     if points * each > free:

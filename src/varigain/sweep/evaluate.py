@@ -57,7 +57,7 @@ def run_peer(exp: Experiment, name: str) -> Result:
     assert name in PEERS, name
     peer = for_experiment(exp)
     need_tsid()
-    return simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),
+    return simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps, exp.task),
                              exp.plant.robot, peer, exp.trajectory, exp.q0, exp.settings,
                              drive_limits=exp.plant.drive_limits,
                              sensor=exp.plant.sensor)  # fmt: skip

@@ -1,7 +1,7 @@
 """Numerical inverse kinematics of the task coordinates, for arms without a closed form.
 
 Damped least squares (Levenberg-Marquardt) on the task's error (for a pose the rotation
-vector of the remaining rotation, :mod:`varigain.robots.task`), with the joint limits
+vector of the remaining rotation, :mod:`varigain.tasks.error`), with the joint limits
 as a clamp on every step: ``dq = J^T (J J^T + lambda^2 I)^-1 e``, lambda shrinking while the
 error falls and growing when a step fails. On a redundant arm the steps are the least-norm
 ones, so the answer stays close to where the search started: the ``seed`` (the previous point
@@ -9,8 +9,9 @@ of a path, so that a path keeps to one branch), else the arm's home posture. Whe
 the search starts again from a few seeded random postures within the limits; if none puts
 the tool on the point, the point is unreachable within the limits.
 
-The closed forms (the PUMA's) stay where they exist: :meth:`SerialChain.inverse_kinematics`
-uses this module only for a chain without one.
+The closed forms (the PUMA's) stay where they exist:
+:meth:`varigain.tasks.position.PositionTask.inverse_kinematics` uses this module only for a
+chain without one, or for a task the closed form does not solve (a pose).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from varigain.robots.chain import SerialChain
+    from varigain.tasks.position import PositionTask
 
 #: A solution puts the task coordinates within this distance of the target [m, rad].
 TOLERANCE = 1e-10
@@ -29,12 +31,13 @@ ITERATIONS = 200
 RESTARTS = 8
 
 
-def _search(robot: SerialChain, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, float]:
+def _search(
+    robot: SerialChain, task: PositionTask, x: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, float]:
     """One damped least-squares search from ``q``: the posture reached and its error [m]."""
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     q = np.clip(q, lo, hi)
-    task = robot.task
-    t = robot.terms(q)
+    t = task.terms(robot, q)
     e = task.compute_error(x, t.p)
     err = float(np.linalg.norm(e))
     lam = 1e-2
@@ -45,7 +48,7 @@ def _search(robot: SerialChain, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarra
         J = t.J
         dq = J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(m), e)
         trial = np.clip(q + dq, lo, hi)
-        tt = robot.terms(trial)
+        tt = task.terms(robot, trial)
         e_new = task.compute_error(x, tt.p)
         err_new = float(np.linalg.norm(e_new))
         if err_new < err:
@@ -59,21 +62,21 @@ def _search(robot: SerialChain, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarra
 
 
 def numerical_ik(
-    robot: SerialChain, x: np.ndarray, seed: np.ndarray | None = None
+    robot: SerialChain, task: PositionTask, x: np.ndarray, seed: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
-    """Joint angles within the limits that put the task coordinates at ``x`` [m].
+    """Joint angles within ``robot``'s limits that put ``task``'s coordinates at ``x`` [m].
 
     Returns the best posture found and its error [m]; the error is below :data:`TOLERANCE`
     when the point was reached (the caller says what to do otherwise).
     """
     start = robot.home if seed is None else np.asarray(seed, dtype=float)
-    best, best_err = _search(robot, x, start)
+    best, best_err = _search(robot, task, x, start)
     if best_err < TOLERANCE:
         return best, best_err
     rng = np.random.default_rng(0)  # reproducible: the same scenario, the same start
     lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     for _ in range(RESTARTS):
-        q, err = _search(robot, x, rng.uniform(lo, hi))
+        q, err = _search(robot, task, x, rng.uniform(lo, hi))
         if err < best_err:
             best, best_err = q, err
         if err < TOLERANCE:
