@@ -1,7 +1,8 @@
 """Speed of the paper's closed loop: varigain against the peers, in one run on one machine.
 
     python bench/run.py            # full run, writes bench/results.json
-    python bench/run.py --smoke    # short horizons, only installed peers (CI keeps it working)
+    python bench/run.py --smoke    # short horizons, only installed peers (CI keeps it working);
+                                   # writes bench/results-smoke.json, never the full run's table
 
 Every peer computes the same closed loop (bench/peers.py); its tracking errors are compared
 with varigain's over the same horizon before its speed is reported.
@@ -119,8 +120,14 @@ def drives_ab(horizon: float, repeats: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--smoke", action="store_true", help="short horizons, fewer repeats")
-    ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument(
+        "--out",
+        help="where to write (default bench/results.json, or "
+        "bench/results-smoke.json with --smoke)",
+    )
     args = ap.parse_args()
+    if args.out is None:  # a smoke run's short horizons must not replace the full table
+        args.out = str(HERE / ("results-smoke.json" if args.smoke else "results.json"))
     smoke = args.smoke
     repeats = 2 if smoke else 5
     horizon = 1.0 if smoke else 20.0
