@@ -172,6 +172,7 @@ def unpack_source(cls: type) -> str:
     return f'''"""Written by varigain.sim.flat from {cls.__name__}: not to edit by hand."""
 
 from numba import njit
+from numpy.lib.stride_tricks import as_strided
 
 {imports}
 
@@ -182,17 +183,19 @@ def _view1(buf, table, k):
     return buf[o : o + table[k, 1]]
 
 
+# as_strided, not reshape: numba's reshape costs about 35 ns a view (measured: 58 reshaped
+# views 2.3 us a call, 58 strided ones 0.46 us, an empty call 0.33 us)
 @njit(cache=True, inline="always")
 def _view2(buf, table, k):
-    o = table[k, 0]
-    return buf[o : o + table[k, 1] * table[k, 2]].reshape((table[k, 1], table[k, 2]))
+    o, cols, size = table[k, 0], table[k, 2], buf.itemsize
+    return as_strided(buf[o:], shape=(table[k, 1], cols), strides=(cols * size, size))
 
 
 @njit(cache=True, inline="always")
 def _view3(buf, table, k):
-    o = table[k, 0]
-    size = table[k, 1] * table[k, 2] * table[k, 3]
-    return buf[o : o + size].reshape((table[k, 1], table[k, 2], table[k, 3]))
+    o, rows, cols, size = table[k, 0], table[k, 2], table[k, 3], buf.itemsize
+    return as_strided(buf[o:], shape=(table[k, 1], rows, cols),
+                      strides=(rows * cols * size, cols * size, size))
 
 
 @njit(cache=True, inline="always")
