@@ -254,7 +254,7 @@ def tsid_row(horizon: float, repeats: int) -> dict:
     exp = scenario.build(doc, only=["drives"])
     exp = replace(exp, settings=replace(exp.settings, horizon=horizon))
     (drives,) = exp.controllers
-    peer = TsidPeer("tsid", drives.gains.params[0], drives.room.utilisation, model=exp.robot)
+    peer = TsidPeer("tsid", drives.gains.kp, drives.room.utilisation, model=exp.robot)
 
     def external(c):
         return simulate_external(SteppedPlant(exp.plant, exp.settings.plant_substeps),

@@ -67,9 +67,8 @@ def test_invert_says_a_singular_matrix_is_singular(n):
 def test_the_numpy_reference_is_not_the_compiled_law_by_construction(paper):
     """A sanity check of the reference itself: a wrong gain changes its torque."""
     ref, other = NumpyLoop(paper, 0), NumpyLoop(paper, 0)
-    other.gp = replace(
-        paper.controllers[0].gains, params=2 * paper.controllers[0].gains.params
-    ).params
+    g = paper.controllers[0].gains
+    other.gp = replace(g, kp=2 * g.kp, kv=2 * g.kv).params
     q, qd = paper.q0, np.zeros(3)
     terms = paper.robot.terms(q, qd)
     a, _ = ref.control(

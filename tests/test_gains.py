@@ -7,6 +7,8 @@ from hypothesis import strategies as st
 
 from varigain.control.gains import (
     SHAPES,
+    ConstantGains,
+    SaturatingGains,
     constant_gains,
     eq11_bound,
     feedback_bound,
@@ -133,3 +135,14 @@ def test_gain_validation_messages():
         constant_gains([20.0, -1.0])
     with pytest.raises(ConfigError, match="unknown gain shape 'sigmoid'; expected one of: tanh"):
         saturating_gains([1.0], [1.0], "sigmoid")
+
+
+def test_each_kind_names_its_own_parameters_and_the_kernels_rows_follow():
+    """Two classes, not one array whose rows mean different things per kind (issue 29)."""
+    c = constant_gains([4.0, 9.0], [1.0, 2.0])
+    s = saturating_gains([4.0, 9.0], [0.5, 2.0])
+    assert isinstance(c, ConstantGains) and isinstance(s, SaturatingGains)
+    assert np.array_equal(c.params, [[4.0, 9.0], [1.0, 2.0], [0.0, 0.0]])
+    assert np.array_equal(s.params, np.vstack([s.kp, s.kmax, s.velocity_scale]))
+    assert np.allclose(s.velocity_scale, np.sqrt([0.5 / 4.0, 2.0 / 9.0]), rtol=1e-15)
+    assert not hasattr(c, "kmax") and not hasattr(s, "kv")

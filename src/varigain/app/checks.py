@@ -24,6 +24,7 @@ from varigain.control.controller import Controller
 from varigain.control.gains import (
     CONSTANT,
     SATURATING,
+    SaturatingGains,
     constant_gains,
     eq11_bound,
     saturating_gains,
@@ -315,10 +316,10 @@ def sensitivity_check(
             variants.append((label, "plant", replace(exp.plant, friction=f), same))
 
     def fixed_v0(c: Controller) -> Controller | None:
-        if c.gains.kind != SATURATING or c.room is not None:  # the drives law sets its v_0
+        g = c.gains
+        if not isinstance(g, SaturatingGains) or c.room is not None:  # the drives law: its v_0
             return None
-        kp, kmax, _ = c.gains.params
-        return replace(c, gains=saturating_gains(kp, kmax, c.gains.shape, 1.0))
+        return replace(c, gains=saturating_gains(g.kp, g.kmax, g.shape, 1.0))
 
     variants.append(("v_0 = 1 m/s (the first reading of eq. 10)", "controller", exp.plant,
                      fixed_v0))  # fmt: skip
@@ -344,12 +345,12 @@ def raised_gains_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     The paper's claim 1: a constant-gain PD cannot simply raise its gains, because higher
     gains saturate the actuators.
     """
-    target = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
+    target = next((c.gains.kp for c in exp.controllers if c.gains.kind == SATURATING), None)
     jobs, names = [], []
     for c in exp.controllers:
         if c.gains.kind != CONSTANT:
             continue
-        kp = target if target is not None else 4.0 * c.gains.params[0]
+        kp = target if target is not None else 4.0 * c.gains.kp
         raised = replace(c, gains=constant_gains(kp), name=f"{c.name} (k_p raised)")
         jobs.append(partial(streamed, exp, exp.plant, raised, exp.settings))
         names.append((c.name, kp))

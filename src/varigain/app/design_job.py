@@ -131,7 +131,7 @@ def run_design(
     cap = lo
     for attempt in range(1, DESIGN_ROUNDS + 1):
         progress(f"  certificate over the region of that run (round {attempt}) ...")
-        d = design(exp.robot, p, c.gains.params[0], exp.xdd0, spec, cap, progress, given)
+        d = design(exp.robot, p, c.gains.kp, exp.xdd0, spec, cap, progress, given)
         progress(f"  certified a_max = ({', '.join(f'{v:.4g}' for v in d.a_max)}) m/s^2 "
                  f"in {d.seconds:.1f} s; checking it by simulation ...")  # fmt: skip
         if d.scale != cap:

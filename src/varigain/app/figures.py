@@ -88,7 +88,7 @@ def draw(
                 f"Armature currents, {label}"))  # fmt: skip
         if c.gains.kind == SATURATING:
             keep(f"kp/{name}", f"kp_{name}.png", partial(
-                plots.gains_figure, res, list(c.gains.params[0]),
+                plots.gains_figure, res, list(c.gains.kp),
                 f"Proportional gains K_p, {label}", labels))  # fmt: skip
         if c.room is not None:
             keep(f"room/{name}", f"room_{name}.png", partial(

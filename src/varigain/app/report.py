@@ -167,7 +167,7 @@ def _claims(exp: Experiment, summary: dict[str, Any], found: Checks) -> list[str
                     f": {verdict}; what the variable gains buy is that stiffness without the "
                     f"{100 * r['saturated_fraction']:.2f} % saturated samples."
                 )
-        kp = v.gains.params[0]
+        kp = v.gains.kp
         low = bool(np.any(np.array(m["kp_start_1_s2"]) < 0.5 * kp))
         high = bool(np.all(np.array(m["kp_end_min_1_s2"]) > 0.9 * kp))
         lines.append(

@@ -95,4 +95,4 @@ class Controller:
 
     def initial_law_state(self) -> np.ndarray:
         """The law's state at a run's start (:func:`varigain.control.room.initial_state`)."""
-        return room.initial_state(self.gains.params[0])
+        return room.initial_state(self.gains.kp)

@@ -27,7 +27,8 @@ and :func:`feedback_bound` says what it then guarantees.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numba import njit
@@ -156,21 +157,22 @@ def kmax_from_eq11(a_max: object, xdd0: object) -> np.ndarray:
     return (np.sqrt(1.0 + a - x0) - 1.0) ** 2
 
 
-@dataclass(frozen=True)
 class Gains:
-    """Diagonal PD gains in the form the kernels read.
+    """Diagonal PD gains: :class:`ConstantGains` or :class:`SaturatingGains`.
 
-    Attributes:
-        kind: CONSTANT or SATURATING.
-        shape: shape name (SHAPES); only used by SATURATING.
-        params: (3, m) parameter rows (see :func:`gain_diagonals`).
-        label: for reports.
+    Each kind names its own parameters; :attr:`params` is the (3, m) array the kernels read,
+    whose rows mean what :func:`gain_diagonals` says for the kind.
     """
 
-    kind: int
+    kind: ClassVar[int]
+    kp: np.ndarray
     shape: str
-    params: np.ndarray
     label: str
+
+    @property
+    def params(self) -> np.ndarray:
+        """(3, m) rows as the kernels read them (:func:`gain_diagonals`)."""
+        raise NotImplementedError
 
     @property
     def shape_code(self) -> int:
@@ -178,7 +180,12 @@ class Gains:
         return SHAPES[self.shape]
 
     def at(self, e: object, ed: object) -> tuple[np.ndarray, np.ndarray]:
-        """K_p(e) and K_v(e, ed) diagonals at one state."""
+        """K_p(e) and K_v(e, ed) diagonals at one state.
+
+        Args:
+            e: the position error [m], shape (m,).
+            ed: its rate [m/s], shape (m,).
+        """
         ev = np.asarray(e, dtype=float)
         edv = np.asarray(ed, dtype=float)
         kp, kv = np.zeros_like(ev), np.zeros_like(ev)
@@ -186,21 +193,72 @@ class Gains:
         return kp, kv
 
     def potential(self, e: object) -> float:
-        """Second term of the Lyapunov function eq. (15) at error ``e`` [m^2/s^2]."""
+        """Second term of the Lyapunov function eq. (15) at error ``e`` [m^2/s^2].
+
+        Args:
+            e: the position error [m], shape (m,).
+        """
         return float(potential(self.kind, self.shape_code, self.params, np.asarray(e, float)))
 
 
-def constant_gains(kp: object, kv: object | None = None) -> Gains:
+@dataclass(frozen=True, eq=False)
+class ConstantGains(Gains):
+    """Constant diagonal PD (Table 1 of the paper).
+
+    Attributes:
+        kp: K_p per axis [1/s^2].
+        kv: K_v per axis [1/s].
+        label: for reports.
+    """
+
+    kp: np.ndarray
+    kv: np.ndarray
+    label: str = "constant-gain PD"
+    kind: ClassVar[int] = CONSTANT
+    # unused: the kernels read a shape code for every kind
+    shape: str = field(default="tanh", init=False)
+
+    @property
+    def params(self) -> np.ndarray:
+        """Rows k_p, k_v and an unused one."""
+        return np.vstack([self.kp, self.kv, np.zeros_like(self.kp)])
+
+
+@dataclass(frozen=True, eq=False)
+class SaturatingGains(Gains):
+    """Saturating gains of eqs. (7)-(10) (module doc).
+
+    Attributes:
+        kp: k_p per axis, the gain at zero error [1/s^2].
+        kmax: k_max per axis, the bound on |K_p e| [m/s^2].
+        velocity_scale: v_0 per axis, the scale of the damping's shape [m/s].
+        shape: the shape function's name (:data:`SHAPES`).
+        label: for reports.
+    """
+
+    kp: np.ndarray
+    kmax: np.ndarray
+    velocity_scale: np.ndarray
+    shape: str = "tanh"
+    label: str = "variable-gain PD (tanh)"
+    kind: ClassVar[int] = SATURATING
+
+    @property
+    def params(self) -> np.ndarray:
+        """Rows k_p, k_max and v_0."""
+        return np.vstack([self.kp, self.kmax, self.velocity_scale])
+
+
+def constant_gains(kp: object, kv: object | None = None) -> ConstantGains:
     """Constant diagonal PD: K_p [1/s^2] and K_v [1/s] (default K_v = 2 sqrt(K_p))."""
     kpv = _positive("kp", kp)
     kvv = 2.0 * np.sqrt(kpv) if kv is None else _positive("kv", kv, kpv.shape[0])
-    params = np.vstack([kpv, kvv, np.zeros_like(kpv)])
-    return Gains(CONSTANT, "tanh", params, "constant-gain PD")
+    return ConstantGains(kpv, kvv)
 
 
 def saturating_gains(
     kp: object, kmax: object, shape: str = "tanh", velocity_scale: object | None = None
-) -> Gains:
+) -> SaturatingGains:
     """Saturating gains of eqs. (7)-(10) with k_p [1/s^2], k_max [m/s^2], v_0 [m/s].
 
     ``velocity_scale`` None gives v_0 = sqrt(k_max / k_p), which keeps eq. (11) (module doc).
@@ -216,8 +274,7 @@ def saturating_gains(
     if shape not in SHAPES:
         known = ", ".join(f"{k} = {v}" for k, v in _SHAPE_FORMULAS.items())
         raise ConfigError(f"unknown gain shape {shape!r}; expected one of: {known}")
-    params = np.vstack([kpv, kmaxv, v0])
-    return Gains(SATURATING, shape, params, f"variable-gain PD ({shape})")
+    return SaturatingGains(kpv, kmaxv, v0, shape, f"variable-gain PD ({shape})")
 
 
 def feedback_bound(gains: Gains) -> np.ndarray | None:
@@ -226,15 +283,13 @@ def feedback_bound(gains: Gains) -> np.ndarray | None:
     k_max + 2 sqrt(k_p) v_0 for saturating gains (module doc; with the default v_0 that is
     k_max + 2 sqrt(k_max) = a_max - xdd_0 of eq. 11); None for constant gains, which have none.
     """
-    if gains.kind != SATURATING:
+    if not isinstance(gains, SaturatingGains):
         return None
-    kp, kmax, v0 = gains.params
-    return kmax + 2.0 * np.sqrt(kp) * v0
+    return gains.kmax + 2.0 * np.sqrt(gains.kp) * gains.velocity_scale
 
 
 def eq11_bound(gains: Gains) -> np.ndarray | None:
     """k_max + 2 sqrt(k_max) per axis: the bound eq. (11) assumes (None for constant gains)."""
-    if gains.kind != SATURATING:
+    if not isinstance(gains, SaturatingGains):
         return None
-    kmax = gains.params[1]
-    return kmax + 2.0 * np.sqrt(kmax)
+    return gains.kmax + 2.0 * np.sqrt(gains.kmax)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from varigain.control.gains import Gains, saturating_gains
+from varigain.control.gains import SaturatingGains, saturating_gains
 from varigain.errors import ConfigError
 
 #: k_p,n [1/s^2]: small-error K_v,n = 2 sqrt(k_p,n) = 10 /s, the damping the self-motion had
@@ -48,7 +48,7 @@ class Posture:
     kmax: float | np.ndarray = DEFAULT_KMAX
     target: np.ndarray | None = None
 
-    def gains(self, n: int) -> Gains:
+    def gains(self, n: int) -> SaturatingGains:
         """The saturating gains of the n joints (3, n), eq. (11)'s v_0 per joint."""
         kp, kmax = (np.broadcast_to(np.asarray(v, dtype=float), (n,)) if np.ndim(v) == 0
                     else np.asarray(v, dtype=float) for v in (self.kp, self.kmax))  # fmt: skip

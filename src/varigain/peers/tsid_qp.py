@@ -84,7 +84,7 @@ def for_experiment(exp: Any) -> TsidPeer:
     a square position task of a robot with drives.
     """
     robot, task = exp.robot, exp.task
-    kp = next((c.gains.params[0] for c in exp.controllers if c.gains.kind == SATURATING), None)
+    kp = next((c.gains.kp for c in exp.controllers if c.gains.kind == SATURATING), None)
     if kp is None:
         raise ConfigError("the TSID peer takes its k_p from a saturating controller; the "
                           "scenario has none")  # fmt: skip

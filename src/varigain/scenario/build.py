@@ -667,10 +667,9 @@ def _gains(
             )
         cap = _kmax_cap(c, m)
         gains = saturating_gains(c["kp"], 1.0, c.get("shape", "tanh"))
-        kp, _, _ = gains.params
-        params = np.vstack([kp, cap, np.sqrt(cap / kp)])  # the largest k_max, and its v_0
-        return Gains(gains.kind, gains.shape, params, f"variable-gain PD ({gains.shape}), "
-                     "k_max from the drives")  # fmt: skip
+        label = f"variable-gain PD ({gains.shape}), k_max from the drives"
+        # the largest k_max, and its v_0
+        return replace(gains, kmax=cap, velocity_scale=np.sqrt(cap / gains.kp), label=label)
     if ("a_max" in c) == ("kmax" in c):
         raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
     if "kmax" in c:

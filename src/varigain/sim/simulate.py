@@ -137,7 +137,7 @@ def _prepare(
     for what, dim in (
         ("trajectory", trajectory.dim),
         ("impedance", controller.impedance.dim),
-        ("gains", controller.gains.params.shape[1]),
+        ("gains", controller.gains.kp.shape[0]),
         ("contact normal", plant.contact.normal.shape[0]),
     ):
         if dim != m:
