@@ -20,7 +20,7 @@ from varigain._numerics import sincos, tanh
 from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
 from varigain.robots import puma560
-from varigain.sim.simulate import compiled_loop
+from varigain.sim.forms import compiled_loop
 
 
 @njit(inline="always")

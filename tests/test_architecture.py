@@ -26,6 +26,7 @@ ORDER = [
     "sim/guards",
     "sim/flat",
     "sim/loop",
+    "sim/forms",
     "sim/simulate",
     "sim/step",
     "sim/external",

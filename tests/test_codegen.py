@@ -1,8 +1,10 @@
 """The generated per-robot kernels compute what the generic ones do; their cache is safe."""
 
+import ast
 import importlib.util
 import os
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,9 +15,10 @@ from reference import slider3
 from varigain._numerics import log_cosh, sincos, tanh, tanh_ratio
 from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
-from varigain.jit import codegen, polynomial
+from varigain.jit import cache, emit, polynomial, trace
 from varigain.robots import planar2, puma560
-from varigain.sim.simulate import compiled_loop, simulate
+from varigain.sim.forms import compiled_loop
+from varigain.sim.simulate import simulate
 from varigain.tasks import PoseTask, task_on
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -51,7 +54,7 @@ def test_chain_terms_runs_on_intervals_as_its_contract_says(name):
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
                        ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
-    codegen.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), *boxed, ws, out)
+    trace.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), *boxed, ws, out)
     for field, exact, box in zip(ModelTerms._fields, compiled, out, strict=True):
         if field == "R":  # only a pose task's kernel writes R
             continue
@@ -86,10 +89,10 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
     robot = ROBOTS[name]
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(polynomial, "MAX_TERMS", 0)  # as for a chain too long to expand
-    src = codegen.model_source(robot.kernel_data(), robot.tool_point())
+    src = emit.model_source(robot.kernel_data(), robot.tool_point())
     assert "kernels.sincos(" in src and "cq0" not in src
     header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
-    traced = codegen.load_generated(header + src, "traced_test").model_terms
+    traced = cache.load_generated(header + src, "traced_test").model_terms
     rng = np.random.default_rng(3)
     for _ in range(50):
         q, qd = rng.uniform(-np.pi, np.pi, robot.dof), rng.uniform(-3.0, 3.0, robot.dof)
@@ -123,7 +126,7 @@ def test_a_kernel_outside_the_polynomial_form_is_refused():
 
 
 def test_generated_source_is_straight_line_on_constants():
-    src = codegen.model_source(puma560().kernel_data(), puma560().tool_point())
+    src = emit.model_source(puma560().kernel_data(), puma560().tool_point())
     body = src.split("\n", 2)[2]
     assert "for " not in body and "dh[" not in body and "mass[" not in body
     assert body.count("kernels.sincos(") == 3  # one per joint
@@ -148,14 +151,14 @@ def test_the_specialised_loop_equals_the_generic_loop(paper, name, kernel):
 def test_generated_modules_are_keyed_by_source_and_written_once(tmp_path, monkeypatch):
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     src = "VALUE = 1\n"
-    first = codegen.load_generated(src, "probe")
+    first = cache.load_generated(src, "probe")
     files = list(tmp_path.glob("probe_*.py"))
     assert len(files) == 1 and first.VALUE == 1
     stamp = files[0].stat().st_mtime_ns
-    codegen._MODULES.clear()  # as a new process would
-    again = codegen.load_generated(src, "probe")
+    cache._MODULES.clear()  # as a new process would
+    again = cache.load_generated(src, "probe")
     assert again.VALUE == 1 and files[0].stat().st_mtime_ns == stamp
-    other = codegen.load_generated("VALUE = 2\n", "probe")
+    other = cache.load_generated("VALUE = 2\n", "probe")
     assert other.VALUE == 2 and len(list(tmp_path.glob("probe_*.py"))) == 2
 
 
@@ -163,7 +166,7 @@ def test_an_unwritable_cache_folder_falls_back_to_the_temporary_folder(tmp_path,
     blocked = tmp_path / "file"
     blocked.write_text("not a folder")
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(blocked / "sub"))
-    module = codegen.load_generated("VALUE = 3\n", "fallback")
+    module = cache.load_generated("VALUE = 3\n", "fallback")
     assert module.VALUE == 3 and not str(module.__file__).startswith(str(blocked))
 
 
@@ -245,24 +248,24 @@ def test_spd_solvers_refuse_what_is_not_positive_definite(solver, n):
 
 
 def test_the_temporary_fallback_is_private_and_someone_elses_is_not_used(tmp_path, monkeypatch):
-    monkeypatch.setattr(codegen.tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr(cache.tempfile, "gettempdir", lambda: str(tmp_path))
     uid = os.getuid()
-    folder = codegen._private_fallback()
+    folder = cache._private_fallback()
     assert folder == tmp_path / f"varigain-{uid}"
     assert folder.stat().st_mode & 0o777 == 0o700
     folder.chmod(0o777)  # others could plant code in it: not used
-    assert codegen._private_fallback() is None
+    assert cache._private_fallback() is None
     folder.rmdir()
     (tmp_path / "elsewhere").mkdir()
     (tmp_path / f"varigain-{uid}").symlink_to(tmp_path / "elsewhere")
-    assert codegen._private_fallback() is None
+    assert cache._private_fallback() is None
     (tmp_path / f"varigain-{uid}").unlink()
     if uid != 0:
         pytest.skip("making a folder someone else's needs root")
     other = tmp_path / f"varigain-{uid}"
     other.mkdir(mode=0o700)
     os.chown(other, 12345, 12345)
-    assert codegen._private_fallback() is None
+    assert cache._private_fallback() is None
 
 
 def test_the_structural_loop_agrees_with_the_others_over_the_paper_run(paper):
@@ -277,7 +280,7 @@ def test_the_structural_loop_agrees_with_the_others_over_the_paper_run(paper):
 
 
 def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
-    from varigain.sim import simulate as sim
+    from varigain.sim import forms as sim
 
     assert sim.shipped(paper.robot) and sim.shipped(planar2())
     heavier = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.1])
@@ -294,7 +297,7 @@ def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
 
 
 def test_a_generator_failure_falls_back_to_the_structural_loop(paper, monkeypatch):
-    from varigain.sim import simulate as sim
+    from varigain.sim import forms as sim
 
     def broken(*_):
         raise RuntimeError("the generator broke")
@@ -312,22 +315,20 @@ def test_the_cache_keeps_a_bounded_number_of_generated_modules(tmp_path, monkeyp
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
     mine = tmp_path / "notes.py"
     mine.write_text("# a file of the user's, not a generated module\n")
-    for k in range(codegen.KEEP_GENERATED + 3):
-        codegen.load_generated(f"VALUE = {k}\n", "bounded")
+    for k in range(cache.KEEP_GENERATED + 3):
+        cache.load_generated(f"VALUE = {k}\n", "bounded")
     kept = sorted(tmp_path.glob("bounded_*.py"))
-    assert len(kept) == codegen.KEEP_GENERATED
+    assert len(kept) == cache.KEEP_GENERATED
     assert mine.read_text().startswith("# a file of the user's")  # only its own files go
 
 
 def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_else():
     """Editing the report must not recompile every loop; editing a kernel the loop calls must."""
-    from pathlib import Path
-
     import varigain.sim.loop
 
     src = Path(varigain.sim.loop.__file__).read_text()
     closure = {p.relative_to(p.parents[1]).as_posix() if p.parent.name == "varigain"
-               else p.relative_to(p.parents[2]).as_posix() for p in codegen.import_closure(src)}  # fmt: skip
+               else p.relative_to(p.parents[2]).as_posix() for p in cache.import_closure(src)}  # fmt: skip
     for needed in ("varigain/bundles.py", "varigain/_numerics.py", "varigain/trajectories.py",
                    "varigain/control/law.py", "varigain/dynamics/kernels.py",
                    "varigain/plant/drives.py", "varigain/__init__.py"):  # fmt: skip
@@ -337,14 +338,14 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
                   "varigain/design/bounds.py", "varigain/output/plots.py"):  # fmt: skip
         assert apart not in closure, apart
     # the scan follows `from varigain.x import y` to y when y is a module, and plain imports
-    assert codegen._imported("from varigain.dynamics import kernels\nimport varigain._numerics\n"
+    assert cache._imported("from varigain.dynamics import kernels\nimport varigain._numerics\n"
                              "import numpy\n", "varigain") == {
         "varigain.dynamics", "varigain.dynamics.kernels", "varigain._numerics"}  # fmt: skip
     # and skips what only a type checker runs
     guarded = (
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from varigain.design import a\n"
     )
-    assert codegen._imported(guarded, "varigain") == set()
+    assert cache._imported(guarded, "varigain") == set()
 
 
 def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame(tmp_path,
@@ -353,7 +354,7 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
     it computes the generic kernel's terms for another, and the loop key ignores the frame."""
     from scipy.spatial.transform import Rotation
 
-    from varigain.sim.simulate import _data_key
+    from varigain.sim.forms import _data_key
 
     if "slider3" not in ROBOTS:
         pytest.skip("needs pinocchio for the test arm")
@@ -363,10 +364,10 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
     a, b = PoseTask((0,), one), PoseTask((0,), other)
     assert _data_key(robot, task=a) == _data_key(robot, task=b)
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
-    src = codegen.model_source(robot.kernel_data(), a.data())
+    src = emit.model_source(robot.kernel_data(), a.data())
     assert "task.frame[" in src and f"{one[0, 0]!r}" not in src
     header = "import numpy as np\nfrom numba import njit\nfrom varigain.dynamics import kernels\n"
-    generated = codegen.load_generated(header + src, "pose_test").model_terms
+    generated = cache.load_generated(header + src, "pose_test").model_terms
     rng = np.random.default_rng(5)
     for _ in range(30):
         q, qd = rng.uniform(-1.0, 1.0, robot.dof), rng.uniform(-2.0, 2.0, robot.dof)
@@ -380,7 +381,7 @@ def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
     """No loop is compiled for the size of a chain past the Panda's 7 joints (minutes of
     compiling, growing with the chain): "auto" gives the generic loop, with a warning."""
     import varigain.sim.loop
-    from varigain.sim import simulate as sim
+    from varigain.sim import forms as sim
 
     n = sim.MAX_UNROLLED_JOINTS + 2
     rod = np.diag([1e-3, 0.01, 0.01])
@@ -395,3 +396,27 @@ def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
         assert sim.loop_module("auto", robot, robot, task_on(robot)) is varigain.sim.loop
     structure = sim.loop_module("structure", robot, robot, task_on(robot))
     assert structure is not varigain.sim.loop  # still on request
+
+
+def _defined(source):
+    return {n.name for n in ast.parse(source).body if isinstance(n, ast.FunctionDef)}
+
+
+def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
+    """A generated loop is sim/loop's source, then new definitions of the hooks of its marked
+    section and of nothing else (the rest is the same code in every form)."""
+    import inspect
+
+    import varigain.sim.loop
+    from varigain.sim import forms
+
+    template = inspect.getsource(varigain.sim.loop)
+    marked = template.split("# -- hooks:")[1].split("\n", 1)[1].split("# -- end of the hooks")[0]
+    hooks = _defined("\n".join(line for line in marked.splitlines() if not line.startswith("#")))
+    assert hooks == {"model_terms", "plant_terms", "inertia_solve", "task_inverse", "dimensions"}
+    for module in (forms.compiled_loop(paper.robot), forms.structural_loop(3, 3),
+                   forms.structural_loop(3, 2)):  # fmt: skip
+        source = Path(module.__file__).read_text()
+        assert template in source
+        added = _defined(source.split(template, 1)[1])
+        assert added and added <= hooks, added - hooks

@@ -163,7 +163,7 @@ def test_the_stores_writers_go_around_links_planted_at_their_names(tmp_path):
 def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(tmp_path,
                                                                                monkeypatch):  # fmt: skip
     from varigain.app import auto_design
-    from varigain.jit import codegen
+    from varigain.jit.cache import _write_once
 
     victim = _victim(tmp_path)
     cache = tmp_path / "cache"
@@ -175,6 +175,6 @@ def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(
     monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(cache))
     module = cache / "loop_probe.py"
     module.symlink_to(victim)
-    assert codegen._write_once("loop_probe", "X = 1\n") == module
+    assert _write_once("loop_probe", "X = 1\n") == module
     assert victim.read_text() == PRECIOUS and module.read_text() == "X = 1\n"
     assert not module.is_symlink()

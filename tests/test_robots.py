@@ -54,7 +54,7 @@ def test_without_example_robot_data_the_paper_still_runs_its_own_loop(monkeypatc
     import importlib.metadata
 
     from varigain.robots import registry
-    from varigain.sim import simulate as sim
+    from varigain.sim import forms as sim
 
     def missing(name):
         raise importlib.metadata.PackageNotFoundError(name)

@@ -10,7 +10,7 @@ An entry is served only after it has been checked (:func:`inconsistency`: its in
 its key, its files, and a_max, k_max, the scale and xdd_0 consistent with each other and with
 the scenario); any other is ignored with a warning that names the file, and designed again.
 The cache is varigain's own folder (``$VARIGAIN_DESIGN_CACHE``, else ``designs`` in the folder
-of varigain's generated code, :func:`varigain.jit.codegen.cache_dir`): one JSON file per
+of varigain's generated code, :func:`varigain.jit.cache.cache_dir`): one JSON file per
 design, written whole (a temporary file, then renamed); nothing else is touched.
 """
 
@@ -32,7 +32,7 @@ from varigain.app import checks
 from varigain.app.design_job import run_design
 from varigain.control.gains import kmax_from_eq11
 from varigain.errors import ConfigError
-from varigain.jit import codegen
+from varigain.jit import cache as generated
 from varigain.output import files, folders
 from varigain.scenario import Experiment, build, file_fingerprints
 from varigain.scenario.build import design_spec, with_a_max
@@ -49,7 +49,7 @@ def cache_dir() -> Path:
     """Where designs are cached."""
     if os.environ.get("VARIGAIN_DESIGN_CACHE"):
         return Path(os.environ["VARIGAIN_DESIGN_CACHE"])
-    return codegen.cache_dir() / "designs"
+    return generated.cache_dir() / "designs"
 
 
 def autos(doc: dict[str, Any], only: list[str] | None = None) -> list[str]:
@@ -78,11 +78,11 @@ def _sources() -> str:
     A design is a computation's outcome (its region comes from the law's own run), so a
     change of the code that computes it designs afresh: the version alone served designs that
     a changed integrator no longer gives (measured: the polish scenario's). The same import
-    closure as a generated loop's (:func:`codegen.source_fingerprint`): an edit of a module
-    it cannot reach (the CLI, the runner) keeps the cache.
+    closure as a generated loop's (:func:`varigain.jit.cache.source_fingerprint`): an edit of a
+    module it cannot reach (the CLI, the runner) keeps the cache.
     """
     own = Path(__file__).read_text()
-    return hashlib.sha256(own.encode() + codegen.source_fingerprint(own)).hexdigest()
+    return hashlib.sha256(own.encode() + generated.source_fingerprint(own)).hexdigest()
 
 
 def _key(doc: dict[str, Any], given: dict[str, list[float]], name: str,

@@ -256,7 +256,7 @@ def task_inverse(terms, work):
     (J or J M^-1 J^T singular, M not positive definite) the matrix is infinite, and so is the
     condition number the law computes from it (the loop's guard stops there). The loop
     compiled for a redundant robot replaces this with the same elimination traced for its
-    n and m (:func:`varigain.jit.codegen.inverse_source`).
+    n and m (:func:`varigain.jit.emit.inverse_source`).
     """
     n, m, Jinv = work.n, work.m, work.Jinv
     if n == m:

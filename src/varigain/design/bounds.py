@@ -27,7 +27,7 @@ import numpy as np
 from varigain.bundles import ModelTerms
 from varigain.design.interval import Dual, Interval, MeanValue, inverse, product
 from varigain.dynamics import kernels
-from varigain.jit import codegen
+from varigain.jit.trace import chain_terms_twin
 from varigain.robots import SerialChain
 
 
@@ -78,7 +78,7 @@ def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
                        ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
-    codegen.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), q, qd, ws, out)
+    chain_terms_twin()(robot.kernel_data(), robot.tool_point(), q, qd, ws, out)
     return out
 
 

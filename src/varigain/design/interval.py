@@ -1,7 +1,7 @@
 """Interval arithmetic with outward rounding, on arrays of intervals at once.
 
 An :class:`Interval` holds lower and upper bounds as NumPy arrays of one shape: one interval
-per box of a batch, so that one pass of a kernel's Python code (:mod:`varigain.jit.codegen`
+per box of a batch, so that one pass of a kernel's Python code (:mod:`varigain.jit`
 runs :func:`varigain.dynamics.kernels.chain_terms` on any number type) encloses its outputs over
 every box. Each operation rounds its bounds outwards by one ulp (IEEE operations are correctly
 rounded to nearest, so the exact result lies within one ulp of the computed one); sine and

@@ -51,7 +51,7 @@ def kernel_joints(placements: np.ndarray, prismatic: object = None) -> np.ndarra
 
     Rotation entries within 4 ulp of 0 or +-1 are made exact: alpha = pi/2 is not a double,
     and cos(pi/2) = 6.1e-17 would otherwise keep terms that are zero in the robot's geometry
-    alive in the generated kernels (:mod:`varigain.jit.codegen`).
+    alive in the generated kernels (:mod:`varigain.jit`).
     """
     n = placements.shape[0]
     rot = np.array(placements[:, :, :3], dtype=float).reshape(n, 9)

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from varigain.jit import codegen
+from varigain.jit.cache import load_generated
 
 #: Rows of the table: offset, then up to three dimensions.
 TABLE_COLUMNS = 4
@@ -217,4 +217,4 @@ def unpacker(cls: type) -> Any:
     Args:
         cls: a named tuple of :mod:`varigain.bundles`.
     """
-    return codegen.load_generated(unpack_source(cls), f"flat_{cls.__name__.lower()}").unpack
+    return load_generated(unpack_source(cls), f"flat_{cls.__name__.lower()}").unpack

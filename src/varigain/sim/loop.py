@@ -10,9 +10,9 @@ is integrated to t_{k+1} by classical fixed-step Runge-Kutta 4 with ``plant_subs
 The contact force inside the plant is evaluated at every Runge-Kutta stage; the sensor reads it
 once per sample.
 
-This module is also the template of the kernels compiled per robot (:mod:`varigain.sim.simulate`):
+This module is also the template of the kernels compiled per robot (:mod:`varigain.sim.forms`):
 its source followed by the robot's generated ``model_terms`` and ``plant_terms``
-(:mod:`varigain.jit.codegen`), its ``inertia_solve``, ``task_inverse`` and ``dimensions``,
+(:mod:`varigain.jit`), its ``inertia_solve``, ``task_inverse`` and ``dimensions``,
 which then replace the generic ones below. So it imports only absolute names and keeps every
 robot-dependent call behind those five. The single-step controller's kernel lives here for
 the same reason.
@@ -52,6 +52,8 @@ from varigain.trajectories import reference_at
 unpack_step = flat.unpacker(StepData)
 
 
+# -- hooks: the forms compiled for a shape or a robot (varigain.sim.forms) redefine these, and
+# -- only these, after this module's source; everything else is the same code in every form
 @njit(cache=True, inline="always")
 def model_terms(chain, task, q, qd, ws, out):
     """The model terms of :func:`kernels.chain_terms` at (q, qd), from the chain's data arrays."""
@@ -69,7 +71,7 @@ def inertia_solve(M, b, L, x):
     """Qdd from M qdd = b (:func:`kernels.spd_solve`).
 
     The loop compiled for a robot or a shape replaces it with the same solve traced for its n
-    (:func:`codegen.solver_source`).
+    (:func:`varigain.jit.emit.solver_source`).
     """
     return kernels.spd_solve(M, b, L, x)
 
@@ -79,7 +81,7 @@ def task_inverse(terms, work):
     """J's inverse for the law (:func:`law.task_inverse`).
 
     The loop compiled for a robot with more joints than task rows replaces it with the same
-    elimination traced for its n and m (:func:`codegen.inverse_source`).
+    elimination traced for its n and m (:func:`varigain.jit.emit.inverse_source`).
     """
     law.task_inverse(terms, work)
 
@@ -92,6 +94,9 @@ def dimensions(q0, task):
     over joints or task rows has a fixed trip count and is unrolled.
     """
     return q0.shape[0], task.rows.shape[0]
+
+
+# -- end of the hooks
 
 
 @njit(cache=True, inline="always")

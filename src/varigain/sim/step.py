@@ -22,8 +22,8 @@ from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
 from varigain.robots import SerialChain
 from varigain.sim import flat
+from varigain.sim.forms import loop_module
 from varigain.sim.loop import BAD_SHAPE, TORQUE_NOT_FINITE
-from varigain.sim.simulate import loop_module
 from varigain.trajectories import Trajectory
 
 

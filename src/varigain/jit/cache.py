@@ -1,0 +1,207 @@
+"""Generated modules as files: written once, keyed by their source, compiled and cached by numba.
+
+A module's file name holds a hash of its source and of the varigain files its import closure
+reaches (:func:`source_fingerprint`), so a changed kernel never runs stale code and a changed
+report recompiles nothing; numba caches the compiled code beside the file.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.util
+import os
+import re
+import stat
+import sys
+import tempfile
+import threading
+import types
+from pathlib import Path
+
+
+def cache_dir() -> Path:
+    """Where generated modules live.
+
+    $VARIGAIN_CACHE_DIR, else ``varigain`` under $NUMBA_CACHE_DIR, else under the user's
+    cache folder ($XDG_CACHE_HOME or ~/.cache); :func:`load_generated` falls back to the
+    temporary folder when that is not writable.
+    """
+    explicit = os.environ.get("VARIGAIN_CACHE_DIR")
+    if explicit:
+        return Path(explicit)
+    numba_dir = os.environ.get("NUMBA_CACHE_DIR")
+    if numba_dir:
+        return Path(numba_dir) / "varigain"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".cache"
+    return base / "varigain"
+
+
+#: Re-entrant: a generated module may load another as it is imported (the loop its unpacker).
+_LOCK = threading.RLock()
+_MODULES: dict[str, types.ModuleType] = {}
+
+
+def load_generated(source: str, prefix: str) -> types.ModuleType:
+    """Import ``source`` as a module backed by a file in :func:`cache_dir`.
+
+    A file (not ``exec``) because numba caches compiled code per source file: the name holds
+    a hash of the source, so different robots or versions never share a cache entry, and an
+    existing file is not rewritten (its time stamp is part of numba's cache key).
+    """
+    digest = hashlib.sha256(source.encode() + source_fingerprint(source)).hexdigest()[:20]
+    stem = f"{prefix}_{digest}"
+    with _LOCK:
+        if stem in _MODULES:
+            return _MODULES[stem]
+        path = _write_once(stem, source)
+        _prune(path.parent, prefix, keep=stem)
+        spec = importlib.util.spec_from_file_location(f"varigain_generated.{stem}", path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        _MODULES[stem] = module
+        return module
+
+
+#: Generated modules kept per prefix (robot or shape) in the cache folder; older ones (other
+#: versions of varigain, other data) are deleted with their compiled code, newest kept.
+KEEP_GENERATED = 4
+
+
+def _prune(folder: Path, prefix: str, keep: str) -> None:
+    """Delete all but the KEEP_GENERATED newest generated modules of ``prefix`` in ``folder``.
+
+    Only files this module writes are touched: ``PREFIX_<20 hex>.py`` and numba's cache files
+    of those modules in ``__pycache__`` (named after the module).
+    """
+    pattern = re.compile(rf"^{re.escape(prefix)}_[0-9a-f]{{20}}\.py$")
+    try:
+        ours = [p for p in folder.iterdir() if pattern.match(p.name)]
+        ours.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for old in ours[KEEP_GENERATED:]:
+        if old.stem == keep:
+            continue
+        try:
+            old.unlink()
+            for cached in (folder / "__pycache__").glob(f"{old.stem}.*.nb[ic]"):
+                cached.unlink()
+        except OSError:
+            continue
+
+
+def _imported(source: str, package: str) -> set[str]:
+    """The varigain modules ``source`` imports, by name.
+
+    ``from varigain.x import y`` gives ``varigain.x`` and ``varigain.x.y`` (a file only when
+    ``y`` is a module). Imports under ``if TYPE_CHECKING:`` never run, so they do not count
+    (the package's face names its whole API there for type checkers).
+    """
+    tree = ast.parse(source)
+    unrun = {
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and ast.unparse(node.test).endswith("TYPE_CHECKING")
+        for stmt in node.body
+        for inner in ast.walk(stmt)
+    }
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in unrun:
+            continue
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        else:
+            continue
+        found.update(n for n in names if n == package or n.startswith(package + "."))
+    return found
+
+
+def import_closure(source: str) -> list[Path]:
+    """The varigain source files that code ``source`` runs can reach by imports, sorted.
+
+    A package's ``__init__.py`` counts, as importing from the package runs it.
+    """
+    root = Path(__file__).resolve().parents[1]
+    package = root.name
+    seen: set[Path] = set()
+    todo = [source]
+    while todo:
+        for name in _imported(todo.pop(), package):
+            parts = name.split(".")[1:]
+            for k in range(len(parts) + 1):  # the packages on the way are run too
+                base = root.joinpath(*parts[:k])
+                for path in (base / "__init__.py", base.with_suffix(".py")):
+                    if k and path == base / "__init__.py" and not base.is_dir():
+                        continue
+                    if path.is_file() and path not in seen:
+                        seen.add(path)
+                        todo.append(path.read_text())
+    return sorted(seen)
+
+
+def source_fingerprint(source: str) -> bytes:
+    """Hash of the varigain source files the generated module can reach (its import closure).
+
+    The generated module calls into them, and numba's cache only checks the time stamp of the
+    calling file, so a change of any of them must give a new generated file; a change of any
+    other (the report, the CLI) must not recompile the loops.
+    """
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in import_closure(source):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.digest()
+
+
+def _private_fallback() -> Path | None:
+    """The fallback folder in the temporary directory, if it is safe to use.
+
+    Code is imported from it, so it must be this user's alone: created with owner-only
+    permissions, and not used when it is a link, belongs to someone else or others may write
+    into it (on a shared machine anyone can create a folder of that name first).
+    """
+    user = getattr(os, "getuid", lambda: 0)()
+    folder = Path(tempfile.gettempdir()) / f"varigain-{user}"
+    try:
+        folder.mkdir(mode=0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return None
+    try:
+        st = os.lstat(folder)
+    except OSError:
+        return None
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != user or st.st_mode & 0o022:
+        return None
+    return folder
+
+
+def _write_once(stem: str, source: str) -> Path:
+    for folder in (cache_dir(), None):
+        if folder is None and (folder := _private_fallback()) is None:
+            break
+        path = folder / f"{stem}.py"
+        try:
+            if path.is_file() and path.read_text() == source:
+                return path
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(source)
+            os.replace(tmp, path)  # atomic: a concurrent reader sees all of it or nothing
+            return path
+        except OSError:
+            continue
+    raise OSError(
+        f"no writable folder for generated kernels (tried {cache_dir()} and a private folder "
+        "in the temporary directory); set VARIGAIN_CACHE_DIR to a folder of yours"
+    )

@@ -1,0 +1,180 @@
+"""The loop's compiled forms: the generic loop, the loop for a shape, the loop for a robot.
+
+:mod:`varigain.sim.loop` is the template. The generic form is the module itself, compiled
+once for every size; the loop for a shape (n joints, m task rows) is its source with the
+dimensions and the solver traced for them; the loop for a robot adds the robot's model terms
+generated from its data (:mod:`varigain.jit`). Each generated module redefines only the
+hooks of the template's marked section (``model_terms`` .. ``dimensions``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import re
+import threading
+import types
+import warnings
+
+from varigain.errors import ConfigError
+from varigain.jit import emit
+from varigain.jit.cache import load_generated
+from varigain.robots import SerialChain
+from varigain.sim import loop
+from varigain.tasks import PositionTask, task_on
+
+#: The compiled loops :func:`simulate` can run (its ``kernel`` argument).
+KERNELS = ("auto", "robot", "structure", "generic")
+
+
+def loop_module(
+    kernel: str, model: SerialChain, plant: SerialChain, task: PositionTask
+) -> types.ModuleType:
+    """The compiled loop module for ``kernel`` (:data:`KERNELS`; see :func:`simulate`).
+
+    Args:
+        kernel: one of :data:`KERNELS`.
+        model: the robot the controller inverts.
+        plant: the robot as it really is.
+        task: what the controller tracks.
+    """
+    if kernel not in KERNELS:
+        raise ConfigError(f"kernel must be one of {', '.join(KERNELS)}; got {kernel!r}")
+    if kernel == "auto":
+        kernel = "robot" if shipped(model) and shipped(plant) else "structure"
+        if model.dof > MAX_UNROLLED_JOINTS:
+            warnings.warn(GeneratorFallback(
+                f"{model.name!r} has {model.dof} joints, more than the {MAX_UNROLLED_JOINTS} of "
+                "the largest arm whose loop is compiled for its size (the Panda's: about 3 "
+                "minutes on a 2-core machine, and the time grows with the chain); it runs the "
+                "generic loop, compiled once for every size"), stacklevel=2)  # fmt: skip
+            kernel = "generic"
+    if kernel == "generic":
+        return loop
+    if kernel == "robot":
+        try:
+            return compiled_loop(model, plant, task)
+        except Exception as exc:  # noqa: BLE001 -- any generator failure: the structural loop
+            warnings.warn(GeneratorFallback(
+                f"the loop for {model.name!r} could not be generated ({type(exc).__name__}: "
+                f"{exc}); it runs the loop for its shape instead, which is exact but slower "
+                "(bench/results.json: about a third of the generated loop's speed on the "
+                "paper's PUMA, half on the Panda)"), stacklevel=2)  # fmt: skip
+    return structural_loop(model.dof, task.dimension)
+
+
+#: Chains longer than this run the generic loop under "auto": a loop compiled for its size
+#: was measured up to the 7 joints of the Panda (its generated loop: 186 s of compiling here,
+#: 175 s with numba's LLVM optimisation off, so the time is numba's own passes over the
+#: unrolled code, which grow with the chain), and none longer ships.
+MAX_UNROLLED_JOINTS = 7
+
+
+class GeneratorFallback(UserWarning):
+    """The loop generated for a robot failed; the structural loop runs instead (slower)."""
+
+
+_SHIPPED: set[str] = set()
+
+
+def _data_key(*robots: SerialChain, task: PositionTask | None = None) -> str:
+    """A digest of the robots' chain data, and of ``task``'s kind and rows if given.
+
+    Not the task's frame: the generated code reads it at run time
+    (:func:`varigain.jit.emit.model_source`).
+    """
+    parts = []
+    for r in robots:
+        parts += [a.tobytes() for a in r.kernel_data()]
+    if task is not None:
+        t = task.data()
+        parts += [bytes([t.kind]), t.rows.tobytes()]
+    return hashlib.sha256(b"".join(parts)).hexdigest()
+
+
+def shipped(robot: SerialChain) -> bool:
+    """True when ``robot`` has the chain data of a registered robot as shipped (any task).
+
+    Only those get a loop generated for their data: a study that varies a robot's data would
+    otherwise generate and compile a new module per variant. The task may be any: a pose
+    task's frame is a scenario's choice, read at run time by the generated code, so every
+    frame shares one module (measured before the frame became data, an
+    interleaved A/B of 5 runs each: 186x against 130x real time for the loop of the shape on
+    the panda scenario, 335x against 181x on ur5, 329x against 181x on puma6).
+    """
+    from varigain.robots.registry import MODELS
+
+    with _LOOPS_LOCK:
+        if not _SHIPPED:
+            for make in MODELS.values():
+                try:
+                    _SHIPPED.add(_data_key(make()))
+                except ConfigError:  # a robot of an extra that is not installed
+                    continue
+    return _data_key(robot) in _SHIPPED
+
+
+def structural_loop(n: int, m: int) -> types.ModuleType:
+    """:mod:`varigain.sim.loop` with n joints and m task rows as constants, every datum an array.
+
+    Compiled once per (n, m) and machine: any robot of that shape runs it without compiling.
+    """
+    key = f"structure-{n}-{m}"
+    with _LOOPS_LOCK:
+        if key not in _LOOPS:
+            source = (
+                f"# Generated by varigain: the loop of varigain.sim.loop, {n} joints, {m} task\n"
+                "# rows, the robot's data read from arrays. Do not edit; delete to regenerate.\n"
+                + inspect.getsource(loop)
+                + "\n\n"
+                + emit.solver_source(n)
+                + (emit.inverse_source(n, m) if n > m else "")
+                + "\n\n@njit(cache=True, inline='always')\n"
+                + "def dimensions(q0, task):  # noqa: ARG001 -- the generic one's arguments\n"
+                + f"    return {n}, {m}\n"
+            )
+            _LOOPS[key] = load_generated(source, f"loop_n{n}_m{m}")
+        return _LOOPS[key]
+
+
+_LOOPS: dict[str, types.ModuleType] = {}
+_LOOPS_LOCK = threading.Lock()
+
+
+def compiled_loop(
+    model: SerialChain, plant: SerialChain | None = None, task: PositionTask | None = None
+) -> types.ModuleType:
+    """The loop module compiled for a controller's ``model``, a ``plant`` robot and ``task``.
+
+    :mod:`varigain.sim.loop` with ``model_terms`` generated from the model's data, ``plant_terms``
+    from the plant's (the model's own when ``plant`` is None or has the same data) and the
+    dimensions as constants. Memoised on both robots' data and the task's kind and rows, so
+    the tracing runs once per pair, task and process. ``task`` None: the tool point's
+    position along the model's workspace axes.
+    """
+    plant = plant or model
+    task = task_on(model, task)
+    n, m = model.dof, task.dimension
+    margs, pargs, task_data = model.kernel_data(), plant.kernel_data(), task.data()
+    key = _data_key(model, plant, task=task)
+    with _LOOPS_LOCK:
+        if key not in _LOOPS:
+            which = (f"the robot {model.name!r}" if model.same_data(plant) else
+                     f"the model {model.name!r} of a plant {plant.name!r}")  # fmt: skip
+            source = (
+                f"# Generated by varigain for {which}: the loop of\n"
+                "# varigain.sim.loop followed by the model kernels, which replace the\n"
+                "# generic ones. Do not edit; delete to regenerate.\n"
+                + inspect.getsource(loop)
+                + "\n\n# -- the models, generated by varigain.jit --\n"
+                + emit.model_source(margs, task_data)
+                + emit.model_source(pargs, task_data, "plant_terms", skip=("jdqd", "R"))
+                + emit.solver_source(n)
+                + (emit.inverse_source(n, m) if n > m else "")
+                + "\n\n@njit(cache=True, inline='always')\n"
+                + "def dimensions(q0, task):  # noqa: ARG001 -- the generic one's arguments\n"
+                + f"    return {n}, {m}\n"
+            )
+            stem = "loop_" + re.sub(r"\W", "_", model.name)
+            _LOOPS[key] = load_generated(source, stem)
+        return _LOOPS[key]
