@@ -27,7 +27,7 @@ from varigain.design.certify import Certificate, certify
 from varigain.design.region import Region, build_region
 from varigain.errors import ConfigError
 from varigain.robots import SerialChain
-from varigain.tasks import AXES, POSE, PositionTask
+from varigain.tasks import AXES, POSE, PositionTask, task_on
 from varigain.trajectories import Trajectory
 
 #: The method, in words, for design.json and the summary.
@@ -231,7 +231,7 @@ def plan(
         raise ConfigError(
             f"robot {robot.name!r} has no drive data: there is nothing to design for"
         )
-    task = PositionTask(robot.workspace_axes) if task is None else task
+    task = task_on(robot) if task is None else task  # its own checks below name the design
     if task.kind == POSE:
         raise ConfigError(
             "design: designs a position task's a_max; a pose task's orientation rows are not "

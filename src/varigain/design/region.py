@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 from varigain._numerics import rounded
 from varigain.errors import ConfigError, UnreachableError
 from varigain.robots import SerialChain
-from varigain.tasks import PositionTask
+from varigain.tasks import task_on
 from varigain.trajectories import Trajectory
 
 #: Samples per metre of path and segment, and at least this many per path.
@@ -145,7 +145,7 @@ def _thinned(path: np.ndarray) -> list[int]:
 
 def _solve(robot: SerialChain, x: np.ndarray, arm: str, elbow: str) -> np.ndarray:
     try:
-        return PositionTask(robot.workspace_axes).inverse_kinematics(robot, x, arm, elbow)
+        return task_on(robot).inverse_kinematics(robot, x, arm, elbow)
     except UnreachableError as exc:
         raise ConfigError(f"design.margin: the region is not reachable: {exc}") from None
 

@@ -14,6 +14,24 @@ from varigain.errors import ConfigError, UnreachableError
 from varigain.robots.dh import dh_placements
 
 
+def position_axes(name: str, value: object) -> tuple[int, ...]:
+    """``value`` as base-frame axes (0 = x, 1 = y, 2 = z), or a ConfigError naming ``name``.
+
+    Args:
+        name: what they are, for the message ("task axes", "workspace_axes").
+        value: 1 to 3 distinct integers among 0, 1, 2.
+    """
+    try:
+        axes = tuple(int(a) for a in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be integers 0, 1, 2; got {value!r}") from None
+    if not 1 <= len(axes) <= 3 or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
+        raise ConfigError(
+            f"{name} must be 1 to 3 distinct values among 0, 1, 2 (x, y, z); got {axes}"
+        )
+    return axes
+
+
 def _array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
     arr = np.array(value, dtype=float)
     if arr.shape != shape:
@@ -231,14 +249,8 @@ class SerialChain:
                 raise ConfigError(f"link_inertia[{k}] must be symmetric; got {tensor.tolist()}")
             if np.linalg.eigvalsh(tensor).min() < -1e-12:
                 raise ConfigError(f"link_inertia[{k}] must be positive semi-definite")
-        try:
-            axes = tuple(int(a) for a in self.workspace_axes)
-        except (TypeError, ValueError):
-            axes = ()
-        if not 1 <= len(axes) <= 3 or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
-            raise ConfigError(f"workspace_axes must be 1 to 3 distinct values among 0, 1, 2 "
-                              f"(x, y, z); got {self.workspace_axes!r}")  # fmt: skip
-        object.__setattr__(self, "workspace_axes", axes)
+        object.__setattr__(self, "workspace_axes",
+                           position_axes("workspace_axes", self.workspace_axes))  # fmt: skip
         if np.any(self.joint_limits[:, 0] >= self.joint_limits[:, 1]):
             raise ConfigError(
                 f"joint_limits rows must be (lower, upper) with lower < upper; "
@@ -358,14 +370,26 @@ class SerialChain:
             q: joint positions [rad], shape (n,).
             qd: joint velocities [rad/s], shape (n,); None: at rest.
         """
-        n, m = self.dof, len(self.workspace_axes)
+        return DynamicsTerms(*self.kernel_terms(self.tool_point(), q, qd))
+
+    def kernel_terms(self, rows: TaskData, q: object, qd: object | None = None) -> ModelTerms:
+        """The kernel's terms at one state for the coordinate rows ``rows``.
+
+        What :meth:`terms` and a task's terms (:mod:`varigain.tasks`) both read; a pose's
+        orientation coordinates are left to the task (p's last rows: 0, see R).
+
+        Args:
+            rows: the rows as the kernels read them (:meth:`tool_point`, or a task's data).
+            q: joint positions [rad], shape (n,).
+            qd: joint velocities [rad/s], shape (n,); None: at rest.
+        """
+        n, m = self.dof, rows.rows.shape[0]
         qv = self.joint_vector("q", q)
         qdv = np.zeros(n) if qd is None else self.joint_vector("qd", qd)
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                          np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
-        kernels.chain_terms(self.kernel_data(), self.tool_point(), qv, qdv,
-                            kernels.workspace(n), out)  # fmt: skip
-        return DynamicsTerms(*out)
+        kernels.chain_terms(self.kernel_data(), rows, qv, qdv, kernels.workspace(n), out)
+        return out
 
     def tool_point(self) -> TaskData:
         """The kernels' rows of the tool point's position along :attr:`workspace_axes`."""

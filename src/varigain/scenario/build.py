@@ -39,7 +39,7 @@ from varigain.scenario.schema import (
 from varigain.sim.result import Result
 from varigain.sim.settings import MAX_SUBSTEPS, Settings
 from varigain.sim.simulate import check_records_fit
-from varigain.tasks import POSE, PoseTask, PositionTask
+from varigain.tasks import POSE, PoseTask, PositionTask, task_on
 from varigain.tasks.rotation import rotation_exp
 from varigain.trajectories import (
     Trajectory,
@@ -365,7 +365,7 @@ def _task(robot: SerialChain, task: dict[str, Any]) -> PositionTask:
         if task.keys() - {"kind"}:
             raise ConfigError(f"task.{sorted(task.keys() - {'kind'})[0]} applies to a pose task "
                               "only; set task.kind = 'pose' or remove it")  # fmt: skip
-        return _wrap("task", lambda: PositionTask(robot.workspace_axes).check(robot))
+        return _wrap("task", lambda: task_on(robot))
     frame = np.array(rotation_exp(*task.get("frame", (0.0, 0.0, 0.0)))).reshape(3, 3)
     return _wrap("task", lambda: PoseTask(robot.workspace_axes, frame).check(robot))
 
@@ -380,7 +380,7 @@ def _normal_frame(robot: SerialChain, checked: dict[str, Any]) -> np.ndarray:
     """
     r = checked["robot"]
     try:
-        q = PositionTask(robot.workspace_axes).inverse_kinematics(
+        q = task_on(robot).inverse_kinematics(
             robot, np.array(r["start"]), r.get("arm", "right"), r.get("elbow", "up"),
             seed=r.get("posture"))  # fmt: skip
     except UnreachableError as exc:

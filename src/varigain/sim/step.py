@@ -104,8 +104,9 @@ class ControllerStep:
         # compile (or load) the kernel for float64 C arrays, the only types it is given, then
         # forbid other signatures: any other argument raises TypeError at dispatch, for free,
         # and step() converts or explains it instead of numba compiling or failing on it
-        self._kernel(self._flat.floats.copy(), self._flat.ints, self._flat.table, 0.0,
-                     np.zeros(self.n), np.zeros(self.n), np.zeros(self.m))  # fmt: skip
+        floats, ints, table = self._buffers
+        self._kernel(floats.copy(), ints, table, 0.0, np.zeros(self.n), np.zeros(self.n),
+                     np.zeros(self.m))  # fmt: skip
         self._kernel.disable_compile()
         self.reset()
 
@@ -144,14 +145,10 @@ class ControllerStep:
                 overflows there); the controller's state is as it was.
         """
         try:
-            cond = self._kernel(
-                self._flat.floats, self._flat.ints, self._flat.table, t, q, qd, force
-            )
+            cond = self._kernel(*self._buffers, t, q, qd, force)
         except TypeError:  # not float64 C arrays or a real t: convert, or say what is wrong
             t, q, qd, force = self._convert(t, q, qd, force)
-            cond = self._kernel(
-                self._flat.floats, self._flat.ints, self._flat.table, t, q, qd, force
-            )
+            cond = self._kernel(*self._buffers, t, q, qd, force)
         self.condition = cond
         if 0.0 <= cond <= self.max_condition:
             return self.tau

@@ -17,10 +17,9 @@ from typing import ClassVar
 import numpy as np
 
 from varigain._numerics import rounded
-from varigain.bundles import POSE, POSITION, ModelTerms, TaskData
-from varigain.dynamics import kernels
+from varigain.bundles import POSE, POSITION, TaskData
 from varigain.errors import ConfigError, SingularityError
-from varigain.robots.chain import DynamicsTerms, SerialChain
+from varigain.robots.chain import DynamicsTerms, SerialChain, position_axes
 from varigain.tasks.error import AXES, task_error
 from varigain.tasks.rotation import rotation_exp, rotation_log
 
@@ -44,15 +43,7 @@ class PositionTask:
 
     def __post_init__(self) -> None:
         """Check the axes: 1 to 3 distinct values among 0, 1, 2."""
-        try:
-            axes = tuple(int(a) for a in self.axes)
-        except (TypeError, ValueError):
-            raise ConfigError(f"task axes must be integers 0, 1, 2; got {self.axes!r}") from None
-        if not 1 <= len(axes) <= 3 or len(set(axes)) != len(axes) or not set(axes) <= {0, 1, 2}:
-            raise ConfigError(
-                f"task axes must be 1 to 3 distinct values among 0, 1, 2 (x, y, z); got {axes}"
-            )
-        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "axes", position_axes("task axes", self.axes))
 
     @property
     def dimension(self) -> int:
@@ -113,12 +104,7 @@ class PositionTask:
             q: joint positions [rad], shape (n,).
             qd: joint velocities [rad/s], shape (n,); None: at rest.
         """
-        n, m = robot.dof, self.dimension
-        qv = robot.joint_vector("q", q)
-        qdv = np.zeros(n) if qd is None else robot.joint_vector("qd", qd)
-        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
-        kernels.chain_terms(robot.kernel_data(), self.data(), qv, qdv, kernels.workspace(n), out)
+        out = robot.kernel_terms(self.data(), q, qd)
         if self.kind == POSE:  # the orientation rows' coordinates, r = log(R_f^T R)
             out.p[-3:] = rotation_log(out.R.ravel())
         return DynamicsTerms(*out)
