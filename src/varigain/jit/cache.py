@@ -94,13 +94,29 @@ def _prune(folder: Path, prefix: str, keep: str) -> None:
             continue
 
 
-def _imported(source: str, package: str) -> set[str]:
+def _imported(source: str, package: str) -> frozenset[str]:
     """The varigain modules ``source`` imports, by name.
 
     ``from varigain.x import y`` gives ``varigain.x`` and ``varigain.x.y`` (a file only when
     ``y`` is a module). Imports under ``if TYPE_CHECKING:`` never run, so they do not count
     (the package's face names its whole API there for type checkers).
+
+    Memoised on a digest of the text, so a file edited while a process runs is parsed afresh
+    and a job's closures (one per generated module, and the design cache's) parse each file
+    once: one closure of 92 files took 0.78 s, and four of them 2.9 s of a warm
+    ``varigain paper``.
     """
+    key = (hashlib.sha256(source.encode()).digest(), package)
+    found = _IMPORTS.get(key)
+    if found is None:
+        found = _IMPORTS[key] = _parsed_imports(source, package)
+    return found
+
+
+_IMPORTS: dict[tuple[bytes, str], frozenset[str]] = {}
+
+
+def _parsed_imports(source: str, package: str) -> frozenset[str]:
     tree = ast.parse(source)
     unrun = {
         id(inner)
@@ -120,7 +136,7 @@ def _imported(source: str, package: str) -> set[str]:
         else:
             continue
         found.update(n for n in names if n == package or n.startswith(package + "."))
-    return found
+    return frozenset(found)
 
 
 def import_closure(source: str) -> list[Path]:
