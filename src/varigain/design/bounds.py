@@ -23,6 +23,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from varigain.bundles import ModelTerms
 from varigain.design.interval import Dual, Interval, MeanValue, inverse, product
@@ -54,23 +55,37 @@ class Demand:
 
 
 def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
-    """The demand at each state (q[k], qd[k]), from the compiled model."""
-    B, b, JT, p = [], [], [], []
-    for qk, qdk in zip(q, qd, strict=True):
-        t = robot.terms(qk, qdk)
-        p.append(np.stack([t.p, t.p], axis=1))
-        Bk = t.M @ np.linalg.inv(t.J)
-        B.append(np.abs(Bk))
-        b.append(np.abs(t.c + t.g - Bk @ t.jdqd))
-        JT.append(np.abs(t.J).sum(axis=0))
+    """The demand at each state (q[k], qd[k]), from the compiled model.
+
+    All states in one compiled call and the products over the stack: the same kernel and
+    the same LAPACK inverse as one state at a time, which took 2.4 s for the 23,416 states of
+    the paper's design plan, 10 us a state in Python's overhead alone.
+    """
+    q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+    k, n, m = len(q), robot.dof, len(robot.workspace_axes)
+    M, J = np.zeros((k, n, n)), np.zeros((k, m, n))
+    c, g, p, jdqd = np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, m)), np.zeros((k, m))
+    if k:
+        _terms_at(robot.kernel_data(), robot.tool_point(), np.ascontiguousarray(q),
+                  np.ascontiguousarray(qd), M, c, g, p, J, jdqd)  # fmt: skip
+    Bk = M @ np.linalg.inv(J)
     return Demand(
-        np.array(B),
-        np.array(b),
-        np.array(JT),
-        np.zeros(len(q), dtype=bool),
-        np.array(p),
-        np.zeros(np.shape(q)),
+        np.abs(Bk),
+        np.abs(c + g - (Bk @ jdqd[:, :, None])[:, :, 0]),
+        np.abs(J).sum(axis=1),
+        np.zeros(k, dtype=bool),
+        np.stack([p, p], axis=2),
+        np.zeros((k, n)),
     )
+
+
+@njit(cache=True)
+def _terms_at(chain, rows, q, qd, M, c, g, p, J, jdqd):
+    """:func:`kernels.chain_terms` at each state (q[k], qd[k]) into row k of the outputs."""
+    ws, R = kernels.workspace(q.shape[1]), np.eye(3)
+    for k in range(q.shape[0]):
+        out = ModelTerms(M[k], c[k], g[k], p[k], J[k], jdqd[k], R)
+        kernels.chain_terms(chain, rows, q[k], qd[k], ws, out)
 
 
 def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
