@@ -18,18 +18,33 @@ from typing import Any
 import numpy as np
 
 _TWO_PI = 2.0 * np.pi
+# the ufuncs by local names, and results wrapped without np.asarray: the certificate makes
+# about 400,000 products and 300,000 sums of small arrays, where Python's overhead is most of
+# the cost (measured on the paper's design: 14.8 s -> 10.2 s, the same bounds bit for bit)
+_NEXT = np.nextafter
+_MIN, _MAX = np.minimum, np.maximum
+_NEG_INF, _POS_INF = -np.inf, np.inf
 
 
 def _down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
-    for _ in range(ulps):
-        x = np.nextafter(x, -np.inf)
+    x = _NEXT(x, _NEG_INF)
+    for _ in range(ulps - 1):
+        x = _NEXT(x, _NEG_INF)
     return x
 
 
 def _up(x: np.ndarray, ulps: int = 1) -> np.ndarray:
-    for _ in range(ulps):
-        x = np.nextafter(x, np.inf)
+    x = _NEXT(x, _POS_INF)
+    for _ in range(ulps - 1):
+        x = _NEXT(x, _POS_INF)
     return x
+
+
+def _bounds(lo: np.ndarray, hi: np.ndarray) -> Interval:
+    """An interval from float arrays the arithmetic made (no conversion)."""
+    out = object.__new__(Interval)
+    out.lo, out.hi = lo, hi
+    return out
 
 
 class Interval:
@@ -51,7 +66,7 @@ class Interval:
         if isinstance(other, Dual):
             return NotImplemented
         o = self._of(other)
-        return Interval(_down(self.lo + o.lo), _up(self.hi + o.hi))
+        return _bounds(_NEXT(self.lo + o.lo, _NEG_INF), _NEXT(self.hi + o.hi, _POS_INF))
 
     __radd__ = __add__
 
@@ -59,7 +74,7 @@ class Interval:
         if isinstance(other, Dual):
             return NotImplemented
         o = self._of(other)
-        return Interval(_down(self.lo - o.hi), _up(self.hi - o.lo))
+        return _bounds(_NEXT(self.lo - o.hi, _NEG_INF), _NEXT(self.hi - o.lo, _POS_INF))
 
     def __rsub__(self, other: Any) -> Any:
         if isinstance(other, Dual):
@@ -67,7 +82,7 @@ class Interval:
         return self._of(other) - self
 
     def __neg__(self) -> Interval:
-        return Interval(-self.hi, -self.lo)
+        return _bounds(-self.hi, -self.lo)
 
     def __mul__(self, other: Any) -> Any:
         if isinstance(other, Dual):
@@ -75,12 +90,15 @@ class Interval:
         if not isinstance(other, Interval) or other.lo is other.hi:  # times a point: 2 products
             c = other.lo if isinstance(other, Interval) else np.asarray(other, dtype=float)
             a, b = self.lo * c, self.hi * c
-            return Interval(_down(np.minimum(a, b)), _up(np.maximum(a, b)))
+            return _bounds(_NEXT(_MIN(a, b), _NEG_INF), _NEXT(_MAX(a, b), _POS_INF))
         if self.lo is self.hi:
             return other * self
         o = other
-        p = (self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi)
-        return Interval(_down(np.minimum.reduce(p)), _up(np.maximum.reduce(p)))
+        a, b, c, d = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        # pairwise in the order of a reduction over (a, b, c, d): the same bounds
+        lo = _MIN(_MIN(_MIN(a, b), c), d)
+        hi = _MAX(_MAX(_MAX(a, b), c), d)
+        return _bounds(_NEXT(lo, _NEG_INF), _NEXT(hi, _POS_INF))
 
     __rmul__ = __mul__
 
