@@ -206,8 +206,12 @@ class Trajectory:
 @functools.lru_cache(maxsize=64)
 def _peak_acceleration(kind: int, params: bytes, dim: int, horizon: float,
                        step: float) -> tuple[float, ...]:  # fmt: skip
-    """Remembered: every point of a sweep builds the same trajectory (3 of a build's 5 ms)."""
-    traj = Trajectory(kind, np.frombuffer(params), dim)
+    """Remembered: every point of a sweep builds the same trajectory (3 of a build's 5 ms).
+
+    The parameters are copied out of the bytes: a read-only array is another type to numba,
+    and compiled :func:`_sample` and :func:`reference_at` once more (6.5 s on a cold start).
+    """
+    traj = Trajectory(kind, np.frombuffer(params).copy(), dim)
     times = np.linspace(0.0, horizon, int(round(horizon / step)) + 1)
     return tuple(np.abs(traj.sample(times)[2]).max(axis=0).tolist())
 

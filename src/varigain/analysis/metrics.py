@@ -346,9 +346,13 @@ def streamed_summary(
             counts = np.full(1 + m, -1, dtype=np.int64)
             counts[0] = 0
             kp0 = res.kp[0].tolist()
-        cols = (res.t, res.error, res.force, res.voltage, res.current, res.kp, res.accel_cmd,
-                res.xdd_ref, res.xdot, res.x, res.x_des)  # fmt: skip
-        _reduce_window(cols, res.saturation, k0, marks, floats, rows, scalars, counts)
+        # C-contiguous, as a whole run's are: a window's strided views would compile the
+        # reduction once more for their layout
+        cols = tuple(np.ascontiguousarray(a) for a in (
+            res.t, res.error, res.force, res.voltage, res.current, res.kp, res.accel_cmd,
+            res.xdd_ref, res.xdot, res.x, res.x_des))  # fmt: skip
+        sat = np.ascontiguousarray(res.saturation)
+        _reduce_window(cols, sat, k0, marks, floats, rows, scalars, counts)
         wall += res.wall_time
         k0 += len(res.t)
     if k0 != samples:

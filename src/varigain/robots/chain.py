@@ -356,14 +356,17 @@ class SerialChain:
         return same_axes and all(np.array_equal(a, b) for a, b in pairs)
 
     def kernel_data(self) -> ChainData:
-        """:meth:`kernel_args` as the loop's bundle, every array C-contiguous.
+        """:meth:`kernel_args` as the loop's bundle, every array a C-contiguous copy.
 
-        Made once per robot: its fields are frozen and their arrays read-only. Remade per
-        call it cost 0.12 ms, 2.9 s of the design's 4 s sampling of 23,416 states.
+        Copies, all writable: numba types a read-only array apart, so a robot whose data
+        passed through as they are (read-only fields) and one whose data were derived would
+        each compile the kernels and the loop of their shape for themselves. Made once per
+        robot: its fields are frozen and their arrays read-only. Remade per call it cost
+        0.12 ms, 2.9 s of the design's 4 s sampling of 23,416 states.
         """
         made = self.__dict__.get("_kernel_data")
         if made is None:
-            made = ChainData(*(np.ascontiguousarray(a) for a in self.kernel_args()))
+            made = ChainData(*(np.array(a, order="C") for a in self.kernel_args()))
             object.__setattr__(self, "_kernel_data", made)
         return made
 
