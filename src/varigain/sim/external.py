@@ -46,7 +46,7 @@ from varigain.sim.guards import guard, reason, where
 from varigain.sim.loop import _lyapunov
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
-from varigain.sim.simulate import check_records_fit, record_shapes
+from varigain.sim.simulate import check_records_fit, one_type, record_shapes
 from varigain.sim.step import ControllerStep
 from varigain.tasks import POSITION, PositionTask, task_on
 from varigain.trajectories import Trajectory
@@ -269,7 +269,7 @@ class SteppedPlant:
         task = task_on(robot, task)
         n, m = robot.dof, task.dimension
         self.substeps = int(substeps)
-        self._plant = plant_data(plant, robot.kernel_data(), task.data(), 1.0)
+        self._plant = one_type(plant_data(plant, robot.kernel_data(), task.data(), 1.0))
         terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                            np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
         self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m))

@@ -100,6 +100,23 @@ class _Prepared:
     settings: Settings
 
 
+def one_type(bundle: Any) -> Any:
+    """``bundle`` (nested named tuples of arrays) with every array writable and C-contiguous.
+
+    numba types a read-only or strided array apart, so data that arrive read-only (a robot's
+    validated fields, a task's frame) or as views would compile a loop form once more for
+    each mix: up to minutes for one form. Arrays already so are passed as they are (no
+    copy), so a state the loop updates stays the caller's array.
+    """
+    if isinstance(bundle, np.ndarray):
+        return np.require(bundle, requirements=("C", "W"))
+    if isinstance(bundle, tuple) and hasattr(bundle, "_fields"):
+        return type(bundle)(*(one_type(b) for b in bundle))
+    if isinstance(bundle, tuple):
+        return tuple(one_type(b) for b in bundle)
+    return bundle
+
+
 def _prepare(
     plant: Plant,
     controller: Controller,
@@ -156,7 +173,7 @@ def _prepare(
     if shared:
         model_chain = plant_chain
     task_data = task.data()
-    bundles = (
+    bundles = one_type((
         plant_data(plant, plant_chain, task_data, settings.control_period),
         ControlData(model_chain, task_data, shared,
                     controller.law_data(model, settings.control_period, q_init),
@@ -165,11 +182,11 @@ def _prepare(
         IntegratorData(settings.control_period, int(settings.plant_substeps),
                        settings.max_condition, settings.max_joint_speed, robot.joint_limits,
                        settings.joint_limit_guard),
-    )  # fmt: skip
+    ))  # fmt: skip
     return _Prepared(loop_module(kernel, model, robot, task).run_loop, bundles,
-                     LoopState(q_init, qd_init, np.zeros(2 * m),
-                               *plant.sensor.initial_state(m, settings.control_period),
-                               controller.initial_law_state()),
+                     one_type(LoopState(q_init, qd_init, np.zeros(2 * m),
+                                        *plant.sensor.initial_state(m, settings.control_period),
+                                        controller.initial_law_state())),
                      settings.steps + 1, n, m,
                      controller.name, settings)  # fmt: skip
 
