@@ -5,6 +5,7 @@ import importlib.util
 import os
 from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -17,8 +18,8 @@ from varigain.bundles import ModelTerms
 from varigain.dynamics import kernels
 from varigain.jit import cache, emit, polynomial, trace
 from varigain.robots import planar2, puma560
-from varigain.sim.forms import compiled_loop
-from varigain.sim.simulate import simulate
+from varigain.sim.forms import compiled_loop, structural_loop
+from varigain.sim.simulate import one_type, simulate
 from varigain.tasks import PoseTask, task_on
 
 ROBOTS = {"puma560": puma560(), "planar2": planar2()}
@@ -146,6 +147,37 @@ def test_the_specialised_loop_equals_the_generic_loop(paper, name, kernel):
     for key in ("q", "qd", "x", "error", "kp", "kv", "force", "tau_cmd", "tau", "lyapunov"):
         x, y = getattr(a, key), getattr(b, key)
         assert np.abs(x - y).max() <= 1e-10 * max(np.abs(y).max(), 1e-9), key
+
+
+def test_read_only_data_run_the_loop_form_already_compiled(paper):
+    # numba types a read-only array apart: without one type for the bundles, these params
+    # would compile the loop for the shape a second time (about a minute here)
+    c = paper.controllers[0]
+    short = replace(paper.settings, horizon=0.05)
+    frozen = np.array(paper.trajectory.params)
+    frozen.setflags(write=False)
+    a = simulate(paper.plant, c, paper.trajectory, paper.q0, short, kernel="structure")
+    b = simulate(paper.plant, c, replace(paper.trajectory, params=frozen), paper.q0, short,
+                 kernel="structure")  # fmt: skip
+    assert len(structural_loop(3, 3).run_loop.signatures) == 1
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.tau, b.tau)
+
+
+def test_one_type_copies_only_what_is_read_only_or_strided():
+    state = np.zeros(3)
+    frozen = np.ones(3)
+    frozen.setflags(write=False)
+    strided = np.arange(12.0).reshape(3, 4)[:, 1]
+    out = one_type(StepProbe(state, (frozen, strided)))
+    assert type(out) is StepProbe and out.state is state  # the loop's state stays the caller's
+    copied, contiguous = out.inner
+    assert copied.flags.writeable and np.array_equal(copied, frozen) and not frozen.flags.writeable
+    assert contiguous.flags.c_contiguous and np.array_equal(contiguous, strided)
+
+
+class StepProbe(NamedTuple):
+    state: np.ndarray
+    inner: tuple[np.ndarray, np.ndarray]
 
 
 def test_generated_modules_are_keyed_by_source_and_written_once(tmp_path, monkeypatch):
