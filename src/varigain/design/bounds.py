@@ -63,28 +63,32 @@ def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
     """
     q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
     k, n, m = len(q), robot.dof, len(robot.workspace_axes)
-    M, J = np.zeros((k, n, n)), np.zeros((k, m, n))
-    c, g, p, jdqd = np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, m)), np.zeros((k, m))
+    t = ModelTerms(np.zeros((k, n, n)), np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, m)),
+                   np.zeros((k, m, n)), np.zeros((k, m)), np.eye(3))  # fmt: skip
     if k:
         _terms_at(robot.kernel_data(), robot.tool_point(), np.ascontiguousarray(q),
-                  np.ascontiguousarray(qd), M, c, g, p, J, jdqd)  # fmt: skip
-    Bk = M @ np.linalg.inv(J)
+                  np.ascontiguousarray(qd), t)  # fmt: skip
+    Bk = t.M @ np.linalg.inv(t.J)
     return Demand(
         np.abs(Bk),
-        np.abs(c + g - (Bk @ jdqd[:, :, None])[:, :, 0]),
-        np.abs(J).sum(axis=1),
+        np.abs(t.c + t.g - (Bk @ t.jdqd[:, :, None])[:, :, 0]),
+        np.abs(t.J).sum(axis=1),
         np.zeros(k, dtype=bool),
-        np.stack([p, p], axis=2),
+        np.stack([t.p, t.p], axis=2),
         np.zeros((k, n)),
     )
 
 
 @njit(cache=True)
-def _terms_at(chain, rows, q, qd, M, c, g, p, J, jdqd):
-    """:func:`kernels.chain_terms` at each state (q[k], qd[k]) into row k of the outputs."""
-    ws, R = kernels.workspace(q.shape[1]), np.eye(3)
+def _terms_at(chain, rows, q, qd, stack):
+    """:func:`kernels.chain_terms` at each state (q[k], qd[k]) into row k of ``stack``.
+
+    ``stack``: a ModelTerms whose arrays have a leading axis of states (R shared).
+    """
+    ws = kernels.workspace(q.shape[1])
     for k in range(q.shape[0]):
-        out = ModelTerms(M[k], c[k], g[k], p[k], J[k], jdqd[k], R)
+        out = ModelTerms(stack.M[k], stack.c[k], stack.g[k], stack.p[k], stack.J[k],
+                         stack.jdqd[k], stack.R)  # fmt: skip
         kernels.chain_terms(chain, rows, q[k], qd[k], ws, out)
 
 
