@@ -36,10 +36,28 @@ from varigain.tasks.error import POSITION
 
 #: Arguments of every generated model function, as the loop calls it.
 SIGNATURE = "chain, task, q, qd, ws, out"
+#: How a generated function is inlined into the loop: numba copies its IR into every call site
+#: (two in the loop's samples, one in the controller's step), or LLVM inlines it (numba's
+#: ``forceinline``), typed and lowered once. Measured on this project's 2-core machine,
+#: interleaved: the Panda's loop compiled in 70 s with LLVM's instead of 123 s, at 0.8 GB of
+#: peak memory instead of 2.4 GB, and ran at 246-251x against 154-223x real time; the PUMA's
+#: compiled in 64 s against 68 s at the same speed, but its controller's step then rounded
+#: the model's terms apart from the loop's (an ulp of x on most samples, where numba's copies
+#: give the same bits). The law and the small kernels keep numba's inlining: with LLVM's for
+#: them too, the PUMA's loop compiled in 41-60 s but ran 10-35 % slower.
+INLINED = "@njit(cache=True, inline='always')"
+LINKED = "@njit(cache=True, forceinline=True)"
+#: Model terms longer than this many lines are inlined by LLVM, with the loop's other generated
+#: functions (the PUMA's are 400 lines, the six- and seven-joint arms' 1600 and more).
+LONG_BODY = 1000
 
 
 def model_source(
-    chain: ChainData, task: TaskData, name: str = "model_terms", skip: tuple[str, ...] = ()
+    chain: ChainData,
+    task: TaskData,
+    name: str = "model_terms",
+    skip: tuple[str, ...] = (),
+    decorator: str | None = None,
 ) -> str:
     """Source of ``name(chain, task, q, qd, ws, out)`` for one chain's data and task.
 
@@ -50,7 +68,8 @@ def model_source(
     The body is the shorter of the expanded polynomials (:mod:`.polynomial`) and the traced
     operations. A pose task's frame is not folded in: the code reads ``task.frame`` at run
     time, so one module serves every frame (a scenario's choice), and a new frame compiles
-    nothing.
+    nothing. ``decorator``: :data:`INLINED` or :data:`LINKED`; None: by the body's length
+    (:data:`LONG_BODY`).
     """
     if task.kind == POSITION:  # only a pose reads the tool's orientation
         skip = (*skip, "R")
@@ -62,8 +81,10 @@ def model_source(
     except (polynomial.NotPolynomial, TypeError):
         pass  # the chain's kernel leaves the polynomial form: keep the traced operations
     body = min(bodies, key=len)
+    if decorator is None:
+        decorator = LINKED if len(body) > LONG_BODY else INLINED
     lines = [
-        "@njit(cache=True, inline='always')",
+        decorator,
         f"def {name}({SIGNATURE}):  # noqa: ARG001 -- chain, task, ws: the generic kernel's",
         f"    {', '.join(ModelTerms._fields)} = out",
         *(f"    {line}" for line in body),
@@ -71,7 +92,7 @@ def model_source(
     return "\n".join(lines) + "\n"
 
 
-def solver_source(n: int, name: str = "inertia_solve") -> str:
+def solver_source(n: int, name: str = "inertia_solve", decorator: str = INLINED) -> str:
     """Source of ``name(A, b, L, x)``: :func:`kernels.spd_solve` for n unknowns, traced.
 
     The same operations on A's and b's entries in the same order, written out: no loop, no
@@ -85,7 +106,7 @@ def solver_source(n: int, name: str = "inertia_solve") -> str:
     x = np.zeros(n, dtype=object)
     python_twin(kernels)["spd_solve"](A, b, np.zeros((n, n), dtype=object), x)  # type: ignore[operator]
     lines = [
-        "@njit(cache=True, inline='always')",
+        decorator,
         f"def {name}(A, b, L, x):  # noqa: ARG001 -- L: the generic solve's scratch",
         *(f"    {line}" for line in live_body(tape, [(f"x[{i}]", x[i]) for i in range(n)],
                                                 "False")),
@@ -94,7 +115,7 @@ def solver_source(n: int, name: str = "inertia_solve") -> str:
     return "\n".join(lines) + "\n"
 
 
-def inverse_source(n: int, m: int, name: str = "task_inverse") -> str:
+def inverse_source(n: int, m: int, name: str = "task_inverse", decorator: str = INLINED) -> str:
     """Source of ``name(terms, work)``: :func:`kernels.task_inverse_in` for n > m, traced.
 
     It fills ``work.Jinv`` with J# from ``terms.J`` and ``terms.M`` as
@@ -110,7 +131,7 @@ def inverse_source(n: int, m: int, name: str = "task_inverse") -> str:
     python_twin(kernels)["task_inverse_in"](J, M, out, scratch, n, m)  # type: ignore[operator]
     stores = [(f"out[{i}, {r}]", out[i, r]) for i in range(n) for r in range(m)]
     lines = [
-        "@njit(cache=True, inline='always')",
+        decorator,
         f"def {name}(terms, work):",
         "    J, M, out = terms.J, terms.M, work.Jinv",
         *(f"    {line}" for line in live_body(tape, stores, "law.singular_inverse(out)")),
