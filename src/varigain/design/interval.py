@@ -27,15 +27,13 @@ _NEG_INF, _POS_INF = -np.inf, np.inf
 
 
 def _down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
-    x = _NEXT(x, _NEG_INF)
-    for _ in range(ulps - 1):
+    for _ in range(ulps):
         x = _NEXT(x, _NEG_INF)
     return x
 
 
 def _up(x: np.ndarray, ulps: int = 1) -> np.ndarray:
-    x = _NEXT(x, _POS_INF)
-    for _ in range(ulps - 1):
+    for _ in range(ulps):
         x = _NEXT(x, _POS_INF)
     return x
 

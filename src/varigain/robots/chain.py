@@ -351,7 +351,7 @@ class SerialChain:
 
     def same_data(self, other: SerialChain) -> bool:
         """True when ``other`` has this chain's kinematic and dynamic data, bit for bit."""
-        pairs = zip(self.kernel_args(), other.kernel_args(), strict=True)
+        pairs = zip(self.kernel_data(), other.kernel_data(), strict=True)  # made once each
         same_axes = self.workspace_axes == other.workspace_axes
         return same_axes and all(np.array_equal(a, b) for a, b in pairs)
 
