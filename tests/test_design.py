@@ -241,13 +241,17 @@ def _auto_planar(tmp_path, a_max='"auto"', extra=""):
     return f
 
 
-def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, capsys):
+def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, capsys,
+                                                                     monkeypatch):  # fmt: skip
     """a_max = "auto": the run designs it (the report shows the design and builds k_max from
     it), a second run takes it from the cache, and `scenario check` validates the file without
     designing anything."""
     from varigain.app import auto_design
     from varigain.app.cli import main
 
+    # a cache of this test's own: in the session's, another test's planar design could be the
+    # first two-axis record found below (it was, once, on a clean clone)
+    monkeypatch.setenv("VARIGAIN_DESIGN_CACHE", str(tmp_path / "designs"))
     f = _auto_planar(tmp_path)
     assert main(["scenario", "check", str(f)]) == 0
     assert "designing" not in capsys.readouterr().out
@@ -265,7 +269,7 @@ def test_an_auto_a_max_is_designed_before_the_run_cached_and_reported(tmp_path, 
     assert "(cached;" in capsys.readouterr().out
     cached = list(auto_design.cache_dir().glob("*.json"))
     record = next(r for r in (json.loads(p.read_text()) for p in cached)
-                  if len(r["a_max_m_s2"]) == 2)  # the planar arm's, among the session's  # fmt: skip
+                  if len(r["a_max_m_s2"]) == 2)  # the planar arm's  # fmt: skip
     a = record["a_max_m_s2"]
     assert f"| `controllers.variable.a_max` | `[{a[0]}, {a[1]}]` |" in one
     assert record["check"]["states_inside_region"] == 1.0 and not record["check"]["saturated"]
