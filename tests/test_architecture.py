@@ -21,6 +21,7 @@ ORDER = [
     "control",
     "plant",
     "trajectories",
+    "systems",
     "sim/settings",
     "sim/result",
     "sim/guards",

@@ -40,6 +40,16 @@ class ChainData(NamedTuple):
     tool: Vector
 
 
+class SystemData(NamedTuple):
+    """A user's system as its compiled loop reads it (:mod:`varigain.systems`): its parameters.
+
+    In the place of :class:`ChainData` in the plant's and the controller's bundles; the loop
+    compiled for the system passes it to the user's functions.
+    """
+
+    params: Vector
+
+
 #: Task kind codes of :attr:`TaskData.kind` (:mod:`varigain.tasks`).
 POSITION, POSE = 0, 1
 
@@ -95,7 +105,7 @@ class DriveOutput(NamedTuple):
 class PlantData(NamedTuple):
     """What the robot really is: its chain, friction, drives and environment."""
 
-    model: ChainData
+    model: ChainData  # a system's: SystemData
     task: TaskData  # the contact force acts in the task's coordinates
     gear: np.ndarray  # (n,) gear ratios [-]
     viscous: np.ndarray  # (n,) motor-side viscous friction [N m s/rad]
@@ -148,7 +158,7 @@ class LawData(NamedTuple):
 class ControlData(NamedTuple):
     """What the controller knows and does: its model, task, law and impedance filter."""
 
-    model: ChainData  # the model the law inverts
+    model: ChainData  # the model the law inverts (a system's: SystemData)
     task: TaskData
     model_is_plant: bool  # its data equal the plant's: the loop evaluates the model once
     law: LawData

@@ -23,6 +23,14 @@ class UnreachableError(ConfigError):
     """A Cartesian point lies outside the reach of the arm."""
 
 
+class ModelError(ConfigError):
+    """A user's model of a system (:mod:`varigain.systems`) is not usable.
+
+    The message names the function and what failed: a wrong shape, a value that is not
+    finite, an inertia that is not symmetric positive definite, code numba cannot compile.
+    """
+
+
 class OutputError(VarigainError):
     """A results folder cannot be written, or may not be replaced; the message says why."""
 

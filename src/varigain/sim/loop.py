@@ -96,6 +96,29 @@ def dimensions(q0, task):
     return q0.shape[0], task.rows.shape[0]
 
 
+@njit(cache=True, inline="always")
+def deliver(control, plant, tcmd, q, qd, gq, drive):
+    """The drives' output for the law's command ``tcmd`` at the sample (q, qd), into ``drive``.
+
+    A serial arm's law commands joint torques and its DC drives deliver them
+    (:func:`varigain.plant.drives.drive_output`); ``gq`` (n, n) is scratch for a system whose
+    inputs reach its coordinates through an actuation map (:mod:`varigain.systems`), whose
+    form replaces this hook; it may rewrite ``tcmd`` as the inputs commanded, which the loop
+    records.
+    """
+    drive_output(plant.drives, plant.gear, plant.limits_on, tcmd, qd, drive)
+
+
+@njit(cache=True, inline="always")
+def stage_force(plant, q, u, gq, out):
+    """The generalised force the held inputs ``u`` exert at a stage's q: ``u`` itself here.
+
+    An arm's drives deliver joint torques; a system's form (:mod:`varigain.systems`) returns
+    G(q) u in ``out``, with ``gq`` (n, n) its scratch.
+    """
+    return u
+
+
 # -- end of the hooks
 
 
@@ -199,7 +222,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     """Every sample of a window; returns (status, number of samples recorded)."""
     chain, pchain, task = control.model, plant.model, control.task
     gear, viscous, coulomb = plant.gear, plant.viscous, plant.coulomb
-    fparams, drives, limits_on, env = plant.friction, plant.drives, plant.limits_on, plant.contact
+    fparams, env = plant.friction, plant.contact
     friction_acts = plant.friction_acts
     law_data, phi, gamma = control.law, control.phi, control.gamma
     shared = control.model_is_plant
@@ -240,6 +263,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     xr, xdr, xddr = np.zeros(m), np.zeros(m), np.zeros(m)  # the reference at t
     ref = np.zeros((3, m))  # the reference at the sample, as the law reads it
     acc = np.zeros(n)  # a stage's accelerations
+    gq, gu = np.zeros((n, n)), np.zeros(n)  # a system's actuation map and force (stage_force)
     h = dt / nsub
     # free motion (the environment disabled): no contact force at any stage, so the stages skip
     # the tool's velocity and the plane (measured on the panda scenario: 4 % of the loop)
@@ -272,7 +296,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         read(sensor, sensor_state, rng, f, fs)
         task_inverse(terms, work)
         cond = law.control_sample(law_data, state, q, qd, fs, ref, terms, work)
-        drive_output(drives, gear, limits_on, tcmd, qd, drive)
+        deliver(control, plant, tcmd, q, qd, gq, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
         # of a record's row costs two atomic reference-count updates each time it is made
         # (measured: 10 % of the loop)
@@ -320,7 +344,8 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
                 else:  # the first stage is at the sampled state: reuse the sensor's terms
                     for r in range(m):
                         fenv[r] = f[r]
-                _accel_from_terms(tau, fric, pterms, fenv, rhs, L, acc, touching)
+                force = stage_force(plant, qs, tau, gq, gu)
+                _accel_from_terms(force, fric, pterms, fenv, rhs, L, acc, touching)
                 for i in range(n):
                     kv[st, i] = acc[i]
             for i in range(n):

@@ -235,4 +235,7 @@ def task_on(robot: SerialChain, task: PositionTask | None = None) -> PositionTas
         robot: the robot.
         task: the task, or None.
     """
-    return (PositionTask(robot.workspace_axes) if task is None else task).check(robot)
+    if task is None:  # a system (varigain.systems) has its own default: all its outputs
+        default = getattr(robot, "default_task", None)
+        task = default() if default is not None else PositionTask(robot.workspace_axes)
+    return task.check(robot)
