@@ -50,6 +50,7 @@ nav:
       - Polishing and MuJoCo: polishing.md
       - Studies at scale: sweeps.md
       - Robots: robots.md
+      - Beyond arms: systems.md
   - Reference:
       - The library in Python: library.md
       - API: api.md

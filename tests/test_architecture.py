@@ -51,6 +51,7 @@ ORDER = [
     "app/checks",
     "app/figures",
     "app/runner",
+    "app/system_run",
     "app/design_job",
     "app/auto_design",
     "app/view",

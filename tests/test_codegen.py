@@ -445,9 +445,20 @@ def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
     template = inspect.getsource(varigain.sim.loop)
     marked = template.split("# -- hooks:")[1].split("\n", 1)[1].split("# -- end of the hooks")[0]
     hooks = _defined("\n".join(line for line in marked.splitlines() if not line.startswith("#")))
-    assert hooks == {"model_terms", "plant_terms", "inertia_solve", "task_inverse", "dimensions"}
+    assert hooks == {
+        "model_terms",
+        "plant_terms",
+        "inertia_solve",
+        "task_inverse",
+        "dimensions",
+        "deliver",
+        "stage_force",
+    }
+    from varigain.systems.shipped import maglev
+
+    ball = maglev()
     for module in (forms.compiled_loop(paper.robot), forms.structural_loop(3, 3),
-                   forms.structural_loop(3, 2)):  # fmt: skip
+                   forms.structural_loop(3, 2), forms.system_loop(ball, ball)):  # fmt: skip
         source = Path(module.__file__).read_text()
         assert template in source
         added = _defined(source.split(template, 1)[1])

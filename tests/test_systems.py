@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,7 +64,7 @@ def craft_run(craft):
 
 
 def _plant_matches_scipy(system, res, every):
-    """Each checked period: the loop's state at t_k+1 against solve_ivp from its state at t_k."""
+    """Each checked period: the loop's q and qd at t_k+1 against solve_ivp's from its t_k."""
     n, dt = system.dof, res.t[1] - res.t[0]
     worst = 0.0
     for k in range(0, res.t.shape[0] - 1, every):
@@ -75,7 +76,11 @@ def _plant_matches_scipy(system, res, every):
         sol = solve_ivp(rhs, (0.0, dt), np.concatenate([res.q[k], res.qd[k]]), method="DOP853",
                         rtol=1e-12, atol=1e-15)  # fmt: skip
         assert sol.success
-        worst = max(worst, np.abs(sol.y[:n, -1] - res.q[k + 1]).max())
+        worst = max(
+            worst,
+            np.abs(sol.y[:n, -1] - res.q[k + 1]).max(),
+            np.abs(sol.y[n:, -1] - res.qd[k + 1]).max(),
+        )
     return worst
 
 
@@ -240,3 +245,15 @@ def test_a_model_without_a_required_function_or_file_is_refused(tmp_path):
     broken = _model_file(tmp_path, "raise RuntimeError('boom')\n", "broken.py")
     with pytest.raises(ModelError, match="broken.py failed as it was run: RuntimeError: boom"):
         load_file(broken)
+
+
+def test_the_docs_example_runs_from_a_file_of_its_own(tmp_path, monkeypatch, capsys):
+    """docs/systems.md's two blocks: the model file, then its run, as a user would copy them."""
+    page = (Path(__file__).resolve().parents[1] / "docs" / "systems.md").read_text()
+    model_code, run_code = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    assert len(model_code.splitlines()) + len(run_code.splitlines()) < 40
+    (tmp_path / "pendulum.py").write_text(model_code)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(run_code, "systems.md", "exec"), {})  # noqa: S102 -- the page's own code
+    x, u = re.fullmatch(r"x = (\S+) m, \|u\| <= (\S+) N m\n", capsys.readouterr().out).groups()
+    assert abs(float(x) - 0.3) < 1e-4 and float(u) <= 8.0

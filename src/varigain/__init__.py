@@ -36,6 +36,8 @@ if TYPE_CHECKING:  # the same names as _API, for type checkers and the API pages
     from varigain.sim.settings import Settings as Settings
     from varigain.sim.simulate import simulate as simulate
     from varigain.sim.step import ControllerStep as ControllerStep
+    from varigain.systems import ActuatorLimits as ActuatorLimits
+    from varigain.systems import System as System
     from varigain.tasks import PoseTask as PoseTask
     from varigain.tasks import PositionTask as PositionTask
 
@@ -65,6 +67,8 @@ _API = {
     "summary": "varigain.analysis.metrics",
     "streamed_summary": "varigain.analysis.metrics",
     "DesignSpec": "varigain.design",
+    "System": "varigain.systems",
+    "ActuatorLimits": "varigain.systems",
 }
 
 

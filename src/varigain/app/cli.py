@@ -123,6 +123,8 @@ def _run(args: argparse.Namespace) -> int:
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
+    if "system" in doc:  # a system beyond arms (varigain.systems)
+        return _run_system(args, doc)
     scenario.build(auto_design.placeholders(doc), args.controller or None)  # bad input first
     doc, designs = auto_design.resolve(doc, say, args.controller or None)
     exp = replace(scenario.build(doc, args.controller or None), designs=designs)
@@ -142,6 +144,32 @@ def _run(args: argparse.Namespace) -> int:
         print(f"varigain: the results are written, but these checks could not be completed: "
               f"{names} (see report.md)", file=sys.stderr)  # fmt: skip
         return EXIT_CHECKS
+    return EXIT_OK
+
+
+def _run_system(args: argparse.Namespace, doc: dict[str, Any]) -> int:
+    from varigain import scenario
+    from varigain.app import system_run
+    from varigain.scenario.system import build_system
+
+    if args.command == "paper":
+        raise ConfigError("varigain paper runs the paper's scenario; a system's runs with "
+                          "varigain run")  # fmt: skip
+    if args.animate:
+        raise ConfigError(
+            "--animate draws an arm's motion; a system beyond arms has no picture "
+            "of its own (its report has the output, error and input figures)"
+        )
+    exp = build_system(doc, args.controller or None)
+    out = args.out if args.out is not None else os.path.join("results", exp.name)
+    outcome = system_run.run(exp, out, force=args.force, csv=args.csv, progress=say,
+                             command=args.invocation,
+                             source=scenario.describe_source(args.scenario),
+                             checks_on=not args.no_checks)  # fmt: skip
+    if outcome.note:
+        print(f"varigain: {outcome.note}", file=sys.stderr)
+        if outcome.elsewhere:
+            return EXIT_INPUT
     return EXIT_OK
 
 
@@ -246,6 +274,14 @@ def _scenario_check(args: argparse.Namespace) -> int:
 
     doc, _ = scenario.load_document(args.file)
     doc = scenario.apply_overrides(doc, args.set or [])
+    if "system" in doc:
+        from varigain.scenario.system import build_system
+
+        sys_exp = build_system(doc)
+        say(f"{scenario.describe_source(args.file)}: valid; system {sys_exp.system.name}, "
+            f"controllers {', '.join(c.name for c in sys_exp.controllers)}, "
+            f"{sys_exp.settings.steps} samples")  # fmt: skip
+        return EXIT_OK
     # a_max = "auto" is designed by a run; validating needs only a stand-in
     exp = scenario.build(auto_design.placeholders(doc))
     runner.check_memory(exp)

@@ -321,3 +321,31 @@ def save(fig: Figure, path: Any) -> None:
     fig.savefig(buffer, dpi=110, format="png")
     files.replace(path, buffer.getvalue())
     _plt().close(fig)
+
+
+def signals_figure(results: dict[str, Result], field: str, labels: Sequence[str], unit: str,
+                   title: str, reference: str | None = None,
+                   bounds: tuple[np.ndarray, np.ndarray] | None = None) -> Figure:  # fmt: skip
+    """One row per component of ``field`` (a system's outputs, errors or inputs), a line per run.
+
+    ``reference``: a field of the first run drawn dashed beside them (the output's reference);
+    ``bounds``: (lower, upper) per component, drawn where finite (the inputs' limits).
+    """
+    first = next(iter(results.values()))
+    rows = getattr(first, field).shape[1]
+    fig, axes = _stacked(rows, title)
+    for i, ax in enumerate(axes):
+        if reference is not None:
+            ax.plot(first.t, getattr(first, reference)[:, i], "k--", lw=0.8, label="reference")
+        for k, (name, res) in enumerate(results.items()):
+            ax.plot(*_envelope(res.t, getattr(res, field)[:, i]), color=COLOURS[k % 3], lw=1.0,
+                    label=name)  # fmt: skip
+        if bounds is not None:
+            for b in (bounds[0][i], bounds[1][i]):
+                if np.isfinite(b):
+                    ax.axhline(b, color="r", ls=":", lw=1.0)
+        ax.set_ylabel(f"{labels[i]} [{unit}]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    return fig

@@ -298,6 +298,14 @@ def _check_leaf(
         ):
             raise fail("a table of names and finite numbers")
         return {k: float(v) for k, v in value.items()}
+    if kind == "names":
+        if (
+            not isinstance(value, list)
+            or not value
+            or not all(isinstance(v, str) and v for v in value)
+        ):
+            raise fail("a list of names")
+        return list(value)
     if kind == "list":
         if not isinstance(value, list) or not all(_finite(v) and bound(v) for v in value):
             raise fail(f"a list of finite numbers{word} (empty: no sweep)")

@@ -14,7 +14,9 @@ Units are the user's, and the model says which (:attr:`System.units`); SI is exp
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,7 +24,9 @@ from numba.core.errors import NumbaError
 
 from varigain.bundles import POSITION, ModelTerms, SystemData, TaskData
 from varigain.errors import ConfigError, ModelError
-from varigain.systems.functions import SIGNATURES, Functions
+from varigain.plant.contact import PlaneContact
+from varigain.plant.plant import Plant
+from varigain.systems.functions import SIGNATURES, Functions, load_file
 
 #: The sampled states at which a model is checked when it is made (:func:`check_model`).
 CHECK_STATES = 8
@@ -165,6 +169,39 @@ class System:
             raise ConfigError(f"{self.name}: the actuator limits must bound {n} inputs; got "
                               f"{self.limits.lower.shape[0]}")  # fmt: skip
         check_model(self)
+
+    @classmethod
+    def from_file(cls, path: str | Path, params: object, coordinates: Sequence[str],
+                  outputs: Sequence[str] | None = None, **fields: Any) -> System:  # fmt: skip
+        """The system whose functions a Python file of the user's defines.
+
+        Args:
+            path: the file; it defines ``inertia``, ``bias``, ``output`` and optionally
+                ``actuation`` (:data:`varigain.systems.functions.SIGNATURES`). Loading it runs it.
+            params: the parameter vector p its functions read.
+            coordinates: the names of q.
+            outputs: the names of y; None: the coordinates (y = q).
+            **fields: the other fields of :class:`System` (``limits``, ``joint_limits``, ...),
+                and ``name`` (default: the file's stem).
+        """
+        path = Path(path)
+        fields.setdefault("name", path.stem)
+        return cls(functions=load_file(path), params=np.asarray(params, dtype=float),
+                   coordinates=tuple(coordinates),
+                   outputs=tuple(coordinates if outputs is None else outputs),
+                   **fields)  # fmt: skip
+
+    def plant(self, contact: PlaneContact | None = None, limits: bool = True) -> Plant:
+        """This system as the plant of :func:`varigain.simulate`.
+
+        Args:
+            contact: an environment the output touches (:class:`varigain.plant.PlaneContact`,
+                its normal along the outputs); None: free motion.
+            limits: clip the inputs at :attr:`limits`.
+        """
+        m = len(self.outputs)
+        env = PlaneContact(normal=np.eye(m)[-1]) if contact is None else contact
+        return Plant(robot=self, contact=env, drive_limits=limits)  # type: ignore[arg-type]
 
     # -- what the loop's plumbing reads of a plant's robot ----------------------------------
     @property

@@ -1,0 +1,321 @@
+"""A scenario of a system beyond arms (:mod:`varigain.systems`): ``[system]``, not ``[robot]``.
+
+The system is a shipped one (``model``) or a model file of the user's (``file``, beside the
+scenario; loading it runs it), then the trajectory, impedance, simulation, metrics and
+controllers as for an arm, in the output's coordinates and units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from varigain.control.controller import Controller
+from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
+from varigain.control.impedance import TABLE1, Impedance
+from varigain.errors import ConfigError
+from varigain.plant.plant import Plant
+from varigain.scenario.schema import (
+    CONTROLLER_SCHEMA,
+    GAIN_KINDS,
+    SCHEMA,
+    TRAJECTORY_KEYS,
+    _check_name,
+    _check_table,
+    _describe,
+    _wrap,
+)
+from varigain.sim.result import Result
+from varigain.sim.settings import Settings
+from varigain.sim.simulate import check_records_fit
+from varigain.systems import ActuatorLimits, System, load_file
+from varigain.systems.functions import SIGNATURES
+from varigain.systems.shipped import SYSTEMS
+from varigain.trajectories import Trajectory, hold, min_jerk
+
+_POS, _ANY = "> 0", ""
+
+SYSTEM_TABLE: dict[str, Any] = {
+    "model": ("choice", tuple(SYSTEMS), "a shipped system (varigain.systems.shipped)"),
+    "file": ("str", _ANY, "a model file of yours (relative: to the scenario's folder); "
+             "loading it runs it"),
+    **{role: ("str", _ANY, f"the name in the file of {sig}") for role, sig in SIGNATURES.items()},
+    "params": ("list", _ANY, "the parameter vector p the functions read"),
+    "coordinates": ("names", _ANY, "the names of q"),
+    "outputs": ("names", _ANY, "the names of y (default: the coordinates)"),
+    "input_lower": ("jvector", _ANY, "lower bound of each input u (default: none)"),
+    "input_upper": ("jvector", _ANY, "upper bound of each input u (default: none)"),
+    "q_lower": ("jvector", _ANY, "lower end of the region where the model holds"),
+    "q_upper": ("jvector", _ANY, "upper end of that region"),
+    "home": ("jvector", _ANY, "a nominal q, where the model's checks start"),
+    "start": ("jvector", _ANY, "the initial q"),
+    "start_rate": ("jvector", _ANY, "the initial qd (default: zero)"),
+}  # fmt: skip
+#: The tables of a system's scenario: an arm's, less what only an arm has.
+SYSTEM_SCHEMA: dict[str, Any] = {
+    "name": SCHEMA["name"],
+    "description": SCHEMA["description"],
+    "system": SYSTEM_TABLE,
+    "trajectory": {k: v for k, v in SCHEMA["trajectory"].items()
+                   if k in ("kind", "point", "start", "goal", "duration", "t0")},
+    "impedance": {k: SCHEMA["impedance"][k] for k in ("inertia", "damping", "stiffness")},
+    "simulation": {k: v for k, v in SCHEMA["simulation"].items() if k != "plant_step"},
+    "metrics": SCHEMA["metrics"],
+}  # fmt: skip
+SYSTEM_CONTROLLER: dict[str, Any] = {
+    k: CONTROLLER_SCHEMA[k]
+    for k in ("gains", "kp", "kv", "kmax", "shape", "velocity_scale", "impedance")
+}
+SYSTEM_CONTROLLER["a_max"] = ("vector", _POS, "a_max of eq. (11), in the output's units /s^2")
+
+
+@dataclass(frozen=True)
+class SystemExperiment:
+    """A validated system scenario, built into what its runs take.
+
+    Attributes:
+        name: the scenario's name (its results folder's).
+        description: one line.
+        source: the validated document.
+        system: the model, checked.
+        q0: the initial coordinates.
+        qd0: their initial rates.
+        trajectory: the output's reference.
+        plant: the system as the plant (its input limits on).
+        controllers: each with its gains and the scenario's impedance.
+        settings: sampling and guards.
+        steady_start: the steady window's start [s].
+        settling_band: the settling band on the output's error.
+        xdd0: eq. (11)'s bound on the reference's acceleration.
+    """
+
+    name: str
+    description: str
+    source: dict[str, Any]
+    system: System
+    q0: np.ndarray
+    qd0: np.ndarray
+    trajectory: Trajectory
+    plant: Plant
+    controllers: tuple[Controller, ...]
+    settings: Settings
+    steady_start: float
+    settling_band: float
+    xdd0: np.ndarray
+
+    def summary(self, result: Result) -> dict[str, Any]:
+        """The run's metrics (:func:`varigain.analysis.metrics.summary`)."""
+        from varigain.analysis import metrics
+
+        return metrics.summary(result, self.steady_start, self.settling_band)
+
+
+def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemExperiment:
+    """Validate a system scenario (one with ``[system]``) and build its objects.
+
+    Raises:
+        ConfigError: anything not a valid system scenario; ModelError: a model that is not fit.
+    """
+    for key in doc:
+        if key not in SYSTEM_SCHEMA and key != "controllers":
+            arm = (
+                " (an arm's key: a system's scenario has [system] instead)"
+                if key in SCHEMA
+                else ""
+            )
+            raise ConfigError(f"unknown key '{key}' in a system's scenario{arm}; expected "
+                              f"{', '.join([*SYSTEM_SCHEMA, 'controllers'])}")  # fmt: skip
+    raw = doc["system"]
+    if not isinstance(raw, dict):
+        raise ConfigError(f"system: expected a table; got {_describe(raw)}")
+    system = _system(raw)
+    n, m = system.dof, len(system.outputs)
+    checked = _check_table(SYSTEM_SCHEMA, doc, "", m, n, m)
+    for section in ("trajectory", "simulation"):
+        if section not in checked:
+            raise ConfigError(f"[{section}] is required; it is missing")
+    table = checked["system"]
+    if "start" not in table:
+        raise ConfigError("system.start is required (the initial q); it is missing")
+    name = checked.get("name", system.name)
+    _check_name(name, "name")
+    sim = checked["simulation"]
+    settings = _wrap("simulation", lambda: Settings(**sim))
+    _wrap("simulation.horizon", lambda: check_records_fit(settings, n, m))
+    trajectory = _trajectory(checked["trajectory"])
+    xdd0 = trajectory.peak_acceleration(settings.horizon)
+    imp = {**TABLE1, **checked.get("impedance", {})}
+    impedance = _wrap("impedance", lambda: Impedance(*(
+        np.broadcast_to(np.asarray(imp[k], float), (m,)) if np.ndim(imp[k]) == 0 else imp[k]
+        for k in ("inertia", "damping", "stiffness"))))  # fmt: skip
+    controllers_doc = doc.get("controllers")
+    if not isinstance(controllers_doc, dict) or not controllers_doc:
+        raise ConfigError("[controllers] must define at least one controller, e.g. "
+                          "[controllers.pd]")  # fmt: skip
+    if only:
+        unknown = [o for o in only if o not in controllers_doc]
+        if unknown:
+            raise ConfigError(f"--controller {unknown[0]!r} is not in the scenario; expected one "
+                              f"of: {', '.join(controllers_doc)}")  # fmt: skip
+    controllers = []
+    for cname, cdoc in controllers_doc.items():
+        _check_name(cname, f"controllers.{cname}")
+        c = _check_table(SYSTEM_CONTROLLER, cdoc, f"controllers.{cname}", m, n)
+        if only and cname not in only:
+            continue
+        own = c.get("impedance", {})
+        mats = {k: np.asarray(v, float) if np.ndim(v) else np.full(m, float(v))
+                for k, v in own.items()}  # fmt: skip
+        ctl_imp = _wrap(f"controllers.{cname}.impedance",
+                        lambda mats=mats: Impedance(**{**{"inertia": impedance.inertia,
+                                                          "damping": impedance.damping,
+                                                          "stiffness": impedance.stiffness},
+                                                       **mats}))  # fmt: skip
+        controllers.append(Controller(cname, _gains(cname, c, xdd0), ctl_imp))
+    metrics = checked.get("metrics", {})
+    steady_start = metrics.get("steady_start", 0.5 * settings.horizon)
+    if steady_start >= settings.horizon:
+        raise ConfigError(f"metrics.steady_start: expected a time before the end of the run "
+                          f"(simulation.horizon = {settings.horizon:g} s); got "
+                          f"{steady_start:g} s")  # fmt: skip
+    q0 = np.array(table["start"])
+    inside = (q0 >= system.joint_limits[:, 0]) & (q0 <= system.joint_limits[:, 1])
+    if not inside.all():
+        j = int(np.argmin(inside))
+        raise ConfigError(
+            f"system.start: {system.coordinates[j]} = {q0[j]:g} lies outside the "
+            f"region where the model holds, {system.joint_limits[j].tolist()}"
+        )
+    return SystemExperiment(
+        name=name,
+        description=checked.get("description", system.description),
+        source=doc,
+        system=system,
+        q0=q0,
+        qd0=np.array(table.get("start_rate", np.zeros(n))),
+        trajectory=trajectory,
+        plant=system.plant(),
+        controllers=tuple(controllers),
+        settings=settings,
+        steady_start=steady_start,
+        settling_band=metrics.get("settling_band", 1e-3),
+        xdd0=xdd0,
+    )
+
+
+def _system(raw: dict[str, Any]) -> System:
+    """The model of ``[system]``: a shipped one with its defaults, or one from a file."""
+    given = [k for k in ("model", "file") if k in raw]
+    if len(given) != 1:
+        raise ConfigError("system: give model (a shipped system: "
+                          f"{', '.join(SYSTEMS)}) or file (a model file of yours), "
+                          f"{'not both' if given else 'one of them'}")  # fmt: skip
+    for key in ("coordinates", "outputs"):
+        if key in raw and (not isinstance(raw[key], list) or not raw[key]
+                           or not all(isinstance(v, str) and v for v in raw[key])):  # fmt: skip
+            raise ConfigError(f"system.{key}: expected a list of names; got "
+                              f"{_describe(raw[key])}")  # fmt: skip
+    if "model" in raw:
+        name = raw["model"]
+        if not isinstance(name, str) or name not in SYSTEMS:
+            raise ConfigError(f"system.model: expected one of {', '.join(map(repr, SYSTEMS))}; "
+                              f"got {_describe(name)}")  # fmt: skip
+        base = SYSTEMS[name]()
+        extra = [k for k in raw if k in ("file", "coordinates", "outputs", *SIGNATURES)]
+        if extra:
+            raise ConfigError(f"system.{extra[0]} does not apply to a shipped model")
+        if "params" in raw:
+            base = _wrap("system.params", lambda: base.with_params(_floats("params", raw)))
+        return _limited(base, raw)
+    path = raw["file"]
+    if not isinstance(path, str):
+        raise ConfigError(f"system.file: expected a string; got {_describe(path)}")
+    for key in ("params", "coordinates"):
+        if key not in raw:
+            raise ConfigError(f"system.{key} is required with system.file; it is missing")
+    names = {role: raw[role] for role in SIGNATURES if role in raw}
+    for role, fname in names.items():
+        if not isinstance(fname, str):
+            raise ConfigError(f"system.{role}: expected a function's name; got "
+                              f"{_describe(fname)}")  # fmt: skip
+    functions = load_file(Path(path), names)
+    coords = tuple(raw["coordinates"])
+    optional: dict[str, Any] = {}
+    region = _region(raw, len(coords))
+    if region is not None:
+        optional["joint_limits"] = region
+    if "home" in raw:
+        optional["home"] = np.array(raw["home"], float)
+    system = _wrap("system", lambda: System(
+        name=Path(path).stem, functions=functions, params=_floats("params", raw),
+        coordinates=coords, outputs=tuple(raw.get("outputs", coords)), **optional))  # fmt: skip
+    return _limited(system, raw)
+
+
+def _floats(key: str, raw: dict[str, Any]) -> np.ndarray:
+    value = raw[key]
+    ok = isinstance(value, list) and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                         and np.isfinite(v) for v in value)  # fmt: skip
+    if not ok:
+        raise ConfigError(f"system.{key}: expected a list of finite numbers; got "
+                          f"{_describe(value)}")  # fmt: skip
+    return np.array(value, dtype=float)
+
+
+def _region(raw: dict[str, Any], n: int) -> np.ndarray | None:
+    if "q_lower" not in raw and "q_upper" not in raw:
+        return None
+    lo = np.broadcast_to(np.asarray(raw.get("q_lower", -np.inf), float), (n,))
+    hi = np.broadcast_to(np.asarray(raw.get("q_upper", np.inf), float), (n,))
+    return np.stack([lo, hi], axis=1)
+
+
+def _limited(system: System, raw: dict[str, Any]) -> System:
+    """``system`` with the input limits ``[system]`` gives, if any."""
+    if "input_lower" not in raw and "input_upper" not in raw:
+        return system
+    n, old = system.dof, system.drives
+    lo = np.broadcast_to(np.asarray(raw.get("input_lower", old.lower), float), (n,))
+    hi = np.broadcast_to(np.asarray(raw.get("input_upper", old.upper), float), (n,))
+    return _wrap("system", lambda: replace(system, limits=ActuatorLimits(lo.copy(), hi.copy())))
+
+
+def _trajectory(t: dict[str, Any]) -> Trajectory:
+    kind = t["kind"]
+    if kind not in ("hold", "min_jerk"):
+        raise ConfigError(f"trajectory.kind: a system's reference is 'hold' or 'min_jerk'; got "
+                          f"{kind!r}")  # fmt: skip
+    for key in TRAJECTORY_KEYS[kind]:
+        if key not in t:
+            raise ConfigError(f"trajectory.{key} is required for kind {kind!r}; it is missing")
+    given = {k: v for k, v in t.items() if k != "kind"}
+    if kind == "hold":
+        if set(given) - {"point"}:
+            raise ConfigError(f"trajectory: kind 'hold' takes point only; got "
+                              f"{', '.join(sorted(given))}")  # fmt: skip
+        return _wrap("trajectory", lambda: hold(given["point"]))
+    return _wrap("trajectory", lambda: min_jerk(**given))
+
+
+def _gains(name: str, c: dict[str, Any], xdd0: np.ndarray) -> Gains:
+    path = f"controllers.{name}"
+    if c.get("gains") not in GAIN_KINDS:
+        raise ConfigError(f"{path}.gains is required ('constant' or 'saturating'); it is missing")
+    if "kp" not in c:
+        raise ConfigError(f"{path}.kp is required (k_p [1/s^2]); it is missing")
+    if c["gains"] == "constant":
+        for key in ("a_max", "kmax", "shape", "velocity_scale"):
+            if key in c:
+                raise ConfigError(f"{path}.{key} applies to saturating gains only; remove it")
+        return constant_gains(c["kp"], c.get("kv"))
+    if "kv" in c:
+        raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
+    if ("a_max" in c) == ("kmax" in c):
+        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
+    kmax = (np.array(c["kmax"]) if "kmax" in c
+            else _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0)))  # fmt: skip
+    options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}
+    return saturating_gains(c["kp"], kmax, **options)
