@@ -32,7 +32,7 @@ def _cases():
     from varigain.control.controller import Controller
     from varigain.control.gains import saturating_gains
     from varigain.control.impedance import Impedance
-    from varigain.systems.shipped import maglev, spacecraft
+    from varigain.systems.shipped import fivebar, maglev, spacecraft
     from varigain.trajectories import min_jerk
 
     def law(m, kp, kmax):
@@ -45,6 +45,8 @@ def _cases():
                    [0.01], 2.0),
         "spacecraft": (spacecraft(), law(3, 0.5, 0.01), min_jerk(np.zeros(3), goal, 20.0, 0.5),
                        np.zeros(3), 25.0),
+        "fivebar": (fivebar(), law(2, 2500.0, 6.0), min_jerk([0.1, 0.35193888], [0.12, 0.31],
+                    0.5, 0.05), [2.0, np.pi - 2.0], 2.0),
     }  # fmt: skip
 
 

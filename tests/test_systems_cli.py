@@ -23,7 +23,7 @@ def _claims(report: str) -> list[str]:
     return [line for line in section.splitlines() if re.match(r"\d+\. ", line)]
 
 
-@pytest.mark.parametrize("name", ["maglev", "spacecraft"])
+@pytest.mark.parametrize("name", ["maglev", "spacecraft", "fivebar"])
 def test_a_shipped_system_writes_a_report_whose_claims_carry_verdicts(name, tmp_path):
     out = tmp_path / name
     assert main(["run", name, "--out", str(out)]) == 0
@@ -143,3 +143,20 @@ def test_a_model_numba_cannot_compile_exits_2_naming_it(tmp_path, capsys):
 def test_the_commands_a_system_does_not_take_yet_say_so(capsys):
     assert main(["design", "maglev"]) == 2
     assert "a system beyond arms" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("trajectory.point=[0.3, 0.3]", "trajectory (at t = 0 s): the output [0.3, 0.3] is not "
+         "reached within the region where the model holds"),
+        ("simulation.max_condition=1.05", "where J's condition number"),
+    ],
+)  # fmt: skip
+def test_the_five_bar_refuses_a_reference_it_cannot_follow(tmp_path, capsys, override, message):
+    """Outside the region that excludes its singularities, or through an ill-conditioned J."""
+    out = tmp_path / "out"
+    assert main(["run", "fivebar", "--out", str(out), "--set", override]) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert not out.exists()

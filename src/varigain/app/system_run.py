@@ -296,7 +296,7 @@ def _claims(exp: SystemExperiment, ms: dict[str, Any], checks: dict[str, Any]) -
                       f"at least as well as {c.name}*: the largest distance from that line is "
                       f"{dev_s:.3g} against {dev_c:.3g}: {_yes(dev_s <= dev_c)}.")  # fmt: skip
             rs, rc = np.array(ms[s.name]["rms_error"]), np.array(ms[c.name]["rms_error"])
-            better = bool(np.all(rs <= rc))
+            better = bool(np.all(rs <= rc * (1 + 1e-6)))  # alike to a part in 1e6 counts
             claim(f"*{s.name} tracks at least as well as {c.name}* over the whole run: RMS "
                   f"error {_vec(rs)} against {_vec(rc)} (ratio {_vec(rc / np.maximum(rs, 1e-300))}"
                   f"): {_yes(better)}.")  # fmt: skip

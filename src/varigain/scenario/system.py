@@ -189,6 +189,7 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
             f"system.start: {system.coordinates[j]} = {q0[j]:g} lies outside the "
             f"region where the model holds, {system.joint_limits[j].tolist()}"
         )
+    _check_path(system, trajectory, q0, settings)
     return SystemExperiment(
         name=name,
         description=checked.get("description", system.description),
@@ -319,3 +320,25 @@ def _gains(name: str, c: dict[str, Any], xdd0: np.ndarray) -> Gains:
             else _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0)))  # fmt: skip
     options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}
     return saturating_gains(c["kp"], kmax, **options)
+
+
+#: Points of the reference the path check follows, spread over the run.
+PATH_POINTS = 200
+
+
+def _check_path(
+    system: System, trajectory: Trajectory, q0: np.ndarray, settings: Settings
+) -> None:
+    """Refuse a reference the system cannot follow, as an arm's path is refused.
+
+    Each of PATH_POINTS points over the run must be reached, by Newton's steps from the last,
+    within the model's region and with J's condition number within
+    ``simulation.max_condition``.
+    """
+    q = q0
+    for t in np.linspace(0.0, settings.horizon, PATH_POINTS):
+        target = trajectory.at(float(t))[0]
+        q = _wrap(
+            f"trajectory (at t = {t:.4g} s)",
+            lambda target=target, q=q: system.reach(target, q, settings.max_condition),
+        )

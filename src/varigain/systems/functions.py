@@ -96,10 +96,15 @@ def functions_of(given: dict[str, Callable[..., Any] | None], origin: str) -> Fu
 
 
 def load_file(path: Path, names: dict[str, str | None] | None = None) -> Functions:
-    """The functions named ``names`` (role -> name in the file) of the Python file ``path``.
+    """The functions of the Python file ``path``, compiled and registered.
 
     Runs the file as a module of its own (its name is a digest of its text, so two files of
-    the same name never meet). ``names`` None: the functions named as their roles.
+    the same name never meet).
+
+    Args:
+        path: the model file.
+        names: role (:data:`SIGNATURES`' keys) -> the function's name in the file; a role not
+            given is looked up by its own name (``actuation`` only if the file has it).
 
     Raises:
         ModelError: the file cannot be read or run, or lacks a named function.

@@ -245,17 +245,31 @@ class System:
         return SystemData(np.array(self.params))
 
     def same_data(self, other: object) -> bool:
-        """True when ``other`` is this model with the same parameters, bit for bit."""
+        """True when ``other`` is this model with the same parameters, bit for bit.
+
+        Args:
+            other: another system (anything else is not the same).
+        """
         return (isinstance(other, System) and other.functions.digest == self.functions.digest
                 and np.array_equal(other.params, self.params))  # fmt: skip
 
     def with_params(self, params: Any) -> System:
-        """This system with the parameter vector ``params`` (checked again; not recompiled)."""
+        """This system with the parameter vector ``params`` (checked again; not recompiled).
+
+        Args:
+            params: the new p.
+        """
         return replace(self, params=params)
 
     # -- the Python face ------------------------------------------------------------------
     def kernel_terms(self, rows: TaskData, q: object, qd: object | None = None) -> ModelTerms:
-        """M, h (as c; g is zero), y, J and Jdot qd at one state, from the compiled functions."""
+        """M, h (as c; g is zero), y, J and Jdot qd at one state, from the compiled functions.
+
+        Args:
+            rows: the task's rows (a system's output function fills all of its outputs).
+            q: the coordinates, shape (n,).
+            qd: their rates, shape (n,); None: at rest.
+        """
         n, m = self.dof, len(self.outputs)
         qv = _vector(self.name, "q", q, n)
         qdv = np.zeros(n) if qd is None else _vector(self.name, "qd", qd, n)
@@ -267,8 +281,58 @@ class System:
         fns["output"](p, qv, qdv, out.p, out.J, out.jdqd)
         return out
 
+    def output_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The output y = phi(q) and J(q), from the compiled output function alone.
+
+        Args:
+            q: the coordinates, shape (n,).
+        """
+        n, m = self.dof, len(self.outputs)
+        y, J, jdqd = np.zeros(m), np.zeros((m, n)), np.zeros(m)
+        self.functions.compiled["output"](np.array(self.params), np.asarray(q, float),
+                                          np.zeros(n), y, J, jdqd)  # fmt: skip
+        return y, J
+
+    def reach(self, target: np.ndarray, start: np.ndarray, max_condition: float) -> np.ndarray:
+        """A q in the model's region whose output is ``target``, by Newton's steps from ``start``.
+
+        Args:
+            target: the output y wanted, shape (m,).
+            start: where the steps start, shape (n,).
+            max_condition: the largest condition number of J accepted on the way.
+
+        Raises:
+            ConfigError: no such q is found within the region, or J's condition number passes
+                ``max_condition`` on the way (near a singular configuration of the output).
+        """
+        q = np.array(start, dtype=float)
+        lo, hi = self.joint_limits[:, 0], self.joint_limits[:, 1]
+        scale = max(1.0, float(np.abs(target).max()))
+        for _ in range(50):
+            y, J = self.output_at(q)
+            miss = target - y
+            if np.all(np.isfinite(miss)) and np.abs(miss).max() <= 1e-10 * scale:
+                return q
+            cond = np.linalg.cond(J) if np.all(np.isfinite(J)) else np.inf
+            if not cond <= max_condition:
+                raise ConfigError(f"the output {np.round(target, 9).tolist()} is reached only "
+                                  f"through q = {np.round(q, 6).tolist()}, where J's condition "
+                                  f"number {cond:.3g} exceeds {max_condition:.3g} (near a "
+                                  "singular configuration)")  # fmt: skip
+            q = q + np.linalg.lstsq(J, miss, rcond=None)[0]
+            if np.any(q < lo) or np.any(q > hi):
+                break
+        raise ConfigError(
+            f"the output {np.round(target, 9).tolist()} is not reached within the "
+            f"region where the model holds ({self.joint_limits.tolist()})"
+        )
+
     def actuation(self, q: object) -> np.ndarray:
-        """G(q), (n, n); the identity for a system without an actuation map."""
+        """G(q), (n, n); the identity for a system without an actuation map.
+
+        Args:
+            q: the coordinates, shape (n,).
+        """
         n = self.dof
         G = np.eye(n)
         if self.functions.actuated:
@@ -277,7 +341,13 @@ class System:
         return G
 
     def accelerations(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Qdd = M^-1 (G u - h) from the functions as written (not compiled): for SciPy's run."""
+        """Qdd = M^-1 (G u - h) from the functions as written (not compiled): for SciPy's run.
+
+        Args:
+            q: the coordinates, shape (n,).
+            qd: their rates, shape (n,).
+            u: the inputs, shape (n,).
+        """
         n, p = self.dof, np.array(self.params)
         M, h, G = np.zeros((n, n)), np.zeros(n), np.eye(n)
         py = self.functions.python

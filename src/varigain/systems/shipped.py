@@ -60,5 +60,33 @@ def maglev() -> System:
     )
 
 
+def fivebar() -> System:
+    """A planar five-bar linkage in a horizontal plane, its motors limited to 2 N m.
+
+    Base joints 0.2 m apart, proximal links 0.2 m, distal links 0.25 m; each proximal link
+    and its motor 0.01 kg m^2 about its joint, the end effector and distal links a 0.5 kg
+    point at P; no gravity (illustrative numbers, of the size of a desktop five-bar). The
+    region: q1 in [1.4, 2.4] rad and q2 in [0.74, 1.74] rad, its mirror, where the branch
+    above E1 E2 exists and has neither singularity (J's condition number at most 7.2 on a
+    grid of 81 x 81 states; a box 0.1 rad wider reaches 1600, or leaves the branch).
+    """
+    return System(
+        name="fivebar",
+        functions=load_file(_HERE / "fivebar.py"),
+        params=np.array([0.2, 0.2, 0.25, 0.01, 0.5, 0.0]),
+        coordinates=("q1", "q2"),
+        outputs=("x", "y"),
+        limits=ActuatorLimits.symmetric([2.0, 2.0]),
+        joint_limits=np.array([[1.4, 2.4], [0.74, 1.74]]),
+        home=np.array([2.0, np.pi - 2.0]),
+        units={"coordinate": "rad", "output": "m", "input": "N m"},
+        description="planar five-bar parallel linkage, its end point the output, 2 motors",
+    )
+
+
 #: The shipped systems by name.
-SYSTEMS: dict[str, Callable[[], System]] = {"spacecraft": spacecraft, "maglev": maglev}
+SYSTEMS: dict[str, Callable[[], System]] = {
+    "spacecraft": spacecraft,
+    "maglev": maglev,
+    "fivebar": fivebar,
+}
