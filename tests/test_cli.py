@@ -101,7 +101,7 @@ def test_models_lists_the_robots(capsys):
         ),
         (
             ["run", "nosuch"],
-            "unknown scenario 'nosuch'; expected an embedded scenario (maglev, panda, paper, planar, polish, puma6, spacecraft, ur5) or a file path ending in .toml or containing /",
+            "unknown scenario 'nosuch'; expected an embedded scenario (fivebar, maglev, panda, paper, planar, polish, puma6, spacecraft, ur5) or a file path ending in .toml or containing /",
         ),
     ],
 )
