@@ -160,3 +160,18 @@ def test_the_five_bar_refuses_a_reference_it_cannot_follow(tmp_path, capsys, ove
     err = capsys.readouterr().err
     assert message in err, err
     assert not out.exists()
+
+
+def test_a_users_model_file_sweeps(tmp_path, capsys):
+    """varigain sweep on the user's file: every point stored, and a larger k_max settles faster."""
+    import pyarrow.parquet as pq
+
+    toml = _user_files(tmp_path)
+    store = tmp_path / "store"
+    argv = ["sweep", str(toml), "--grid", "controllers.tanh.kmax=1:4:2", "--out", str(store)]
+    assert main(argv) == 0
+    assert "4 points, 0 already stored, 4 run now (0 failed), 0 invalid" in capsys.readouterr().out
+    rows = pq.read_table(store / "rows").to_pylist()
+    tanh = {r["controllers.tanh.kmax"]: r for r in rows if r["controller"] == "tanh"}
+    assert sorted(tanh) == [1.0, 4.0] and all(r["status"] == "ok" for r in rows)
+    assert tanh[4.0]["iae_m_s_0"] < tanh[1.0]["iae_m_s_0"]  # integrated |error| of the output

@@ -176,9 +176,10 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         raise ConfigError(f"scenario: expected a table (a dict from the TOML document); got "
                           f"{_describe(doc)}")  # fmt: skip
     if "system" in doc:
-        raise ConfigError("this scenario has [system], a system beyond arms: varigain run and "
-                          "varigain scenario check take it (varigain.scenario.system in Python); "
-                          "the design, the sweeps and the paper's checks do not yet")  # fmt: skip
+        raise ConfigError("this scenario has [system], a system beyond arms: varigain run, "
+                          "varigain sweep and varigain scenario check take it "
+                          "(varigain.scenario.system in Python); varigain design does not "
+                          "yet")  # fmt: skip
     if only is not None and (not isinstance(only, list | tuple)
                              or not all(isinstance(c, str) for c in only)):  # fmt: skip
         raise ConfigError(f"only: expected a list of controller names; got {_describe(only)}")

@@ -31,7 +31,7 @@ from varigain.scenario.schema import (
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import check_records_fit
-from varigain.systems import ActuatorLimits, System, load_file
+from varigain.systems import ActuatorLimits, OutputTask, System, load_file
 from varigain.systems.functions import SIGNATURES
 from varigain.systems.shipped import SYSTEMS
 from varigain.trajectories import Trajectory, hold, min_jerk
@@ -106,11 +106,35 @@ class SystemExperiment:
     settling_band: float
     xdd0: np.ndarray
 
-    def summary(self, result: Result) -> dict[str, Any]:
-        """The run's metrics (:func:`varigain.analysis.metrics.summary`)."""
+    def summary(self, result: Result, controller: Controller | None = None) -> dict[str, Any]:
+        """The run's metrics (:func:`varigain.analysis.metrics.summary`), as an arm's.
+
+        Args:
+            result: the run.
+            controller: unused: a system has no force target (as an arm's scenario's is).
+        """
         from varigain.analysis import metrics
 
         return metrics.summary(result, self.steady_start, self.settling_band)
+
+    # -- what a sweep reads of an arm's experiment (varigain.sweep) ----------------------------
+    @property
+    def robot(self) -> System:
+        """The system, where an arm's experiment has its robot."""
+        return self.system
+
+    @property
+    def task(self) -> OutputTask:
+        """All of the system's outputs."""
+        return self.system.default_task()
+
+    def interaction(self, controller: Controller) -> dict[str, Any]:
+        """No environment: the metrics' force target and normal are none.
+
+        Args:
+            controller: unused (an arm's force target is its controller's).
+        """
+        return {}
 
 
 def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemExperiment:
@@ -342,3 +366,20 @@ def _check_path(
             f"trajectory (at t = {t:.4g} s)",
             lambda target=target, q=q: system.reach(target, q, settings.max_condition),
         )
+
+
+def build_any(doc: dict[str, Any], only: list[str] | None = None) -> Any:
+    """A scenario built whatever it controls: the code that takes either (the sweeps).
+
+    An arm's by :func:`varigain.scenario.build`, a system's (one with ``[system]``) by
+    :func:`build_system`.
+
+    Args:
+        doc: the scenario document.
+        only: controller names to keep; all when None.
+    """
+    from varigain.scenario.build import build
+
+    if isinstance(doc, dict) and "system" in doc:
+        return build_system(doc, only)
+    return build(doc, only)

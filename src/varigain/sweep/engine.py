@@ -298,10 +298,10 @@ def _records_fit(base: dict[str, Any], path: Path, points: int) -> None:
     """Refuse ``--records`` when ``points`` runs of ``base`` keep more than the free disk."""
     import shutil
 
-    from varigain.scenario import build
+    from varigain.scenario.system import build_any
     from varigain.sim.simulate import record_bytes
 
-    exp = build(base)
+    exp = build_any(base)
     each = record_bytes(exp.settings.steps, exp.robot.dof, exp.task.dimension)
     where = path if path.exists() else path.parent
     free = shutil.disk_usage(where).free

@@ -24,7 +24,8 @@ from varigain.analysis import metrics
 from varigain.control.controller import Controller
 from varigain.errors import VarigainError
 from varigain.plant.plant import Plant
-from varigain.scenario import Experiment, build
+from varigain.scenario import Experiment
+from varigain.scenario.system import build_any
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import simulate, windows
@@ -39,7 +40,8 @@ def streamed(
     It never holds more than a window of records. ``keys`` keeps only those metrics.
     """
     s = metrics.streamed_summary(
-        windows(plant, c, exp.trajectory, exp.q0, settings), settings.control_period,
+        windows(plant, c, exp.trajectory, exp.q0, settings, qd0=getattr(exp, "qd0", None)),
+        settings.control_period,
         settings.steps + 1, exp.steady_start, exp.settling_band,
         **exp.interaction(c))  # fmt: skip
     return {k: s[k] for k in keys} if keys else s
@@ -79,11 +81,13 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
         return _evaluate_peer(base, point, records)
     try:
         doc = document(base, point.values)
-        exp = build(doc, only=[point.controller])
+        exp = build_any(doc, only=[point.controller])
         (c,) = exp.controllers
         if not records:
             return {"status": "ok", "summary": streamed(exp, exp.plant, c, exp.settings)}
-        res = simulate(exp.plant, c, exp.trajectory, exp.q0, exp.settings)
+        res = simulate(
+            exp.plant, c, exp.trajectory, exp.q0, exp.settings, qd0=getattr(exp, "qd0", None)
+        )  # a system's may start moving
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}
     return {"status": "ok", "summary": exp.summary(res, c), **_records(res, doc)}
@@ -92,7 +96,7 @@ def evaluate(base: dict[str, Any], point: Point, records: bool = False) -> dict[
 def _evaluate_peer(base: dict[str, Any], point: Point, records: bool) -> dict[str, Any]:
     try:
         doc = document(base, point.values)
-        exp = build(doc)
+        exp = build_any(doc)
         res = run_peer(exp, point.controller)
     except VarigainError as exc:
         return {"status": "failed", "error": str(exc)}

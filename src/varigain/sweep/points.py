@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from varigain.errors import ConfigError, VarigainError
-from varigain.scenario import apply_overrides, build, file_fingerprints
+from varigain.scenario import apply_overrides, file_fingerprints
 from varigain.scenario.documents import REFERENCED_FILES
 from varigain.scenario.overrides import toml_value
+from varigain.scenario.system import build_any
 from varigain.sim.settings import physical_memory
 
 
@@ -58,7 +59,7 @@ def peer_reason(base: dict[str, Any], name: str) -> str:
     from varigain.peers.tsid_qp import for_experiment, need_tsid
 
     try:
-        for_experiment(build(base))
+        for_experiment(build_any(base))
         need_tsid()
     except VarigainError as exc:
         return str(exc)
@@ -192,7 +193,7 @@ def invalid_reason(base: dict[str, Any], values: dict[str, Any], names: list[str
     """
     own = [n for n in names if not is_peer(base, n)]
     try:
-        build(document(base, values), only=own if len(own) == len(names) else None)
+        build_any(document(base, values), only=own if len(own) == len(names) else None)
     except VarigainError as exc:
         return str(exc)
     return ""
