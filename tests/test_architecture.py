@@ -52,6 +52,7 @@ ORDER = [
     "app/figures",
     "app/runner",
     "app/system_run",
+    "app/system_design",
     "app/design_job",
     "app/auto_design",
     "app/view",

@@ -121,6 +121,7 @@ def test_a_users_model_file_runs_from_a_scenario_beside_it(tmp_path, capsys):
         (("kind = \"min_jerk\"", "kind = \"circle\""),
          "a system's reference is 'hold' or 'min_jerk'"),
         (("kmax = 2.0", "kv = 2.0"), "controllers.tanh.kv applies to constant gains only"),
+        (("kmax = 2.0", "a_max = \"drives\""), "controllers.tanh.a_max = 'drives' takes an arm's"),
     ],
 )  # fmt: skip
 def test_bad_system_scenarios_exit_2_and_write_nothing(tmp_path, capsys, edit, message):
@@ -140,9 +141,27 @@ def test_a_model_numba_cannot_compile_exits_2_naming_it(tmp_path, capsys):
     assert "numba cannot compile bias(p, q, qd, h) from pendulum.py" in err, err
 
 
-def test_the_commands_a_system_does_not_take_yet_say_so(capsys):
-    assert main(["design", "maglev"]) == 2
-    assert "a system beyond arms" in capsys.readouterr().err
+def test_the_design_finds_a_k_max_whose_run_never_clips_and_twice_which_does(tmp_path):
+    design = tmp_path / "design"
+    assert main(["design", "maglev", "--out", str(design)]) == 0
+    found = json.loads((design / "design.json").read_text())
+    kmax = found["k_max"][0]
+    # u = m (g - a) z^2 / k >= 0 needs a <= g: k_max + 2 sqrt(k_max) <= 9.81 m/s^2 at most
+    assert 0.0 < kmax <= 5.2343 and found["check"]["holds"]
+    assert "Sampled, not certified" in (design / "design.md").read_text()
+    out = tmp_path / "twice"
+    assert main(["run", "maglev", "--out", str(out), "--no-checks",
+                 "--set", f"controllers.tanh.kmax={2 * kmax}"]) == 0  # fmt: skip
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["controllers"]["tanh"]["saturated_fraction"] > 0.0
+
+
+def test_a_users_model_file_is_designed(tmp_path, capsys):
+    toml = _user_files(tmp_path)
+    assert main(["design", str(toml), "--controller", "tanh", "--out", str(tmp_path / "d")]) == 0
+    assert "its run clipped 0 % of the samples" in capsys.readouterr().out
+    assert main(["design", str(toml), "--controller", "pd", "--out", str(tmp_path / "e")]) == 2
+    assert "--controller 'pd': expected a saturating controller" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -173,6 +173,25 @@ def _run_system(args: argparse.Namespace, doc: dict[str, Any]) -> int:
     return EXIT_OK
 
 
+def _design_system(args: argparse.Namespace, doc: dict[str, Any]) -> int:
+    from varigain.app import system_design
+    from varigain.control.gains import SATURATING
+    from varigain.scenario.system import build_system
+
+    exp = build_system(doc)
+    names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
+    name = args.controller or (names[0] if names else "")
+    out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
+    say(f"system {exp.system.name}: designing k_max of {name or '(none)'} from the input limits")
+    found = system_design.design(exp, name, progress=say)
+    final = system_design.write(exp, found, out, args.force, args.invocation)
+    check = found["check"]
+    say(f"  k_max = {found['k_max'][0]:.6g} from {found['states_sampled']} sampled states; its "
+        f"run clipped {100 * check['clipped_fraction']:.3g} % of the samples")  # fmt: skip
+    say(f"design in {final}")
+    return EXIT_OK
+
+
 def _paper_design(exp: Any, progress: Any) -> dict[str, Any]:
     """The paper report's design check: its first saturating controller's a_max designed."""
     from varigain.app import auto_design
@@ -189,6 +208,8 @@ def _design(args: argparse.Namespace) -> int:
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
+    if "system" in doc:  # a system beyond arms: a sampled design (varigain.app.system_design)
+        return _design_system(args, doc)
     exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run

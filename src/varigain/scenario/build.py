@@ -177,9 +177,8 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
                           f"{_describe(doc)}")  # fmt: skip
     if "system" in doc:
         raise ConfigError("this scenario has [system], a system beyond arms: varigain run, "
-                          "varigain sweep and varigain scenario check take it "
-                          "(varigain.scenario.system in Python); varigain design does not "
-                          "yet")  # fmt: skip
+                          "design, sweep and scenario check take it (varigain.scenario.system "
+                          "in Python), varigain paper and the arms' API do not")  # fmt: skip
     if only is not None and (not isinstance(only, list | tuple)
                              or not all(isinstance(c, str) for c in only)):  # fmt: skip
         raise ConfigError(f"only: expected a list of controller names; got {_describe(only)}")

@@ -187,6 +187,10 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
     controllers = []
     for cname, cdoc in controllers_doc.items():
         _check_name(cname, f"controllers.{cname}")
+        if isinstance(cdoc, dict) and cdoc.get("a_max") in ("drives", "auto"):
+            raise ConfigError(f"controllers.{cname}.a_max = {cdoc['a_max']!r} takes an arm's "
+                              "drives; a system's law takes kmax or a numeric a_max (varigain "
+                              "design finds the largest k_max its limits allow)")  # fmt: skip
         c = _check_table(SYSTEM_CONTROLLER, cdoc, f"controllers.{cname}", m, n)
         if only and cname not in only:
             continue
