@@ -93,7 +93,7 @@ def parse(text: str, source: str = "<scenario>") -> dict[str, Any]:
 
 
 #: The keys whose value names a file the scenario's results depend on.
-REFERENCED_FILES = (("robot", "urdf"), ("plant", "mjcf"), ("system", "file"))
+REFERENCED_FILES = (("robot", "urdf"), ("plant", "mjcf"), ("system", "file"), ("system", "sympy"))
 
 
 def file_fingerprints(doc: dict[str, Any]) -> dict[str, str]:

@@ -42,6 +42,8 @@ SYSTEM_TABLE: dict[str, Any] = {
     "model": ("choice", tuple(SYSTEMS), "a shipped system (varigain.systems.shipped)"),
     "file": ("str", _ANY, "a model file of yours (relative: to the scenario's folder); "
              "loading it runs it"),
+    "sympy": ("str", _ANY, "a SymPy model file of yours, its model() a dict of expressions or a "
+              "Lagrangian (varigain.systems.symbolic); loading it runs it"),
     **{role: ("str", _ANY, f"the name in the file of {sig}") for role, sig in SIGNATURES.items()},
     "params": ("list", _ANY, "the parameter vector p the functions read"),
     "coordinates": ("names", _ANY, "the names of q"),
@@ -237,11 +239,11 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
 
 def _system(raw: dict[str, Any]) -> System:
     """The model of ``[system]``: a shipped one with its defaults, or one from a file."""
-    given = [k for k in ("model", "file") if k in raw]
+    given = [k for k in ("model", "file", "sympy") if k in raw]
     if len(given) != 1:
-        raise ConfigError("system: give model (a shipped system: "
-                          f"{', '.join(SYSTEMS)}) or file (a model file of yours), "
-                          f"{'not both' if given else 'one of them'}")  # fmt: skip
+        raise ConfigError("system: give one of model (a shipped system: "
+                          f"{', '.join(SYSTEMS)}), file (a model file of yours) or sympy (a SymPy "
+                          f"model file); got {', '.join(given) or 'none'}")  # fmt: skip
     for key in ("coordinates", "outputs"):
         if key in raw and (not isinstance(raw[key], list) or not raw[key]
                            or not all(isinstance(v, str) and v for v in raw[key])):  # fmt: skip
@@ -259,9 +261,12 @@ def _system(raw: dict[str, Any]) -> System:
         if "params" in raw:
             base = _wrap("system.params", lambda: base.with_params(_floats("params", raw)))
         return _limited(base, raw)
-    path = raw["file"]
+    key = given[0]
+    path = raw[key]
     if not isinstance(path, str):
-        raise ConfigError(f"system.file: expected a string; got {_describe(path)}")
+        raise ConfigError(f"system.{key}: expected a string; got {_describe(path)}")
+    if key == "sympy":
+        return _limited(_symbolic(raw, Path(path)), raw)
     for key in ("params", "coordinates"):
         if key not in raw:
             raise ConfigError(f"system.{key} is required with system.file; it is missing")
@@ -282,6 +287,28 @@ def _system(raw: dict[str, Any]) -> System:
         name=Path(path).stem, functions=functions, params=_floats("params", raw),
         coordinates=coords, outputs=tuple(raw.get("outputs", coords)), **optional))  # fmt: skip
     return _limited(system, raw)
+
+
+def _symbolic(raw: dict[str, Any], path: Path) -> System:
+    """The system of ``system.sympy``: its model printed from SymPy, the rest from the table."""
+    if "params" not in raw:
+        raise ConfigError("system.params is required with system.sympy; it is missing")
+    extra = [k for k in raw if k in SIGNATURES]
+    if extra:
+        raise ConfigError(f"system.{extra[0]} does not apply to a SymPy model (it names its "
+                          "functions itself)")  # fmt: skip
+    optional: dict[str, Any] = {}
+    from varigain.systems.symbolic import symbol_names
+
+    n = len(raw["coordinates"]) if "coordinates" in raw else len(symbol_names(path)[0])
+    region = _region(raw, n)
+    if region is not None:
+        optional["joint_limits"] = region
+    if "home" in raw:
+        optional["home"] = np.array(raw["home"], float)
+    return _wrap("system", lambda: System.from_sympy(
+        path, _floats("params", raw), raw.get("coordinates"), raw.get("outputs"),
+        **optional))  # fmt: skip
 
 
 def _floats(key: str, raw: dict[str, Any]) -> np.ndarray:

@@ -191,6 +191,30 @@ class System:
                    outputs=tuple(coordinates if outputs is None else outputs),
                    **fields)  # fmt: skip
 
+    @classmethod
+    def from_sympy(cls, path: str | Path, params: object, coordinates: Sequence[str] | None = None,
+                   outputs: Sequence[str] | None = None, **fields: Any) -> System:  # fmt: skip
+        """The system whose SymPy model a file of the user's defines (:mod:`.symbolic`).
+
+        Args:
+            path: the file; its ``model()`` returns the dict of :mod:`varigain.systems.symbolic`.
+                Loading it runs it.
+            params: the values of its parameters ``p``, in their order.
+            coordinates: the names of q; None: the names of its symbols.
+            outputs: the names of y; None: y1, y2, ...
+            **fields: the other fields of :class:`System`, and ``name`` (default: the stem).
+        """
+        from varigain.systems.symbolic import load_symbolic, symbol_names
+
+        path = Path(path)
+        functions = load_symbolic(path)
+        q_names, m = symbol_names(path)
+        fields.setdefault("name", path.stem)
+        coords = tuple(q_names if coordinates is None else coordinates)
+        outs = tuple(outputs) if outputs is not None else tuple(f"y{r + 1}" for r in range(m))
+        return cls(functions=functions, params=np.asarray(params, dtype=float),
+                   coordinates=coords, outputs=outs, **fields)  # fmt: skip
+
     def plant(self, contact: PlaneContact | None = None, limits: bool = True) -> Plant:
         """This system as the plant of :func:`varigain.simulate`.
 
