@@ -257,3 +257,31 @@ def test_the_docs_example_runs_from_a_file_of_its_own(tmp_path, monkeypatch, cap
     exec(compile(run_code, "systems.md", "exec"), {})  # noqa: S102 -- the page's own code
     x, u = re.fullmatch(r"x = (\S+) m, \|u\| <= (\S+) N m\n", capsys.readouterr().out).groups()
     assert abs(float(x) - 0.3) < 1e-4 and float(u) <= 8.0
+
+
+def test_a_system_pressing_a_plane_holds_the_impedance_force(tmp_path):
+    """A unit point mass (M = 1 kg, y = q) against a wall: in steady state the impedance
+    K x_a = f and the wall f = K_m (x - h) meet at f = K_m K (x_d - h) / (K + K_m)."""
+    from varigain.systems import functions_of
+
+    path = _model_file(tmp_path, """
+        def inertia(p, q, M):
+            M[0, 0] = p[0]
+
+        def bias(p, q, qd, h):
+            h[0] = 0.0
+
+        def output(p, q, qd, y, J, jdqd):
+            y[0] = q[0]
+            J[0, 0] = 1.0
+            jdqd[0] = 0.0
+    """, "point.py")  # fmt: skip
+    point = System("point", load_file(path), np.array([1.0]), ("x",), ("x",))
+    assert functions_of(point.functions.python, "again").digest == point.functions.digest
+    wall = PlaneContact(normal=[1.0], height=0.0, stiffness=1.0e4, enabled=True)
+    ctl = Controller("pd", constant_gains([400.0]), _impedance(1))
+    res = simulate(point.plant(contact=wall), ctl, hold([-0.01]), [0.0], Settings(horizon=8.0))
+    k, km = 25.0, 1.0e4
+    want = km * k * (-0.01 - 0.0) / (k + km)  # N, along the outward normal
+    assert res.force[-1, 0] == pytest.approx(want, rel=1e-6)
+    assert res.x[-1, 0] == pytest.approx(want / km, rel=1e-6)  # m: the wall's penetration
