@@ -194,3 +194,28 @@ def test_a_users_model_file_sweeps(tmp_path, capsys):
     tanh = {r["controllers.tanh.kmax"]: r for r in rows if r["controller"] == "tanh"}
     assert sorted(tanh) == [1.0, 4.0] and all(r["status"] == "ok" for r in rows)
     assert tanh[4.0]["iae_m_s_0"] < tanh[1.0]["iae_m_s_0"]  # integrated |error| of the output
+
+
+def test_set_overrides_a_systems_keys(tmp_path, capsys):
+    """--set system.KEY as any other key: a heavier ball needs more current to hang."""
+    out = tmp_path / "heavy"
+    argv = [
+        "run",
+        "maglev",
+        "--out",
+        str(out),
+        "--no-checks",
+        "--controller",
+        "tanh",
+        "--set",
+        "system.params=[0.06, 9.81, 4.905e-5]",
+        "--set",
+        "system.start=[0.006]",
+    ]
+    assert main(argv) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    # held at the reference from the start: i^2 = m g z^2 / k = 0.06 * 9.81 * 0.006^2 / 4.905e-5
+    want = 0.06 * 9.81 * 0.006**2 / 4.905e-5
+    assert metrics["controllers"]["tanh"]["peak_input_delivered"][0] == pytest.approx(want)
+    assert main(["run", "maglev", "--set", "system.mass=1"]) == 2
+    assert "unknown key 'system.mass'" in capsys.readouterr().err

@@ -61,6 +61,10 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]
 
 def _schema_leaf(parts: list[str], key: str) -> Any:
     node: Any = SCHEMA
+    if parts[0] == "system":  # a system beyond arms' table (varigain.scenario.system)
+        from varigain.scenario.system import SYSTEM_TABLE
+
+        node = {"system": SYSTEM_TABLE}
     for i, p in enumerate(parts):
         if node is SCHEMA and p == "controllers":
             if len(parts) != 3:
