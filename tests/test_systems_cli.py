@@ -111,7 +111,7 @@ def test_a_users_model_file_runs_from_a_scenario_beside_it(tmp_path, capsys):
     ("edit", "message"),
     [
         (("file = \"pendulum.py\"", "model = \"maglev\"\nfile = \"pendulum.py\""),
-         "give model (a shipped system"),
+         "give one of model (a shipped system"),
         (("[system]", "[robot]\nmodel = \"puma560\"\n\n[system]"),
          "unknown key 'robot' in a system's scenario (an arm's"),
         (("params = [1.0, 0.5, 9.81, 0.05]", "params = [-1.0, 0.5, 9.81, 0.05]"),

@@ -161,6 +161,16 @@ def write_pages(exp: Experiment, results: dict[str, Result], text: str, folder: 
                  html_report.page(text, folder, f"varigain: {exp.name}", page))  # fmt: skip
 
 
+def save_results(results: dict[str, Result], folder: Path, csv: bool) -> None:
+    """Each run as ``NAME.npz`` in ``folder``, and as ``NAME.csv`` too when ``csv``."""
+    for name, res in results.items():
+        with files.open_new(folder / f"{name}.npz") as fh:
+            res.save(fh)
+        if csv:
+            with files.open_new(folder / f"{name}.csv") as fh:
+                res.to_csv(fh)
+
+
 def simulate_main(exp: Experiment, c: Controller) -> Result:
     """One of the scenario's main runs, on the plant ``plant.engine`` names."""
     if exp.engine == "mujoco":
@@ -244,12 +254,7 @@ def run(
         progress("  writing figures and report ...")
         try:
             figs = figures.draw(exp, results, sweep, claim.tmp, animate)
-            for name, res in results.items():
-                with files.open_new(claim.tmp / f"{name}.npz") as fh:
-                    res.save(fh)
-                if csv:
-                    with files.open_new(claim.tmp / f"{name}.csv") as fh:
-                        res.to_csv(fh)
+            save_results(results, claim.tmp, csv)
             files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
                                   plants, peers)  # fmt: skip

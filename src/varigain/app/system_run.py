@@ -18,6 +18,7 @@ from scipy.integrate import solve_ivp
 
 from varigain import __version__
 from varigain.analysis.metrics import settling_time
+from varigain.app.runner import save_results
 from varigain.control.gains import SATURATING, feedback_bound
 from varigain.errors import OutputError
 from varigain.output import files, folders, plots
@@ -78,12 +79,7 @@ def run(exp: SystemExperiment, out: str | Path, force: bool = False, csv: bool =
         progress("  writing figures and report ...")
         try:
             figures = _figures(exp, results, claim.tmp)
-            for name, res in results.items():
-                with files.open_new(claim.tmp / f"{name}.npz") as fh:
-                    res.save(fh)
-                if csv:
-                    with files.open_new(claim.tmp / f"{name}.csv") as fh:
-                        res.to_csv(fh)
+            save_results(results, claim.tmp, csv)
             files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
             files.create(claim.tmp / "checks.json", folders.strict_json(checks))
             files.create(claim.tmp / "report.md",

@@ -14,13 +14,12 @@ from typing import Any
 import numpy as np
 
 from varigain.control.controller import Controller
-from varigain.control.gains import Gains, constant_gains, kmax_from_eq11, saturating_gains
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError
 from varigain.plant.plant import Plant
+from varigain.scenario.build import _gains
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
-    GAIN_KINDS,
     SCHEMA,
     TRAJECTORY_KEYS,
     _check_name,
@@ -204,7 +203,8 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
                                                           "damping": impedance.damping,
                                                           "stiffness": impedance.stiffness},
                                                        **mats}))  # fmt: skip
-        controllers.append(Controller(cname, _gains(cname, c, xdd0), ctl_imp))
+        # the arms' gains from a controller's table (a_max = 'drives' was refused above)
+        controllers.append(Controller(cname, _gains(cname, c, xdd0, m, {}), ctl_imp))
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 0.5 * settings.horizon)
     if steady_start >= settings.horizon:
@@ -354,27 +354,6 @@ def _trajectory(t: dict[str, Any]) -> Trajectory:
                               f"{', '.join(sorted(given))}")  # fmt: skip
         return _wrap("trajectory", lambda: hold(given["point"]))
     return _wrap("trajectory", lambda: min_jerk(**given))
-
-
-def _gains(name: str, c: dict[str, Any], xdd0: np.ndarray) -> Gains:
-    path = f"controllers.{name}"
-    if c.get("gains") not in GAIN_KINDS:
-        raise ConfigError(f"{path}.gains is required ('constant' or 'saturating'); it is missing")
-    if "kp" not in c:
-        raise ConfigError(f"{path}.kp is required (k_p [1/s^2]); it is missing")
-    if c["gains"] == "constant":
-        for key in ("a_max", "kmax", "shape", "velocity_scale"):
-            if key in c:
-                raise ConfigError(f"{path}.{key} applies to saturating gains only; remove it")
-        return constant_gains(c["kp"], c.get("kv"))
-    if "kv" in c:
-        raise ConfigError(f"{path}.kv applies to constant gains only; eq. (10) defines K_v")
-    if ("a_max" in c) == ("kmax" in c):
-        raise ConfigError(f"{path}: give exactly one of a_max (then eq. 11 gives k_max) or kmax")
-    kmax = (np.array(c["kmax"]) if "kmax" in c
-            else _wrap(f"{path}.a_max", lambda: kmax_from_eq11(c["a_max"], xdd0)))  # fmt: skip
-    options = {k: c[k] for k in ("shape", "velocity_scale") if k in c}
-    return saturating_gains(c["kp"], kmax, **options)
 
 
 #: Points of the reference the path check follows, spread over the run.
