@@ -39,6 +39,8 @@ def test_a_shipped_system_writes_a_report_whose_claims_carry_verdicts(name, tmp_
     assert tanh["saturated_fraction"] == 0.0 < metrics["controllers"]["pd"]["saturated_fraction"]
     for figure in ("output.png", "error.png", "inputs.png"):
         assert (out / figure).stat().st_size > 1000
+    page = (out / "report.html").read_text()
+    assert "Claims, with verdicts" in page and "data:image/png;base64," in page
 
 
 #: The model of docs/systems.md, as a user copies it: the same text, so the same compiled loop.

@@ -21,7 +21,7 @@ from varigain.analysis.metrics import settling_time
 from varigain.app.runner import save_results
 from varigain.control.gains import SATURATING, feedback_bound
 from varigain.errors import OutputError
-from varigain.output import files, folders, plots
+from varigain.output import files, folders, html_report, plots
 from varigain.scenario.system import SystemExperiment
 from varigain.sim.result import Result
 from varigain.sim.simulate import record_bytes, simulate
@@ -82,8 +82,11 @@ def run(exp: SystemExperiment, out: str | Path, force: bool = False, csv: bool =
             save_results(results, claim.tmp, csv)
             files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
             files.create(claim.tmp / "checks.json", folders.strict_json(checks))
-            files.create(claim.tmp / "report.md",
-                         render(exp, summary, checks, figures, command, source))  # fmt: skip
+            text = render(exp, summary, checks, figures, command, source)
+            files.create(claim.tmp / "report.md", text)
+            # the same page as HTML, its figures inlined (a system has no 3-D replay)
+            files.create(claim.tmp / "report.html",
+                         html_report.page(text, claim.tmp, f"varigain: {exp.name}"))  # fmt: skip
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
                                   "source": source, "command": command})  # fmt: skip
         except OSError as exc:
