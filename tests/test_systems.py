@@ -259,29 +259,15 @@ def test_the_docs_example_runs_from_a_file_of_its_own(tmp_path, monkeypatch, cap
     assert abs(float(x) - 0.3) < 1e-4 and float(u) <= 8.0
 
 
-def test_a_system_pressing_a_plane_holds_the_impedance_force(tmp_path):
-    """A unit point mass (M = 1 kg, y = q) against a wall: in steady state the impedance
-    K x_a = f and the wall f = K_m (x - h) meet at f = K_m K (x_d - h) / (K + K_m)."""
-    from varigain.systems import functions_of
-
-    path = _model_file(tmp_path, """
-        def inertia(p, q, M):
-            M[0, 0] = p[0]
-
-        def bias(p, q, qd, h):
-            h[0] = 0.0
-
-        def output(p, q, qd, y, J, jdqd):
-            y[0] = q[0]
-            J[0, 0] = 1.0
-            jdqd[0] = 0.0
-    """, "point.py")  # fmt: skip
-    point = System("point", load_file(path), np.array([1.0]), ("x",), ("x",))
-    assert functions_of(point.functions.python, "again").digest == point.functions.digest
-    wall = PlaneContact(normal=[1.0], height=0.0, stiffness=1.0e4, enabled=True)
+def test_a_system_pressing_a_plane_holds_the_impedance_force(ball):
+    """The ball pressed down onto a plate 12 mm below the magnet, the reference 2 mm into it: in
+    steady state the impedance K x_a = f and the plate f = K_m (z - h) meet at
+    f = K_m K (z_d - h) / (K + K_m), whatever the plant (the law cancels it)."""
+    plate = PlaneContact(normal=[-1.0], height=-0.012, stiffness=1.0e4, enabled=True)
     ctl = Controller("pd", constant_gains([400.0]), _impedance(1))
-    res = simulate(point.plant(contact=wall), ctl, hold([-0.01]), [0.0], Settings(horizon=8.0))
+    res = simulate(ball.plant(contact=plate, limits=False), ctl, hold([0.014]), [0.01],
+                   Settings(horizon=8.0))  # fmt: skip
     k, km = 25.0, 1.0e4
-    want = km * k * (-0.01 - 0.0) / (k + km)  # N, along the outward normal
-    assert res.force[-1, 0] == pytest.approx(want, rel=1e-6)
-    assert res.x[-1, 0] == pytest.approx(want / km, rel=1e-6)  # m: the wall's penetration
+    want = km * k * (0.014 - 0.012) / (k + km)  # N, the ball on the plate
+    assert res.force[-1, 0] == pytest.approx(want, rel=1e-6)  # f_m = K_m delta n, n = -1
+    assert res.x[-1, 0] == pytest.approx(0.012 + want / km, rel=1e-6)  # m: in the plate
