@@ -92,32 +92,13 @@ def test_the_sympy_maglev_runs_as_the_shipped_one_to_1e_12(tmp_path):
 
 def test_a_sympy_model_runs_from_a_scenario(tmp_path):
     _file(tmp_path, "pendulum_sym.py", PENDULUM)
-    toml = _file(tmp_path, "mine.toml", """
-        [system]
-        sympy = "pendulum_sym.py"
-        params = [1.0, 0.5, 9.81, 0.05]
-        outputs = ["x"]
-        input_lower = [-8.0]
-        input_upper = [8.0]
-        q_lower = [-1.2]
-        q_upper = [1.2]
-        start = [0.0]
+    from test_systems_cli import SCENARIO  # the user's pendulum scenario, by file
 
-        [trajectory]
-        kind = "min_jerk"
-        start = [0.0]
-        goal = [0.3]
-        duration = 1.0
-
-        [simulation]
-        horizon = 2.0
-        control_period = 0.001
-
-        [controllers.tanh]
-        gains = "saturating"
-        kp = 100.0
-        kmax = 2.0
-    """)  # fmt: skip
+    toml = _file(
+        tmp_path,
+        "mine.toml",
+        SCENARIO.replace('file = "pendulum.py"', 'sympy = "pendulum_sym.py"'),
+    )
     out = tmp_path / "out"
     assert main(["run", str(toml), "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
