@@ -27,8 +27,11 @@ def _packaged(name):
 
 def test_models_lists_every_robot_with_its_joints(capsys):
     assert main(["models"]) == 0
-    rows = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines()[1:]}
+    arms, systems = capsys.readouterr().out.split("\n\n")
+    rows = {line.split()[0]: line.split()[1] for line in arms.splitlines()[1:]}
     assert rows == {"panda": "7", "planar2": "2", "puma560": "3", "puma560-6": "6", "ur5": "6"}
+    rows = {line.split()[0]: line.split()[1] for line in systems.splitlines()[1:]}
+    assert rows == {"spacecraft": "3", "maglev": "1", "fivebar": "2"}
 
 
 def test_without_example_robot_data_the_message_says_what_to_install(monkeypatch):

@@ -113,6 +113,13 @@ def test_the_law_commands_the_inputs_of_the_inverse_dynamics(which, request):
         np.testing.assert_allclose(res.x[k], y, rtol=0, atol=1e-15)
 
 
+def test_the_listing_of_the_shipped_systems_is_theirs(ball, craft):
+    from varigain.systems.shipped import SUMMARIES, fivebar
+
+    for system in (ball, craft, fivebar()):
+        assert SUMMARIES[system.name] == (system.dof, system.description)
+
+
 def test_the_closed_loops_track_their_references(ball_run, craft_run):
     assert ball_run.complete and craft_run.complete
     assert np.abs(ball_run.x[-1] - 0.015).max() < 1e-6  # m

@@ -114,6 +114,12 @@ def _models(_: argparse.Namespace) -> int:
             say(f"{name:<10} {'?':>3}  {exc}")
             continue
         say(f"{name:<10} {robot.dof:>3}  {robot.description}")
+    from varigain.systems.shipped import SUMMARIES
+
+    say("")
+    say(f"{'system':<10} {'n':>3}  description (beyond arms: varigain run NAME)")
+    for name, (n, line) in SUMMARIES.items():
+        say(f"{name:<10} {n:>3}  {line}")
     return EXIT_OK
 
 

@@ -18,6 +18,15 @@ from varigain.systems.model import ActuatorLimits, System
 _HERE = Path(__file__).resolve().parent / "examples"
 
 
+#: The shipped systems' coordinates and one line each, so that a listing need not build them
+#: (building one checks and compiles its functions: seconds).
+SUMMARIES: dict[str, tuple[int, str]] = {
+    "spacecraft": (3, "rigid spacecraft attitude, modified Rodrigues parameters, 3 torques"),
+    "maglev": (1, "magnetic levitation of a ball, force k i^2 / z^2, 0 <= i <= 2 A"),
+    "fivebar": (2, "planar five-bar parallel linkage, its end point the output, 2 motors"),
+}
+
+
 def spacecraft() -> System:
     """A small spacecraft's attitude (MRPs) with three body torques of at most 0.1 N m.
 
@@ -35,7 +44,7 @@ def spacecraft() -> System:
         joint_limits=np.tile([-0.9, 0.9], (3, 1)),
         home=np.zeros(3),
         units={"coordinate": "-", "output": "-", "input": "N m"},
-        description="rigid spacecraft attitude, modified Rodrigues parameters, 3 torques",
+        description=SUMMARIES["spacecraft"][1],
     )
 
 
@@ -56,7 +65,7 @@ def maglev() -> System:
         joint_limits=np.array([[0.002, 0.025]]),  # the magnet's face, and where it lets go
         home=np.array([z0]),
         units={"coordinate": "m", "output": "m", "input": "A^2"},
-        description="magnetic levitation of a ball, force k i^2 / z^2, 0 <= i <= 2 A",
+        description=SUMMARIES["maglev"][1],
     )
 
 
@@ -80,7 +89,7 @@ def fivebar() -> System:
         joint_limits=np.array([[1.4, 2.4], [0.74, 1.74]]),
         home=np.array([2.0, np.pi - 2.0]),
         units={"coordinate": "rad", "output": "m", "input": "N m"},
-        description="planar five-bar parallel linkage, its end point the output, 2 motors",
+        description=SUMMARIES["fivebar"][1],
     )
 
 
