@@ -18,10 +18,10 @@ from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError
 from varigain.plant.plant import Plant
 from varigain.scenario.build import _gains
+from varigain.scenario.build import _trajectory as _arm_trajectory
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
     SCHEMA,
-    TRAJECTORY_KEYS,
     _check_name,
     _check_table,
     _describe,
@@ -33,7 +33,7 @@ from varigain.sim.simulate import check_records_fit
 from varigain.systems import ActuatorLimits, OutputTask, System, load_file
 from varigain.systems.functions import SIGNATURES
 from varigain.systems.shipped import SYSTEMS
-from varigain.trajectories import Trajectory, hold, min_jerk
+from varigain.trajectories import Trajectory
 
 _POS, _ANY = "> 0", ""
 
@@ -298,12 +298,11 @@ def _symbolic(raw: dict[str, Any], path: Path) -> System:
         raise ConfigError(f"system.{extra[0]} does not apply to a SymPy model (it names its "
                           "functions itself)")  # fmt: skip
     optional: dict[str, Any] = {}
-    from varigain.systems.symbolic import symbol_names
+    if "q_lower" in raw or "q_upper" in raw:  # the region needs n: the coordinates' count
+        from varigain.systems.symbolic import symbol_names
 
-    n = len(raw["coordinates"]) if "coordinates" in raw else len(symbol_names(path)[0])
-    region = _region(raw, n)
-    if region is not None:
-        optional["joint_limits"] = region
+        n = len(raw["coordinates"]) if "coordinates" in raw else len(symbol_names(path)[0])
+        optional["joint_limits"] = _region(raw, n)
     if "home" in raw:
         optional["home"] = np.array(raw["home"], float)
     return _wrap("system", lambda: System.from_sympy(
@@ -340,20 +339,11 @@ def _limited(system: System, raw: dict[str, Any]) -> System:
 
 
 def _trajectory(t: dict[str, Any]) -> Trajectory:
-    kind = t["kind"]
-    if kind not in ("hold", "min_jerk"):
+    """The arms' trajectory builder, for the kinds a system's reference takes."""
+    if t["kind"] not in ("hold", "min_jerk"):
         raise ConfigError(f"trajectory.kind: a system's reference is 'hold' or 'min_jerk'; got "
-                          f"{kind!r}")  # fmt: skip
-    for key in TRAJECTORY_KEYS[kind]:
-        if key not in t:
-            raise ConfigError(f"trajectory.{key} is required for kind {kind!r}; it is missing")
-    given = {k: v for k, v in t.items() if k != "kind"}
-    if kind == "hold":
-        if set(given) - {"point"}:
-            raise ConfigError(f"trajectory: kind 'hold' takes point only; got "
-                              f"{', '.join(sorted(given))}")  # fmt: skip
-        return _wrap("trajectory", lambda: hold(given["point"]))
-    return _wrap("trajectory", lambda: min_jerk(**given))
+                          f"{t['kind']!r}")  # fmt: skip
+    return _arm_trajectory(t)
 
 
 #: Points of the reference the path check follows, spread over the run.

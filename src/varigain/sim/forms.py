@@ -232,16 +232,15 @@ def system_loop(model: System, plant: System) -> types.ModuleType:
 def _system_hooks(model_actuated: bool, plant_actuated: bool) -> str:
     """The hooks of a system's loop: its terms, and its inputs through G(q) (if it has one)."""
     out = []
-    for hook, which, params in (("model_terms", "_MODEL", "chain"),
-                                ("plant_terms", "_PLANT", "chain")):  # fmt: skip
+    for hook, which in (("model_terms", "_MODEL"), ("plant_terms", "_PLANT")):
         for role in ("inertia", "bias", "output", "actuation"):
             out.append(f"{which}_{role} = {which}.get({role!r})\n")
         out.append(
             f"\n\n@njit(cache=True, inline='always')\n"
             f"def {hook}(chain, task, q, qd, ws, out):  # noqa: ARG001\n"
-            f"    {which}_inertia({params}.params, q, out.M)\n"
-            f"    {which}_bias({params}.params, q, qd, out.c)\n"
-            f"    {which}_output({params}.params, q, qd, out.p, out.J, out.jdqd)\n\n"
+            f"    {which}_inertia(chain.params, q, out.M)\n"
+            f"    {which}_bias(chain.params, q, qd, out.c)\n"
+            f"    {which}_output(chain.params, q, qd, out.p, out.J, out.jdqd)\n\n"
         )
     to_inputs = ("    _MODEL_actuation(control.model.params, q, gq)\n"
                  "    _system.solve_in_place(gq, tcmd)\n") if model_actuated else ""  # fmt: skip

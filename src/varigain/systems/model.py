@@ -204,11 +204,10 @@ class System:
             outputs: the names of y; None: y1, y2, ...
             **fields: the other fields of :class:`System`, and ``name`` (default: the stem).
         """
-        from varigain.systems.symbolic import load_symbolic, symbol_names
+        from varigain.systems.symbolic import load_symbolic
 
         path = Path(path)
-        functions = load_symbolic(path)
-        q_names, m = symbol_names(path)
+        functions, q_names, m = load_symbolic(path)
         fields.setdefault("name", path.stem)
         coords = tuple(q_names if coordinates is None else coordinates)
         outs = tuple(outputs) if outputs is not None else tuple(f"y{r + 1}" for r in range(m))
@@ -422,7 +421,7 @@ def _run_written(system: System, p: np.ndarray, q: np.ndarray, qd: np.ndarray) -
     outs: dict[str, tuple[np.ndarray, ...]] = {}
     for name, fn in system.functions.python.items():
         arrays = tuple(np.full(s, np.nan) for s in shapes[name])
-        args = (p, q.copy(), qd.copy()) if name in ("bias", "output") else (p, q.copy())
+        args = _arguments(name, p, q, qd)
         try:
             fn(*args, *arrays)
         except NumbaError as exc:  # a helper of the file, compiled as it was called
@@ -445,6 +444,11 @@ def _run_written(system: System, p: np.ndarray, q: np.ndarray, qd: np.ndarray) -
                                  f"{qd.tolist()} (got {arr[where]})")  # fmt: skip
         outs[name] = arrays
     return outs
+
+
+def _arguments(name: str, p: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple:
+    """The inputs of the function ``name`` (:data:`SIGNATURES`), copies of the state's."""
+    return (p, q.copy(), qd.copy()) if name in ("bias", "output") else (p, q.copy())
 
 
 def _labels(name: str) -> tuple[str, ...]:
@@ -507,7 +511,7 @@ def _check_compiled(system: System, p: np.ndarray, q: np.ndarray, qd: np.ndarray
                     outs: dict) -> None:  # fmt: skip
     for name, fn in system.functions.compiled.items():
         arrays = tuple(np.zeros_like(a) for a in outs[name])
-        args = (p, q.copy(), qd.copy()) if name in ("bias", "output") else (p, q.copy())
+        args = _arguments(name, p, q, qd)
         try:
             fn(*args, *arrays)
         except Exception as exc:  # noqa: BLE001 -- numba's typing or lowering errors

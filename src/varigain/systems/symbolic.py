@@ -21,13 +21,11 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from varigain.errors import ModelError
-from varigain.jit.cache import cache_dir
+from varigain.jit.cache import _write_once
 from varigain.systems.functions import Functions, load_file
 
 
@@ -55,24 +53,23 @@ def symbol_names(path: Path) -> tuple[list[str], int]:
     return [str(s) for s in made["q"]], len(list(made["y"]))
 
 
-def load_symbolic(path: Path) -> Functions:
+def load_symbolic(path: Path) -> tuple[Functions, list[str], int]:
     """The functions of the SymPy model in ``path`` (its ``model()``), printed and loaded.
+
+    Returns them with the names of the model's q symbols and its number of outputs, so that
+    the user's file runs once.
 
     Raises:
         ModelError: SymPy is not installed, the file cannot be run, or its model is not one.
     """
-    source = model_source(_model_of(path), path.name)
+    made = _model_of(path)
+    source = model_source(made, path.name)
     digest = hashlib.sha256(source.encode()).hexdigest()[:20]
-    folder = cache_dir() / "systems"
-    target = folder / f"sympy_{path.stem}_{digest}.py"
-    if not (target.is_file() and target.read_text() == source):
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(source)
-        os.replace(tmp, target)  # whole or not at all
+    # written as the loops' generated modules are: once, whole, in this user's cache folder
+    target = _write_once(f"sympy_{path.stem}_{digest}", source)
     functions = load_file(target)
-    return Functions(functions.python, functions.compiled, functions.digest, path.name)
+    named = Functions(functions.python, functions.compiled, functions.digest, path.name)
+    return named, [str(s) for s in made["q"]], len(list(made["y"]))
 
 
 def model_source(made: Any, origin: str) -> str:
