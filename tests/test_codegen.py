@@ -32,7 +32,7 @@ def _terms(fn, robot, q, qd, task=None):
     task = robot.tool_point() if task is None else task
     n, m = robot.dof, task.rows.shape[0]
     out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m), np.zeros((m, n)),
-                     np.zeros(m), np.eye(3))  # fmt: skip
+                     np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
     fn(robot.kernel_data(), task, q, qd, kernels.workspace(n), out)
     return out
 
@@ -53,11 +53,11 @@ def test_chain_terms_runs_on_intervals_as_its_contract_says(name):
     compiled = _terms(kernels.chain_terms, robot, q, qd)
     boxed = [np.array([Interval(v) for v in x], dtype=object) for x in (q, qd)]
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
-                       ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
+                       ((n, n), n, n, m, (m, n), m, (3, 3), (0, 0))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
     trace.chain_terms_twin()(robot.kernel_data(), robot.tool_point(), *boxed, ws, out)
     for field, exact, box in zip(ModelTerms._fields, compiled, out, strict=True):
-        if field == "R":  # only a pose task's kernel writes R
+        if field in ("R", "G"):  # only a pose task's kernel writes R; an arm has no G
             continue
         lows = np.vectorize(lambda b: float(Interval._of(b).lo))(box)
         highs = np.vectorize(lambda b: float(Interval._of(b).hi))(box)
@@ -102,7 +102,7 @@ def test_the_traced_fallback_computes_the_generic_kernel(name, monkeypatch, tmp_
         # the kernel's own operations in its order; folded constant products may round
         # differently, so not bit for bit in general
         for x, y in zip(a, b, strict=True):
-            assert np.allclose(x, y, rtol=1e-13, atol=1e-13 * max(np.abs(y).max(), 1.0))
+            assert np.allclose(x, y, rtol=1e-13, atol=1e-13 * max(np.abs(y).max(initial=0), 1.0))
 
 
 def test_polynomials_cancel_what_vanishes_and_drop_rounding_residue():
@@ -406,7 +406,7 @@ def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame
         x = _terms(generated, robot, q, qd, b.data())
         y = _terms(kernels.chain_terms, robot, q, qd, b.data())
         for u, v in zip(x, y, strict=True):
-            assert np.allclose(u, v, rtol=1e-13, atol=1e-13 * max(np.abs(v).max(), 1.0))
+            assert np.allclose(u, v, rtol=1e-13, atol=1e-13 * max(np.abs(v).max(initial=0), 1.0))
 
 
 def test_a_chain_longer_than_any_measured_runs_the_generic_loop_and_says_why():
@@ -451,6 +451,7 @@ def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
         "inertia_solve",
         "task_inverse",
         "dimensions",
+        "actuation_size",
         "deliver",
         "stage_force",
     }

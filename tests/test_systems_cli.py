@@ -123,7 +123,7 @@ def test_a_users_model_file_runs_from_a_scenario_beside_it(tmp_path, capsys):
         (("kind = \"min_jerk\"", "kind = \"circle\""),
          "a system's reference is 'hold' or 'min_jerk'"),
         (("kmax = 2.0", "kv = 2.0"), "controllers.tanh.kv applies to constant gains only"),
-        (("kmax = 2.0", "a_max = \"drives\""), "controllers.tanh.a_max = 'drives' takes an arm's"),
+        (("kmax = 2.0", "a_max = \"auto\""), "controllers.tanh.a_max = 'auto' takes an arm's"),
     ],
 )  # fmt: skip
 def test_bad_system_scenarios_exit_2_and_write_nothing(tmp_path, capsys, edit, message):

@@ -72,6 +72,9 @@ class ModelTerms(NamedTuple):
     J: Matrix  # (m, n) task Jacobian [m/rad; orientation rows 1]
     jdqd: Vector  # (m,) Jdot qd [m/s^2; orientation rows rad/s^2]
     R: Matrix  # (3, 3) the tool's orientation in the task frame, R_f^T R (a pose's only)
+    # (n, n) a system's actuation map G(q) (M qdd + h = G u, varigain.systems) [-]; (0, 0)
+    # for an arm, whose drives deliver the joint torques, and for a system without one
+    G: Matrix
 
 
 class LawWork(NamedTuple):

@@ -181,11 +181,10 @@ def _run_system(args: argparse.Namespace, doc: dict[str, Any]) -> int:
 
 def _design_system(args: argparse.Namespace, doc: dict[str, Any]) -> int:
     from varigain.app import system_design
-    from varigain.control.gains import SATURATING
     from varigain.scenario.system import build_system
 
     exp = build_system(doc)
-    names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
+    names = system_design.designable(exp)
     name = args.controller or (names[0] if names else "")
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     say(f"system {exp.system.name}: designing k_max of {name or '(none)'} from the input limits")

@@ -45,6 +45,11 @@ STRIDE, BASE_STATES, PERTURBED = 10, 500, 4
 BISECTIONS = 12
 
 
+def designable(exp: SystemExperiment) -> list[str]:
+    """The controllers whose k_max a design can find: saturating, not a drives law."""
+    return [c.name for c in exp.controllers if c.gains.kind == SATURATING and c.room is None]
+
+
 def design(exp: SystemExperiment, name: str, margin: float = 0.05,
            speed_margin: float = 0.2, progress: Any = print) -> dict[str, Any]:  # fmt: skip
     """The largest common k_max of controller ``name`` whose inputs stay within the limits.
@@ -62,10 +67,11 @@ def design(exp: SystemExperiment, name: str, margin: float = 0.05,
             leave no room even at k_max -> 0 (the reference's own acceleration is too much).
     """
     picked = [c for c in exp.controllers if c.name == name]
-    if not picked or picked[0].gains.kind != SATURATING:
-        names = [c.name for c in exp.controllers if c.gains.kind == SATURATING]
+    fixed = designable(exp)
+    if not picked or name not in fixed:
         raise ConfigError(f"--controller {name!r}: expected a saturating controller of the "
-                          f"scenario ({', '.join(names) or 'it has none'})")  # fmt: skip
+                          "scenario with a fixed k_max (a drives law's follows the room at "
+                          f"each sample): {', '.join(fixed) or 'it has none'}")  # fmt: skip
     c = picked[0]
     kp, m = c.gains.kp, len(exp.system.outputs)
     lo, hi = exp.system.drives.lower, exp.system.drives.upper

@@ -118,6 +118,36 @@ def _metrics(exp: SystemExperiment, controller: Any, res: Result) -> dict[str, A
         "cross_track": _cross_track(res),
         "gain_kind": "saturating" if controller.gains.kind == SATURATING else "constant",
         "real_time_factor": float(res.real_time_factor),
+        **({} if controller.room is None else {"drives_law": _room_check(exp, controller, res)}),
+    }
+
+
+def _room_check(exp: SystemExperiment, controller: Any, res: Result) -> dict[str, Any]:
+    """Whether each sample of a drives law kept to the room the input limits left it.
+
+    Where the room w_i s* admits the sample's k_max (k + 2 sqrt(k) <= w_i s*, eq. 11 with
+    v_0 = sqrt(k_max / k_p); not where k_max's floor binds or the reference alone does not
+    fit), the feedback |a - (xdd_o - d^)| must lie within k + 2 sqrt(k) and the commanded
+    inputs within the window the utilisation u leaves, z + u ([lower, upper] - z), z the
+    box's point nearest zero (:meth:`varigain.systems.ActuatorLimits.room_rows`).
+    """
+    limits, u = exp.system.drives, controller.room.utilisation
+    z = np.clip(0.0, limits.lower, limits.upper)
+    lo, hi = z + u * (limits.lower - z), z + u * (limits.upper - z)
+    kmax = res.kmax
+    bound = kmax + 2.0 * np.sqrt(kmax)
+    admits = np.all(bound <= res.room * (1 + 1e-9), axis=1)
+    feedback = np.abs(res.accel_cmd - res.xdd_ref + res.disturbance)
+    excess = np.maximum(np.maximum(lo - res.tau_cmd, res.tau_cmd - hi), 0.0) / (hi - lo)
+    kept = admits.any()
+    return {
+        "utilisation": u,
+        "window": [lo.tolist(), hi.tolist()],
+        "kmax_range": [kmax.min(axis=0).tolist(), kmax.max(axis=0).tolist()],
+        "samples": int(len(admits)),
+        "samples_admitted": int(admits.sum()),
+        "worst_feedback_ratio": float((feedback / bound)[admits].max()) if kept else None,
+        "worst_input_excess": float(excess[admits].max()) if kept else None,
     }
 
 
@@ -224,6 +254,9 @@ def render(exp: SystemExperiment, summary: dict[str, Any], checks: dict[str, Any
     for c in exp.controllers:
         mc = ms[c.name]
         kmax = _vec(c.gains.params[1]) if c.gains.kind == SATURATING else "-"
+        if c.room is not None:
+            lo_k, hi_k = mc["drives_law"]["kmax_range"]
+            kmax = f"{_vec(lo_k)} to {_vec(hi_k)}, from the room"
         out.append(f"| {c.name} | {mc['gain_kind']} | {_vec(c.gains.kp)} | {kmax} | "
                    f"{_vec(mc['rms_error'])} | {_vec(mc['steady_rms_error'])} | "
                    f"{_vec(mc['peak_input_commanded'])} | {100 * mc['saturated_fraction']:.3g} % "
@@ -260,6 +293,9 @@ def _claims(exp: SystemExperiment, ms: dict[str, Any], checks: dict[str, Any]) -
     constant = [c for c in exp.controllers if c.gains.kind != SATURATING]
     for c in saturating:
         mc = ms[c.name]
+        if c.room is not None:
+            claim(_room_claim(c.name, mc["drives_law"]))
+            continue
         peak, bound = np.array(mc["peak_feedback_accel"]), np.array(mc["feedback_bound"])
         within = bool(np.all(peak <= bound * (1 + 1e-9)))
         claim(f"*{c.name}'s saturating gains bound the feedback acceleration* |K_p e + K_v ed| "
@@ -300,3 +336,26 @@ def _claims(exp: SystemExperiment, ms: dict[str, Any], checks: dict[str, Any]) -
                   f"error {_vec(rs)} against {_vec(rc)} (ratio {_vec(rc / np.maximum(rs, 1e-300))}"
                   f"): {_yes(better)}.")  # fmt: skip
     return out
+
+
+def _room_claim(name: str, check: dict[str, Any]) -> str:
+    """The claim of a drives law: each sample's command within the room the limits left."""
+    head = (f"*{name} keeps each sample's command within the room the input limits leave it* "
+            f"(k_max(t) from that room by eq. 11, docs/modelling.md §9.2; k_max ranged over "
+            f"{_vec(check['kmax_range'][0])} to {_vec(check['kmax_range'][1])}).")  # fmt: skip
+    n, kept = check["samples"], check["samples_admitted"]
+    if not kept:
+        return (f"{head} **Not tested here**: the room admitted k_max on none of the {n} "
+                "samples (its floor bound throughout).")  # fmt: skip
+    ratio, excess = check["worst_feedback_ratio"], check["worst_input_excess"]
+    holds = ratio <= 1 + 1e-9 and excess <= 1e-9
+    lo, hi = check["window"]
+    return (
+        f"{head} On the {kept} of {n} samples where the room admitted k_max (on the others, "
+        f"its floor bound or the reference alone did not fit), the feedback |a - xdd_o| stayed "
+        f"within k_max + 2 sqrt(k_max) "
+        f"(worst ratio {ratio:.6g}) and the commanded inputs within the window (lower "
+        f"{_vec(lo)}, upper {_vec(hi)}) that utilisation {check['utilisation']:g} leaves (worst "
+        f"excess {excess:.3g} of its width); criteria: ratio <= 1 + 1e-9, excess <= 1e-9: "
+        f"{_yes(holds)}."
+    )

@@ -45,9 +45,10 @@ CART_ROWS = 18
 #: (POSTURE_ROW), then J times it (TASK_ROW).
 VECTORS = kernels.TASK_INVERSE_SLOTS
 POSTURE_ROW, TASK_ROW = 0, 1
-#: Slot of the drives law's B = M J^-1 (n, m), after the vectors.
+#: Slot of the drives law's B = M J^-1 (n, m), after the vectors; then a system's G(q)^-1.
 B_SLOT = VECTORS + 1
-SCRATCH_SLOTS = VECTORS + 2
+G_SLOT = VECTORS + 2
+SCRATCH_SLOTS = VECTORS + 3
 
 
 @njit(cache=True, inline="always")
@@ -128,7 +129,7 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
                 acc += J[r, i] * f[r]
         tau[i] = acc
     if follows:
-        follow_drives(law, qd, M, cart, work)
+        follow_drives(law, qd, M, terms.G, cart, work)
     return cond
 
 
@@ -143,7 +144,7 @@ def _feedback(kind, shape, params, cart, m):
 
 
 @njit(cache=True, inline="always")
-def follow_drives(law, qd, M, cart, work):
+def follow_drives(law, qd, M, G, cart, work):
     """The drives law (``a_max = "drives"``): k_max from the room the drives leave now.
 
     On entry ``work.tau`` and ``work.y`` are the torque and joint acceleration at a = xdd_o
@@ -152,7 +153,9 @@ def follow_drives(law, qd, M, cart, work):
     whatever the task. The feed-forward loses the disturbance estimate d^
     (:func:`room.observe`, zero without an observer); then the room s* of the box around
     xdd_o - d^, k_max,i(t) by :func:`room.follow_room`, the saturating gains with that k_max
-    and v_0 = sqrt(k_max / k_p), and the torque moved by B (a - xdd_o + d^).
+    and v_0 = sqrt(k_max / k_p), and the torque moved by B (a - xdd_o + d^). A system with
+    an actuation map (``G`` (n, n), not (0, 0)) has its room on u = G^-1 tau
+    (:func:`room.mapped_room`); where G is singular the room is -inf and k_max holds.
     """
     n, m = work.n, work.m
     Jinv, tau, state = work.Jinv, work.tau, work.rule
@@ -168,7 +171,16 @@ def follow_drives(law, qd, M, cart, work):
         cart[DHAT, i] = room.observe(axes, state, law.observer_gain, law.inv_dt, cart[XDOT, i],
                                      i)  # fmt: skip
     _move(work, B, DHAT, -2)  # to the torque at a = xdd_o - d^
-    s = room.drive_room(B[:, :m], tau, law.room_drives, law.utilisation, qd, axes[room.SHAPE])
+    if G.shape[0] == 0:
+        s = room.drive_room(B[:, :m], tau, law.room_drives, law.utilisation, qd,
+                            axes[room.SHAPE])  # fmt: skip
+    else:
+        Ginv = work.scratch[G_SLOT]
+        if kernels.invert(G, work.lu, Ginv) < np.inf:
+            s = room.mapped_room(Ginv, B[:, :m], tau, law.room_drives, law.utilisation, qd,
+                                 axes[room.SHAPE])  # fmt: skip
+        else:
+            s = -np.inf
     for i in range(m):
         cart[ROOM, i] = axes[room.SHAPE, i] * s
         cart[KMAX, i] = room.follow_room(axes, state, s, law.dwell, law.rise, law.rise_budget, i)

@@ -23,6 +23,14 @@ nothing unless its own torque t_j already lies outside its window (then s* = -in
 Torque-limited drives (a URDF's effort limits, :meth:`varigain.robots.Drives.torque_limits`)
 are the same with Km = R = 1 and no voltage limit: a constant window.
 
+A system beyond arms (:mod:`varigain.systems`) bounds its inputs u = G(q)^-1 tau to a box
+[lower, upper], not necessarily symmetric: its rows are those of a torque-limited drive with
+the current limits [lower - z, upper - z] about the OFFSET z, the box's point nearest zero
+(zero itself when the box holds it), so that the utilisation u leaves the window
+[z + u (lower - z), z + u (upper - z)]: a fraction u of each bound's distance from zero
+input. With an actuation map G the rows of the box's image are those of G^-1 B, about
+G^-1 t (:func:`mapped_room`); the same formula then gives s* on the inputs exactly.
+
 The tests compare s* with a linear programme over the box's vertices
 (``scipy.optimize.linprog``) and with the drive model itself at random states.
 """
@@ -38,9 +46,11 @@ from varigain.errors import ConfigError
 from varigain.robots import SerialChain
 
 #: Rows of :attr:`varigain.bundles.LawData.room_drives`, the controller's own drive data:
-#: Km [N m/A], R [ohm], i_max [A], V_max [V] (:meth:`varigain.robots.Drives.as_array`), gear.
-GEAR = 4
-DRIVE_ROWS = 5
+#: Km [N m/A], R [ohm], i_max [A], V_max [V] (:meth:`varigain.robots.Drives.as_array`), gear,
+#: the lower current limit [A] (-i_max for a drive) and the window's offset [N m] (0 for a
+#: drive; a system's, :meth:`varigain.systems.ActuatorLimits.room_rows`).
+GEAR, I_MIN, OFFSET = 4, 5, 6
+DRIVE_ROWS = 7
 #: Rows of :attr:`varigain.bundles.LawData.room_axes`, per task axis: the box's shape w [-],
 #: the cap on k_max and its floor [m/s^2], and the bound on the disturbance estimate [m/s^2].
 SHAPE, CAP, FLOOR, DMAX = range(4)
@@ -61,19 +71,21 @@ STATE_ROWS = 12
 def torque_window(drives, utilisation, qd, j):
     """(T_lo, T_hi) [N m]: the torque drive j can deliver at joint speed ``qd`` [rad/s].
 
-    ``drives`` (DRIVE_ROWS, n): rows Km [N m/A], R [ohm], i_max [A], V_max [V] and the gear
-    ratio. Past the speed at which the back-EMF leaves the supply less than R i_max, the
+    ``drives`` (DRIVE_ROWS, n): rows Km [N m/A], R [ohm], i_max [A], V_max [V], the gear
+    ratio, the lower current limit (-i_max for a drive) and the window's offset (zero for a
+    drive). Past the speed at which the back-EMF leaves the supply less than R i_max, the
     window is empty (T_lo > T_hi): no torque of either sign is in reach, and the room is
     negative.
     """
     km, res, imax, vmax = drives[0, j], drives[1, j], drives[2, j], drives[3, j]
     gk = drives[GEAR, j] * km
     emf = gk * qd
-    i_lo = max(-utilisation * imax, (-utilisation * vmax - emf) / res)
+    i_lo = max(utilisation * drives[I_MIN, j], (-utilisation * vmax - emf) / res)
     i_hi = min(utilisation * imax, (utilisation * vmax - emf) / res)
+    centre = drives[OFFSET, j]
     if gk >= 0.0:
-        return gk * i_lo, gk * i_hi
-    return gk * i_hi, gk * i_lo
+        return centre + gk * i_lo, centre + gk * i_hi
+    return centre + gk * i_hi, centre + gk * i_lo
 
 
 @njit(cache=True, inline="always")
@@ -101,6 +113,35 @@ def drive_room(B, t, drives, utilisation, qd, shape):
         for i in range(m):
             spread += abs(B[j, i]) * shape[i]
         left = min(hi - t[j], t[j] - lo)
+        if spread > 0.0:
+            best = min(best, left / spread)
+        elif left < 0.0:
+            best = -np.inf
+    return best
+
+
+@njit(cache=True, inline="always")
+def mapped_room(Ginv, B, t, drives, utilisation, qd, shape):
+    """s* of :func:`drive_room` for windows on u = G^-1 tau: the rows of G^-1 B about G^-1 t.
+
+    ``Ginv`` (n, n): a system's G(q)^-1 (:mod:`varigain.systems`); the other arguments as
+    :func:`drive_room`'s, ``drives`` a system's rows (:func:`drive_rows`). O(n^2 m), no
+    allocation.
+    """
+    n, m = B.shape[0], B.shape[1]
+    best = np.inf
+    for k in range(n):
+        lo, hi = torque_window(drives, utilisation, qd[k], k)
+        centre = 0.0
+        for j in range(n):
+            centre += Ginv[k, j] * t[j]
+        spread = 0.0
+        for i in range(m):
+            v = 0.0
+            for j in range(n):
+                v += Ginv[k, j] * B[j, i]
+            spread += abs(v) * shape[i]
+        left = min(hi - centre, centre - lo)
         if spread > 0.0:
             best = min(best, left / spread)
         elif left < 0.0:
@@ -287,11 +328,17 @@ class DriveRoom:
 def drive_rows(robot: SerialChain) -> np.ndarray:
     """``robot``'s drive data as the kernels read them, (DRIVE_ROWS, n).
 
-    Rows Km, R, i_max, V_max and the gear ratio; a ConfigError for a robot without drives.
+    Rows Km, R, i_max, V_max, the gear ratio, -i_max and a zero offset; a ConfigError for a
+    robot without drives. A system's input limits (:class:`varigain.systems.ActuatorLimits`) give
+    their own rows (:meth:`~varigain.systems.ActuatorLimits.room_rows`).
     """
     if robot.drives is None:
         raise ConfigError(f"the drives law needs drive data; robot {robot.name!r} has none")
-    return np.vstack([robot.drives.as_array(), np.asarray(robot.gear, float)])
+    own = getattr(robot.drives, "room_rows", None)
+    if own is not None:
+        return own()
+    rows = robot.drives.as_array()
+    return np.vstack([rows, np.asarray(robot.gear, float), -rows[2], np.zeros(robot.dof)])
 
 
 @njit(cache=True, inline="always")

@@ -64,7 +64,7 @@ def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
     q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
     k, n, m = len(q), robot.dof, len(robot.workspace_axes)
     t = ModelTerms(np.zeros((k, n, n)), np.zeros((k, n)), np.zeros((k, n)), np.zeros((k, m)),
-                   np.zeros((k, m, n)), np.zeros((k, m)), np.eye(3))  # fmt: skip
+                   np.zeros((k, m, n)), np.zeros((k, m)), np.eye(3), np.zeros((0, 0)))  # fmt: skip
     if k:
         _terms_at(robot.kernel_data(), robot.tool_point(), np.ascontiguousarray(q),
                   np.ascontiguousarray(qd), t)  # fmt: skip
@@ -83,19 +83,19 @@ def sampled(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> Demand:
 def _terms_at(chain, rows, q, qd, stack):
     """:func:`kernels.chain_terms` at each state (q[k], qd[k]) into row k of ``stack``.
 
-    ``stack``: a ModelTerms whose arrays have a leading axis of states (R shared).
+    ``stack``: a ModelTerms whose arrays have a leading axis of states (R and G shared).
     """
     ws = kernels.workspace(q.shape[1])
     for k in range(q.shape[0]):
         out = ModelTerms(stack.M[k], stack.c[k], stack.g[k], stack.p[k], stack.J[k],
-                         stack.jdqd[k], stack.R)  # fmt: skip
+                         stack.jdqd[k], stack.R, stack.G)  # fmt: skip
         kernels.chain_terms(chain, rows, q[k], qd[k], ws, out)
 
 
 def _run_twin(robot: SerialChain, q: np.ndarray, qd: np.ndarray) -> ModelTerms:
     n, m = robot.dof, len(robot.workspace_axes)
     out = ModelTerms(*(np.empty(shape, dtype=object) for shape in
-                       ((n, n), n, n, m, (m, n), m, (3, 3))))  # fmt: skip
+                       ((n, n), n, n, m, (m, n), m, (3, 3), (0, 0))))  # fmt: skip
     ws = np.empty(kernels.STRIDE * n, dtype=object)
     chain_terms_twin()(robot.kernel_data(), robot.tool_point(), q, qd, ws, out)
     return out
@@ -130,7 +130,7 @@ def _outputs(robot: SerialChain, boxes: np.ndarray) -> list[ModelTerms]:
         over, at_c = _run_twin(robot, qb, qd), _run_twin(robot, qc, qd)
         fields = []
         for key, a, c in zip(ModelTerms._fields, over, at_c, strict=True):
-            if key == "R":  # a pose's orientation, which the design does not cover
+            if key in ("R", "G"):  # a pose's orientation (not covered), an arm's empty G
                 fields.append(a)
                 continue
             t = np.empty(a.shape, dtype=object)

@@ -147,7 +147,7 @@ def _run(
     out = ModelTerms(
         np.zeros((n, n), dtype=object), np.zeros(n, dtype=object), np.zeros(n, dtype=object),
         np.zeros(m, dtype=object), np.zeros((m, n), dtype=object), np.zeros(m, dtype=object),
-        np.zeros((3, 3), dtype=object),
+        np.zeros((3, 3), dtype=object), np.zeros((0, 0), dtype=object),
     )  # fmt: skip
     ws = np.zeros(kernels.STRIDE * n, dtype=object)
     chain_terms(chain, task, q, qd, ws, out)  # type: ignore[operator]

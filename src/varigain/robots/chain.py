@@ -398,7 +398,7 @@ class SerialChain:
         qv = self.joint_vector("q", q)
         qdv = np.zeros(n) if qd is None else self.joint_vector("qd", qd)
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                         np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
         kernels.chain_terms(self.kernel_data(), rows, qv, qdv, kernels.workspace(n), out)
         return out
 
@@ -487,3 +487,5 @@ class DynamicsTerms:
     J: np.ndarray
     jdqd: np.ndarray
     R: np.ndarray  # a pose task's tool orientation in its task frame (identity otherwise)
+    # a system's actuation map G(q) (varigain.systems); (0, 0) for an arm and where there is none
+    G: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))

@@ -17,7 +17,7 @@ from varigain.control.controller import Controller
 from varigain.control.impedance import TABLE1, Impedance
 from varigain.errors import ConfigError
 from varigain.plant.plant import Plant
-from varigain.scenario.build import _gains
+from varigain.scenario.build import _ROOM_KEYS, _gains, _room
 from varigain.scenario.build import _trajectory as _arm_trajectory
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
@@ -68,9 +68,16 @@ SYSTEM_SCHEMA: dict[str, Any] = {
 }  # fmt: skip
 SYSTEM_CONTROLLER: dict[str, Any] = {
     k: CONTROLLER_SCHEMA[k]
-    for k in ("gains", "kp", "kv", "kmax", "shape", "velocity_scale", "impedance")
+    for k in ("gains", "kp", "kv", "kmax", "shape", "velocity_scale", "impedance", *_ROOM_KEYS)
 }
-SYSTEM_CONTROLLER["a_max"] = ("vector", _POS, "a_max of eq. (11), in the output's units /s^2")
+SYSTEM_CONTROLLER["a_max"] = (
+    "vector_or_auto", _POS, "a_max of eq. (11), in the output's units /s^2, or 'drives': k_max "
+    "follows the room the input limits leave at each sample")  # fmt: skip
+SYSTEM_CONTROLLER["utilisation"] = (
+    "float",
+    _POS,
+    "the fraction of each input's range the drives law may use (default 0.9)",
+)
 
 
 @dataclass(frozen=True)
@@ -188,11 +195,15 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
     controllers = []
     for cname, cdoc in controllers_doc.items():
         _check_name(cname, f"controllers.{cname}")
-        if isinstance(cdoc, dict) and cdoc.get("a_max") in ("drives", "auto"):
-            raise ConfigError(f"controllers.{cname}.a_max = {cdoc['a_max']!r} takes an arm's "
-                              "drives; a system's law takes kmax or a numeric a_max (varigain "
-                              "design finds the largest k_max its limits allow)")  # fmt: skip
+        if isinstance(cdoc, dict) and cdoc.get("a_max") == "auto":
+            raise ConfigError(f"controllers.{cname}.a_max = 'auto' takes an arm's certified "
+                              "design; a system's law takes kmax, a numeric a_max or 'drives' "
+                              "(varigain design samples the largest k_max its limits "
+                              "allow)")  # fmt: skip
         c = _check_table(SYSTEM_CONTROLLER, cdoc, f"controllers.{cname}", m, n)
+        if "utilisation" in c and c.get("a_max") != "drives":
+            raise ConfigError(f"controllers.{cname}.utilisation applies to a_max = 'drives' "
+                              "only; remove it or set a_max = 'drives'")  # fmt: skip
         if only and cname not in only:
             continue
         own = c.get("impedance", {})
@@ -203,8 +214,17 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
                                                           "damping": impedance.damping,
                                                           "stiffness": impedance.stiffness},
                                                        **mats}))  # fmt: skip
-        # the arms' gains from a controller's table (a_max = 'drives' was refused above)
-        controllers.append(Controller(cname, _gains(cname, c, xdd0, m, {}), ctl_imp))
+        # the arms' gains and drives law from a controller's table, the room on the inputs
+        # the governor's margin is in m/s^2 by default, an arm's unit: a system's law slows its
+        # reference only when asked, with a margin in the output's units
+        own_room = {"governor": False, **c} if c.get("a_max") == "drives" else c
+        room = _room(cname, own_room, m, {"utilisation": c.get("utilisation", 0.9)})
+        if room is not None:
+            _wrap(
+                f"controllers.{cname}.a_max",
+                lambda room=room: room.law_fields(system, settings.control_period),
+            )
+        controllers.append(Controller(cname, _gains(cname, c, xdd0, m, {}), ctl_imp, room=room))
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 0.5 * settings.horizon)
     if steady_start >= settings.horizon:

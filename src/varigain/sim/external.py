@@ -271,7 +271,7 @@ class SteppedPlant:
         self.substeps = int(substeps)
         self._plant = one_type(plant_data(plant, robot.kernel_data(), task.data(), 1.0))
         terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                           np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                           np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
         self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m))
         self.q, self.qd = np.zeros(n), np.zeros(n)
 

@@ -235,13 +235,21 @@ def _system_hooks(model_actuated: bool, plant_actuated: bool) -> str:
     for hook, which in (("model_terms", "_MODEL"), ("plant_terms", "_PLANT")):
         for role in ("inertia", "bias", "output", "actuation"):
             out.append(f"{which}_{role} = {which}.get({role!r})\n")
+        # the model's G(q) for the drives law's room on the inputs (law.follow_drives)
+        own_map = (f"    {which}_actuation(chain.params, q, out.G)\n"
+                   if hook == "model_terms" and model_actuated else "")  # fmt: skip
         out.append(
             f"\n\n@njit(cache=True, inline='always')\n"
             f"def {hook}(chain, task, q, qd, ws, out):  # noqa: ARG001\n"
             f"    {which}_inertia(chain.params, q, out.M)\n"
             f"    {which}_bias(chain.params, q, qd, out.c)\n"
-            f"    {which}_output(chain.params, q, qd, out.p, out.J, out.jdqd)\n\n"
+            f"    {which}_output(chain.params, q, qd, out.p, out.J, out.jdqd)\n" + own_map + "\n"
         )
+    out.append(
+        "\n@njit(cache=True, inline='always')\n"
+        "def actuation_size(n):  # noqa: ARG001\n"
+        + f"    return {'n' if model_actuated else '0'}\n\n"
+    )
     to_inputs = ("    _MODEL_actuation(control.model.params, q, gq)\n"
                  "    _system.solve_in_place(gq, tcmd)\n") if model_actuated else ""  # fmt: skip
     out.append(

@@ -97,6 +97,16 @@ def dimensions(q0, task):
 
 
 @njit(cache=True, inline="always")
+def actuation_size(n):  # noqa: ARG001 -- a system's form returns n
+    """The size of the actuation map G(q) in the model's terms: 0, none for an arm.
+
+    An arm's drives deliver the joint torques; a system with an actuation map
+    (:mod:`varigain.systems`) fills its G(q) with its terms, for the drives law's room.
+    """
+    return 0
+
+
+@njit(cache=True, inline="always")
 def deliver(control, plant, tcmd, q, qd, gq, drive):
     """The drives' output for the law's command ``tcmd`` at the sample (q, qd), into ``drive``.
 
@@ -235,15 +245,17 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     n, m = dimensions(q, task)
     steps = t_out.shape[0] - 1  # the window's last row
     ws = kernels.workspace(n)
+    na = actuation_size(n)
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                       np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                       np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((na, na)))  # fmt: skip
     # the plant's terms: the controller's arrays themselves when its model is the plant's, so
     # that the sampled terms serve the first Runge-Kutta stage too
     if shared:
         pterms = terms
     else:
         pterms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                            np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                            np.zeros((m, n)), np.zeros(m), np.eye(3),
+                            np.zeros((0, 0)))  # fmt: skip
     pp, pJ = pterms.p, pterms.J
     work = LawWork(n, m, np.zeros((n, 2 * n)), np.zeros((law.SCRATCH_SLOTS, n, n)),
                    np.zeros((n, m)), np.zeros(n), np.zeros((law.CART_ROWS, m)),

@@ -355,7 +355,7 @@ def _condition(control: ControlData, q: np.ndarray) -> float:
     """The law's cond_F of J at q: |J|_F |J^-1|_F, or |J|_F |J#|_F for a redundant arm."""
     n, m = q.shape[0], control.task.rows.shape[0]
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                       np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                       np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
     kernels.chain_terms(control.model, control.task, q, np.zeros(n), kernels.workspace(n), terms)
     if n == m:
         return float(kernels.invert(terms.J, np.zeros((n, 2 * n)), np.zeros((n, n))))

@@ -45,7 +45,8 @@ def step_data(robot: SerialChain, controller: Controller, trajectory: Trajectory
     control = ControlData(robot.kernel_data(), task.data(), True, law_data, disc.phi,
                           disc.gamma)  # fmt: skip
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                       np.zeros((m, n)), np.zeros(m), np.zeros((3, 3)))  # fmt: skip
+                       np.zeros((m, n)), np.zeros(m), np.zeros((3, 3)),
+                       np.zeros((0, 0)))  # fmt: skip
     work = LawWork(n, m, np.zeros((n, 2 * n)), np.zeros((law.SCRATCH_SLOTS, n, n)),
                    np.zeros((n, m)), np.zeros(n), np.zeros((law.CART_ROWS, m)), np.zeros(n),
                    controller.initial_law_state())  # fmt: skip

@@ -67,6 +67,26 @@ class ActuatorLimits:
         """Rows (lower, upper), shape (2, n), as the loop reads them."""
         return np.vstack([self.lower, self.upper])
 
+    def room_rows(self) -> np.ndarray:
+        """The rows the drives law reads (:func:`varigain.control.room.drive_rows`).
+
+        A torque-limited drive per input (Km = R = gear = 1, no voltage limit) with the
+        current limits [lower - z, upper - z] about an offset z, the box's point nearest zero:
+        the law's utilisation u keeps each input within z + u (lower - z) .. z + u (upper - z),
+        a fraction u of each bound's distance from zero input (for u = i^2 in [0, 4], [0, 4u]).
+        A ConfigError where an input has no bound: the law's room needs both.
+        """
+        open_ = ~(np.isfinite(self.lower) & np.isfinite(self.upper))
+        if open_.any():
+            j = int(np.argmax(open_))
+            raise ConfigError(f"the drives law needs a lower and an upper limit on every input; "
+                              f"input {j} has [{self.lower[j]:g}, {self.upper[j]:g}]")  # fmt: skip
+        n = self.lower.shape[0]
+        z = np.clip(0.0, self.lower, self.upper)
+        ones = np.ones(n)
+        return np.vstack([ones, ones, self.upper - z, np.full(n, np.inf), ones,
+                          self.lower - z, z])  # fmt: skip
+
 
 @dataclass(frozen=True)
 class OutputTask:
@@ -286,7 +306,7 @@ class System:
 
     # -- the Python face ------------------------------------------------------------------
     def kernel_terms(self, rows: TaskData, q: object, qd: object | None = None) -> ModelTerms:
-        """M, h (as c; g is zero), y, J and Jdot qd at one state, from the compiled functions.
+        """M, h (as c; g is zero), y, J, Jdot qd and G (if any) at one state, compiled functions.
 
         Args:
             rows: the task's rows (a system's output function fills all of its outputs).
@@ -296,12 +316,15 @@ class System:
         n, m = self.dof, len(self.outputs)
         qv = _vector(self.name, "q", q, n)
         qdv = np.zeros(n) if qd is None else _vector(self.name, "qd", qd, n)
+        na = n if self.functions.actuated else 0
         out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m), np.eye(3))  # fmt: skip
+                         np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((na, na)))  # fmt: skip
         fns, p = self.functions.compiled, np.array(self.params)
         fns["inertia"](p, qv, out.M)
         fns["bias"](p, qv, qdv, out.c)
         fns["output"](p, qv, qdv, out.p, out.J, out.jdqd)
+        if na:
+            fns["actuation"](p, qv, out.G)
         return out
 
     def output_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
