@@ -196,6 +196,9 @@ def test_a_users_model_file_sweeps(tmp_path, capsys):
     tanh = {r["controllers.tanh.kmax"]: r for r in rows if r["controller"] == "tanh"}
     assert sorted(tanh) == [1.0, 4.0] and all(r["status"] == "ok" for r in rows)
     assert tanh[4.0]["iae_m_s_0"] < tanh[1.0]["iae_m_s_0"]  # integrated |error| of the output
+    # the report gives the errors in the output's unit, which this model does not name, not mm
+    report = (store / "report.md").read_text()
+    assert "steady RMS [-]" in report and "[mm]" not in report
 
 
 def test_set_overrides_a_systems_keys(tmp_path, capsys):

@@ -268,7 +268,8 @@ def _sweep_locked(
             first = invalid[0]
             raise ConfigError(f"every point of the sweep is invalid, e.g. {first.values}: "
                               f"{first.invalid}")  # fmt: skip
-        store = Store.open(path, command, controllers or list(base.get("controllers", {})))
+        store = Store.open(path, command, controllers or list(base.get("controllers", {})),
+                           _error_unit(base))  # fmt: skip
         stored = total - len(todo) - len(invalid)
         progress(f"sweep: {total} points, {stored} already stored, {len(todo)} to run, "
                  f"{len(invalid)} invalid")  # fmt: skip
@@ -292,6 +293,15 @@ def _sweep_locked(
         if closer is not None:
             closer.join()
     return Outcome(total, stored, len(todo), failed, invalid, store)
+
+
+def _error_unit(base: dict[str, Any]) -> str:
+    """The unit of the stored errors: an arm's m, a system's output's (from its model)."""
+    if "system" not in base:
+        return "m"
+    from varigain.scenario.system import build_system
+
+    return build_system(base).system.units.get("output", "-")
 
 
 def _records_fit(base: dict[str, Any], path: Path, points: int) -> None:

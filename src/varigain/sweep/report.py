@@ -74,18 +74,20 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
     lines += [f"{len(df)} stored points ({len(ok)} ok, {len(failed)} failed), "
               f"{len(invalid)} invalid in the last run; swept: "
               f"{', '.join(f'`{k}`' for k in keys) or 'nothing yet'}.", ""]  # fmt: skip
-    figures = _figures(ok, keys, path) if len(ok) else []
+    unit = error_unit(manifest)
+    figures = _figures(ok, keys, path, unit) if len(ok) else []
     for name, caption in figures:
         lines += [f"**{caption}**", "", f"![{name}]({name})", ""]
     rms = _rms_columns(df)
     if len(ok) and keys:
-        lines += wins(df, keys)
+        lines += wins(df, keys, unit)
     if len(ok):
-        lines += ["## Points", "", "| " + " | ".join([*keys, "controller", "steady RMS [mm]",
+        lines += ["## Points", "", "| " + " | ".join([*keys, "controller",
+                                                    f"steady RMS [{unit[1]}]",
                                                     "saturated fraction"]) + " |",
                   "|" + "---|" * (len(keys) + 3)]  # fmt: skip
         for _, r in ok.head(TABLE_ROWS).iterrows():
-            err = ", ".join(f"{1e3 * r[c]:.3g}" for c in rms)
+            err = ", ".join(f"{unit[0] * r[c]:.3g}" for c in rms)
             cells = [*(_fmt(r[k]) for k in keys), r["controller"], err,
                      f"{r['saturated_fraction']:.3g}"]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
@@ -110,7 +112,17 @@ def redraw(path: str | Path, progress: Callable[[str], None] = print) -> Path:
     return out
 
 
-def wins(df: Any, keys: list[str]) -> list[str]:
+def error_unit(manifest: dict[str, Any]) -> tuple[float, str]:
+    """The factor and the label the report shows the stored RMS errors with.
+
+    The store keeps them in the scenario's output unit (its manifest's ``error_unit``, "m" for
+    an arm and for stores made before it was written): an arm's in mm, a system's in its own.
+    """
+    stored = manifest.get("error_unit", "m")
+    return (1e3, "mm") if stored == "m" else (1.0, str(stored))
+
+
+def wins(df: Any, keys: list[str], unit: tuple[float, str] = (1e3, "mm")) -> list[str]:
     """The section "Where each law wins", over the cells (combinations of the swept values).
 
     Per law: the cells where it ran to the end, where it never saturated, where its worst-axis
@@ -149,11 +161,12 @@ def wins(df: Any, keys: list[str]) -> list[str]:
            "steady RMS error of all the laws that ran there, the smallest among those that "
            f"never saturated, and a smaller one than {first}.", "",
            f"| law | ran | never saturated | best | best never saturated | better than {first} "
-           "| median worst-axis steady RMS [mm] |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+           f"| median worst-axis steady RMS [{unit[1]}] |",
+           "|---|---|---|---|---|---|---|"]  # fmt: skip
     for c in ctrls:
         k = tally[c]
         mine = t[(t["controller"] == c) & t["ok"]]["err"]
-        median = f"{1e3 * mine.median():.3g}" if len(mine) else "—"
+        median = f"{unit[0] * mine.median():.3g}" if len(mine) else "—"
         beats = "—" if c == first else str(k["beats"])
         out.append(f"| {c} | {k['ran']} | {k['clean']} | {k['best']} | {k['best_clean']} "
                    f"| {beats} | {median} |")  # fmt: skip
@@ -201,7 +214,8 @@ def _fmt(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, int | float | np.number) else str(v)
 
 
-def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
+def _figures(ok: Any, keys: list[str], path: Path,
+             unit: tuple[float, str]) -> list[tuple[str, str]]:  # fmt: skip
     from varigain.output import plots
 
     axes_keys, by = _layout(ok, keys)
@@ -222,13 +236,13 @@ def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
             for c in ctrls:
                 line = part[part["controller"] == c].sort_values(k)
                 for i, col in enumerate(rms):
-                    axes[i, j].plot(line[k], 1e3 * line[col], marker="o", label=c)
+                    axes[i, j].plot(line[k], unit[0] * line[col], marker="o", label=c)
                     axes[i, j].set_yscale("log")
                 axes[-1, j].plot(line[k], line["saturated_fraction"], marker="o", label=c)
             axes[0, j].set_title(title, fontsize=9)
             axes[-1, j].set_xlabel(k)
         for i, col in enumerate(rms):
-            axes[i, 0].set_ylabel(f"steady RMS, axis {col[-1]} [mm]")
+            axes[i, 0].set_ylabel(f"steady RMS, axis {col[-1]} [{unit[1]}]")
         axes[-1, 0].set_ylabel("saturated fraction")
         axes[0, 0].legend()
         for ax in axes.flat:
@@ -242,7 +256,7 @@ def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
     cmap = plt.get_cmap("viridis").with_extremes(bad="lightgrey")
     diverging = plt.get_cmap("RdBu_r").with_extremes(bad="lightgrey")
     # one colour scale for every panel, so that the laws compare by colour
-    logs = [np.log10(1e3 * t.to_numpy()) for g in grids for t in g.values()]
+    logs = [np.log10(unit[0] * t.to_numpy()) for g in grids for t in g.values()]
     finite = np.concatenate([v[np.isfinite(v)] for v in logs])
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     # one facet: the laws wrapped three to a row; else a row per facet, a column per law
@@ -254,11 +268,12 @@ def _figures(ok: Any, keys: list[str], path: Path) -> list[tuple[str, str]]:
         ax.set_visible(False)
     for i, ((title, _), grid) in enumerate(zip(facets, grids, strict=True)):
         for ax, (c, t) in zip(panels[i], grid.items(), strict=False):
-            im = ax.imshow(np.log10(1e3 * t.to_numpy()), origin="lower", aspect="auto", cmap=cmap,
+            im = ax.imshow(np.log10(unit[0] * t.to_numpy()), origin="lower", aspect="auto",
+                           cmap=cmap,
                            vmin=lo, vmax=hi)  # fmt: skip
             _ticks(ax, t, kx, ky)
             head = f"{title}\n" if title else ""
-            ax.set_title(f"{head}{c}: log10 worst-axis steady RMS [mm]", fontsize=9)
+            ax.set_title(f"{head}{c}: log10 worst-axis steady RMS [{unit[1]}]", fontsize=9)
             fig.colorbar(im, ax=ax)
     fig.tight_layout()
     plots.save(fig, path / "sweep_heat.png")

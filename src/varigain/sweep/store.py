@@ -59,11 +59,13 @@ class Store:
         return True
 
     @classmethod
-    def open(cls, path: Path, command: str = "", controllers: list[str] | None = None) -> Store:
+    def open(cls, path: Path, command: str = "", controllers: list[str] | None = None,
+             error_unit: str = "m") -> Store:  # fmt: skip
         """The store at ``path``, created if the folder is absent or empty; else refused.
 
         ``controllers``: the sweep's, in its order, kept in the manifest (after those of the
         store's earlier sweeps) so that the report sets the laws out in the order given.
+        ``error_unit``: the unit of the stored errors, the scenario's output's (an arm's: m).
         """
         try:
             if not cls.check(path):
@@ -71,7 +73,12 @@ class Store:
                 files.replace(
                     path / MANIFEST,
                     json.dumps(
-                        {"store": SIGNATURE, "command": command, "controllers": controllers or []}
+                        {
+                            "store": SIGNATURE,
+                            "command": command,
+                            "controllers": controllers or [],
+                            "error_unit": error_unit,
+                        }
                     ),
                 )
             else:
