@@ -451,6 +451,8 @@ def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
         "inertia_solve",
         "task_inverse",
         "dimensions",
+        "step_bundles",
+        "step_inputs",
         "actuation_size",
         "deliver",
         "stage_force",

@@ -64,6 +64,29 @@ def test_a_new_bundle_is_laid_out_and_viewed_back_with_no_other_declaration():
     assert laid.views.s[1, 2, 3] == -1.0 and laid.views.inner.v[0] == 9.0
 
 
+class Other(NamedTuple):
+    """Another bundle, given in the place of Inner (as a system's data for a chain's)."""
+
+    w: Matrix
+    k: float
+
+
+def test_a_nested_bundle_of_another_class_is_laid_out_as_given():
+    value = Outer(np.zeros((2, 3)), Other(np.arange(4.0).reshape(2, 2), 2.5), np.zeros((1, 1, 1)),
+                  1.0)  # fmt: skip
+    laid = flat.flatten(value)
+    assert flat.swaps(value) == {Inner: Other}
+    _leaves_equal(laid.views, value)
+    unpack = flat.unpacker(Outer, {Inner: Other})
+
+    @njit
+    def read(floats, ints, table):
+        b = unpack(floats, ints, table)
+        return b.inner.w[1, 0], b.inner.k, b.scale
+
+    assert read(laid.floats, laid.ints, laid.table) == (2.0, 2.5, 1.0)
+
+
 def test_a_field_without_its_dimensions_is_refused_by_name():
     class Bare(NamedTuple):
         x: np.ndarray

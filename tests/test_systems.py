@@ -49,18 +49,27 @@ def _run(system, controller, trajectory, q0, horizon, qd0=None):
     return simulate(plant, controller, trajectory, q0, Settings(horizon=horizon), qd0=qd0)
 
 
+#: Each system's closed-loop case: the controller, its reference, q0, the horizon [s], qd0.
+CASES = {
+    "ball": (Controller("tanh", saturating_gains([400.0], [5.0]), _impedance(1)),
+             min_jerk([0.01], [0.015], 0.5, t0=0.1), [0.01], 1.0, None),
+    "craft": (Controller("tanh", saturating_gains([0.5] * 3, [0.01] * 3), _impedance(3)),
+              # 120 deg about (1, 1, 1)
+              min_jerk(np.zeros(3), np.tan(np.radians(120.0) / 4) * np.ones(3) / np.sqrt(3),
+                       20.0, t0=0.5), np.zeros(3), 25.0, [0.002, -0.001, 0.0]),
+}  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def ball_run(ball):
-    ctl = Controller("tanh", saturating_gains([400.0], [5.0]), _impedance(1))
-    return _run(ball, ctl, min_jerk([0.01], [0.015], 0.5, t0=0.1), [0.01], 1.0)
+    ctl, reference, q0, horizon, qd0 = CASES["ball"]
+    return _run(ball, ctl, reference, q0, horizon, qd0)
 
 
 @pytest.fixture(scope="module")
 def craft_run(craft):
-    goal = np.tan(np.radians(120.0) / 4) * np.ones(3) / np.sqrt(3)  # 120 deg about (1, 1, 1)
-    ctl = Controller("tanh", saturating_gains([0.5] * 3, [0.01] * 3), _impedance(3))
-    return _run(craft, ctl, min_jerk(np.zeros(3), goal, 20.0, t0=0.5), np.zeros(3), 25.0,
-                qd0=[0.002, -0.001, 0.0])  # fmt: skip
+    ctl, reference, q0, horizon, qd0 = CASES["craft"]
+    return _run(craft, ctl, reference, q0, horizon, qd0)
 
 
 def _plant_matches_scipy(system, res, every):
@@ -278,3 +287,21 @@ def test_a_system_pressing_a_plane_holds_the_impedance_force(ball):
     want = km * k * (0.014 - 0.012) / (k + km)  # N, the ball on the plate
     assert res.force[-1, 0] == pytest.approx(want, rel=1e-6)  # f_m = K_m delta n, n = -1
     assert res.x[-1, 0] == pytest.approx(0.012 + want / km, rel=1e-6)  # m: in the plate
+
+
+@pytest.mark.parametrize("which", ["ball", "craft"])
+def test_the_single_step_commands_the_inputs_the_loop_commands(which, request):
+    """ControllerStep on a system returns its inputs u = G(q)^-1 tau, as the loop commands them.
+
+    The step and the loop are two compiled functions (each may fuse multiply-adds its own way),
+    so the inputs agree to within rounding, not bit for bit: 1e-9 of the run's peak input.
+    """
+    from varigain.sim.step import ControllerStep
+
+    system, res = request.getfixturevalue(which), request.getfixturevalue(f"{which}_run")
+    ctl, reference, *_ = CASES[which]
+    step = ControllerStep(system, ctl, reference, 1e-3)
+    scale = np.abs(res.tau_cmd).max()
+    for k in range(len(res.t)):
+        u = step.step(res.t[k], res.q[k], res.qd[k], res.force[k])
+        assert np.abs(u - res.tau_cmd[k]).max() <= 1e-9 * scale, k

@@ -112,6 +112,21 @@ def test_the_levitated_balls_k_max_comes_from_gravity(ball_scenario, ball_drives
     assert not res.saturated.any()
 
 
+def test_the_single_step_follows_the_room_as_the_loop_does(ball_scenario, ball_drives):
+    """ControllerStep runs the drives law sample by sample, its state carried between calls."""
+    from varigain.control.law import KMAX
+    from varigain.sim.step import ControllerStep
+
+    exp = ball_scenario
+    law, res = ball_drives
+    step = ControllerStep(exp.system, law, exp.trajectory, exp.settings.control_period)
+    scale = np.abs(res.tau_cmd).max()
+    for k in range(len(res.t)):
+        u = step.step(res.t[k], res.q[k], res.qd[k], res.force[k])
+        assert np.abs(u - res.tau_cmd[k]).max() <= 1e-9 * scale, k
+        assert step.cart[KMAX, 0] == pytest.approx(res.kmax[k, 0], rel=1e-12), k
+
+
 def test_the_reports_check_of_each_sample_can_fail(ball_scenario, ball_drives):
     """One commanded input moved past the utilised window: the claim no longer holds."""
     exp = ball_scenario

@@ -10,7 +10,10 @@ never declared a second time: a new field of a bundle is laid out and viewed wit
 edit.
 
 A leaf is an ``int``, a ``float`` or a ``bool`` (kept as a float64), or an array annotated
-with its number of dimensions (and its dtype when not float64).
+with its number of dimensions (and its dtype when not float64). A nested bundle may be given
+in the place of the one its field declares (a system's :class:`~varigain.bundles.SystemData`
+for an arm's :class:`~varigain.bundles.ChainData`): :func:`flatten` lays out the bundle it is
+given, and :func:`unpacker` takes the same substitution (``swap``).
 """
 
 from __future__ import annotations
@@ -52,21 +55,31 @@ def _is_bundle(hint: Any) -> bool:
     return isinstance(hint, type) and issubclass(hint, tuple) and hasattr(hint, "_fields")
 
 
-def leaves(cls: type, path: tuple[str, ...] = ()) -> list[Leaf]:
+Swap = dict[type, type]
+
+
+def _field_types(cls: type, swap: Swap | None) -> dict[str, Any]:
+    """``cls``'s fields' types, the nested bundles of ``swap``'s keys replaced by its values."""
+    hints = _hints(cls)
+    return {name: (swap or {}).get(hint, hint) for name, hint in hints.items()}
+
+
+def leaves(cls: type, path: tuple[str, ...] = (), swap: Swap | None = None) -> list[Leaf]:
     """The leaf fields of named-tuple class ``cls``, depth first in field order.
 
     Args:
         cls: a named tuple of :mod:`varigain.bundles` (bundles may nest).
         path: the field names above ``cls`` (for the recursion and messages).
+        swap: nested bundle classes to lay out in the place of those declared.
     """
     out: list[Leaf] = []
-    hints = _hints(cls)
+    hints = _field_types(cls, swap)
     for name in cls._fields:  # type: ignore[attr-defined]
         hint, here = hints[name], (*path, name)
         if hint in (int, float, bool):
             out.append(Leaf(here, hint.__name__))
         elif _is_bundle(hint):
-            out.extend(leaves(hint, here))
+            out.extend(leaves(hint, here, swap))
         elif typing.get_origin(hint) is typing.Annotated:
             _, ndim, *dtype = typing.get_args(hint)
             out.append(Leaf(here, "array", int(ndim), bool(dtype) and dtype[0] == np.int64))
@@ -103,9 +116,12 @@ def flatten(bundle: NamedTuple) -> Flat:
     """``bundle``'s values copied into fresh buffers, with their table and views.
 
     Args:
-        bundle: an instance of a named tuple of :mod:`varigain.bundles`.
+        bundle: an instance of a named tuple of :mod:`varigain.bundles`; a nested bundle
+            of another class than its field declares is laid out as it is
+            (:func:`swaps`).
     """
-    found = leaves(type(bundle))
+    swap = swaps(bundle)
+    found = leaves(type(bundle), swap=swap)
     values = [_get(bundle, leaf.path) for leaf in found]
     table = np.zeros((len(found), TABLE_COLUMNS), dtype=np.int64)
     sizes = {False: 0, True: 0}
@@ -129,28 +145,41 @@ def flatten(bundle: NamedTuple) -> Flat:
         view = buf[start : start + int(np.prod(shape))].reshape(shape)
         view[...] = value
         views.append(view)
-    return Flat(floats, ints, table, _rebuild(type(bundle), iter(views)))
+    return Flat(floats, ints, table, _rebuild(type(bundle), iter(views), swap))
 
 
-def _rebuild(cls: type, values: Any) -> Any:
-    hints = _hints(cls)
-    parts = [_rebuild(hints[name], values) if _is_bundle(hints[name]) else next(values)
+def swaps(bundle: Any) -> Swap:
+    """The nested bundles of ``bundle`` whose class is not the one their field declares."""
+    out: Swap = {}
+    for name, hint in _hints(type(bundle)).items():
+        value = getattr(bundle, name)
+        if _is_bundle(hint):
+            if type(value) is not hint:
+                out[hint] = type(value)
+            out.update(swaps(value))
+    return out
+
+
+def _rebuild(cls: type, values: Any, swap: Swap) -> Any:
+    hints = _field_types(cls, swap)
+    parts = [_rebuild(hints[name], values, swap) if _is_bundle(hints[name]) else next(values)
              for name in cls._fields]  # type: ignore[attr-defined]  # fmt: skip
     return cls(*parts)
 
 
-def unpack_source(cls: type) -> str:
+def unpack_source(cls: type, swap: Swap | None = None) -> str:
     """The source of a module whose compiled ``unpack(floats, ints, table)`` returns ``cls``.
 
     The module imports the named tuples from where they are defined.
 
     Args:
         cls: a named tuple of :mod:`varigain.bundles` (or of any importable module).
+        swap: nested bundle classes in the place of those declared (as :func:`flatten` found).
     """
-    found = iter(enumerate(leaves(cls)))
+    found = iter(enumerate(leaves(cls, swap=swap)))
 
     def expression(c: type) -> str:
-        hints, parts = _hints(c), []
+        hints, parts = _field_types(c, swap), []
         for name in c._fields:  # type: ignore[attr-defined]
             if _is_bundle(hints[name]):
                 parts.append(expression(hints[name]))
@@ -164,7 +193,7 @@ def unpack_source(cls: type) -> str:
         return f"{c.__name__}({', '.join(parts)})"
 
     modules: dict[str, set[str]] = {}
-    for c in _bundles(cls):
+    for c in _bundles(cls, swap):
         modules.setdefault(c.__module__, set()).add(c.__name__)
     imports = "\n".join(f"from {mod} import {', '.join(sorted(names))}"
                         for mod, names in sorted(modules.items()))  # fmt: skip
@@ -205,16 +234,20 @@ def unpack(floats, ints, table):
 '''
 
 
-def _bundles(cls: type) -> list[type]:
-    hints = _hints(cls)
+def _bundles(cls: type, swap: Swap | None) -> list[type]:
+    hints = _field_types(cls, swap)
     return [cls, *(b for name in cls._fields  # type: ignore[attr-defined]
-                   if _is_bundle(hints[name]) for b in _bundles(hints[name]))]  # fmt: skip
+                   if _is_bundle(hints[name]) for b in _bundles(hints[name], swap))]  # fmt: skip
 
 
-def unpacker(cls: type) -> Any:
+def unpacker(cls: type, swap: Swap | None = None) -> Any:
     """The compiled ``unpack(floats, ints, table)`` of :func:`unpack_source` for ``cls``.
 
     Args:
         cls: a named tuple of :mod:`varigain.bundles`.
+        swap: nested bundle classes in the place of those declared (:func:`swaps`).
     """
-    return load_generated(unpack_source(cls), f"flat_{cls.__name__.lower()}").unpack
+    stem = "_".join(
+        ["flat", cls.__name__.lower(), *(v.__name__.lower() for v in (swap or {}).values())]
+    )
+    return load_generated(unpack_source(cls, swap), stem).unpack

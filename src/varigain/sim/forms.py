@@ -250,6 +250,18 @@ def _system_hooks(model_actuated: bool, plant_actuated: bool) -> str:
         "def actuation_size(n):  # noqa: ARG001\n"
         + f"    return {'n' if model_actuated else '0'}\n\n"
     )
+    # the single step: the system's parameters in the place of a chain's, and its inputs
+    out.append(
+        "\nfrom varigain.bundles import ChainData as _ChainData\n"
+        "from varigain.bundles import SystemData as _SystemData\n\n"
+        "_unpack_system_step = flat.unpacker(StepData, {_ChainData: _SystemData})\n\n\n"
+        "@njit(cache=True, inline='always')\n"
+        "def step_bundles(floats, ints, table):\n"
+        "    return _unpack_system_step(floats, ints, table)\n\n\n"
+        "@njit(cache=True, inline='always')\n"
+        "def step_inputs(terms, tau):  # noqa: ARG001\n"
+        + ("    _system.solve_in_place(terms.G, tau)\n" if model_actuated else "    return\n")
+    )
     to_inputs = ("    _MODEL_actuation(control.model.params, q, gq)\n"
                  "    _system.solve_in_place(gq, tcmd)\n") if model_actuated else ""  # fmt: skip
     out.append(

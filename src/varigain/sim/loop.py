@@ -97,6 +97,24 @@ def dimensions(q0, task):
 
 
 @njit(cache=True, inline="always")
+def step_bundles(floats, ints, table):
+    """The single step's bundles viewed in its buffers (:func:`controller_step`).
+
+    A system's form (:mod:`varigain.systems`) views its parameters
+    (:class:`varigain.bundles.SystemData`) in the place of a chain's data.
+    """
+    return unpack_step(floats, ints, table)
+
+
+@njit(cache=True, inline="always")
+def step_inputs(terms, tau):  # noqa: ARG001 -- a system's form maps tau through G(q)
+    """The single step's command from the law's ``tau``, in place: an arm's joint torques.
+
+    A system with an actuation map returns its inputs u = G(q)^-1 tau, G in ``terms``.
+    """
+
+
+@njit(cache=True, inline="always")
 def actuation_size(n):  # noqa: ARG001 -- a system's form returns n
     """The size of the actuation map G(q) in the model's terms: 0, none for an arm.
 
@@ -383,7 +401,7 @@ def controller_step(floats, ints, table, t, q, qd, f):
     before any state changes; a torque that is not finite (a singular model, an overflow)
     returns TORQUE_NOT_FINITE before the impedance's update.
     """
-    control, reference, terms, work, state = unpack_step(floats, ints, table)
+    control, reference, terms, work, state = step_bundles(floats, ints, table)
     n, m = work.n, work.m
     if q.shape[0] != n or qd.shape[0] != n or f.shape[0] != m:
         return BAD_SHAPE
@@ -406,6 +424,7 @@ def controller_step(floats, ints, table, t, q, qd, f):
         before[:, :] = work.rule
     cond = law.control_sample(law_data, state.impedance, q, qd, f, des, terms, work)
     tau = work.tau
+    step_inputs(terms, tau)
     for i in range(n):
         if not np.isfinite(tau[i]):
             if follows:

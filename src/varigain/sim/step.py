@@ -24,6 +24,7 @@ from varigain.robots import SerialChain
 from varigain.sim import flat
 from varigain.sim.forms import loop_module
 from varigain.sim.loop import BAD_SHAPE, TORQUE_NOT_FINITE
+from varigain.systems import System
 from varigain.trajectories import Trajectory
 
 
@@ -44,9 +45,10 @@ def step_data(robot: SerialChain, controller: Controller, trajectory: Trajectory
     law_data = controller.law_data(robot, dt, posture)
     control = ControlData(robot.kernel_data(), task.data(), True, law_data, disc.phi,
                           disc.gamma)  # fmt: skip
+    na = n if isinstance(robot, System) and robot.functions.actuated else 0  # its G(q)
     terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                        np.zeros((m, n)), np.zeros(m), np.zeros((3, 3)),
-                       np.zeros((0, 0)))  # fmt: skip
+                       np.zeros((na, na)))  # fmt: skip
     work = LawWork(n, m, np.zeros((n, 2 * n)), np.zeros((law.SCRATCH_SLOTS, n, n)),
                    np.zeros((n, m)), np.zeros(n), np.zeros((law.CART_ROWS, m)), np.zeros(n),
                    controller.initial_law_state())  # fmt: skip
@@ -59,8 +61,11 @@ def step_data(robot: SerialChain, controller: Controller, trajectory: Trajectory
 class ControllerStep:
     """The paper's controller as a sampled-data block: ``tau = step(t, q, qd, f_m)``.
 
+    For a system beyond arms (:mod:`varigain.systems`) the block returns its inputs
+    u = G(q)^-1 tau, in the inputs' units, before any limit (the plant's limits clip them).
+
     Args:
-        robot: the model the controller inverts.
+        robot: the model the controller inverts: an arm, or a system.
         controller: its task (:attr:`varigain.control.controller.Controller.task`), gains and
             impedance.
         trajectory: the desired trajectory x_d(t).
@@ -106,7 +111,9 @@ class ControllerStep:
         # forbid other signatures: any other argument raises TypeError at dispatch, for free,
         # and step() converts or explains it instead of numba compiling or failing on it
         floats, ints, table = self._buffers
-        self._kernel(floats.copy(), ints, table, 0.0, np.zeros(self.n), np.zeros(self.n),
+        # at the model's home state: a system's model may not hold at q = 0 (a gap of zero)
+        home = np.ascontiguousarray(robot.home, dtype=np.float64)
+        self._kernel(floats.copy(), ints, table, 0.0, home, np.zeros(self.n),
                      np.zeros(self.m))  # fmt: skip
         self._kernel.disable_compile()
         self.reset()
@@ -125,7 +132,7 @@ class ControllerStep:
         views.work.rule[...] = self._initial_law_state
 
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, force: np.ndarray) -> np.ndarray:
-        """Commanded joint torque [N m] at time ``t`` [s] from the measured state and force.
+        """Commanded joint torque [N m] (a system's inputs u) at ``t`` [s] from the measured state.
 
         float64 arrays are used as they are (the fast path); lists, integers and other real
         arrays are converted. The returned array is a buffer of this object, overwritten by
