@@ -17,6 +17,7 @@ import sys
 import tempfile
 import threading
 import types
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -117,18 +118,8 @@ _IMPORTS: dict[tuple[bytes, str], frozenset[str]] = {}
 
 
 def _parsed_imports(source: str, package: str) -> frozenset[str]:
-    tree = ast.parse(source)
-    unrun = {
-        id(inner)
-        for node in ast.walk(tree)
-        if isinstance(node, ast.If) and ast.unparse(node.test).endswith("TYPE_CHECKING")
-        for stmt in node.body
-        for inner in ast.walk(stmt)
-    }
     found: set[str] = set()
-    for node in ast.walk(tree):
-        if id(node) in unrun:
-            continue
+    for node in _statements(ast.parse(source).body):
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -137,6 +128,28 @@ def _parsed_imports(source: str, package: str) -> frozenset[str]:
             continue
         found.update(n for n in names if n == package or n.startswith(package + "."))
     return frozenset(found)
+
+
+def _statements(body: list[ast.stmt]) -> Iterator[ast.stmt]:
+    """The statements of ``body`` and of every block inside, but an ``if TYPE_CHECKING:``'s.
+
+    Statements only, not every node as ``ast.walk`` gives: imports are statements, and the
+    walk over the expressions too took 1.1 s for the package's 110 files against 0.45 s
+    (0.27 s of it the parse).
+    """
+    for node in body:
+        test = getattr(node, "test", None)
+        if isinstance(node, ast.If) and (
+            (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING")
+            or (isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        ):
+            yield from _statements(node.orelse)  # the else branch does run
+            continue
+        yield node
+        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+            inner = getattr(node, field, None)
+            if isinstance(inner, list):
+                yield from _statements(inner)
 
 
 def import_closure(source: str) -> list[Path]:
