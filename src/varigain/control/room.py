@@ -112,11 +112,22 @@ def drive_room(B, t, drives, utilisation, qd, shape):
         spread = 0.0
         for i in range(m):
             spread += abs(B[j, i]) * shape[i]
-        left = min(hi - t[j], t[j] - lo)
-        if spread > 0.0:
-            best = min(best, left / spread)
-        elif left < 0.0:
-            best = -np.inf
+        best = _with_row(best, lo, hi, t[j], spread)
+    return best
+
+
+@njit(cache=True, inline="always")
+def _with_row(best, lo, hi, centre, spread):
+    """s* so far, bounded by one row of the box's image.
+
+    The row's window [lo, hi], its value at the box's centre and its spread per unit of s; a
+    row with no spread limits nothing unless its centre is outside its window.
+    """
+    left = min(hi - centre, centre - lo)
+    if spread > 0.0:
+        return min(best, left / spread)
+    if left < 0.0:
+        return -np.inf
     return best
 
 
@@ -141,11 +152,7 @@ def mapped_room(Ginv, B, t, drives, utilisation, qd, shape):
             for j in range(n):
                 v += Ginv[k, j] * B[j, i]
             spread += abs(v) * shape[i]
-        left = min(hi - centre, centre - lo)
-        if spread > 0.0:
-            best = min(best, left / spread)
-        elif left < 0.0:
-            best = -np.inf
+        best = _with_row(best, lo, hi, centre, spread)
     return best
 
 
