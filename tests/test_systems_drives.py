@@ -151,6 +151,8 @@ def test_a_drives_law_controller_is_not_a_fixed_k_max_to_design(ball_scenario):
         (lambda d: d["controllers"]["tanh"].update(utilisation=0.8),
          "tanh.utilisation applies to a_max = 'drives' only"),
         (lambda d: d["controllers"]["drives"].update(kmax=4.0), "kmax does not apply"),
+        (lambda d: d["controllers"]["drives"].update(utilisation=1.5),
+         r"controllers.drives: the drives law's utilisation must be in \(0, 1\]; got 1.5"),
     ],
 )  # fmt: skip
 def test_a_drives_law_is_refused_where_it_cannot_apply(change, says):
@@ -158,6 +160,15 @@ def test_a_drives_law_is_refused_where_it_cannot_apply(change, says):
     change(doc)
     with pytest.raises(ConfigError, match=says):
         build_system(doc)
+
+
+def test_set_takes_a_systems_own_controller_keys_and_only_a_systems():
+    from varigain.scenario import apply_overrides
+
+    done = apply_overrides(_doc("maglev"), ["controllers.drives.utilisation=0.5"])
+    assert done["controllers"]["drives"]["utilisation"] == 0.5
+    with pytest.raises(ConfigError, match="unknown key 'controllers.drives.utilisation'"):
+        apply_overrides(_doc("paper"), ["controllers.drives.utilisation=0.5"])
 
 
 DRIVES = """

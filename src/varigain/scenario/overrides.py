@@ -48,7 +48,7 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw  # a bare word, e.g. shape=atan
-        _schema_leaf(parts, key)
+        _schema_leaf(parts, key, "system" in doc)
         node = out
         for p in parts[:-1]:
             child = node.setdefault(p, {})
@@ -59,17 +59,20 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str]) -> dict[str, Any]
     return out
 
 
-def _schema_leaf(parts: list[str], key: str) -> Any:
+def _schema_leaf(parts: list[str], key: str, system: bool = False) -> Any:
+    """The schema's entry for ``key``; ``system``: the document is a system beyond arms'."""
     node: Any = SCHEMA
-    if parts[0] == "system":  # a system beyond arms' table (varigain.scenario.system)
-        from varigain.scenario.system import SYSTEM_TABLE
+    controllers = CONTROLLER_SCHEMA
+    if system or parts[0] == "system":  # a system's tables (varigain.scenario.system)
+        from varigain.scenario.system import SYSTEM_CONTROLLER, SYSTEM_TABLE
 
-        node = {"system": SYSTEM_TABLE}
+        node = {"system": SYSTEM_TABLE} if parts[0] == "system" else SCHEMA
+        controllers = SYSTEM_CONTROLLER
     for i, p in enumerate(parts):
         if node is SCHEMA and p == "controllers":
             if len(parts) != 3:
                 raise ConfigError(f"--set {key}: expected controllers.NAME.KEY")
-            return _lookup(CONTROLLER_SCHEMA, parts[2], f"controllers.{parts[1]}")
+            return _lookup(controllers, parts[2], f"controllers.{parts[1]}")
         if not isinstance(node, dict):
             raise ConfigError(f"--set {key}: {'.'.join(parts[:i])} is a value, not a table")
         node = _lookup(node, p, ".".join(parts[:i]))

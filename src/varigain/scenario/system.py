@@ -218,7 +218,8 @@ def build_system(doc: dict[str, Any], only: list[str] | None = None) -> SystemEx
         # the governor's margin is in m/s^2 by default, an arm's unit: a system's law slows its
         # reference only when asked, with a margin in the output's units
         own_room = {"governor": False, **c} if c.get("a_max") == "drives" else c
-        room = _room(cname, own_room, m, {"utilisation": c.get("utilisation", 0.9)})
+        room = _wrap(f"controllers.{cname}", lambda own_room=own_room, c=c, cname=cname: _room(
+            cname, own_room, m, {"utilisation": c.get("utilisation", 0.9)}))  # fmt: skip
         if room is not None:
             _wrap(
                 f"controllers.{cname}.a_max",
