@@ -264,9 +264,11 @@ def test_a_model_without_a_required_function_or_file_is_refused(tmp_path):
 
 
 def test_the_docs_example_runs_from_a_file_of_its_own(tmp_path, monkeypatch, capsys):
-    """docs/systems.md's two blocks: the model file, then its run, as a user would copy them."""
+    """docs/systems.md's example, its two blocks: the model file, then its run, as a user would
+    copy them."""
     page = (Path(__file__).resolve().parents[1] / "docs" / "systems.md").read_text()
-    model_code, run_code = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    example = page.split("## An example in a file of your own")[1].split("\n## ")[0]
+    model_code, run_code = re.findall(r"```python\n(.*?)```", example, flags=re.S)
     assert len(model_code.splitlines()) + len(run_code.splitlines()) < 40
     (tmp_path / "pendulum.py").write_text(model_code)
     monkeypatch.chdir(tmp_path)
