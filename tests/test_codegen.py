@@ -452,7 +452,7 @@ def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
         "task_inverse",
         "dimensions",
         "step_bundles",
-        "step_inputs",
+        "to_inputs",
         "actuation_size",
         "deliver",
         "stage_force",

@@ -259,16 +259,14 @@ def _system_hooks(model_actuated: bool, plant_actuated: bool) -> str:
         "def step_bundles(floats, ints, table):\n"
         "    return _unpack_system_step(floats, ints, table)\n\n\n"
         "@njit(cache=True, inline='always')\n"
-        "def step_inputs(terms, tau):  # noqa: ARG001\n"
+        "def to_inputs(terms, tau):  # noqa: ARG001\n"
         + ("    _system.solve_in_place(terms.G, tau)\n" if model_actuated else "    return\n")
     )
-    to_inputs = ("    _MODEL_actuation(control.model.params, q, gq)\n"
-                 "    _system.solve_in_place(gq, tcmd)\n") if model_actuated else ""  # fmt: skip
     out.append(
         "\n@njit(cache=True, inline='always')\n"
-        "def deliver(control, plant, tcmd, q, qd, gq, drive):  # noqa: ARG001\n"
-        + to_inputs
-        + "    _system.clip_inputs(plant.drives, plant.limits_on, tcmd, drive)\n\n"
+        "def deliver(control, plant, tcmd, q, qd, terms, drive):  # noqa: ARG001\n"
+        "    to_inputs(terms, tcmd)\n"
+        "    _system.clip_inputs(plant.drives, plant.limits_on, tcmd, drive)\n\n"
     )
     body = ("    _PLANT_actuation(plant.model.params, q, gq)\n"
             "    _system.apply_map(gq, u, out)\n    return out\n") if plant_actuated else (

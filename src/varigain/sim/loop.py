@@ -107,10 +107,12 @@ def step_bundles(floats, ints, table):
 
 
 @njit(cache=True, inline="always")
-def step_inputs(terms, tau):  # noqa: ARG001 -- a system's form maps tau through G(q)
-    """The single step's command from the law's ``tau``, in place: an arm's joint torques.
+def to_inputs(terms, tau):  # noqa: ARG001 -- a system's form maps tau through G(q)
+    """The law's ``tau`` as the inputs it commands, in place: an arm's joint torques as they are.
 
-    A system with an actuation map returns its inputs u = G(q)^-1 tau, G in ``terms``.
+    A system with an actuation map makes them its inputs u = G(q)^-1 tau, with the G(q) its
+    model's terms hold at the sample (and overwrite: they are filled again at the next). The
+    loop (:func:`deliver`) and the single step (:func:`controller_step`) both call it.
     """
 
 
@@ -125,14 +127,13 @@ def actuation_size(n):  # noqa: ARG001 -- a system's form returns n
 
 
 @njit(cache=True, inline="always")
-def deliver(control, plant, tcmd, q, qd, gq, drive):
+def deliver(control, plant, tcmd, q, qd, terms, drive):
     """The drives' output for the law's command ``tcmd`` at the sample (q, qd), into ``drive``.
 
     A serial arm's law commands joint torques and its DC drives deliver them
-    (:func:`varigain.plant.drives.drive_output`); ``gq`` (n, n) is scratch for a system whose
-    inputs reach its coordinates through an actuation map (:mod:`varigain.systems`), whose
-    form replaces this hook; it may rewrite ``tcmd`` as the inputs commanded, which the loop
-    records.
+    (:func:`varigain.plant.drives.drive_output`). A system's form (:mod:`varigain.systems`)
+    replaces this hook: it rewrites ``tcmd`` as the inputs commanded (:func:`to_inputs`, with
+    the model's ``terms`` at the sample), which the loop records, and clips them.
     """
     drive_output(plant.drives, plant.gear, plant.limits_on, tcmd, qd, drive)
 
@@ -326,7 +327,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
         read(sensor, sensor_state, rng, f, fs)
         task_inverse(terms, work)
         cond = law.control_sample(law_data, state, q, qd, fs, ref, terms, work)
-        deliver(control, plant, tcmd, q, qd, gq, drive)
+        deliver(control, plant, tcmd, q, qd, terms, drive)
         # records, element by element: the kernels work on arrays of their own, because a view
         # of a record's row costs two atomic reference-count updates each time it is made
         # (measured: 10 % of the loop)
@@ -424,7 +425,7 @@ def controller_step(floats, ints, table, t, q, qd, f):
         before[:, :] = work.rule
     cond = law.control_sample(law_data, state.impedance, q, qd, f, des, terms, work)
     tau = work.tau
-    step_inputs(terms, tau)
+    to_inputs(terms, tau)
     for i in range(n):
         if not np.isfinite(tau[i]):
             if follows:
