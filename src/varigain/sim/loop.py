@@ -209,7 +209,6 @@ def governed_reference(state, kind, params, m, t, dt, ref):
         ref[1, r] = sigma * ref[1, r]
 
 
-@njit(cache=True, nogil=True)
 def run_loop(plant, control, reference, integrator, state, window, records):
     """Run the samples of a window, then the Lyapunov function; returns (status, recorded).
 
@@ -218,6 +217,10 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     so that consecutive windows continue one run. ``window`` is (k0, last): the global index
     of the window's first sample and of the run's last; the window has as many samples as
     ``records`` has rows.
+
+    Python, calling the two compiled kernels: a compiled wrapper made numba link and optimise
+    the samples' code once more, 3 s of every loop form's compile (measured on the paper's
+    PUMA), for one call a window. Both kernels release the GIL.
     """
     status, count = _samples(plant, control, reference, integrator, state, window, records)
     law_data = control.law
@@ -226,7 +229,12 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     return status, count
 
 
-@njit(cache=True)
+def compiled_forms(module):
+    """How many forms the loop ``module`` (this template or a generated one) has compiled."""
+    return len(module._samples.signatures)
+
+
+@njit(cache=True, nogil=True)
 def _lyapunov(gkind, shape, gparams, follows, cart_out, lyap_out, count):
     """V of eq. (15) per recorded sample: 1/2 |ed|^2 + int_0^e mu^T K_p(mu) dmu.
 
@@ -246,7 +254,7 @@ def _lyapunov(gkind, shape, gparams, follows, cart_out, lyap_out, count):
         lyap_out[k] = v
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
 def _samples(plant, control, reference, integrator, loop_state, window, records):
     """Every sample of a window; returns (status, number of samples recorded)."""
     chain, pchain, task = control.model, plant.model, control.task

@@ -90,7 +90,7 @@ def check_records_fit(settings: Settings, n: int, m: int) -> None:
 class _Prepared:
     """A run's compiled loop and bundles, before any record is allocated."""
 
-    run_loop: Any
+    module: Any  # the compiled loop's module (varigain.sim.forms)
     bundles: tuple[PlantData, ControlData, ReferenceData, IntegratorData]
     state: LoopState
     samples: int
@@ -183,7 +183,7 @@ def _prepare(
                        settings.max_condition, settings.max_joint_speed, robot.joint_limits,
                        settings.joint_limit_guard),
     ))  # fmt: skip
-    return _Prepared(loop_module(kernel, model, robot, task).run_loop, bundles,
+    return _Prepared(loop_module(kernel, model, robot, task), bundles,
                      one_type(LoopState(q_init, qd_init, np.zeros(2 * m),
                                         *plant.sensor.initial_state(m, settings.control_period),
                                         controller.initial_law_state())),
@@ -196,8 +196,8 @@ def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
 
     Raises SimulationError (with the window's samples up to the failure) when a guard fires.
     """
-    run_loop = prep.run_loop
-    if not run_loop.signatures:
+    run_loop = prep.module.run_loop
+    if not prep.module.compiled_forms(prep.module):
         # first run in this process: load the compiled loop from numba's cache (or compile
         # it) on a one-sample run of a copy of the state, so that wall_time is the run's alone
         spare = LoopState(*(a.copy() for a in prep.state))
