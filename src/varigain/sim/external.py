@@ -36,14 +36,13 @@ from varigain.bundles import DriveOutput, ModelTerms, Status
 from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
-from varigain.plant.contact import plane_force
 from varigain.plant.drives import drive_output
 from varigain.plant.friction import friction_torque
 from varigain.plant.plant import Plant, plant_data
 from varigain.plant.sensor import Sensor, sense
 from varigain.robots import SerialChain
 from varigain.sim.guards import guard, reason, where
-from varigain.sim.loop import _lyapunov
+from varigain.sim.loop import _accel_from_terms, _contact, _lyapunov
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import check_records_fit, one_type, record_shapes
@@ -215,13 +214,17 @@ def _checked(call: str, name: str, value: object, size: int) -> np.ndarray:
 # -- the built-in plant as an external plant ---------------------------------------------------
 @njit(cache=True)
 def _accel(plant, q, qd, tau, work, out):
-    """Qdd of eq. (1) at (q, qd) under ``tau``, and the contact force there into work's f."""
-    ws, t, fric, f = work
+    """Qdd of eq. (1) at (q, qd) under ``tau``, and the contact force there into work's f.
+
+    The loop's own kernels (:func:`varigain.sim.loop._accel_from_terms`): the same plant, and
+    no LAPACK or BLAS call to compile (NumPy's solve and products took 11 s of compiling here).
+    """
+    ws, t, fric, f, xdot, rhs, L = work
     kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
-    plane_force(plant.contact, t.p, t.J @ qd, f)
-    if plant.friction_acts:
+    _contact(plant.contact, t.p, t.J, qd, xdot, f)
+    if plant.friction_acts:  # else fric stays zero
         friction_torque(plant.gear, plant.viscous, plant.coulomb, plant.friction, qd, fric)
-    out[:] = np.linalg.solve(t.M, tau - t.c - t.g - fric - t.J.T @ f)
+    _accel_from_terms(tau, fric, t, f, rhs, L, out, True)
 
 
 @njit(cache=True)
@@ -245,9 +248,9 @@ def _advance(plant, q, qd, tau, h, substeps, work):
 @njit(cache=True)
 def _sense(plant, q, qd, work):
     """The model terms and the contact force at (q, qd), into ``work``'s t and f."""
-    ws, t, _, f = work
+    ws, t, _, f, xdot, _, _ = work
     kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
-    plane_force(plant.contact, t.p, t.J @ qd, f)
+    _contact(plant.contact, t.p, t.J, qd, xdot, f)
 
 
 class SteppedPlant:
@@ -272,7 +275,9 @@ class SteppedPlant:
         self._plant = one_type(plant_data(plant, robot.kernel_data(), task.data(), 1.0))
         terms = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
                            np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
-        self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m))
+        # the kernels' workspace, the terms, friction, contact force, tool velocity, rhs, L
+        self._work = (kernels.workspace(n), terms, np.zeros(n), np.zeros(m), np.zeros(m),
+                      np.zeros(n), np.zeros((n, n)))  # fmt: skip
         self.q, self.qd = np.zeros(n), np.zeros(n)
 
     def reset(self, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
