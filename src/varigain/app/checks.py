@@ -108,7 +108,8 @@ def coulomb_sweep(exp: Experiment, progress: Progress) -> dict[str, Any]:
         row["steady_rms_error_m"].append(s.get("steady_rms_error_m", [float("nan")] * m))
         row["saturated_fraction"].append(s.get("saturated_fraction", float("nan")))
         row["failed"].append(failed)
-    progress(f"  sweep of coulomb_scale over {len(exp.sweep_scales)} values done")
+    progress(f"  sweep of coulomb_scale over {len(exp.sweep_scales)} values done "
+             f"({', '.join(names)})")  # fmt: skip
     return {"coulomb_scales": list(exp.sweep_scales), "controllers": rows}
 
 
@@ -452,6 +453,16 @@ def plants_check(exp: Experiment, progress: Progress) -> dict[str, Any]:
     rows = dict(zip((c.name for c in exp.controllers), parallel(jobs), strict=True))
     progress("  the built-in plant, beside MuJoCo's, done")
     return {"balanced": changed, "own_model": exp.mjcf is not None, "builtin": rows}
+
+
+def design_run_lengths(exp: Experiment) -> list[int]:
+    """Samples of the runs the paper's design check keeps in flight beside the other checks.
+
+    Its search and its designed law's run keep their records (one at a time); its Coulomb
+    sweep streams, one window a core (:func:`varigain.app.auto_design.designed_check`).
+    """
+    s = exp.settings
+    return [s.steps + 1] + [min(WINDOW, s.steps + 1)] * workers()
 
 
 def run_lengths(exp: Experiment, checks: bool) -> list[int]:

@@ -93,17 +93,21 @@ def _columns(exp: Experiment) -> int:
     return sum(1 if k in ("t", "lyapunov") else n if k in joint else m for k in ARRAYS)
 
 
-def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -> dict[str, int]:
+def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False,
+                design: bool = False) -> dict[str, int]:  # fmt: skip
     """Estimated peak resident memory of :func:`run` [bytes], by part, and the total.
 
     The main runs' records are kept until they are written; the checks keep only metrics,
     so on top of the main runs they need the records of the runs in flight at once (one per
-    core, the longest first). Writing a CSV file builds its table in memory.
+    core, the longest first), and ``design``: those of the design check, which runs beside
+    them. Writing a CSV file builds its table in memory.
     """
     n, m = exp.robot.dof, exp.task.dimension
     samples = exp.settings.steps + 1
     main = len(exp.controllers) * record_bytes(samples, n, m)
     lengths = sorted(checks.run_lengths(exp, with_checks), reverse=True)[: checks.workers()]
+    if with_checks and design:
+        lengths += checks.design_run_lengths(exp)
     # each run in flight also reduces its records to metrics: a few (samples, m) temporaries
     in_flight = sum(record_bytes(k, n, m) + METRICS_TEMPORARIES * k * m * 8 for k in lengths)
     writing = 2 * samples * _columns(exp) * 8 if csv else 0  # the table and its text
@@ -122,9 +126,10 @@ def disk_bytes(exp: Experiment, csv: bool = False) -> int:
     return len(exp.controllers) * per_run + FIGURES_BYTES + PAGES_BYTES
 
 
-def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False) -> None:
+def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False,
+                 design: bool = False) -> None:  # fmt: skip
     """Refuse, before anything runs, a run whose estimated peak memory exceeds the budget."""
-    est = peak_memory(exp, with_checks, csv)
+    est = peak_memory(exp, with_checks, csv, design)
     budget = exp.settings.memory_budget
     if est["total"] > budget:
         gb = {k: v / 1e9 for k, v in est.items()}
@@ -201,7 +206,7 @@ def run(
         OutputError: ``out`` cannot be claimed or written (:func:`varigain.output.folders.claim`).
         SimulationError: a main run stopped at a guard; nothing is written.
     """
-    check_memory(exp, checks_on, csv)
+    check_memory(exp, checks_on, csv, design_check is not None)
     start = time.perf_counter()
     with folders.claim(out, force, disk_bytes(exp, csv)) as claim:
         rate = 1 / exp.settings.control_period
@@ -234,9 +239,11 @@ def run(
                 progress(f"  the {name} check failed: {why}")
                 return {}
 
-        # the peers run in Python (their loop holds the GIL), the other checks in the compiled
-        # loop without it: side by side in a thread
+        # the peers and the design's certificate run in Python (they hold the GIL), the other
+        # checks in the compiled loop without it: side by side, in threads
         peers_job = _beside(partial(attempt, "peers", checks.peers_check)) if checks_on else None
+        design_job = (_beside(partial(attempt, "design", design_check))
+                      if checks_on and design_check is not None else None)  # fmt: skip
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
         plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
         exact = attempt("exact-model", checks.exact_model_check) if checks_on else {}
@@ -247,13 +254,13 @@ def run(
                      if checks_on else {})  # fmt: skip
         sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
                        if checks_on else {})  # fmt: skip
+        # what the report shows: the scenario, and the designs the design check made
+        designed = design_job() if design_job is not None else {}
+        shown = replace(exp, designs={**exp.designs, **designed}) if designed else exp
         peers = peers_job() if peers_job is not None else {}
-        if checks_on and design_check is not None:
-            designed = attempt("design", design_check)
-            exp = replace(exp, designs={**exp.designs, **designed})
         progress("  writing figures and report ...")
         try:
-            figs = figures.draw(exp, results, sweep, claim.tmp, animate)
+            figs = figures.draw(shown, results, sweep, claim.tmp, animate)
             save_results(results, claim.tmp, csv)
             files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
@@ -263,9 +270,9 @@ def run(
                 "raised_gains": raised, "friction_smoothing": smoothing,
                 "sensitivity": sensitivity, "plants": plants, "peers": peers,
                 "failed_checks": failed}))  # fmt: skip
-            text = report.render(exp, summary, found, figs, command, source=source)
+            text = report.render(shown, summary, found, figs, command, source=source)
             files.create(claim.tmp / "report.md", text)
-            write_pages(exp, results, text, claim.tmp)
+            write_pages(shown, results, text, claim.tmp)
             final = claim.commit({"varigain": __version__, "scenario": exp.name,
                                   "source": source, "command": command})  # fmt: skip
         except OSError as exc:
