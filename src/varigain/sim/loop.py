@@ -202,7 +202,7 @@ def governed_reference(state, kind, params, m, t, dt, ref):
     lag, sigma, before = state[room.LAG, 0], state[room.RATE, 0], state[room.RATE_PREV, 0]
     if lag == 0.0 and sigma == 1.0 and before == 1.0:
         return
-    reference_at(kind, params, m, t - lag, ref[0], ref[1], ref[2])
+    reference_at(kind, params, ref.shape[1], t - lag, ref[0], ref[1], ref[2])
     dsigma = (sigma - before) / dt
     for r in range(m):
         ref[2, r] = sigma * sigma * ref[2, r] + dsigma * ref[1, r]
@@ -309,9 +309,12 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
     touching = env[0] != 0.0
     governed = law_data.governor_rate > 0.0
     # the reference needs only t: computed for all samples first, where its libm calls do not
-    # compete with the loop's chain (measured: 6 % faster than overlapping it per sample)
+    # compete with the loop's chain (measured: 6 % faster than overlapping it per sample). Its
+    # size is an array's, a number at run time and not the form's constant m: one compiled
+    # reference_at serves every form and the scenario's own sampling (4 s of each form's
+    # compile)
     for k in range(steps + 1):
-        reference_at(traj_kind, traj_params, m, (k0 + k) * dt, xr, xdr, xddr)
+        reference_at(traj_kind, traj_params, xr.shape[0], (k0 + k) * dt, xr, xdr, xddr)
         for r in range(m):
             des_out[k, 0, r] = xr[r]
             des_out[k, 1, r] = xdr[r]
@@ -422,7 +425,7 @@ def controller_step(floats, ints, table, t, q, qd, f):
     if not ok:
         return NOT_FINITE
     law_data, des = control.law, state.des
-    reference_at(reference.kind, reference.params, m, t, des[0], des[1], des[2])
+    reference_at(reference.kind, reference.params, des.shape[1], t, des[0], des[1], des[2])
     if law_data.governor_rate > 0.0:  # the drives law's reference governor
         governed_reference(work.rule, reference.kind, reference.params, m, t,
                            1.0 / law_data.inv_dt, des)  # fmt: skip
