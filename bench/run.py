@@ -1,5 +1,8 @@
 """Speed of the paper's closed loop: varigain against the peers, in one run on one machine.
 
+Also, in the full run: the whole `varigain paper` cold and warm, a sweep's throughput
+(bench/sweep.py) and the shipped systems against SciPy (bench/systems.py).
+
     python bench/run.py            # full run, writes bench/results.json
     python bench/run.py --smoke    # short horizons, only installed peers (CI keeps it working);
                                    # writes bench/results-smoke.json, never the full run's table
@@ -233,6 +236,15 @@ def main() -> int:
     # the QP loop in Python behind the stepped plant, the drives law compiled and, to separate
     # the plant's share, through the same stepped plant and Python loop
     out["tsid"] = tsid_row(1.0 if smoke else 5.0, repeats)
+    # 7. a sweep's throughput on Dask (bench/sweep.py) and 8. the shipped systems against
+    # SciPy (bench/systems.py), so that the table holds everything from one run; minutes
+    # each, so not in the smoke run
+    if not smoke:
+        import sweep
+        import systems
+
+        out["sweep"] = sweep.throughput()
+        out["systems"] = systems.system_rows()
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print_table(out)
     print(f"written {args.out}")
@@ -360,6 +372,14 @@ def print_table(out: dict) -> None:
         )
         step = f", step {r['step_latency_us']:.2f} us" if "step_latency_us" in r else ""
         print(f"drives A/B: {k:<24} {r['real_time_factor']:>8.0f}x real time{over}{step}")
+    sw = out.get("sweep")
+    if sw:
+        one, two = sw["workers_1"]["runs_per_min"], sw["workers_2"]["runs_per_min"]
+        print(f"sweep of {sw['points']} paper runs: {two:.0f} runs/min on two workers, "
+              f"{one:.0f} on one")  # fmt: skip
+    for name, r in out.get("systems", {}).items():
+        print(f"system {name:<21} {r['loop_real_time']:>8.0f}x real time, "
+              f"{r['ratio']:,}x SciPy's")  # fmt: skip
     if "paper_cli_warm_s" in v:
         print(f"varigain paper end to end: warm {v['paper_cli_warm_s']:.1f} s, "
               f"cold {v['paper_cli_cold_s']:.1f} s (its a_max design included)")  # fmt: skip

@@ -65,11 +65,8 @@ def _scipy_rate(system, res) -> float:
     return periods * dt / (time.perf_counter() - start)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--out", type=Path, default=HERE / "systems.json")
-    args = ap.parse_args()
+def system_rows(repeat: int = 7) -> dict:
+    """Each shipped system's loop and SciPy's real-time factors, and their ratio (doc)."""
     from varigain.sim.settings import Settings
     from varigain.sim.simulate import simulate
 
@@ -78,7 +75,7 @@ def main() -> int:
         settings = Settings(horizon=horizon)
         simulate(system.plant(), law, path, q0, Settings(horizon=0.01))  # load or compile
         rates, res = [], None
-        for _ in range(args.repeat):
+        for _ in range(repeat):
             res = simulate(system.plant(), law, path, q0, settings)
             rates.append(horizon / res.wall_time)
         assert res is not None
@@ -92,6 +89,15 @@ def main() -> int:
         }
         print(f"{name:11s} loop {loop:7.1f}x real time, SciPy {scipy:6.3f}x: "
               f"{loop / scipy:,.0f} times faster")  # fmt: skip
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--out", type=Path, default=HERE / "systems.json")
+    args = ap.parse_args()
+    rows = system_rows(args.repeat)
     report = {"machine": f"{platform.machine()}, Python {platform.python_version()}",
               "repeat": args.repeat, "systems": rows}  # fmt: skip
     args.out.write_text(json.dumps(report, indent=2) + "\n")
