@@ -12,6 +12,7 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 ORDER = [
     "errors",
     "_numba_inline",
+    "_numba_passes",
     "_numerics",
     "bundles",
     "dynamics",
