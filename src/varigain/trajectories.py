@@ -38,17 +38,17 @@ def reference_at(kind, params, m, t, x, xd, xdd):
     x = x_in + (1 - s(t / T)) (x_start - x_in(0)), so it starts at the start and is the inner
     trajectory from T on.
     """
-    if kind >= APPROACH:
-        o = params.shape[0] - (m + 1)
-        _reference(kind - APPROACH, params[:o], m, t, x, xd, xdd)
+    # one call site of each inlined part, so that numba copies and compiles it once
+    approach = kind >= APPROACH
+    o = params.shape[0] - (m + 1) if approach else params.shape[0]
+    _reference(kind - APPROACH if approach else kind, params[:o], m, t, x, xd, xdd)
+    if approach:
         s, sd, sdd = _quintic(t, 0.0, params[o + m])
         for i in range(m):
             off = params[o + i]
             x[i] += (1.0 - s) * off
             xd[i] -= sd * off
             xdd[i] -= sdd * off
-    else:
-        _reference(kind, params, m, t, x, xd, xdd)
 
 
 @njit(cache=True, inline="always")
@@ -61,9 +61,10 @@ def _reference(kind, params, m, t, x, xd, xdd):
     acceleration in the task frame (d/dt exp(s w) = exp(s w) [w] s', and w is its own
     image under exp(s w)).
     """
-    if kind >= ORIENTED:
-        k = m - 3
-        _position_at(kind - ORIENTED, params, k, t, x, xd, xdd)
+    oriented = kind >= ORIENTED
+    k = m - 3 if oriented else m
+    _position_at(kind - ORIENTED if oriented else kind, params, k, t, x, xd, xdd)
+    if oriented:
         o = params.shape[0] - 5
         s, sd, sdd = _quintic(t, params[o + 3], params[o + 4])
         for a in range(3):
@@ -71,8 +72,6 @@ def _reference(kind, params, m, t, x, xd, xdd):
             x[k + a] = w * s
             xd[k + a] = w * sd
             xdd[k + a] = w * sdd
-    else:
-        _position_at(kind, params, m, t, x, xd, xdd)
 
 
 @njit(cache=True, inline="always")
