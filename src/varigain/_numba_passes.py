@@ -18,8 +18,9 @@ passes over it are quadratic in that size:
   variable), and returns the same sets.
 
 :func:`apply` installs both when the installed numba's functions are the ones they were
-written against (their source compared); otherwise numba is left as it is. The tests compare
-each with numba's own on the loop's kernels.
+written against (their source compared); otherwise numba is left as it is. They are installed
+for the whole process, as numba has one compiler: other numba code in it compiles with them
+too, to the same IR. The tests compare each with numba's own on a kernel's compile.
 """
 
 from __future__ import annotations
