@@ -71,9 +71,13 @@ class PoseTask(PositionTask):
         return (*self.axes, *ORIENTATION)
 
     def data(self) -> TaskData:
-        """The task as the kernels read it: the rows, orientation ones coded 3, 4, 5."""
-        return TaskData(self.kind, np.array(self.rows, dtype=np.int64),
-                        np.ascontiguousarray(self.frame))  # fmt: skip
+        """The task as the kernels read it: the rows, orientation ones coded 3, 4, 5.
+
+        Copies: the task's frame is read-only, and numba types a read-only array apart, so the
+        kernels compiled for the frame as it is would be compiled a second time (the generic
+        kernel twice in a pose scenario's inverse kinematics: 3.6 s).
+        """
+        return TaskData(self.kind, np.array(self.rows, dtype=np.int64), np.array(self.frame))
 
 
 def task_for(axes: tuple[int, ...], frame: np.ndarray | None) -> PositionTask:
