@@ -159,8 +159,7 @@ def test_read_only_data_run_the_loop_form_already_compiled(paper):
     a = simulate(paper.plant, c, paper.trajectory, paper.q0, short, kernel="structure")
     b = simulate(paper.plant, c, replace(paper.trajectory, params=frozen), paper.q0, short,
                  kernel="structure")  # fmt: skip
-    form = structural_loop(3, 3)
-    assert form.compiled_forms(form) == 1
+    assert structural_loop(3, 3).compiled_forms() == 1
     assert np.array_equal(a.x, b.x) and np.array_equal(a.tau, b.tau)
 
 

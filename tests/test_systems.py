@@ -175,7 +175,7 @@ def test_new_parameters_run_the_same_compiled_loop(ball, ball_run):
     assert loop_module("auto", heavier, heavier, None) is module
     ctl = Controller("tanh", saturating_gains([400.0], [5.0]), _impedance(1))
     res = _run(heavier, ctl, hold([0.01]), [0.01], 0.2)
-    assert module.compiled_forms(module) == 1
+    assert module.compiled_forms() == 1
     # a heavier ball needs more current to hang at 10 mm: i^2 = m g z^2 / k
     assert res.tau[-1, 0] == pytest.approx(0.06 * 9.81 * 1e-4 / ball.params[2], rel=1e-6)
     assert ball_run.tau[0, 0] == pytest.approx(1.0, rel=1e-6)  # 1 A holds the 50 g ball

@@ -219,9 +219,8 @@ def _accel(plant, q, qd, tau, work, out):
     The loop's own kernels (:func:`varigain.sim.loop._accel_from_terms`): the same plant, and
     no LAPACK or BLAS call to compile (NumPy's solve and products took 11 s of compiling here).
     """
-    ws, t, fric, f, xdot, rhs, L = work
-    kernels.chain_terms(plant.model, plant.task, q, qd, ws, t)
-    _contact(plant.contact, t.p, t.J, qd, xdot, f)
+    _, t, fric, f, _, rhs, L = work
+    _sense(plant, q, qd, work)
     if plant.friction_acts:  # else fric stays zero
         friction_torque(plant.gear, plant.viscous, plant.coulomb, plant.friction, qd, fric)
     _accel_from_terms(tau, fric, t, f, rhs, L, out, True)

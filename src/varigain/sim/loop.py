@@ -229,9 +229,9 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     return status, count
 
 
-def compiled_forms(module):
-    """How many forms the loop ``module`` (this template or a generated one) has compiled."""
-    return len(module._samples.signatures)
+def compiled_forms():
+    """How many forms this loop module (the template or a generated one) has compiled."""
+    return len(_samples.signatures)
 
 
 @njit(cache=True, nogil=True)

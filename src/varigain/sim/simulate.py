@@ -197,7 +197,7 @@ def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
     Raises SimulationError (with the window's samples up to the failure) when a guard fires.
     """
     run_loop = prep.module.run_loop
-    if not prep.module.compiled_forms(prep.module):
+    if not prep.module.compiled_forms():
         # first run in this process: load the compiled loop from numba's cache (or compile
         # it) on a one-sample run of a copy of the state, so that wall_time is the run's alone
         spare = LoopState(*(a.copy() for a in prep.state))
