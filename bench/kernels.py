@@ -1,6 +1,7 @@
 """Latency of the kernels on the loop's critical path: each call waits for the previous one.
 
     python bench/kernels.py
+    python bench/kernels.py --count 1000   # a smoke run (the tests'): the kernels still build
 
 The closed loop is one long chain of dependent operations (state -> model -> solve -> next
 Runge-Kutta stage), so what counts is how long one call takes when its input is the previous
@@ -11,6 +12,7 @@ call.
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -68,13 +70,19 @@ def _sincos_many(fn):
     return run
 
 
+@njit
+def _terms(n):
+    # an arm's terms: no actuation map (G is (0, 0), varigain.bundles.ModelTerms)
+    return ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros((3, n)),
+                      np.zeros(3), np.eye(3), np.zeros((0, 0)))  # fmt: skip
+
+
 @njit(cache=True)
 def _chain_generic(args, q, qd, count):
     chain, task = args
     n = q.shape[0]
     ws = kernels.workspace(n)
-    out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros((3, n)),
-                     np.zeros(3), np.eye(3))  # fmt: skip
+    out = _terms(n)
     for _ in range(count):
         kernels.chain_terms(chain, task, q, qd, ws, out)
         q[0] = 0.3 + 1e-6 * out.M[0, 0]
@@ -87,8 +95,7 @@ def _chain_generated(model):
         chain, task = args
         n = q.shape[0]
         ws = np.zeros(1)
-        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(3),
-                         np.zeros((3, n)), np.zeros(3), np.eye(3))  # fmt: skip
+        out = _terms(n)
         for _ in range(count):
             model(chain, task, q, qd, ws, out)
             q[0] = 0.3 + 1e-6 * out.M[0, 0]
@@ -108,11 +115,19 @@ def _ns(fn, *args, count=200_000, repeats=7):
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--count",
+        type=int,
+        default=2_000_000,
+        help="calls per timing of the scalar functions (the model's: a tenth)",
+    )
+    count = ap.parse_args().count
     robot = puma560()
     args = (robot.kernel_data(), robot.tool_point())
     q, qd = np.array([0.3, 0.5, -0.2]), np.array([0.1, 0.2, -0.3])
     generated = _chain_generated(compiled_loop(robot).model_terms)
-    n = 2_000_000
+    n = count
     rows = [
         ("np.tanh (glibc)", _ns(_tanh_chain(_np_tanh, 0.05), 0.05, count=n)),
         ("varigain._numerics.tanh", _ns(_tanh_chain(tanh, 0.05), 0.05, count=n)),
@@ -122,8 +137,8 @@ def main() -> None:
         ("varigain._numerics.sincos", _ns(_sincos_chain(sincos), 0.7, count=n)),
         ("np.sin + np.cos, independent calls", _ns(_sincos_many(_np_sincos), 0.7, count=n)),
         ("_numerics.sincos, independent calls", _ns(_sincos_many(sincos), 0.7, count=n)),
-        ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd)),
-        ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd)),
+        ("model terms, generic kernel", _ns(_chain_generic, args, q.copy(), qd, count=n // 10)),
+        ("model terms, generated for the PUMA", _ns(generated, args, q.copy(), qd, count=n // 10)),
     ]
     for name, ns in rows:
         print(f"{name:38s} {ns:8.1f} ns per call")

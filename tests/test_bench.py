@@ -25,3 +25,12 @@ def test_bench_smoke_runs_and_the_pinocchio_peer_computes_the_same_loop(tmp_path
     # TSID's row: measured where tsid works (the CI builds it), and said why where it does not
     tsid = data["tsid"]
     assert "skipped" in tsid or tsid["compiled_drives_over_tsid"] > 0
+
+
+def test_kernel_latency_bench_runs():
+    # bench/kernels.py had fallen behind the model's bundle (ModelTerms gained G) unnoticed
+    cmd = [sys.executable, str(ROOT / "bench" / "kernels.py"), "--count", "1000"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = [line.rsplit(None, 4) for line in proc.stdout.splitlines() if "ns per call" in line]
+    assert len(rows) == 10 and all(float(r[1]) > 0 for r in rows), proc.stdout
