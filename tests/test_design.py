@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from varigain.design import bounds
-from varigain.design.interval import Interval
+from varigain.design.interval import Interval, next_down, next_up
 from varigain.design.region import build_region
 from varigain.output import folders
 from varigain.robots import planar2, puma560
@@ -29,6 +29,62 @@ def test_interval_sine_and_cosine_enclose_the_functions_over_their_intervals():
         x = lo + t * (hi - lo)
         assert np.all((s.lo <= np.sin(x)) & (np.sin(x) <= s.hi))
         assert np.all((c.lo <= np.cos(x)) & (np.cos(x) <= c.hi))
+
+
+def test_the_outward_steps_are_numpys_nextafter_bit_for_bit():
+    """The certificate's rounding steps by bit patterns: every class of float64 (both zeros,
+    subnormals, the largest finite, infinities, NaN) and random patterns give NumPy's."""
+    big, tiny = np.finfo(float).max, np.finfo(float).tiny
+    special = np.array([0.0, -0.0, 5e-324, -5e-324, 1e-310, -1e-310, tiny, -tiny, 0.5, -0.5,
+                        1.0, -1.0, big, -big, np.inf, -np.inf, np.nan, -np.nan])  # fmt: skip
+    patterns = np.random.default_rng(7).integers(-(2**63), 2**63 - 1, 100_000, dtype=np.int64)
+    for x in (special, patterns.view(np.float64), special[::-1].copy()):
+        with np.errstate(over="ignore", invalid="ignore"):
+            for mine, toward in ((next_down, -np.inf), (next_up, np.inf)):
+                got, want = mine(x), np.nextafter(x, toward)
+                assert np.array_equal(got, want, equal_nan=True)
+                assert np.array_equal(np.signbit(got), np.signbit(want))  # -0.0 is not 0.0
+    assert next_down(1.0) == np.nextafter(1.0, -np.inf)  # a scalar takes NumPy's own
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_the_velocity_patterns_in_one_pass_give_each_patterns_own_bounds(name):
+    """_outputs runs every velocity pattern in one pass of the kernel: the bounds of each box
+    are the bits a pass of that pattern alone gives."""
+    robot = ROBOTS[name]
+    n = robot.dof
+    rng = np.random.default_rng(5)
+    centre = rng.uniform(-1.2, 1.2, (7, n))
+    half = rng.uniform(1e-3, 5e-2, (7, n))
+    boxes = np.stack([centre - half, centre + half], axis=2)
+    together = bounds._outputs(robot, boxes)
+    patterns = bounds._patterns(n)
+    assert len(together) == len(patterns) == 1 + n * (n + 1) // 2
+    for v, got in zip(patterns, together, strict=True):
+        qb, qc, qd = (np.empty(n, dtype=object) for _ in range(3))
+        for j in range(n):
+            seed = tuple(Interval(np.ones(len(boxes))) if a == j else None for a in range(n))
+            qb[j] = bounds.Dual(Interval(boxes[:, j, 0], boxes[:, j, 1]), seed)
+            qc[j] = Interval(boxes[:, j].mean(axis=1))
+            qd[j] = Interval(np.full(len(boxes), v[j]))
+        over, at = bounds._run_twin(robot, qb, qd), bounds._run_twin(robot, qc, qd)
+        for key in ("M", "c", "g", "p", "J", "jdqd"):
+            for idx in np.ndindex(getattr(got, key).shape):
+                mine, a, c = getattr(got, key)[idx], getattr(over, key)[idx], getattr(at, key)[idx]
+                for part, alone in ((mine.hull, None), (mine.at, c)):
+                    if alone is None:  # the hull of the pattern's own pass
+                        alone = bounds.MeanValue.of(
+                            a, c, 0.5 * (boxes[:, :, 1] - boxes[:, :, 0])
+                        ).hull
+                    alone = Interval._of(alone)
+                    assert np.array_equal(
+                        np.broadcast_to(part.lo, (len(boxes),)),
+                        np.broadcast_to(alone.lo, (len(boxes),)),
+                    )
+                    assert np.array_equal(
+                        np.broadcast_to(part.hi, (len(boxes),)),
+                        np.broadcast_to(alone.hi, (len(boxes),)),
+                    )
 
 
 @pytest.mark.parametrize("name", ROBOTS)
