@@ -51,6 +51,7 @@ ORDER = [
     "app/report",
     "app/checks",
     "app/figures",
+    "app/background",
     "app/runner",
     "app/system_run",
     "app/system_design",

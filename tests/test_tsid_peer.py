@@ -126,3 +126,19 @@ def test_a_sweeps_tsid_point_is_the_reports_tsid_row(tmp_path):
     assert stored == peer["steady_rms_error_m"]  # the same run, bit for bit
     assert row["saturated_fraction"] == peer["saturated_fraction"] == 0.0
     assert "| tsid |" in (out / "report.md").read_text()
+
+
+def test_the_peers_check_apart_gives_the_rows_of_the_one_in_process():
+    """varigain paper runs the peers check in a forked process (varigain.app.background) when
+    it can: the same run, the same numbers bit for bit, the same lines."""
+    from varigain.app.background import apart
+
+    exp = _paper("simulation.horizon=2", "metrics.steady_start=1")
+    here, there = [], []
+    row = checks.peers_check(exp, here.append)["tsid"]
+    forked = apart(checks.peers_check, exp, there.append).result()["tsid"]
+    timing = ("simulation_wall_s", "real_time_factor")
+    assert {k: v for k, v in forked.items() if k not in timing} == {
+        k: v for k, v in row.items() if k not in timing
+    }
+    assert here == there

@@ -11,9 +11,9 @@ written all the same (``Outcome.checks.failed``).
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -21,6 +21,7 @@ from typing import Any
 
 from varigain import __version__
 from varigain.app import checks, figures, report
+from varigain.app.background import apart, beside, can_fork
 from varigain.control.controller import Controller
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.output import files, folders
@@ -30,23 +31,6 @@ from varigain.sim.result import ARRAYS, Result
 from varigain.sim.simulate import record_bytes, simulate
 
 Progress = Callable[[str], None]
-
-
-def _beside(job: Callable[[], Any]) -> Callable[[], Any]:
-    """Start ``job`` in a daemon thread; returns the call that waits for its result.
-
-    A daemon, so that an interrupt of the command does not wait for the job to finish (a
-    pool's worker would be joined at exit: 12 s of TSID's loop after a Ctrl-C).
-    """
-    box: list[Any] = []
-    thread = threading.Thread(target=lambda: box.append(job()), daemon=True)
-    thread.start()
-
-    def result() -> Any:
-        thread.join()
-        return box[0]
-
-    return result
 
 
 #: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
@@ -208,10 +192,17 @@ def run(
     """
     check_memory(exp, checks_on, csv, design_check is not None)
     start = time.perf_counter()
-    with folders.claim(out, force, disk_bytes(exp, csv)) as claim:
+    with folders.claim(out, force, disk_bytes(exp, csv)) as claim, ExitStack() as later:
         rate = 1 / exp.settings.control_period
         progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
                  f"{exp.settings.horizon:g} s at {rate:g} Hz")  # fmt: skip
+        # TSID's peer is Python through and through: in a process of its own from the start it
+        # runs on the second core while the loop compiles, and never holds the GIL against the
+        # design's certificate; where no fork is safe, in a thread after the main runs
+        forked = checks_on and can_fork()
+        peers_apart = apart(checks.peers_check, exp, progress) if forked else None
+        if peers_apart is not None:
+            later.callback(peers_apart.stop)  # a failed run does not leave it running
         results: dict[str, Result] = {}
         for c in exp.controllers:
             # one at a time, so that the real-time factor of metrics.json is not shared cores
@@ -239,10 +230,11 @@ def run(
                 progress(f"  the {name} check failed: {why}")
                 return {}
 
-        # the peers and the design's certificate run in Python (they hold the GIL), the other
-        # checks in the compiled loop without it: side by side, in threads
-        peers_job = _beside(partial(attempt, "peers", checks.peers_check)) if checks_on else None
-        design_job = (_beside(partial(attempt, "design", design_check))
+        # the design's certificate runs in Python (it holds the GIL), the other checks in the
+        # compiled loop without it: side by side, in threads
+        peers_job = (beside(partial(attempt, "peers", checks.peers_check))
+                     if checks_on and peers_apart is None else None)  # fmt: skip
+        design_job = (beside(partial(attempt, "design", design_check))
                       if checks_on and design_check is not None else None)  # fmt: skip
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
         plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
@@ -257,7 +249,10 @@ def run(
         # what the report shows: the scenario, and the designs the design check made
         designed = design_job() if design_job is not None else {}
         shown = replace(exp, designs={**exp.designs, **designed}) if designed else exp
-        peers = peers_job() if peers_job is not None else {}
+        if peers_apart is not None:
+            peers = attempt("peers", lambda *_: peers_apart.result())
+        else:
+            peers = peers_job() if peers_job is not None else {}
         progress("  writing figures and report ...")
         try:
             figs = figures.draw(shown, results, sweep, claim.tmp, animate)
