@@ -115,8 +115,11 @@ def apart(check: Check, exp: Experiment, progress: Progress) -> Apart:
 
 
 def _child(check: Check, exp: Experiment, send: Any) -> None:
-    # the parent handles an interrupt (it ends its daemon children on the way out)
+    # the parent handles an interrupt (it ends its daemon children on the way out), and its
+    # handlers of SIGTERM and SIGHUP are the command's: the child just ends (:meth:`stop`)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
     try:
         out: tuple[str, Any] = ("ok", check(exp, lambda line: send.send(("say", line))))
     except Exception as exc:  # the report names it, as a check's in a thread

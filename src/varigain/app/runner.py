@@ -206,6 +206,7 @@ def run(
         results: dict[str, Result] = {}
         for c in exp.controllers:
             # one at a time, so that the real-time factor of metrics.json is not shared cores
+            # (TSID's peer, apart, runs on another)
             progress(f"  simulating {c.name} ...")
             results[c.name] = simulate_main(exp, c)
             progress(f"  {c.name}: {results[c.name].real_time_factor:,.0f}x real time")
