@@ -4,9 +4,11 @@ says, and how it fails, as a check in a thread would."""
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from varigain.app.background import CheckFailed, apart, can_fork
@@ -85,3 +87,56 @@ def test_a_fork_only_where_no_other_thread_runs(monkeypatch):
         other.join()
     monkeypatch.setattr(threading, "active_count", lambda: 1)  # as in the command line's run
     assert can_fork()
+
+
+AHEAD = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from tiny import plus_one
+from varigain.app import background
+from varigain.sim import forms
+
+background.fork_ahead(lambda: plus_one(1.0))
+forms.wait_elsewhere()  # as the run's first loop_module does
+assert plus_one(2.0) == 3.0
+print(sum(plus_one._cache_hits.values()), sum(plus_one._cache_misses.values()))
+"""
+
+
+def test_what_a_child_compiles_ahead_the_process_loads_from_numbas_cache(tmp_path):
+    """fork_ahead's child fills numba's cache while the process goes on; once waited for,
+    the process's first call loads the compiled code instead of compiling it again (a fresh
+    process with an empty cache: nothing else compiled it)."""
+    (tmp_path / "tiny.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef plus_one(x):\n    return x + 1.0\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    proc = subprocess.run([sys.executable, "-c", AHEAD, str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "0"]  # one load from the cache, no compile
+
+
+@pytest.mark.parametrize("name", ["paper", "planar", "polish", "panda"])
+def test_the_experiment_compiled_ahead_has_the_loop_types_of_the_runs(name):
+    """The child compiles the form of its own experiment (no path check, one RK4 step a
+    period); that is the run's form only if every bundle has the run's numba types."""
+    import numba
+
+    from varigain import scenario
+    from varigain.app import auto_design
+    from varigain.app.background import ahead_experiment
+    from varigain.sim.simulate import loop_arguments
+
+    doc = auto_design.placeholders(scenario.load_document(name)[0])
+    quick, real = ahead_experiment(doc), scenario.build(doc)
+    assert quick.settings.plant_substeps == 1 and real.settings.plant_substeps >= 1
+
+    def types(exp, c):
+        args = loop_arguments(
+            exp.plant, c, exp.trajectory, exp.settings, exp.q0, np.zeros(exp.robot.dof)
+        )
+        return numba.typeof(args)
+
+    for c, c_real in zip(quick.controllers, real.controllers, strict=True):
+        assert types(quick, c) == types(real, c_real)

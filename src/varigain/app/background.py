@@ -11,11 +11,15 @@ back through a pipe.
 
 from __future__ import annotations
 
+import copy
 import os
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable
+from dataclasses import replace
+from functools import partial
 from typing import Any
 
 from varigain.errors import VarigainError
@@ -127,3 +131,89 @@ def _child(check: Check, exp: Experiment, send: Any) -> None:
                else f"{type(exc).__name__}: {exc}")  # fmt: skip
     send.send(out)
     send.close()
+
+
+#: The longest wait for a loop compiled ahead [s]: the Panda's took 70-120 s here; a child
+#: that has not finished by then is ended, and the run compiles the loop itself.
+AHEAD_WAIT = 600.0
+
+
+def compile_ahead(doc: dict[str, Any]) -> None:
+    """Compile the loop form of scenario ``doc``'s runs in a forked process, now.
+
+    ``doc``: the scenario document, overrides applied and any ``a_max = "auto"`` a number
+    (:func:`varigain.app.auto_design.placeholders`: the loop's types do not depend on it).
+
+    The command's own process meanwhile builds the scenario (the path check's inverse
+    kinematics, whose kernels compile too: 8.5 s of a cold paper run); its first run then
+    waits for the child (:func:`varigain.sim.forms.compiled_elsewhere`) and loads the form
+    from numba's cache. The child builds the scenario as :func:`ahead_experiment` does and
+    runs one period of its first controller; it says nothing, and whatever fails in it (bad
+    input, a guard at its unchecked start) the command's own build and runs meet and report.
+    Only where :func:`can_fork` holds, and only for the built-in plant (MuJoCo's runs
+    compile no loop).
+    """
+    if can_fork() and doc.get("plant", {}).get("engine", "builtin") == "builtin":
+        fork_ahead(partial(_one_period, doc))
+
+
+def ahead_experiment(doc: dict[str, Any]) -> Experiment:
+    """``doc`` built for compiling its loop: no path check, one Runge-Kutta step a period.
+
+    Neither changes the loop's types (tested: the bundles of every embedded arm's runs have
+    the types of this experiment's), and both save what the child would spend before it
+    reaches the compile (the path check's kernels, the stiffness's).
+    """
+    from varigain import scenario
+
+    quick = copy.deepcopy(doc)
+    sim = quick.setdefault("simulation", {})
+    if "plant_step" not in sim:
+        sim["plant_substeps"] = 1
+    return scenario.build(quick, check_path=False)
+
+
+def _one_period(doc: dict[str, Any]) -> None:
+    from varigain.sim.simulate import simulate
+
+    exp = ahead_experiment(doc)
+    simulate(exp.plant, exp.controllers[0], exp.trajectory, exp.q0,
+             replace(exp.settings, horizon=exp.settings.control_period))  # fmt: skip
+
+
+def fork_ahead(job: Callable[[], Any]) -> None:
+    """Run ``job`` in a forked, silent daemon process; the next loop form waits for it.
+
+    For a job that fills numba's cache with what this process is about to compile
+    (:func:`varigain.sim.forms.compiled_elsewhere`): waited for at most :data:`AHEAD_WAIT`.
+    """
+    import multiprocessing
+
+    from varigain.sim import forms
+
+    child = multiprocessing.get_context("fork").Process(target=_silently, args=(job,),
+                                                        daemon=True)  # fmt: skip
+    child.start()
+
+    def wait() -> None:
+        child.join(AHEAD_WAIT)
+        if child.is_alive():
+            child.terminate()
+            child.join()
+
+    forms.compiled_elsewhere(wait)
+
+
+def _silently(job: Callable[[], Any]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
+    warnings.simplefilter("ignore")
+    try:
+        job()
+    except BaseException:  # noqa: BLE001,S110 -- the command's own build and runs report it
+        pass
+    os._exit(0)

@@ -125,12 +125,14 @@ def _models(_: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from varigain import scenario
-    from varigain.app import auto_design, runner
+    from varigain.app import auto_design, background, runner
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
     if "system" in doc:  # a system beyond arms (varigain.systems)
         return _run_system(args, doc)
+    # the loop's compile is most of a first run: in a process of its own while this one builds
+    background.compile_ahead(auto_design.placeholders(doc))
     scenario.build(auto_design.placeholders(doc), args.controller or None)  # bad input first
     doc, designs = auto_design.resolve(doc, say, args.controller or None)
     exp = replace(scenario.build(doc, args.controller or None), designs=designs)

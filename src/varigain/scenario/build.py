@@ -25,7 +25,7 @@ from varigain.plant.plant import Plant
 from varigain.robots import SerialChain
 from varigain.robots.registry import MODELS, model
 from varigain.scenario.overrides import apply_overrides
-from varigain.scenario.path import start_and_path
+from varigain.scenario.path import start_and_path, start_only
 from varigain.scenario.schema import (
     CONTROLLER_SCHEMA,
     REQUIRED,
@@ -162,12 +162,16 @@ class Experiment:
         return out
 
 
-def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
+def build(doc: dict[str, Any], only: list[str] | None = None,
+          check_path: bool = True) -> Experiment:  # fmt: skip
     """Validate a scenario document and build its objects (nothing is simulated).
 
     Args:
         doc: the parsed TOML document (after overrides).
         only: controller names to keep (``--controller``); all when None.
+        check_path: check the start and the path by inverse kinematics (False: the start's
+            IK alone, unchecked; for an experiment whose runs only compile the loop, as
+            :func:`varigain.app.background.compile_ahead`'s).
 
     Raises:
         ConfigError: anything not a valid scenario, ``doc`` not a table included.
@@ -285,7 +289,11 @@ def build(doc: dict[str, Any], only: list[str] | None = None) -> Experiment:
         controllers.append(Controller(cname, gains, own_impedance(cname, c.get("impedance", {})),
                                       model=known, posture=posture, task=task,
                                       **extra))  # fmt: skip
-    q0 = _checked_path(name, robot, task, checked, trajectory, settings.horizon, start)
+    q0 = (
+        _checked_path(name, robot, task, checked, trajectory, settings.horizon, start)
+        if check_path
+        else start_only(robot, task, checked["robot"], start)
+    )
     metrics = checked.get("metrics", {})
     steady_start = metrics.get("steady_start", 5.0)
     if steady_start >= settings.horizon:

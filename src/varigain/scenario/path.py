@@ -77,3 +77,13 @@ def start_and_path(
     for t, x in zip(times, positions, strict=True):
         solve(x, f"trajectory at t = {t:.2f} s")
     return q0
+
+
+def start_only(robot: SerialChain, task: PositionTask, r: dict[str, Any],
+               start: Any) -> np.ndarray:  # fmt: skip
+    """The IK of ``task``'s start on ``robot``, checked against nothing.
+
+    :func:`start_and_path` checks it (limits, singularity) and the path too.
+    """
+    return task.inverse_kinematics(robot, np.array(start, dtype=float), r.get("arm", "right"),
+                                   r.get("elbow", "up"), seed=r.get("posture"))  # fmt: skip

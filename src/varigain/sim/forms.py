@@ -15,6 +15,7 @@ import re
 import threading
 import types
 import warnings
+from collections.abc import Callable
 
 from varigain.errors import ConfigError
 from varigain.jit import emit
@@ -26,6 +27,29 @@ from varigain.tasks import PositionTask, task_on
 
 #: The compiled loops :func:`simulate` can run (its ``kernel`` argument).
 KERNELS = ("auto", "robot", "structure", "generic")
+
+#: Calls that wait for another process compiling a loop form into numba's cache, which this
+#: one will load instead of compiling it again (:func:`compiled_elsewhere`).
+_ELSEWHERE: list[Callable[[], None]] = []
+_ELSEWHERE_LOCK = threading.Lock()
+
+
+def compiled_elsewhere(wait: Callable[[], None]) -> None:
+    """Make the next :func:`loop_module` call ``wait()`` first.
+
+    For a process that compiles a loop form ahead (:func:`varigain.app.background.compile_ahead`):
+    numba loads a form from its cache when it meets the form's first call, so this process's
+    first run must not start until that compile is written, or both would compile it.
+    """
+    with _ELSEWHERE_LOCK:
+        _ELSEWHERE.append(wait)
+
+
+def wait_elsewhere() -> None:
+    """Wait for every compile :func:`compiled_elsewhere` registered (each once)."""
+    with _ELSEWHERE_LOCK:
+        while _ELSEWHERE:
+            _ELSEWHERE.pop()()
 
 
 def loop_module(
@@ -41,6 +65,7 @@ def loop_module(
     """
     if kernel not in KERNELS:
         raise ConfigError(f"kernel must be one of {', '.join(KERNELS)}; got {kernel!r}")
+    wait_elsewhere()
     if isinstance(model, System) or isinstance(plant, System):
         return system_loop(model, plant)
     if kernel == "auto":

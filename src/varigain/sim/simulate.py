@@ -166,6 +166,23 @@ def _prepare(
         )
     if robot.drives is None:
         raise ConfigError(f"robot {robot.name!r} has no drive data; the plant needs them")
+    bundles, state = loop_arguments(plant, controller, trajectory, settings, q_init, qd_init)
+    return _Prepared(loop_module(kernel, model, robot, task), bundles, state, settings.steps + 1,
+                     n, m, controller.name, settings)  # fmt: skip
+
+
+def loop_arguments(plant: Plant, controller: Controller, trajectory: Trajectory,
+                   settings: Settings, q_init: np.ndarray,
+                   qd_init: np.ndarray) -> tuple[tuple[Any, ...], LoopState]:  # fmt: skip
+    """The compiled loop's data bundles and initial state for a checked run (:func:`_prepare`).
+
+    Their numba types select the loop's compiled form: what
+    :func:`varigain.app.background.compile_ahead` must meet to compile the run's own.
+    """
+    robot = plant.robot
+    model = controller.model or robot
+    task = controller.task_of(model)
+    m = task.dimension
     disc = controller.impedance.discretise(settings.control_period)
     plant_chain = robot.kernel_data()
     model_chain = plant_chain if model is robot else model.kernel_data()
@@ -183,12 +200,9 @@ def _prepare(
                        settings.max_condition, settings.max_joint_speed, robot.joint_limits,
                        settings.joint_limit_guard),
     ))  # fmt: skip
-    return _Prepared(loop_module(kernel, model, robot, task), bundles,
-                     one_type(LoopState(q_init, qd_init, np.zeros(2 * m),
-                                        *plant.sensor.initial_state(m, settings.control_period),
-                                        controller.initial_law_state())),
-                     settings.steps + 1, n, m,
-                     controller.name, settings)  # fmt: skip
+    return bundles, one_type(LoopState(q_init, qd_init, np.zeros(2 * m),
+                                       *plant.sensor.initial_state(m, settings.control_period),
+                                       controller.initial_law_state()))  # fmt: skip
 
 
 def _run_window(prep: _Prepared, k0: int, out: dict[str, np.ndarray]) -> Result:
