@@ -31,6 +31,7 @@ from varigain.sim.result import ARRAYS, Result
 from varigain.sim.simulate import record_bytes, simulate
 
 Progress = Callable[[str], None]
+Check = Callable[[Experiment, Progress], dict[str, Any]]
 
 
 #: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
@@ -196,13 +197,34 @@ def run(
         rate = 1 / exp.settings.control_period
         progress(f"scenario {exp.name}: {len(exp.controllers)} controller(s), "
                  f"{exp.settings.horizon:g} s at {rate:g} Hz")  # fmt: skip
-        # TSID's peer is Python through and through: in a process of its own from the start it
-        # runs on the second core while the loop compiles, and never holds the GIL against the
-        # design's certificate; where no fork is safe, in a thread after the main runs
-        forked = checks_on and can_fork()
-        peers_apart = apart(checks.peers_check, exp, progress) if forked else None
-        if peers_apart is not None:
-            later.callback(peers_apart.stop)  # a failed run does not leave it running
+        failed: dict[str, str] = {}
+
+        def attempt(name: str, check: Check) -> Any:
+            try:
+                return check(exp, progress)
+            except Exception as exc:  # a check that cannot be made must not cost the results
+                why = (
+                    str(exc) if isinstance(exc, VarigainError) else f"{type(exc).__name__}: {exc}"
+                )
+                failed[name] = why
+                progress(f"  the {name} check failed: {why}")
+                return {}
+
+        def alongside(name: str, check: Check) -> Callable[[], Any]:
+            """Start a check that is Python through and through; returns the wait for it.
+
+            In a forked process where that is safe (:func:`can_fork`), so that it runs on a
+            core of its own and never holds the GIL against the run's other Python; else in
+            a thread. Either way a failure is the check's, as :func:`attempt` records it.
+            """
+            if not can_fork():
+                return beside(partial(attempt, name, check))
+            job = apart(check, exp, progress)
+            later.callback(job.stop)  # a failed run does not leave it running
+            return partial(attempt, name, lambda *_: job.result())
+
+        # TSID's peer, apart from the start, runs on the second core while the loop compiles
+        peers_job = alongside("peers", checks.peers_check) if checks_on and can_fork() else None
         results: dict[str, Result] = {}
         for c in exp.controllers:
             # one at a time, so that the real-time factor of metrics.json is not shared cores
@@ -218,24 +240,11 @@ def run(
                 if c.name in results
             },
         }
-        failed: dict[str, str] = {}
-
-        def attempt(name: str, check: Callable[[Experiment, Progress], dict[str, Any]]) -> Any:
-            try:
-                return check(exp, progress)
-            except Exception as exc:  # a check that cannot be made must not cost the results
-                why = (
-                    str(exc) if isinstance(exc, VarigainError) else f"{type(exc).__name__}: {exc}"
-                )
-                failed[name] = why
-                progress(f"  the {name} check failed: {why}")
-                return {}
-
-        # the design's certificate runs in Python (it holds the GIL), the other checks in the
-        # compiled loop without it: side by side, in threads
-        peers_job = (beside(partial(attempt, "peers", checks.peers_check))
-                     if checks_on and peers_apart is None else None)  # fmt: skip
-        design_job = (beside(partial(attempt, "design", design_check))
+        # the design's certificate and TSID's peer (where it has not started yet) beside the
+        # other checks, which run in the compiled loop without the GIL
+        if checks_on and peers_job is None:
+            peers_job = alongside("peers", checks.peers_check)
+        design_job = (alongside("design", design_check)
                       if checks_on and design_check is not None else None)  # fmt: skip
         sweep = attempt("sweep", checks.coulomb_sweep) if exp.sweep_scales else {}
         plants = attempt("built-in plant", checks.plants_check) if exp.engine == "mujoco" else {}
@@ -250,10 +259,7 @@ def run(
         # what the report shows: the scenario, and the designs the design check made
         designed = design_job() if design_job is not None else {}
         shown = replace(exp, designs={**exp.designs, **designed}) if designed else exp
-        if peers_apart is not None:
-            peers = attempt("peers", lambda *_: peers_apart.result())
-        else:
-            peers = peers_job() if peers_job is not None else {}
+        peers = peers_job() if peers_job is not None else {}
         progress("  writing figures and report ...")
         try:
             figs = figures.draw(shown, results, sweep, claim.tmp, animate)
