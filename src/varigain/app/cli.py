@@ -210,13 +210,14 @@ def _paper_design(exp: Any, progress: Any) -> dict[str, Any]:
 
 def _design(args: argparse.Namespace) -> int:
     from varigain import scenario
-    from varigain.app import auto_design, design_job
+    from varigain.app import auto_design, background, design_job
     from varigain.output import folders
 
     doc, _ = scenario.load_document(args.scenario)
     doc = scenario.apply_overrides(doc, args.set or [])
     if "system" in doc:  # a system beyond arms: a sampled design (varigain.app.system_design)
         return _design_system(args, doc)
+    background.compile_ahead(auto_design.placeholders(doc))  # as a run's (_run)
     exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run
