@@ -6,7 +6,8 @@ of its own: right for a check that is Python through and through, such as TSID's
 QP loop held the GIL against the design's certificate in a thread, and whose kernels compiled
 one after the other with the loop's. Forked from a process with no other thread, the child
 has the run's experiment without pickling it; it sends its progress lines and its result
-back through a pipe.
+back through a pipe. :func:`compile_ahead` compiles the loop form of a scenario's runs in a
+forked process while the command builds the scenario.
 """
 
 from __future__ import annotations

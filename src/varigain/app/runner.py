@@ -21,7 +21,7 @@ from typing import Any
 
 from varigain import __version__
 from varigain.app import checks, figures, report
-from varigain.app.background import apart, beside, can_fork
+from varigain.app.background import Check, apart, beside, can_fork
 from varigain.control.controller import Controller
 from varigain.errors import ConfigError, OutputError, VarigainError
 from varigain.output import files, folders
@@ -31,7 +31,6 @@ from varigain.sim.result import ARRAYS, Result
 from varigain.sim.simulate import record_bytes, simulate
 
 Progress = Callable[[str], None]
-Check = Callable[[Experiment, Progress], dict[str, Any]]
 
 
 #: Resident memory of a run before its records [bytes]: the interpreter with NumPy, SciPy,
@@ -177,7 +176,7 @@ def run(
     command: str = "",
     checks_on: bool = True,
     source: str = "",
-    design_check: Callable[[Experiment, Progress], dict[str, Any]] | None = None,
+    design_check: Check | None = None,
     animate: bool = False,
 ) -> Outcome:
     """Simulate every controller and the checks, and write the results folder ``out``.
