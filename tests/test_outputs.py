@@ -10,13 +10,14 @@ import os
 import signal
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from varigain.app import runner
 from varigain.app.cli import main
-from varigain.errors import OutputError
+from varigain.errors import ConfigError, OutputError
 from varigain.output import folders
 
 FAST = ["--no-checks", "--set", "sweep.coulomb_scales=[]", "--set", "simulation.horizon=0.2",
@@ -343,13 +344,32 @@ def test_a_run_over_the_memory_budget_is_refused_with_the_estimate(tmp_path, cap
     assert not list(tmp_path.iterdir())
 
 
+def test_the_estimate_counts_the_processes_the_python_checks_run_in():
+    """Where TSID's peer and the design check run in processes of their own, each adds its
+    private memory (measured 73-104 MB; runner.APART_MEMORY), and the refusal names it."""
+    from varigain import scenario
+
+    exp = scenario.build(scenario.load_document("paper")[0], only=["constant"])
+    alone = runner.peak_memory(exp, design=True, apart=False)
+    apart = runner.peak_memory(exp, design=True, apart=True)
+    assert apart["total"] - alone["total"] == apart["checks_apart"] == 2 * runner.APART_MEMORY
+    assert runner.peak_memory(exp, apart=True)["checks_apart"] == runner.APART_MEMORY
+    assert runner.peak_memory(exp, with_checks=False, apart=True)["checks_apart"] == 0
+    assert 70e6 < runner.APART_MEMORY < 400e6  # above what was measured, not a blanket
+    small = replace(exp, settings=replace(exp.settings, max_memory_gb=0.3))
+    with pytest.raises(ConfigError, match=r"checks in processes of their own [0-9.]+ GB"):
+        runner.check_memory(small, design=True)
+
+
 def test_the_memory_estimate_bounds_the_measured_peak(tmp_path):
     """Peak resident memory of a real 40 s paper run, sweep and checks, against the estimate."""
     from varigain import scenario
 
     sets = ["simulation.horizon=40", "sweep.coulomb_scales=[0, 0.03, 0.1, 0.5]"]
     doc = scenario.apply_overrides(scenario.load_document("paper")[0], sets)
-    estimate = runner.peak_memory(scenario.build(doc))["total"]
+    # the probe measures the largest process (RUSAGE_CHILDREN), so the estimate of one: the
+    # processes the Python checks run in are each bounded as test_the_estimate_counts_... says
+    estimate = runner.peak_memory(scenario.build(doc), apart=False)["total"]
     argv = ["paper", "--out", str(tmp_path / "r")] + [a for s in sets for a in ("--set", s)]
     probe = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True, "
              "stdout=subprocess.DEVNULL); "

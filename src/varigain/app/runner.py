@@ -46,6 +46,10 @@ FIGURES_BYTES = 20_000_000
 #: replay.html and report.html, the figures inline and the viewer twice (1.2 MB a replay of
 #: the paper's two laws for 6 s, measured): a bound
 PAGES_BYTES = 40_000_000
+#: A check that runs in a forked process of its own (:func:`varigain.app.background.apart`):
+#: its private memory beside the parent's shared pages. Measured 73-104 MB for TSID's peer
+#: and the design check of the paper (Linux, Python 3.11, sampled every 0.2 s); rounded up.
+APART_MEMORY = 150_000_000
 
 
 @dataclass(frozen=True)
@@ -78,13 +82,16 @@ def _columns(exp: Experiment) -> int:
 
 
 def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False,
-                design: bool = False) -> dict[str, int]:  # fmt: skip
+                design: bool = False, apart: bool | None = None) -> dict[str, int]:  # fmt: skip
     """Estimated peak resident memory of :func:`run` [bytes], by part, and the total.
 
     The main runs' records are kept until they are written; the checks keep only metrics,
     so on top of the main runs they need the records of the runs in flight at once (one per
     core, the longest first), and ``design``: those of the design check, which runs beside
-    them. Writing a CSV file builds its table in memory.
+    them. Writing a CSV file builds its table in memory. ``apart``: the Python checks (TSID's
+    peer, and the design check with ``design``) run in processes of their own, each
+    :data:`APART_MEMORY` more; None: where :func:`can_fork` holds, as :func:`run` decides.
+    The total is over all the run's processes.
     """
     n, m = exp.robot.dof, exp.task.dimension
     samples = exp.settings.steps + 1
@@ -95,9 +102,11 @@ def peak_memory(exp: Experiment, with_checks: bool = True, csv: bool = False,
     # each run in flight also reduces its records to metrics: a few (samples, m) temporaries
     in_flight = sum(record_bytes(k, n, m) + METRICS_TEMPORARIES * k * m * 8 for k in lengths)
     writing = 2 * samples * _columns(exp) * 8 if csv else 0  # the table and its text
-    total = BASE_MEMORY + main + max(in_flight, writing)
+    forked = can_fork() if apart is None else apart
+    processes = APART_MEMORY * (1 + design) if with_checks and forked else 0
+    total = BASE_MEMORY + main + max(in_flight, writing) + processes
     return {"base": BASE_MEMORY, "main_runs": main, "checks_in_flight": in_flight,
-            "writing": writing, "total": total}  # fmt: skip
+            "writing": writing, "checks_apart": processes, "total": total}  # fmt: skip
 
 
 def disk_bytes(exp: Experiment, csv: bool = False) -> int:
@@ -120,7 +129,8 @@ def check_memory(exp: Experiment, with_checks: bool = True, csv: bool = False,
         raise ConfigError(
             f"the run needs about {gb['total']:.3g} GB of memory (main runs "
             f"{gb['main_runs']:.3g} GB, checks in flight {gb['checks_in_flight']:.3g} GB, "
-            f"writing {gb['writing']:.3g} GB, base {gb['base']:.3g} GB), more than the budget "
+            f"writing {gb['writing']:.3g} GB, checks in processes of their own "
+            f"{gb['checks_apart']:.3g} GB, base {gb['base']:.3g} GB), more than the budget "
             f"of {budget / 1e9:.3g} GB (simulation.max_memory_gb); shorten "
             "simulation.horizon, lengthen simulation.control_period, pass --no-checks, or "
             "raise the budget"
