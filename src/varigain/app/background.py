@@ -51,6 +51,26 @@ class CheckFailed(VarigainError):
     """A check that ran apart raised; the message is what the run's report says of it."""
 
 
+def failure(exc: Exception) -> str:
+    """What the report says of a check that raised ``exc``.
+
+    A varigain error's own message; any other exception's, with its type.
+    """
+    return str(exc) if isinstance(exc, VarigainError) else f"{type(exc).__name__}: {exc}"
+
+
+def quiet_child() -> None:
+    """Set a forked child's signals: SIGINT ignored, SIGTERM and SIGHUP at their defaults.
+
+    The parent handles an interrupt (it ends its children on the way out), and SIGTERM or
+    SIGHUP, whose handlers the child inherited from the command, just end the child, with no
+    traceback.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def can_fork() -> bool:
     """Whether :func:`apart` may fork here: Linux, two cores or more, no thread but this one.
 
@@ -120,16 +140,11 @@ def apart(check: Check, exp: Experiment, progress: Progress) -> Apart:
 
 
 def _child(check: Check, exp: Experiment, send: Any) -> None:
-    # the parent handles an interrupt (it ends its daemon children on the way out), and its
-    # handlers of SIGTERM and SIGHUP are the command's: the child just ends (:meth:`stop`)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_DFL)
+    quiet_child()
     try:
         out: tuple[str, Any] = ("ok", check(exp, lambda line: send.send(("say", line))))
     except Exception as exc:  # the report names it, as a check's in a thread
-        out = ("error", str(exc) if isinstance(exc, VarigainError)
-               else f"{type(exc).__name__}: {exc}")  # fmt: skip
+        out = ("error", failure(exc))
     send.send(out)
     send.close()
 
@@ -206,9 +221,7 @@ def fork_ahead(job: Callable[[], Any]) -> None:
 
 
 def _silently(job: Callable[[], Any]) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_DFL)
+    quiet_child()
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     os.dup2(devnull, 2)

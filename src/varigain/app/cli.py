@@ -132,8 +132,9 @@ def _run(args: argparse.Namespace) -> int:
     if "system" in doc:  # a system beyond arms (varigain.systems)
         return _run_system(args, doc)
     # the loop's compile is most of a first run: in a process of its own while this one builds
-    background.compile_ahead(auto_design.placeholders(doc))
-    scenario.build(auto_design.placeholders(doc), args.controller or None)  # bad input first
+    stand_in = auto_design.placeholders(doc)
+    background.compile_ahead(stand_in)
+    scenario.build(stand_in, args.controller or None)  # bad input first
     doc, designs = auto_design.resolve(doc, say, args.controller or None)
     exp = replace(scenario.build(doc, args.controller or None), designs=designs)
     # the paper's report sets its a_max beside one designed from the drives (a check)
@@ -217,8 +218,9 @@ def _design(args: argparse.Namespace) -> int:
     doc = scenario.apply_overrides(doc, args.set or [])
     if "system" in doc:  # a system beyond arms: a sampled design (varigain.app.system_design)
         return _design_system(args, doc)
-    background.compile_ahead(auto_design.placeholders(doc))  # as a run's (_run)
-    exp = scenario.build(auto_design.placeholders(doc))  # an "auto" a_max is what is designed
+    stand_in = auto_design.placeholders(doc)  # an "auto" a_max is what is designed
+    background.compile_ahead(stand_in)  # as a run's (_run)
+    exp = scenario.build(stand_in)
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run
     with folders.claim(out, args.force, DESIGN_BYTES) as claim:

@@ -7,7 +7,6 @@ Workers ignore SIGINT and die quietly on SIGTERM and SIGHUP: the parent handles 
 from __future__ import annotations
 
 import os
-import signal
 import sys
 from collections.abc import Callable
 from functools import partial
@@ -16,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from varigain.app.background import quiet_child
 from varigain.control.gains import SATURATING
 from varigain.scenario import Experiment
 from varigain.sim.result import Result
@@ -32,12 +32,6 @@ def _render(index: int) -> None:
     fig = make()
     if fig is not None:  # an animation writes its own file
         plots.save(fig, path)
-
-
-def _quiet_worker() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, signal.SIG_DFL)
 
 
 def draw(
@@ -122,7 +116,7 @@ def draw(
         # fork shares the results with the workers for free; only Linux forks safely here
         if count > 1 and sys.platform.startswith("linux"):
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(count, initializer=_quiet_worker) as pool:
+            with ctx.Pool(count, initializer=quiet_child) as pool:
                 pool.map(_render, range(len(jobs)))
         else:
             for i in range(len(jobs)):

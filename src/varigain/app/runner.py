@@ -21,9 +21,9 @@ from typing import Any
 
 from varigain import __version__
 from varigain.app import checks, figures, report
-from varigain.app.background import Check, apart, beside, can_fork
+from varigain.app.background import Check, apart, beside, can_fork, failure
 from varigain.control.controller import Controller
-from varigain.errors import ConfigError, OutputError, VarigainError
+from varigain.errors import ConfigError, OutputError
 from varigain.output import files, folders
 from varigain.scenario import Experiment
 from varigain.sim.mujoco_plant import simulate_mujoco
@@ -212,9 +212,7 @@ def run(
             try:
                 return check(exp, progress)
             except Exception as exc:  # a check that cannot be made must not cost the results
-                why = (
-                    str(exc) if isinstance(exc, VarigainError) else f"{type(exc).__name__}: {exc}"
-                )
+                why = failure(exc)
                 failed[name] = why
                 progress(f"  the {name} check failed: {why}")
                 return {}
