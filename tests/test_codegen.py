@@ -311,6 +311,23 @@ def test_the_structural_loop_agrees_with_the_others_over_the_paper_run(paper):
         assert np.abs(a.x - b.x).max() <= 1e-14, kernel
 
 
+def test_a_robot_as_shipped_is_known_without_loading_the_others(paper, monkeypatch):
+    """The paper's PUMA is told shipped by its namesake alone: the URDF arms (whose loading
+    checks their inertia with a compiled kernel, 3 s of a cold start) stay unloaded. A robot
+    of a registered robot's data under another name is still found, through all of them."""
+    from varigain.robots import registry
+    from varigain.sim import forms as sim
+
+    loaded = []
+    monkeypatch.setattr(sim, "_SHIPPED", set())
+    monkeypatch.setattr(sim, "_SHIPPED_BY_NAME", {})
+    monkeypatch.setitem(registry.MODELS, "panda", lambda: loaded.append("panda") or planar2())
+    assert sim.shipped(paper.robot) and loaded == []
+    assert sim.shipped(replace(planar2(), name="renamed")) and loaded == ["panda"]
+    heavier = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.1])
+    assert not sim.shipped(heavier) and loaded == ["panda"]  # every key computed once
+
+
 def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):
     from varigain.sim import forms as sim
 

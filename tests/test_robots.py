@@ -3,6 +3,7 @@
 import json
 import pathlib
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -65,8 +66,11 @@ def test_without_example_robot_data_the_paper_still_runs_its_own_loop(monkeypatc
     registry._packaged.cache_clear()
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
     monkeypatch.setattr(sim, "_SHIPPED", set())
+    monkeypatch.setattr(sim, "_SHIPPED_BY_NAME", {})
     try:
         assert sim.shipped(paper.plant.robot)
+        # and under another name, which looks through every registered robot
+        assert sim.shipped(replace(paper.plant.robot, name="renamed"))
     finally:
         registry._packaged.cache_clear()
 

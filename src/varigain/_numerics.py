@@ -32,6 +32,17 @@ numba_passes.apply()  # and SSA and liveness too
 #: compiled it): so the single step reproduces the loop bit for bit.
 FASTMATH = {"contract", "arcp"}
 
+#: The decorator of the small scalar kernels below and of others the loop calls at many sites
+#: (:mod:`varigain.tasks.rotation`, :func:`varigain.control.gains.shape_ratio`): each is
+#: compiled once, with the loop's flags, and LLVM inlines it into every caller, instead of
+#: numba copying its IR into each call site (``inline="always"``) and typing and lowering
+#: every copy. Measured on this project's 2-core machine, a new loop form compiles in 0.8x
+#: (the paper's PUMA 18-20 s -> 15.6 s, the Panda 30.0 s -> 24.8 s), at the same speed. The
+#: loop's runs change in their last bits (3e-15 rad in q over the paper's 20 s): numba no
+#: longer sees these kernels' operations beside their callers'. Callers outside the loop (the
+#: generic kernels that Python calls) get the same flags here, and so the same code.
+linked = njit(cache=True, forceinline=True, fastmath=FASTMATH)
+
 #: Above this |u|, tanh(u) rounds to 1 in double precision.
 _TANH_ONE = 19.1
 #: Below this |u| the Cephes rational form holds; above it 1 - 2/(exp(2u) + 1) loses no bits.
@@ -41,13 +52,13 @@ _P0, _P1, _P2 = -9.64399179425052238628e-1, -9.92877231001918586564e1, -1.614687
 _Q0, _Q1, _Q2 = 1.12811678491632931402e2, 2.23548839060100448583e3, 4.84406305325125486048e3
 
 
-@njit(cache=True, inline="always")
+@linked
 def _small(s):
     """tanh(u)/u - 1 for s = u^2 < 0.625^2 (Cephes)."""
     return s * (((_P0 * s + _P1) * s + _P2) / (((s + _Q0) * s + _Q1) * s + _Q2))
 
 
-@njit(cache=True, inline="always")
+@linked
 def tanh(u):
     """The hyperbolic tangent to 2 ulp."""
     a = abs(u)
@@ -57,7 +68,7 @@ def tanh(u):
     return t if u > 0.0 else -t
 
 
-@njit(cache=True, inline="always")
+@linked
 def tanh_ratio(u):
     """tanh(u) / u to 3 ulp, continuous at u = 0 where it is 1."""
     if abs(u) < _TANH_SMALL:
@@ -88,7 +99,7 @@ _C4, _C5, _C6 = (
 _SINCOS_RANGE = 1.0e5
 
 
-@njit(cache=True, inline="always")
+@linked
 def sincos(x):
     """(sin x, cos x) from one argument reduction, without a libm call for |x| < 1e5.
 
@@ -128,7 +139,7 @@ _LOG_COSH_SERIES = 0.1
 _LOG2 = 0.6931471805599453
 
 
-@njit(cache=True, inline="always")
+@linked
 def log_cosh(u):
     """log(cosh u) without overflow, to 4 ulp; libm only for 0.1 <= |u| <= 19.1.
 

@@ -33,7 +33,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from varigain._numerics import log_cosh, tanh_ratio
+from varigain._numerics import linked, log_cosh, tanh_ratio
 from varigain.errors import ConfigError
 
 CONSTANT, SATURATING = 0, 1
@@ -46,7 +46,7 @@ _SHAPE_FORMULAS = {
 }
 
 
-@njit(cache=True, inline="always")
+@linked
 def shape_ratio(shape, u):
     """sigma(u) / u, continuous at u = 0 where it is 1."""
     au = abs(u)

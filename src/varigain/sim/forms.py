@@ -104,6 +104,7 @@ class GeneratorFallback(UserWarning):
 
 
 _SHIPPED: set[str] = set()
+_SHIPPED_BY_NAME: dict[str, str] = {}
 
 
 def _data_key(*robots: SerialChain, task: PositionTask | None = None) -> str:
@@ -133,14 +134,27 @@ def shipped(robot: SerialChain) -> bool:
     """
     from varigain.robots.registry import MODELS
 
+    key = _data_key(robot)
     with _LOOPS_LOCK:
+        # the registered robot of the same name first: the others' URDFs and the check of
+        # their inertia (3 s of a cold start, on the path of the loop's compile) only for a
+        # robot that is not its namesake as shipped
+        if robot.name in MODELS and robot.name not in _SHIPPED_BY_NAME:
+            _SHIPPED_BY_NAME[robot.name] = _registered_key(MODELS[robot.name])
+        if key == _SHIPPED_BY_NAME.get(robot.name):
+            return True
         if not _SHIPPED:
             for make in MODELS.values():
-                try:
-                    _SHIPPED.add(_data_key(make()))
-                except ConfigError:  # a robot of an extra that is not installed
-                    continue
-    return _data_key(robot) in _SHIPPED
+                _SHIPPED.add(_registered_key(make))
+    return key in _SHIPPED
+
+
+def _registered_key(make: Callable[[], SerialChain]) -> str:
+    """The data key of a registered robot; "" for one of an extra that is not installed."""
+    try:
+        return _data_key(make())
+    except ConfigError:
+        return ""
 
 
 def _shape_hooks(n: int, m: int, decorator: str = emit.INLINED) -> str:

@@ -6,9 +6,8 @@ Row-major 3x3 tuples, so that the compiled loop keeps them in registers.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from varigain._numerics import sincos
+from varigain._numerics import linked, sincos
 
 #: Below this angle [rad] exp and log use their Taylor series, whose first omitted terms
 #: (t^10 / 4e7, 35 s^8 / 1152) are below 1e-17 there: the tracking errors and the held
@@ -16,7 +15,7 @@ from varigain._numerics import sincos
 _SERIES = 1e-2
 
 
-@njit(cache=True, inline="always")
+@linked
 def rotation_exp(r0, r1, r2):
     """exp([r]): the rotation of angle |r| [rad] about r's direction (Rodrigues), row-major."""
     t2 = r0 * r0 + r1 * r1 + r2 * r2
@@ -34,7 +33,7 @@ def rotation_exp(r0, r1, r2):
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@linked
 def rotation_log(R):
     """log(R): the rotation vector (angle in [0, pi] [rad] times the axis) of a row-major R."""
     w0, w1, w2 = 0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])
@@ -63,7 +62,7 @@ def rotation_log(R):
     return (angle * a[0], angle * a[1], angle * a[2])
 
 
-@njit(cache=True, inline="always")
+@linked
 def mul(A, B):
     """A B of row-major 3x3 tuples."""
     return (
