@@ -7,12 +7,14 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from varigain.app.background import CheckFailed, apart, can_fork
 from varigain.errors import ConfigError
+from varigain.sim.simulate import simulate
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks on Linux")
 
@@ -140,3 +142,58 @@ def test_the_experiment_compiled_ahead_has_the_loop_types_of_the_runs(name):
 
     for c, c_real in zip(quick.controllers, real.controllers, strict=True):
         assert types(quick, c) == types(real, c_real)
+
+
+def test_jobs_meanwhile_run_before_the_wait_and_only_when_there_is_one(monkeypatch):
+    """forms.meanwhile: the job runs at the first wait_elsewhere, before the compile it
+    waits for is joined; with no compile elsewhere it is dropped (its work comes when due)."""
+    from varigain.sim import forms
+
+    monkeypatch.setattr(forms, "_ELSEWHERE", [])
+    monkeypatch.setattr(forms, "_MEANWHILE", [])
+    order = []
+    forms.meanwhile(lambda: order.append("job"))
+    forms.wait_elsewhere()
+    assert order == []  # nothing compiled elsewhere: dropped
+    forms.compiled_elsewhere(lambda: order.append("wait"))
+    forms.meanwhile(lambda: order.append("job"))
+    forms.wait_elsewhere()
+    forms.wait_elsewhere()  # each once
+    assert order == ["job", "wait"]
+
+
+def test_the_rehearsal_compiles_the_types_a_run_later_asks_for(paper, monkeypatch):
+    """background.rehearse calls the streamed metrics and the figures' kinematics on stand-ins
+    (simulate.blank, the start): it saves a compile only if those have the numba types of
+    the calls a real run makes, here of a short paper run streamed as the checks stream it
+    and its joint angles drawn as the figures draw them."""
+    import numba
+
+    from varigain.analysis import metrics
+    from varigain.app.background import rehearse
+    from varigain.dynamics import kernels
+    from varigain.output import pictures
+    from varigain.sweep.evaluate import streamed
+
+    seen: dict[str, list] = {"reduce": [], "frames": []}
+
+    def recorder(key):
+        def record(*args):
+            seen[key].append(numba.typeof(args))
+
+        return record
+
+    monkeypatch.setattr(metrics, "_reduce_window", recorder("reduce"))
+    monkeypatch.setattr(kernels, "frames", recorder("frames"))
+    rehearse(paper)
+    rehearsed = {k: set(v) for k, v in seen.items()}
+    assert all(rehearsed.values())  # each was called
+    for v in seen.values():
+        v.clear()
+    short = replace(paper.settings, horizon=0.05)
+    c = paper.controllers[1]
+    streamed(paper, paper.plant, c, short)
+    res = simulate(paper.plant, c, paper.trajectory, paper.q0, short)
+    pictures.body_poses(paper.robot, res.q[::10])
+    assert seen["reduce"] and seen["frames"]
+    assert {k: set(v) for k, v in seen.items()} == rehearsed

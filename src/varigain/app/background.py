@@ -7,7 +7,8 @@ QP loop held the GIL against the design's certificate in a thread, and whose ker
 one after the other with the loop's. Forked from a process with no other thread, the child
 has the run's experiment without pickling it; it sends its progress lines and its result
 back through a pipe. :func:`compile_ahead` compiles the loop form of a scenario's runs in a
-forked process while the command builds the scenario.
+forked process while the command builds the scenario, and :func:`rehearse_meanwhile` has the
+command compile what it needs later while it waits for that.
 """
 
 from __future__ import annotations
@@ -171,6 +172,46 @@ def compile_ahead(doc: dict[str, Any]) -> None:
     """
     if can_fork() and doc.get("plant", {}).get("engine", "builtin") == "builtin":
         fork_ahead(partial(_one_period, doc))
+
+
+def rehearse_meanwhile(exp: Experiment) -> None:
+    """Have this process :func:`rehearse` ``exp`` while its loop compiles ahead, if it does.
+
+    Run by the first loop form this process asks for (:func:`varigain.sim.forms.meanwhile`),
+    which then waits for the compile ahead: the time is this process's own, spent idle
+    otherwise.
+    """
+    from varigain.sim import forms
+
+    forms.meanwhile(partial(rehearse, exp))
+
+
+def rehearse(exp: Experiment) -> None:
+    """Compile the kernels that ``exp``'s run would compile after its main runs, now.
+
+    Those of the streamed metrics (this process's checks), of the design (its search and
+    certificate, in a process forked after the main runs, which has them then) and of the
+    figures' arm (their forked workers): in a cold ``varigain paper`` they compiled on paths
+    the run waits for: 4.7 s on this project's 2-core machine in a slow hour. Each is called on a
+    stand-in of a run's types (:func:`varigain.sim.simulate.blank`); nothing is kept but
+    numba's compiled code, and what fails here the real calls meet and report.
+    """
+    import numpy as np
+
+    from varigain.analysis import metrics
+    from varigain.design import bounds, interval
+    from varigain.output import pictures
+    from varigain.sim.simulate import blank
+
+    robot, q0 = exp.robot, exp.q0[None, :]
+    try:
+        metrics.streamed_summary([blank(2, robot.dof, exp.task.dimension)],
+                                 exp.settings.control_period, 2)  # fmt: skip
+        interval.next_down(np.zeros(1))
+        bounds.sampled(robot, q0, np.zeros_like(q0))
+        pictures.body_poses(robot, q0)
+    except Exception:  # noqa: BLE001,S110 -- a rehearsal: the real calls report their errors
+        pass
 
 
 def ahead_experiment(doc: dict[str, Any]) -> Experiment:

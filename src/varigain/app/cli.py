@@ -134,7 +134,8 @@ def _run(args: argparse.Namespace) -> int:
     # the loop's compile is most of a first run: in a process of its own while this one builds
     stand_in = auto_design.placeholders(doc)
     background.compile_ahead(stand_in)
-    scenario.build(stand_in, args.controller or None)  # bad input first
+    # bad input first; then what the run compiles after its main runs, while the loop compiles
+    background.rehearse_meanwhile(scenario.build(stand_in, args.controller or None))
     doc, designs = auto_design.resolve(doc, say, args.controller or None)
     exp = replace(scenario.build(doc, args.controller or None), designs=designs)
     # the paper's report sets its a_max beside one designed from the drives (a check)
@@ -221,6 +222,7 @@ def _design(args: argparse.Namespace) -> int:
     stand_in = auto_design.placeholders(doc)  # an "auto" a_max is what is designed
     background.compile_ahead(stand_in)  # as a run's (_run)
     exp = scenario.build(stand_in)
+    background.rehearse_meanwhile(exp)
     out = args.out if args.out is not None else os.path.join("results", f"{exp.name}-design")
     # the folder is claimed before anything is computed, as for a run
     with folders.claim(out, args.force, DESIGN_BYTES) as claim:

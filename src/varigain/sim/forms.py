@@ -31,6 +31,8 @@ KERNELS = ("auto", "robot", "structure", "generic")
 #: Calls that wait for another process compiling a loop form into numba's cache, which this
 #: one will load instead of compiling it again (:func:`compiled_elsewhere`).
 _ELSEWHERE: list[Callable[[], None]] = []
+#: Jobs for this process while it waits (:func:`meanwhile`).
+_MEANWHILE: list[Callable[[], None]] = []
 _ELSEWHERE_LOCK = threading.Lock()
 
 
@@ -45,9 +47,26 @@ def compiled_elsewhere(wait: Callable[[], None]) -> None:
         _ELSEWHERE.append(wait)
 
 
-def wait_elsewhere() -> None:
-    """Wait for every compile :func:`compiled_elsewhere` registered (each once)."""
+def meanwhile(job: Callable[[], None]) -> None:
+    """Make the next :func:`wait_elsewhere` run ``job`` first, if it has a compile to wait for.
+
+    For work this process would do later, done while it has nothing else to do; without a
+    compile elsewhere the job is dropped, and that work is done when it comes.
+    """
     with _ELSEWHERE_LOCK:
+        _MEANWHILE.append(job)
+
+
+def wait_elsewhere() -> None:
+    """Wait for every compile :func:`compiled_elsewhere` registered (each once).
+
+    The jobs of :func:`meanwhile` run before the first wait.
+    """
+    with _ELSEWHERE_LOCK:
+        jobs = _MEANWHILE[:] if _ELSEWHERE else []
+        _MEANWHILE.clear()
+        for job in jobs:
+            job()
         while _ELSEWHERE:
             _ELSEWHERE.pop()()
 

@@ -358,6 +358,19 @@ def _records(shapes: dict[str, tuple[int, ...]]) -> dict[str, np.ndarray]:
     return out
 
 
+def blank(samples: int, n: int, m: int) -> Result:
+    """A Result of ``samples`` samples of zeros, with the arrays of a run of n joints, m rows.
+
+    Allocated as :func:`simulate` allocates a run's records (:func:`record_shapes`): for
+    compiling, before any run, what reads runs (:func:`varigain.app.background.rehearse`),
+    since numba compiles per type and these are a run's types.
+    """
+    out = _records(record_shapes(samples, n, m))
+    for a in out.values():
+        a[...] = 0
+    return Result.from_loop(out, samples, "blank", 0.0, True, "")
+
+
 def _message(status: int, out: dict[str, np.ndarray], count: int, prep: _Prepared) -> str:
     """Why the loop stopped, in words (:func:`varigain.sim.guards.reason`; "" if it did not)."""
     q, qd = out["q"][count - 1], out["qd"][count - 1]
