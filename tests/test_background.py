@@ -163,19 +163,20 @@ def test_jobs_meanwhile_run_before_the_wait_and_only_when_there_is_one(monkeypat
 
 
 def test_the_rehearsal_compiles_the_types_a_run_later_asks_for(paper, monkeypatch):
-    """background.rehearse calls the streamed metrics and the figures' kinematics on stand-ins
-    (simulate.blank, the start): it saves a compile only if those have the numba types of
-    the calls a real run makes, here of a short paper run streamed as the checks stream it
-    and its joint angles drawn as the figures draw them."""
+    """background.rehearse calls the Lyapunov function, the streamed metrics and the figures'
+    kinematics on stand-ins (simulate.blank, the start): it saves a compile only if those
+    have the numba types of the calls a real run makes, here of a short paper run, streamed
+    as the checks stream it, and its joint angles drawn as the figures draw them."""
     import numba
 
     from varigain.analysis import metrics
     from varigain.app.background import rehearse
+    from varigain.control import law
     from varigain.dynamics import kernels
     from varigain.output import pictures
     from varigain.sweep.evaluate import streamed
 
-    seen: dict[str, list] = {"reduce": [], "frames": []}
+    seen: dict[str, list] = {"reduce": [], "frames": [], "lyapunov": []}
 
     def recorder(key):
         def record(*args):
@@ -185,6 +186,7 @@ def test_the_rehearsal_compiles_the_types_a_run_later_asks_for(paper, monkeypatc
 
     monkeypatch.setattr(metrics, "_reduce_window", recorder("reduce"))
     monkeypatch.setattr(kernels, "frames", recorder("frames"))
+    monkeypatch.setattr(law, "lyapunov_records", recorder("lyapunov"))
     rehearse(paper)
     rehearsed = {k: set(v) for k, v in seen.items()}
     assert all(rehearsed.values())  # each was called
@@ -194,6 +196,8 @@ def test_the_rehearsal_compiles_the_types_a_run_later_asks_for(paper, monkeypatc
     c = paper.controllers[1]
     streamed(paper, paper.plant, c, short)
     res = simulate(paper.plant, c, paper.trajectory, paper.q0, short)
+    for other in paper.controllers:  # every law's data: one type
+        simulate(paper.plant, other, paper.trajectory, paper.q0, short)
     pictures.body_poses(paper.robot, res.q[::10])
-    assert seen["reduce"] and seen["frames"]
+    assert all(seen.values())
     assert {k: set(v) for k, v in seen.items()} == rehearsed

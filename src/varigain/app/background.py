@@ -187,9 +187,10 @@ def rehearse_meanwhile(exp: Experiment) -> None:
 
 
 def rehearse(exp: Experiment) -> None:
-    """Compile the kernels that ``exp``'s run would compile after its main runs, now.
+    """Compile the kernels that ``exp``'s run would compile after its loop, now.
 
-    Those of the streamed metrics (this process's checks), of the design (its search and
+    The Lyapunov function's (after every run's loop, this process's first), those of the
+    streamed metrics (this process's checks), of the design (its search and
     certificate, in a process forked after the main runs, which has them then) and of the
     figures' arm (their forked workers): in a cold ``varigain paper`` they compiled on paths
     the run waits for: 4.7 s on this project's 2-core machine in a slow hour. Each is called on a
@@ -199,14 +200,21 @@ def rehearse(exp: Experiment) -> None:
     import numpy as np
 
     from varigain.analysis import metrics
+    from varigain.control import law
     from varigain.design import bounds, interval
     from varigain.output import pictures
-    from varigain.sim.simulate import blank
+    from varigain.sim.simulate import blank, blank_records, loop_arguments
 
     robot, q0 = exp.robot, exp.q0[None, :]
+    n, m = robot.dof, exp.task.dimension
     try:
-        metrics.streamed_summary([blank(2, robot.dof, exp.task.dimension)],
-                                 exp.settings.control_period, 2)  # fmt: skip
+        # V after every run's loop (varigain.sim.loop.run_loop), for its law's data
+        bundles, _ = loop_arguments(exp.plant, exp.controllers[0], exp.trajectory,
+                                    exp.settings, exp.q0, np.zeros(n))  # fmt: skip
+        laws, records = bundles[1].law, blank_records(2, n, m)
+        law.lyapunov_records(laws.gain_kind, laws.shape, laws.gains, laws.follows_drives,
+                             records["cart"], records["lyapunov"], 2)  # fmt: skip
+        metrics.streamed_summary([blank(2, n, m)], exp.settings.control_period, 2)
         interval.next_down(np.zeros(1))
         bounds.sampled(robot, q0, np.zeros_like(q0))
         pictures.body_poses(robot, q0)
@@ -231,8 +239,12 @@ def ahead_experiment(doc: dict[str, Any]) -> Experiment:
 
 
 def _one_period(doc: dict[str, Any]) -> None:
+    from varigain.control import law
     from varigain.sim.simulate import simulate
 
+    # the loop's form is what the command waits for; V's kernel, which every run calls after
+    # its loop, the command compiles itself meanwhile (rehearse): this throwaway child skips it
+    law.lyapunov_records = lambda *args: None
     exp = ahead_experiment(doc)
     simulate(exp.plant, exp.controllers[0], exp.trajectory, exp.q0,
              replace(exp.settings, horizon=exp.settings.control_period))  # fmt: skip

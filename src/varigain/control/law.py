@@ -285,3 +285,26 @@ def singular_inverse(Jinv):
     for i in range(Jinv.shape[0]):
         for j in range(Jinv.shape[1]):
             Jinv[i, j] = np.inf
+
+
+@njit(cache=True, nogil=True)
+def lyapunov_records(gkind, shape, gparams, follows, cart_out, lyap_out, count):
+    """V of eq. (15) per recorded sample: 1/2 |ed|^2 + int_0^e mu^T K_p(mu) dmu.
+
+    Run after the loop rather than in it: V feeds nothing back, and its exp and log calls
+    would otherwise sit on the loop's critical path. Here, not in the loop's template
+    (:mod:`varigain.sim.loop`), so that every loop form and the external plant's loop share
+    one compiled copy. The drives law's V uses the sample's k_max (``follows``: the record's
+    KMAX row).
+    """
+    for k in range(count):  # scalar reads: views of the record's rows would cost refcounting
+        v = 0.0
+        for r in range(cart_out.shape[2]):
+            v += 0.5 * cart_out[k, ED, r] ** 2
+            e = cart_out[k, E, r]
+            if follows:
+                kmax = cart_out[k, KMAX, r]
+                v += gains_kernels.saturating_potential(shape, gparams[0, r], kmax, e)
+            else:
+                v += gains_kernels.axis_potential(gkind, shape, gparams, r, e)
+        lyap_out[k] = v

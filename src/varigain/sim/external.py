@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from varigain.bundles import DriveOutput, ModelTerms, Status
+from varigain.control import law
 from varigain.control.controller import Controller
 from varigain.dynamics import kernels
 from varigain.errors import ConfigError, SimulationError, SingularityError
@@ -42,7 +43,7 @@ from varigain.plant.plant import Plant, plant_data
 from varigain.plant.sensor import Sensor, sense
 from varigain.robots import SerialChain
 from varigain.sim.guards import guard, reason, where
-from varigain.sim.loop import _accel_from_terms, _contact, _lyapunov
+from varigain.sim.loop import _accel_from_terms, _contact
 from varigain.sim.result import Result
 from varigain.sim.settings import Settings
 from varigain.sim.simulate import check_records_fit, one_type, record_shapes
@@ -184,8 +185,8 @@ def simulate_external(
     wall = time.perf_counter() - wall
     if isinstance(controller, Controller):
         g = controller.gains
-        _lyapunov(g.kind, g.shape_code, g.params, controller.room is not None, out["cart"],
-                  out["lyapunov"], count)  # fmt: skip
+        law.lyapunov_records(g.kind, g.shape_code, g.params, controller.room is not None,
+                             out["cart"], out["lyapunov"], count)  # fmt: skip
     message = reason(status, out["qd"][count - 1], cond, settings.max_joint_speed,
                      settings.max_condition)  # "" for a run that went to its end  # fmt: skip
     result = Result.from_loop(out, count, controller.name, wall, status == Status.OK,

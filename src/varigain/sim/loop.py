@@ -36,7 +36,6 @@ from varigain.bundles import (
     StepData,
 )
 from varigain.control import law, room
-from varigain.control.gains import axis_potential, saturating_potential
 from varigain.control.impedance import bounded_update, impedance_update
 from varigain.dynamics import kernels
 from varigain.plant.contact import plane_force
@@ -224,34 +223,15 @@ def run_loop(plant, control, reference, integrator, state, window, records):
     """
     status, count = _samples(plant, control, reference, integrator, state, window, records)
     law_data = control.law
-    _lyapunov(law_data.gain_kind, law_data.shape, law_data.gains, law_data.follows_drives,
-              records.cart, records.lyapunov, count)  # fmt: skip
+    law.lyapunov_records(law_data.gain_kind, law_data.shape, law_data.gains,
+                         law_data.follows_drives, records.cart, records.lyapunov,
+                         count)  # fmt: skip
     return status, count
 
 
 def compiled_forms():
     """How many forms this loop module (the template or a generated one) has compiled."""
     return len(_samples.signatures)
-
-
-@njit(cache=True, nogil=True)
-def _lyapunov(gkind, shape, gparams, follows, cart_out, lyap_out, count):
-    """V of eq. (15) per recorded sample: 1/2 |ed|^2 + int_0^e mu^T K_p(mu) dmu.
-
-    After the loop rather than in it: V feeds nothing back, and its exp and log calls would
-    otherwise sit on the loop's critical path. The drives law's V uses the sample's k_max
-    (``follows``: the record's KMAX row).
-    """
-    for k in range(count):  # scalar reads: views of the record's rows would cost refcounting
-        v = 0.0
-        for r in range(cart_out.shape[2]):
-            v += 0.5 * cart_out[k, law.ED, r] ** 2
-            e = cart_out[k, law.E, r]
-            if follows:
-                v += saturating_potential(shape, gparams[0, r], cart_out[k, law.KMAX, r], e)
-            else:
-                v += axis_potential(gkind, shape, gparams, r, e)
-        lyap_out[k] = v
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)

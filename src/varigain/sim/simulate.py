@@ -365,10 +365,15 @@ def blank(samples: int, n: int, m: int) -> Result:
     compiling, before any run, what reads runs (:func:`varigain.app.background.rehearse`),
     since numba compiles per type and these are a run's types.
     """
+    return Result.from_loop(blank_records(samples, n, m), samples, "blank", 0.0, True, "")
+
+
+def blank_records(samples: int, n: int, m: int) -> dict[str, np.ndarray]:
+    """The loop's records for ``samples`` samples, as :func:`simulate` allocates them, zeroed."""
     out = _records(record_shapes(samples, n, m))
     for a in out.values():
         a[...] = 0
-    return Result.from_loop(out, samples, "blank", 0.0, True, "")
+    return out
 
 
 def _message(status: int, out: dict[str, np.ndarray], count: int, prep: _Prepared) -> str:
