@@ -58,6 +58,7 @@ ORDER = [
     "app/design_job",
     "app/auto_design",
     "app/view",
+    "app/profiling",
     "app/cli",
     "app/entry",
     "app",

@@ -267,3 +267,55 @@ def test_the_entry_point_exits_130_when_an_import_swallowed_the_interrupt(monkey
     finally:
         signal.signal(signal.SIGINT, handler)
     assert capsys.readouterr().err.strip() == "varigain: interrupted; no results were written"
+
+
+def test_profile_times_each_line_and_ends_with_where_the_time_went(tmp_path, capsys):
+    """--profile: every progress line after the seconds since the start, in order, then the
+    wall time, the CPU of this process and of its children, and numba's compiles; the
+    results are the same folder."""
+    import re
+
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), *FAST, "--profile"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    account = next(i for i, line in enumerate(lines) if line.startswith("profile: "))
+    stamps = [re.match(r"^ *(\d+\.\d) s  ", line) for line in lines[:account]]
+    assert stamps and all(stamps), lines[:account]
+    times = [float(s.group(1)) for s in stamps]
+    assert times == sorted(times)
+    assert f"results in {out}" in lines[account - 1]
+    wall = float(re.match(r"profile: (\d+\.\d) s wall; CPU \d+\.\d s in this process and "
+                          r"\d+\.\d s in the processes it forked, \d\.\d\d of \d+ cores",
+                          lines[account]).group(1))  # fmt: skip
+    assert wall >= times[-1]
+    assert re.match(r"  numba compiled \d+ kernel\(s\) in this process in \d+\.\d s",
+                    lines[account + 1])  # fmt: skip
+    assert (out / "report.md").is_file() and (out / "metrics.json").is_file()
+
+
+def test_the_profile_names_what_numba_compiled_and_the_wait_for_a_compile_elsewhere():
+    """The account counts a compile in this process, by name and seconds (not a load from
+    numba's cache), and the time a loop form compiled ahead was waited for."""
+    import time
+
+    from numba import njit
+
+    from varigain.app.profiling import Profile
+    from varigain.sim import forms
+
+    profile = Profile()
+
+    @njit
+    def fresh(x):
+        return 2.0 * x
+
+    assert fresh(1.0) == 2.0
+    forms.compiled_elsewhere(lambda: time.sleep(0.3))
+    forms.wait_elsewhere()
+    lines = profile.account()
+    assert lines[1].startswith("  numba compiled 1 kernel(s) in this process in ")
+    assert lines[2].endswith("test_cli.test_the_profile_names_what_numba_compiled_and_the_wait_"
+                             "for_a_compile_elsewhere.<locals>.fresh")  # fmt: skip
+    waited = [line for line in lines if line.startswith("  waited ")]
+    assert waited and float(waited[0].split()[1]) >= 0.3
+    fresh(3.0)  # after the account: no longer counted, nothing raised

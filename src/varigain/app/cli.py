@@ -89,6 +89,8 @@ _RECEIVED: list[int] = []
 #: True once :func:`main` has ended: an interrupt delivered again after that would end the
 #: interpreter's finalisation by SIGINT, after the command had said it was interrupted.
 _DONE = False
+#: The command's ``--profile`` measurements (:mod:`varigain.app.profiling`), while it runs.
+_PROFILE: list[Any] = []
 
 
 def say(text: str) -> None:
@@ -97,6 +99,8 @@ def say(text: str) -> None:
     After the reader has gone (``varigain paper | head -1``) the rest is discarded: standard
     output is pointed at the null device, so neither this nor the exit's flush fails.
     """
+    if _PROFILE:
+        text = _PROFILE[0].stamp(text)
     try:
         print(text, flush=True)
     except BrokenPipeError:
@@ -359,6 +363,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-checks", action="store_true",
                    help="skip the exact-model and plane-above-path checks")  # fmt: skip
+    _add_profile_option(p)
+
+
+def _add_profile_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", action="store_true",
+                   help="time each progress line and end with where the time went (CPU, "
+                        "numba's compiles)")  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -386,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the saturating-gain controller (default: the first)")  # fmt: skip
     p.add_argument("--force", action="store_true",
                    help="replace an existing results folder that varigain wrote")  # fmt: skip
+    _add_profile_option(p)
     p.set_defaults(func=_design)
     p = sub.add_parser("sweep", help="run a scenario over a grid or random sample of its values")
     p.add_argument("scenario", metavar="SCENARIO", nargs="?")
@@ -468,8 +480,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     shown, unraisable = warnings.showwarning, sys.unraisablehook
     warnings.showwarning = _show_warning
     sys.unraisablehook = _unraisable(unraisable)
+    if getattr(args, "profile", False):
+        from varigain.app.profiling import Profile
+
+        _PROFILE.append(Profile())
     try:
         code = int(args.func(args))
+        if _PROFILE:
+            for line in _PROFILE.pop().account():
+                say(line)
         if signal.SIGINT in _RECEIVED:  # a library caught the interrupt and the command went on
             print("varigain: interrupted; a library swallowed the interrupt, so the command ran "
                   "to its end and its results are complete", file=sys.stderr)  # fmt: skip
@@ -510,6 +529,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               "the traceback)", file=sys.stderr)  # fmt: skip
         return EXIT_INTERNAL
     finally:
+        if _PROFILE:  # the command failed: no account, and the next command's own clock
+            _PROFILE.pop().account()
         _DONE = True
         warnings.showwarning = shown
         sys.unraisablehook = unraisable

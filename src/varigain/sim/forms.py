@@ -13,6 +13,7 @@ import hashlib
 import inspect
 import re
 import threading
+import time
 import types
 import warnings
 from collections.abc import Callable
@@ -33,6 +34,7 @@ KERNELS = ("auto", "robot", "structure", "generic")
 _ELSEWHERE: list[Callable[[], None]] = []
 #: Jobs for this process while it waits (:func:`meanwhile`).
 _MEANWHILE: list[Callable[[], None]] = []
+_WAITED = [0.0]
 _ELSEWHERE_LOCK = threading.Lock()
 
 
@@ -68,7 +70,14 @@ def wait_elsewhere() -> None:
         for job in jobs:
             job()
         while _ELSEWHERE:
+            began = time.perf_counter()
             _ELSEWHERE.pop()()
+            _WAITED[0] += time.perf_counter() - began
+
+
+def waited_elsewhere() -> float:
+    """Seconds this process has spent in :func:`wait_elsewhere`'s waits, in all."""
+    return _WAITED[0]
 
 
 def loop_module(
