@@ -187,14 +187,14 @@ def rehearse_meanwhile(exp: Experiment) -> None:
 
 
 def rehearse(exp: Experiment) -> None:
-    """Compile the kernels that ``exp``'s run would compile after its loop, now.
+    """Compile now the kernels that ``exp``'s run would compile after its loop.
 
-    The Lyapunov function's (after every run's loop, this process's first), those of the
-    streamed metrics (this process's checks), of the design (its search and
-    certificate, in a process forked after the main runs, which has them then) and of the
-    figures' arm (their forked workers): in a cold ``varigain paper`` they compiled on paths
-    the run waits for: 4.7 s on this project's 2-core machine in a slow hour. Each is called on a
-    stand-in of a run's types (:func:`varigain.sim.simulate.blank`); nothing is kept but
+    The Lyapunov function (after each run's loop, in this process), the streamed metrics
+    (this process's checks), the design's kernels (its search and certificate run in a
+    process forked after the main runs, which inherits them) and the figures' kinematics
+    (their forked workers). In a cold ``varigain paper`` they compiled on paths the run
+    waits for: 4.7 s on this project's 2-core machine in a slow hour. Each is called on
+    stand-ins with a run's types (:func:`varigain.sim.simulate.blank`); nothing is kept but
     numba's compiled code, and what fails here the real calls meet and report.
     """
     import numpy as np
