@@ -146,15 +146,19 @@ def test_the_experiment_compiled_ahead_has_the_loop_types_of_the_runs(name):
 
 def test_jobs_meanwhile_run_before_the_wait_and_only_when_there_is_one(monkeypatch):
     """forms.meanwhile: the job runs at the first wait_elsewhere, before the compile it
-    waits for is joined; with no compile elsewhere it is dropped (its work comes when due)."""
+    waits for is joined; with no compile elsewhere it is dropped at once (its work comes
+    when due), so no later command's wait runs it."""
     from varigain.sim import forms
 
     monkeypatch.setattr(forms, "_ELSEWHERE", [])
     monkeypatch.setattr(forms, "_MEANWHILE", [])
     order = []
-    forms.meanwhile(lambda: order.append("job"))
+    forms.meanwhile(lambda: order.append("dropped"))
     forms.wait_elsewhere()
     assert order == []  # nothing compiled elsewhere: dropped
+    forms.compiled_elsewhere(lambda: None)
+    forms.wait_elsewhere()
+    assert order == []  # and not kept for the next wait
     forms.compiled_elsewhere(lambda: order.append("wait"))
     forms.meanwhile(lambda: order.append("job"))
     forms.wait_elsewhere()

@@ -50,13 +50,15 @@ def compiled_elsewhere(wait: Callable[[], None]) -> None:
 
 
 def meanwhile(job: Callable[[], None]) -> None:
-    """Make the next :func:`wait_elsewhere` run ``job`` first, if it has a compile to wait for.
+    """Make the next :func:`wait_elsewhere` run ``job`` first, if there is a compile to wait for.
 
-    For work this process would do later, done while it has nothing else to do; without a
-    compile elsewhere the job is dropped, and that work is done when it comes.
+    For work this process would do later, done while it has nothing else to do. With no
+    compile elsewhere registered the job is dropped at once, and that work is done when it
+    comes.
     """
     with _ELSEWHERE_LOCK:
-        _MEANWHILE.append(job)
+        if _ELSEWHERE:
+            _MEANWHILE.append(job)
 
 
 def wait_elsewhere() -> None:
@@ -65,7 +67,7 @@ def wait_elsewhere() -> None:
     The jobs of :func:`meanwhile` run before the first wait.
     """
     with _ELSEWHERE_LOCK:
-        jobs = _MEANWHILE[:] if _ELSEWHERE else []
+        jobs = _MEANWHILE[:]
         _MEANWHILE.clear()
         for job in jobs:
             job()
