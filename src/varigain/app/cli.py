@@ -529,7 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "the traceback)", file=sys.stderr)  # fmt: skip
         return EXIT_INTERNAL
     finally:
-        if _PROFILE:  # the command failed: no account, and the next command's own clock
+        if _PROFILE:  # the command failed: no account printed, but its numba listener removed
             _PROFILE.pop().account()
         _DONE = True
         warnings.showwarning = shown
