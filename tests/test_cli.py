@@ -319,3 +319,17 @@ def test_the_profile_names_what_numba_compiled_and_the_wait_for_a_compile_elsewh
     waited = [line for line in lines if line.startswith("  waited ")]
     assert waited and float(waited[0].split()[1]) >= 0.3
     fresh(3.0)  # after the account: no longer counted, nothing raised
+
+
+def test_a_failed_command_with_profile_is_exit_2_with_its_message_and_no_account(capsys):
+    """Bad input under --profile: the usual message and exit code, no account of a run that
+    did not happen, and numba's compile events no longer counted for it."""
+    from numba.core import event
+
+    before = len(event._registered["numba:compile"])
+    code = main(["paper", "--set", "plant.friction.coulomb_scale=abc", "--profile"])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert "plant.friction.coulomb_scale: expected a finite number" in captured.err
+    assert "profile:" not in captured.out
+    assert len(event._registered["numba:compile"]) == before
