@@ -60,7 +60,7 @@ class Profile:
         ]
         for name, seconds in sorted(self.compiles, key=lambda c: -c[1])[:LONGEST]:
             lines.append(f"    {seconds:6.1f} s  {name}")
-        if waited > 0:
+        if waited >= 0.05:  # shown to a tenth of a second
             lines.append(f"  waited {waited:.1f} s for the loop compiled ahead in another process")
         return lines
 
