@@ -319,13 +319,17 @@ def test_a_robot_as_shipped_is_known_without_loading_the_others(paper, monkeypat
     from varigain.sim import forms as sim
 
     loaded = []
-    monkeypatch.setattr(sim, "_SHIPPED", set())
-    monkeypatch.setattr(sim, "_SHIPPED_BY_NAME", {})
-    monkeypatch.setitem(registry.MODELS, "panda", lambda: loaded.append("panda") or planar2())
+    stand_in = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.2])  # the "panda" here
+    monkeypatch.setattr(sim, "_SHIPPED", {})
+    monkeypatch.setitem(registry.MODELS, "panda", lambda: loaded.append("panda") or stand_in)
     assert sim.shipped(paper.robot) and loaded == []
-    assert sim.shipped(replace(planar2(), name="renamed")) and loaded == ["panda"]
+    # a namesake listed after the panda: found without loading the panda
+    late = replace(planar2(), name="ur5")
+    monkeypatch.setitem(registry.MODELS, "ur5", lambda: loaded.append("ur5") or late)
+    assert sim.shipped(late) and loaded == ["ur5"]
+    assert sim.shipped(replace(stand_in, name="renamed")) and loaded == ["ur5", "panda"]
     heavier = paper.robot.with_mismatch(link_mass_scale=[1.0, 1.0, 1.1])
-    assert not sim.shipped(heavier) and loaded == ["panda"]  # every key computed once
+    assert not sim.shipped(heavier) and loaded == ["ur5", "panda"]  # each key computed once
 
 
 def test_auto_generates_kernels_only_for_robots_as_shipped(paper, monkeypatch):

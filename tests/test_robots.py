@@ -65,8 +65,7 @@ def test_without_example_robot_data_the_paper_still_runs_its_own_loop(monkeypatc
 
     registry._packaged.cache_clear()
     monkeypatch.setattr(importlib.metadata, "distribution", missing)
-    monkeypatch.setattr(sim, "_SHIPPED", set())
-    monkeypatch.setattr(sim, "_SHIPPED_BY_NAME", {})
+    monkeypatch.setattr(sim, "_SHIPPED", {})
     try:
         assert sim.shipped(paper.plant.robot)
         # and under another name, which looks through every registered robot

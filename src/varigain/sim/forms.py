@@ -133,8 +133,8 @@ class GeneratorFallback(UserWarning):
     """The loop generated for a robot failed; the structural loop runs instead (slower)."""
 
 
-_SHIPPED: set[str] = set()
-_SHIPPED_BY_NAME: dict[str, str] = {}
+#: The data key of each registered robot as shipped, by name, as :func:`shipped` needed them.
+_SHIPPED: dict[str, str] = {}
 
 
 def _data_key(*robots: SerialChain, task: PositionTask | None = None) -> str:
@@ -169,14 +169,13 @@ def shipped(robot: SerialChain) -> bool:
         # the registered robot of the same name first: the others' URDFs and the check of
         # their inertia (3 s of a cold start, on the path of the loop's compile) only for a
         # robot that is not its namesake as shipped
-        if robot.name in MODELS and robot.name not in _SHIPPED_BY_NAME:
-            _SHIPPED_BY_NAME[robot.name] = _registered_key(MODELS[robot.name])
-        if key == _SHIPPED_BY_NAME.get(robot.name):
-            return True
-        if not _SHIPPED:
-            for make in MODELS.values():
-                _SHIPPED.add(_registered_key(make))
-    return key in _SHIPPED
+        names = [robot.name] if robot.name in MODELS else []
+        for name in [*names, *MODELS]:
+            if name not in _SHIPPED:
+                _SHIPPED[name] = _registered_key(MODELS[name])
+            if _SHIPPED[name] == key:
+                return True
+    return False
 
 
 def _registered_key(make: Callable[[], SerialChain]) -> str:
