@@ -24,7 +24,7 @@ LONGEST = 5
 
 
 class Profile:
-    """The measurements of one command, from :meth:`start` to :meth:`account`."""
+    """The measurements of one command, from its creation to :meth:`account`."""
 
     def __init__(self) -> None:
         """Start the clock and the count of numba's compiles in this process."""
@@ -33,9 +33,7 @@ class Profile:
         self.start = time.perf_counter()
         self.cpu = _cpu()
         self.waited = forms.waited_elsewhere()
-        self.compiles: list[tuple[str, float]] = []
-        self._open: list[float] = []
-        self._listener = _Listener(self)
+        self._listener = _Listener()
         event.register("numba:compile", self._listener)
 
     def stamp(self, text: str) -> str:
@@ -49,16 +47,17 @@ class Profile:
         event.unregister("numba:compile", self._listener)
         wall = time.perf_counter() - self.start
         own, children = (now - then for now, then in zip(_cpu(), self.cpu, strict=True))
-        compiled = sum(seconds for _, seconds in self.compiles)
+        compiles = self._listener.compiles
+        compiled = sum(seconds for _, seconds in compiles)
         waited = forms.waited_elsewhere() - self.waited
         lines = [
             f"profile: {wall:.1f} s wall; CPU {own:.1f} s in this process and {children:.1f} s "
             f"in the processes it forked, {(own + children) / wall:.2f} of "
             f"{os.cpu_count() or 1} cores on average",
-            f"  numba compiled {len(self.compiles)} kernel(s) in this process in {compiled:.1f} s"
-            + ("" if not self.compiles else ", the longest:"),
+            f"  numba compiled {len(compiles)} kernel(s) in this process in {compiled:.1f} s"
+            + ("" if not compiles else ", the longest:"),
         ]
-        for name, seconds in sorted(self.compiles, key=lambda c: -c[1])[:LONGEST]:
+        for name, seconds in sorted(compiles, key=lambda c: -c[1])[:LONGEST]:
             lines.append(f"    {seconds:6.1f} s  {name}")
         if waited >= 0.05:  # shown to a tenth of a second
             lines.append(f"  waited {waited:.1f} s for the loop compiled ahead in another process")
@@ -68,19 +67,19 @@ class Profile:
 class _Listener(event.Listener):
     """numba's compile events: the top-level compiles' names and seconds."""
 
-    def __init__(self, profile: Profile) -> None:
-        self.profile = profile
+    def __init__(self) -> None:
+        self.compiles: list[tuple[str, float]] = []
+        self._open: list[float] = []  # numba compiles under one lock: open compiles nest
 
-    # numba compiles under one lock, so the compiles open at a time nest
     def on_start(self, ev: Any) -> None:
-        self.profile._open.append(time.perf_counter())
+        self._open.append(time.perf_counter())
 
     def on_end(self, ev: Any) -> None:
-        began = self.profile._open.pop()
-        if not self.profile._open:
+        began = self._open.pop()
+        if not self._open:
             func = ev.data["dispatcher"].py_func
-            name = f"{func.__module__}.{func.__qualname__}"
-            self.profile.compiles.append((name, time.perf_counter() - began))
+            self.compiles.append((f"{func.__module__}.{func.__qualname__}",
+                                  time.perf_counter() - began))  # fmt: skip
 
 
 def _cpu() -> tuple[float, float]:
