@@ -205,3 +205,21 @@ def test_the_rehearsal_compiles_the_types_a_run_later_asks_for(paper, monkeypatc
     pictures.body_poses(paper.robot, res.q[::10])
     assert all(seen.values())
     assert {k: set(v) for k, v in seen.items()} == rehearsed
+
+
+def test_a_job_meanwhile_may_itself_ask_for_a_loop_form(monkeypatch):
+    """The jobs run outside wait_elsewhere's lock: one that asks for a loop form (and so
+    waits in turn) does not deadlock."""
+    import threading
+
+    from varigain.sim import forms
+
+    monkeypatch.setattr(forms, "_ELSEWHERE", [])
+    monkeypatch.setattr(forms, "_MEANWHILE", [])
+    order = []
+    forms.compiled_elsewhere(lambda: order.append("wait"))
+    forms.meanwhile(lambda: (forms.wait_elsewhere(), order.append("job")))
+    done = threading.Thread(target=forms.wait_elsewhere, daemon=True)
+    done.start()
+    done.join(10.0)
+    assert not done.is_alive() and order == ["wait", "job"]

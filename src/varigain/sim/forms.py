@@ -64,13 +64,15 @@ def meanwhile(job: Callable[[], None]) -> None:
 def wait_elsewhere() -> None:
     """Wait for every compile :func:`compiled_elsewhere` registered (each once).
 
-    The jobs of :func:`meanwhile` run before the first wait.
+    The jobs of :func:`meanwhile` run before the first wait, outside the lock: a job may
+    ask for a loop form itself.
     """
     with _ELSEWHERE_LOCK:
         jobs = _MEANWHILE[:]
         _MEANWHILE.clear()
-        for job in jobs:
-            job()
+    for job in jobs:
+        job()
+    with _ELSEWHERE_LOCK:
         while _ELSEWHERE:
             began = time.perf_counter()
             _ELSEWHERE.pop()()
