@@ -583,8 +583,24 @@ def _http_server():
     return close, server.server_address[1]
 
 
+#: The probe's deadline in the tests below [s]: the code that gives up is the one that gives
+#: up at the default deadline, which these tests would otherwise spend 30 s sleeping through.
+SHORT_PROBE = 2.0
+
+
+def test_the_probe_gives_up_within_15_s():
+    """The default deadline, with the margin the tests below leave after a short one."""
+    from varigain.sweep import engine
+
+    assert engine.PROBE_SECONDS + 5.0 <= 15.0
+
+
 @pytest.mark.parametrize("kind", ["tcp", "http"])
-def test_a_scheduler_address_that_is_no_dask_scheduler_fails_within_15_s(tmp_path, capsys, kind):
+def test_a_scheduler_address_that_is_no_dask_scheduler_fails_within_15_s(tmp_path, capsys, kind,
+                                                                         monkeypatch):  # fmt: skip
+    from varigain.sweep import engine
+
+    monkeypatch.setattr(engine, "PROBE_SECONDS", SHORT_PROBE)
     close, port = _silent_tcp_server() if kind == "tcp" else _http_server()
     out = tmp_path / "s"
     start = time.monotonic()
@@ -594,15 +610,18 @@ def test_a_scheduler_address_that_is_no_dask_scheduler_fails_within_15_s(tmp_pat
         assert main(args) == 2
     finally:
         close()
-    assert time.monotonic() - start <= 15
+    assert time.monotonic() - start <= SHORT_PROBE + 5.0
     err = capsys.readouterr().err
     assert f"--scheduler tcp://127.0.0.1:{port}: no Dask scheduler answers there" in err
     assert "Traceback" not in err and not out.exists()
 
 
-def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys):
+def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys, monkeypatch):
     from distributed import LocalCluster
 
+    from varigain.sweep import engine
+
+    monkeypatch.setattr(engine, "PROBE_SECONDS", SHORT_PROBE)
     with LocalCluster(n_workers=0, processes=False, dashboard_address=":0",
                       silence_logs=50) as cluster:  # fmt: skip
         out = tmp_path / "s"
@@ -610,7 +629,8 @@ def test_a_scheduler_with_no_workers_is_exit_2_saying_so(tmp_path, capsys):
                 "--scheduler", cluster.scheduler_address]  # fmt: skip
         assert main(args) == 2
     err = capsys.readouterr().err
-    assert "the Dask scheduler there has no workers" in err and not out.exists()
+    assert "the Dask scheduler there has no workers (none joined within 2 s)" in err
+    assert not out.exists()
 
 
 @functools.cache
