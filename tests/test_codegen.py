@@ -487,3 +487,26 @@ def test_the_forms_redefine_only_the_templates_marked_hooks(paper):
         assert template in source
         added = _defined(source.split(template, 1)[1])
         assert added and added <= hooks, added - hooks
+
+
+def test_no_kernel_is_compiled_for_a_constant_argument(paper_runs):
+    """numba types a constant argument (``True``, a form's n = 3) as a literal, a type of its
+    own, and compiles the kernel called with it once more for it: on every new loop form's
+    critical path (the two copies of ``singular.damped_inverse``, for ``weighted`` True and
+    False, were 1 s of the paper PUMA's 18 s). After the paper's runs no kernel of varigain,
+    generated or not, has a signature with a literal argument."""
+    import sys
+
+    from numba.core import types
+    from numba.core.registry import CPUDispatcher
+
+    assert paper_runs
+    literal = []
+    for name, module in list(sys.modules.items()):
+        if not name.startswith("varigain"):  # varigain and varigain_generated
+            continue
+        for obj in list(vars(module).values()):
+            if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == name:
+                literal += [f"{name}.{obj.py_func.__name__}{sig}" for sig in obj.signatures
+                            if any(isinstance(a, types.Literal) for a in sig)]  # fmt: skip
+    assert not literal, literal

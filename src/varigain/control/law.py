@@ -110,7 +110,9 @@ def control_sample(law, imp_state, q, qd, f, ref, terms, work):
     lam2 = singular.damping_squared(J, cond)
     if n == m:
         if lam2 > 0.0:  # near a singularity: the damped inverse (control.singular)
-            singular.damped_inverse(J, M, False, lam2, Jinv)
+            # weighted = n != m, False here: a value, not the constant False, which numba
+            # would compile a second copy of the kernel for (1 s of every new loop form)
+            singular.damped_inverse(J, M, n != m, lam2, Jinv)
         for j in range(n):
             # the joint acceleration the law asks for: J^-1 (a - Jdot qd)
             v = 0.0
@@ -245,7 +247,7 @@ def redundant_acceleration(law, terms, cart, q, qd, work, lam2):
             for r in range(m):
                 v -= Jinv[j, r] * S[VECTORS, TASK_ROW, r]
             y[j] = v
-        singular.damped_inverse(J, M, True, lam2, Jinv)
+        singular.damped_inverse(J, M, n != m, lam2, Jinv)  # True: as the square case's call
         for j in range(n):
             v = y[j]
             for r in range(m):

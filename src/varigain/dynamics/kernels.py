@@ -37,9 +37,12 @@ from varigain._numerics import sincos
 STRIDE = 21
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def workspace(n):
-    """Scratch array for :func:`chain_terms` on an ``n``-joint chain."""
+    """Scratch array for :func:`chain_terms` on an ``n``-joint chain.
+
+    Inlined: a loop form's n is a constant, which numba would compile a copy of its own for.
+    """
     return np.zeros(STRIDE * n)
 
 
