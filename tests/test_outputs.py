@@ -7,6 +7,7 @@ the victims survive, byte for byte.
 import errno
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -37,6 +38,20 @@ def snapshot(folder: Path) -> dict[str, str]:
     return {str(p.relative_to(folder)): p.read_text() for p in folder.rglob("*") if p.is_file()}
 
 
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    """A results folder `varigain paper` wrote: the tests that start from one copy it."""
+    out = tmp_path_factory.mktemp("written") / "r"
+    assert main(["paper", "--out", str(out), *FAST]) == 0
+    return out
+
+
+def copy_of(written: Path, out: Path) -> Path:
+    """``written`` copied to ``out``: the same files, the same manifest."""
+    shutil.copytree(written, out, symlinks=True)
+    return out
+
+
 def strict_load(path: Path):
     def refuse(name):
         raise ValueError(f"{path.name} has a bare {name}")
@@ -55,9 +70,8 @@ def test_force_refuses_a_folder_varigain_did_not_write(tmp_path, capsys):
     assert snapshot(target) == before
 
 
-def test_force_refuses_a_results_folder_holding_a_foreign_file(tmp_path, capsys):
-    out = tmp_path / "r"
-    assert main(["paper", "--out", str(out), *FAST]) == 0
+def test_force_refuses_a_results_folder_holding_a_foreign_file(tmp_path, capsys, written):
+    out = copy_of(written, tmp_path / "r")
     (out / "notes.txt").write_text("my notes")
     assert main(["paper", "--out", str(out), "--force", *FAST]) == 2
     assert "it holds files varigain did not write (notes.txt)" in capsys.readouterr().err
@@ -118,10 +132,9 @@ def test_force_refuses_the_root_and_a_mount_point():
         folders.check_replaceable(Path(mounts[0]))
 
 
-def test_force_replaces_its_own_folder_and_nothing_beside_it(tmp_path):
-    out = tmp_path / "r"
+def test_force_replaces_its_own_folder_and_nothing_beside_it(tmp_path, written):
+    out = copy_of(written, tmp_path / "r")
     neighbour = victim(tmp_path / "neighbour")
-    assert main(["paper", "--out", str(out), *FAST]) == 0
     first = strict_load(out / folders.MANIFEST)
     assert set(first["files"]) == {p.name for p in out.iterdir()} - {folders.MANIFEST}
     assert main(["paper", "--out", str(out), "--force", *FAST]) == 0
@@ -150,9 +163,8 @@ def test_a_folder_created_during_the_run_is_never_replaced(tmp_path):
     assert f"{out} appeared during the run, so it was left alone" in c.note and c.elsewhere
 
 
-def test_a_folder_changed_during_a_forced_run_is_never_replaced(tmp_path):
-    out = tmp_path / "r"
-    assert main(["paper", "--out", str(out), *FAST]) == 0
+def test_a_folder_changed_during_a_forced_run_is_never_replaced(tmp_path, written):
+    out = copy_of(written, tmp_path / "r")
     with folders.claim(out, force=True) as c:
         (c.tmp / "report.md").write_text("new")
         (out / "notes.txt").write_text("written meanwhile")
