@@ -11,6 +11,7 @@ SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "varigain"
 # lower layers may not import the higher ones
 ORDER = [
     "errors",
+    "_numba_gc",
     "_numba_inline",
     "_numba_passes",
     "_numerics",
