@@ -1,6 +1,8 @@
 """The command line: the paper job, outputs, exit codes and messages."""
 
 import json
+import os
+import subprocess
 import sys
 
 import pytest
@@ -333,3 +335,20 @@ def test_a_failed_command_with_profile_is_exit_2_with_its_message_and_no_account
     assert "plant.friction.coulomb_scale: expected a finite number" in captured.err
     assert "profile:" not in captured.out
     assert len(event._registered["numba:compile"]) == before
+
+
+@pytest.mark.parametrize(("given", "seen"), [(None, "1"), ("3", "3")])
+def test_the_command_runs_one_blas_thread_unless_the_user_asks_for_more(given, seen):
+    """OpenBLAS's idle threads spun through 15 % of a warm `varigain paper` (entry.ONE_THREAD):
+    the command sets each BLAS's thread count to one before NumPy loads, unless it is set."""
+    from varigain.app import entry
+
+    env = {k: v for k, v in os.environ.items() if k not in entry.ONE_THREAD}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    probe = ("import os, sys; from varigain.app import entry; sys.argv = ['varigain', "
+             "'scenario', 'show', 'paper']; entry.main(); import numpy; "
+             "print(*(os.environ[k] for k in entry.ONE_THREAD))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()  # fmt: skip
+    assert out[-3:] == [seen, "1", "1"]

@@ -16,11 +16,18 @@ unhandled interrupt is cleared and a late SIGINT is ignored.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
 #: The interrupts received before :func:`varigain.app.cli.main` took over the signal.
 _SEEN: list[int] = []
+#: The BLAS libraries' thread counts, set to one unless the user set them: the command's
+#: linear algebra is on matrices of a dozen rows, too small to share, and OpenBLAS's idle
+#: threads spin. Measured with ``perf`` on a warm ``varigain paper`` (this project's 2-core
+#: machine): 15 % of all its CPU samples were OpenBLAS's threads waiting for work, and the
+#: command's own process took 9.8-10.9 CPU-s with one thread against 12.7-13.2 s without.
+ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _early(signum: int, _frame: object) -> None:
@@ -36,6 +43,8 @@ def _interrupted() -> int:
 def main() -> int:
     """Run :func:`varigain.app.cli.main`, exit 130 with one line if interrupted before or after."""
     signal.signal(signal.SIGINT, _early)
+    for name in ONE_THREAD:  # before NumPy loads its BLAS, which reads them once
+        os.environ.setdefault(name, "1")
     try:
         from varigain.app.cli import main as run
 
