@@ -2,6 +2,7 @@
 
 import ast
 import importlib.util
+import json
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -399,6 +400,38 @@ def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_e
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from varigain.design import a\n"
     )
     assert cache._imported(guarded, "varigain") == set()
+
+
+def test_a_new_process_parses_only_the_files_it_has_not_seen(tmp_path, monkeypatch):
+    """The closure's parses are kept in the cache folder by the digest of each text: a new
+    process (here: the memo emptied) reads them back and parses nothing; an edited text has
+    a new digest and is parsed; a damaged file is ignored and written anew."""
+    import varigain.sim.loop
+
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
+    src = Path(varigain.sim.loop.__file__).read_text()
+
+    def fresh_process():
+        monkeypatch.setattr(cache, "_IMPORTS", {})
+        monkeypatch.setattr(cache, "_KNOWN_READ", [])
+
+    fresh_process()
+    first = cache.import_closure(src)
+    assert (tmp_path / cache.IMPORTS_FILE).is_file()
+    parsed = []
+    real = cache._parsed_imports
+    monkeypatch.setattr(cache, "_parsed_imports",
+                        lambda text, package: parsed.append(text) or real(text, package))  # fmt: skip
+    fresh_process()
+    assert cache.import_closure(src) == first and parsed == []
+    edited = src + "\nimport varigain.errors  # an edit\n"
+    assert cache.import_closure(edited) == first
+    assert parsed == [edited]  # the edit alone
+    (tmp_path / cache.IMPORTS_FILE).write_text("{not json")
+    fresh_process()
+    parsed.clear()
+    assert cache.import_closure(src) == first and len(parsed) == len(first) + 1
+    assert json.loads((tmp_path / cache.IMPORTS_FILE).read_text())  # written anew
 
 
 def test_a_pose_tasks_frame_is_read_at_run_time_so_one_module_serves_every_frame(tmp_path,

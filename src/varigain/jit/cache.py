@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
+import json
 import os
 import re
 import stat
@@ -105,16 +106,62 @@ def _imported(source: str, package: str) -> frozenset[str]:
     Memoised on a digest of the text, so a file edited while a process runs is parsed afresh
     and a job's closures (one per generated module, and the design cache's) parse each file
     once: one closure of 92 files took 0.78 s, and four of them 2.9 s of a warm
-    ``varigain paper``.
+    ``varigain paper``. The digests' imports are kept in :data:`IMPORTS_FILE` too, so that a
+    new process parses only the files that changed (the design cache's closure of 101 files
+    took 0.27 s of each warm command, in the command's process and in its compile-ahead
+    child). An entry is the parse of the very text its digest names, so it cannot be stale.
     """
-    key = (hashlib.sha256(source.encode()).digest(), package)
+    key = hashlib.sha256(package.encode() + b"\0" + source.encode()).hexdigest()
+    if not _KNOWN_READ:
+        _read_known()
     found = _IMPORTS.get(key)
     if found is None:
         found = _IMPORTS[key] = _parsed_imports(source, package)
+        _NEW.append(key)
     return found
 
 
-_IMPORTS: dict[tuple[bytes, str], frozenset[str]] = {}
+#: The imports of each text parsed, by its digest (:func:`_imported`).
+_IMPORTS: dict[str, frozenset[str]] = {}
+_KNOWN_READ: list[bool] = []
+_NEW: list[str] = []
+#: The file in :func:`cache_dir` that keeps :data:`_IMPORTS` across processes, and the most
+#: entries it keeps (the newest: an entry per version of each file ever parsed).
+IMPORTS_FILE = "imports.json"
+MOST_IMPORTS = 2000
+
+
+def _read_known() -> None:
+    """Add the imports kept in :data:`IMPORTS_FILE` to this process's (none if unreadable)."""
+    _KNOWN_READ.append(True)
+    try:
+        kept = json.loads((cache_dir() / IMPORTS_FILE).read_text())
+    except (OSError, ValueError):
+        return
+    if isinstance(kept, dict):
+        for key, names in kept.items():
+            if isinstance(names, list) and all(isinstance(n, str) for n in names):
+                _IMPORTS.setdefault(key, frozenset(names))
+
+
+def _write_known() -> None:
+    """Keep this process's parsed imports in :data:`IMPORTS_FILE` (nothing if it cannot)."""
+    if not _NEW:
+        return
+    _NEW.clear()
+    newest = list(_IMPORTS.items())[-MOST_IMPORTS:]
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    except OSError:
+        return
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump({key: sorted(names) for key, names in newest}, fh)
+        os.replace(tmp, folder / IMPORTS_FILE)  # atomic: a reader sees one file or the other
+    except OSError:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def _parsed_imports(source: str, package: str) -> frozenset[str]:
@@ -172,6 +219,7 @@ def import_closure(source: str) -> list[Path]:
                     if path.is_file() and path not in seen:
                         seen.add(path)
                         todo.append(path.read_text())
+    _write_known()
     return sorted(seen)
 
 
