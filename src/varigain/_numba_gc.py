@@ -5,11 +5,11 @@ While numba compiles a function it builds a large heap of objects (IR, types, LL
 (its oldest generation) whenever the objects that survived the younger ones have grown by a
 quarter, and each full collection walks every object of the process: a compile keeps that
 growth going, so the compile pays for full collections again and again. Measured on this
-project's 2-core machine, cold caches, each case twice and interleaved:
+project's 2-core machine with cold caches:
 
-* the paper PUMA's loop form: 16.0-16.2 s with full collections, 12.6-12.9 s without, at
-  476 MB of peak memory against 423 MB;
-* the Panda's: 25.4 s against 19.7 s, at 595 MB against 478 MB.
+* the paper PUMA's loop form, twice each, interleaved: 16.0-16.2 s with full collections,
+  12.6-12.9 s without, at 476 MB of peak memory against 423 MB;
+* the Panda's, once each: 25.4 s against 19.7 s, at 595 MB against 478 MB.
 
 The younger generations are still collected, so the cycles numba leaves behind are freed as
 before; with the collector off altogether the compiles were no faster, and took 135 MB (PUMA)
