@@ -5,6 +5,7 @@ writes, then checks that the victim is unchanged byte for byte and that the outc
 one documented: a clear refusal (exit 2 naming the file) or the write going around it.
 """
 
+import json
 import os
 import signal
 
@@ -178,3 +179,12 @@ def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(
     assert _write_once("loop_probe", "X = 1\n") == module
     assert victim.read_text() == PRECIOUS and module.read_text() == "X = 1\n"
     assert not module.is_symlink()
+    from varigain.jit import cache as code_cache
+
+    parses = cache / code_cache.IMPORTS_FILE
+    parses.symlink_to(victim)
+    monkeypatch.setattr(code_cache, "_IMPORTS", {})
+    monkeypatch.setattr(code_cache, "_KNOWN_READ", [])
+    code_cache.import_closure("import varigain.errors\n")
+    assert victim.read_text() == PRECIOUS and not parses.is_symlink()
+    assert json.loads(parses.read_text())

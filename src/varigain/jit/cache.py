@@ -127,7 +127,7 @@ _KNOWN_READ: list[bool] = []
 _NEW: list[str] = []
 #: The file in :func:`cache_dir` that keeps :data:`_IMPORTS` across processes, and the most
 #: entries it keeps (the newest: an entry per version of each file ever parsed).
-IMPORTS_FILE = "imports.json"
+IMPORTS_FILE = "import-closure-parses.json"
 MOST_IMPORTS = 2000
 
 
@@ -150,18 +150,28 @@ def _write_known() -> None:
         return
     _NEW.clear()
     newest = list(_IMPORTS.items())[-MOST_IMPORTS:]
-    folder = cache_dir()
+    text = json.dumps({key: sorted(names) for key, names in newest})
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        _replace_text(cache_dir() / IMPORTS_FILE, text)
     except OSError:
-        return
+        pass
+
+
+def _replace_text(path: Path, text: str) -> None:
+    """Write ``path`` whole: a temporary file beside it, then renamed over it.
+
+    A link at ``path`` is replaced itself, its target left as it is; a concurrent reader sees
+    the old file or the new, and a failed write leaves no temporary file behind.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump({key: sorted(names) for key, names in newest}, fh)
-        os.replace(tmp, folder / IMPORTS_FILE)  # atomic: a reader sees one file or the other
-    except OSError:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
         Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _parsed_imports(source: str, package: str) -> frozenset[str]:
@@ -270,11 +280,7 @@ def _write_once(stem: str, source: str) -> Path:
         try:
             if path.is_file() and path.read_text() == source:
                 return path
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(source)
-            os.replace(tmp, path)  # atomic: a concurrent reader sees all of it or nothing
+            _replace_text(path, source)
             return path
         except OSError:
             continue
