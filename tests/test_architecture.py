@@ -14,6 +14,7 @@ ORDER = [
     "_numba_gc",
     "_numba_inline",
     "_numba_passes",
+    "_numba_typing",
     "_numerics",
     "bundles",
     "dynamics",
