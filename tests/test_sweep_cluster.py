@@ -48,15 +48,22 @@ def _cluster(workers: int = 2):
         _wait_for_workers(address, workers)
         yield address, procs[1:]
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()  # reaped: no process is left running when the test ends
+        # the workers first, then the scheduler, as one shuts a cluster down by hand: a worker
+        # that loses its scheduler while it closes can wait 30 s to say goodbye (3 of 8 times)
+        _stop(procs[1:])
+        _stop(procs[:1])
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()  # reaped: no process is left running when the test ends
 
 
 def _wait_for_workers(address: str, n: int, timeout: float = 120.0) -> None:
