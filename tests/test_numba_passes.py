@@ -3,15 +3,11 @@
 import copy
 
 import numba
-import numpy as np
 import pytest
-from numba import njit
+from fresh_compile import chain_terms_compiled_afresh_match_the_cached_kernel
 from numba.core import analysis, ir_utils, ssa
 
 from varigain import _numba_passes as passes
-from varigain.bundles import ModelTerms
-from varigain.dynamics import kernels
-from varigain.robots import puma560
 
 
 def test_the_rewrites_are_in_place_for_the_numba_they_were_written_for():
@@ -55,22 +51,8 @@ def test_a_kernels_compile_gets_the_same_ssa_and_live_variables_from_both(monkey
     monkeypatch.setattr(ssa, "_run_ssa", both_ssa)
     monkeypatch.setattr(analysis, "compute_live_map", both_live)
     monkeypatch.setattr(ir_utils, "compute_live_map", both_live)
-    robot = puma560()
-    task = robot.tool_point()
-    fresh = njit(kernels.chain_terms.py_func)  # not from the cache: compiled here
-    n, m = robot.dof, task.rows.shape[0]
-    q, qd = np.array([0.3, -0.5, 1.1]), np.array([0.2, 0.1, -0.4])
-
-    def terms(fn):
-        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
-        fn(robot.kernel_data(), task, q, qd, kernels.workspace(n), out)
-        return out
-
-    got, want = terms(fresh), terms(kernels.chain_terms)
+    chain_terms_compiled_afresh_match_the_cached_kernel()
     assert calls["ssa"] >= 1 and calls["live"] >= 10
-    for a, b in zip(got, want, strict=True):
-        assert np.array_equal(a, b)
 
 
 def test_the_live_map_of_a_loop_with_a_branch_is_numbas():

@@ -3,16 +3,13 @@
 import operator
 
 import numba
-import numpy as np
 import pytest
+from fresh_compile import chain_terms_compiled_afresh_match_the_cached_kernel
 from numba import njit
 from numba.core import errors, types
 from numba.core.types import functions
 
 from varigain import _numba_typing as typing_memo
-from varigain.bundles import ModelTerms
-from varigain.dynamics import kernels
-from varigain.robots import puma560
 
 
 def test_the_memo_is_in_place_for_the_numba_it_was_written_for():
@@ -48,22 +45,8 @@ def test_every_signature_while_a_kernel_compiles_is_numbas_own(monkeypatch):
         return ours
 
     monkeypatch.setattr(functions.BaseFunction, "get_call_type", both)
-    robot = puma560()
-    task = robot.tool_point()
-    fresh = njit(kernels.chain_terms.py_func)  # not from the cache: compiled here
-    n, m = robot.dof, task.rows.shape[0]
-    q, qd = np.array([0.3, -0.5, 1.1]), np.array([0.2, 0.1, -0.4])
-
-    def terms(fn):
-        out = ModelTerms(np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(m),
-                         np.zeros((m, n)), np.zeros(m), np.eye(3), np.zeros((0, 0)))  # fmt: skip
-        fn(robot.kernel_data(), task, q, qd, kernels.workspace(n), out)
-        return out
-
-    got, want = terms(fresh), terms(kernels.chain_terms)
+    chain_terms_compiled_afresh_match_the_cached_kernel()
     assert calls["all"] >= 500 and calls["hits"] >= calls["all"] // 2, calls
-    for a, b in zip(got, want, strict=True):
-        assert np.array_equal(a, b)
 
 
 def test_a_call_that_cannot_be_typed_is_refused_every_time_and_never_kept():
