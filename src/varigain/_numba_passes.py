@@ -50,7 +50,8 @@ _APPLIED: list[bool] = []
 ORIGINAL: dict[str, Any] = {}
 
 
-def _digest(obj: object) -> str:
+def source_digest(obj: object) -> str:
+    """sha256 of ``obj``'s source: which numba a patch was written against."""
     return hashlib.sha256(inspect.getsource(obj).encode()).hexdigest()  # type: ignore[arg-type]
 
 
@@ -193,8 +194,8 @@ def apply() -> bool:
     from numba.core import analysis, ir_utils, ssa
 
     try:
-        same = all(_digest(getattr(ssa, n)) == d for n, d in _SSA.items())
-        same = same and all(_digest(getattr(analysis, n)) == d for n, d in _ANALYSIS.items())
+        same = all(source_digest(getattr(ssa, n)) == d for n, d in _SSA.items())
+        same = same and all(source_digest(getattr(analysis, n)) == d for n, d in _ANALYSIS.items())
     except (OSError, TypeError):  # no source to read (a frozen install): leave numba alone
         same = False
     if not same or ir_utils.compute_live_map is not analysis.compute_live_map:

@@ -36,10 +36,10 @@ answer with numba's own search on a kernel's compile.
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 import os
 from typing import Any
+
+from varigain._numba_passes import source_digest
 
 #: sha256 of the source of numba 0.68's ``BaseFunction.get_call_type``.
 _GET_CALL_TYPE = "6559c167bfc0ad36ab4af049ed2f2b9ddc28ce1eedbc2e3462b69b62079e850e"
@@ -49,10 +49,6 @@ _APPLIED: list[bool] = []
 ORIGINAL: dict[str, Any] = {}
 #: (callee type, context, target, argument types, keyword types) -> (signature, impl key)
 _FOUND: dict[tuple[Any, ...], tuple[Any, Any]] = {}
-
-
-def _digest(obj: object) -> str:
-    return hashlib.sha256(inspect.getsource(obj).encode()).hexdigest()  # type: ignore[arg-type]
 
 
 def _make_get_call_type(search: Any, local_target: Any) -> Any:
@@ -106,7 +102,7 @@ def apply() -> bool:
 
     search = functions.BaseFunction.get_call_type
     try:
-        same = _digest(search) == _GET_CALL_TYPE
+        same = source_digest(search) == _GET_CALL_TYPE
     except (OSError, TypeError):  # no source to read (a frozen install): leave numba alone
         same = False
     if not same:

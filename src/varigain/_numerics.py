@@ -17,15 +17,9 @@ from fractions import Fraction
 import numpy as np
 from numba import njit
 
-from varigain import _numba_gc as numba_gc
-from varigain import _numba_inline as numba_inline
-from varigain import _numba_passes as numba_passes
-from varigain import _numba_typing as numba_typing
+from varigain import _numba_setup
 
-numba_inline.apply()  # before any kernel compiles: the inliner's copies in linear time
-numba_passes.apply()  # and SSA and liveness too
-numba_typing.apply()  # and each call's signature found once for its argument types
-numba_gc.install()  # and no full garbage collection in the middle of a compile
+_numba_setup.install()  # before any kernel compiles
 
 #: LLVM's floating-point freedoms for the loop, the single step and the kernels they call out
 #: of line: fused multiply-adds and division as multiplication by the reciprocal (measured: 9 %

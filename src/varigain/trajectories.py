@@ -13,16 +13,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from varigain import _numba_gc as numba_gc
-from varigain import _numba_inline as numba_inline
-from varigain import _numba_passes as numba_passes
-from varigain import _numba_typing as numba_typing
+from varigain import _numba_setup
 from varigain.errors import ConfigError
 
-numba_inline.apply()  # its kernels inline theirs: before any of them compiles
-numba_passes.apply()
-numba_typing.apply()
-numba_gc.install()
+_numba_setup.install()  # before any kernel compiles
 
 HOLD, ENVELOPED_SINE, MIN_JERK, CIRCLE = 0, 1, 2, 3
 #: Added to a position kind for a pose's trajectory: the position rows follow the kind, the
