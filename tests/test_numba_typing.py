@@ -12,6 +12,11 @@ from numba.core.types import functions
 from varigain import _numba_typing as typing_memo
 
 
+def _text_times(x):
+    """A call numba cannot type: str * float."""
+    return "text" * x
+
+
 def test_the_memo_is_in_place_for_the_numba_it_was_written_for():
     if not numba.__version__.startswith("0.68."):
         pytest.skip(f"numba {numba.__version__}: check numba_typing against its source")
@@ -53,30 +58,22 @@ def test_a_call_that_cannot_be_typed_is_refused_every_time_and_never_kept():
     if not typing_memo.apply():
         pytest.skip("numba_typing is not in place for this numba")
 
-    def bad(x):
-        return "text" * x
-
     size = len(typing_memo._FOUND)
     for _ in range(2):
         with pytest.raises(errors.TypingError, match="mul"):
-            njit(bad)(1.5)
+            njit(_text_times)(1.5)
     kept = [args for callee, _, _, args, _ in list(typing_memo._FOUND)[size:]
             if callee.typing_key is operator.mul]  # fmt: skip
     assert not [a for a in kept if types.unliteral(a[0]) == types.unicode_type], kept
 
 
 def test_numbas_messages_are_plain_text_unless_a_colour_scheme_is_chosen(monkeypatch):
-    from numba.core import errors as numba_errors
-
     typing_memo.apply()
 
-    def bad(x):
-        return "text" * x
-
     with pytest.raises(errors.TypingError) as caught:
-        njit(bad)(2.5)
+        njit(_text_times)(2.5)
     assert "\x1b[" not in str(caught.value) and "mul" in str(caught.value)
-    scheme = numba_errors.termcolor()
+    scheme = errors.termcolor()
     monkeypatch.setenv("NUMBA_COLOR_SCHEME", "dark_bg")
     for name in typing_memo._MARKUPS:
         monkeypatch.delattr(scheme, name)  # the scheme's own methods again
