@@ -106,3 +106,45 @@ def test_the_steps_bundle_round_trips_through_its_buffers(paper):
     _leaves_equal(laid.views, data)
     names = {".".join(leaf.path) for leaf in flat.leaves(StepData)}
     assert {"control.law.governor_margin", "control.task.rows", "work.rule"} <= names
+
+
+def test_the_compiled_views_are_typed_c_contiguous_and_hold_their_buffer():
+    """``as_strided`` types a view layout "A" whatever its strides; the views are typed "C"
+    (their strides are C's by construction), the types the loop gives the kernels both call.
+    A view holds a reference of its own: it outlives the function that made its buffer, and
+    the buffer is freed with the last view (numba's allocation counts)."""
+    from numba.core.runtime import _nrt_python, rtsys
+    from numpy.lib.stride_tricks import as_strided
+
+    laid = flat.flatten(_outer())
+    unpack = flat.unpacker(Outer)
+
+    @njit
+    def views(floats, ints, table):
+        b = unpack(floats, ints, table)
+        return b.m, b.s, b.inner.v
+
+    m, s, v = views(laid.floats, laid.ints, laid.table)
+    assert [t.layout for t in views.nopython_signatures[0].return_type] == ["C", "C", "C"]
+    assert np.array_equal(m, _outer().m) and np.array_equal(s, _outer().s)
+
+    @njit
+    def made_here():
+        buf = np.arange(24.0)
+        return flat.c_layout(as_strided(buf, shape=(4, 6), strides=(48, 8)))
+
+    made_here()
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        view = made_here()
+        held = rtsys.get_allocation_stats()
+        assert np.array_equal(view, np.arange(24.0).reshape(4, 6))
+        del view
+        after = rtsys.get_allocation_stats()
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+    assert held.alloc - held.free == before.alloc - before.free + 1  # the buffer, alive
+    assert after.alloc - after.free == before.alloc - before.free  # freed with the view

@@ -23,11 +23,30 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba.extending import intrinsic
 
 from varigain.jit.cache import load_generated
 
 #: Rows of the table: offset, then up to three dimensions.
 TABLE_COLUMNS = 4
+
+
+@intrinsic
+def c_layout(typingctx, array):  # noqa: ARG001 -- numba's signature for an intrinsic
+    """``array`` typed as C-contiguous: for a view whose strides are C's by construction.
+
+    A view made with ``as_strided`` is typed layout "A" whatever its strides, and a kernel
+    that takes it compiles again for those types: the law, called by the loop with C arrays,
+    compiled a second time for the single step's views. The array is the same struct in every
+    layout; only its type changes, and the view gains the reference its caller now owns.
+    """
+    result = array.copy(layout="C")
+
+    def codegen(context, builder, sig, args):
+        context.nrt.incref(builder, sig.args[0], args[0])
+        return args[0]
+
+    return result(array), codegen
 
 
 @dataclass(frozen=True)
@@ -203,6 +222,8 @@ def unpack_source(cls: type, swap: Swap | None = None) -> str:
 from numba import njit
 from numpy.lib.stride_tricks import as_strided
 
+from varigain.sim.flat import c_layout
+
 {imports}
 
 
@@ -217,14 +238,14 @@ def _view1(buf, table, k):
 @njit(cache=True, inline="always")
 def _view2(buf, table, k):
     o, cols, size = table[k, 0], table[k, 2], buf.itemsize
-    return as_strided(buf[o:], shape=(table[k, 1], cols), strides=(cols * size, size))
+    return c_layout(as_strided(buf[o:], shape=(table[k, 1], cols), strides=(cols * size, size)))
 
 
 @njit(cache=True, inline="always")
 def _view3(buf, table, k):
     o, rows, cols, size = table[k, 0], table[k, 2], table[k, 3], buf.itemsize
-    return as_strided(buf[o:], shape=(table[k, 1], rows, cols),
-                      strides=(rows * cols * size, cols * size, size))
+    return c_layout(as_strided(buf[o:], shape=(table[k, 1], rows, cols),
+                               strides=(rows * cols * size, cols * size, size)))
 
 
 @njit(cache=True, inline="always")
