@@ -11,11 +11,12 @@ from varigain.sim.step import ControllerStep
 def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper, paper_runs, name):
     """The same measured state gives the same torque, to within what rounding explains.
 
-    Both run :func:`varigain.control.law.control_sample`, compiled into two functions with
-    ``contract`` fast-math (_numerics.FASTMATH), which lets LLVM fuse multiply-adds in each as
-    it sees fit. Measured: the task position is bit for bit the loop's on every sample, while
-    the reference x_d(t) of the enveloped sine differs by an ulp or two (of its scale over the run) on about 1 sample in 30
-    (``c + A f`` fused in one function and not in the other). The law multiplies that ulp by
+    Both call the same compiled law (:func:`varigain.sim.loop.law_kernel`), and the model and
+    the reference are compiled into each with ``contract`` fast-math (_numerics.FASTMATH),
+    which lets LLVM fuse multiply-adds in each as it sees fit. Measured: the task position is
+    bit for bit the loop's on every sample, while the reference x_d(t) of the enveloped sine
+    differs by an ulp or two (of its scale over the run) on about 1 sample in 30 (``c + A f``
+    fused in one function and not in the other). The law multiplies that ulp by
     its gains, so tau may differ by up to the reference's rounding times M J^-1 and the
     largest gains (kp(0), kv(0): a saturating gain's slope is largest at zero error), plus
     4 ulp of tau for the law's own rounding; 22 ulp of tau were seen on the variable law,
@@ -45,6 +46,32 @@ def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper,
     step.reset()
     again = step.step(res.t[0], res.q[0], res.qd[0], res.force[0])
     assert np.abs(again - res.tau_cmd[0]).max() <= 4 * np.spacing(np.abs(again).max())
+
+
+def test_the_step_calls_the_law_the_loop_compiled_for_the_same_types(paper, paper_runs):
+    """The loop and the step call one compiled law (the form's ``sample_law``,
+    :func:`varigain.sim.loop.law_kernel`), and the step's views have the types of the loop's
+    arrays, C-contiguous: numba compiles the law once for both (5 s of a step's compile
+    otherwise, measured on the paper's PUMA)."""
+    from numba.core import types
+
+    from varigain.sim.forms import loop_module
+
+    assert paper_runs  # the loop has run: the law is compiled for its types
+    c = paper.controllers[1]
+    sample_law = loop_module("auto", paper.robot, paper.robot, c.task_of(paper.robot)).sample_law
+    loops = set(sample_law.signatures)
+    assert loops
+    ControllerStep(paper.robot, c, paper.trajectory, paper.settings.control_period)
+    assert set(sample_law.signatures) == loops
+
+    def arrays(t):
+        if isinstance(t, types.Array):
+            return [t]
+        return [a for item in getattr(t, "types", ()) for a in arrays(item)]
+
+    layouts = {a.layout for sig in sample_law.signatures for t in sig for a in arrays(t)}
+    assert layouts == {"C"}
 
 
 def test_step_refuses_a_singular_jacobian(paper):

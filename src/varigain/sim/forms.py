@@ -191,15 +191,16 @@ def _registered_key(make: Callable[[], SerialChain]) -> str:
 def _shape_hooks(n: int, m: int, decorator: str = emit.INLINED) -> str:
     """The hooks of every form compiled for n joints and m task rows.
 
-    The solve traced for n, a redundant arm's inverse traced for n and m, and the dimensions
-    as constants.
+    The solve traced for n, a redundant arm's inverse traced for n and m, the dimensions as
+    constants, and the law compiled for them (:func:`varigain.sim.loop.law_kernel`).
     """
     return (
         emit.solver_source(n, decorator=decorator)
         + (emit.inverse_source(n, m, decorator=decorator) if n > m else "")
         + "\n\n@njit(cache=True, inline='always')\n"
         + "def dimensions(q0, task):  # noqa: ARG001 -- the generic one's arguments\n"
-        + f"    return {n}, {m}\n"
+        + f"    return {n}, {m}\n\n\n"
+        + f"sample_law = law_kernel({n}, {m})\n"
     )
 
 
