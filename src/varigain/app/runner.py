@@ -263,15 +263,18 @@ def run(
                      if checks_on else {})  # fmt: skip
         sensitivity = (attempt("sensitivity", partial(checks.sensitivity_check, baseline=base))
                        if checks_on else {})  # fmt: skip
-        # what the report shows: the scenario, and the designs the design check made
-        designed = design_job() if design_job is not None else {}
-        shown = replace(exp, designs={**exp.designs, **designed}) if designed else exp
-        peers = peers_job() if peers_job is not None else {}
         progress("  writing figures and report ...")
         try:
-            figs = figures.draw(shown, results, sweep, claim.tmp, animate)
+            # the figures and the runs' files need the runs alone: written while the design
+            # check and TSID's peer may still run in their processes (a cold run's design
+            # check ends seconds after the other checks)
+            figs = figures.draw(exp, results, sweep, claim.tmp, animate)
             save_results(results, claim.tmp, csv)
             files.create(claim.tmp / "metrics.json", folders.strict_json(summary))
+            # what the report shows: the scenario, and the designs the design check made
+            designed = design_job() if design_job is not None else {}
+            shown = replace(exp, designs={**exp.designs, **designed}) if designed else exp
+            peers = peers_job() if peers_job is not None else {}
             found = report.Checks(sweep, exact, pressing, raised, smoothing, sensitivity, failed,
                                   plants, peers)  # fmt: skip
             files.create(claim.tmp / "checks.json", folders.strict_json({
