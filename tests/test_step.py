@@ -48,22 +48,37 @@ def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper,
     assert np.abs(again - res.tau_cmd[0]).max() <= 4 * np.spacing(np.abs(again).max())
 
 
-def test_the_step_calls_the_law_the_loop_compiled_for_the_same_types(paper, paper_runs):
+def test_the_step_calls_the_law_with_the_types_the_loop_gives_it(paper):
     """The loop and the step call one compiled law (the form's ``sample_law``,
-    :func:`varigain.sim.loop.law_kernel`), and the step's views have the types of the loop's
-    arrays, C-contiguous: numba compiles the law once for both (5 s of a step's compile
-    otherwise, measured on the paper's PUMA)."""
+    :func:`varigain.sim.loop.law_kernel`), and the step's views of its buffers have the
+    types of the loop's arrays, C-contiguous: numba compiles the law once for both (5 s of a
+    step's compile otherwise, measured on the paper's PUMA).
+
+    The law is typed here for the step's views, in a kernel of the test's own: a loop or a
+    step loaded from numba's cache types nothing in this process. Its one signature must be
+    that of the same data as Python holds it, the arrays the loop passes or makes."""
+    import numba
     from numba.core import types
 
     from varigain.sim.forms import loop_module
 
-    assert paper_runs  # the loop has run: the law is compiled for its types
     c = paper.controllers[1]
-    sample_law = loop_module("auto", paper.robot, paper.robot, c.task_of(paper.robot)).sample_law
-    loops = set(sample_law.signatures)
-    assert loops
-    ControllerStep(paper.robot, c, paper.trajectory, paper.settings.control_period)
-    assert set(sample_law.signatures) == loops
+    module = loop_module("auto", paper.robot, paper.robot, c.task_of(paper.robot))
+    unpack, sample_law = module.unpack_step, module.sample_law
+    step = ControllerStep(paper.robot, c, paper.trajectory, paper.settings.control_period)
+    floats, ints, table = step._buffers
+
+    @numba.njit
+    def law_on_the_views(floats, ints, table, q, qd, f):
+        control, _, terms, work, state = unpack(floats, ints, table)
+        return sample_law(control.law, state.impedance, q, qd, f, state.des, terms, work)
+
+    q, zeros = paper.robot.home.astype(float), np.zeros(3)
+    law_on_the_views(floats.copy(), ints, table, q, zeros, zeros)
+    views = step._flat.views
+    held = (views.control.law, views.state.impedance, q, zeros, zeros, views.state.des,
+            views.terms, views.work)  # fmt: skip
+    assert set(sample_law.signatures) == {tuple(numba.typeof(a) for a in held)}
 
     def arrays(t):
         if isinstance(t, types.Array):
