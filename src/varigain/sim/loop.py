@@ -245,6 +245,19 @@ def governed_reference(state, kind, params, m, t, dt, ref):
         ref[1, r] = sigma * ref[1, r]
 
 
+@njit(cache=True, inline="always")
+def _copy_matrix(src, dst):
+    """``dst[:, :] = src``, element by element, for two matrices of one shape.
+
+    A slice assignment compiles numba's shape-mismatch message with it (its string
+    formatting: 2.6 of the paper's single step's 9.1 s of compiling, measured with the law
+    loaded from numba's cache); here the shapes are equal by construction.
+    """
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 def run_loop(plant, control, reference, integrator, state, window, records):
     """Run the samples of a window, then the Lyapunov function; returns (status, recorded).
 
@@ -450,14 +463,14 @@ def controller_step(floats, ints, table, t, q, qd, f):
     task_inverse(terms, work)
     follows, before = law_data.follows_drives, state.law_before
     if follows:  # only the drives law changes its state
-        before[:, :] = work.rule
+        _copy_matrix(work.rule, before)
     cond = sample_law(law_data, state.impedance, q, qd, f, des, terms, work)
     tau = work.tau
     to_inputs(terms, tau)
     for i in range(n):
         if not np.isfinite(tau[i]):
             if follows:
-                work.rule[:, :] = before
+                _copy_matrix(before, work.rule)
             return TORQUE_NOT_FINITE
     fi = state.fi
     for r in range(m):
