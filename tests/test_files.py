@@ -161,6 +161,32 @@ def test_the_stores_writers_go_around_links_planted_at_their_names(tmp_path):
     assert len(store.chunks()) == 1
 
 
+def test_a_file_at_a_generated_kernels_name_that_varigain_did_not_write_is_left_alone(
+        tmp_path, monkeypatch):  # fmt: skip
+    """The name holds the source's digest, so other content there is someone else's: kept as
+    it is, with a warning naming it, and the module is written to the private folder."""
+    import tempfile
+
+    from varigain.jit.cache import _write_once
+
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(cache))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    theirs = cache / "loop_probe.py"
+    theirs.write_text(PRECIOUS)
+    with pytest.warns(UserWarning, match=r"loop_probe\.py is not the kernel varigain generates"):
+        path = _write_once("loop_probe", "X = 1\n")
+    assert theirs.read_text() == PRECIOUS
+    assert path.parent != cache and path.read_text() == "X = 1\n"
+    mine = cache / "loop_mine.py"
+    assert _write_once("loop_mine", "Y = 2\n") == mine and mine.read_text() == "Y = 2\n"
+    stamp = mine.stat().st_mtime_ns
+    assert _write_once("loop_mine", "Y = 2\n") == mine and mine.stat().st_mtime_ns == stamp
+    assert sorted(p.name for p in cache.iterdir()) == ["loop_mine.py", "loop_probe.py"]
+
+
 def test_the_design_and_code_caches_replace_a_planted_link_and_leave_its_target(tmp_path,
                                                                                monkeypatch):  # fmt: skip
     from varigain.app import auto_design

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import threading
 import types
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -273,14 +274,27 @@ def _private_fallback() -> Path | None:
 
 
 def _write_once(stem: str, source: str) -> Path:
+    """The file of generated module ``stem``, written with ``source`` unless it holds it.
+
+    The name holds the source's digest, so a plain file there with other content is not one
+    varigain wrote (an edit, or another program's): it is left as it is, with a warning, and
+    the module is written to the private fallback folder instead. A link there is replaced
+    (its target is left as it is, :func:`_replace_text`).
+    """
     for folder in (cache_dir(), None):
         if folder is None and (folder := _private_fallback()) is None:
             break
         path = folder / f"{stem}.py"
         try:
-            if path.is_file() and path.read_text() == source:
+            if path.is_file() and path.read_bytes() == source.encode():
                 return path
-            _replace_text(path, source)
+            if path.is_symlink():
+                _replace_text(path, source)
+            elif not _create_text(path, source) and path.read_bytes() != source.encode():
+                warnings.warn(f"{path} is not the kernel varigain generates under that name "
+                              "(an edit, or another program's file): it is left as it is, "
+                              "and the kernel is written elsewhere", stacklevel=3)  # fmt: skip
+                continue
             return path
         except OSError:
             continue
@@ -288,3 +302,22 @@ def _write_once(stem: str, source: str) -> Path:
         f"no writable folder for generated kernels (tried {cache_dir()} and a private folder "
         "in the temporary directory); set VARIGAIN_CACHE_DIR to a folder of yours"
     )
+
+
+def _create_text(path: Path, text: str) -> bool:
+    """Write ``path`` whole if nothing is there; False, writing nothing, if something is.
+
+    A temporary file beside it, hard-linked into place: the link fails on an existing entry,
+    so a file another process puts there meanwhile is never replaced.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.link(tmp, path)
+    except FileExistsError:
+        return False
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return True
