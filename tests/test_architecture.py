@@ -30,6 +30,7 @@ ORDER = [
     "sim/result",
     "sim/guards",
     "sim/flat",
+    "sim/law_kernels",
     "sim/loop",
     "sim/forms",
     "sim/simulate",

@@ -11,7 +11,7 @@ from varigain.sim.step import ControllerStep
 def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper, paper_runs, name):
     """The same measured state gives the same torque, to within what rounding explains.
 
-    Both call the same compiled law (:func:`varigain.sim.loop.law_kernel`), and the model and
+    Both call the same compiled law (:func:`varigain.sim.law_kernels.law_kernel`), and the model and
     the reference are compiled into each with ``contract`` fast-math (_numerics.FASTMATH),
     which lets LLVM fuse multiply-adds in each as it sees fit. Measured: the task position is
     bit for bit the loop's on every sample, while the reference x_d(t) of the enveloped sine
@@ -50,7 +50,7 @@ def test_step_reproduces_the_loop_to_within_the_rounding_of_its_reference(paper,
 
 def test_the_step_calls_the_law_with_the_types_the_loop_gives_it(paper):
     """The loop and the step call one compiled law (the form's ``sample_law``,
-    :func:`varigain.sim.loop.law_kernel`), and the step's views of its buffers have the
+    :func:`varigain.sim.law_kernels.law_kernel`), and the step's views of its buffers have the
     types of the loop's arrays, C-contiguous: numba compiles the law once for both (5 s of a
     step's compile otherwise, measured on the paper's PUMA).
 

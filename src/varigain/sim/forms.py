@@ -192,7 +192,7 @@ def _shape_hooks(n: int, m: int, decorator: str = emit.INLINED) -> str:
     """The hooks of every form compiled for n joints and m task rows.
 
     The solve traced for n, a redundant arm's inverse traced for n and m, the dimensions as
-    constants, and the law compiled for them (:func:`varigain.sim.loop.law_kernel`).
+    constants, and the law compiled for them (:func:`varigain.sim.law_kernels.law_kernel`).
     """
     return (
         emit.solver_source(n, decorator=decorator)
