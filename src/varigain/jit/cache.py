@@ -167,7 +167,7 @@ def _replace_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.replace(tmp, path)
     except BaseException:
@@ -286,11 +286,11 @@ def _write_once(stem: str, source: str) -> Path:
             break
         path = folder / f"{stem}.py"
         try:
-            if path.is_file() and path.read_bytes() == source.encode():
+            if path.is_file() and path.read_bytes() == source.encode("utf-8"):
                 return path
             if path.is_symlink():
                 _replace_text(path, source)
-            elif not _create_text(path, source) and path.read_bytes() != source.encode():
+            elif not _create_text(path, source) and path.read_bytes() != source.encode("utf-8"):
                 warnings.warn(f"{path} is not the kernel varigain generates under that name "
                               "(an edit, or another program's file): it is left as it is, "
                               "and the kernel is written elsewhere", stacklevel=3)  # fmt: skip
@@ -313,7 +313,7 @@ def _create_text(path: Path, text: str) -> bool:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
         os.link(tmp, path)
     except FileExistsError:
