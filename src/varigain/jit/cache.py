@@ -153,26 +153,30 @@ def _write_known() -> None:
     newest = list(_IMPORTS.items())[-MOST_IMPORTS:]
     text = json.dumps({key: sorted(names) for key, names in newest})
     try:
-        _replace_text(cache_dir() / IMPORTS_FILE, text)
+        _place_text(cache_dir() / IMPORTS_FILE, text)
     except OSError:
         pass
 
 
-def _replace_text(path: Path, text: str) -> None:
-    """Write ``path`` whole: a temporary file beside it, then renamed over it.
+def _place_text(path: Path, text: str, replace: bool = True) -> bool:
+    """Write ``path`` whole: a temporary file beside it, then moved into place.
 
-    A link at ``path`` is replaced itself, its target left as it is; a concurrent reader sees
-    the old file or the new, and a failed write leaves no temporary file behind.
+    ``replace``: renamed over whatever is there (a link is replaced itself, its target left as
+    it is); else hard-linked into place, which fails on an existing entry: False then, and
+    nothing written, so a file another process puts there meanwhile is never replaced. A
+    concurrent reader sees the old file or the new, and no temporary file is left behind.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
+        (os.replace if replace else os.link)(tmp, path)
+    except FileExistsError:
+        return False
+    finally:
         Path(tmp).unlink(missing_ok=True)
-        raise
+    return True
 
 
 def _parsed_imports(source: str, package: str) -> frozenset[str]:
@@ -279,18 +283,18 @@ def _write_once(stem: str, source: str) -> Path:
     The name holds the source's digest, so a plain file there with other content is not one
     varigain wrote (an edit, or another program's): it is left as it is, with a warning, and
     the module is written to the private fallback folder instead. A link there is replaced
-    (its target is left as it is, :func:`_replace_text`).
+    (its target is left as it is, :func:`_place_text`).
     """
     for folder in (cache_dir(), None):
         if folder is None and (folder := _private_fallback()) is None:
             break
-        path = folder / f"{stem}.py"
+        path, text = folder / f"{stem}.py", source.encode("utf-8")
         try:
-            if path.is_file() and path.read_bytes() == source.encode("utf-8"):
+            if path.is_file() and path.read_bytes() == text:
                 return path
             if path.is_symlink():
-                _replace_text(path, source)
-            elif not _create_text(path, source) and path.read_bytes() != source.encode("utf-8"):
+                _place_text(path, source)
+            elif not _place_text(path, source, replace=False) and path.read_bytes() != text:
                 warnings.warn(f"{path} is not the kernel varigain generates under that name "
                               "(an edit, or another program's file): it is left as it is, "
                               "and the kernel is written elsewhere", stacklevel=3)  # fmt: skip
@@ -302,22 +306,3 @@ def _write_once(stem: str, source: str) -> Path:
         f"no writable folder for generated kernels (tried {cache_dir()} and a private folder "
         "in the temporary directory); set VARIGAIN_CACHE_DIR to a folder of yours"
     )
-
-
-def _create_text(path: Path, text: str) -> bool:
-    """Write ``path`` whole if nothing is there; False, writing nothing, if something is.
-
-    A temporary file beside it, hard-linked into place: the link fails on an existing entry,
-    so a file another process puts there meanwhile is never replaced.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.link(tmp, path)
-    except FileExistsError:
-        return False
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return True
