@@ -297,7 +297,8 @@ def _write_once(stem: str, source: str) -> Path:
             elif not _place_text(path, source, replace=False) and path.read_bytes() != text:
                 warnings.warn(f"{path} is not the kernel varigain generates under that name "
                               "(an edit, or another program's file): it is left as it is, "
-                              "and the kernel is written elsewhere", stacklevel=3)  # fmt: skip
+                              "and the kernel is written to a private folder in the "
+                              "temporary directory", stacklevel=3)  # fmt: skip
                 continue
             return path
         except OSError:
