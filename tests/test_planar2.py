@@ -1,7 +1,9 @@
 """The planar arm against its textbook closed form (Spong et al. 2006, section 7.4.1)."""
 
 import numpy as np
+import pytest
 
+from varigain.errors import UnreachableError
 from varigain.robots import planar2
 from varigain.tasks import task_on
 
@@ -48,3 +50,15 @@ def test_ik_round_trip():
     for elbow in ("up", "down"):
         q = task_on(robot).inverse_kinematics(robot, (1.1, 0.5), elbow=elbow)
         assert np.allclose(robot.position(q), (1.1, 0.5), atol=1e-12)
+
+
+def test_rows_of_points_solve_as_each_point_does():
+    robot = planar2()
+    task = task_on(robot)
+    x = np.array([1.1, 0.5]) + np.random.default_rng(2).uniform(-0.3, 0.3, (100, 2))
+    for elbow in ("up", "down"):
+        rows = task.inverse_kinematics_rows(robot, x, elbow=elbow)
+        each = np.array([task.inverse_kinematics(robot, p, elbow=elbow) for p in x])
+        assert rows.shape == (100, 2) and np.array_equal(rows, each)
+    with pytest.raises(UnreachableError, match=r"point \[0\.1, 0\.0\] m is out of reach"):
+        task.inverse_kinematics_rows(robot, np.array([[1.1, 0.5], [0.1, 0.0]]))

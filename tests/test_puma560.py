@@ -98,3 +98,22 @@ def test_bad_branch_name_is_a_config_error():
         TASK.inverse_kinematics(ROBOT, (0.3, 0.2, 0.56), arm="middle")
     with pytest.raises(ConfigError, match=r"x must have shape \(3,\); got shape \(2,\)"):
         TASK.inverse_kinematics(ROBOT, (0.3, 0.2))
+
+
+@pytest.mark.parametrize("arm,elbow", BRANCHES)
+def test_rows_of_points_solve_as_each_point_does(arm, elbow):
+    """The design maps thousands of points at once: row by row the same angles, bit for bit,
+    and the first row out of reach is the one named."""
+    rng = np.random.default_rng(3)
+    x = np.array([0.3, 0.2, 0.56]) + rng.uniform(-0.1, 0.1, (200, 3))
+    rows = TASK.inverse_kinematics_rows(ROBOT, x, arm, elbow)
+    each = np.array([TASK.inverse_kinematics(ROBOT, p, arm, elbow) for p in x])
+    assert rows.shape == (200, 3) and np.array_equal(rows, each)
+    assert TASK.inverse_kinematics_rows(ROBOT, np.zeros((0, 3))).shape == (0, 3)
+    bad = np.concatenate([x[:5], [[0.01, 0.0, 0.3], [2.0, 0.0, 0.0]]])
+    with pytest.raises(UnreachableError, match=r"point \[0\.01, 0\.0, 0\.3\] m .*shoulder offset"):
+        TASK.inverse_kinematics_rows(ROBOT, bad, arm, elbow)
+    with pytest.raises(UnreachableError, match=r"point \[2\.0, 0\.0, 0\.0\] m .*beyond"):
+        TASK.inverse_kinematics_rows(ROBOT, bad[[0, 6]], arm, elbow)
+    with pytest.raises(ConfigError, match=r"x must have shape \(s, 3\); got shape \(3,\)"):
+        TASK.inverse_kinematics_rows(ROBOT, x[0], arm, elbow)

@@ -144,8 +144,9 @@ def _thinned(path: np.ndarray) -> list[int]:
 
 
 def _solve(robot: SerialChain, x: np.ndarray, arm: str, elbow: str) -> np.ndarray:
+    """The joint positions of the task points ``x`` (s, m), on the scenario's branch."""
     try:
-        return task_on(robot).inverse_kinematics(robot, x, arm, elbow)
+        return task_on(robot).inverse_kinematics_rows(robot, x, arm, elbow)
     except UnreachableError as exc:
         raise ConfigError(f"design.margin: the region is not reachable: {exc}") from None
 
@@ -171,7 +172,7 @@ def build_region(
         went = np.array([robot.terms(q).p for q in visited[0][::10]])
         went = went[_thinned(went)]
         xs, vs = np.concatenate([xs, went]), np.concatenate([vs, np.zeros_like(went)])
-    qs = np.array([_solve(robot, x, arm, elbow) for x in xs])
+    qs = _solve(robot, xs, arm, elbow)
     lo_lim, hi_lim = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
     jinv = []
     for x, q in zip(xs, qs, strict=True):
@@ -199,7 +200,7 @@ def build_region(
             qd_max = np.maximum(qd_max, _visited_speeds(boxes, *visited))
         probe = xs[rng.integers(0, len(xs), COVERAGE_POINTS * len(xs))]
         probe = probe + rng.uniform(-margin, margin, probe.shape)
-        q_probe = np.array([_solve(robot, x, arm, elbow) for x in probe])
+        q_probe = _solve(robot, probe, arm, elbow)
         region = Region(boxes, qd_max, qs, speeds, xs, margin, widen, len(probe),
                         q_probe)  # fmt: skip
         if region.contains(q_probe).all():
@@ -225,12 +226,12 @@ def build_region(
 
 def _visited_speeds(boxes: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """(k, n) SPEED_MARGIN times the largest |qd_j| of the visited states in each box."""
-    lo, hi = boxes[None, :, :, 0], boxes[None, :, :, 1]
+    speed = np.abs(qd)
     fast = np.zeros(boxes.shape[:2])
-    for k in range(0, len(q), 2000):  # in chunks: (states, boxes, joints) would be large
-        qk, vk = q[k : k + 2000], np.abs(qd[k : k + 2000])
-        inside = np.asarray(((qk[:, None, :] >= lo) & (qk[:, None, :] <= hi)).all(axis=2))
-        fast = np.maximum(fast, np.where(inside[:, :, None], vk[:, None, :], 0.0).max(axis=0))
+    for k, box in enumerate(boxes):  # box by box: no (states, boxes, joints) temporaries
+        inside = ((q >= box[:, 0]) & (q <= box[:, 1])).all(axis=1)
+        if inside.any():
+            fast[k] = speed[inside].max(axis=0)
     return SPEED_MARGIN * fast
 
 

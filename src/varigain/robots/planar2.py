@@ -65,16 +65,24 @@ def planar2(
 
 
 def _planar_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> np.ndarray:
-    """Closed-form IK; ``elbow`` "up" takes q2 < 0, "down" q2 > 0; ``arm`` is ignored."""
+    """Closed-form IK of ``x`` (2,), or of each row of ``x`` (s, 2) [m].
+
+    ``elbow`` "up" takes q2 < 0, "down" q2 > 0; ``arm`` is ignored. Raises for the first point
+    out of reach.
+    """
     if elbow not in ("up", "down"):
         raise ConfigError(f"elbow must be 'up' or 'down'; got {elbow!r}")
     l1, l2 = _dh(chain)[0, 2], _dh(chain)[1, 2]
-    c2 = (x[0] ** 2 + x[1] ** 2 - l1**2 - l2**2) / (2 * l1 * l2)
-    if not -1.0 <= c2 <= 1.0:
-        raise chain.unreachable(x, "the distance from the base is outside |l1 - l2| .. l1 + l2")
+    xs = np.atleast_2d(x)
+    c2 = (xs[:, 0] ** 2 + xs[:, 1] ** 2 - l1**2 - l2**2) / (2 * l1 * l2)
+    far = np.flatnonzero(~((c2 >= -1.0) & (c2 <= 1.0)))
+    if far.size:
+        why = "the distance from the base is outside |l1 - l2| .. l1 + l2"
+        raise chain.unreachable(xs[int(far[0])], why)
     q2 = np.arccos(c2) * (-1.0 if elbow == "up" else 1.0)
-    q1 = np.arctan2(x[1], x[0]) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
-    return np.array([q1, q2])
+    q1 = np.arctan2(xs[:, 1], xs[:, 0]) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
+    q = np.stack([q1, q2], axis=1)
+    return q[0] if np.ndim(x) == 1 else q
 
 
 def _dh(chain: SerialChain) -> np.ndarray:

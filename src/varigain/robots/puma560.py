@@ -123,12 +123,13 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
 
     Args:
         chain: the PUMA chain (its DH data are read, d1 is subtracted from z).
-        x: wrist-centre position in the base frame [m].
+        x: wrist-centre position in the base frame [m], (3,); or (s, 3), a point a row.
         arm: "right" or "left".
         elbow: "up" or "down".
 
     Returns:
-        (q1, q2, q3) [rad], wrapped to [-pi, pi).
+        (q1, q2, q3) [rad], wrapped to [-pi, pi), of the shape of ``x``. Raises for the first
+        point out of reach.
     """
     if arm not in ("right", "left"):
         raise ConfigError(f"arm must be 'right' or 'left'; got {arm!r}")
@@ -137,12 +138,15 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
     d1, a2 = _dh(chain)[0, 1], _dh(chain)[1, 2]
     d3, a3 = _dh(chain)[2, 1], _dh(chain)[2, 2]
     d4 = chain.tool[2]
-    px, py, pz = x[0], x[1], x[2] - d1
+    xs = np.atleast_2d(x)
+    px, py, pz = xs[:, 0], xs[:, 1], xs[:, 2] - d1
     r = np.hypot(px, py)
-    if r < abs(d3):
+    near = np.flatnonzero(~(r >= abs(d3)))
+    if near.size:
+        k = int(near[0])
         raise chain.unreachable(
-            x,
-            f"its distance {r:.4f} m from the waist axis is less than the shoulder offset"
+            xs[k],
+            f"its distance {r[k]:.4f} m from the waist axis is less than the shoulder offset"
             f" d3 = {abs(d3):.4f} m",
         )
     n1 = 1.0 if arm == "right" else -1.0
@@ -152,15 +156,20 @@ def wrist_centre_ik(chain: SerialChain, x: np.ndarray, arm: str, elbow: str) -> 
         q1 = np.arctan2(py, px) + np.pi - np.arcsin(d3 / r)
     v = px * np.cos(q1) + py * np.sin(q1)
     rho = np.hypot(v, pz)
-    cos_psi = (a2**2 - d4**2 - a3**2 + v**2 + pz**2) / (2.0 * a2 * rho) if rho > 0 else np.inf
-    if not -1.0 <= cos_psi <= 1.0:
-        raise chain.unreachable(x, "the elbow cannot span the shoulder-to-wrist distance")
+    with np.errstate(divide="ignore", invalid="ignore"):  # rho = 0: cos_psi inf, refused below
+        cos_psi = np.where(rho > 0, (a2**2 - d4**2 - a3**2 + v**2 + pz**2) / (2.0 * a2 * rho),
+                           np.inf)  # fmt: skip
+    far = np.flatnonzero(~((cos_psi >= -1.0) & (cos_psi <= 1.0)))
+    if far.size:
+        why = "the elbow cannot span the shoulder-to-wrist distance"
+        raise chain.unreachable(xs[int(far[0])], why)
     n2 = -n1 if elbow == "up" else n1
     q2 = np.arctan2(pz, v) + n2 * np.arccos(cos_psi)
     num = np.cos(q2) * v + np.sin(q2) * pz - a2
     den = np.cos(q2) * pz - np.sin(q2) * v
     q3 = np.arctan2(a3, d4) - np.arctan2(num, den)
-    return _wrap(np.array([q1, q2, q3]))
+    q = _wrap(np.stack([q1, q2, q3], axis=1))
+    return q[0] if np.ndim(x) == 1 else q
 
 
 def _drives(n: int) -> Drives:

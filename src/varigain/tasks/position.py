@@ -224,6 +224,33 @@ class PositionTask:
                                         f"closest found is {1e3 * err:.3g} mm away)")  # fmt: skip
         return q
 
+    def inverse_kinematics_rows(
+        self, robot: SerialChain, x: object, arm: str = "right", elbow: str = "up"
+    ) -> np.ndarray:
+        """:meth:`inverse_kinematics` of each row of ``x`` (s, m) [m, rad]: (s, n) [rad].
+
+        The robot's closed form takes all the rows at once (the design's regions map
+        thousands of points); numerical IK goes row by row from the robot's home.
+
+        Raises:
+            UnreachableError: for the first row out of reach, naming it.
+        """
+        xv = np.asarray(x, dtype=float)
+        m = self.dimension
+        if xv.ndim != 2 or xv.shape[1] != m:
+            raise ConfigError(f"x must have shape (s, {m}); got shape {xv.shape}")
+        ik = robot.ik
+        if ik is None or self.kind == POSE or self.axes != robot.workspace_axes or not len(xv):
+            return np.array([self.inverse_kinematics(robot, r, arm, elbow) for r in xv]
+                            ).reshape(len(xv), robot.dof)  # fmt: skip
+        position = xv[:, : self.position_rows]
+        bad = np.flatnonzero(~np.isfinite(xv).all(axis=1)
+                             | (np.abs(position).max(axis=1) > robot.reach()))  # fmt: skip
+        if bad.size:  # the closed form first names a row before it that it cannot reach
+            ik(robot, xv[: int(bad[0])], arm, elbow)
+            raise robot.unreachable(xv[int(bad[0])], "it lies beyond the arm's reach")
+        return np.asarray(ik(robot, xv, arm, elbow))
+
 
 def task_on(robot: SerialChain, task: PositionTask | None = None) -> PositionTask:
     """``task`` checked on ``robot`` (:meth:`PositionTask.check`); None: the default task.
