@@ -344,6 +344,31 @@ def chain_terms(chain, task, q, qd, ws, out):
                 J[a_, j] = F[0, k_] * z[0] + F[1, k_] * z[1] + F[2, k_] * z[2]
 
 
+@njit(cache=True, inline="always")
+def _row(a, i):
+    return (a[i, 0], a[i, 1], a[i, 2])
+
+
+@njit(cache=True, inline="always")
+def _put(a, i, v):
+    a[i, 0], a[i, 1], a[i, 2] = v[0], v[1], v[2]
+
+
+@njit(cache=True, inline="always")
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True, inline="always")
+def _mv(M, k, v):
+    """``M[k] @ v`` for a stack M of 3x3 matrices, without a view of M[k]."""
+    return (
+        M[k, 0, 0] * v[0] + M[k, 0, 1] * v[1] + M[k, 0, 2] * v[2],
+        M[k, 1, 0] * v[0] + M[k, 1, 1] * v[1] + M[k, 1, 2] * v[2],
+        M[k, 2, 0] * v[0] + M[k, 2, 1] * v[1] + M[k, 2, 2] * v[2],
+    )
+
+
 @njit(cache=True)
 def inertia_derivatives(joints, mass, com, inertia, q):
     """``dM[l] = dM/dq_l`` [kg m^2/rad], shape (n, n, n), from the kinematic Hessian.
@@ -353,63 +378,79 @@ def inertia_derivatives(joints, mass, com, inertia, q):
     the origins o_i, l < i) and ``dI_k/dq_l = [z_l]x I_k - I_k [z_l]x`` (l <= k); joint l
     sliding moves those points by z_l and turns nothing. Joint i's column of the Jacobian of
     c_k is z_i x (c_k - o_i) (revolute) or z_i (prismatic), its angular column z_i or 0.
-    All exact.
+    All exact. Written on 3-tuples, without matrix products or ``np.cross``: those compiled
+    NumPy's general implementations, 12 s of this kernel's first call (measured on the
+    PUMA), for nothing larger than 3 x 3.
     """
     n = q.shape[0]
     R = np.zeros((n, 3, 3))
     o = np.zeros((n, 3))
     frames(joints, q, R, o)
     cw = np.zeros((n, 3))
-    Iw = np.zeros((n, 3, 3))
+    Iw = np.zeros((n, 3, 3))  # R_k I_k R_k^T
     for k in range(n):
-        cw[k] = o[k] + R[k] @ com[k]
-        Iw[k] = R[k] @ inertia[k] @ R[k].T
+        _put(cw, k, _add(_row(o, k), _mv(R, k, _row(com, k))))
+        for a in range(3):
+            for b in range(3):
+                acc = 0.0
+                for c in range(3):
+                    inner = 0.0
+                    for d in range(3):
+                        inner += inertia[k, c, d] * R[k, b, d]
+                    acc += R[k, a, c] * inner
+                Iw[k, a, b] = acc
     z = np.zeros((n, 3))
     om = np.zeros((n, 3))  # the angular columns
     slide = np.zeros(n, dtype=np.bool_)
     for i in range(n):
-        z[i] = R[i, :, 2]
+        zi = (R[i, 0, 2], R[i, 1, 2], R[i, 2, 2])
+        _put(z, i, zi)
         slide[i] = joints[i, 12] != 0.0
         if not slide[i]:
-            om[i] = z[i]
+            _put(om, i, zi)
     dM = np.zeros((n, n, n))
     Jv = np.zeros((n, 3))  # row i: column i of the COM Jacobian of link k
     dJv = np.zeros((n, 3))
     dz = np.zeros((n, 3))
     dom = np.zeros((n, 3))
-    zero = np.zeros(3)
+    zero = (0.0, 0.0, 0.0)
     for l_ in range(n):
-        zl = z[l_]
+        zl = _row(z, l_)
         turns = not slide[l_]
-        S = np.zeros((3, 3))
-        if turns:
-            S = np.array([[0.0, -zl[2], zl[1]], [zl[2], 0.0, -zl[0]], [-zl[1], zl[0], 0.0]])
         for i in range(n):
-            dz[i] = np.cross(zl, z[i]) if turns and l_ < i else zero
-            dom[i] = zero if slide[i] else dz[i]
+            d = _cr(zl, _row(z, i)) if turns and l_ < i else zero
+            _put(dz, i, d)
+            _put(dom, i, zero if slide[i] else d)
         for k in range(n):
-            Jv[:] = 0.0
-            dJv[:] = 0.0
-            for i in range(k + 1):
+            ck = _row(cw, k)
+            for i in range(k + 1):  # rows beyond k are not read for link k
+                zi = _row(z, i)
                 if slide[i]:
-                    Jv[i] = z[i]
-                    dJv[i] = dz[i]
+                    _put(Jv, i, zi)
+                    _put(dJv, i, _row(dz, i))
                     continue
-                rk = cw[k] - o[i]
-                Jv[i] = np.cross(z[i], rk)
+                rk = _sub(ck, _row(o, i))
+                _put(Jv, i, _cr(zi, rk))
                 if l_ < i:  # joint l moves c_k and o_i alike: rk turns with it, or stays
-                    drk = np.cross(zl, rk) if turns else zero
+                    drk = _cr(zl, rk) if turns else zero
                 elif l_ <= k:  # it moves c_k only
-                    drk = np.cross(zl, cw[k] - o[l_]) if turns else zl
+                    drk = _cr(zl, _sub(ck, _row(o, l_))) if turns else zl
                 else:
                     drk = zero
-                dJv[i] = np.cross(dz[i], rk) + np.cross(z[i], drk)
-            dI = S @ Iw[k] - Iw[k] @ S if turns and l_ <= k else np.zeros((3, 3))
+                _put(dJv, i, _add(_cr(_row(dz, i), rk), _cr(zi, drk)))
+            moving = turns and l_ <= k  # dI_k v = z_l x (I_k v) - I_k (z_l x v)
             for i in range(k + 1):
                 for j in range(k + 1):
-                    val = mass[k] * (_dt(dJv[i], Jv[j]) + _dt(Jv[i], dJv[j]))
-                    val += _dt(dom[i], Iw[k] @ om[j]) + _dt(om[i], Iw[k] @ dom[j])
-                    val += _dt(om[i], dI @ om[j])
+                    omj = _row(om, j)
+                    val = mass[k] * (
+                        _dt(_row(dJv, i), _row(Jv, j)) + _dt(_row(Jv, i), _row(dJv, j))
+                    )
+                    val += _dt(_row(dom, i), _mv(Iw, k, omj)) + _dt(
+                        _row(om, i), _mv(Iw, k, _row(dom, j))
+                    )
+                    if moving:
+                        dI_om = _sub(_cr(zl, _mv(Iw, k, omj)), _mv(Iw, k, _cr(zl, omj)))
+                        val += _dt(_row(om, i), dI_om)
                     dM[l_, i, j] += val
     return dM
 

@@ -232,6 +232,12 @@ class PositionTask:
         The robot's closed form takes all the rows at once (the design's regions map
         thousands of points); numerical IK goes row by row from the robot's home.
 
+        Args:
+            robot: the robot.
+            x: the target coordinates, a point a row, shape (s, m).
+            arm: the closed form's shoulder branch, "right" or "left".
+            elbow: the closed form's elbow branch, "up" or "down".
+
         Raises:
             UnreachableError: for the first row out of reach, naming it.
         """
