@@ -232,16 +232,26 @@ def _advance(plant, q, qd, tau, h, substeps, work):
     """Classical RK4 over ``substeps`` steps of ``h`` [s], tau held; q, qd and f in place."""
     n = q.shape[0]
     a1, a2, a3, a4 = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    v2, v3, v4, qs = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    # element by element, the same arithmetic bit for bit: each array expression compiled a
+    # kernel of its own (measured on the paper: the first step 4.1 s -> 3.3 s of compiling)
     for _ in range(substeps):
         _accel(plant, q, qd, tau, work, a1)
-        v2 = qd + h / 2 * a1
-        _accel(plant, q + h / 2 * qd, v2, tau, work, a2)
-        v3 = qd + h / 2 * a2
-        _accel(plant, q + h / 2 * v2, v3, tau, work, a3)
-        v4 = qd + h * a3
-        _accel(plant, q + h * v3, v4, tau, work, a4)
-        q += h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-        qd += h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        for i in range(n):
+            v2[i] = qd[i] + h / 2 * a1[i]
+            qs[i] = q[i] + h / 2 * qd[i]
+        _accel(plant, qs, v2, tau, work, a2)
+        for i in range(n):
+            v3[i] = qd[i] + h / 2 * a2[i]
+            qs[i] = q[i] + h / 2 * v2[i]
+        _accel(plant, qs, v3, tau, work, a3)
+        for i in range(n):
+            v4[i] = qd[i] + h * a3[i]
+            qs[i] = q[i] + h * v3[i]
+        _accel(plant, qs, v4, tau, work, a4)
+        for i in range(n):
+            q[i] += h / 6 * (qd[i] + 2 * v2[i] + 2 * v3[i] + v4[i])
+            qd[i] += h / 6 * (a1[i] + 2 * a2[i] + 2 * a3[i] + a4[i])
     _sense(plant, q, qd, work)
 
 
