@@ -29,6 +29,12 @@ _numba_setup.install()  # before any kernel compiles
 #: argument types, so the loop's and the single step's copies must not depend on which caller
 #: compiled it): so the single step reproduces the loop bit for bit.
 FASTMATH = {"contract", "arcp"}
+#: How the same kernels divide by zero: as IEEE does (an infinity or NaN, on which the guards
+#: stop the run with their message), not by raising ZeroDivisionError, which made every
+#: division a branch to an exception path and every out-of-line call a status check. Measured
+#: on the paper's three runs, two interleaved pairs: the same states bit for bit, the runs
+#: 13-15 % faster (the compile within the host's noise). Stated with FASTMATH wherever it is.
+ERROR_MODEL = "numpy"
 
 #: The decorator of the small scalar kernels below and of others the loop calls at many sites
 #: (:mod:`varigain.tasks.rotation`, :func:`varigain.control.gains.shape_ratio`): each is
@@ -39,7 +45,7 @@ FASTMATH = {"contract", "arcp"}
 #: loop's runs change in their last bits (3e-15 rad in q over the paper's 20 s): numba no
 #: longer sees these kernels' operations beside their callers'. Callers outside the loop (the
 #: generic kernels that Python calls) get the same flags here, and so the same code.
-linked = njit(cache=True, forceinline=True, fastmath=FASTMATH)
+linked = njit(cache=True, forceinline=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 
 #: Above this |u|, tanh(u) rounds to 1 in double precision.
 _TANH_ONE = 19.1

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from varigain._numerics import FASTMATH, rounded
+from varigain._numerics import ERROR_MODEL, FASTMATH, rounded
 from varigain.errors import ConfigError
 
 
@@ -193,7 +193,7 @@ def impedance_output(maps, state, f, fd, m, out, row):
 # The bounded filter's kernels are called only when there is a bound, and never inlined: code
 # for the bound inside the paper's filter, even where it never runs, cost 9 % of the loop
 # (measured; the unbounded path is the paper's, instruction for instruction).
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 def clip_acceleration(bound, xdda):
     """Clip xdd_a to +-a_b in place (NaN passes through to the loop's guards)."""
     for i in range(xdda.shape[0]):
@@ -203,7 +203,8 @@ def clip_acceleration(bound, xdda):
             xdda[i] = -bound[i]
 
 
-@njit(cache=True, inline="always", fastmath=FASTMATH)  # the flags of its callers, called alone
+# the flags of its callers, for a call of its own
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model=ERROR_MODEL)
 def impedance_update(phi, gamma, state, f, scratch, m):
     """S <- Phi s + Gamma f, in place, for m task rows (``scratch`` at least 2m long).
 
@@ -221,7 +222,7 @@ def impedance_update(phi, gamma, state, f, scratch, m):
         state[i] = scratch[i]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 def bounded_update(phi, gamma, maps, bound, state, f, scratch):
     """S <- Phi s + Gamma f_in for a filter with a bound; ``scratch`` of size 5m, no allocation.
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from varigain._numerics import FASTMATH
+from varigain._numerics import ERROR_MODEL, FASTMATH
 from varigain.bundles import (
     DriveOutput,
     LawWork,
@@ -252,7 +252,7 @@ def compiled_forms():
     return len(_samples.signatures)
 
 
-@njit(cache=True, nogil=True, fastmath=FASTMATH)
+@njit(cache=True, nogil=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 def _samples(plant, control, reference, integrator, loop_state, window, records):
     """Every sample of a window; returns (status, number of samples recorded)."""
     chain, pchain, task = control.model, plant.model, control.task
@@ -400,7 +400,7 @@ def _samples(plant, control, reference, integrator, loop_state, window, records)
 BAD_SHAPE, NOT_FINITE, TORQUE_NOT_FINITE = -1.0, -2.0, -3.0
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, error_model=ERROR_MODEL)
 def controller_step(floats, ints, table, t, q, qd, f):
     """One sample of the controller for :class:`.step.ControllerStep`; returns cond_F(J).
 
