@@ -376,6 +376,20 @@ def test_the_cache_keeps_a_bounded_number_of_generated_modules(tmp_path, monkeyp
     assert mine.read_text().startswith("# a file of the user's")  # only its own files go
 
 
+def test_an_edited_generated_module_is_not_deleted_with_the_old_ones(tmp_path, monkeypatch):
+    """A generated file's name is the digest of its text: one edited after varigain wrote it
+    (or of an older varigain, named otherwise) is not varigain's to delete."""
+    monkeypatch.setenv("VARIGAIN_CACHE_DIR", str(tmp_path))
+    first = Path(cache.load_generated("VALUE = 0\n", "edited").__file__)
+    first.write_text(first.read_text() + "# my note\n")
+    older = tmp_path / f"edited_{'0' * 20}.py"
+    older.write_text("VALUE = -1\n")
+    for k in range(1, cache.KEEP_GENERATED + 3):
+        cache.load_generated(f"VALUE = {k}\n", "edited")
+    assert first.read_text().endswith("# my note\n") and older.is_file()
+    assert len(list(tmp_path.glob("edited_*.py"))) == cache.KEEP_GENERATED + 2
+
+
 def test_a_generated_modules_fingerprint_covers_its_import_closure_and_nothing_else():
     """Editing the report must not recompile every loop; editing a kernel the loop calls must."""
     import varigain.sim.loop

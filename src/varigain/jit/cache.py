@@ -1,8 +1,10 @@
 """Generated modules as files: written once, keyed by their source, compiled and cached by numba.
 
-A module's file name holds a hash of its source and of the varigain files its import closure
-reaches (:func:`source_fingerprint`), so a changed kernel never runs stale code and a changed
-report recompiles nothing; numba caches the compiled code beside the file.
+A module's file is its source and a last line with the digest of the varigain files its
+import closure reaches (:func:`source_fingerprint`), and its name holds the hash of that text:
+a changed kernel never runs stale code, a changed report recompiles nothing, and a file whose
+text no longer hashes to its name is not as varigain wrote it (an edit), so it is never
+deleted. numba caches the compiled code beside the file.
 """
 
 from __future__ import annotations
@@ -53,12 +55,13 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
     a hash of the source, so different robots or versions never share a cache entry, and an
     existing file is not rewritten (its time stamp is part of numba's cache key).
     """
-    digest = hashlib.sha256(source.encode() + source_fingerprint(source)).hexdigest()[:20]
-    stem = f"{prefix}_{digest}"
+    body = source if source.endswith("\n") else source + "\n"
+    text = f"{body}# built on the varigain sources of digest {source_fingerprint(source).hex()}\n"
+    stem = f"{prefix}_{_name_digest(text.encode('utf-8'))}"
     with _LOCK:
         if stem in _MODULES:
             return _MODULES[stem]
-        path = _write_once(stem, source)
+        path = _write_once(stem, text)
         _prune(path.parent, prefix, keep=stem)
         spec = importlib.util.spec_from_file_location(f"varigain_generated.{stem}", path)
         assert spec is not None and spec.loader is not None
@@ -74,11 +77,26 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
 KEEP_GENERATED = 4
 
 
+def _name_digest(text: bytes) -> str:
+    """The digest a generated module's file name holds: of the file's whole text."""
+    return hashlib.sha256(text).hexdigest()[:20]
+
+
+def _as_written(path: Path) -> bool:
+    """Whether the generated module at ``path`` still holds the text its name is the digest of."""
+    try:
+        return _name_digest(path.read_bytes()) == path.stem.rsplit("_", 1)[1]
+    except OSError:
+        return False
+
+
 def _prune(folder: Path, prefix: str, keep: str) -> None:
     """Delete all but the KEEP_GENERATED newest generated modules of ``prefix`` in ``folder``.
 
-    Only files this module writes are touched: ``PREFIX_<20 hex>.py`` and numba's cache files
-    of those modules in ``__pycache__`` (named after the module).
+    Only files this module wrote, as it wrote them, are touched: ``PREFIX_<20 hex>.py`` whose
+    text still hashes to its name (an edited one stays, and so does a file of an older
+    varigain, whose name hashed something else), and numba's cache files of those modules in
+    ``__pycache__`` (named after the module).
     """
     pattern = re.compile(rf"^{re.escape(prefix)}_[0-9a-f]{{20}}\.py$")
     try:
@@ -87,7 +105,7 @@ def _prune(folder: Path, prefix: str, keep: str) -> None:
     except OSError:
         return
     for old in ours[KEEP_GENERATED:]:
-        if old.stem == keep:
+        if old.stem == keep or not _as_written(old):
             continue
         try:
             old.unlink()
@@ -280,7 +298,7 @@ def _private_fallback() -> Path | None:
 def _write_once(stem: str, source: str) -> Path:
     """The file of generated module ``stem``, written with ``source`` unless it holds it.
 
-    The name holds the source's digest, so a plain file there with other content is not one
+    The name holds the text's digest, so a plain file there with other content is not one
     varigain wrote (an edit, or another program's): it is left as it is, with a warning, and
     the module is written to the private fallback folder instead. A link there is replaced
     (its target is left as it is, :func:`_place_text`).
