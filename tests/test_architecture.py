@@ -15,6 +15,7 @@ ORDER = [
     "_numba_inline",
     "_numba_passes",
     "_numba_typing",
+    "_numba_stamps",
     "_numba_setup",
     "_numerics",
     "bundles",
