@@ -32,10 +32,12 @@ def _modules(tmp_path, offset: str) -> None:
     (pkg / "callee.py").write_text(
         f"from numba import njit\n\n\n@njit(cache=True)\ndef f(x):\n    return x + {offset}\n"
     )
-    (pkg / "caller.py").write_text(
-        "from numba import njit\n\nfrom callee import f\n\n\n"
-        "@njit(cache=True)\ndef g(x):\n    return 2.0 * f(x)\n"
-    )
+    caller = pkg / "caller.py"
+    if not caller.exists():  # written once: its own stamp stays, whatever numba stamps with
+        caller.write_text(
+            "from numba import njit\n\nfrom callee import f\n\n\n"
+            "@njit(cache=True)\ndef g(x):\n    return 2.0 * f(x)\n"
+        )
 
 
 def test_a_kernel_of_the_package_sees_its_callees_edit(tmp_path):

@@ -442,14 +442,13 @@ def inertia_derivatives(joints, mass, com, inertia, q):
             for i in range(k + 1):
                 for j in range(k + 1):
                     omj = _row(om, j)
+                    I_omj = _mv(Iw, k, omj)
                     val = mass[k] * (
                         _dt(_row(dJv, i), _row(Jv, j)) + _dt(_row(Jv, i), _row(dJv, j))
                     )
-                    val += _dt(_row(dom, i), _mv(Iw, k, omj)) + _dt(
-                        _row(om, i), _mv(Iw, k, _row(dom, j))
-                    )
+                    val += _dt(_row(dom, i), I_omj) + _dt(_row(om, i), _mv(Iw, k, _row(dom, j)))
                     if moving:
-                        dI_om = _sub(_cr(zl, _mv(Iw, k, omj)), _mv(Iw, k, _cr(zl, omj)))
+                        dI_om = _sub(_cr(zl, I_omj), _mv(Iw, k, _cr(zl, omj)))
                         val += _dt(_row(om, i), dI_om)
                     dM[l_, i, j] += val
     return dM

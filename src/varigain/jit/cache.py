@@ -52,8 +52,9 @@ def load_generated(source: str, prefix: str) -> types.ModuleType:
     """Import ``source`` as a module backed by a file in :func:`cache_dir`.
 
     A file (not ``exec``) because numba caches compiled code per source file: the name holds
-    a hash of the source, so different robots or versions never share a cache entry, and an
-    existing file is not rewritten (its time stamp is part of numba's cache key).
+    a hash of the file's text (the source and its sources' digest), so different robots or
+    versions never share a cache entry, and an existing file is not rewritten (its time stamp
+    is part of numba's cache key).
     """
     body = source if source.endswith("\n") else source + "\n"
     text = f"{body}# built on the varigain sources of digest {source_fingerprint(source).hex()}\n"

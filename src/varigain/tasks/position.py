@@ -11,6 +11,7 @@ only its tool point and the base-frame axes that point moves along
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -210,13 +211,11 @@ class PositionTask:
         m = self.dimension
         if xv.shape != (m,):
             raise ConfigError(f"x must have shape ({m},); got shape {xv.shape}")
-        # a point beyond the reach bound cannot be reached on any branch; refusing it here
-        # also keeps absurd coordinates (1e308 m) out of the closed forms' squares
-        position = xv[: self.position_rows]
-        if not np.all(np.isfinite(xv)) or np.abs(position).max() > robot.reach():
+        if self._beyond_reach(robot, xv[None]).size:
             raise robot.unreachable(xv, "it lies beyond the arm's reach")
-        if robot.ik is not None and self.kind != POSE and self.axes == robot.workspace_axes:
-            return robot.ik(robot, xv, arm, elbow)
+        ik = self._closed_form(robot)
+        if ik is not None:
+            return ik(robot, xv, arm, elbow)
         start = None if seed is None else robot.joint_vector("seed", seed)
         q, err = numerical_ik(robot, self, xv, start)
         if err >= TOLERANCE:
@@ -245,17 +244,33 @@ class PositionTask:
         m = self.dimension
         if xv.ndim != 2 or xv.shape[1] != m:
             raise ConfigError(f"x must have shape (s, {m}); got shape {xv.shape}")
-        ik = robot.ik
-        if ik is None or self.kind == POSE or self.axes != robot.workspace_axes or not len(xv):
+        ik = self._closed_form(robot)
+        if ik is None or not len(xv):
             return np.array([self.inverse_kinematics(robot, r, arm, elbow) for r in xv]
                             ).reshape(len(xv), robot.dof)  # fmt: skip
-        position = xv[:, : self.position_rows]
-        bad = np.flatnonzero(~np.isfinite(xv).all(axis=1)
-                             | (np.abs(position).max(axis=1) > robot.reach()))  # fmt: skip
+        bad = self._beyond_reach(robot, xv)
         if bad.size:  # the closed form first names a row before it that it cannot reach
             ik(robot, xv[: int(bad[0])], arm, elbow)
             raise robot.unreachable(xv[int(bad[0])], "it lies beyond the arm's reach")
         return np.asarray(ik(robot, xv, arm, elbow))
+
+    def _closed_form(self, robot: SerialChain) -> Callable[..., np.ndarray] | None:
+        """The robot's closed-form IK if it solves this task, else None.
+
+        It solves for the tool point along all of the robot's workspace axes.
+        """
+        if robot.ik is not None and self.kind != POSE and self.axes == robot.workspace_axes:
+            return robot.ik
+        return None
+
+    def _beyond_reach(self, robot: SerialChain, xv: np.ndarray) -> np.ndarray:
+        """Indices of the rows of ``xv`` (s, m) that are not finite or beyond the reach bound.
+
+        Such a point cannot be reached on any branch; refusing it first also keeps absurd
+        coordinates (1e308 m) out of the closed forms' squares.
+        """
+        far = np.abs(xv[:, : self.position_rows]).max(axis=1) > robot.reach()
+        return np.flatnonzero(~np.isfinite(xv).all(axis=1) | far)
 
 
 def task_on(robot: SerialChain, task: PositionTask | None = None) -> PositionTask:
