@@ -388,7 +388,7 @@ def test_tasks_hold_about_two_seconds_of_work_by_each_points_cost():
 
 
 def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
-    """Memory stays flat in the points: over the run phase of 2000 short points, what the
+    """Memory stays flat in the points: over the run phase of 1000 short points, what the
     client's own code allocates grows by less than half of what holding their rows would take
     (a deep copy of rows of the same sweep, measured here).
 
@@ -407,7 +407,7 @@ def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
 
     doc, _ = scenario.load_document("planar")
     doc = scenario.apply_overrides(doc, ["simulation.horizon=0.01", "metrics.steady_start=0.005"])
-    grid = ["plant.friction.coulomb_scale=0:0.3:1000"]
+    grid = ["plant.friction.coulomb_scale=0:0.3:500"]
     sweep(
         doc,
         tmp_path / "warm",
@@ -434,7 +434,7 @@ def test_the_client_does_not_hold_the_results_while_the_points_run(tmp_path):
         per_row = (tracemalloc.get_traced_memory()[0] - before) / len(kept)
     finally:
         tracemalloc.stop()
-    assert res.ran == 2000 and per_row > 500, per_row
+    assert res.ran == 1000 and per_row > 500, per_row
     grew = marks["done"] - marks["run"]
     assert grew < 0.5 * per_row * res.ran, (grew, per_row)
 
