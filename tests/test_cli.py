@@ -352,3 +352,29 @@ def test_the_command_runs_one_blas_thread_unless_the_user_asks_for_more(given, s
     out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
                          text=True, check=True).stdout.split()  # fmt: skip
     assert out[-3:] == [seen, "1", "1"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "code", "thread"),
+    [("models", 0, False), ("run nosuch", 2, False), ("models", 0, True)],
+)
+def test_the_console_script_ends_as_a_normal_exit_would(argv, code, thread):
+    """entry.command skips the interpreter's teardown (os._exit) but keeps what a normal exit
+    does: the exit code, the exit handlers (they run after the command's output), the flushed
+    streams, and a thread still running when the command returns finishes first."""
+    probe = ("import atexit, sys, threading, time; from varigain.app import entry; "
+             "atexit.register(lambda: print('handler ran')); "
+             "late = threading.Thread(target=lambda: (time.sleep(0.3), print('thread done'))); "
+             f"run = entry.main; entry.main = lambda: (run(), {thread} and late.start())[0]; "
+             f"sys.argv = ['varigain', *{argv.split()!r}]; entry.command(); print('not reached')")  # fmt: skip
+    buffered = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=120, env=buffered)  # fmt: skip
+    assert done.returncode == code, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[-1] == "handler ran" and "not reached" not in lines, lines
+    assert ("thread done" in lines) == thread, lines
+    if code == 0:
+        assert lines[0].split()[:2] == ["name", "dof"] and "panda" in done.stdout, lines
+    else:
+        assert "Traceback" not in done.stderr and "nosuch" in done.stderr, done.stderr

@@ -16,9 +16,11 @@ unhandled interrupt is cleared and a late SIGINT is ignored.
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import sys
+import threading
 
 #: The interrupts received before :func:`varigain.app.cli.main` took over the signal.
 _SEEN: list[int] = []
@@ -74,5 +76,29 @@ def _forget_unhandled_interrupt() -> None:
     ctypes.pythonapi.PyRun_SimpleString(b"")
 
 
+def command() -> None:
+    """The console script: :func:`main`, then the process ends without the interpreter's teardown.
+
+    CPython's finalisation frees every object one by one, numba's compiled libraries among
+    them. Measured on this project's 2-core machine after a warm ``varigain paper
+    --no-checks``: 0.41-0.53 s from the last exit handler to the process's end, against
+    0.03 s when it ends here. The command's files are all closed by then. The exit handlers
+    (``atexit``, which ends multiprocessing's children and runs ``weakref.finalize``'s) still
+    run, and the standard streams are flushed, as a normal exit does. A thread of the command
+    still running when it returns gets the normal exit, which waits for it.
+    """
+    code = main()
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate()
+           if t is not threading.main_thread()):  # fmt: skip
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed by the reader (`| head`), or by the program
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    command()
