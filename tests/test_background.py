@@ -119,6 +119,33 @@ def test_what_a_child_compiles_ahead_the_process_loads_from_numbas_cache(tmp_pat
     assert proc.stdout.split() == ["1", "0"]  # one load from the cache, no compile
 
 
+BESIDE = """
+from varigain import scenario
+from varigain.app import background
+from varigain.sim.law_kernels import law_kernel
+
+exp = background.ahead_experiment(scenario.load_document("planar")[0])
+background._terms_out_of_line = lambda exp: True  # as a six- or seven-joint arm's form
+background.law_beside(exp)
+model, task = background._model_and_task(exp)
+kernel = law_kernel(model.dof, task.dimension)
+kernel(*background.law_arguments(exp))  # as the samples' typing reaches the law
+print(sum(kernel._cache_hits.values()), sum(kernel._cache_misses.values()))
+"""
+
+
+def test_the_law_compiled_beside_is_loaded_by_the_compile_that_waits_for_it(tmp_path):
+    """law_beside's child compiles the law into numba's cache; this process's compile of it
+    waits for the child and loads that code (a fresh process with empty caches: a compile
+    that did not wait would miss the cache and compile the law itself)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+           "VARIGAIN_CACHE_DIR": str(tmp_path / "generated")}  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", BESIDE], env=env, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "0"]  # one load from the cache, no compile
+
+
 @pytest.mark.parametrize("name", ["paper", "planar", "polish", "panda"])
 def test_the_experiment_compiled_ahead_has_the_loop_types_of_the_runs(name):
     """The child compiles the form of its own experiment (no path check, one RK4 step a

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from varigain.app import background
 from varigain.errors import SingularityError
 from varigain.sim.step import ControllerStep
 
@@ -79,6 +80,9 @@ def test_the_step_calls_the_law_with_the_types_the_loop_gives_it(paper):
     held = (views.control.law, views.state.impedance, q, zeros, zeros, views.state.des,
             views.terms, views.work)  # fmt: skip
     assert set(sample_law.signatures) == {tuple(numba.typeof(a) for a in held)}
+    # what a compile of the law beside the terms (varigain.app.background.law_beside) gives it
+    beside = tuple(numba.typeof(a) for a in background.law_arguments(paper))
+    assert set(sample_law.signatures) == {beside}
 
     def arrays(t):
         if isinstance(t, types.Array):

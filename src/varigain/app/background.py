@@ -246,8 +246,98 @@ def _one_period(doc: dict[str, Any]) -> None:
     # its loop, the command compiles itself meanwhile (rehearse): this throwaway child skips it
     law.lyapunov_records = lambda *args: None
     exp = ahead_experiment(doc)
+    law_beside(exp)
     simulate(exp.plant, exp.controllers[0], exp.trajectory, exp.q0,
              replace(exp.settings, horizon=exp.settings.control_period))  # fmt: skip
+
+
+def law_beside(exp: Experiment) -> None:
+    """Compile the law of ``exp``'s loop form in a forked process, where that pays.
+
+    numba compiles the samples' callees one after the other, as its typing of the samples
+    reaches each call. A six- or seven-joint arm's form calls its generated terms out of line
+    (:data:`varigain.jit.emit.LINKED`), and they come before the law: the Panda's model,
+    plant and task inverse took 5.5 s of its 18.5 s, and its law 5.4 s (numba's compile
+    events, this project's 2-core machine). So the law compiles here in a process of its
+    own, with the types the samples give it (the single step's, tested as the same), into
+    numba's cache, and this process's compile of the law, when its samples reach it, waits
+    for that process and loads what it wrote. A form that inlines its terms (the paper's
+    PUMA) reaches its law at once, and would only wait: it compiles its law itself.
+    """
+    if not (can_fork() and _terms_out_of_line(exp)):
+        return
+    from varigain.sim.law_kernels import law_kernel
+
+    model, task = _model_and_task(exp)
+    kernel = law_kernel(model.dof, task.dimension)
+    args = law_arguments(exp)
+    # os.fork, not multiprocessing: this runs in the compile-ahead child, a daemon, which
+    # multiprocessing allows no children
+    pid = os.fork()
+    if pid == 0:
+        _end_with_parent()
+        _silently(partial(kernel, *args))
+    plain = kernel.compile
+
+    def after_child(sig: Any) -> Any:
+        _reap(pid, AHEAD_WAIT)
+        kernel.compile = plain
+        return plain(sig)
+
+    kernel.compile = after_child
+
+
+def _end_with_parent() -> None:
+    """Have Linux end this process when its parent ends (an interrupted command's child)."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+
+def _reap(pid: int, wait: float) -> None:
+    """Wait up to ``wait`` seconds for child ``pid`` to end; kill it after that."""
+    import time
+
+    deadline = time.monotonic() + wait
+    while os.waitpid(pid, os.WNOHANG) == (0, 0):
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return
+        time.sleep(0.01)
+
+
+def _model_and_task(exp: Experiment) -> tuple[Any, Any]:
+    c = exp.controllers[0]
+    model = c.model or exp.plant.robot
+    return model, c.task_of(model)
+
+
+def _terms_out_of_line(exp: Experiment) -> bool:
+    """Whether ``exp``'s loop form calls its generated terms out of line (LLVM inlines them)."""
+    from varigain.sim.forms import loop_module
+
+    model, task = _model_and_task(exp)
+    terms = getattr(loop_module("auto", model, exp.plant.robot, task), "model_terms", None)
+    return bool(getattr(terms, "targetoptions", {}).get("forceinline"))
+
+
+def law_arguments(exp: Experiment) -> tuple[Any, ...]:
+    """Arguments of the law's kernel with the types the samples of ``exp``'s form give it.
+
+    The single step's data (:func:`varigain.sim.step.step_data`), zeros for the state.
+    """
+    import numpy as np
+
+    from varigain.sim.step import step_data
+
+    model, task = _model_and_task(exp)
+    c = exp.controllers[0]
+    d = step_data(model, c, exp.trajectory, exp.settings.control_period, exp.q0)
+    q = np.array(exp.q0, dtype=float)
+    return (d.control.law, d.state.impedance, q, np.zeros(model.dof), np.zeros(task.dimension),
+            d.state.des, d.terms, d.work)  # fmt: skip
 
 
 def fork_ahead(job: Callable[[], Any]) -> None:
