@@ -360,13 +360,10 @@ def _sub(a, b):
 
 
 @njit(cache=True, inline="always")
-def _mv(M, k, v):
-    """``M[k] @ v`` for a stack M of 3x3 matrices, without a view of M[k]."""
-    return (
-        M[k, 0, 0] * v[0] + M[k, 0, 1] * v[1] + M[k, 0, 2] * v[2],
-        M[k, 1, 0] * v[0] + M[k, 1, 1] * v[1] + M[k, 1, 2] * v[2],
-        M[k, 2, 0] * v[0] + M[k, 2, 1] * v[1] + M[k, 2, 2] * v[2],
-    )
+def _mat(M, k):
+    """``M[k]`` of a stack M of 3x3 matrices as the row-major 9-tuple :func:`_rv` takes."""
+    return (M[k, 0, 0], M[k, 0, 1], M[k, 0, 2], M[k, 1, 0], M[k, 1, 1], M[k, 1, 2],
+            M[k, 2, 0], M[k, 2, 1], M[k, 2, 2])  # fmt: skip
 
 
 @njit(cache=True)
@@ -389,7 +386,7 @@ def inertia_derivatives(joints, mass, com, inertia, q):
     cw = np.zeros((n, 3))
     Iw = np.zeros((n, 3, 3))  # R_k I_k R_k^T
     for k in range(n):
-        _put(cw, k, _add(_row(o, k), _mv(R, k, _row(com, k))))
+        _put(cw, k, _add(_row(o, k), _rv(_mat(R, k), _row(com, k))))
         for a in range(3):
             for b in range(3):
                 acc = 0.0
@@ -438,18 +435,18 @@ def inertia_derivatives(joints, mass, com, inertia, q):
                 else:
                     drk = zero
                 _put(dJv, i, _add(_cr(_row(dz, i), rk), _cr(zi, drk)))
-            moving = turns and l_ <= k  # dI_k v = z_l x (I_k v) - I_k (z_l x v)
-            for i in range(k + 1):
-                for j in range(k + 1):
-                    omj = _row(om, j)
-                    I_omj = _mv(Iw, k, omj)
-                    val = mass[k] * (
-                        _dt(_row(dJv, i), _row(Jv, j)) + _dt(_row(Jv, i), _row(dJv, j))
-                    )
-                    val += _dt(_row(dom, i), I_omj) + _dt(_row(om, i), _mv(Iw, k, _row(dom, j)))
+            moving = turns and l_ <= k
+            Ik = _mat(Iw, k)
+            for j in range(k + 1):  # what column j needs, once for all its rows i
+                omj, Jvj, dJvj = _row(om, j), _row(Jv, j), _row(dJv, j)
+                I_omj, I_domj = _rv(Ik, omj), _rv(Ik, _row(dom, j))
+                # dI_k om_j = z_l x (I_k om_j) - I_k (z_l x om_j)
+                dI_omj = _sub(_cr(zl, I_omj), _rv(Ik, _cr(zl, omj))) if moving else zero
+                for i in range(k + 1):
+                    val = mass[k] * (_dt(_row(dJv, i), Jvj) + _dt(_row(Jv, i), dJvj))
+                    val += _dt(_row(dom, i), I_omj) + _dt(_row(om, i), I_domj)
                     if moving:
-                        dI_om = _sub(_cr(zl, I_omj), _mv(Iw, k, _cr(zl, omj)))
-                        val += _dt(_row(om, i), dI_om)
+                        val += _dt(_row(om, i), dI_omj)
                     dM[l_, i, j] += val
     return dM
 
